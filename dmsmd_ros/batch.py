@@ -1,0 +1,88 @@
+"""``python -m dmsmd_ros.batch`` — run the ROS-free batch simulator and write a results file.
+
+Examples::
+
+    python -m dmsmd_ros.batch --agents 12 --graph geometric --noise 2 --steps 200 --algorithm marginal --seed 7
+    python -m dmsmd_ros.batch --scenario ring.yaml --steps 500 --algorithm gabp --out results/ring_gabp.npz
+
+The results file format is described in the README ("Results files").
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .core import cli
+from .core.metrics import summarize
+from .core.results import save_results
+from .core.scenario import ScenarioError
+from .core.simulation import simulate
+
+COLUMNS = [
+    ("algorithm", "algorithm", "s"),
+    ("final_error", "error[T]", ".4f"),
+    ("final_gap", "gap to central", ".2e"),
+    ("consensus_gap_mean", "consensus gap", ".2e"),
+    ("mean_nees", "NEES", ".2f"),
+    ("floats_stored_per_agent", "floats stored/agent", ".0f"),
+    ("bytes_sent_per_agent_step", "bytes/agent/step", ".0f"),
+    ("agent_steps_per_second", "agent-steps/s", ".0f"),
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m dmsmd_ros.batch", description=__doc__.split("\n\n")[0])
+    cli.add_scenario_arguments(p, default_agents=12, default_graph="geometric")
+    cli.add_algorithm_arguments(p)
+    p.add_argument("--steps", type=int, default=200, help="number of steps (default %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="measurement (and graph) seed (default %(default)s)")
+    p.add_argument("--record", choices=("full", "own"), default="full",
+                   help="full: every agent's mean and information per step; own: own-position only")
+    p.add_argument("--path", choices=("auto", "agents", "vectorized"), default="auto",
+                   help="per-agent step functions or the vectorized engine (default auto)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="results file (default results/<scenario>_<algorithm>_seed<S>.npz)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.steps < 0:
+        print("error: --steps must be non-negative", file=sys.stderr)
+        return 2
+    try:
+        scenario = cli.scenario_from_args(args)
+    except ScenarioError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    out = args.out or Path("results") / f"{scenario.name}_{args.algorithm}_seed{args.seed}.npz"
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with open(out.with_name(out.name + ".probe"), "wb"):
+            pass
+        out.with_name(out.name + ".probe").unlink()
+    except OSError as exc:
+        print(f"error: cannot write {out}: {exc.strerror}", file=sys.stderr)
+        return 2
+    opts = cli.algorithm_options(args)
+    path = "agents" if opts and args.path == "auto" else args.path
+    try:
+        result = simulate(scenario, args.algorithm, args.steps, args.seed, options=opts, record=args.record, path=path)
+        central = result if args.algorithm == "centralized" else simulate(
+            scenario, "centralized", args.steps, args.seed, record=args.record, measurements=result.measurements
+        )
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    summary = summarize(result, central).as_dict()
+    save_results(result, out, summary)
+    print(f"{scenario.name}: {scenario.n} agents, {len(scenario.edges)} edges, {args.steps} steps, seed {args.seed}")
+    print(cli.format_table([summary], COLUMNS))
+    print(f"results: {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,68 @@
+"""Centralized estimation — the oracle (paper eq. (cSMD) / (cSMD_update)).
+
+One Gaussian over all positions; every agent's measurements of step t are
+applied with step ``alpha_t``.  With ``alpha = 1`` this is the exact posterior
+``p(x | z_0..z_{t-1})``, which :func:`posterior` also gives in one linear solve.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..gaussian import InfoGaussian
+from ..measurements import stacked_pair_information
+from ..scenario import Scenario
+from .base import AgentContext, prior_over
+
+
+@dataclass(frozen=True)
+class CentralState:
+    step: int
+    belief: InfoGaussian
+
+
+def prior(scenario: Scenario) -> InfoGaussian:
+    """The joint prior: weak on every position, strong on each anchor at its known position."""
+    ctx = AgentContext.from_scenario(scenario, scenario.anchors[0])
+    return prior_over(ctx, tuple(range(scenario.n)), owner_only=False)
+
+
+def init(scenario: Scenario) -> CentralState:
+    return CentralState(0, prior(scenario))
+
+
+def measurement_information(scenario: Scenario, z_step: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray]:
+    """``alpha * sum_e H_e^T W_e H_e`` and ``alpha * sum_e H_e^T W_e z_e`` over all positions."""
+    d, n = scenario.d, scenario.n
+    j_e, h_e = stacked_pair_information(scenario.noise_information, z_step)
+    e = scenario.directed_edges
+    # scalar index of (x_i, x_j) for each measurement, shape (E, 2d)
+    idx = np.concatenate([e[:, :1] * d + np.arange(d), e[:, 1:] * d + np.arange(d)], axis=1)
+    info = np.zeros((n * d, n * d))
+    np.add.at(info, (idx[:, :, None], idx[:, None, :]), alpha * j_e)
+    eta = np.zeros(n * d)
+    np.add.at(eta, idx, alpha * h_e)
+    return info, eta
+
+
+def step(scenario: Scenario, state: CentralState, z_step: np.ndarray) -> CentralState:
+    """Apply all measurements of step ``state.step``."""
+    info, eta = measurement_information(scenario, z_step, scenario.alpha(state.step))
+    b = state.belief
+    return CentralState(state.step + 1, InfoGaussian(b.var_ids, b.info + info, b.eta + eta, b.d))
+
+
+def posterior(scenario: Scenario, z: np.ndarray) -> InfoGaussian:
+    """Posterior after the steps in ``z`` (``(T, E, d)``) — the same sums, formed at once."""
+    p = prior(scenario)
+    info, eta = p.info.copy(), p.eta.copy()
+    for t, z_t in enumerate(z):
+        di, de = measurement_information(scenario, z_t, scenario.alpha(t))
+        info += di
+        eta += de
+    return InfoGaussian(p.var_ids, info, eta, p.d)
+
+
+name = "centralized"

@@ -1,0 +1,101 @@
+"""Gaussian belief propagation in the paper's online form (Section VII, the BP baseline).
+
+With the newest measurement ``z_ij,t`` of each neighbour, agent i sends
+
+    m_ij,t+1(x_j) = ∫ q(z_ij,t | x_i, x_j)^{alpha_t} p_i,t(x_i) prod_{k in N_i \\ {i, j}} m_ki,t(x_i) dx_i
+
+and updates its belief ``p_i,t+1 = p_i,t prod_k m_ki,t`` — beliefs accumulate
+the incoming messages of every step.  A missing message contributes nothing
+that step.  :mod:`.circular_bp` with ``alpha = 1`` must reproduce this exactly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+
+from ..gaussian import InfoGaussian, marginalize, product
+from ..measurements import Measurement, likelihood_update
+from .base import (
+    AgentContext,
+    Message,
+    StepInputError,
+    check_inbox,
+    check_measurements,
+    noise_information,
+    prior_over,
+)
+from .gabp import zero_gaussian
+
+
+@dataclass(frozen=True)
+class OnlineBPState:
+    step: int
+    belief: InfoGaussian  # p_i,t over (i,)
+
+
+def received_messages(ctx: AgentContext, inbox: Mapping[int, Message]) -> dict[int, InfoGaussian]:
+    out = {}
+    for j, msg in inbox.items():
+        if msg.gaussian.var_ids != (ctx.agent_id,):
+            raise StepInputError(f"agent {ctx.agent_id}: BP message from {j} is over {msg.gaussian.var_ids}")
+        out[j] = msg.gaussian
+    return out
+
+
+def accumulate(belief: InfoGaussian, messages: Mapping[int, InfoGaussian], skip: int | None = None) -> InfoGaussian:
+    """``belief * prod_{k != skip} m_k`` over (i,)."""
+    info, eta = belief.info.copy(), belief.eta.copy()
+    for k, m in messages.items():
+        if k != skip:
+            info += m.info
+            eta += m.eta
+    return InfoGaussian(belief.var_ids, info, eta, belief.d)
+
+
+def init(ctx: AgentContext) -> tuple[OnlineBPState, list[Message]]:
+    state = OnlineBPState(0, prior_over(ctx, (ctx.agent_id,)))
+    out = [Message(ctx.agent_id, j, 0, zero_gaussian((j,), ctx.d)) for j in ctx.neighbors]
+    return state, out
+
+
+def step(
+    ctx: AgentContext,
+    state: OnlineBPState,
+    inbox: Mapping[int, Message],
+    measurements: Sequence[Measurement],
+) -> tuple[OnlineBPState, list[Message]]:
+    check_inbox(ctx, state.step, inbox)
+    check_measurements(ctx, measurements)
+    i, d = ctx.agent_id, ctx.d
+    msgs = received_messages(ctx, inbox)
+    alpha = ctx.alpha(state.step)
+    by_target = {z.target: z for z in measurements}
+    out = []
+    for j in ctx.neighbors:
+        cav = accumulate(state.belief, msgs, skip=j)
+        if j in by_target:
+            joint = likelihood_update(product(zero_gaussian((i, j), d), cav), [by_target[j]], alpha, noise_information)
+            m = marginalize(joint, (j,))
+        else:
+            m = zero_gaussian((j,), d)
+        out.append(Message(i, j, state.step + 1, m))
+    return OnlineBPState(state.step + 1, accumulate(state.belief, msgs)), out
+
+
+def restart_at(ctx: AgentContext, state: OnlineBPState, step: int) -> tuple[OnlineBPState, list[Message]]:
+    """Keep the belief, continue from ``step``; the next messages carry no information yet."""
+    new = replace(state, step=step)
+    return new, [Message(ctx.agent_id, j, step, zero_gaussian((j,), ctx.d)) for j in ctx.neighbors]
+
+
+def estimate(ctx: AgentContext, state: OnlineBPState) -> InfoGaussian:
+    return state.belief
+
+
+def stored_floats(ctx: AgentContext, state: OnlineBPState) -> int:
+    d = ctx.d
+    return d * (d + 1) // 2 + d
+
+
+name = "gabp_online"

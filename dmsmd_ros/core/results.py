@@ -1,0 +1,114 @@
+"""Self-describing results files of the batch simulator (NumPy ``.npz``; README, "Results files").
+
+Everything needed to recompute the exact posterior without this package is
+stored as plain arrays: the scenario as run (edges, weights, true positions,
+anchors, noise covariances, prior, per-step step sizes), every measurement, and
+every estimator's mean and information matrix after every step.  The entry
+``manifest`` (JSON) describes each array; ``scenario_yaml`` repeats the scenario
+in the YAML schema.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .scenario import dump_scenario
+from .simulation import SimulationResult
+
+FORMAT = "dmsmd_results/1"
+
+
+def _manifest(result: SimulationResult) -> dict[str, str]:
+    m = {
+        "format": "format tag, 'dmsmd_results/1'",
+        "manifest": "this description (JSON)",
+        "scenario_yaml": "the scenario as run, in the scenario YAML schema",
+        "algorithm": "algorithm name",
+        "seed": "measurement seed",
+        "steps": "number of steps T",
+        "options_json": "algorithm options (JSON)",
+        "summary_json": "final figures (JSON), as printed by the command",
+        "positions": "(n, d) true positions",
+        "edges": "(E_u, 2) undirected communication edges i < j",
+        "weights": "(n, n) doubly-stochastic pooling weights A",
+        "anchors": "(a,) anchor agent ids (their known position is their true position)",
+        "prior": "[lambda0, anchor_information]: weak information on every position, strong on anchors",
+        "directed_edges": "(E, 2) (observer i, target j) of each measurement column",
+        "noise_cov": "(E, d, d) measurement noise covariance R_ij per directed edge",
+        "step_sizes": "(T,) alpha_t used by the update from step t to t+1",
+        "measurements": "(T, E, d) z_ij at each step; z_ij = x_j - x_i + v, v ~ N(0, R_ij)",
+        "floats_sent": "(T, n) floats each agent sent at each step",
+        "stored_floats": "(n,) floats each agent stores at the end",
+    }
+    tr = result.trace
+    if tr.means is not None:
+        m["estimator_K_var_ids"] = "variables held by estimator K (agent K; 0 = the centralized oracle)"
+        m["estimator_K_means"] = "(T+1, len(var_ids), d) mean after each step (index 0: the prior)"
+        m["estimator_K_info"] = "(T+1, D, D) information matrix after each step, D = d * len(var_ids)"
+    if tr.own_means is not None:
+        m["own_means"] = "(T+1, n, d) each agent's mean of its own position"
+        m["own_covs"] = "(T+1, n, d, d) each agent's covariance of its own position"
+    return m
+
+
+def save_results(result: SimulationResult, path: str | Path, summary: dict[str, Any] | None = None) -> Path:
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    sc = result.scenario
+    arrays: dict[str, Any] = {
+        "format": np.array(FORMAT),
+        "manifest": np.array(json.dumps(_manifest(result), indent=1)),
+        "scenario_yaml": np.array(dump_scenario(sc)),
+        "algorithm": np.array(result.algorithm),
+        "seed": np.array(result.seed),
+        "steps": np.array(result.steps),
+        "options_json": np.array(json.dumps(result.options)),
+        "summary_json": np.array(json.dumps(summary or {})),
+        "positions": sc.positions,
+        "edges": np.asarray(sc.edges, dtype=np.int64).reshape(-1, 2),
+        "weights": sc.weights,
+        "anchors": np.asarray(sc.anchors, dtype=np.int64),
+        "prior": np.array([sc.prior.information, sc.prior.anchor_information]),
+        "directed_edges": sc.directed_edges,
+        "noise_cov": sc.noise_cov,
+        "step_sizes": np.array([sc.alpha(t) for t in range(result.steps)]),
+        "measurements": result.measurements,
+        "floats_sent": result.floats_sent,
+        "stored_floats": result.stored_floats,
+    }
+    tr = result.trace
+    if tr.means is not None and tr.infos is not None:
+        for k, v in enumerate(tr.var_ids):
+            arrays[f"estimator_{k}_var_ids"] = np.asarray(v, dtype=np.int64)
+            arrays[f"estimator_{k}_means"] = tr.means[k]
+            arrays[f"estimator_{k}_info"] = tr.infos[k]
+    if tr.own_means is not None:
+        arrays["own_means"] = tr.own_means
+        arrays["own_covs"] = tr.own_covs
+    tmp = p.with_name(p.name + ".part")
+    with open(tmp, "wb") as fh:
+        np.savez_compressed(fh, **arrays)
+    tmp.replace(p)
+    return p
+
+
+class ResultsFileError(ValueError):
+    """A results file is missing, truncated or not a dmsmd results file."""
+
+
+def load_results(path: str | Path) -> dict[str, Any]:
+    """The arrays of a results file, after checking its format tag."""
+    try:
+        with np.load(Path(path), allow_pickle=False) as data:
+            out = {k: data[k] for k in data.files}
+    except FileNotFoundError:
+        raise ResultsFileError(f"{path}: no such file") from None
+    except (OSError, ValueError, EOFError) as exc:
+        raise ResultsFileError(f"{path}: not a readable .npz results file ({exc})") from None
+    if str(out.get("format", "")) != FORMAT:
+        raise ResultsFileError(f"{path}: not a {FORMAT} file")
+    return out

@@ -1,0 +1,196 @@
+"""The batch simulator: every agent's step function, in lock-step, without ROS.
+
+:func:`simulate` runs one algorithm on a scenario for ``steps`` synchronous
+steps with the measurements of :func:`dmsmd_ros.core.measurements.generate_step`
+and records what every agent believes after each step.  ``path="agents"`` calls
+the per-agent step functions (exactly what the ROS nodes call);
+``path="vectorized"`` runs the batched implementation in
+:mod:`dmsmd_ros.core.vectorized` (marginal and full only), which a test shows
+equal to the per-agent path to 1e-12.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from . import measurements as meas
+from .algorithms import ALGORITHMS, AgentContext, Message, centralized, get
+from .gaussian import InfoGaussian, mean
+from .scenario import Scenario
+
+RECORD_MODES = ("full", "own", "none")
+
+
+@dataclass
+class Trace:
+    """What the estimators believed after each step ``t = 0..T`` (``t = 0``: the prior).
+
+    For estimator ``k`` (agent k; the single centralized estimator is ``k = 0``)
+    over ``var_ids[k]``: ``means[k]`` is ``(T+1, len(var_ids[k]), d)`` and — with
+    ``record="full"`` — ``infos[k]`` is ``(T+1, D, D)``.  With ``record="own"``,
+    ``own_means`` ``(T+1, n, d)`` and ``own_covs`` ``(T+1, n, d, d)`` hold each
+    agent's estimate of its own position only.
+    """
+
+    var_ids: list[tuple[int, ...]]
+    means: list[np.ndarray] | None = None
+    infos: list[np.ndarray] | None = None
+    own_means: np.ndarray | None = None
+    own_covs: np.ndarray | None = None
+
+
+@dataclass
+class SimulationResult:
+    scenario: Scenario
+    algorithm: str
+    steps: int
+    seed: int
+    options: dict[str, Any]
+    measurements: np.ndarray  # (T, E, d), aligned with scenario.directed_edges
+    trace: Trace
+    floats_sent: np.ndarray  # (T, n) floats each agent sent at each step
+    stored_floats: np.ndarray  # (n,) at the end
+    wall_time: float
+    path: str
+    final: list[InfoGaussian] = field(default_factory=list)  # last belief of every estimator
+
+    @property
+    def n_estimators(self) -> int:
+        return len(self.trace.var_ids)
+
+
+class _Recorder:
+    def __init__(self, mode: str, var_ids: list[tuple[int, ...]], steps: int, d: int, owner: list[int]) -> None:
+        if mode not in RECORD_MODES:
+            raise ValueError(f"record must be one of {RECORD_MODES}, got {mode!r}")
+        self.mode, self.var_ids, self.d, self.owner = mode, var_ids, d, owner
+        self.trace = Trace(var_ids=var_ids)
+        if mode == "full":
+            self.trace.means = [np.zeros((steps + 1, len(v), d)) for v in var_ids]
+            self.trace.infos = [np.zeros((steps + 1, len(v) * d, len(v) * d)) for v in var_ids]
+        elif mode == "own":
+            n = len(owner)
+            self.trace.own_means = np.zeros((steps + 1, n, d))
+            self.trace.own_covs = np.zeros((steps + 1, n, d, d))
+
+    def put(self, t: int, beliefs: list[InfoGaussian]) -> None:
+        if self.mode == "full":
+            for k, g in enumerate(beliefs):
+                self.trace.means[k][t] = mean(g)
+                self.trace.infos[k][t] = g.info
+        elif self.mode == "own":
+            from .gaussian import marginal_moments
+
+            for i, k in enumerate(self.owner):
+                mu, cov = marginal_moments(beliefs[k], i)
+                self.trace.own_means[t, i] = mu
+                self.trace.own_covs[t, i] = cov
+
+
+def agent_contexts(scenario: Scenario, options: Mapping[str, Any] | None = None) -> list[AgentContext]:
+    return [AgentContext.from_scenario(scenario, i, **dict(options or {})) for i in range(scenario.n)]
+
+
+def route(outboxes: list[list[Message]], n: int) -> list[dict[int, Message]]:
+    """Deliver every message to its receiver's inbox (keyed by sender)."""
+    inboxes: list[dict[int, Message]] = [{} for _ in range(n)]
+    for out in outboxes:
+        for m in out:
+            inboxes[m.receiver][m.sender] = m
+    return inboxes
+
+
+def simulate(
+    scenario: Scenario,
+    algorithm: str,
+    steps: int,
+    seed: int = 0,
+    *,
+    options: Mapping[str, Any] | None = None,
+    record: str = "full",
+    path: str = "auto",
+    measurements: np.ndarray | None = None,
+) -> SimulationResult:
+    """Run ``algorithm`` for ``steps`` synchronous steps; deterministic for ``seed``.
+
+    ``measurements`` (``(T, E, d)``) replaces the generated stream (e.g. to run
+    several algorithms on the same data, which the seed already guarantees).
+    ``path``: ``"agents"``, ``"vectorized"`` or ``"auto"`` (vectorized where available).
+    """
+    if steps < 0:
+        raise ValueError("steps must be non-negative")
+    options = dict(options or {})
+    z = meas.generate(scenario, seed, steps) if measurements is None else np.asarray(measurements, dtype=float)
+    if z.shape != (steps, len(scenario.directed_edges), scenario.d):
+        raise ValueError(f"measurements must have shape {(steps, len(scenario.directed_edges), scenario.d)}")
+    if algorithm == "centralized":
+        return _simulate_centralized(scenario, steps, seed, z, options, record)
+    get(algorithm)
+    if path == "auto":
+        from . import vectorized
+
+        path = "vectorized" if vectorized.supports(algorithm, options) else "agents"
+    if path == "vectorized":
+        from . import vectorized
+
+        return vectorized.simulate(scenario, algorithm, steps, seed, z, options, record)
+    if path != "agents":
+        raise ValueError(f"path must be 'agents', 'vectorized' or 'auto', got {path!r}")
+    return _simulate_agents(scenario, algorithm, steps, seed, z, options, record)
+
+
+def _simulate_agents(
+    scenario: Scenario, algorithm: str, steps: int, seed: int, z: np.ndarray,
+    options: dict[str, Any], record: str,
+) -> SimulationResult:
+    alg = ALGORITHMS[algorithm]
+    n = scenario.n
+    ctxs = agent_contexts(scenario, options)
+    started = time.perf_counter()
+    inits = [alg.init(c) for c in ctxs]
+    states = [s for s, _ in inits]
+    outboxes = [o for _, o in inits]
+    beliefs = [alg.estimate(c, s) for c, s in zip(ctxs, states, strict=True)]
+    rec = _Recorder(record, [b.var_ids for b in beliefs], steps, scenario.d, list(range(n)))
+    rec.put(0, beliefs)
+    floats = np.zeros((steps, n), dtype=np.int64)
+    for t in range(steps):
+        inboxes = route(outboxes, n)
+        floats[t] = [sum(m.floats for m in out) for out in outboxes]
+        new_states, outboxes = [], []
+        for i, c in enumerate(ctxs):
+            s, out = alg.step(c, states[i], inboxes[i], meas.for_agent(scenario, z[t], i, t))
+            new_states.append(s)
+            outboxes.append(out)
+        states = new_states
+        beliefs = [alg.estimate(c, s) for c, s in zip(ctxs, states, strict=True)]
+        rec.put(t + 1, beliefs)
+    wall = time.perf_counter() - started
+    stored = np.array([alg.stored_floats(c, s) for c, s in zip(ctxs, states, strict=True)])
+    return SimulationResult(
+        scenario, algorithm, steps, seed, options, z, rec.trace, floats, stored, wall, "agents", beliefs
+    )
+
+
+def _simulate_centralized(
+    scenario: Scenario, steps: int, seed: int, z: np.ndarray, options: dict[str, Any], record: str
+) -> SimulationResult:
+    started = time.perf_counter()
+    state = centralized.init(scenario)
+    rec = _Recorder(record, [state.belief.var_ids], steps, scenario.d, [0] * scenario.n)
+    rec.put(0, [state.belief])
+    for t in range(steps):
+        state = centralized.step(scenario, state, z[t])
+        rec.put(t + 1, [state.belief])
+    wall = time.perf_counter() - started
+    k = state.belief.dim
+    return SimulationResult(
+        scenario, "centralized", steps, seed, options, z, rec.trace,
+        np.zeros((steps, scenario.n), dtype=np.int64), np.full(scenario.n, k * (k + 1) // 2 + k),
+        wall, "central", [state.belief],
+    )

@@ -1,0 +1,39 @@
+"""Step-size schedules alpha_t of the SMD updates (paper eq. (cSMD), Assumption "summable").
+
+``constant``: ``alpha_t = a`` (``a = 1`` is plain Bayes, the default).
+``robbins_monro``: ``alpha_t = a / (t + t0)^kappa`` with ``kappa`` in (0.5, 1].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class StepSize:
+    kind: str = "constant"
+    a: float = 1.0
+    t0: float = 1.0
+    kappa: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("constant", "robbins_monro"):
+            raise ValueError(f"step_size.kind must be 'constant' or 'robbins_monro', got {self.kind!r}")
+        if not self.a > 0:
+            raise ValueError(f"step_size.a must be positive, got {self.a}")
+        if self.kind == "robbins_monro":
+            if not 0.5 < self.kappa <= 1.0:
+                raise ValueError(f"step_size.kappa must lie in (0.5, 1], got {self.kappa}")
+            if not self.t0 > 0:
+                raise ValueError(f"step_size.t0 must be positive, got {self.t0}")
+
+    def alpha(self, t: int) -> float:
+        """Step size used by the update from step ``t`` to ``t + 1``."""
+        if self.kind == "constant":
+            return self.a
+        return self.a / (t + self.t0) ** self.kappa
+
+    def to_dict(self) -> dict[str, object]:
+        if self.kind == "constant":
+            return {"kind": "constant", "a": self.a}
+        return {"kind": self.kind, "a": self.a, "t0": self.t0, "kappa": self.kappa}

@@ -1,0 +1,381 @@
+"""Batched implementations of DMSMD and DSMD for large networks.
+
+They compute exactly the per-agent steps of :mod:`.algorithms.marginal` and
+:mod:`.algorithms.full_state` (same order of the four stages; a test checks
+equality to 1e-12), but with the small matrix work of all agents stacked into
+a few numpy calls per step.
+
+DMSMD, one step for all agents at once:
+
+* *message generation*: every directed edge ``i -> j`` needs ``p_i``'s marginal on
+  ``S_ij`` — it is the message to j *and* i's own marginal in the merge with j's
+  message.  The Schur complement ``L_SS - L_SR L_RR^-1 L_RS`` (and its eta) is the
+  bottom-right block of one Cholesky factorization of the permuted, bordered
+  matrix ``[[L_RR, L_RS, e_R], [L_SR, L_SS, e_S], [e_R^T, e_S^T, c]]``: if its
+  factor is ``[[C, 0, 0], [Y^T, C22, 0], [y^T, w^T, g]]`` then
+  ``Lambda_S = C22 C22^T`` and ``eta_S = C22 w`` (``c`` only enters ``g``; it is
+  set huge so the bordered matrix is positive definite).  Operations are
+  grouped by padded sizes; a padded variable is an independent unit Gaussian,
+  which changes none of the real entries.
+* *edge merging + geometric pooling*: ``v_i = p_i + sum_j A_ij E (M_ji - M_ij) E^T``
+  (the weights sum to one, so ``A_ii p_i + sum_j A_ij p~_ji`` is this), one
+  scatter-add over all edges.
+* *likelihood update*: ``alpha_t`` times the (constant) measurement information,
+  plus ``alpha_t H^T W z`` scattered per measurement.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from .algorithms import AgentContext
+from .algorithms.base import prior_over
+from .gaussian import InfoGaussian
+from .measurements import stacked_pair_information
+from .scenario import Scenario
+
+_BUCKETS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 10, 12, 14, 16, 20, 24, 28, 32, 40, 48, 64, 96, 128)
+_BORDER = 1e300  # the bordered matrix's corner; only the last pivot sees it
+
+
+def supports(algorithm: str, options: Mapping[str, Any]) -> bool:
+    return algorithm in ("marginal", "full")
+
+
+def _bucket(v: int) -> int:
+    for b in _BUCKETS:
+        if b >= v:
+            return b
+    return v
+
+
+@dataclass
+class _Group:
+    ops: np.ndarray  # op (directed edge) indices in this group
+    gather: np.ndarray  # (m, B, B) indices into the extended state array
+    rp: int  # padded scalar size of R
+    sp: int  # padded scalar size of S
+    write_info: np.ndarray  # (m, sp, sp) indices into the message info buffer (pads -> dump)
+    write_eta: np.ndarray  # (m, sp)
+
+
+class MarginalEngine:
+    """All agents' DMSMD beliefs in two flat arrays, stepped together."""
+
+    def __init__(self, scenario: Scenario, threads: int | None = None) -> None:
+        self.scenario = scenario
+        d = self.d = scenario.d
+        n = scenario.n
+        self.var_ids = [tuple(x) for x in scenario.variables]
+        dims = np.array([len(x) * d for x in self.var_ids])
+        self.dims = dims
+        self.info_off = np.concatenate([[0], np.cumsum(dims**2)])
+        self.eta_off = np.concatenate([[0], np.cumsum(dims)])
+        n_info, n_eta = int(self.info_off[-1]), int(self.eta_off[-1])
+        self.n_info, self.n_eta = n_info, n_eta
+        # extended state = [info, eta, 0, 1, BIG]
+        self.ZERO, self.ONE, self.BIG = n_info + n_eta, n_info + n_eta + 1, n_info + n_eta + 2
+        self.ext = np.zeros(n_info + n_eta + 3)
+        self.ext[self.ONE] = 1.0
+        self.ext[self.BIG] = _BORDER
+
+        pos = [{v: k for k, v in enumerate(x)} for x in self.var_ids]
+        ops = [(i, j) for i in range(n) for j in scenario.neighbors[i]]
+        self.ops = ops
+        op_index = {e: k for k, e in enumerate(ops)}
+        shared = [scenario.shared(i, j) for i, j in ops]
+        s_sizes = np.array([len(s) * d for s in shared])
+        self.msg_off = np.concatenate([[0], np.cumsum(s_sizes**2)])
+        self.msg_eoff = np.concatenate([[0], np.cumsum(s_sizes)])
+        self.msg_info = np.zeros(int(self.msg_off[-1]) + 1)  # + dump slot
+        self.msg_eta = np.zeros(int(self.msg_eoff[-1]) + 1)
+        self.floats_per_agent = np.zeros(n, dtype=np.int64)
+        for (i, _), s in zip(ops, s_sizes, strict=True):
+            self.floats_per_agent[i] += s * s + s
+
+        def scal(i: int, vars_: tuple[int, ...]) -> np.ndarray:
+            return (np.array([pos[i][v] for v in vars_], dtype=np.int64)[:, None] * d + np.arange(d)).ravel()
+
+        groups: dict[tuple[int, int], list[int]] = {}
+        for k, (i, _) in enumerate(ops):
+            s = len(shared[k])
+            r = len(self.var_ids[i]) - s
+            groups.setdefault((_bucket(r) * d, _bucket(s) * d), []).append(k)
+        self.groups: list[_Group] = []
+        for (rp, spad), members in sorted(groups.items()):
+            size = rp + spad + 1
+            gather = np.full((len(members), size, size), self.ZERO, dtype=np.int64)
+            w_info = np.full((len(members), spad, spad), len(self.msg_info) - 1, dtype=np.int64)
+            w_eta = np.full((len(members), spad), len(self.msg_eta) - 1, dtype=np.int64)
+            for m, k in enumerate(members):
+                i = ops[k][0]
+                s_idx = scal(i, shared[k])
+                r_vars = tuple(v for v in self.var_ids[i] if v not in set(shared[k]))
+                r_idx = scal(i, r_vars)
+                # bordered order: [R, R pads, S, S pads, border]; -1 marks a pad
+                order = np.concatenate([r_idx, -np.ones(rp - len(r_idx), np.int64), s_idx,
+                                        -np.ones(spad - len(s_idx), np.int64)])
+                real = order >= 0
+                base = self.info_off[i]
+                di = dims[i]
+                oa = order[:, None]
+                ob = order[None, :]
+                blk = np.where(real[:, None] & real[None, :], base + oa * di + ob, self.ZERO)
+                np.fill_diagonal(blk, np.where(real, np.diag(blk), self.ONE))
+                gather[m, :-1, :-1] = blk
+                border = np.where(real, n_info + self.eta_off[i] + order, self.ZERO)
+                gather[m, -1, :-1] = border
+                gather[m, :-1, -1] = border
+                gather[m, -1, -1] = self.BIG
+                s = len(s_idx)
+                w_info[m, :s, :s] = self.msg_off[k] + np.arange(s * s).reshape(s, s)
+                w_eta[m, :s] = self.msg_eoff[k] + np.arange(s)
+            self.groups.append(_Group(np.array(members), gather, rp, spad, w_info, w_eta))
+
+        # pooling: for op k = (i, j): A_ij * (M_{j->i} - M_{i->j}) into i's block S_ij
+        # as a sparse operator on the message buffers (its own message M_ij and the
+        # reverse M_ji share the sorted order of S_ij = S_ji)
+        rev_info, tgt_info, w_el, rev_eta, tgt_eta, w_eel = [], [], [], [], [], []
+        for k, (i, j) in enumerate(ops):
+            kr = op_index[(j, i)]
+            s = s_sizes[k]
+            s_idx = scal(i, shared[k])
+            a_ij = scenario.weights[i, j]
+            tgt = (self.info_off[i] + s_idx[:, None] * dims[i] + s_idx[None, :]).ravel()
+            tgt_info += [tgt, tgt]
+            rev_info += [self.msg_off[kr] + np.arange(s * s), self.msg_off[k] + np.arange(s * s)]
+            w_el += [np.full(s * s, a_ij), np.full(s * s, -a_ij)]
+            tgt_e = self.eta_off[i] + s_idx
+            tgt_eta += [tgt_e, tgt_e]
+            rev_eta += [self.msg_eoff[kr] + np.arange(s), self.msg_eoff[k] + np.arange(s)]
+            w_eel += [np.full(s, a_ij), np.full(s, -a_ij)]
+        self.pool_info = _pooling_operator(tgt_info, rev_info, w_el, self.n_info, len(self.msg_info))
+        self.pool_eta = _pooling_operator(tgt_eta, rev_eta, w_eel, self.n_eta, len(self.msg_eta))
+
+        # likelihood: constant information per agent, and where H^T W z lands
+        e = scenario.directed_edges
+        j_e, _ = stacked_pair_information(scenario.noise_information, np.zeros((len(e), d)))
+        self.j_flat = np.zeros(n_info)
+        pair_idx = np.zeros((len(e), 2 * d), dtype=np.int64)
+        for k, (i, j) in enumerate(e):
+            idx = scal(int(i), (int(i), int(j)))
+            pair_idx[k] = self.eta_off[i] + idx
+            flat = self.info_off[i] + idx[:, None] * dims[i] + idx[None, :]
+            np.add.at(self.j_flat, flat.ravel(), j_e[k].ravel())
+        self.pair_eta_idx = pair_idx.ravel()
+        self.noise_information = scenario.noise_information
+
+        # worker threads for the marginals (numpy's linalg releases the GIL)
+        if threads is None:
+            threads = min(2, os.cpu_count() or 1) if n >= 200 else 1
+        self._pool: ThreadPoolExecutor | None = None
+        self._halves: list[list[_Group]] = []
+        if threads > 1:
+            self._pool = ThreadPoolExecutor(threads)
+            self._halves = [[] for _ in range(threads)]
+            load = [0] * threads
+            for g in sorted(self.groups, key=lambda g: -g.gather.size):
+                h = load.index(min(load))
+                self._halves[h].append(g)
+                load[h] += g.gather.size
+
+        # prior
+        for i in range(n):
+            g = prior_over(AgentContext.from_scenario(scenario, i), self.var_ids[i])
+            self.set_belief(i, g)
+
+    # ---- state access --------------------------------------------------------
+    def info_view(self, i: int) -> np.ndarray:
+        di = self.dims[i]
+        return self.ext[self.info_off[i] : self.info_off[i + 1]].reshape(di, di)
+
+    def eta_view(self, i: int) -> np.ndarray:
+        return self.ext[self.n_info + self.eta_off[i] : self.n_info + self.eta_off[i + 1]]
+
+    def set_belief(self, i: int, g: InfoGaussian) -> None:
+        self.info_view(i)[...] = g.info
+        self.eta_view(i)[...] = g.eta
+
+    def belief(self, i: int) -> InfoGaussian:
+        return InfoGaussian(self.var_ids[i], self.info_view(i).copy(), self.eta_view(i).copy(), self.d)
+
+    # ---- the four stages -----------------------------------------------------
+    def generate_messages(self) -> None:
+        """Every agent's marginal on every ``S_ij`` into the message buffers."""
+        if self._pool is None:
+            for g in self.groups:
+                self._marginals(g)
+        else:
+            list(self._pool.map(self._marginals_many, self._halves))
+
+    def _marginals_many(self, groups: list[_Group]) -> None:
+        for g in groups:
+            self._marginals(g)
+
+    def _marginals(self, g: _Group) -> None:
+        """Schur complements ``L_SS - L_SR L_RR^-1 L_RS`` (and eta) of one size group.
+
+        The lower Cholesky factor of the bordered matrix has ``L_SR C^-T`` in its
+        (S, R) block and ``(C^-1 e_R)^T`` in its border row, so both terms are one
+        product of the factor's R columns with themselves.
+        """
+        a = np.take(self.ext, g.gather)
+        rp, sp = g.rp, g.sp
+        l_ss = a[:, rp : rp + sp, rp : rp + sp]
+        e_s = a[:, -1, rp : rp + sp]
+        if rp:
+            f = np.linalg.cholesky(a)
+            fr = f[:, rp:, :rp]  # rows S and border, columns R
+            p = fr @ fr[:, :sp].transpose(0, 2, 1)
+            m_info = l_ss - p[:, :sp]
+            m_info = 0.5 * (m_info + m_info.transpose(0, 2, 1))
+            m_eta = e_s - p[:, sp]
+        else:
+            m_info, m_eta = l_ss, e_s
+        self.msg_info[g.write_info] = m_info
+        self.msg_eta[g.write_eta] = m_eta
+
+    def merge_and_pool(self) -> None:
+        """Edge merging and geometric pooling: ``v_i = p_i + sum_j A_ij E (M_ji - M_ij) E^T``."""
+        self.ext[: self.n_info] += self.pool_info @ self.msg_info
+        self.ext[self.n_info : self.n_info + self.n_eta] += self.pool_eta @ self.msg_eta
+
+    def likelihood_update(self, z_step: np.ndarray, alpha: float) -> None:
+        _, h_e = stacked_pair_information(self.noise_information, z_step)
+        self.ext[: self.n_info] += alpha * self.j_flat
+        self.ext[self.n_info : self.n_info + self.n_eta] += np.bincount(
+            self.pair_eta_idx, alpha * h_e.ravel(), minlength=self.n_eta
+        )
+
+    def step(self, z_step: np.ndarray, alpha: float) -> None:
+        self.generate_messages()
+        self.merge_and_pool()
+        self.likelihood_update(z_step, alpha)
+        info = self.ext[: self.n_info]
+        if not np.all(np.isfinite(info)):
+            raise FloatingPointError("non-finite information in the vectorized DMSMD step")
+
+    def means(self) -> list[np.ndarray]:
+        """Every agent's mean ``(len(X_i), d)``, batched by dimension."""
+        out: list[np.ndarray | None] = [None] * self.scenario.n
+        by_dim: dict[int, list[int]] = {}
+        for i, di in enumerate(self.dims):
+            by_dim.setdefault(int(di), []).append(i)
+        for _di, idx in by_dim.items():
+            lam = np.stack([self.info_view(i) for i in idx])
+            eta = np.stack([self.eta_view(i) for i in idx])
+            c = np.linalg.cholesky(lam)
+            mu = _cho_solve_batched(c, eta)
+            for k, i in enumerate(idx):
+                out[i] = mu[k].reshape(-1, self.d)
+        return out  # type: ignore[return-value]
+
+
+def _pooling_operator(rows: list, cols: list, vals: list, n_rows: int, n_cols: int) -> sp.csr_matrix:
+    r, c, v = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+    return sp.csr_matrix((v, (r, c)), shape=(n_rows, n_cols))
+
+
+def _cho_solve_batched(c: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solve ``C C^T x = b`` for stacked lower-triangular ``C`` (forward, then back)."""
+    m, k, _ = c.shape
+    y = np.zeros((m, k))
+    for r in range(k):
+        y[:, r] = (b[:, r] - np.einsum("mj,mj->m", c[:, r, :r], y[:, :r])) / c[:, r, r]
+    x = np.zeros((m, k))
+    for r in range(k - 1, -1, -1):
+        x[:, r] = (y[:, r] - np.einsum("mj,mj->m", c[:, r + 1 :, r], x[:, r + 1 :])) / c[:, r, r]
+    return x
+
+
+class FullEngine:
+    """All agents' DSMD beliefs stacked as ``(n, N, N)``, pooled by one sparse product."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        n, d = scenario.n, scenario.d
+        self.d = d
+        big_n = n * d
+        self.var_ids = [tuple(range(n))] * n
+        self.a = sp.csr_matrix(scenario.weights)
+        self.info = np.zeros((n, big_n, big_n))
+        self.eta = np.zeros((n, big_n))
+        for i in range(n):
+            g = prior_over(AgentContext.from_scenario(scenario, i), tuple(range(n)))
+            self.info[i] = g.info
+            self.eta[i] = g.eta
+        e = scenario.directed_edges
+        j_e, _ = stacked_pair_information(scenario.noise_information, np.zeros((len(e), d)))
+        idx = np.concatenate([e[:, :1] * d + np.arange(d), e[:, 1:] * d + np.arange(d)], axis=1)
+        self.obs = e[:, 0]
+        self.pair_idx = idx
+        flat = (e[:, 0, None, None] * big_n * big_n + idx[:, :, None] * big_n + idx[:, None, :]).ravel()
+        self.j_idx, inv = np.unique(flat, return_inverse=True)
+        self.j_val = np.bincount(inv, j_e.ravel())
+        self.eta_idx = (e[:, 0, None] * big_n + idx).ravel()
+        self.noise_information = scenario.noise_information
+        self.floats_per_agent = np.array([len(nb) * (big_n * big_n + big_n) for nb in scenario.neighbors])
+
+    def belief(self, i: int) -> InfoGaussian:
+        return InfoGaussian(self.var_ids[i], self.info[i].copy(), self.eta[i].copy(), self.d)
+
+    def step(self, z_step: np.ndarray, alpha: float) -> None:
+        n = self.scenario.n
+        # geometric pooling v_i = sum_j A_ij p_j (the message is the whole p_j)
+        self.info = (self.a @ self.info.reshape(n, -1)).reshape(self.info.shape)
+        self.eta = self.a @ self.eta
+        # likelihood update
+        _, h_e = stacked_pair_information(self.noise_information, z_step)
+        self.info.reshape(-1)[self.j_idx] += alpha * self.j_val
+        self.eta.reshape(-1)[:] += np.bincount(self.eta_idx, alpha * h_e.ravel(), minlength=self.eta.size)
+
+    def means(self) -> list[np.ndarray]:
+        c = np.linalg.cholesky(self.info)
+        mu = _cho_solve_batched(c, self.eta)
+        return [mu[i].reshape(-1, self.d) for i in range(self.scenario.n)]
+
+
+def make_engine(scenario: Scenario, algorithm: str) -> MarginalEngine | FullEngine:
+    if algorithm == "marginal":
+        return MarginalEngine(scenario)
+    if algorithm == "full":
+        return FullEngine(scenario)
+    raise ValueError(f"no vectorized path for {algorithm!r}")
+
+
+def simulate(
+    scenario: Scenario, algorithm: str, steps: int, seed: int, z: np.ndarray,
+    options: dict[str, Any], record: str,
+):
+    """The vectorized counterpart of :func:`dmsmd_ros.core.simulation.simulate`."""
+    from .simulation import SimulationResult, _Recorder
+
+    if options:
+        raise ValueError(f"the vectorized path takes no options, got {sorted(options)}")
+    started = time.perf_counter()
+    eng = make_engine(scenario, algorithm)
+    n = scenario.n
+    rec = _Recorder(record, eng.var_ids, steps, scenario.d, list(range(n)))
+    if record != "none":
+        rec.put(0, [eng.belief(i) for i in range(n)])
+    for t in range(steps):
+        eng.step(z[t], scenario.alpha(t))
+        if record != "none":
+            rec.put(t + 1, [eng.belief(i) for i in range(n)])
+    wall = time.perf_counter() - started
+    beliefs = [eng.belief(i) for i in range(n)]
+    stored = np.array([b.dim * (b.dim + 1) // 2 + b.dim for b in beliefs])
+    floats = np.broadcast_to(eng.floats_per_agent, (steps, n)).copy()
+    return SimulationResult(scenario, algorithm, steps, seed, options, z, rec.trace, floats, stored, wall,
+                            "vectorized", beliefs)
+
+
+__all__ = ["FullEngine", "MarginalEngine", "make_engine", "simulate", "supports"]

@@ -1,0 +1,521 @@
+"""The ``agent`` executable: one rclpy node per agent, calling the core's step functions.
+
+Data flow of one synchronous step (DESIGN.md §7): the world publishes
+measurements(t) -> the agent holds every active neighbour's message(t) ->
+``algorithm.step`` (edge merging -> geometric pooling -> likelihood update) ->
+the agent publishes its messages(t+1), its estimate and (every
+``status_every`` steps) its status.
+
+Modes:
+
+* ``sync`` — rounds keyed by step number.  A neighbour whose step-t message
+  has not arrived ``timeout`` seconds after the agent became ready is left out
+  of that step (weights renormalized; counted); after ``silence_after``
+  consecutive misses it is *silent* and not waited for until it is heard again.
+  An agent that finds its neighbours two or more steps ahead (it was restarted)
+  jumps to their step and continues from its belief.
+* ``async`` — a timer at ``rate`` Hz steps with the newest message of each
+  neighbour younger than ``max_age`` seconds and the newest unused measurements.
+
+Everything received is decoded by :mod:`dmsmd_ros.ros.wire`; a rejection is
+counted per reason (status topic, ``rejected.<reason>``) and logged once per
+reason and sender.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections import Counter, defaultdict
+from collections.abc import Callable
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.node import Node
+
+from ..core.algorithms import ALGORITHMS, AgentContext, Message
+from ..core.gaussian import NotPositiveDefiniteError, marginal_moments
+from ..core.measurements import Measurement
+from ..core.scenario import Scenario, ScenarioError, load_scenario
+from . import qos, topics, wire
+from .faults import ReceiveFaults
+
+MODES = ("sync", "async")
+
+
+class ConfigurationError(ValueError):
+    """Bad parameters or scenario: the executable stops with this message."""
+
+
+def _desc(text: str, kind: int, *, read_only: bool = True, **ranges: Any) -> ParameterDescriptor:
+    d = ParameterDescriptor(description=text, type=kind, read_only=read_only)
+    if "int_range" in ranges:
+        lo, hi = ranges["int_range"]
+        d.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=1)]
+    if "float_range" in ranges:
+        lo, hi = ranges["float_range"]
+        d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+    return d
+
+
+INT, DBL, STR, BOOL = (ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_DOUBLE,
+                       ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_BOOL)
+
+#: name -> (default, descriptor); declared up front by every agent node
+AGENT_PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
+    "agent_id": (-1, _desc("this agent's id, 0..n-1 (required)", INT)),
+    "scenario": ("", _desc("scenario YAML file (required); the agent reads only its own row", STR)),
+    "algorithm": ("marginal", _desc("marginal | full | gabp | gabp_online | cbp", STR)),
+    "mode": ("sync", _desc("sync (rounds keyed by step) | async (timer at rate)", STR)),
+    "rate": (20.0, _desc("async: steps per second; sync: watchdog rate", DBL, float_range=(0.01, 10000.0))),
+    "steps": (0, _desc("stop after this many steps (0: run until shut down)", INT, int_range=(0, 2**31 - 1))),
+    "step_size": ("", _desc("override the scenario's step size: 'constant:A' or 'robbins_monro:A,T0,KAPPA'", STR)),
+    "timeout": (2.0, _desc("sync: seconds to wait for a neighbour's message before proceeding without it",
+                           DBL, float_range=(0.0, 3600.0))),
+    "silence_after": (3, _desc("sync: consecutive timeouts after which a neighbour is not waited for",
+                               INT, int_range=(1, 1000000))),
+    "max_age": (2.0, _desc("async: neighbour messages older than this many seconds are not pooled",
+                           DBL, float_range=(0.0, 3600.0))),
+    "max_future": (1000, _desc("sync: messages this many steps ahead or more are rejected", INT,
+                               int_range=(2, 2**31 - 1))),
+    "qos_depth": (200, _desc("history depth of marginal and measurement subscriptions", INT,
+                             int_range=(1, 100000))),
+    "qos_reliability": ("reliable", _desc("reliable | best_effort (marginals)", STR)),
+    "namespace": (topics.DEFAULT_NAMESPACE, _desc("topic namespace", STR)),
+    "status_every": (10, _desc("publish the status every this many steps (and when waiting)", INT,
+                               int_range=(1, 1000000))),
+    "estimate_every": (1, _desc("publish the estimate every this many steps", INT, int_range=(1, 1000000))),
+    "damping": (0.0, _desc("gabp: message damping in [0, 1)", DBL, float_range=(0.0, 0.999))),
+    "cbp_alpha": (0.8, _desc("cbp: alpha in (0, 1]", DBL, float_range=(0.001, 1.0))),
+    "start_timeout": (10.0, _desc("seconds to wait for neighbours' subscriptions before the first messages",
+                                  DBL, float_range=(0.0, 3600.0))),
+    "exit_when_done": (True, _desc("leave the executable after `steps` steps", BOOL)),
+    "drop_probability": (0.0, _desc("fault injection: drop this fraction of received marginals", DBL,
+                                    float_range=(0.0, 1.0))),
+    "max_delay": (0.0, _desc("fault injection: delay received marginals by up to this many seconds", DBL,
+                             float_range=(0.0, 60.0))),
+    "fault_seed": (0, _desc("seed of the fault injection", INT, int_range=(0, 2**31 - 1))),
+}
+
+
+class AgentNode(Node):
+    """One agent of the network.  ``scenario`` may be passed directly by the in-process driver."""
+
+    def __init__(
+        self,
+        *,
+        node_name: str = "dmsmd_agent",
+        scenario: Scenario | None = None,
+        parameter_overrides: list[rclpy.parameter.Parameter] | None = None,
+        context: rclpy.context.Context | None = None,
+        on_step: Callable[[AgentNode], None] | None = None,
+        lightweight: bool = False,
+    ) -> None:
+        # lightweight (the in-process driver): no parameter services and no /rosout publisher,
+        # which makes creating hundreds of nodes fast and keeps DDS discovery small
+        super().__init__(node_name, context=context, parameter_overrides=parameter_overrides,
+                         start_parameter_services=not lightweight, enable_rosout=not lightweight)
+        for name, (default, desc) in AGENT_PARAMETERS.items():
+            self.declare_parameter(name, default, desc)
+        p = {name: self.get_parameter(name).value for name in AGENT_PARAMETERS}
+        self.params = p
+        self.scenario = scenario if scenario is not None else _load(p["scenario"])
+        _validate(p, self.scenario)
+        if p["step_size"]:
+            from ..core.cli import parse_step_size
+
+            try:
+                self.scenario = self.scenario.with_step_size(parse_step_size(p["step_size"]))
+            except ScenarioError as exc:
+                raise ConfigurationError(f"parameter step_size: {exc}") from None
+        self.agent_id = i = int(p["agent_id"])
+        options: dict[str, Any] = {}
+        if p["algorithm"] == "gabp" and p["damping"]:
+            options["damping"] = float(p["damping"])
+        if p["algorithm"] == "cbp":
+            options["cbp_alpha"] = float(p["cbp_alpha"])
+        self.ctx = AgentContext.from_scenario(self.scenario, i, **options)
+        self.alg = ALGORITHMS[p["algorithm"]]
+        self.algorithm = p["algorithm"]
+        self.mode = p["mode"]
+        self.ns = p["namespace"]
+        self.on_step = on_step
+        self.counters: Counter[str] = Counter()
+        self.rejected: Counter[str] = Counter()
+        self._logged: set[tuple[str, int | str]] = set()
+        self.bytes_sent = 0
+        self.messages_sent = 0
+        self.finished = False
+        self.first_step_at: float | None = None  # when the first step completed (rates after start-up)
+        self.on_finish: Callable[[], None] | None = None
+        self.step_times: list[float] = []
+
+        # expectations per neighbour
+        bp = self.algorithm in ("gabp", "gabp_online", "cbp")
+        self._expect: dict[int, wire.Expect] = {}
+        for j in self.ctx.neighbors:
+            if self.algorithm == "marginal":
+                ids: tuple[int, ...] | None = self.ctx.shared[j]
+            elif self.algorithm == "full":
+                ids = tuple(range(self.scenario.n))
+            elif self.algorithm == "gabp":
+                ids = (j, i)
+            else:
+                ids = (i,)
+            self._expect[j] = wire.Expect(self.algorithm, j, i, self.ctx.d, self.scenario.n, ids, semidefinite=bp)
+
+        data_qos = qos.data_profile(int(p["qos_depth"]), p["qos_reliability"])
+        meas_qos = qos.data_profile(int(p["qos_depth"]))
+        self._pub_to = {
+            j: self.create_publisher(wire.Float64MultiArray, topics.marginal(self.ns, i, j), data_qos)
+            for j in self.ctx.neighbors
+        }
+        self._pub_estimate = self.create_publisher(wire.PoseWithCovarianceStamped, topics.estimate(self.ns, i),
+                                                   qos.report_profile())
+        self._pub_status = self.create_publisher(wire.DiagnosticArray, topics.status(self.ns, i), qos.report_profile())
+        for j in self.ctx.neighbors:
+            self.create_subscription(wire.Float64MultiArray, topics.marginal(self.ns, j, i),
+                                     partial(self._on_marginal_raw, j), data_qos, raw=True)
+        self.create_subscription(wire.Float64MultiArray, topics.measurements(self.ns, i), self._on_measurements,
+                                 meas_qos, raw=True)
+
+        # state
+        self.state, outbox = self.alg.init(self.ctx)
+        self._inbox: dict[int, dict[int, Message]] = defaultdict(dict)  # step -> sender -> message
+        self._meas: dict[int, list[Measurement]] = {}
+        self._latest: dict[int, tuple[float, Message]] = {}  # async: sender -> (received, message)
+        self._latest_meas: tuple[int, list[Measurement]] | None = None
+        self._heard: dict[int, float] = {}
+        self._misses: Counter[int] = Counter()
+        self.silent: set[int] = set()
+        self._ahead: dict[int, int] = {}
+        self._ready_since: float | None = None
+        self._last_status = 0.0
+        self.faults = ReceiveFaults(float(p["drop_probability"]), float(p["max_delay"]), int(p["fault_seed"]))
+
+        # the first messages wait until every neighbour's subscription has matched (or start_timeout)
+        self.started = False
+        self._initial_outbox = outbox
+        self._created = time.monotonic()
+        period = 1.0 / float(p["rate"])
+        if self.mode == "async":
+            self.create_timer(period, self._async_tick)
+        else:
+            self.create_timer(min(0.02, period), self._watchdog)
+        if self.faults.active:
+            self.create_timer(0.002, self._release_delayed)
+        self.get_logger().info(
+            f"agent {i}/{self.scenario.n}: {self.algorithm}, {self.mode}, neighbours {list(self.ctx.neighbors)}, "
+            f"holds {len(self.ctx.variables)} positions"
+        )
+
+    # ---- rejections ----------------------------------------------------------
+    def reject(self, reason: str, sender: int | str, detail: str) -> None:
+        self.rejected[reason] += 1
+        key = (reason, sender)
+        if key not in self._logged:
+            self._logged.add(key)
+            self.get_logger().warning(f"rejected a message from {sender} ({reason}): {detail}; "
+                                      "further rejections of this kind are only counted")
+
+    # ---- receiving -----------------------------------------------------------
+    def _on_marginal_raw(self, sender: int, msg: bytes) -> None:
+        try:
+            if self.faults.active:
+                self.faults.receive(sender, msg, self._on_marginal)
+            else:
+                self._on_marginal(sender, msg)
+        except Exception as exc:  # nothing may escape a callback
+            self.reject("internal", sender, f"{type(exc).__name__}: {exc}")
+
+    def _release_delayed(self) -> None:
+        self.faults.release(self._on_marginal)
+
+    def _on_marginal(self, sender: int, msg: bytes) -> None:
+        try:
+            m = wire.decode_message(msg, self._expect[sender])
+        except wire.WireError as exc:
+            self.reject(exc.reason, sender, exc.detail)
+            return
+        now = time.monotonic()
+        self._heard[sender] = now
+        if sender in self.silent:
+            self.silent.discard(sender)
+            self._misses[sender] = 0
+            self.get_logger().info(f"neighbour {sender} is back")
+        if self.mode == "async":
+            self._latest[sender] = (now, m)
+            return
+        t = self.state.step
+        if m.step < t:
+            self.reject("stale", sender, f"message for step {m.step}, agent is at step {t}")
+            return
+        if m.step >= t + int(self.params["max_future"]):
+            self._ahead[sender] = m.step
+            self.reject("future", sender, f"message for step {m.step}, agent is at step {t}")
+            return
+        if sender in self._inbox[m.step]:
+            self.reject("duplicate", sender, f"second message for step {m.step}")
+            return
+        self._inbox[m.step][sender] = m
+        if m.step >= t + 2:
+            self._ahead[sender] = max(self._ahead.get(sender, 0), m.step)
+        self._advance()
+
+    def _on_measurements(self, msg: bytes) -> None:
+        try:
+            batch = wire.decode_measurements(msg, self.agent_id, self.ctx.neighbors, self.ctx.d)
+        except wire.WireError as exc:
+            self.reject(exc.reason, "world", exc.detail)
+            return
+        except Exception as exc:
+            self.reject("internal", "world", f"{type(exc).__name__}: {exc}")
+            return
+        if self.mode == "async":
+            if self._latest_meas is None or batch.step > self._latest_meas[0]:
+                self._latest_meas = (batch.step, list(batch.rows))
+            return
+        t = self.state.step
+        if batch.step < t:
+            self.counters["measurements_stale"] += 1
+            return
+        if batch.step >= t + int(self.params["max_future"]):
+            self.reject("future", "world", f"measurements for step {batch.step}, agent is at step {t}")
+            return
+        if batch.step in self._meas:
+            self.counters["measurements_repeated"] += 1
+            return
+        self._meas[batch.step] = list(batch.rows)
+        self._advance()
+
+    # ---- synchronous rounds --------------------------------------------------
+    def _waiting_for(self, t: int) -> list[int]:
+        have = self._inbox.get(t, {})
+        return [j for j in self.ctx.neighbors if j not in have and j not in self.silent]
+
+    def _advance(self, *, timed_out: bool = False) -> None:
+        """Take every step whose inputs are complete (or whose wait has timed out)."""
+        while self.started and not self.finished:
+            t = self.state.step
+            if t not in self._meas:
+                self._ready_since = None
+                return
+            missing = self._waiting_for(t)
+            if missing:
+                now = time.monotonic()
+                if self._ready_since is None:
+                    self._ready_since = now
+                if not (timed_out or now - self._ready_since >= float(self.params["timeout"])):
+                    return
+                for j in missing:
+                    self._misses[j] += 1
+                    self.counters["timeouts"] += 1
+                    if self._misses[j] >= int(self.params["silence_after"]) and j not in self.silent:
+                        self.silent.add(j)
+                        self.get_logger().warning(f"neighbour {j} is silent; continuing without it")
+                timed_out = False
+            inbox = self._inbox.pop(t, {})
+            for j in inbox:
+                self._misses[j] = 0
+            self._do_step(inbox, self._meas.pop(t))
+            self._ready_since = None
+
+    def _start_if_ready(self) -> bool:
+        """Publish the step-0 messages once neighbours listen (DDS discovery takes a moment)."""
+        if self.started:
+            return True
+        matched = all(pub.get_subscription_count() > 0 for pub in self._pub_to.values())
+        if not matched and time.monotonic() - self._created < float(self.params["start_timeout"]):
+            return False
+        if not matched:
+            self.get_logger().warning("not every neighbour is listening yet; starting anyway")
+        self.started = True
+        self._publish_outbox(self._initial_outbox)
+        self._initial_outbox = []
+        self._publish_estimate()
+        self._publish_status(force=True)
+        return True
+
+    def _watchdog(self) -> None:
+        try:
+            if not self._start_if_ready() or self.mode != "sync" or self.finished:
+                return
+            t = self.state.step
+            self._maybe_catch_up(t)
+            if self._ready_since is not None and time.monotonic() - self._ready_since >= float(self.params["timeout"]):
+                self._advance(timed_out=True)
+            elif t in self._meas and not self._waiting_for(t):
+                self._advance()
+            self._publish_status()
+        except Exception as exc:
+            self.reject("internal", "watchdog", f"{type(exc).__name__}: {exc}")
+
+    def _maybe_catch_up(self, t: int) -> None:
+        """Neighbours two or more steps ahead and none at my step: I was restarted; join them."""
+        if not self._ahead or self._inbox.get(t):
+            return
+        target = min(self._ahead.values())
+        if target < t + 2:
+            self._ahead.clear()
+            return
+        self.state, outbox = self.alg.restart_at(self.ctx, self.state, target)
+        self.counters["catch_ups"] += 1
+        self.get_logger().warning(f"neighbours are at step {target}, I was at {t}: catching up")
+        for s in [s for s in self._inbox if s < target]:
+            del self._inbox[s]
+        for s in [s for s in self._meas if s < target]:
+            del self._meas[s]
+        self._ahead.clear()
+        self._ready_since = None
+        self._publish_outbox(outbox)
+        self._publish_status(force=True)
+        self._advance()
+
+    # ---- asynchronous timer --------------------------------------------------
+    def _async_tick(self) -> None:
+        try:
+            if not self._start_if_ready() or self.finished:
+                return
+            now = time.monotonic()
+            max_age = float(self.params["max_age"])
+            t = self.state.step
+            inbox = {j: Message(m.sender, m.receiver, t, m.gaussian)
+                     for j, (ts, m) in self._latest.items() if now - ts <= max_age}
+            stale = [j for j in self.ctx.neighbors if j not in inbox]
+            self.counters["aged_out"] += len(stale)
+            meas: list[Measurement] = []
+            if self._latest_meas is not None:
+                meas = [Measurement(z.observer, z.target, t, z.z, z.noise_cov) for z in self._latest_meas[1]]
+                self._latest_meas = None
+            if self.algorithm in ("gabp_online", "cbp"):
+                for j in inbox:  # the online forms multiply each message into the belief once
+                    del self._latest[j]
+            self._do_step(inbox, meas)
+        except Exception as exc:
+            self.reject("internal", "timer", f"{type(exc).__name__}: {exc}")
+
+    # ---- the step ------------------------------------------------------------
+    def _do_step(self, inbox: dict[int, Message], meas: list[Measurement]) -> None:
+        started = time.perf_counter()
+        try:
+            state, outbox = self.alg.step(self.ctx, self.state, inbox, meas)
+        except (ValueError, NotPositiveDefiniteError, np.linalg.LinAlgError) as exc:
+            # validated inputs should never fail here; keep the state and go on without them
+            self.reject("step_failed", "step", f"{type(exc).__name__}: {exc}")
+            state, outbox = self.alg.step(self.ctx, self.state, {}, [])
+        self.state = state
+        if self.first_step_at is None:
+            self.first_step_at = time.monotonic()
+        self.step_times.append(time.perf_counter() - started)
+        self._publish_outbox(outbox)
+        if state.step % int(self.params["estimate_every"]) == 0:
+            self._publish_estimate()
+        steps = int(self.params["steps"])
+        if steps and state.step >= steps:
+            self.finished = True
+            self._publish_status(force=True)
+            if self.on_finish is not None:
+                self.on_finish()
+        elif state.step % int(self.params["status_every"]) == 0:
+            self._publish_status(force=True)
+        if self.on_step is not None:
+            self.on_step(self)
+
+    # ---- publishing ----------------------------------------------------------
+    def _publish_outbox(self, outbox: list[Message]) -> None:
+        for m in outbox:
+            raw = wire.encode_message(m, self.algorithm)
+            self._pub_to[m.receiver].publish(raw)
+            self.messages_sent += 1
+            self.bytes_sent += len(raw)
+
+    def own_estimate(self) -> tuple[np.ndarray, np.ndarray]:
+        return marginal_moments(self.alg.estimate(self.ctx, self.state), self.agent_id)
+
+    def _publish_estimate(self) -> None:
+        mu, cov = self.own_estimate()
+        self._pub_estimate.publish(wire.encode_estimate(mu, cov, self.get_clock().now().to_msg()))
+
+    def status_values(self) -> dict[str, object]:
+        v: dict[str, object] = {
+            "step": self.state.step,
+            "algorithm": self.algorithm,
+            "mode": self.mode,
+            "finished": self.finished,
+            "messages_sent": self.messages_sent,
+            "bytes_sent": self.bytes_sent,
+            "rejected_total": sum(self.rejected.values()),
+            "silent_neighbors": ",".join(str(j) for j in sorted(self.silent)),
+        }
+        for k, c in sorted(self.counters.items()):
+            v[k] = c
+        for k, c in sorted(self.rejected.items()):
+            v[f"rejected.{k}"] = c
+        return v
+
+    def _publish_status(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if not force and now - self._last_status < 0.25:
+            return
+        self._last_status = now
+        level = 1 if (self.silent or self.rejected) else 0
+        msg = wire.encode_status(f"dmsmd/agent_{self.agent_id}", self.get_clock().now().to_msg(),
+                                 self.status_values(), level, f"step {self.state.step}")
+        self._pub_status.publish(msg)
+
+
+def _load(path: str) -> Scenario:
+    if not path:
+        raise ConfigurationError("parameter scenario is required (a scenario YAML file)")
+    if not Path(path).exists():
+        raise ConfigurationError(f"parameter scenario: file {path!r} does not exist")
+    try:
+        return load_scenario(path)
+    except ScenarioError as exc:
+        raise ConfigurationError(f"scenario {path!r}: {exc}") from None
+
+
+def _validate(p: dict[str, Any], scenario: Scenario) -> None:
+    i = p["agent_id"]
+    if i is None or i < 0:
+        raise ConfigurationError("parameter agent_id is required (0..n-1)")
+    if i >= scenario.n:
+        raise ConfigurationError(f"parameter agent_id {i} is out of range: the scenario has agents 0..{scenario.n - 1}")
+    if p["algorithm"] not in ALGORITHMS:
+        raise ConfigurationError(f"parameter algorithm {p['algorithm']!r} is unknown; choose {', '.join(ALGORITHMS)}")
+    if p["mode"] not in MODES:
+        raise ConfigurationError(f"parameter mode {p['mode']!r} is unknown; choose sync or async")
+    if p["qos_reliability"] not in qos.RELIABILITY:
+        raise ConfigurationError(f"parameter qos_reliability {p['qos_reliability']!r}: use reliable or best_effort")
+    try:
+        topics.check_namespace(p["namespace"])
+    except ValueError as exc:
+        raise ConfigurationError(f"parameter namespace: {exc}") from None
+
+
+def agent_id_from_args(argv: list[str]) -> int | None:
+    """``agent_id:=N`` from ``--ros-args -p`` (to name the node ``agent_N``)."""
+    for k, a in enumerate(argv):
+        if a in ("-p", "--param") and k + 1 < len(argv) and argv[k + 1].startswith("agent_id:="):
+            try:
+                return int(argv[k + 1].split(":=", 1)[1])
+            except ValueError:
+                return None
+    return None
+
+
+def main(args: list[str] | None = None) -> int:
+    from .runner import run_node
+
+    argv = sys.argv if args is None else args
+    aid = agent_id_from_args(argv)
+    name = f"agent_{aid}" if aid is not None and aid >= 0 else "dmsmd_agent"
+    return run_node(lambda: AgentNode(node_name=name), args, exit_attr="finished")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,157 @@
+"""CDR (XCDR1, little-endian) bytes of ``std_msgs/Float64MultiArray`` — the hot-path codec.
+
+Marginals and measurements are published and received as serialized bytes
+(rclpy's ``publish(bytes)`` and ``raw=True`` subscriptions), which skips building
+Python message objects and is about three times faster per message.  The bytes
+are exactly what ``rclpy.serialization.serialize_message`` produces for the
+same ``Float64MultiArray`` (up to the content of padding bytes, which CDR leaves
+unspecified); a test checks both directions.  DDS still carries every byte.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR_LE
+_U32 = struct.Struct("<I")
+_TWO_U32 = struct.Struct("<II")
+
+
+class CdrError(ValueError):
+    """Bytes that are not a well-formed CDR Float64MultiArray."""
+
+
+@dataclass(frozen=True)
+class MultiArray:
+    """The fields of a Float64MultiArray: ``dims`` as (label, size, stride)."""
+
+    dims: tuple[tuple[str, int, int], ...]
+    data_offset: int
+    data: np.ndarray  # float64, read-only view when parsed
+
+
+def _pad(buf: bytearray, align: int) -> None:
+    # alignment is relative to the start of the body (after the 4-byte encapsulation)
+    buf.extend(b"\x00" * ((-(len(buf) - 4)) % align))
+
+
+@lru_cache(maxsize=4096)
+def _layout_prefix(dims: tuple[tuple[str, int, int], ...], data_offset: int) -> bytes:
+    """Encapsulation, layout and data_offset: identical for every message of one edge."""
+    buf = bytearray(ENCAPSULATION)
+    buf += _U32.pack(len(dims))
+    for label, size, stride in dims:
+        raw = label.encode("utf-8") + b"\x00"
+        _pad(buf, 4)
+        buf += _U32.pack(len(raw))
+        buf += raw
+        _pad(buf, 4)
+        buf += _U32.pack(size)
+        buf += _U32.pack(stride)
+    _pad(buf, 4)
+    buf += _U32.pack(data_offset)
+    return bytes(buf)
+
+
+def encode(dims: list[tuple[str, int, int]] | tuple[tuple[str, int, int], ...], data: np.ndarray,
+           data_offset: int = 0) -> bytes:
+    prefix = _layout_prefix(tuple(dims), data_offset)
+    arr = np.ascontiguousarray(data, dtype="<f8")
+    pos = len(prefix) + 4
+    pad = (-(pos - 4)) % 8
+    return b"".join((prefix, _U32.pack(arr.size), b"\x00" * pad, arr.tobytes()))
+
+
+def decode(raw: bytes, *, max_dims: int = 16, max_label: int = 64) -> MultiArray:
+    """Parse with bounds checks on every length (never trusts the counts it reads)."""
+    n = len(raw)
+    if n < 16 or raw[:2] != b"\x00\x01":
+        raise CdrError("not little-endian CDR (bad encapsulation header)")
+    unpack = _U32.unpack_from
+    (count,) = unpack(raw, 4)
+    pos = 8
+    if count > max_dims:
+        raise CdrError(f"{count} layout dimensions (at most {max_dims} accepted)")
+    dims = []
+    try:
+        for _ in range(count):
+            pos += (-(pos - 4)) % 4
+            (length,) = unpack(raw, pos)
+            pos += 4
+            if length == 0 or length > max_label + 1 or pos + length > n:
+                raise CdrError("bad label length")
+            if raw[pos + length - 1] != 0:
+                raise CdrError("label is not NUL-terminated")
+            label = raw[pos : pos + length - 1].decode("utf-8")
+            pos += length
+            pos += (-(pos - 4)) % 4
+            size, stride = _TWO_U32.unpack_from(raw, pos)
+            pos += 8
+            dims.append((label, size, stride))
+        pos += (-(pos - 4)) % 4
+        data_offset, length = _TWO_U32.unpack_from(raw, pos)
+    except struct.error:
+        raise CdrError("truncated message") from None
+    except UnicodeDecodeError:
+        raise CdrError("label is not UTF-8") from None
+    pos += 8
+    pos += (-(pos - 4)) % 8
+    if pos + 8 * length > n:
+        raise CdrError(f"data announces {length} numbers, only {max(0, n - pos) // 8} present")
+    data = np.frombuffer(raw, dtype="<f8", count=length, offset=pos)
+    return MultiArray(tuple(dims), data_offset, data)
+
+
+# layout-prefix length -> {prefix bytes: (dims, data_offset)}
+_KNOWN: dict[int, dict[bytes, tuple[tuple[tuple[str, int, int], ...], int]]] = {}
+
+
+def decode_cached(raw: bytes) -> MultiArray:
+    """:func:`decode`, remembering layouts already seen: every message of an edge repeats
+    the same layout bytes, so a known prefix skips the parse (the data length is still
+    checked against the bytes present)."""
+    for length, table in _KNOWN.items():
+        hit = table.get(raw[:length])
+        if hit is not None:
+            dims, data_offset = hit
+            pos = length + 4
+            pos += (-(pos - 4)) % 8
+            if len(raw) >= length + 4:
+                (count,) = _U32.unpack_from(raw, length)
+                if pos + 8 * count <= len(raw):
+                    return MultiArray(dims, data_offset, np.frombuffer(raw, dtype="<f8", count=count, offset=pos))
+            break
+    f = decode(raw)
+    prefix = _layout_prefix(f.dims, f.data_offset)
+    if raw.startswith(prefix):
+        table = _KNOWN.setdefault(len(prefix), {})
+        if len(table) > 4096:
+            table.clear()
+        table[prefix] = (f.dims, f.data_offset)
+    return f
+
+
+def from_message(msg) -> MultiArray:
+    """The same fields from a ``std_msgs/Float64MultiArray`` object."""
+    dims = tuple((d.label, int(d.size), int(d.stride)) for d in msg.layout.dim)
+    data = np.frombuffer(msg.data, dtype=np.float64) if len(msg.data) else np.zeros(0)
+    return MultiArray(dims, int(msg.layout.data_offset), data)
+
+
+def encode_pose_with_covariance_stamped(sec: int, nanosec: int, frame_id: str, position: np.ndarray,
+                                        orientation: np.ndarray, covariance: np.ndarray) -> bytes:
+    """CDR bytes of ``geometry_msgs/PoseWithCovarianceStamped`` (the estimate topic)."""
+    buf = bytearray(ENCAPSULATION)
+    buf += struct.pack("<iI", sec, nanosec)
+    raw = frame_id.encode("utf-8") + b"\x00"
+    buf += _U32.pack(len(raw))
+    buf += raw
+    _pad(buf, 8)
+    buf += np.ascontiguousarray(position, dtype="<f8").tobytes()
+    buf += np.ascontiguousarray(orientation, dtype="<f8").tobytes()
+    buf += np.ascontiguousarray(covariance, dtype="<f8").tobytes()
+    return bytes(buf)

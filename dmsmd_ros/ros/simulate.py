@@ -1,0 +1,330 @@
+"""The ``simulate`` executable: every agent node and the world node in one process.
+
+Launch is not available, so this driver builds the scenario, creates the world
+node and one :class:`~dmsmd_ros.ros.agent_node.AgentNode` per agent in one rclpy
+context, and spins them with one executor from the main thread
+(EventsExecutor, falling back to SingleThreadedExecutor).  It shows a progress
+bar and ends with a summary table; the exit code is 0 on success, 1 when the
+run stalls or fails, 2 on bad arguments and 130 on Ctrl-C.
+
+Examples::
+
+    simulate                                   # the paper's 8-agent ring, 500 steps
+    simulate --agents 50 --graph geometric --noise 2 --steps 500 --algorithm marginal --seed 1
+    simulate --scenario ring.yaml --record runs/ring.mcap
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+# keep DDS discovery on this host unless the user chose otherwise (README, "Several hosts")
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+import rclpy
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.task import Future
+
+from ..core import cli
+from ..core import metrics as core_metrics
+from ..core.gaussian import InfoGaussian, mean
+from ..core.scenario import Scenario, ScenarioError
+from ..core.simulation import simulate as batch_simulate
+from .agent_node import AgentNode, ConfigurationError
+from .runner import make_executor
+from .world_node import WorldNode
+
+
+@dataclass
+class DriverResult:
+    scenario: Scenario
+    algorithm: str
+    steps: int
+    seed: int
+    mode: str
+    final: list[InfoGaussian]
+    own_means: np.ndarray  # (n, d)
+    own_covs: np.ndarray
+    steps_per_second: float
+    startup_seconds: float
+    bytes_per_agent_step: float
+    rejected: int
+    timeouts: int
+    history: list[list[InfoGaussian]] | None = None  # history[i][t]: agent i's belief after step t
+    status: list[dict[str, Any]] = field(default_factory=list)
+    interrupted: bool = False
+
+
+class Stalled(RuntimeError):
+    """No agent made progress for the stall timeout."""
+
+
+class _Watch:
+    """Progress bar, stall detection and the end of the run (a timer and the agents' last step)."""
+
+    def __init__(self, agents: list[AgentNode], steps: int, stall_timeout: float, progress: bool, future: Future):
+        self.agents, self.steps, self.stall_timeout, self.progress = agents, steps, stall_timeout, progress
+        self.future = future
+        self.first_step_at: float | None = None
+        self.last_min = 0
+        self.last_progress = time.monotonic()
+        self.stalled = ""
+
+    def check(self) -> None:
+        if not self.future.done() and all(a.finished for a in self.agents):
+            self.future.set_result(True)
+
+    def tick(self) -> None:
+        now = time.monotonic()
+        lo = min(a.state.step for a in self.agents)
+        if self.first_step_at is None:
+            firsts = [a.first_step_at for a in self.agents if a.first_step_at is not None]
+            self.first_step_at = min(firsts) if firsts else None
+        if lo != self.last_min:
+            self.last_min, self.last_progress = lo, now
+        elif now - self.last_progress > self.stall_timeout and not self.future.done():
+            self.stalled = f"no progress for {self.stall_timeout:.0f} s at step {lo}"
+            self.future.set_result(False)
+        if self.progress:
+            el = now - (self.first_step_at or now)
+            sys.stderr.write(_progress(lo, self.steps, lo / el if el > 0 else 0.0))
+            sys.stderr.flush()
+        self.check()
+
+
+def _progress(done: int, total: int, rate: float, width: int = 30) -> str:
+    frac = done / total if total else 1.0
+    bar = "#" * int(frac * width) + "." * (width - int(frac * width))
+    return f"\r[{bar}] {done}/{total} steps  {rate:7.1f} steps/s"
+
+
+def run_simulation(
+    scenario: Scenario,
+    algorithm: str = "marginal",
+    steps: int = 500,
+    seed: int = 0,
+    *,
+    mode: str = "sync",
+    namespace: str = "/dmsmd",
+    options: dict[str, Any] | None = None,
+    agent_parameters: dict[str, Any] | None = None,
+    collect_history: bool = False,
+    progress: bool = False,
+    stall_timeout: float = 30.0,
+    recorder_factory: Any = None,
+    args: list[str] | None = None,
+    lightweight: bool = True,
+) -> DriverResult:
+    """Run the scenario with ROS nodes in this process and return the final beliefs.
+
+    ``recorder_factory(context, scenario)`` may return a node that records the run
+    (it is spun by the same executor and closed at the end).
+    """
+    options = dict(options or {})
+    context = rclpy.Context()
+    rclpy.init(context=context, args=args)
+    history: list[list[InfoGaussian]] | None = [[] for _ in range(scenario.n)] if collect_history else None
+    nodes: list[Any] = []
+    executor = None
+    recorder = None
+    interrupted = False
+    try:
+        created = time.monotonic()
+        world = WorldNode(scenario=scenario, context=context, parameter_overrides=[
+            Parameter("seed", value=seed), Parameter("steps", value=steps), Parameter("mode", value=mode),
+            Parameter("namespace", value=namespace),
+        ])
+        nodes.append(world)
+        params = {"steps": steps, "mode": mode, "namespace": namespace, "algorithm": algorithm,
+                  "exit_when_done": False, **(agent_parameters or {})}
+        if "damping" in options:
+            params["damping"] = float(options["damping"])
+        if "cbp_alpha" in options:
+            params["cbp_alpha"] = float(options["cbp_alpha"])
+
+        def on_step(node: AgentNode) -> None:
+            history[node.agent_id].append(node.alg.estimate(node.ctx, node.state))  # type: ignore[index]
+
+        agents: list[AgentNode] = []
+        for i in range(scenario.n):
+            overrides = [Parameter("agent_id", value=i)] + [Parameter(k, value=v) for k, v in params.items()]
+            a = AgentNode(node_name=f"agent_{i}", scenario=scenario, context=context, parameter_overrides=overrides,
+                          on_step=on_step if collect_history else None, lightweight=lightweight)
+            if history is not None:
+                history[i].append(a.alg.estimate(a.ctx, a.state))
+            agents.append(a)
+        nodes.extend(agents)
+        if recorder_factory is not None:
+            recorder = recorder_factory(context, scenario)
+            nodes.append(recorder)
+        executor = make_executor(context)
+        for nd in nodes:
+            executor.add_node(nd)
+        startup = time.monotonic() - created
+        watch = _Watch(agents, steps, stall_timeout, progress, Future())
+        driver = Node("dmsmd_driver", context=context)
+        nodes.append(driver)
+        driver.create_timer(0.1, watch.tick)
+        for a in agents:
+            a.on_finish = watch.check
+        executor.add_node(driver)
+        executor.spin_until_future_complete(watch.future)
+        if not watch.future.done():
+            raise KeyboardInterrupt  # the context was shut down (SIGINT / SIGTERM)
+        if watch.stalled:
+            raise Stalled(watch.stalled)
+        firsts = [a.first_step_at for a in agents if a.first_step_at is not None]
+        first_step_at = min(firsts) if firsts else None
+        ended = time.monotonic()
+    except KeyboardInterrupt:
+        interrupted = True
+        ended = time.monotonic()
+        first_step_at = locals().get("first_step_at")
+        startup = locals().get("startup", 0.0)
+        agents = locals().get("agents", [])
+    finally:
+        if progress:
+            sys.stderr.write("\n")
+        if recorder is not None:
+            recorder.close()
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+        for nd in nodes:
+            nd.destroy_node()
+        rclpy.try_shutdown(context=context)
+    done_steps = min((a.state.step for a in agents), default=0)
+    span = (ended - first_step_at) if first_step_at else float("nan")
+    rate = (done_steps - 1) / span if first_step_at and span > 0 and done_steps > 1 else float("nan")
+    final = [a.alg.estimate(a.ctx, a.state) for a in agents]
+    own = [a.own_estimate() for a in agents]
+    return DriverResult(
+        scenario=scenario, algorithm=algorithm, steps=done_steps, seed=seed, mode=mode, final=final,
+        own_means=np.array([o[0] for o in own]) if own else np.zeros((0, 2)),
+        own_covs=np.array([o[1] for o in own]) if own else np.zeros((0, 2, 2)),
+        steps_per_second=rate, startup_seconds=startup,
+        bytes_per_agent_step=float(np.mean([a.bytes_sent for a in agents]) / max(done_steps, 1)) if agents else 0.0,
+        rejected=sum(sum(a.rejected.values()) for a in agents),
+        timeouts=sum(a.counters["timeouts"] for a in agents),
+        history=history, status=[a.status_values() for a in agents], interrupted=interrupted,
+    )
+
+
+COLUMNS = [
+    ("algorithm", "algorithm", "s"),
+    ("steps", "steps", "d"),
+    ("final_error", "error", ".4f"),
+    ("gap", "gap to central", ".2e"),
+    ("consensus_gap", "consensus gap", ".2e"),
+    ("bytes", "bytes/agent/step", ".0f"),
+    ("rate", "steps/s", ".1f"),
+    ("rejected", "rejected", "d"),
+    ("timeouts", "timeouts", "d"),
+]
+
+
+def summary_row(res: DriverResult) -> dict[str, Any]:
+    sc = res.scenario
+    central = batch_simulate(sc, "centralized", res.steps, res.seed, record="none")
+    c_mu = mean(central.final[0])
+    cg = core_metrics.consensus_gap_of(res.final, sc.edges)[0]
+    return {
+        "algorithm": res.algorithm,
+        "steps": res.steps,
+        "final_error": float(np.linalg.norm(res.own_means - sc.positions, axis=1).mean()),
+        "gap": float(np.linalg.norm(res.own_means - c_mu, axis=1).mean()),
+        "consensus_gap": cg,
+        "bytes": res.bytes_per_agent_step,
+        "rate": res.steps_per_second,
+        "rejected": res.rejected,
+        "timeouts": res.timeouts,
+    }
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="simulate", description="Run every dmsmd agent and the world in one process.")
+    cli.add_scenario_arguments(p)
+    cli.add_algorithm_arguments(p, allow_centralized=False)
+    p.add_argument("--steps", type=int, default=500, help="number of steps (default %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="measurement (and graph) seed (default %(default)s)")
+    p.add_argument("--mode", choices=("sync", "async"), default="sync", help="agent mode (default sync)")
+    p.add_argument("--rate", type=float, default=None, help="async: agent and world steps per second")
+    p.add_argument("--namespace", default="/dmsmd", help="topic namespace (default %(default)s)")
+    p.add_argument("--record", type=Path, default=None, metavar="FILE.mcap", help="record the run to MCAP")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--stall-timeout", type=float, default=30.0, help="fail when no step is made for this long")
+    return p
+
+
+def _terminate(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+def main(args: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if args is None else args
+    if "--ros-args" in argv:
+        k = argv.index("--ros-args")
+        argv, ros_args = argv[:k], argv[k:]
+    else:
+        ros_args = []
+    ns = build_parser().parse_args(argv)
+    if ns.steps < 1:
+        print("error: --steps must be at least 1", file=sys.stderr)
+        return 2
+    try:
+        scenario = cli.scenario_from_args(ns)
+    except ScenarioError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    recorder_factory = None
+    if ns.record is not None:
+        from .recorder import RecorderError, recorder_factory_for
+
+        try:
+            recorder_factory = recorder_factory_for(ns.record, ns.namespace)
+        except RecorderError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+    agent_params: dict[str, Any] = {}
+    if ns.rate is not None:
+        agent_params["rate"] = ns.rate
+    signal.signal(signal.SIGTERM, _terminate)
+    print(f"{scenario.name}: {scenario.n} agents, {len(scenario.edges)} edges, {ns.algorithm}, {ns.mode}, "
+          f"{ns.steps} steps, seed {ns.seed}", flush=True)
+    try:
+        res = run_simulation(
+            scenario, ns.algorithm, ns.steps, ns.seed, mode=ns.mode, namespace=ns.namespace,
+            options=cli.algorithm_options(ns), agent_parameters=agent_params, progress=not ns.no_progress,
+            stall_timeout=ns.stall_timeout, recorder_factory=recorder_factory, args=["dmsmd_simulate", *ros_args],
+        )
+    except (ConfigurationError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except Stalled as exc:
+        print(f"error: the run stalled: {exc}", file=sys.stderr)
+        return 1
+    row = summary_row(res)
+    print(cli.format_table([row], COLUMNS))
+    print(f"start-up {res.startup_seconds:.2f} s")
+    if ns.record is not None:
+        print(f"recording: {ns.record}")
+    if res.interrupted:
+        print("interrupted", file=sys.stderr)
+        return 130
+    if not np.all(np.isfinite(res.own_means)):
+        print("error: non-finite estimates", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,318 @@
+"""Wire format: encode, decode and validate every dmsmd message (layouts in ``msg_schemas/``).
+
+Only common_interfaces types are used.  Decoders never trust their input: a
+message that fails any check raises :class:`WireError` with a short machine
+``reason`` (the key of the rejection counters in the status topic) and a human
+``detail``; nothing is applied before a message has passed every check.
+
+Float64MultiArray layouts carry their sections in ``layout.dim`` (label, size,
+``stride == size``) and ``data_offset = 0``; integers travel as exact doubles.
+The hot-path messages (marginals, measurements) are encoded straight to CDR
+bytes (:mod:`.cdr`); decoders accept bytes or a message object.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Pose, PoseArray, PoseWithCovarianceStamped
+from scipy.linalg.lapack import dpotrf
+from std_msgs.msg import Float64MultiArray
+
+from ..core.algorithms import Message
+from ..core.gaussian import InfoGaussian
+from ..core.measurements import Measurement
+from . import cdr
+
+VERSION = 1
+ALGORITHM_CODES = {"marginal": 1, "full": 2, "gabp": 3, "gabp_online": 4, "cbp": 5}
+MARGINAL_SECTIONS = ("header", "var_ids", "eta", "information")
+MARGINAL_HEADER = ("version", "algorithm", "sender", "receiver", "step", "d", "n_vars")
+MEASUREMENT_SECTIONS = ("header", "rows", "fields")
+MEASUREMENT_HEADER = ("version", "observer", "step", "d", "n_rows")
+#: largest magnitude accepted in any field (information of 1e15 is far beyond any real run)
+MAX_MAGNITUDE = 1e15
+MAX_STEP = 2**53
+
+
+class WireError(ValueError):
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+        self.detail = detail
+
+
+Raw = bytes | Float64MultiArray | cdr.MultiArray
+
+
+def _fields(msg: Raw) -> cdr.MultiArray:
+    if isinstance(msg, cdr.MultiArray):
+        return msg
+    if isinstance(msg, (bytes, bytearray, memoryview)):
+        try:
+            return cdr.decode_cached(bytes(msg))
+        except cdr.CdrError as exc:
+            raise WireError("malformed", str(exc)) from None
+    return cdr.from_message(msg)
+
+
+def _sections(msg: Raw, labels: Sequence[str]) -> tuple[np.ndarray, list[np.ndarray], cdr.MultiArray]:
+    f = _fields(msg)
+    if len(f.dims) != len(labels) or any(d[0] != lab for d, lab in zip(f.dims, labels, strict=True)):
+        raise WireError("malformed", f"layout sections must be {list(labels)}, got {[d[0] for d in f.dims]}")
+    if f.data_offset != 0:
+        raise WireError("malformed", "layout.data_offset must be 0")
+    data = f.data
+    total = 0
+    out = []
+    for _, size, _ in f.dims:
+        out.append(data[total : total + size])
+        total += size
+    if total != len(data):
+        raise WireError("malformed", f"sections add up to {total} numbers, data has {len(data)}")
+    return data, out, f
+
+
+def _check_values(data: np.ndarray) -> None:
+    m = float(np.max(np.abs(data))) if data.size else 0.0
+    if not m <= MAX_MAGNITUDE:  # NaN compares false
+        if not np.all(np.isfinite(data)):
+            raise WireError("non_finite", "NaN or infinity in the message")
+        raise WireError("magnitude", f"a value exceeds {MAX_MAGNITUDE:g} in magnitude")
+
+
+def to_message(raw: bytes) -> Float64MultiArray:
+    """A Float64MultiArray object from our bytes (tests, tools)."""
+    from rclpy.serialization import deserialize_message
+
+    return deserialize_message(raw, Float64MultiArray)
+
+
+# ---------------------------------------------------------------------------
+# marginals (and every other estimator-to-estimator message)
+
+
+def encode_message(m: Message, algorithm: str) -> bytes:
+    """CDR bytes of the marginal layout (msg_schemas/marginal.md)."""
+    g = m.gaussian
+    k = len(g.var_ids)
+    kd = k * g.d
+    header = (VERSION, ALGORITHM_CODES[algorithm], m.sender, m.receiver, m.step, g.d, k)
+    data = np.empty(len(header) + k + kd + kd * kd)
+    data[:7] = header
+    data[7 : 7 + k] = g.var_ids
+    data[7 + k : 7 + k + kd] = g.eta
+    data[7 + k + kd :] = g.info.ravel()
+    dims = [("header", 7, 7), ("var_ids", k, k), ("eta", kd, kd), ("information", kd * kd, kd * kd)]
+    return cdr.encode(dims, data)
+
+
+@dataclass(frozen=True)
+class Expect:
+    """What a receiving agent accepts on one subscription."""
+
+    algorithm: str
+    sender: int
+    receiver: int
+    d: int
+    n_agents: int
+    var_ids: tuple[int, ...] | None  # exact variables expected (None: any valid ids)
+    semidefinite: bool = False  # BP messages may carry zero information
+
+
+def _int_or_fail(x: float, what: str, lo: int, hi: int) -> int:
+    if not (lo <= x < hi) or x != int(x):
+        raise WireError("malformed", f"{what} must be an integer in [{lo}, {hi}), got {x!r}")
+    return int(x)
+
+
+def _check_information(lam: np.ndarray, semidefinite: bool) -> np.ndarray:
+    scale = max(1.0, float(np.abs(lam).max()))
+    if float(np.abs(lam - lam.T).max()) > 1e-9 * scale:
+        raise WireError("asymmetric", "information matrix is not symmetric")
+    lam = 0.5 * (lam + lam.T)
+    if semidefinite:
+        if np.linalg.eigvalsh(lam)[0] < -1e-9 * scale:
+            raise WireError("indefinite", "information matrix has a negative eigenvalue")
+    else:
+        _, err = dpotrf(lam, lower=1, clean=0)
+        if err != 0:
+            raise WireError("indefinite", "information matrix is not positive definite")
+    return lam
+
+
+def decode_message(msg: Raw, expect: Expect) -> Message:
+    """Validate and decode; raises :class:`WireError` naming the first failed check."""
+    data, (header, ids, eta, info), _ = _sections(msg, MARGINAL_SECTIONS)
+    if len(header) != len(MARGINAL_HEADER):
+        raise WireError("malformed", f"header must have {len(MARGINAL_HEADER)} numbers, got {len(header)}")
+    _check_values(data)
+    version, code, sender, receiver, step, d, k = header.tolist()
+    version = _int_or_fail(version, "version", 0, MAX_STEP)
+    if version != VERSION:
+        raise WireError("version", f"wire version {version}, this agent speaks {VERSION}")
+    code = _int_or_fail(code, "algorithm", 0, MAX_STEP)
+    if code != ALGORITHM_CODES[expect.algorithm]:
+        want = ALGORITHM_CODES[expect.algorithm]
+        raise WireError("algorithm", f"algorithm code {code}, expected {want} ({expect.algorithm})")
+    sender = _int_or_fail(sender, "sender", 0, MAX_STEP)
+    receiver = _int_or_fail(receiver, "receiver", 0, MAX_STEP)
+    if sender != expect.sender:
+        raise WireError("sender_mismatch", f"sender field {sender} on the topic of agent {expect.sender}")
+    if receiver != expect.receiver:
+        raise WireError("receiver_mismatch", f"receiver field {receiver}, this is agent {expect.receiver}")
+    step = _int_or_fail(step, "step", 0, MAX_STEP)
+    d = _int_or_fail(d, "d", 1, 16)
+    if d != expect.d:
+        raise WireError("dimension", f"variable dimension {d}, expected {expect.d}")
+    k = _int_or_fail(k, "n_vars", 1, expect.n_agents + 1)
+    kd = k * d
+    if len(ids) != k or len(eta) != kd or len(info) != kd * kd:
+        raise WireError("malformed", f"sections do not fit {k} variables of dimension {d}")
+    id_list = ids.tolist()
+    if any(v != int(v) or not 0 <= v < expect.n_agents for v in id_list):
+        raise WireError("variables", f"variable ids must be integers in [0, {expect.n_agents})")
+    var_ids = tuple(int(v) for v in id_list)
+    if len(set(var_ids)) != k:
+        raise WireError("variables", f"repeated variable ids {var_ids}")
+    if expect.var_ids is not None and var_ids != expect.var_ids:
+        raise WireError("variables", f"variables {var_ids}, expected {expect.var_ids}")
+    lam = _check_information(info.reshape(kd, kd), expect.semidefinite)
+    return Message(sender, receiver, step, InfoGaussian(var_ids, lam, eta.copy(), d))
+
+
+# ---------------------------------------------------------------------------
+# measurements (world -> agent)
+
+
+def encode_measurements(observer: int, step: int, rows: Sequence[Measurement], d: int) -> bytes:
+    """CDR bytes of the measurement layout (msg_schemas/measurements.md)."""
+    width = 1 + d + d * d
+    data = np.empty(len(MEASUREMENT_HEADER) + len(rows) * width)
+    data[:5] = (VERSION, observer, step, d, len(rows))
+    body = data[5:].reshape(len(rows), width)
+    for r, m in zip(body, rows, strict=True):
+        r[0] = m.target
+        r[1 : 1 + d] = m.z
+        r[1 + d :] = np.asarray(m.noise_cov).ravel()
+    dims = [("header", 5, 5), ("rows", len(rows) * width, len(rows) * width), ("fields", 0, width)]
+    return cdr.encode(dims, data)
+
+
+@dataclass(frozen=True)
+class MeasurementBatch:
+    observer: int
+    step: int
+    rows: tuple[Measurement, ...]
+
+
+def decode_measurements(msg: Raw, observer: int, neighbors: Sequence[int], d: int) -> MeasurementBatch:
+    data, (header, body, _), f = _sections(msg, MEASUREMENT_SECTIONS)
+    width = 1 + d + d * d
+    if len(header) != len(MEASUREMENT_HEADER) or f.dims[2][1] != 0 or f.dims[2][2] != width:
+        raise WireError("malformed", f"header of {len(MEASUREMENT_HEADER)} and rows of {width} numbers expected")
+    if len(body) % width:
+        raise WireError("malformed", "data length does not match the layout")
+    _check_values(data)
+    version, obs, step, d_msg, n_rows = header.tolist()
+    if _int_or_fail(version, "version", 0, MAX_STEP) != VERSION:
+        raise WireError("version", f"wire version {version}, expected {VERSION}")
+    obs = _int_or_fail(obs, "observer", 0, MAX_STEP)
+    if obs != observer:
+        raise WireError("sender_mismatch", f"measurements of agent {obs} on the topic of agent {observer}")
+    step = _int_or_fail(step, "step", 0, MAX_STEP)
+    if _int_or_fail(d_msg, "d", 1, 16) != d:
+        raise WireError("dimension", f"measurement dimension {d_msg}, expected {d}")
+    n_rows = _int_or_fail(n_rows, "n_rows", 0, 1 << 20)
+    if n_rows * width != len(body):
+        raise WireError("malformed", f"{n_rows} rows announced, {len(body) // width} present")
+    rows = []
+    seen = set()
+    allowed = set(neighbors)
+    table = body.reshape(n_rows, width)
+    for r, target in zip(table, table[:, 0].tolist(), strict=True):
+        if target != int(target) or int(target) not in allowed:
+            raise WireError("not_neighbor", f"measurement of {target}, which is not a neighbour of {observer}")
+        target = int(target)
+        if target in seen:
+            raise WireError("duplicate", f"two measurements of {target} in one step")
+        seen.add(target)
+        cov = r[1 + d :].reshape(d, d).copy()
+        if float(np.abs(cov - cov.T).max()) > 1e-12 * max(1.0, float(np.abs(cov).max())):
+            raise WireError("asymmetric", f"noise covariance of {target} is not symmetric")
+        if dpotrf(cov, lower=1, clean=0)[1] != 0:
+            raise WireError("indefinite", f"noise covariance of {target} is not positive definite")
+        rows.append(Measurement(observer, target, step, r[1 : 1 + d].copy(), cov))
+    return MeasurementBatch(observer, step, tuple(rows))
+
+
+# ---------------------------------------------------------------------------
+# estimate, truth, status
+
+
+_IDENTITY_QUATERNION = np.array([0.0, 0.0, 0.0, 1.0])
+
+
+def encode_estimate(mean: np.ndarray, cov: np.ndarray, stamp, frame_id: str = "map") -> bytes:
+    """Own-position estimate as CDR ``PoseWithCovarianceStamped``: x, y (z = 0), identity
+    orientation, and the covariance in the 6x6 (x, y, z, rx, ry, rz) block (others 0)."""
+    k = min(3, len(mean))
+    pos = np.zeros(3)
+    pos[:k] = np.asarray(mean)[:k]
+    c = np.zeros((6, 6))
+    c[:k, :k] = np.asarray(cov)[:k, :k]
+    return cdr.encode_pose_with_covariance_stamped(int(stamp.sec), int(stamp.nanosec), frame_id, pos,
+                                                   _IDENTITY_QUATERNION, c.ravel())
+
+
+def decode_estimate(msg: PoseWithCovarianceStamped | bytes) -> tuple[np.ndarray, np.ndarray]:
+    if isinstance(msg, (bytes, bytearray)):
+        from rclpy.serialization import deserialize_message
+
+        msg = deserialize_message(bytes(msg), PoseWithCovarianceStamped)
+    mu = np.array([msg.pose.pose.position.x, msg.pose.pose.position.y])
+    c = np.asarray(msg.pose.covariance, dtype=float).reshape(6, 6)[:2, :2].copy()
+    if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(c))):
+        raise WireError("non_finite", "NaN or infinity in the estimate")
+    return mu, c
+
+
+def encode_truth(positions: np.ndarray, stamp, frame_id: str = "map") -> PoseArray:
+    msg = PoseArray()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    poses = []
+    for p in positions:
+        pose = Pose()
+        pose.position.x = float(p[0])
+        pose.position.y = float(p[1]) if len(p) > 1 else 0.0
+        pose.orientation.w = 1.0
+        poses.append(pose)
+    msg.poses = poses
+    return msg
+
+
+def decode_truth(msg: PoseArray) -> np.ndarray:
+    return np.array([[p.position.x, p.position.y] for p in msg.poses])
+
+
+def encode_status(name: str, stamp, values: dict[str, object], level: int = 0, message: str = "") -> DiagnosticArray:
+    msg = DiagnosticArray()
+    msg.header.stamp = stamp
+    st = DiagnosticStatus()
+    st.level = bytes([level])
+    st.name = name
+    st.hardware_id = name.rsplit("/", 1)[-1]
+    st.message = message
+    st.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
+    msg.status = [st]
+    return msg
+
+
+def decode_status(msg: DiagnosticArray) -> dict[str, str]:
+    if len(msg.status) != 1:
+        raise WireError("malformed", f"status must hold one DiagnosticStatus, got {len(msg.status)}")
+    return {kv.key: kv.value for kv in msg.status[0].values}

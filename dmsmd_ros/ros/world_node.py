@@ -1,0 +1,169 @@
+"""The ``world`` executable: owns the ground truth, publishes each agent's measurements.
+
+Measurements of step t are a function of ``(seed, t)`` only
+(:func:`dmsmd_ros.core.measurements.generate_step`), so the world keeps no
+estimator state and a restarted world serves the same stream.
+
+* ``sync``: from each agent's status (its step s) the world publishes that
+  agent's measurements for steps s .. s + lookahead not sent yet, and sends
+  step s again when an agent reports the same step for ``resend_after``
+  seconds (lost message, restarted world or agent).
+* ``async``: a timer at ``rate`` Hz publishes step k to every agent, k = 0, 1, ...
+
+The true positions go out once, latched, on ``<ns>/world/ground_truth``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections import OrderedDict
+from functools import partial
+from typing import Any
+
+import numpy as np
+import rclpy
+from rclpy.node import Node
+
+from ..core import measurements as meas
+from ..core.scenario import Scenario
+from . import qos, topics, wire
+from .agent_node import BOOL, DBL, INT, MODES, STR, ConfigurationError, _desc, _load
+
+WORLD_PARAMETERS: dict[str, tuple[Any, Any]] = {
+    "scenario": ("", _desc("scenario YAML file (required)", STR)),
+    "seed": (0, _desc("measurement seed", INT, int_range=(0, 2**31 - 1))),
+    "mode": ("sync", _desc("sync (serve each agent's steps) | async (timer at rate)", STR)),
+    "rate": (20.0, _desc("async: steps per second", DBL, float_range=(0.01, 10000.0))),
+    "steps": (0, _desc("last step served is steps-1 (0: no limit)", INT, int_range=(0, 2**31 - 1))),
+    "lookahead": (50, _desc("sync: serve this many steps ahead of each agent's reported step", INT,
+                            int_range=(1, 100000))),
+    "resend_after": (1.0, _desc("sync: resend a step to an agent stuck on it for this many seconds", DBL,
+                                float_range=(0.01, 3600.0))),
+    "qos_depth": (200, _desc("history depth of the measurement publishers", INT, int_range=(1, 100000))),
+    "namespace": (topics.DEFAULT_NAMESPACE, _desc("topic namespace", STR)),
+    "publish_truth": (True, _desc("publish the ground truth (latched)", BOOL)),
+}
+
+
+class WorldNode(Node):
+    def __init__(
+        self,
+        *,
+        node_name: str = "world",
+        scenario: Scenario | None = None,
+        parameter_overrides: list[rclpy.parameter.Parameter] | None = None,
+        context: rclpy.context.Context | None = None,
+    ) -> None:
+        super().__init__(node_name, context=context, parameter_overrides=parameter_overrides)
+        for name, (default, desc) in WORLD_PARAMETERS.items():
+            self.declare_parameter(name, default, desc)
+        p = {name: self.get_parameter(name).value for name in WORLD_PARAMETERS}
+        self.params = p
+        if p["mode"] not in MODES:
+            raise ConfigurationError(f"parameter mode {p['mode']!r} is unknown; choose sync or async")
+        try:
+            topics.check_namespace(p["namespace"])
+        except ValueError as exc:
+            raise ConfigurationError(f"parameter namespace: {exc}") from None
+        self.scenario = scenario if scenario is not None else _load(p["scenario"])
+        sc = self.scenario
+        self.ns = p["namespace"]
+        self.seed = int(p["seed"])
+        self.steps = int(p["steps"])
+        self.lookahead = int(p["lookahead"])
+        e = sc.directed_edges
+        self._rows = [np.searchsorted(e[:, 0], [i, i + 1]) for i in range(sc.n)]
+        self._cache: OrderedDict[int, np.ndarray] = OrderedDict()
+        data_qos = qos.data_profile(int(p["qos_depth"]))
+        self._pub = [self.create_publisher(wire.Float64MultiArray, topics.measurements(self.ns, i), data_qos)
+                     for i in range(sc.n)]
+        self._sent_up_to = [-1] * sc.n  # highest step published to each agent
+        self._reported: list[tuple[int, float]] = [(-1, 0.0)] * sc.n  # last reported step, since when
+        self.published = 0
+        self._pub_status = self.create_publisher(wire.DiagnosticArray, topics.world_status(self.ns),
+                                                 qos.report_profile())
+        if p["publish_truth"]:
+            self._pub_truth = self.create_publisher(wire.PoseArray, topics.ground_truth(self.ns),
+                                                    qos.latched_profile())
+            self._pub_truth.publish(wire.encode_truth(sc.positions, self.get_clock().now().to_msg()))
+        if p["mode"] == "sync":
+            for i in range(sc.n):
+                self.create_subscription(wire.DiagnosticArray, topics.status(self.ns, i),
+                                         partial(self._on_status, i), qos.report_profile())
+        else:
+            self._next_step = 0
+            self.create_timer(1.0 / float(p["rate"]), self._tick)
+        self.create_timer(1.0, self._heartbeat)
+        self.get_logger().info(f"world: {sc.n} agents, {len(sc.edges)} edges, seed {self.seed}, {p['mode']}")
+
+    def measurements_of(self, t: int) -> np.ndarray:
+        z = self._cache.get(t)
+        if z is None:
+            z = meas.generate_step(self.scenario, self.seed, t)
+            self._cache[t] = z
+            if len(self._cache) > 4 * self.lookahead + 8:
+                self._cache.popitem(last=False)
+        return z
+
+    def publish_step(self, agent: int, t: int) -> None:
+        sc = self.scenario
+        z = self.measurements_of(t)
+        lo, hi = self._rows[agent]
+        rows = [meas.Measurement(agent, int(sc.directed_edges[k, 1]), t, z[k], sc.noise_cov[k]) for k in range(lo, hi)]
+        self._pub[agent].publish(wire.encode_measurements(agent, t, rows, sc.d))
+        self.published += 1
+
+    def _on_status(self, agent: int, msg: wire.DiagnosticArray) -> None:
+        try:
+            values = wire.decode_status(msg)
+            step = int(values["step"])
+        except (wire.WireError, KeyError, ValueError):
+            self.get_logger().warning(f"unreadable status from agent {agent}", once=True)
+            return
+        if self._pub[agent].get_subscription_count() == 0:
+            return  # the agent's subscription has not matched yet; its next status comes soon
+        now = time.monotonic()
+        last_step, since = self._reported[agent]
+        if step != last_step:
+            self._reported[agent] = (step, now)
+        if step < last_step or step > self._sent_up_to[agent] + 1:
+            # the agent restarted, or jumped ahead: serve from where it is
+            self._sent_up_to[agent] = step - 1
+        elif step == last_step and now - since >= float(self.params["resend_after"]):
+            self._reported[agent] = (step, now)
+            if not self._done(step):
+                self.publish_step(agent, step)
+        top = step + self.lookahead
+        if self.steps:
+            top = min(top, self.steps - 1)
+        for t in range(self._sent_up_to[agent] + 1, top + 1):
+            self.publish_step(agent, t)
+        self._sent_up_to[agent] = max(self._sent_up_to[agent], top)
+
+    def _done(self, t: int) -> bool:
+        return bool(self.steps) and t >= self.steps
+
+    def _tick(self) -> None:
+        t = self._next_step
+        if self._done(t):
+            return
+        for i in range(self.scenario.n):
+            self.publish_step(i, t)
+        self._next_step += 1
+
+    def _heartbeat(self) -> None:
+        self._pub_status.publish(wire.encode_status(
+            "dmsmd/world", self.get_clock().now().to_msg(),
+            {"published": self.published, "agents": self.scenario.n, "seed": self.seed,
+             "mode": self.params["mode"]}))
+
+
+def main(args: list[str] | None = None) -> int:
+    from .runner import run_node
+
+    return run_node(lambda: WorldNode(), args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,76 @@
+"""The batch command and its results file: self-describing, enough to recompute the posterior."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from dmsmd_ros import batch
+from dmsmd_ros.core import metrics
+from dmsmd_ros.core.results import ResultsFileError, load_results
+from dmsmd_ros.core.scenario import make_scenario, save_scenario
+
+
+def test_command_writes_a_results_file_that_recomputes_the_posterior(tmp_path, capsys):
+    out = tmp_path / "run.npz"
+    rc = batch.main(["--agents", "12", "--graph", "geometric", "--noise", "2", "--steps", "40",
+                     "--algorithm", "marginal", "--seed", "7", "--out", str(out)])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "error[T]" in text and "gap to central" in text
+    data = load_results(out)
+    manifest = json.loads(str(data["manifest"]))
+    for key in ("measurements", "noise_cov", "weights", "positions", "step_sizes", "estimator_K_info"):
+        assert key in manifest
+    # exact posterior from the file alone: prior + sum_t alpha_t sum_e H^T R^-1 H
+    n, d = data["positions"].shape
+    lam0, lam_a = data["prior"]
+    info = np.eye(n * d) * lam0
+    eta = np.zeros(n * d)
+    for a in data["anchors"]:
+        info[a * d : a * d + d, a * d : a * d + d] = lam_a * np.eye(d)
+        eta[a * d : a * d + d] = lam_a * data["positions"][a]
+    for t, alpha in enumerate(data["step_sizes"]):
+        for e, (i, j) in enumerate(data["directed_edges"]):
+            w = np.linalg.inv(data["noise_cov"][e])
+            for (p, sp), (q, sq) in [((i, -1), (i, -1)), ((i, -1), (j, 1)), ((j, 1), (i, -1)), ((j, 1), (j, 1))]:
+                info[p * d : p * d + d, q * d : q * d + d] += alpha * sp * sq * w
+            eta[i * d : i * d + d] -= alpha * w @ data["measurements"][t, e]
+            eta[j * d : j * d + d] += alpha * w @ data["measurements"][t, e]
+    exact = np.linalg.solve(info, eta).reshape(n, d)
+    own = np.stack([data[f"estimator_{i}_means"][-1][list(data[f"estimator_{i}_var_ids"]).index(i)] for i in range(n)])
+    summary = json.loads(str(data["summary_json"]))
+    assert summary["final_gap"] == pytest.approx(np.linalg.norm(own - exact, axis=1).mean(), rel=1e-6)
+    assert data["estimator_3_info"].shape[0] == 41
+
+
+def test_command_with_scenario_file_and_errors(tmp_path, capsys):
+    path = tmp_path / "ring.yaml"
+    save_scenario(make_scenario("ring", 8), path)
+    args = ["--scenario", str(path), "--steps", "5", "--algorithm", "gabp", "--out", str(tmp_path / "r.npz")]
+    assert batch.main(args) == 0
+    assert batch.main(["--scenario", str(tmp_path / "nope.yaml"), "--steps", "5"]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert batch.main(["--agents", "8", "--graph", "torus", "--steps", "5"]) == 2
+    assert "unknown graph 'torus'" in capsys.readouterr().err
+
+
+def test_results_reader_rejects_foreign_files(tmp_path):
+    p = tmp_path / "x.npz"
+    np.savez(p, a=np.zeros(3))
+    with pytest.raises(ResultsFileError, match="not a dmsmd_results"):
+        load_results(p)
+    (tmp_path / "y.npz").write_bytes(b"garbage")
+    with pytest.raises(ResultsFileError, match="not a readable"):
+        load_results(tmp_path / "y.npz")
+
+
+def test_metrics_on_known_values():
+    truth = np.array([[0.0, 0.0], [3.0, 4.0]])
+    mu = np.array([[[0.0, 0.0], [0.0, 0.0]], [[0.0, 1.0], [3.0, 4.0]]])
+    np.testing.assert_allclose(metrics.error(mu, truth), [2.5, 0.5])
+    np.testing.assert_allclose(metrics.gap(mu, mu[::-1]), [3.0, 3.0])  # (1 + 5) / 2
+    cov = np.broadcast_to(np.eye(2) * 4.0, (2, 2, 2, 2))
+    np.testing.assert_allclose(metrics.nees(mu, cov, truth), [[0.0, 25 / 4], [1 / 4, 0.0]])

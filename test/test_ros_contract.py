@@ -1,0 +1,62 @@
+"""The ``ros2 run`` contract without ros2cli: ament index -> <prefix>/lib/dmsmd_ros/<exe>, and it runs."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from rosutil import EXECUTABLES, INSTALL, REPO, executable, sourced_env
+
+pytestmark = pytest.mark.ros
+
+
+def test_package_prefix_is_found_only_with_the_install_sourced():
+    env = sourced_env()
+    code = "from ament_index_python import get_package_prefix as g; print(g('dmsmd_ros'))"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, cwd="/")
+    assert out.returncode == 0, out.stderr
+    assert Path(out.stdout.strip()) == INSTALL / "dmsmd_ros"
+    bare = {k: v for k, v in os.environ.items() if k not in ("AMENT_PREFIX_PATH",)}
+    out = subprocess.run([sys.executable, "-c", code], env=bare, capture_output=True, text=True, cwd="/")
+    assert out.returncode != 0 and "PackageNotFoundError" in out.stderr
+
+
+def test_every_console_script_is_one_executable_under_lib():
+    env = sourced_env()
+    scripts = [line.split("=")[0].strip().strip('"')
+               for line in (REPO / "setup.py").read_text().splitlines() if " = dmsmd_ros." in line]
+    assert set(scripts) <= set(EXECUTABLES) and {"agent", "world", "simulate"} <= set(scripts)
+    lib = Path(executable("agent", env)).parent
+    for name in scripts:
+        matches = [p for p in lib.iterdir() if p.name == name]
+        assert len(matches) == 1, name
+        assert os.access(matches[0], os.X_OK), name
+
+
+@pytest.mark.parametrize("name", ["simulate", "batch"])
+def test_help_runs(name):
+    env = sourced_env()
+    out = subprocess.run([executable(name, env), "--help"], env=env, capture_output=True, text=True, cwd="/",
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "--agents" in out.stdout
+
+
+@pytest.mark.parametrize(
+    "name, args, message",
+    [
+        ("agent", [], "parameter scenario is required"),
+        ("agent", ["-p", "agent_id:=3", "-p", "scenario:=/nonexistent.yaml"], "does not exist"),
+        ("world", [], "parameter scenario is required"),
+    ],
+)
+def test_node_executables_stop_on_bad_parameters(name, args, message):
+    env = sourced_env()
+    cmd = [executable(name, env)] + (["--ros-args", *args] if args else [])
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd="/", timeout=120)
+    assert out.returncode == 2
+    assert message in out.stderr
+    assert "Traceback" not in out.stderr

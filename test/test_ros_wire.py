@@ -1,0 +1,150 @@
+"""Wire format: exact round trips, CDR identical to rclpy's serializer, every rejection named."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+
+from dmsmd_ros.core.algorithms import Message
+from dmsmd_ros.core.gaussian import InfoGaussian
+from dmsmd_ros.core.measurements import Measurement
+from dmsmd_ros.ros import cdr, topics, wire
+from dmsmd_ros.ros.wire import Expect, WireError
+
+pytestmark = pytest.mark.ros
+
+
+def _message(step=4, ids=(1, 2, 3)):
+    rng = np.random.default_rng(0)
+    k = 2 * len(ids)
+    a = rng.normal(size=(k, k))
+    info = a @ a.T + k * np.eye(k)
+    return Message(2, 3, step, InfoGaussian(ids, info, rng.normal(size=k), 2))
+
+
+EXPECT = Expect("marginal", 2, 3, 2, 8, (1, 2, 3))
+
+
+def test_marginal_round_trip_is_exact():
+    m = _message()
+    back = wire.decode_message(wire.encode_message(m, "marginal"), EXPECT)
+    assert (back.sender, back.receiver, back.step, back.gaussian.var_ids) == (2, 3, 4, (1, 2, 3))
+    np.testing.assert_array_equal(back.gaussian.info, m.gaussian.info)
+    np.testing.assert_array_equal(back.gaussian.eta, m.gaussian.eta)
+
+
+def test_our_cdr_bytes_are_rclpys():
+    raw = wire.encode_message(_message(), "marginal")
+    msg = deserialize_message(raw, wire.Float64MultiArray)
+    assert [d.label for d in msg.layout.dim] == list(wire.MARGINAL_SECTIONS)
+    again = serialize_message(msg)
+    assert len(again) == len(raw)
+    a, b = cdr.decode(again), cdr.decode(raw)
+    assert a.dims == b.dims and np.array_equal(a.data, b.data)
+    # and the object path decodes the same
+    assert wire.decode_message(msg, EXPECT).gaussian.var_ids == (1, 2, 3)
+
+
+def test_measurements_round_trip():
+    rows = [Measurement(3, 2, 7, np.array([1.0, -2.0]), np.array([[2.0, 0.3], [0.3, 1.0]])),
+            Measurement(3, 4, 7, np.array([0.5, 0.25]), np.eye(2))]
+    batch = wire.decode_measurements(wire.encode_measurements(3, 7, rows, 2), 3, (2, 4), 2)
+    assert batch.step == 7 and [r.target for r in batch.rows] == [2, 4]
+    np.testing.assert_array_equal(batch.rows[0].noise_cov, rows[0].noise_cov)
+    np.testing.assert_array_equal(batch.rows[1].z, rows[1].z)
+
+
+def _with(raw: bytes, change) -> bytes:
+    f = cdr.decode(raw)
+    data = f.data.copy()
+    dims = list(f.dims)
+    out = change(dims, data)
+    if out is not None:
+        dims, data = out
+    return cdr.encode(dims, data)
+
+
+def _set(index, value):
+    def change(dims, data):
+        data[index] = value
+    return change
+
+
+H = 7  # header length; var_ids start at 7, eta at 10, information at 16
+
+
+@pytest.mark.parametrize(
+    "change, reason",
+    [
+        (_set(H + 3 + 2, np.nan), "non_finite"),
+        (_set(H + 3 + 6 + 1, np.inf), "non_finite"),
+        (_set(H + 3 + 6, 1e300), "magnitude"),
+        (_set(0, 2.0), "version"),
+        (_set(1, 3.0), "algorithm"),
+        (_set(2, 5.0), "sender_mismatch"),
+        (_set(3, 4.0), "receiver_mismatch"),
+        (_set(4, 1.5), "malformed"),
+        (_set(4, -1.0), "malformed"),
+        (_set(5, 3.0), "dimension"),
+        (_set(H, 7.0), "variables"),
+        (_set(H, 2.0), "variables"),
+        (_set(H, 99.0), "variables"),
+        (_set(H + 3 + 6 + 1, 1234.5), "asymmetric"),
+        (lambda dims, data: (dims[:3], data[: sum(d[1] for d in dims[:3])]), "malformed"),
+        (lambda dims, data: (dims, data[:-1]), "malformed"),
+        (lambda dims, data: ([("head", 7, 7), *dims[1:]], data), "malformed"),
+    ],
+)
+def test_rejections_name_the_reason(change, reason):
+    raw = _with(wire.encode_message(_message(), "marginal"), change)
+    with pytest.raises(WireError) as exc:
+        wire.decode_message(raw, EXPECT)
+    assert exc.value.reason == reason
+
+
+def test_indefinite_information_is_rejected():
+    m = _message()
+    bad = InfoGaussian(m.gaussian.var_ids, -m.gaussian.info, m.gaussian.eta, 2)
+    with pytest.raises(WireError, match="indefinite"):
+        wire.decode_message(wire.encode_message(Message(2, 3, 1, bad), "marginal"), EXPECT)
+    zero = InfoGaussian((3,), np.zeros((2, 2)), np.zeros(2), 2)
+    raw = wire.encode_message(Message(2, 3, 1, zero), "gabp_online")
+    ok = wire.decode_message(raw, Expect("gabp_online", 2, 3, 2, 8, (3,), semidefinite=True))
+    assert np.all(ok.gaussian.info == 0)
+    with pytest.raises(WireError, match="indefinite"):
+        wire.decode_message(raw, Expect("gabp_online", 2, 3, 2, 8, (3,), semidefinite=False))
+
+
+@pytest.mark.parametrize("raw", [b"", b"\x00\x01\x00\x00", b"garbage" * 3, b"\x00\x01\x00\x00" + b"\xff" * 40])
+def test_garbage_bytes_are_malformed(raw):
+    with pytest.raises(WireError, match="malformed"):
+        wire.decode_message(raw, EXPECT)
+
+
+@pytest.mark.parametrize(
+    "rows, reason",
+    [
+        ([Measurement(3, 9, 0, np.zeros(2), np.eye(2))], "not_neighbor"),
+        ([Measurement(3, 2, 0, np.zeros(2), np.eye(2))] * 2, "duplicate"),
+        ([Measurement(3, 2, 0, np.zeros(2), -np.eye(2))], "indefinite"),
+        ([Measurement(3, 2, 0, np.zeros(2), np.array([[1.0, 0.5], [0.0, 1.0]]))], "asymmetric"),
+        ([Measurement(3, 2, 0, np.array([np.nan, 0.0]), np.eye(2))], "non_finite"),
+    ],
+)
+def test_bad_measurements_are_rejected(rows, reason):
+    with pytest.raises(WireError) as exc:
+        wire.decode_measurements(wire.encode_measurements(3, 0, rows, 2), 3, (2, 4), 2)
+    assert exc.value.reason == reason
+    with pytest.raises(WireError, match="sender_mismatch"):
+        wire.decode_measurements(wire.encode_measurements(5, 0, [], 2), 3, (2, 4), 2)
+
+
+def test_topic_names_parse_back():
+    ns = "/dmsmd"
+    assert topics.parse(ns, topics.marginal(ns, 3, 4)) == topics.TopicRole("marginal", 3, 4)
+    assert topics.parse(ns, topics.estimate(ns, 12)) == topics.TopicRole("estimate", 12)
+    assert topics.parse(ns, topics.ground_truth(ns)).role == "ground_truth"
+    assert topics.parse(ns, "/other/agent_1/estimate") is None
+    with pytest.raises(ValueError):
+        topics.check_namespace("no_slash")
