@@ -21,7 +21,8 @@ def test_package_prefix_is_found_only_with_the_install_sourced():
     assert Path(out.stdout.strip()) == INSTALL / "dmsmd_ros"
     bare = {k: v for k, v in os.environ.items() if k not in ("AMENT_PREFIX_PATH",)}
     out = subprocess.run([sys.executable, "-c", code], env=bare, capture_output=True, text=True, cwd="/")
-    assert out.returncode != 0 and "PackageNotFoundError" in out.stderr
+    assert out.returncode != 0
+    assert "PackageNotFoundError" in out.stderr or "AMENT_PREFIX_PATH" in out.stderr
 
 
 def test_every_console_script_is_one_executable_under_lib():

@@ -64,9 +64,10 @@ def test_eight_agent_processes_match_the_single_process_run(tmp_path):
     finally:
         stop([world, *agents])
         listener.close()
+    counters = {i: (s["rejected_total"], s.get("timeouts", "0")) for i, s in listener.status.items()}
+    assert all(c == ("0", "0") for c in counters.values()), counters
     single = run_simulation(sc, "marginal", steps, seed, namespace=unique_namespace("single"))
     for i in range(8):
         mu, cov = listener.estimates[i]
         np.testing.assert_allclose(mu, single.own_means[i], rtol=0, atol=1e-9)
         np.testing.assert_allclose(cov, single.own_covs[i], rtol=1e-9, atol=0)
-    assert all(s["rejected_total"] == "0" and s.get("timeouts", "0") == "0" for s in listener.status.values())

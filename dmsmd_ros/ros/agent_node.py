@@ -43,6 +43,7 @@ from ..core.measurements import Measurement
 from ..core.scenario import Scenario, ScenarioError, load_scenario
 from . import qos, topics, wire
 from .faults import ReceiveFaults
+from .ticker import Ticker, periodic
 
 MODES = ("sync", "async")
 
@@ -114,6 +115,7 @@ class AgentNode(Node):
         context: rclpy.context.Context | None = None,
         on_step: Callable[[AgentNode], None] | None = None,
         lightweight: bool = False,
+        ticker: Ticker | None = None,
     ) -> None:
         # lightweight (the in-process driver): no parameter services and no /rosout publisher,
         # which makes creating hundreds of nodes fast and keeps DDS discovery small
@@ -203,11 +205,11 @@ class AgentNode(Node):
         self._created = time.monotonic()
         period = 1.0 / float(p["rate"])
         if self.mode == "async":
-            self.create_timer(period, self._async_tick)
+            periodic(self, ticker, period, self._async_tick)
         else:
-            self.create_timer(min(0.02, period), self._watchdog)
+            periodic(self, ticker, min(0.02, period), self._watchdog)
         if self.faults.active:
-            self.create_timer(0.002, self._release_delayed)
+            periodic(self, ticker, 0.002, self._release_delayed)
         self.get_logger().info(
             f"agent {i}/{self.scenario.n}: {self.algorithm}, {self.mode}, neighbours {list(self.ctx.neighbors)}, "
             f"holds {len(self.ctx.variables)} positions"
@@ -309,7 +311,7 @@ class AgentNode(Node):
                 now = time.monotonic()
                 if self._ready_since is None:
                     self._ready_since = now
-                if not (timed_out or now - self._ready_since >= float(self.params["timeout"])):
+                if not (timed_out or now >= self._give_up_at(missing)):
                     return
                 for j in missing:
                     self._misses[j] += 1
@@ -340,13 +342,24 @@ class AgentNode(Node):
         self._publish_status(force=True)
         return True
 
+    def _give_up_at(self, missing: list[int]) -> float:
+        """When to stop waiting for ``missing``: ``timeout`` after the agent became ready — but a
+        neighbour never heard from may still be starting, so it gets ``start_timeout`` from the
+        agent's own start."""
+        assert self._ready_since is not None
+        deadline = self._ready_since + float(self.params["timeout"])
+        if any(j not in self._heard for j in missing):
+            deadline = max(deadline, self._created + float(self.params["start_timeout"]))
+        return deadline
+
     def _watchdog(self) -> None:
         try:
             if not self._start_if_ready() or self.mode != "sync" or self.finished:
                 return
             t = self.state.step
             self._maybe_catch_up(t)
-            if self._ready_since is not None and time.monotonic() - self._ready_since >= float(self.params["timeout"]):
+            missing = self._waiting_for(t)
+            if self._ready_since is not None and missing and time.monotonic() >= self._give_up_at(missing):
                 self._advance(timed_out=True)
             elif t in self._meas and not self._waiting_for(t):
                 self._advance()

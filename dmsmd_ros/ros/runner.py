@@ -19,12 +19,12 @@ from rclpy.node import Node
 START_ERRORS = (InvalidParameterTypeException, InvalidParameterValueException, ParameterException, ValueError)
 
 
-def make_executor(context: rclpy.context.Context | None = None):
+def make_executor(context: rclpy.context.Context | None = None, default: str = "events"):
     """EventsExecutor where it exists (several times faster), else SingleThreadedExecutor.
 
-    ``DMSMD_EXECUTOR=single`` forces the fallback.
+    ``DMSMD_EXECUTOR=single`` / ``events`` overrides ``default``.
     """
-    if os.environ.get("DMSMD_EXECUTOR", "events") != "single":
+    if os.environ.get("DMSMD_EXECUTOR", default) != "single":
         try:
             from rclpy.experimental import EventsExecutor
 
@@ -47,7 +47,9 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, *, exit
         print(f"error: {exc}", file=sys.stderr)
         rclpy.try_shutdown()
         return 2
-    executor = make_executor()
+    # one node per process: the SingleThreadedExecutor is fast enough, and rclpy's experimental
+    # EventsExecutor was seen spinning on QoS events after its peers exited (kept for the driver)
+    executor = make_executor(default="single")
     executor.add_node(node)
     done_at: float | None = None
     try:
@@ -60,7 +62,7 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, *, exit
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        executor.remove_node(node)
+        executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
         rclpy.try_shutdown()
     return 0

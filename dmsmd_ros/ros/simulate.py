@@ -17,6 +17,7 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import os
 import signal
 import sys
@@ -42,6 +43,7 @@ from ..core.scenario import Scenario, ScenarioError
 from ..core.simulation import simulate as batch_simulate
 from .agent_node import AgentNode, ConfigurationError
 from .runner import make_executor
+from .ticker import Ticker
 from .world_node import WorldNode
 
 
@@ -84,7 +86,13 @@ class _Watch:
         if not self.future.done() and all(a.finished for a in self.agents):
             self.future.set_result(True)
 
+    def arm(self) -> None:
+        """Last resort against a livelock inside the executor (no Python callback runs any more):
+        dump every thread's stack and exit(1) when no tick happened for the stall timeout + 30 s."""
+        faulthandler.dump_traceback_later(self.stall_timeout + 30.0, exit=True)
+
     def tick(self) -> None:
+        self.arm()
         now = time.monotonic()
         lo = min(a.state.step for a in self.agents)
         if self.first_step_at is None:
@@ -140,7 +148,8 @@ def run_simulation(
     interrupted = False
     try:
         created = time.monotonic()
-        world = WorldNode(scenario=scenario, context=context, parameter_overrides=[
+        ticker = Ticker()  # one ROS timer for every node's periodic work (see ticker.py)
+        world = WorldNode(scenario=scenario, context=context, ticker=ticker, parameter_overrides=[
             Parameter("seed", value=seed), Parameter("steps", value=steps), Parameter("mode", value=mode),
             Parameter("namespace", value=namespace),
         ])
@@ -159,7 +168,7 @@ def run_simulation(
         for i in range(scenario.n):
             overrides = [Parameter("agent_id", value=i)] + [Parameter(k, value=v) for k, v in params.items()]
             a = AgentNode(node_name=f"agent_{i}", scenario=scenario, context=context, parameter_overrides=overrides,
-                          on_step=on_step if collect_history else None, lightweight=lightweight)
+                          on_step=on_step if collect_history else None, lightweight=lightweight, ticker=ticker)
             if history is not None:
                 history[i].append(a.alg.estimate(a.ctx, a.state))
             agents.append(a)
@@ -174,11 +183,19 @@ def run_simulation(
         watch = _Watch(agents, steps, stall_timeout, progress, Future())
         driver = Node("dmsmd_driver", context=context)
         nodes.append(driver)
-        driver.create_timer(0.1, watch.tick)
+        ticker.add(0.1, watch.tick)
+        driver.create_timer(min(0.01, ticker.min_period), ticker.tick)
         for a in agents:
             a.on_finish = watch.check
         executor.add_node(driver)
-        executor.spin_until_future_complete(watch.future)
+        # spin_once in a loop: rclpy 7.1's EventsExecutor.spin_until_future_complete was seen
+        # never running a callback (a livelock in C++); its spin_once does not have that problem
+        watch.arm()
+        try:
+            while not watch.future.done() and context.ok():
+                executor.spin_once(timeout_sec=0.05)
+        finally:
+            faulthandler.cancel_dump_traceback_later()
         if not watch.future.done():
             raise KeyboardInterrupt  # the context was shut down (SIGINT / SIGTERM)
         if watch.stalled:
@@ -250,6 +267,10 @@ def summary_row(res: DriverResult) -> dict[str, Any]:
     }
 
 
+#: where ``--record`` without a file name (the demo) records
+DEFAULT_RECORDING = Path("runs") / "demo.mcap"
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="simulate", description="Run every dmsmd agent and the world in one process.")
     cli.add_scenario_arguments(p)
@@ -259,7 +280,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mode", choices=("sync", "async"), default="sync", help="agent mode (default sync)")
     p.add_argument("--rate", type=float, default=None, help="async: agent and world steps per second")
     p.add_argument("--namespace", default="/dmsmd", help="topic namespace (default %(default)s)")
-    p.add_argument("--record", type=Path, default=None, metavar="FILE.mcap", help="record the run to MCAP")
+    p.add_argument("--record", type=Path, nargs="?", const=DEFAULT_RECORDING, default=None, metavar="FILE.mcap",
+                   help="record the run to MCAP (a name without .mcap: a rosbag2 bag directory); "
+                   f"--record alone: {DEFAULT_RECORDING}")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--stall-timeout", type=float, default=30.0, help="fail when no step is made for this long")
     return p
@@ -315,11 +338,15 @@ def main(args: list[str] | None = None) -> int:
     row = summary_row(res)
     print(cli.format_table([row], COLUMNS))
     print(f"start-up {res.startup_seconds:.2f} s")
-    if ns.record is not None:
-        print(f"recording: {ns.record}")
+    if recorder_factory is not None:
+        print(f"recording: {recorder_factory.summary()}")
+        if recorder_factory.error:
+            print(f"error: {recorder_factory.error}", file=sys.stderr)
     if res.interrupted:
         print("interrupted", file=sys.stderr)
         return 130
+    if recorder_factory is not None and recorder_factory.error:
+        return 1
     if not np.all(np.isfinite(res.own_means)):
         print("error: non-finite estimates", file=sys.stderr)
         return 1

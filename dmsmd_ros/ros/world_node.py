@@ -4,7 +4,9 @@ Measurements of step t are a function of ``(seed, t)`` only
 (:func:`dmsmd_ros.core.measurements.generate_step`), so the world keeps no
 estimator state and a restarted world serves the same stream.
 
-* ``sync``: from each agent's status (its step s) the world publishes that
+* ``sync``: step 0 is held back until every agent has reported (or ``start_timeout``),
+  so a network started process by process begins in step.  Then, from each agent's
+  status (its step s), the world publishes that
   agent's measurements for steps s .. s + lookahead not sent yet, and sends
   step s again when an agent reports the same step for ``resend_after``
   seconds (lost message, restarted world or agent).
@@ -29,6 +31,7 @@ from ..core import measurements as meas
 from ..core.scenario import Scenario
 from . import qos, topics, wire
 from .agent_node import BOOL, DBL, INT, MODES, STR, ConfigurationError, _desc, _load
+from .ticker import Ticker, periodic
 
 WORLD_PARAMETERS: dict[str, tuple[Any, Any]] = {
     "scenario": ("", _desc("scenario YAML file (required)", STR)),
@@ -40,6 +43,8 @@ WORLD_PARAMETERS: dict[str, tuple[Any, Any]] = {
                             int_range=(1, 100000))),
     "resend_after": (1.0, _desc("sync: resend a step to an agent stuck on it for this many seconds", DBL,
                                 float_range=(0.01, 3600.0))),
+    "start_timeout": (30.0, _desc("sync: wait this long for every agent's first status before serving step 0 "
+                                  "to those present", DBL, float_range=(0.0, 3600.0))),
     "qos_depth": (200, _desc("history depth of the measurement publishers", INT, int_range=(1, 100000))),
     "namespace": (topics.DEFAULT_NAMESPACE, _desc("topic namespace", STR)),
     "publish_truth": (True, _desc("publish the ground truth (latched)", BOOL)),
@@ -54,6 +59,7 @@ class WorldNode(Node):
         scenario: Scenario | None = None,
         parameter_overrides: list[rclpy.parameter.Parameter] | None = None,
         context: rclpy.context.Context | None = None,
+        ticker: Ticker | None = None,
     ) -> None:
         super().__init__(node_name, context=context, parameter_overrides=parameter_overrides)
         for name, (default, desc) in WORLD_PARAMETERS.items():
@@ -81,6 +87,9 @@ class WorldNode(Node):
         self._sent_up_to = [-1] * sc.n  # highest step published to each agent
         self._reported: list[tuple[int, float]] = [(-1, 0.0)] * sc.n  # last reported step, since when
         self.published = 0
+        self._seen: set[int] = set()
+        self._started_at = time.monotonic()
+        self._released = False  # sync: step 0 goes out once every agent is up (or start_timeout)
         self._pub_status = self.create_publisher(wire.DiagnosticArray, topics.world_status(self.ns),
                                                  qos.report_profile())
         if p["publish_truth"]:
@@ -93,8 +102,8 @@ class WorldNode(Node):
                                          partial(self._on_status, i), qos.report_profile())
         else:
             self._next_step = 0
-            self.create_timer(1.0 / float(p["rate"]), self._tick)
-        self.create_timer(1.0, self._heartbeat)
+            periodic(self, ticker, 1.0 / float(p["rate"]), self._tick)
+        periodic(self, ticker, 1.0, self._heartbeat)
         self.get_logger().info(f"world: {sc.n} agents, {len(sc.edges)} edges, seed {self.seed}, {p['mode']}")
 
     def measurements_of(self, t: int) -> np.ndarray:
@@ -124,6 +133,15 @@ class WorldNode(Node):
         if self._pub[agent].get_subscription_count() == 0:
             return  # the agent's subscription has not matched yet; its next status comes soon
         now = time.monotonic()
+        self._seen.add(agent)
+        if not self._released:
+            waited = now - self._started_at
+            if len(self._seen) < self.scenario.n and waited < float(self.params["start_timeout"]):
+                return  # agents heartbeat their status while they wait; serve them all together
+            self._released = True
+            if len(self._seen) < self.scenario.n:
+                missing = sorted(set(range(self.scenario.n)) - self._seen)
+                self.get_logger().warning(f"starting without agents {missing} after {waited:.0f} s")
         last_step, since = self._reported[agent]
         if step != last_step:
             self._reported[agent] = (step, now)
