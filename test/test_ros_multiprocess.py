@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import subprocess
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,17 +17,27 @@ from dmsmd_ros.ros.simulate import run_simulation
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 
+def launch(cmd, env, log_dir: Path | None = None, name: str = "proc"):
+    """Start a process whose output goes to a file (a pipe nobody reads would block it)."""
+    log_dir = log_dir or Path(tempfile.mkdtemp(prefix="dmsmd_logs_"))
+    out = open(log_dir / f"{name}.log", "a")
+    proc = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT, text=True)
+    proc.log_path = log_dir / f"{name}.log"
+    return proc
+
+
 def start_network(scenario_file, n, ns, steps, seed, env, agent_args=(), world_args=()):
-    world = subprocess.Popen(
+    log_dir = Path(scenario_file).parent
+    world = launch(
         [executable("world", env), "--ros-args", "-p", f"scenario:={scenario_file}", "-p", f"seed:={seed}",
          "-p", f"steps:={steps}", "-p", f"namespace:={ns}", *world_args],
-        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        env, log_dir, "world",
     )
     agents = [
-        subprocess.Popen(
+        launch(
             [executable("agent", env), "--ros-args", "-p", f"agent_id:={i}", "-p", f"scenario:={scenario_file}",
              "-p", f"steps:={steps}", "-p", f"namespace:={ns}", *agent_args],
-            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            env, log_dir, f"agent_{i}",
         )
         for i in range(n)
     ]
@@ -60,7 +72,7 @@ def test_eight_agent_processes_match_the_single_process_run(tmp_path):
         listener.spin_for(0.5)
         assert done, {i: s.get("step") for i, s in listener.status.items()}
         codes = [a.wait(timeout=30) for a in agents]
-        assert codes == [0] * 8, [a.stdout.read() for a in agents]
+        assert codes == [0] * 8, [a.log_path.read_text()[-2000:] for a in agents]
     finally:
         stop([world, *agents])
         listener.close()
@@ -71,3 +83,88 @@ def test_eight_agent_processes_match_the_single_process_run(tmp_path):
         mu, cov = listener.estimates[i]
         np.testing.assert_allclose(mu, single.own_means[i], rtol=0, atol=1e-9)
         np.testing.assert_allclose(cov, single.own_covs[i], rtol=1e-9, atol=0)
+
+
+def _errors(listener, sc, agents):
+    return {i: float(np.linalg.norm(listener.estimates[i][0] - sc.positions[i])) for i in agents
+            if i in listener.estimates}
+
+
+def _step(listener, i) -> int:
+    return int(listener.status.get(i, {}).get("step", -1))
+
+
+def test_killed_agent_is_dropped_then_rejoins_after_restart(tmp_path):
+    sc = make_scenario("ring", 8, noise=1.0)
+    path = tmp_path / "ring8.yaml"
+    save_scenario(sc, path)
+    ns = unique_namespace("kill")
+    env = sourced_env()
+    args = ["-p", "timeout:=1.0", "-p", "silence_after:=3", "-p", "status_every:=5"]
+    listener = Listener(8, ns)
+    world, agents = start_network(path, 8, ns, 0, 3, env, agent_args=args)
+    procs = [world, *agents]
+    others = [i for i in range(8) if i != 3]
+    try:
+        assert listener.spin_until(lambda: all(_step(listener, i) >= 40 for i in range(8)), 120)
+        agents[3].kill()
+        agents[3].wait(timeout=10)
+        killed_at = max(_step(listener, i) for i in others)
+        err_at_kill = np.mean(list(_errors(listener, sc, others).values()))
+        # the neighbours notice the silence, drop agent 3 and keep going
+        assert listener.spin_until(
+            lambda: all("3" in listener.status.get(j, {}).get("silent_neighbors", "").split(",") for j in (2, 4))
+            and min(_step(listener, i) for i in others) >= killed_at + 60, 120)
+        errs = _errors(listener, sc, others)
+        assert all(np.isfinite(e) for e in errs.values())
+        assert np.mean(list(errs.values())) < err_at_kill  # still improving without agent 3
+        # restart agent 3 with the same parameters: it catches up on the step number and re-converges
+        agents[3] = launch(agents[3].args, env, tmp_path, "agent_3_restarted")
+        procs.append(agents[3])
+        assert listener.spin_until(lambda: int(listener.status.get(3, {}).get("catch_ups", "0")) >= 1, 120)
+        assert listener.spin_until(
+            lambda: abs(_step(listener, 3) - _step(listener, 2)) <= 3
+            and _step(listener, 3) >= killed_at + 100
+            and "3" not in listener.status.get(2, {}).get("silent_neighbors", "").split(","), 120)
+        listener.spin_for(3.0)
+        e3 = _errors(listener, sc, [3])[3]
+        assert e3 < 3 * max(_errors(listener, sc, others).values()) + 0.05
+    finally:
+        stop(procs)
+        listener.close()
+
+
+def test_world_restart_agents_wait_then_continue(tmp_path):
+    sc = make_scenario("ring", 8, noise=1.0)
+    path = tmp_path / "ring8.yaml"
+    save_scenario(sc, path)
+    ns = unique_namespace("world")
+    env = sourced_env()
+    steps = 150
+    listener = Listener(8, ns)
+    world, agents = start_network(path, 8, ns, steps, 3, env, world_args=["-p", "lookahead:=15"])
+    procs = [world, *agents]
+    try:
+        assert listener.spin_until(lambda: all(_step(listener, i) >= 30 for i in range(8)), 120)
+        world.kill()
+        world.wait(timeout=10)
+        at_kill = {i: _step(listener, i) for i in range(8)}
+        listener.spin_for(6.0)
+        # without the world nobody gets past the measurements it was already served (lookahead 15
+        # beyond its last status, sent every 10 steps): the agents wait
+        down = {i: _step(listener, i) for i in range(8)}
+        assert all(down[i] <= at_kill[i] + 15 + 10 for i in range(8)), (at_kill, down)
+        assert all(listener.status[i].get("finished") == "False" for i in range(8))
+        world = launch(world.args, env, tmp_path, "world_restarted")
+        procs.append(world)
+        done = listener.spin_until(
+            lambda: len(listener.status) == 8 and all(s.get("finished") == "True" for s in listener.status.values()),
+            120)
+        listener.spin_for(0.5)
+        assert done, {i: _step(listener, i) for i in range(8)}
+        assert [a.wait(timeout=30) for a in agents] == [0] * 8
+        errs = _errors(listener, sc, range(8))
+        assert max(errs.values()) < 0.5, errs
+    finally:
+        stop(procs)
+        listener.close()

@@ -81,6 +81,8 @@ AGENT_PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
                                INT, int_range=(1, 1000000))),
     "max_age": (2.0, _desc("async: neighbour messages older than this many seconds are not pooled",
                            DBL, float_range=(0.0, 3600.0))),
+    "reuse_messages": (False, _desc("async: pool a neighbour's latest message again when no newer one came "
+                                    "(else each message is pooled once)", BOOL)),
     "max_future": (1000, _desc("sync: messages this many steps ahead or more are rejected", INT,
                                int_range=(2, 2**31 - 1))),
     "qos_depth": (200, _desc("history depth of marginal and measurement subscriptions", INT,
@@ -194,7 +196,8 @@ class AgentNode(Node):
         self._heard: dict[int, float] = {}
         self._misses: Counter[int] = Counter()
         self.silent: set[int] = set()
-        self._ahead: dict[int, int] = {}
+        self._ahead: dict[int, Message] = {}  # sender -> latest valid message two or more steps ahead
+        self._step_started = time.monotonic()
         self._ready_since: float | None = None
         self._last_status = 0.0
         self.faults = ReceiveFaults(float(p["drop_probability"]), float(p["max_delay"]), int(p["fault_seed"]))
@@ -248,24 +251,24 @@ class AgentNode(Node):
         if sender in self.silent:
             self.silent.discard(sender)
             self._misses[sender] = 0
-            self.get_logger().info(f"neighbour {sender} is back")
+            self.get_logger().info(f"neighbour {sender} is back", throttle_duration_sec=10.0)
         if self.mode == "async":
             self._latest[sender] = (now, m)
             return
         t = self.state.step
+        if m.step >= t + 2:
+            # evidence that I am behind (e.g. restarted): the latest valid message of each neighbour
+            self._ahead[sender] = m
         if m.step < t:
             self.reject("stale", sender, f"message for step {m.step}, agent is at step {t}")
             return
         if m.step >= t + int(self.params["max_future"]):
-            self._ahead[sender] = m.step
             self.reject("future", sender, f"message for step {m.step}, agent is at step {t}")
             return
         if sender in self._inbox[m.step]:
             self.reject("duplicate", sender, f"second message for step {m.step}")
             return
         self._inbox[m.step][sender] = m
-        if m.step >= t + 2:
-            self._ahead[sender] = max(self._ahead.get(sender, 0), m.step)
         self._advance()
 
     def _on_measurements(self, msg: bytes) -> None:
@@ -318,7 +321,8 @@ class AgentNode(Node):
                     self.counters["timeouts"] += 1
                     if self._misses[j] >= int(self.params["silence_after"]) and j not in self.silent:
                         self.silent.add(j)
-                        self.get_logger().warning(f"neighbour {j} is silent; continuing without it")
+                        self.get_logger().warning(f"neighbour {j} is silent; continuing without it",
+                                                  throttle_duration_sec=10.0)
                 timed_out = False
             inbox = self._inbox.pop(t, {})
             for j in inbox:
@@ -368,22 +372,35 @@ class AgentNode(Node):
             self.reject("internal", "watchdog", f"{type(exc).__name__}: {exc}")
 
     def _maybe_catch_up(self, t: int) -> None:
-        """Neighbours two or more steps ahead and none at my step: I was restarted; join them."""
+        """Join my neighbours when they are all two or more steps ahead (I was restarted, or they
+        gave up on me): after waiting ``timeout`` at step t with no message for t, if every
+        neighbour not silent has sent a valid message for a later step and those steps agree
+        (within 2), continue from the earliest of them, keeping my belief.  A forged message on
+        one neighbour's topic cannot trigger this while the genuine messages keep coming."""
         if not self._ahead or self._inbox.get(t):
             return
-        target = min(self._ahead.values())
-        if target < t + 2:
-            self._ahead.clear()
+        if time.monotonic() - self._step_started < float(self.params["timeout"]):
+            return
+        active = [j for j in self.ctx.neighbors if j not in self.silent]
+        if not active or any(j not in self._ahead for j in active):
+            return
+        steps = [self._ahead[j].step for j in active]
+        target = min(steps)
+        if target < t + 2 or max(steps) - target > 2:
             return
         self.state, outbox = self.alg.restart_at(self.ctx, self.state, target)
         self.counters["catch_ups"] += 1
         self.get_logger().warning(f"neighbours are at step {target}, I was at {t}: catching up")
-        for s in [s for s in self._inbox if s < target]:
-            del self._inbox[s]
-        for s in [s for s in self._meas if s < target]:
-            del self._meas[s]
+        for step in [x for x in self._inbox if x < target]:
+            del self._inbox[step]
+        for step in [x for x in self._meas if x < target]:
+            del self._meas[step]
+        for j, m in self._ahead.items():
+            if m.step >= target and j not in self._inbox[m.step]:
+                self._inbox[m.step][j] = m
         self._ahead.clear()
         self._ready_since = None
+        self._step_started = time.monotonic()
         self._publish_outbox(outbox)
         self._publish_status(force=True)
         self._advance()
@@ -398,14 +415,13 @@ class AgentNode(Node):
             t = self.state.step
             inbox = {j: Message(m.sender, m.receiver, t, m.gaussian)
                      for j, (ts, m) in self._latest.items() if now - ts <= max_age}
-            stale = [j for j in self.ctx.neighbors if j not in inbox]
-            self.counters["aged_out"] += len(stale)
+            self.counters["aged_out"] += sum(1 for ts, _ in self._latest.values() if now - ts > max_age)
             meas: list[Measurement] = []
             if self._latest_meas is not None:
                 meas = [Measurement(z.observer, z.target, t, z.z, z.noise_cov) for z in self._latest_meas[1]]
                 self._latest_meas = None
-            if self.algorithm in ("gabp_online", "cbp"):
-                for j in inbox:  # the online forms multiply each message into the belief once
+            if self.algorithm in ("gabp_online", "cbp") or not self.params["reuse_messages"]:
+                for j in inbox:  # each message is pooled once (the online BP forms always)
                     del self._latest[j]
             self._do_step(inbox, meas)
         except Exception as exc:
@@ -421,6 +437,8 @@ class AgentNode(Node):
             self.reject("step_failed", "step", f"{type(exc).__name__}: {exc}")
             state, outbox = self.alg.step(self.ctx, self.state, {}, [])
         self.state = state
+        self._step_started = time.monotonic()
+        self._ahead = {j: m for j, m in self._ahead.items() if m.step >= state.step + 2}
         if self.first_step_at is None:
             self.first_step_at = time.monotonic()
         self.step_times.append(time.perf_counter() - started)
@@ -466,6 +484,9 @@ class AgentNode(Node):
         }
         for k, c in sorted(self.counters.items()):
             v[k] = c
+        if self.faults.active:
+            v["injected_drops"] = self.faults.dropped
+            v["injected_delays"] = self.faults.delayed
         for k, c in sorted(self.rejected.items()):
             v[f"rejected.{k}"] = c
         return v

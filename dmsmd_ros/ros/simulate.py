@@ -132,11 +132,14 @@ def run_simulation(
     recorder_factory: Any = None,
     args: list[str] | None = None,
     lightweight: bool = True,
+    extra_nodes: list[Any] | None = None,
 ) -> DriverResult:
     """Run the scenario with ROS nodes in this process and return the final beliefs.
 
     ``recorder_factory(context, scenario)`` may return a node that records the run
-    (it is spun by the same executor and closed at the end).
+    (it is spun by the same executor and closed at the end); each of ``extra_nodes``
+    is called as ``f(context, scenario, ticker)`` and its node spun alongside (tests use
+    it for fault injection).
     """
     options = dict(options or {})
     context = rclpy.Context()
@@ -176,6 +179,8 @@ def run_simulation(
         if recorder_factory is not None:
             recorder = recorder_factory(context, scenario)
             nodes.append(recorder)
+        for factory in extra_nodes or []:
+            nodes.append(factory(context, scenario, ticker))
         executor = make_executor(context)
         for nd in nodes:
             executor.add_node(nd)

@@ -1,0 +1,64 @@
+"""Bad input never corrupts an estimate: >= 1000 malformed messages of every role into a running agent."""
+
+from __future__ import annotations
+
+import re
+from collections import Counter
+
+import numpy as np
+import pytest
+from fuzzer import Fuzzer
+from rosutil import unique_namespace
+
+from dmsmd_ros.core.scenario import make_scenario
+from dmsmd_ros.ros.simulate import run_simulation
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+TARGET = 3
+
+
+def test_fuzzed_agent_is_bit_identical_and_every_rejection_is_counted_and_logged_once(capfd):
+    sc = make_scenario("ring", 8, noise=2.0)
+    steps = 500
+    params = {"qos_depth": 20000}  # keep every injected message: each one must be accounted for
+    clean = run_simulation(sc, "marginal", steps, seed=2, namespace=unique_namespace("clean"), agent_parameters=params)
+    fuzzers: list[Fuzzer] = []
+
+    def make(context, scenario, ticker):
+        fz = Fuzzer(context, ns, TARGET, list(scenario.neighbors[TARGET]), scenario.n, seed=11, per_tick=10)
+        ticker.add(0.004, fz.tick)
+        fuzzers.append(fz)
+        return fz
+
+    ns = unique_namespace("fuzz")
+    fuzzed = run_simulation(sc, "marginal", steps, seed=2, namespace=ns, agent_parameters=params,
+                            extra_nodes=[make], stall_timeout=120)
+    log = capfd.readouterr().err
+    fz = fuzzers[0]
+    assert fz.total == fz.limit  # all injected while the network was still running
+    by_role = Counter(k.split(".")[0] for k in fz.sent.elements())
+    assert by_role["marginal"] >= 1000 and by_role["measurements"] >= 1000, by_role
+    assert set(k.split(".", 1)[1] for k in fz.sent if k.startswith("marginal.")) == set(
+        __import__("fuzzer").MARGINAL_KINDS)
+    # the estimate of every agent is bit-identical to the run without garbage
+    assert clean.timeouts == 0 and fuzzed.timeouts == 0
+    for a, b in zip(clean.final, fuzzed.final, strict=True):
+        assert np.array_equal(a.info, b.info) and np.array_equal(a.eta, b.eta)
+    # every injected message is accounted for: a rejection by reason, or a harmless repeat
+    status = fuzzed.status[TARGET]
+    rejected = {k.split(".", 1)[1]: int(v) for k, v in status.items() if k.startswith("rejected.")}
+    harmless = int(status.get("measurements_stale", 0)) + int(status.get("measurements_repeated", 0))
+    assert "internal" not in rejected and "step_failed" not in rejected, rejected
+    assert sum(rejected.values()) + harmless == fz.total, (rejected, harmless, fz.total)
+    for reason in ("malformed", "non_finite", "asymmetric", "indefinite", "variables", "sender_mismatch",
+                   "receiver_mismatch", "stale", "future", "duplicate", "magnitude", "version", "algorithm",
+                   "dimension", "not_neighbor"):
+        assert rejected.get(reason, 0) > 0, (reason, rejected)
+    # logged once per reason and sender, not once per message
+    lines = re.findall(r"\[agent_3\]: rejected a message from (\w+) \((\w+)\)", log)
+    assert lines, log[-2000:]
+    assert max(Counter(lines).values()) == 1, Counter(lines).most_common(3)
+    assert len(lines) < 60
+    # the other agents saw nothing of it
+    assert all(int(s["rejected_total"]) == 0 for i, s in enumerate(fuzzed.status) if i != TARGET)

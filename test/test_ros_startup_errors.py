@@ -1,0 +1,55 @@
+"""Bad parameters and scenario files stop the executables at start: one clear message, exit code 2."""
+
+from __future__ import annotations
+
+import subprocess
+
+import pytest
+from rosutil import executable, sourced_env
+
+from dmsmd_ros.core.scenario import make_scenario, save_scenario
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("scenarios")
+    good = d / "ring8.yaml"
+    save_scenario(make_scenario("ring", 8), good)
+    shape = d / "shape.yaml"
+    shape.write_text("- 1\n- 2\n")
+    broken = d / "broken.yaml"
+    broken.write_text("agents: 4\nedges: [[0, 1]\n")
+    disconnected = d / "disc.yaml"
+    disconnected.write_text("agents: 4\nedges: [[0, 1], [2, 3]]\npositions: [[0, 0], [1, 0], [2, 0], [3, 0]]\n")
+    return {"good": good, "shape": shape, "broken": broken, "disconnected": disconnected}
+
+
+CASES = [
+    ("agent", ["-p", "agent_id:=8", "-p", "scenario:={good}"], "agent_id 8 is out of range"),
+    ("agent", ["-p", "agent_id:=-4", "-p", "scenario:={good}"], "agent_id is required"),
+    ("agent", ["-p", "agent_id:=1", "-p", "scenario:={good}", "-p", "algorithm:=kalman"], "algorithm 'kalman'"),
+    ("agent", ["-p", "agent_id:=1", "-p", "scenario:={good}", "-p", "rate:=-5.0"], "rate"),
+    ("agent", ["-p", "agent_id:=1", "-p", "scenario:={good}", "-p", "mode:=later"], "mode 'later'"),
+    ("agent", ["-p", "agent_id:=1", "-p", "scenario:={good}", "-p", "rate:=fast"], "rate"),
+    ("agent", ["-p", "agent_id:=1", "-p", "scenario:=/no/such/file.yaml"], "does not exist"),
+    ("agent", ["-p", "agent_id:=1", "-p", "scenario:={shape}"], "must be a mapping"),
+    ("agent", ["-p", "agent_id:=1", "-p", "scenario:={broken}"], "not valid YAML"),
+    ("agent", ["-p", "agent_id:=1", "-p", "scenario:={disconnected}"], "disconnected"),
+    ("agent", ["-p", "agent_id:=1", "-p", "scenario:={good}", "-p", "namespace:=bad ns"], "namespace"),
+    ("world", ["-p", "scenario:={good}", "-p", "mode:=sometimes"], "mode 'sometimes'"),
+    ("world", ["-p", "scenario:={broken}"], "not valid YAML"),
+    ("world", ["-p", "scenario:={good}", "-p", "seed:=-1"], "seed"),
+]
+
+
+@pytest.mark.parametrize("name, args, message", CASES)
+def test_bad_start_is_one_clear_message(files, name, args, message):
+    env = sourced_env()
+    cmd = [executable(name, env), "--ros-args", *[a.format(**files) for a in args]]
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120, cwd="/")
+    assert out.returncode == 2, (out.returncode, out.stderr)
+    err = [line for line in out.stderr.splitlines() if line.strip()]
+    assert len(err) == 1 and err[0].startswith("error: "), out.stderr
+    assert message in err[0]
