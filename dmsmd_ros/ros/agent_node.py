@@ -34,7 +34,6 @@ from typing import Any
 
 import numpy as np
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.node import Node
 
 from ..core.algorithms import ALGORITHMS, AgentContext, Message
@@ -43,6 +42,8 @@ from ..core.measurements import Measurement
 from ..core.scenario import Scenario, ScenarioError, load_scenario
 from . import qos, topics, wire
 from .faults import ReceiveFaults
+from .params import BOOL, DBL, INT, STR, ParameterTable, declare_all
+from .params import describe as _desc
 from .ticker import Ticker, periodic
 
 MODES = ("sync", "async")
@@ -52,22 +53,8 @@ class ConfigurationError(ValueError):
     """Bad parameters or scenario: the executable stops with this message."""
 
 
-def _desc(text: str, kind: int, *, read_only: bool = True, **ranges: Any) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=text, type=kind, read_only=read_only)
-    if "int_range" in ranges:
-        lo, hi = ranges["int_range"]
-        d.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=1)]
-    if "float_range" in ranges:
-        lo, hi = ranges["float_range"]
-        d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
-    return d
-
-
-INT, DBL, STR, BOOL = (ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_DOUBLE,
-                       ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_BOOL)
-
 #: name -> (default, descriptor); declared up front by every agent node
-AGENT_PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
+AGENT_PARAMETERS: ParameterTable = {
     "agent_id": (-1, _desc("this agent's id, 0..n-1 (required)", INT)),
     "scenario": ("", _desc("scenario YAML file (required); the agent reads only its own row", STR)),
     "algorithm": ("marginal", _desc("marginal | full | gabp | gabp_online | cbp", STR)),
@@ -123,10 +110,7 @@ class AgentNode(Node):
         # which makes creating hundreds of nodes fast and keeps DDS discovery small
         super().__init__(node_name, context=context, parameter_overrides=parameter_overrides,
                          start_parameter_services=not lightweight, enable_rosout=not lightweight)
-        for name, (default, desc) in AGENT_PARAMETERS.items():
-            self.declare_parameter(name, default, desc)
-        p = {name: self.get_parameter(name).value for name in AGENT_PARAMETERS}
-        self.params = p
+        self.params = p = declare_all(self, AGENT_PARAMETERS)
         self.scenario = scenario if scenario is not None else _load(p["scenario"])
         _validate(p, self.scenario)
         if p["step_size"]:

@@ -30,7 +30,9 @@ from rclpy.node import Node
 from ..core import measurements as meas
 from ..core.scenario import Scenario
 from . import qos, topics, wire
-from .agent_node import BOOL, DBL, INT, MODES, STR, ConfigurationError, _desc, _load
+from .agent_node import MODES, ConfigurationError, _load
+from .params import BOOL, DBL, INT, STR, declare_all
+from .params import describe as _desc
 from .ticker import Ticker, periodic
 
 WORLD_PARAMETERS: dict[str, tuple[Any, Any]] = {
@@ -62,10 +64,7 @@ class WorldNode(Node):
         ticker: Ticker | None = None,
     ) -> None:
         super().__init__(node_name, context=context, parameter_overrides=parameter_overrides)
-        for name, (default, desc) in WORLD_PARAMETERS.items():
-            self.declare_parameter(name, default, desc)
-        p = {name: self.get_parameter(name).value for name in WORLD_PARAMETERS}
-        self.params = p
+        self.params = p = declare_all(self, WORLD_PARAMETERS)
         if p["mode"] not in MODES:
             raise ConfigurationError(f"parameter mode {p['mode']!r} is unknown; choose sync or async")
         try:

@@ -149,6 +149,17 @@ def check_measurements(ctx: AgentContext, measurements: Sequence[Measurement]) -
         seen.add(z.target)
 
 
+def belief_estimate(ctx: AgentContext, state: Any) -> InfoGaussian:
+    """``estimate`` of every algorithm whose state has a ``belief``."""
+    return state.belief
+
+
+def gaussian_floats(g: InfoGaussian) -> int:
+    """Numbers that define a Gaussian: the upper triangle of the information and the vector."""
+    k = g.dim
+    return k * (k + 1) // 2 + k
+
+
 class NoiseInformationCache:
     """``R -> R^-1`` memo: the same covariance arrives with every measurement."""
 

@@ -22,11 +22,12 @@ import numpy as np
 
 from ..gaussian import InfoGaussian, cho_solve, cholesky, mean, symmetrize
 from ..measurements import Measurement
-from .base import AgentContext, Message, check_inbox, check_measurements, noise_information
-from .gabp import zero_gaussian
-from .gabp_online import OnlineBPState, accumulate, received_messages
+from .base import AgentContext, Message, noise_information
+from .gabp_online import OnlineBPState, accumulate, online_step
+from .gabp_online import estimate as _online_estimate
 from .gabp_online import init as _online_init
 from .gabp_online import restart_at as _online_restart_at
+from .gabp_online import stored_floats as _online_stored_floats
 
 DEFAULT_ALPHA = 0.8
 
@@ -54,6 +55,22 @@ def circular_message(
 
 init = _online_init
 restart_at = _online_restart_at
+estimate = _online_estimate
+stored_floats = _online_stored_floats
+
+
+def cbp_message(
+    ctx: AgentContext, state: OnlineBPState, msgs: dict[int, InfoGaussian], j: int, z: Measurement, alpha_t: float
+) -> InfoGaussian:
+    """The Lemma's message to j: pool ``p_i``, ``(1 - alpha_ij)`` of j's message and the others'."""
+    pooled = accumulate(state.belief, msgs, skip=j)
+    if j in msgs:
+        a = edge_alpha(ctx, j)
+        back = msgs[j]
+        pooled = InfoGaussian(pooled.var_ids, pooled.info + (1 - a) * back.info,
+                              pooled.eta + (1 - a) * back.eta, ctx.d)
+    omega_m, mu_m = circular_message(alpha_t * noise_information(z.noise_cov), z.z, pooled)
+    return InfoGaussian((j,), omega_m, omega_m @ mu_m, ctx.d)
 
 
 def step(
@@ -62,36 +79,7 @@ def step(
     inbox: Mapping[int, Message],
     measurements: Sequence[Measurement],
 ) -> tuple[OnlineBPState, list[Message]]:
-    check_inbox(ctx, state.step, inbox)
-    check_measurements(ctx, measurements)
-    i, d = ctx.agent_id, ctx.d
-    msgs = received_messages(ctx, inbox)
-    alpha_t = ctx.alpha(state.step)
-    by_target = {z.target: z for z in measurements}
-    out = []
-    for j in ctx.neighbors:
-        if j not in by_target:
-            out.append(Message(i, j, state.step + 1, zero_gaussian((j,), d)))
-            continue
-        pooled = accumulate(state.belief, msgs, skip=j)
-        if j in msgs:
-            a = edge_alpha(ctx, j)
-            back = msgs[j]
-            pooled = InfoGaussian(pooled.var_ids, pooled.info + (1 - a) * back.info,
-                                  pooled.eta + (1 - a) * back.eta, d)
-        z = by_target[j]
-        omega_m, mu_m = circular_message(alpha_t * noise_information(z.noise_cov), z.z, pooled)
-        out.append(Message(i, j, state.step + 1, InfoGaussian((j,), omega_m, omega_m @ mu_m, d)))
-    return OnlineBPState(state.step + 1, accumulate(state.belief, msgs)), out
-
-
-def estimate(ctx: AgentContext, state: OnlineBPState) -> InfoGaussian:
-    return state.belief
-
-
-def stored_floats(ctx: AgentContext, state: OnlineBPState) -> int:
-    d = ctx.d
-    return d * (d + 1) // 2 + d
+    return online_step(ctx, state, inbox, measurements, cbp_message)
 
 
 name = "cbp"

@@ -19,8 +19,10 @@ from .base import (
     AgentContext,
     Message,
     StepInputError,
+    belief_estimate,
     check_inbox,
     check_measurements,
+    gaussian_floats,
     noise_information,
     prior_over,
 )
@@ -80,13 +82,11 @@ def restart_at(ctx: AgentContext, state: FullState, step: int) -> tuple[FullStat
     return new, _outbox(ctx, new)
 
 
-def estimate(ctx: AgentContext, state: FullState) -> InfoGaussian:
-    return state.belief
+estimate = belief_estimate
 
 
-def stored_floats(ctx: AgentContext, state: FullState) -> int:
-    k = state.belief.dim
-    return k * (k + 1) // 2 + k
+def stored_floats(ctx: AgentContext, state) -> int:
+    return gaussian_floats(state.belief)
 
 
 name = "full"

@@ -30,8 +30,10 @@ from .base import (
     AgentContext,
     Message,
     StepInputError,
+    belief_estimate,
     check_inbox,
     check_measurements,
+    gaussian_floats,
     noise_information,
     prior_over,
 )
@@ -133,15 +135,14 @@ def restart_at(ctx: AgentContext, state: GaBPState, step: int) -> tuple[GaBPStat
     return new, generate_messages(ctx, new)
 
 
-def estimate(ctx: AgentContext, state: GaBPState) -> InfoGaussian:
-    return state.belief
+estimate = belief_estimate
 
 
 def stored_floats(ctx: AgentContext, state: GaBPState) -> int:
-    d = ctx.d
-    one = d * (d + 1) // 2 + d
-    pair = (2 * d) * (2 * d + 1) // 2 + 2 * d
-    return 2 * one + len(state.incoming) * one + len(state.factors) * pair
+    """Prior and belief, the latest message from each neighbour, each accumulated factor."""
+    return (gaussian_floats(state.prior) + gaussian_floats(state.belief)
+            + sum(gaussian_floats(m) for m in state.incoming.values())
+            + sum(gaussian_floats(f) for f in state.factors.values()))
 
 
 name = "gabp"

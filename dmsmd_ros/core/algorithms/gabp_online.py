@@ -11,7 +11,7 @@ that step.  :mod:`.circular_bp` with ``alpha = 1`` must reproduce this exactly.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 
 from ..gaussian import InfoGaussian, marginalize, product
@@ -20,8 +20,10 @@ from .base import (
     AgentContext,
     Message,
     StepInputError,
+    belief_estimate,
     check_inbox,
     check_measurements,
+    gaussian_floats,
     noise_information,
     prior_over,
 )
@@ -59,12 +61,19 @@ def init(ctx: AgentContext) -> tuple[OnlineBPState, list[Message]]:
     return state, out
 
 
-def step(
+MessageRule = Callable[[AgentContext, OnlineBPState, dict[int, InfoGaussian], int, Measurement, float], InfoGaussian]
+
+
+def online_step(
     ctx: AgentContext,
     state: OnlineBPState,
     inbox: Mapping[int, Message],
     measurements: Sequence[Measurement],
+    message_rule: MessageRule,
 ) -> tuple[OnlineBPState, list[Message]]:
+    """The step both online forms share: a message to each neighbour from the newest
+    measurement of it (``message_rule``; none without a measurement), then
+    ``p_i,t+1 = p_i,t prod_k m_ki,t``."""
     check_inbox(ctx, state.step, inbox)
     check_measurements(ctx, measurements)
     i, d = ctx.agent_id, ctx.d
@@ -73,14 +82,30 @@ def step(
     by_target = {z.target: z for z in measurements}
     out = []
     for j in ctx.neighbors:
-        cav = accumulate(state.belief, msgs, skip=j)
         if j in by_target:
-            joint = likelihood_update(product(zero_gaussian((i, j), d), cav), [by_target[j]], alpha, noise_information)
-            m = marginalize(joint, (j,))
+            m = message_rule(ctx, state, msgs, j, by_target[j], alpha)
         else:
             m = zero_gaussian((j,), d)
         out.append(Message(i, j, state.step + 1, m))
     return OnlineBPState(state.step + 1, accumulate(state.belief, msgs)), out
+
+
+def bp_message(
+    ctx: AgentContext, state: OnlineBPState, msgs: dict[int, InfoGaussian], j: int, z: Measurement, alpha: float
+) -> InfoGaussian:
+    """``m_ij(x_j) = ∫ q(z_ij | x_i, x_j)^alpha p_i(x_i) prod_{k != j} m_ki(x_i) dx_i``."""
+    cav = accumulate(state.belief, msgs, skip=j)
+    joint = likelihood_update(product(zero_gaussian((ctx.agent_id, j), ctx.d), cav), [z], alpha, noise_information)
+    return marginalize(joint, (j,))
+
+
+def step(
+    ctx: AgentContext,
+    state: OnlineBPState,
+    inbox: Mapping[int, Message],
+    measurements: Sequence[Measurement],
+) -> tuple[OnlineBPState, list[Message]]:
+    return online_step(ctx, state, inbox, measurements, bp_message)
 
 
 def restart_at(ctx: AgentContext, state: OnlineBPState, step: int) -> tuple[OnlineBPState, list[Message]]:
@@ -89,13 +114,11 @@ def restart_at(ctx: AgentContext, state: OnlineBPState, step: int) -> tuple[Onli
     return new, [Message(ctx.agent_id, j, step, zero_gaussian((j,), ctx.d)) for j in ctx.neighbors]
 
 
-def estimate(ctx: AgentContext, state: OnlineBPState) -> InfoGaussian:
-    return state.belief
+estimate = belief_estimate
 
 
 def stored_floats(ctx: AgentContext, state: OnlineBPState) -> int:
-    d = ctx.d
-    return d * (d + 1) // 2 + d
+    return gaussian_floats(state.belief)
 
 
 name = "gabp_online"

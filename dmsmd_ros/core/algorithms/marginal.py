@@ -24,8 +24,10 @@ from .base import (
     AgentContext,
     Message,
     StepInputError,
+    belief_estimate,
     check_inbox,
     check_measurements,
+    gaussian_floats,
     noise_information,
     prior_over,
 )
@@ -93,13 +95,11 @@ def restart_at(ctx: AgentContext, state: MarginalState, step: int) -> tuple[Marg
     return new, _outbox(ctx, new)
 
 
-def estimate(ctx: AgentContext, state: MarginalState) -> InfoGaussian:
-    return state.belief
+estimate = belief_estimate
 
 
-def stored_floats(ctx: AgentContext, state: MarginalState) -> int:
-    k = state.belief.dim
-    return k * (k + 1) // 2 + k
+def stored_floats(ctx: AgentContext, state) -> int:
+    return gaussian_floats(state.belief)
 
 
 name = "marginal"
