@@ -189,7 +189,7 @@ class AgentNode(Node):
         # the first messages wait until every neighbour's subscription has matched (or start_timeout)
         self.started = False
         self._initial_outbox = outbox
-        self._created = time.monotonic()
+        self._created: float | None = None  # set when the node first runs (spinning began)
         period = 1.0 / float(p["rate"])
         if self.mode == "async":
             periodic(self, ticker, period, self._async_tick)
@@ -197,10 +197,10 @@ class AgentNode(Node):
             periodic(self, ticker, min(0.02, period), self._watchdog)
         if self.faults.active:
             periodic(self, ticker, 0.002, self._release_delayed)
-        self.get_logger().info(
-            f"agent {i}/{self.scenario.n}: {self.algorithm}, {self.mode}, neighbours {list(self.ctx.neighbors)}, "
-            f"holds {len(self.ctx.variables)} positions"
-        )
+        hello = (f"agent {i}/{self.scenario.n}: {self.algorithm}, {self.mode}, neighbours {list(self.ctx.neighbors)}, "
+                 f"holds {len(self.ctx.variables)} positions")
+        # in the single-process driver (lightweight) hundreds of these lines would bury the progress bar
+        (self.get_logger().debug if lightweight else self.get_logger().info)(hello)
 
     # ---- rejections ----------------------------------------------------------
     def reject(self, reason: str, sender: int | str, detail: str) -> None:
@@ -318,6 +318,8 @@ class AgentNode(Node):
         """Publish the step-0 messages once neighbours listen (DDS discovery takes a moment)."""
         if self.started:
             return True
+        if self._created is None:
+            self._created = time.monotonic()  # not at construction: a driver may create nodes for a while
         matched = all(pub.get_subscription_count() > 0 for pub in self._pub_to.values())
         if not matched and time.monotonic() - self._created < float(self.params["start_timeout"]):
             return False
@@ -337,7 +339,7 @@ class AgentNode(Node):
         assert self._ready_since is not None
         deadline = self._ready_since + float(self.params["timeout"])
         if any(j not in self._heard for j in missing):
-            deadline = max(deadline, self._created + float(self.params["start_timeout"]))
+            deadline = max(deadline, (self._created or 0.0) + float(self.params["start_timeout"]))
         return deadline
 
     def _watchdog(self) -> None:

@@ -155,6 +155,8 @@ def run_simulation(
         world = WorldNode(scenario=scenario, context=context, ticker=ticker, parameter_overrides=[
             Parameter("seed", value=seed), Parameter("steps", value=steps), Parameter("mode", value=mode),
             Parameter("namespace", value=namespace),
+            # every node exists before spinning starts: no need to hold step 0 back
+            Parameter("start_timeout", value=0.0),
         ])
         nodes.append(world)
         params = {"steps": steps, "mode": mode, "namespace": namespace, "algorithm": algorithm,

@@ -87,7 +87,7 @@ class WorldNode(Node):
         self._reported: list[tuple[int, float]] = [(-1, 0.0)] * sc.n  # last reported step, since when
         self.published = 0
         self._seen: set[int] = set()
-        self._started_at = time.monotonic()
+        self._started_at: float | None = None  # the first status heard starts the start_timeout clock
         self._released = False  # sync: step 0 goes out once every agent is up (or start_timeout)
         self._pub_status = self.create_publisher(wire.DiagnosticArray, topics.world_status(self.ns),
                                                  qos.report_profile())
@@ -134,6 +134,8 @@ class WorldNode(Node):
         now = time.monotonic()
         self._seen.add(agent)
         if not self._released:
+            if self._started_at is None:
+                self._started_at = now
             waited = now - self._started_at
             if len(self._seen) < self.scenario.n and waited < float(self.params["start_timeout"]):
                 return  # agents heartbeat their status while they wait; serve them all together
