@@ -26,9 +26,15 @@ $(BUILT): $(STAMP) $(SOURCES)
 	source $(VENV)/bin/activate && colcon --log-base log build --base-paths . --build-base build --install-base install
 	touch $@
 
-# the main job: the default simulation (the paper's 8-agent ring), recorded to runs/demo.mcap when the recorder exists
+# the main job: the default simulation (the paper's 8-agent ring), recorded to runs/demo.mcap, and its report
+DEMO_ARGS ?= --record runs/demo.mcap
 demo: build
 	$(ENV) && $(RUN)/simulate $(DEMO_ARGS)
+	@if [ -f runs/demo.mcap ] && [[ "$(DEMO_ARGS)" == *runs/demo.mcap* ]]; then $(ENV) && $(RUN)/report runs/demo.mcap --out runs/demo_report; fi
+
+# regenerate every table and figure under benchmarks/ (long: see benchmarks/README.md)
+bench: build
+	$(ENV) && scripts/bench all
 
 test: build
 	$(ENV) && python -m pytest -q test $(PYTEST_ARGS)

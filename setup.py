@@ -29,6 +29,9 @@ setup(
             "world = dmsmd_ros.ros.world_node:main",
             "simulate = dmsmd_ros.ros.simulate:main",
             "batch = dmsmd_ros.batch:main",
+            "recorder = dmsmd_ros.ros.recorder:main",
+            "report = dmsmd_ros.report.__main__:main",
+            "bench = dmsmd_ros.bench.__main__:main",
         ],
     },
 )

@@ -33,11 +33,13 @@ MEASUREMENT_KINDS = (
 
 class Fuzzer(Node):
     def __init__(self, context, ns: str, target: int, neighbors: list[int], n_agents: int, seed: int,
-                 per_tick: int = 4, limit: int = 2400) -> None:
+                 per_tick: int = 4, limit: int = 2400, per_genuine: int = 0) -> None:
         super().__init__("fuzzer", context=context, start_parameter_services=False, enable_rosout=False)
         self.rng = np.random.default_rng(seed)
         self.limit = limit
         self.target, self.neighbors, self.n_agents, self.per_tick = target, neighbors, n_agents, per_tick
+        self.per_genuine = per_genuine  # > 0: inject this many after each new genuine message (paced by the network)
+        self.own: set[bytes] = set()  # what we published: never mistaken for genuine traffic
         self.sent: Counter[str] = Counter()
         self.latest: dict[int, bytes] = {}
         self.history: dict[int, list[bytes]] = {j: [] for j in neighbors}
@@ -54,6 +56,8 @@ class Fuzzer(Node):
 
     # genuine traffic (our own publications come back too: keep only what decodes as genuine)
     def _genuine(self, raw: bytes) -> bool:
+        if raw in self.own:
+            return False
         try:
             f = cdr.decode(raw)
         except cdr.CdrError:
@@ -70,6 +74,7 @@ class Fuzzer(Node):
             if m.sender == j:
                 self.latest[j] = raw
                 self.history[j].append(raw)
+                self._paced()
 
     def _on_meas(self, raw: bytes) -> None:
         if self._genuine(raw) and raw not in self.meas_history[-3:]:
@@ -78,20 +83,30 @@ class Fuzzer(Node):
             except wire.WireError:
                 return
             self.meas_history.append(raw)
+            self._paced()
+
+    def _paced(self) -> None:
+        if self.per_genuine > 0:
+            self.inject(self.per_genuine)
 
     def tick(self) -> None:
-        for _ in range(min(self.per_tick, self.limit - self.total)):
+        self.inject(self.per_tick)
+
+    def inject(self, count: int) -> None:
+        for _ in range(min(count, self.limit - self.total)):
             if self.latest and self.rng.random() < 0.5:
                 j = int(self.rng.choice(list(self.latest)))
                 kind = str(self.rng.choice(MARGINAL_KINDS))
                 raw = self.mutate_marginal(kind, j)
                 if raw is not None:
+                    self.own.add(raw)
                     self.pubs[j].publish(raw)
                     self.sent[f"marginal.{kind}"] += 1
             elif self.meas_history:
                 kind = str(self.rng.choice(MEASUREMENT_KINDS))
                 raw = self.mutate_measurements(kind)
                 if raw is not None:
+                    self.own.add(raw)
                     self.meas_pub.publish(raw)
                     self.sent[f"measurements.{kind}"] += 1
 

@@ -26,8 +26,9 @@ def test_fuzzed_agent_is_bit_identical_and_every_rejection_is_counted_and_logged
     fuzzers: list[Fuzzer] = []
 
     def make(context, scenario, ticker):
-        fz = Fuzzer(context, ns, TARGET, list(scenario.neighbors[TARGET]), scenario.n, seed=11, per_tick=10)
-        ticker.add(0.004, fz.tick)
+        # paced by the genuine traffic (3 injections per genuine message), not by the wall clock, so the
+        # whole budget lands by about step 270 of 500 however fast the machine is
+        fz = Fuzzer(context, ns, TARGET, list(scenario.neighbors[TARGET]), scenario.n, seed=11, per_genuine=3)
         fuzzers.append(fz)
         return fz
 

@@ -140,7 +140,7 @@ class WorldNode(Node):
             if len(self._seen) < self.scenario.n and waited < float(self.params["start_timeout"]):
                 return  # agents heartbeat their status while they wait; serve them all together
             self._released = True
-            if len(self._seen) < self.scenario.n:
+            if len(self._seen) < self.scenario.n and float(self.params["start_timeout"]) > 0:
                 missing = sorted(set(range(self.scenario.n)) - self._seen)
                 self.get_logger().warning(f"starting without agents {missing} after {waited:.0f} s")
         last_step, since = self._reported[agent]

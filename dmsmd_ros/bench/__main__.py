@@ -1,0 +1,90 @@
+"""``python -m dmsmd_ros.bench <subcommand>`` — regenerate one benchmark table/figure under ``benchmarks/``.
+
+Subcommands (``--help`` on each for its options; defaults are the committed runs):
+
+    accuracy        the paper's Fig. 2 extended (8 agents, six graphs, b in {1,2,5,10}, T=500)
+    fig1            the paper's Fig. 1 (8-agent ring, 1600 steps)
+    communication   floats stored and CDR bytes sent per agent per step, n = 8 .. 1000
+    scaling         core wall time per step vs n, memory, DMSMD at n=1000, DSMD in a minute
+    ros             steps/s of the single-process ROS driver (8, 50, 200 agents)
+    all             all of the above, one after the other
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import time
+from pathlib import Path
+
+from . import provenance
+
+#: subcommand -> module (each has ``add_arguments(parser)`` and ``run(ns, out, prov, log) -> [Path]``)
+SUBCOMMANDS = {
+    "accuracy": "accuracy",
+    "fig1": "fig1",
+    "communication": "communication",
+    "scaling": "scaling",
+    "ros": "ros_speed",
+}
+DEFAULT_OUT = provenance.REPO / "benchmarks"
+
+
+def _module(name: str):
+    return importlib.import_module(f"{__package__}.{SUBCOMMANDS[name]}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="bench", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog="\n\n".join(__doc__.split("\n\n")[1:]))
+    sub = p.add_subparsers(dest="command", required=True)
+    for name in SUBCOMMANDS:
+        mod = _module(name)
+        sp = sub.add_parser(name, help=(mod.__doc__ or "").strip().splitlines()[0],
+                            description=mod.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+        sp.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output directory (default benchmarks/)")
+        sp.add_argument("--quiet", action="store_true", help="no progress lines")
+        mod.add_arguments(sp)
+    sp = sub.add_parser("all", help="every subcommand with its defaults, one after the other")
+    sp.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    sp.add_argument("--quiet", action="store_true")
+    return p
+
+
+def _logger(quiet: bool, name: str):
+    started = time.monotonic()
+
+    def log(msg: str) -> None:
+        if not quiet:
+            print(f"[{name} {time.monotonic() - started:7.1f}s] {msg}", file=sys.stderr, flush=True)
+
+    return log
+
+
+def run_one(name: str, ns: argparse.Namespace, argv: list[str], parent: list[str] | None = None) -> list[Path]:
+    prov = provenance.collect(argv)
+    if parent is not None:
+        prov["command"] += f"  (run by: python -m dmsmd_ros.bench {' '.join(parent)})"
+    files = _module(name).run(ns, ns.out, prov, _logger(ns.quiet, name))
+    for f in files:
+        print(f)
+    return files
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = sys.argv[1:] if argv is None else list(argv)
+    ns = build_parser().parse_args(args)
+    if ns.command != "all":
+        run_one(ns.command, ns, args)
+        return 0
+    for name in SUBCOMMANDS:
+        out = ["--out", str(ns.out)] if ns.out != DEFAULT_OUT else []
+        sub_args = [name, *out, *(["--quiet"] if ns.quiet else [])]
+        run_one(name, build_parser().parse_args(sub_args), sub_args, parent=args)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,244 @@
+"""From a :class:`~dmsmd_ros.report.recording.Recording` to the series the report plots.
+
+* **Step of each estimate.**  The estimate message carries no step number (msg_schemas/
+  estimate.md), the agent's status does.  An agent publishes its estimate at start (step 0) and
+  after every ``estimate_every``-th step, each time before any status of that step, both stamped
+  by the agent's clock.  So every status ``(stamp, s)`` sees exactly ``s // e + 1`` estimates
+  stamped no later than itself (fewer by the ones sent before the recording began); the report
+  finds ``e`` and that offset and checks every status (:func:`estimate_steps`).  When no pair
+  fits (a lost message in between, a restarted agent) the steps are interpolated from the
+  status stamps and the report says so.
+* **Centralized reference.**  The exact posterior after steps ``0..t-1``, recomputed from the
+  recorded measurements (deduplicated by observer and step; a step is used only when every
+  agent's measurements of it are in the file) with the recorded scenario's prior and noise.
+* **Consensus gap** (from the recorded marginals of both ends of every edge: max over edges of
+  ``max |mu_i(S_ij) - mu_j(S_ij)|``, as :func:`dmsmd_ros.core.metrics.consensus_gap_of`) and
+  **bytes per step** (marginal payloads by their step field) come from the recording directly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..core.algorithms import centralized
+from .recording import Recording
+
+
+@dataclass
+class Series:
+    agents: list[int]
+    truth: np.ndarray | None  # (n, 2)
+    steps: dict[int, np.ndarray]  # agent -> step of each estimate
+    means: dict[int, np.ndarray]  # agent -> (k, 2)
+    covs: dict[int, np.ndarray]  # agent -> (k, 2, 2)
+    step_mapping: str  # "exact" | "interpolated" | "index"
+    errors: dict[int, np.ndarray] = field(default_factory=dict)  # agent -> (k,)
+    central_steps: np.ndarray | None = None
+    central_means: np.ndarray | None = None  # (T+1, n, 2)
+    central_error: np.ndarray | None = None  # (T+1,) mean over agents
+    central_note: str = ""
+    consensus_steps: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    consensus_gap: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    bytes_steps: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    bytes_per_agent: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def last_step(self) -> int:
+        return max((int(s[-1]) for s in self.steps.values() if len(s)), default=0)
+
+    def final(self) -> dict[int, tuple[np.ndarray, np.ndarray, int]]:
+        """agent -> (mean, covariance, step) of its last recorded estimate."""
+        return {i: (self.means[i][-1], self.covs[i][-1], int(self.steps[i][-1])) for i in self.agents
+                if len(self.steps.get(i, ()))}
+
+
+def estimate_steps(stamps: np.ndarray, status: list[tuple[int, int]]) -> tuple[np.ndarray, str]:
+    """Steps of an agent's estimates (stamps sorted) from its statuses ``(stamp, step)``.
+
+    Estimate ``k`` of the file is step ``(k + o) * e``: ``e`` is ``estimate_every`` and ``o`` the
+    number of estimates sent before the recording started (a recorder started late, or
+    subscribing a moment after the agent's first message).  Both are found from the statuses:
+    a status of step ``s`` sees ``s // e + 1 - o`` estimates stamped no later than itself.
+    """
+    k = len(stamps)
+    if k == 0:
+        return np.zeros(0, dtype=int), "exact"
+    if not status:
+        return np.arange(k), "index"
+    status = sorted(status)
+    steps = np.array([s for _, s in status])
+    seen = np.searchsorted(stamps, np.array([t for t, _ in status]), side="right")
+    top = int(steps.max())
+    for e in range(1, min(max(top, 1), 1000) + 1):
+        o = int(steps[0]) // e + 1 - int(seen[0])
+        if o >= 0 and np.array_equal(seen, steps // e + 1 - o):
+            return (np.arange(k) + o) * e, "exact"
+    ts = np.array([t for t, _ in status], dtype=float)
+    return np.rint(np.interp(stamps.astype(float), ts, steps.astype(float))).astype(int), "interpolated"
+
+
+def _measurement_steps(rec: Recording, last_step: int) -> tuple[np.ndarray, list[str]]:
+    """``z`` of shape (T, E, d) for the steps 0..T-1 whose measurements are all known.
+
+    A measurement missing from the file (a standalone recorder can join after the world's first
+    burst) is regenerated from the world's seed (in its recorded heartbeat) — but only if every
+    recorded measurement equals its regenerated value; the notes say how many were filled in.
+    """
+    sc = rec.scenario
+    assert sc is not None
+    e_index = sc.edge_index
+    d = sc.d
+    notes: list[str] = []
+    seed = rec.world_status.get("seed")
+    regenerate = None
+    if seed is not None and seed.isdigit():
+        from ..core.measurements import generate_step
+
+        def regenerate(t: int) -> np.ndarray:
+            return generate_step(sc, int(seed), t)
+
+    zs, filled, mismatch, noise_mismatch = [], 0, 0, 0
+    for t in range(last_step):
+        got = rec.measurements.get(t, {})
+        z = np.full((len(sc.directed_edges), d), np.nan)
+        for observer, rows in got.items():
+            for row in rows:
+                k = e_index.get((observer, int(row[0])))
+                if k is None:
+                    continue
+                z[k] = row[1 : 1 + d]
+                if not np.allclose(row[1 + d :].reshape(d, d), sc.noise_cov[k], rtol=1e-12, atol=0):
+                    noise_mismatch += 1
+        missing = np.isnan(z).any(axis=1)
+        if missing.any() or regenerate is not None:
+            ref = regenerate(t) if regenerate is not None else None
+            if ref is not None:
+                mismatch += int(np.sum(~missing & ~np.all(np.abs(ref - np.nan_to_num(z)) <= 1e-12 * (
+                    1 + np.abs(ref)), axis=1)))
+            if missing.any():
+                if ref is None:
+                    break
+                z[missing] = ref[missing]
+                filled += int(missing.sum())
+        zs.append(z)
+    if mismatch:
+        notes.append(f"{mismatch} recorded measurements differ from the world's seed: measurements missing from "
+                     "the recording are not filled in")
+        zs = zs[: next((t for t in range(len(zs)) if len(rec.measurements.get(t, {})) < sc.n), len(zs))]
+    elif filled:
+        notes.append(f"{filled} of {len(zs) * len(sc.directed_edges)} measurements of steps 0..{len(zs) - 1} were "
+                     f"not in the recording (the recorder joined after the world had sent them) and were regenerated "
+                     f"from the world's seed {seed}; every recorded measurement equals its regenerated value")
+    if noise_mismatch:
+        notes.append(f"{noise_mismatch} recorded noise covariances differ from the scenario's")
+    return (np.stack(zs) if zs else np.zeros((0, len(sc.directed_edges), d))), notes
+
+
+def centralized_reference(rec: Recording, last_step: int) -> tuple[np.ndarray, np.ndarray, str]:
+    """Means of the exact posterior after steps 0..t-1 for t = 0..T (T <= last_step)."""
+    sc = rec.scenario
+    assert sc is not None
+    z, notes = _measurement_steps(rec, last_step)
+    T = min(len(z), last_step)
+    if T < last_step:
+        notes.insert(0, f"the recording holds every measurement of steps 0..{T - 1} only; the centralized "
+                     f"reference stops at step {T}")
+    note = "; ".join(notes)
+    p = centralized.prior(sc)
+    info, eta = p.info.copy(), p.eta.copy()
+    n, d = sc.n, sc.d
+    means = np.zeros((T + 1, n, d))
+    for t in range(T + 1):
+        means[t] = np.linalg.solve(info, eta).reshape(n, d)
+        if t < T:
+            di, de = centralized.measurement_information(sc, z[t], sc.alpha(t))
+            info += di
+            eta += de
+    return np.arange(T + 1), means, note
+
+
+def analyse(rec: Recording) -> Series:
+    agents = rec.agents
+    truth = rec.truth if rec.truth is not None else (rec.scenario.positions if rec.scenario is not None else None)
+    steps, means, covs = {}, {}, {}
+    mappings = set()
+    for i in agents:
+        est = sorted(rec.estimates.get(i, []), key=lambda e: e.stamp_ns)
+        stamps = np.array([e.stamp_ns for e in est], dtype=np.int64)
+        s, how = estimate_steps(stamps, [(t, st) for t, st, _ in rec.status.get(i, [])])
+        mappings.add(how)
+        steps[i] = s
+        means[i] = np.array([e.mean for e in est]).reshape(-1, 2)
+        covs[i] = np.array([e.cov for e in est]).reshape(-1, 2, 2)
+    mapping = "exact" if mappings <= {"exact"} else ("interpolated" if "interpolated" in mappings else "index")
+    ser = Series(agents, truth, steps, means, covs, mapping)
+    if mapping == "interpolated":
+        ser.notes.append("the steps of some estimates were interpolated from status stamps (lost messages, "
+                         "a restarted agent or async mode)")
+    elif mapping == "index":
+        ser.notes.append("no status messages: estimate k is taken as step k")
+    if truth is not None:
+        for i in agents:
+            if len(means[i]) and i < len(truth):
+                ser.errors[i] = np.linalg.norm(means[i] - truth[i][None, :2], axis=1)
+    if rec.scenario is None:
+        ser.central_note = f"centralized reference omitted: {rec.scenario_problem}"
+    elif rec.scenario.d != 2:
+        ser.central_note = "centralized reference omitted: only 2-D positions are plotted"
+    else:
+        ts, cm, note = centralized_reference(rec, ser.last_step)
+        ser.central_steps, ser.central_means, ser.central_note = ts, cm, note
+        if truth is not None:
+            ser.central_error = np.linalg.norm(cm - truth[None, : rec.scenario.n, :2], axis=2).mean(axis=1)
+    if rec.consensus:
+        ks = np.array(sorted(rec.consensus))
+        ser.consensus_steps = ks
+        ser.consensus_gap = np.array([rec.consensus[k] for k in ks])
+    if rec.marginal_bytes:
+        ks = np.array(sorted(rec.marginal_bytes))
+        ser.bytes_steps = ks
+        ser.bytes_per_agent = np.array([rec.marginal_bytes[k] for k in ks]) / max(len(agents), 1)
+    return ser
+
+
+def summary_values(rec: Recording, ser: Series) -> dict[str, object]:
+    """The numbers of the summary (also written as summary.json)."""
+    fin = ser.final()
+    out: dict[str, object] = {
+        "file": str(rec.path),
+        "complete": rec.complete,
+        "problem": rec.problem,
+        "namespace": rec.namespace,
+        "source": rec.info.get("source", ""),
+        "scenario": rec.scenario.name if rec.scenario is not None else "",
+        "algorithm": rec.algorithm,
+        "agents": len(ser.agents),
+        "edges": len(rec.scenario.edges) if rec.scenario is not None else None,
+        "messages": rec.messages,
+        "messages_by_role": dict(sorted(rec.counts.items())),
+        "undecodable_messages": rec.bad_messages,
+        "duration_s": ((rec.last_ns - rec.first_ns) / 1e9) if rec.first_ns is not None else 0.0,
+        "last_step": ser.last_step,
+        "step_mapping": ser.step_mapping,
+        "final_error": None,
+        "central_final_error": None,
+        "gap_to_central": None,
+        "consensus_gap": float(ser.consensus_gap[-1]) if len(ser.consensus_gap) else None,
+        "bytes_per_agent_step": None,
+        "notes": list(ser.notes) + ([ser.central_note] if ser.central_note else []),
+    }
+    if fin and ser.truth is not None:
+        out["final_error"] = float(np.mean([np.linalg.norm(m - ser.truth[i][:2]) for i, (m, _, _) in fin.items()]))
+    if ser.central_means is not None and fin:
+        cm = ser.central_means
+        gaps = [np.linalg.norm(m - cm[min(s, len(cm) - 1), i]) for i, (m, _, s) in fin.items() if i < cm.shape[1]]
+        out["gap_to_central"] = float(np.mean(gaps)) if gaps else None
+        if ser.central_error is not None:
+            out["central_final_error"] = float(ser.central_error[-1])
+    if rec.marginal_bytes and ser.last_step > 0:
+        out["bytes_per_agent_step"] = float(sum(rec.marginal_bytes.values()) / max(len(ser.agents), 1)
+                                            / ser.last_step)
+    return out

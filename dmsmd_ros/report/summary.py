@@ -1,0 +1,53 @@
+"""The report's ``summary.md`` (short, human) and ``summary.json`` (the same numbers, for tools)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+
+def _fmt(v: object, spec: str = ".4g") -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, float):
+        return format(v, spec)
+    return str(v)
+
+
+def markdown(values: dict[str, object], figures: list[Path]) -> str:
+    v = values
+    state = "complete" if v["complete"] else f"**incomplete** — {v['problem'] or 'no footer'}"
+    roles = ", ".join(f"{k} {n}" for k, n in dict(v["messages_by_role"]).items())  # type: ignore[call-overload]
+    lines = [
+        f"# dmsmd run report: {Path(str(v['file'])).name}",
+        "",
+        "| | |",
+        "|---|---|",
+        f"| file | `{v['file']}` ({state}) |",
+        f"| scenario | {v['scenario'] or '—'} ({v['agents']} agents, {_fmt(v['edges'])} edges) |",
+        f"| algorithm | {v['algorithm']} |",
+        f"| namespace / source | `{v['namespace']}` / {v['source'] or '—'} |",
+        f"| steps recorded | {v['last_step']} (estimate steps: {v['step_mapping']}) |",
+        f"| messages | {v['messages']} ({roles}) |",
+        f"| duration | {_fmt(v['duration_s'], '.2f')} s |",
+        f"| final error (mean over agents) | {_fmt(v['final_error'])} |",
+        f"| centralized posterior error | {_fmt(v['central_final_error'])} |",
+        f"| gap to centralized | {_fmt(v['gap_to_central'], '.3e')} |",
+        f"| consensus gap (last step) | {_fmt(v['consensus_gap'], '.3e')} |",
+        f"| bytes per agent per step | {_fmt(v['bytes_per_agent_step'], '.0f')} |",
+    ]
+    if v["undecodable_messages"]:
+        lines.append(f"| undecodable messages | {v['undecodable_messages']} |")
+    notes = list(v["notes"])  # type: ignore[call-overload]
+    if notes:
+        lines += ["", "Notes:", ""] + [f"- {n}" for n in notes]
+    lines += ["", "Figures:", ""] + [f"- ![{f.stem}]({f.name})" for f in figures]
+    return "\n".join(lines) + "\n"
+
+
+def write(out: Path, values: dict[str, object], figures: list[Path]) -> list[Path]:
+    md = out / "summary.md"
+    md.write_text(markdown(values, figures))
+    js = out / "summary.json"
+    js.write_text(json.dumps(values, indent=2, sort_keys=True) + "\n")
+    return [md, js]

@@ -1,0 +1,7 @@
+# RIHS01 type hashes of the recorded types (REP 2011), from the installed .json descriptions;
+# regenerate with: python -m dmsmd_ros.ros.schemas --write msg_schemas
+diagnostic_msgs/msg/DiagnosticArray: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
+geometry_msgs/msg/PoseArray: RIHS01_af0cc36d190e104d546d168d6b39df04fa4b4ccecf59cb4c9ed328d3d5004aa0
+geometry_msgs/msg/PoseWithCovarianceStamped: RIHS01_26432f9803e43727d3c8f668d1fdb3c630f548af631e2f4e31382371bfea3b6e
+std_msgs/msg/Float64MultiArray: RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
+visualization_msgs/msg/MarkerArray: RIHS01_86cb8800b6fb05b5eff1abd7a56f62a5641d3ae9a1c29e78e67e704f1d067dcf

@@ -1,0 +1,153 @@
+"""The benchmark commands on tiny configurations: outputs exist and hold sane numbers (no timing assertions)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dmsmd_ros.bench import stats
+from dmsmd_ros.bench.__main__ import SUBCOMMANDS, build_parser, main
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def _json(path: Path) -> dict:
+    data = json.loads(path.read_text())
+    prov = data["provenance"]
+    for key in ("command", "git_revision", "machine", "versions", "date", "uncommitted_changes"):
+        assert key in prov
+    assert prov["machine"]["cores"] >= 1 and "numpy" in prov["versions"]
+    return data
+
+
+def _csv(path: Path) -> list[dict[str, str]]:
+    lines = path.read_text().splitlines()
+    assert lines[0].startswith("# command: python -m dmsmd_ros.bench")
+    return list(csv.DictReader(ln for ln in lines if not ln.startswith("#")))
+
+
+def _outputs(out: Path, stem: str, kinds: tuple[str, ...] = ("md", "json", "csv", "png")) -> None:
+    for k in kinds:
+        p = out / f"{stem}.{k}"
+        assert p.is_file() and p.stat().st_size > 0, p
+    if "png" in kinds:
+        assert (out / f"{stem}.png").read_bytes()[:8] == PNG
+    md = (out / f"{stem}.md").read_text()
+    assert "- command: `python -m dmsmd_ros.bench" in md and "git revision" in md and "machine:" in md
+
+
+def test_parser_knows_every_subcommand() -> None:
+    p = build_parser()
+    for name in (*SUBCOMMANDS, "all"):
+        assert p.parse_args([name]).command == name
+
+
+def test_accuracy_tiny(tmp_path: Path) -> None:
+    assert main(["accuracy", "--out", str(tmp_path), "--quiet", "--graphs", "line", "complete", "--noises", "1", "10",
+                 "--seeds", "2", "--steps", "30", "--tune-seeds", "1", "--alphas", "0.5", "1.0"]) == 0
+    _outputs(tmp_path, "accuracy")
+    data = _json(tmp_path / "accuracy.json")
+    cells = data["cells"]
+    assert len(cells) == 2 * 2 * 7
+    for c in cells:
+        assert c["seeds"] == 2
+        assert math.isfinite(c["final_error_mean"]) and c["final_error_mean"] > 0
+        assert c["nees_class"] in ("honest", "conservative", "overconfident")
+        if c["algorithm"] == "centralized":
+            assert c["gap_mean"] == 0.0
+    assert {s["best_alpha"] for s in data["sweep"]} <= {0.5, 1.0}
+    assert len(data["claims"]) == 5
+    assert all(v["verdict"] in ("holds", "partly", "fails", "not tested") for v in data["claims"])
+    rows = _csv(tmp_path / "accuracy.csv")
+    assert len(rows) == 2 * 2 * 2 * 7
+    # every algorithm saw the same measurements: the centralized error does not depend on who runs next to it
+    central = {(r["graph"], r["noise"], r["seed"]): float(r["final_error"]) for r in rows
+               if r["algorithm"] == "centralized"}
+    assert len(central) == 8
+    md = (tmp_path / "accuracy.md").read_text()
+    assert "The paper's claims, checked" in md and "![" in md
+
+
+def test_fig1_tiny(tmp_path: Path) -> None:
+    assert main(["fig1", "--out", str(tmp_path), "--quiet", "--steps", "40"]) == 0
+    _outputs(tmp_path, "fig1")
+    rows = _csv(tmp_path / "fig1.csv")
+    assert len(rows) == 41
+    first, last = rows[0], rows[-1]
+    for alg in ("centralized", "full", "marginal", "gabp", "gabp_online", "cbp"):
+        assert float(last[alg]) < float(first[alg])  # everyone moved towards the truth
+    summary = _json(tmp_path / "fig1.json")["summary"]
+    assert summary["centralized"]["gap"] == 0.0
+
+
+def test_communication_tiny(tmp_path: Path) -> None:
+    pytest.importorskip("std_msgs.msg")
+    assert main(["communication", "--out", str(tmp_path), "--quiet", "--graphs", "line", "--sizes", "8", "16",
+                 "--full-direct-max", "8"]) == 0
+    _outputs(tmp_path, "communication")
+    data = _json(tmp_path / "communication.json")
+    rows = data["rows"]
+    assert all(c["identical"] for c in data["full_method_checks"])
+    by = {(r["graph"], r["algorithm"]): r for r in rows}
+    assert by[("geometric16", "full")]["method"] == "one message x degree"
+    for r in rows:
+        assert r["bytes_mean"] > 0 and r["stored_floats_mean"] > 0
+        assert 1.0 <= r["cdr_bytes_per_payload_byte"] < 8.0  # CDR = the doubles plus header and layout labels
+    # DSMD's whole-state messages dwarf DMSMD's marginals once n grows
+    assert by[("geometric16", "full")]["bytes_mean"] > by[("geometric16", "marginal")]["bytes_mean"]
+
+
+def test_scaling_tiny(tmp_path: Path) -> None:
+    assert main(["scaling", "--out", str(tmp_path), "--quiet", "--sizes", "8", "16",
+                 "--variants", "marginal:vectorized", "gabp:agents", "centralized:central", "full:vectorized",
+                 "--min-steps", "2", "--min-seconds", "0", "--max-steps", "2",
+                 "--throughput-n", "20", "--throughput-steps", "2", "--throughput-agent-steps", "1",
+                 "--throughput-repeats", "1", "--dsmd-steps", "2", "--dsmd-ladder", "10", "20",
+                 "--dsmd-limit", "30"]) == 0
+    _outputs(tmp_path, "scaling")
+    data = _json(tmp_path / "scaling.json")
+    timed = [r for r in data["rows"] if "step_seconds_median" in r]
+    assert len(timed) == 8
+    for r in timed:
+        assert r["agent_steps_per_second"] > 0 and r["memory_peak_mb"] > 0
+        if r["variant"] == "marginal (vectorized)":
+            assert r["ratio_to_baseline"] == 1.0
+    tp = data["dmsmd_throughput"]
+    assert tp["n"] == 20 and all(v["best"] > 0 for v in tp["variants"].values())
+    assert data["dsmd_minute"]["largest_n"] == 20
+    assert len(data["reference"]["samples"]) >= 3
+
+
+def test_settle_time_and_nees_interval() -> None:
+    c = np.array([10.0, 5.0, 0.5, 2.0, 0.5, 0.4])
+    assert stats.settle_time(c, 0.1) == 4
+    assert stats.settle_time(c, 0.01) is None
+    lo, hi = stats.nees_interval(2, 20)
+    assert lo < 2 < hi
+    assert stats.nees_class(0.1, (lo, hi)) == "conservative"
+    assert stats.nees_class(50.0, (lo, hi)) == "overconfident"
+
+
+def test_claims_on_synthetic_cells() -> None:
+    from dmsmd_ros.bench import claims
+    from dmsmd_ros.bench.accuracy import Cell, Config
+
+    cfg = Config(graphs=("line", "complete"), noises=(1.0, 10.0), seeds=3)
+    level = {"centralized": 1.0, "full": 1.0, "marginal": 1.01, "gabp": 1.2, "gabp_online": 1.3, "cbp": 1.5,
+             "cbp_best": 1.4}
+    fast, slow = np.geomspace(10, 0.01, 50), np.geomspace(10, 0.5, 50)
+    cells = {}
+    for g in cfg.graphs:
+        for b in cfg.noises:
+            for a, v in level.items():
+                final = v * b * np.array([0.9, 1.0, 1.1])
+                gap = np.zeros(3) if a in ("centralized", "full") else 0.1 * final
+                curve = slow if a in ("gabp_online", "cbp", "cbp_best") else fast
+                cells[(g, b, a)] = Cell(g, b, a, final, final, gap, np.full(3, 2.0), curve, (1.0, 3.0))
+    v = {c["claim"][:20]: c["verdict"] for c in claims.check(cells, cfg)}
+    assert list(v.values()) == ["holds", "holds", "fails", "partly", "holds"], v

@@ -1,0 +1,179 @@
+"""``report RUN.mcap``: plots and a summary from the recording alone; clear errors on bad files."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from recutil import record_run, run
+from rosutil import unique_namespace
+
+from dmsmd_ros.core import measurements
+from dmsmd_ros.core.algorithms import centralized
+from dmsmd_ros.core.gaussian import mean
+from dmsmd_ros.core.scenario import make_scenario
+from dmsmd_ros.report import analysis
+from dmsmd_ros.report.__main__ import main as report_main
+from dmsmd_ros.report.recording import ReportError, read_recording
+
+PNG = b"\x89PNG\r\n\x1a\n"
+FIGURES = ("trajectories", "error", "consensus_gap", "bytes_per_step", "final_ellipses")
+STEPS, SEED = 40, 4
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    sc = make_scenario("ring", 8, noise=2.0)
+    path = tmp_path_factory.mktemp("rep") / "ring8.mcap"
+    # small chunks, so that a cut file still holds complete ones
+    res, _, factory = record_run(path, sc, unique_namespace("rep"), steps=STEPS, seed=SEED, chunk_size=8192)
+    assert factory.error is None
+    return sc, path, res
+
+
+@pytest.mark.ros
+def test_report_matches_the_run_and_writes_every_figure(recorded, tmp_path):
+    from dmsmd_ros.ros.simulate import summary_row
+
+    sc, path, res = recorded
+    out = tmp_path / "out"
+    assert report_main([str(path), "--out", str(out), "--quiet"]) == 0
+    for name in FIGURES:
+        data = (out / f"{name}.png").read_bytes()
+        assert data.startswith(PNG) and len(data) > 5000, name
+    v = json.loads((out / "summary.json").read_text())
+    row = summary_row(res)
+    assert v["complete"] is True and v["last_step"] == res.steps == STEPS and v["step_mapping"] == "exact"
+    assert v["algorithm"] == "marginal" and v["agents"] == sc.n and v["edges"] == len(sc.edges)
+    assert v["final_error"] == pytest.approx(row["final_error"], rel=1e-12)
+    assert v["gap_to_central"] == pytest.approx(row["gap"], rel=1e-9)
+    assert v["consensus_gap"] == pytest.approx(row["consensus_gap"], rel=1e-9)
+    assert v["bytes_per_agent_step"] == pytest.approx(row["bytes"], rel=1e-12)
+    md = (out / "summary.md").read_text()
+    assert "ring8" in md and "complete" in md and all(f"({n}.png)" in md for n in FIGURES)
+
+
+@pytest.mark.ros
+def test_centralized_reference_is_the_exact_posterior_of_the_recorded_measurements(recorded):
+    sc, path, _ = recorded
+    rec = read_recording(path)
+    ts, means, note = analysis.centralized_reference(rec, STEPS)
+    assert note == "" and list(ts) == list(range(STEPS + 1))
+    z = measurements.generate(sc, SEED, STEPS)
+    for t in (0, 1, 17, STEPS):
+        exact = mean(centralized.posterior(sc, z[:t])).reshape(sc.n, sc.d)
+        np.testing.assert_allclose(means[t], exact, rtol=0, atol=1e-9)
+
+
+@pytest.mark.ros
+def test_estimate_trajectories_are_the_agents_estimates(recorded):
+    sc, path, res = recorded
+    ser = analysis.analyse(read_recording(path))
+    for i in range(sc.n):
+        assert list(ser.steps[i]) == list(range(STEPS + 1))
+        np.testing.assert_array_equal(ser.means[i][-1], res.own_means[i])
+        np.testing.assert_array_equal(ser.covs[i][-1], res.own_covs[i])
+
+
+def test_estimate_steps_from_status_stamps():
+    stamps = np.arange(0, 110, 10)  # estimates of steps 0..10
+    status = [(15, 1), (55, 5), (101, 10)]
+    s, how = analysis.estimate_steps(stamps, status)
+    assert how == "exact" and list(s) == list(range(11))
+    s, how = analysis.estimate_steps(np.arange(0, 60, 10), [(25, 4), (51, 10)])  # every 2nd step
+    assert how == "exact" and list(s) == [0, 2, 4, 6, 8, 10]
+    lost = np.delete(stamps, 3)  # estimate of step 3 lost: the check fails, steps are interpolated
+    s, how = analysis.estimate_steps(lost, [(0, 0), (55, 5), (101, 10)])
+    assert how == "interpolated" and s[-1] == 10 and 3 not in s
+    s, how = analysis.estimate_steps(stamps[2:], status)  # recording started after step 1's estimate
+    assert how == "exact" and list(s) == list(range(2, 11))
+    s, how = analysis.estimate_steps(stamps, [])
+    assert how == "index"
+
+
+@pytest.mark.ros
+def test_a_truncated_recording_is_reported_up_to_its_last_complete_chunk(recorded, tmp_path):
+    from mcap.reader import make_reader
+
+    _, path, _ = recorded
+    with open(path, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"  # in the middle of the data: inside the middle chunk
+    middle = chunks[len(chunks) // 2]
+    cut.write_bytes(data[: middle.chunk_start_offset + middle.chunk_length // 2])
+    r = run(["-m", "dmsmd_ros.report", str(cut), "--out", str(tmp_path / "cut_rep")])
+    assert r.returncode == 1, r.stderr
+    assert "incomplete" in r.stderr and "Traceback" not in r.stderr
+    v = json.loads((tmp_path / "cut_rep" / "summary.json").read_text())
+    full = read_recording(path)
+    assert v["complete"] is False and 0 < v["messages"] < full.messages
+    assert 0 < v["last_step"] < STEPS
+    # a cut inside the first records leaves nothing to report
+    tiny = tmp_path / "tiny.mcap"
+    tiny.write_bytes(data[:40])
+    r = run(["-m", "dmsmd_ros.report", str(tiny), "--out", str(tmp_path / "tiny_rep")])
+    assert r.returncode == 2 and r.stderr.startswith("error: ") and "Traceback" not in r.stderr, r.stderr
+
+
+@pytest.mark.ros
+def test_a_corrupted_chunk_stops_the_scan_with_a_clear_message(recorded, tmp_path):
+    from mcap.reader import make_reader
+
+    _, path, _ = recorded
+    with open(path, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    middle = chunks[len(chunks) // 2]  # zero 16 bytes inside its compressed data
+    data = bytearray(path.read_bytes())
+    k = middle.chunk_start_offset + middle.chunk_length // 2
+    data[k : k + 16] = bytes(16)
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    r = run(["-m", "dmsmd_ros.report", str(bad), "--out", str(tmp_path / "bad_rep")])
+    assert r.returncode == 1 and "Traceback" not in r.stderr, r.stderr
+    assert "incomplete" in r.stderr and ("decompress" in r.stderr or "CRC" in r.stderr), r.stderr
+
+
+def _write_mcap(path: Path, profile: str, topic: str) -> None:
+    from mcap.writer import Writer
+
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start(profile=profile, library="test")
+        sid = w.register_schema("std_msgs/msg/String", "ros2msg", b"string data\n")
+        cid = w.register_channel(topic, "cdr", sid)
+        w.add_message(cid, 1, b"\x00\x01\x00\x00\x03\x00\x00\x00hi\x00", 1)
+        w.finish()
+
+
+@pytest.mark.parametrize("case", ["text", "other_topics", "json_profile", "missing", "empty_dir"])
+def test_foreign_files_are_a_clear_error(tmp_path, case):
+    p = tmp_path / "x.mcap"
+    if case == "text":
+        p.write_text("this is not a recording\n")
+    elif case == "other_topics":
+        _write_mcap(p, "ros2", "/chatter")
+    elif case == "json_profile":
+        _write_mcap(p, "", "/dmsmd/agent_0/estimate")
+    elif case == "empty_dir":
+        p = tmp_path / "bag"
+        p.mkdir()
+    with pytest.raises(ReportError):
+        read_recording(p)
+    r = run(["-m", "dmsmd_ros.report", str(p), "--out", str(tmp_path / "out")])
+    assert r.returncode == 2 and r.stderr.startswith("error: ") and "Traceback" not in r.stderr, r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.ros
+def test_report_of_a_bp_run_and_of_a_bag_directory(tmp_path):
+    sc = make_scenario("line", 4)
+    bag = tmp_path / "gabp_bag"
+    _, _, factory = record_run(bag, sc, unique_namespace("gabp"), steps=12, seed=1, algorithm="gabp")
+    assert factory.error is None
+    assert report_main([str(bag), "--out", str(tmp_path / "out"), "--quiet"]) == 0
+    v = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert v["algorithm"] == "gabp" and v["consensus_gap"] is None and v["last_step"] == 12
+    assert (tmp_path / "out" / "consensus_gap.png").read_bytes().startswith(PNG)
