@@ -14,6 +14,20 @@ TITLES = {
 NEES_SHORT = {"honest": "H", "conservative": "C", "overconfident": "O", "n/a": "?"}
 
 
+ONLINE_BP_NOTE = (
+    "Why the paper's BP forms (GaBP online, circular BP) fare so much worse here than in the paper's Fig. 2: "
+    "implemented as the paper writes them (`dmsmd_ros/core/algorithms/gabp_online.py`), the belief multiplies in "
+    "every incoming message of every step, p_i,t+1 = p_i,t prod_k m_ki,t, and each message is built from the "
+    "sender's belief, which already holds what the receiver sent before. Information is counted again every "
+    "step (hence NEES in the hundreds to tens of thousands: overconfident), and the messages of the first steps, "
+    "computed from the uninformed prior at the origin, are never forgotten, so the means move towards the truth "
+    "only slowly (settle > 500 steps). The standard form (`gabp`: messages recomputed each step from the "
+    "accumulated measurement factors, belief = prior x latest messages) has neither problem and stays close "
+    "to the exact posterior (its gap and NEES above). The paper does not give its BP implementation; its "
+    "figures suggest one closer to the standard form."
+)
+
+
 def _grid_table(cells: Cells, cfg: Config, cell_text: Any) -> str:
     header = ["graph", "b", *[TITLES[a] for a in ALGORITHMS]]
     rows = []
@@ -83,7 +97,7 @@ def body(cells: Cells, cfg: Config, best: dict[tuple[str, float], dict[str, Any]
     ]
     for v in verdicts:
         parts += [f"- **{v['verdict']}** — {v['claim']} {v['evidence']}", ""]
-    parts += ["## Other observations (from the same runs)", "", *remarks(cells, cfg, best), ""]
+    parts += ["## Other observations (from the same runs)", "", *remarks(cells, cfg, best), "", ONLINE_BP_NOTE, ""]
     parts += [
         "## Figure",
         "",

@@ -160,7 +160,7 @@ def run_simulation(
         ])
         nodes.append(world)
         params = {"steps": steps, "mode": mode, "namespace": namespace, "algorithm": algorithm,
-                  "exit_when_done": False, **(agent_parameters or {})}
+                  "exit_when_done": False, "timeout": driver_timeout(scenario.n), **(agent_parameters or {})}
         if "damping" in options:
             params["damping"] = float(options["damping"])
         if "cbp_alpha" in options:
@@ -272,6 +272,13 @@ def summary_row(res: DriverResult) -> dict[str, Any]:
         "rejected": res.rejected,
         "timeouts": res.timeouts,
     }
+
+
+def driver_timeout(n_agents: int) -> float:
+    """The agents' sync ``timeout`` in the driver: every agent shares one core here, so a round
+    of a large network takes long and a pause (a recording chunk, the garbage collector) is
+    not a dead neighbour; 2 s (the executable's default) up to 40 agents, then 50 ms per agent."""
+    return max(2.0, 0.05 * n_agents)
 
 
 #: where ``--record`` without a file name (the demo) records
