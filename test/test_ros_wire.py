@@ -148,3 +148,43 @@ def test_topic_names_parse_back():
     assert topics.parse(ns, "/other/agent_1/estimate") is None
     with pytest.raises(ValueError):
         topics.check_namespace("no_slash")
+
+
+def test_fast_and_full_checks_agree_on_accepted_messages():
+    """decode_message takes a one-comparison path when every field is as expected; the full
+    sequence of checks must accept the same message with the same result."""
+    for ids in [(1, 2, 3), (2,), (0, 1, 2, 3, 4)]:
+        m = _message(step=9, ids=ids)
+        raw = wire.encode_message(m, "marginal")
+        ex = Expect("marginal", 2, 3, 2, 8, ids)
+        _, (header, ids_a, eta, info), _ = wire._sections(raw, wire.MARGINAL_SECTIONS)
+        fast = wire._expected_fields(header.tolist(), ids_a, eta, info, ex)
+        full = wire._check_fields(header.tolist(), ids_a, eta, info, ex)
+        assert fast == full == (9, ids)
+        # with no fixed variable list only the full checks run, and accept it too
+        loose = Expect("marginal", 2, 3, 2, 8, None)
+        assert wire.decode_message(raw, loose).gaussian.var_ids == ids
+
+
+def test_sections_that_do_not_fit_the_header_are_malformed_not_an_exception():
+    raw = wire.encode_message(_message(), "marginal")
+    f = cdr.decode(raw)
+    dims = list(f.dims)
+    # header and variable ids as expected, but one number moved from information to eta
+    dims[2] = (dims[2][0], dims[2][1] + 1, dims[2][2] + 1)
+    dims[3] = (dims[3][0], dims[3][1] - 1, dims[3][2] - 1)
+    with pytest.raises(WireError) as err:
+        wire.decode_message(cdr.encode(dims, f.data), EXPECT)
+    assert err.value.reason == "malformed"
+
+
+def test_a_noise_covariance_is_checked_even_after_a_valid_one_was_seen():
+    good = [Measurement(3, 2, 7, np.array([1.0, -2.0]), np.array([[2.0, 0.3], [0.3, 1.0]]))]
+    assert wire.decode_measurements(wire.encode_measurements(3, 7, good, 2), 3, (2, 4), 2).rows[0].target == 2
+    bad = [Measurement(3, 2, 8, np.array([1.0, -2.0]), np.array([[2.0, 0.3], [0.3, -1.0]]))]
+    with pytest.raises(WireError) as err:
+        wire.decode_measurements(wire.encode_measurements(3, 8, bad, 2), 3, (2, 4), 2)
+    assert err.value.reason == "indefinite"
+    again = wire.decode_measurements(wire.encode_measurements(3, 9, good, 2), 3, (2, 4), 2)
+    assert not again.rows[0].noise_cov.flags.writeable  # validated once, shared read-only
+    np.testing.assert_array_equal(again.rows[0].noise_cov, good[0].noise_cov)

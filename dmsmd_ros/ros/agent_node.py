@@ -429,8 +429,8 @@ class AgentNode(Node):
             self.first_step_at = time.monotonic()
         self.step_times.append(time.perf_counter() - started)
         self._publish_outbox(outbox)
-        if state.step % int(self.params["estimate_every"]) == 0:
-            self._publish_estimate()
+        if state.step % int(self.params["estimate_every"]) == 0 and self._pub_estimate.get_subscription_count():
+            self._publish_estimate()  # computed only when someone listens (recorder, viewer, ros2 topic echo)
         steps = int(self.params["steps"])
         if steps and state.step >= steps:
             self.finished = True

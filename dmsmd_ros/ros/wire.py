@@ -150,7 +150,36 @@ def decode_message(msg: Raw, expect: Expect) -> Message:
     if len(header) != len(MARGINAL_HEADER):
         raise WireError("malformed", f"header must have {len(MARGINAL_HEADER)} numbers, got {len(header)}")
     _check_values(data)
-    version, code, sender, receiver, step, d, k = header.tolist()
+    h = header.tolist()
+    fields = _expected_fields(h, ids, eta, info, expect)
+    if fields is None:  # not what this subscription expects: find the first failed check
+        fields = _check_fields(h, ids, eta, info, expect)
+    step, var_ids = fields
+    kd = len(var_ids) * expect.d
+    lam = _check_information(info.reshape(kd, kd), expect.semidefinite)
+    return Message(expect.sender, expect.receiver, step, InfoGaussian(var_ids, lam, eta.copy(), expect.d))
+
+
+def _expected_fields(h: list[float], ids: np.ndarray, eta: np.ndarray, info: np.ndarray,
+                     expect: Expect) -> tuple[int, tuple[int, ...]] | None:
+    """The common case in one comparison: every header field and variable id exactly as
+    ``expect`` says (the checks of :func:`_check_fields` then all pass); None otherwise."""
+    want = expect.var_ids
+    if want is None or h[:4] != [VERSION, ALGORITHM_CODES[expect.algorithm], expect.sender, expect.receiver]:
+        return None
+    step = h[4]
+    if h[5] != expect.d or h[6] != len(want) or not (0 <= step < MAX_STEP) or step != int(step):
+        return None
+    kd = len(want) * expect.d
+    if len(ids) != len(want) or len(eta) != kd or len(info) != kd * kd or ids.tolist() != list(want):
+        return None
+    return int(step), want
+
+
+def _check_fields(h: list[float], ids: np.ndarray, eta: np.ndarray, info: np.ndarray,
+                  expect: Expect) -> tuple[int, tuple[int, ...]]:
+    """Every header and variable check in order; raises the first that fails."""
+    version, code, sender, receiver, step, d, k = h
     version = _int_or_fail(version, "version", 0, MAX_STEP)
     if version != VERSION:
         raise WireError("version", f"wire version {version}, this agent speaks {VERSION}")
@@ -180,8 +209,7 @@ def decode_message(msg: Raw, expect: Expect) -> Message:
         raise WireError("variables", f"repeated variable ids {var_ids}")
     if expect.var_ids is not None and var_ids != expect.var_ids:
         raise WireError("variables", f"variables {var_ids}, expected {expect.var_ids}")
-    lam = _check_information(info.reshape(kd, kd), expect.semidefinite)
-    return Message(sender, receiver, step, InfoGaussian(var_ids, lam, eta.copy(), d))
+    return step, var_ids
 
 
 # ---------------------------------------------------------------------------
@@ -190,15 +218,24 @@ def decode_message(msg: Raw, expect: Expect) -> Message:
 
 def encode_measurements(observer: int, step: int, rows: Sequence[Measurement], d: int) -> bytes:
     """CDR bytes of the measurement layout (msg_schemas/measurements.md)."""
+    if not rows:
+        return encode_measurement_arrays(observer, step, np.zeros(0), np.zeros((0, d)), np.zeros((0, d, d)), d)
+    return encode_measurement_arrays(observer, step, np.array([m.target for m in rows], dtype=float),
+                                     np.array([m.z for m in rows]), np.array([m.noise_cov for m in rows]), d)
+
+
+def encode_measurement_arrays(observer: int, step: int, targets: np.ndarray, z: np.ndarray, noise_cov: np.ndarray,
+                              d: int) -> bytes:
+    """The same bytes from arrays: ``targets (m,)``, ``z (m, d)``, ``noise_cov (m, d, d)`` (the world's path)."""
     width = 1 + d + d * d
-    data = np.empty(len(MEASUREMENT_HEADER) + len(rows) * width)
-    data[:5] = (VERSION, observer, step, d, len(rows))
-    body = data[5:].reshape(len(rows), width)
-    for r, m in zip(body, rows, strict=True):
-        r[0] = m.target
-        r[1 : 1 + d] = m.z
-        r[1 + d :] = np.asarray(m.noise_cov).ravel()
-    dims = [("header", 5, 5), ("rows", len(rows) * width, len(rows) * width), ("fields", 0, width)]
+    m = len(targets)
+    data = np.empty(len(MEASUREMENT_HEADER) + m * width)
+    data[:5] = (VERSION, observer, step, d, m)
+    body = data[5:].reshape(m, width)
+    body[:, 0] = targets
+    body[:, 1 : 1 + d] = z
+    body[:, 1 + d :] = noise_cov.reshape(m, d * d)
+    dims = [("header", 5, 5), ("rows", m * width, m * width), ("fields", 0, width)]
     return cdr.encode(dims, data)
 
 
@@ -240,13 +277,31 @@ def decode_measurements(msg: Raw, observer: int, neighbors: Sequence[int], d: in
         if target in seen:
             raise WireError("duplicate", f"two measurements of {target} in one step")
         seen.add(target)
-        cov = r[1 + d :].reshape(d, d).copy()
-        if float(np.abs(cov - cov.T).max()) > 1e-12 * max(1.0, float(np.abs(cov).max())):
-            raise WireError("asymmetric", f"noise covariance of {target} is not symmetric")
-        if dpotrf(cov, lower=1, clean=0)[1] != 0:
-            raise WireError("indefinite", f"noise covariance of {target} is not positive definite")
+        cov = _noise_covariance(r[1 + d :], d, target)
         rows.append(Measurement(observer, target, step, r[1 : 1 + d].copy(), cov))
     return MeasurementBatch(observer, step, tuple(rows))
+
+
+#: noise covariances already validated, by their bytes: the same R_ij comes with every
+#: measurement of an edge, so it is checked once (the arrays handed out are read-only)
+_VALID_COVARIANCES: dict[bytes, np.ndarray] = {}
+
+
+def _noise_covariance(flat: np.ndarray, d: int, target: int) -> np.ndarray:
+    key = flat.tobytes()
+    cov = _VALID_COVARIANCES.get(key)
+    if cov is not None:
+        return cov
+    cov = flat.reshape(d, d).copy()
+    if float(np.abs(cov - cov.T).max()) > 1e-12 * max(1.0, float(np.abs(cov).max())):
+        raise WireError("asymmetric", f"noise covariance of {target} is not symmetric")
+    if dpotrf(cov, lower=1, clean=0)[1] != 0:
+        raise WireError("indefinite", f"noise covariance of {target} is not positive definite")
+    cov.setflags(write=False)
+    if len(_VALID_COVARIANCES) >= 4096:
+        _VALID_COVARIANCES.clear()
+    _VALID_COVARIANCES[key] = cov
+    return cov
 
 
 # ---------------------------------------------------------------------------

@@ -118,8 +118,8 @@ class WorldNode(Node):
         sc = self.scenario
         z = self.measurements_of(t)
         lo, hi = self._rows[agent]
-        rows = [meas.Measurement(agent, int(sc.directed_edges[k, 1]), t, z[k], sc.noise_cov[k]) for k in range(lo, hi)]
-        self._pub[agent].publish(wire.encode_measurements(agent, t, rows, sc.d))
+        self._pub[agent].publish(wire.encode_measurement_arrays(agent, t, sc.directed_edges[lo:hi, 1], z[lo:hi],
+                                                                sc.noise_cov[lo:hi], sc.d))
         self.published += 1
 
     def _on_status(self, agent: int, msg: wire.DiagnosticArray) -> None:
