@@ -13,6 +13,8 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -386,19 +388,24 @@ def test_one_writer_per_file(tmp_path):
     resolve_output(path)  # free again
 
 
-@pytest.mark.ros
-def test_read_only_file_system_is_a_clear_error(tmp_path):
-    mnt = tmp_path / "ro"
-    mnt.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k,ro", "tmpfs", str(mnt)], capture_output=True).returncode:
+@contextmanager
+def _tmpfs(where: Path, options: str) -> Iterator[Path]:
+    """A small tmpfs mounted at ``where`` (skips the test where mounting is not allowed)."""
+    where.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(where)], capture_output=True).returncode:
         pytest.skip("cannot mount a tmpfs here (needs root and CAP_SYS_ADMIN)")
     try:
-        from dmsmd_ros.ros.recorder import RecorderError, recorder_factory_for
-
-        with pytest.raises(RecorderError, match=r"[Rr]ead-only file system"):
-            recorder_factory_for(mnt / "run.mcap", "/x")
+        yield where
     finally:
-        subprocess.run(["umount", str(mnt)], check=False)
+        subprocess.run(["umount", "-l", str(where)], check=False)
+
+
+@pytest.mark.ros
+def test_read_only_file_system_is_a_clear_error(tmp_path):
+    from dmsmd_ros.ros.recorder import RecorderError, recorder_factory_for
+
+    with _tmpfs(tmp_path / "ro", "size=64k,ro") as mnt, pytest.raises(RecorderError, match=r"[Rr]ead-only file system"):
+        recorder_factory_for(mnt / "run.mcap", "/x")
 
 
 def _wait_for_file(path: Path, size: int, proc: subprocess.Popen, timeout: float = 60.0) -> None:
@@ -534,11 +541,7 @@ def test_sigkill_keeps_every_complete_chunk(tmp_path):
 @pytest.mark.ros
 @pytest.mark.slow
 def test_full_disk_stops_the_recording_cleanly(tmp_path):
-    mnt = tmp_path / "small"
-    mnt.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=600k", "tmpfs", str(mnt)], capture_output=True).returncode:
-        pytest.skip("cannot mount a tmpfs here (needs root and CAP_SYS_ADMIN)")
-    try:
+    with _tmpfs(tmp_path / "small", "size=600k") as mnt:
         path = mnt / "full.mcap"
         p = _simulate(["--steps", "100000", "--namespace", unique_namespace("full"), "--record", str(path)])
         try:
@@ -561,8 +564,6 @@ def test_full_disk_stops_the_recording_cleanly(tmp_path):
         assert not complete and problem == "EndOfFile"
         assert len(msgs) > 100
         _steps_contiguous(msgs)
-    finally:
-        subprocess.run(["umount", "-l", str(mnt)], check=False)
 
 
 # ---------------------------------------------------------------------------

@@ -224,6 +224,32 @@ def _target(target: float | None, value: float) -> str:
     return f"≥ {target:g}: {'met' if value >= target else 'NOT met'}"
 
 
+def _where_time_goes(cases: list[dict]) -> list[str]:
+    """Per agent-step wall time from the medians above: the core's share and the rest (messaging)."""
+    from .output import num
+
+    lines = ["Where the time goes (µs per agent-step, from the medians above: 10^6 / (steps/s × n)):", ""]
+    for c in cases:
+        s, n = c["steps_per_second"], c["n"]
+        ros, core = s["ROS"]["median"], s["core per-agent"]["median"]
+        if not (ros > 0 and core > 0):
+            continue
+        t_ros, t_core = 1e6 / (ros * n), 1e6 / (core * n)
+        line = (f"- {c['graph']} n={n}: ROS {num(t_ros)} = the core's step functions {num(t_core)} + messaging "
+                f"{num(t_ros - t_core)} (encode, decode and validate, publish, executor dispatch, world)")
+        rec = s.get("ROS + recording", {}).get("median", float("nan"))
+        if rec > 0:
+            line += f"; recording adds {num(1e6 / (rec * n) - t_ros)} (estimates, taking and writing every message)"
+        target = c.get("target")
+        if target and core < target:
+            line += (f". The target of {target:g} steps/s is more than the step functions alone reach here "
+                     f"({num(core)} steps/s), before any messaging")
+        lines.append(line + ".")
+    lines += ["", "Estimates are computed and published only while the topic has a subscriber (the recorder "
+              "subscribes), so their cost shows in the recording column.", ""]
+    return lines
+
+
 def _body(cases: list[dict], ns: argparse.Namespace, recorded: bool, why: str) -> str:
     from .output import num, table
 
@@ -265,6 +291,7 @@ def _body(cases: list[dict], ns: argparse.Namespace, recorded: bool, why: str) -
                "timeouts / rejected (all runs)", "issue-3 target (median)"],
               rows),
         "",
+        *_where_time_goes(cases),
         "Recording: " + ("measured (MCAP via `dmsmd_ros.ros.recorder`)." if recorded else
                          f"**skipped** — {why}. The column fills in once the module exists "
                          "(`python -m dmsmd_ros.bench ros`)."),

@@ -27,6 +27,19 @@ def _plt():
     return plt
 
 
+def _save(plt, fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _label(ax, xlabel: str, ylabel: str, title: str) -> None:
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+
+
 def _colors(n: int):
     plt = _plt()
     cmap = plt.get_cmap("tab10" if n <= 10 else "viridis")
@@ -56,15 +69,10 @@ def trajectories(ser: Series, path: Path, title: str) -> Path:
         ax.plot(m[-1, 0], m[-1, 1], "o", color=c, ms=4)
     _truth(ax, ser)
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x")
-    ax.set_ylabel("y")
-    ax.set_title(f"{title}: estimated own positions mu_i,t")
+    _label(ax, "x", "y", f"{title}: estimated own positions mu_i,t")
     ax.legend(loc="best", fontsize=8)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def error(ser: Series, path: Path, title: str) -> Path:
@@ -79,15 +87,10 @@ def error(ser: Series, path: Path, title: str) -> Path:
         ax.plot(ser.central_steps, np.maximum(ser.central_error, 1e-12), "k--", lw=1.6,
                 label="centralized posterior (mean over agents)")
     ax.set_yscale("log")
-    ax.set_xlabel("step t")
-    ax.set_ylabel("||mu_i,t - x_i||")
-    ax.set_title(f"{title}: estimation error")
+    _label(ax, "step t", "||mu_i,t - x_i||", f"{title}: estimation error")
     ax.grid(alpha=0.3, which="both")
     ax.legend(loc="best", fontsize=7, ncol=2)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def consensus(ser: Series, path: Path, title: str) -> Path:
@@ -100,14 +103,9 @@ def consensus(ser: Series, path: Path, title: str) -> Path:
     else:
         ax.text(0.5, 0.5, "not defined for this algorithm\n(its messages are not beliefs)", ha="center",
                 va="center", transform=ax.transAxes)
-    ax.set_xlabel("step t")
-    ax.set_ylabel("max over edges of max |mu_i(S) - mu_j(S)|")
-    ax.set_title(f"{title}: consensus gap")
+    _label(ax, "step t", "max over edges of max |mu_i(S) - mu_j(S)|", f"{title}: consensus gap")
     ax.grid(alpha=0.3, which="both")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def bytes_per_step(ser: Series, path: Path, title: str) -> Path:
@@ -116,14 +114,9 @@ def bytes_per_step(ser: Series, path: Path, title: str) -> Path:
     if len(ser.bytes_steps):
         ax.plot(ser.bytes_steps, ser.bytes_per_agent, "-", color="tab:green", drawstyle="steps-mid")
         ax.set_ylim(bottom=0)
-    ax.set_xlabel("step t (of the message)")
-    ax.set_ylabel("marginal bytes sent per agent")
-    ax.set_title(f"{title}: bytes per step")
+    _label(ax, "step t (of the message)", "marginal bytes sent per agent", f"{title}: bytes per step")
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def final_ellipses(ser: Series, path: Path, title: str) -> Path:
@@ -166,10 +159,7 @@ def final_ellipses(ser: Series, path: Path, title: str) -> Path:
     rel.set_ylabel("y error")
     rel.set_title(f"relative to the truth, {SIGMA:g}-sigma ellipses")
     rel.legend(loc="best", fontsize=7, ncol=2)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def all_figures(ser: Series, out: Path, title: str) -> list[Path]:
