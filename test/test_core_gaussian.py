@@ -134,6 +134,21 @@ def test_marginal_moments_match_joint(rng):
     np.testing.assert_allclose(c, cov[2:4, 2:4], rtol=1e-9)
 
 
+@settings(max_examples=40, deadline=None)
+@given(cases)
+def test_marginal_moments_of_every_variable_match_the_covariance_form(case):
+    seed, k, cond = case
+    rng = np.random.default_rng(seed)
+    ids = tuple(int(v) for v in rng.permutation(20)[:k])
+    g, mu, cov = random_gaussian(rng, ids, cond)
+    for pos, v in enumerate(ids):
+        m, c = marginal_moments(g, v)
+        block = slice(pos * D, pos * D + D)
+        np.testing.assert_allclose(m, mu[block], rtol=1e-6, atol=1e-9 * np.abs(mu).max())
+        np.testing.assert_allclose(c, cov[block, block], rtol=1e-6, atol=1e-9 * np.abs(cov).max())
+        assert np.array_equal(c, c.T)
+
+
 @pytest.mark.parametrize(
     "matrix, reason",
     [

@@ -143,6 +143,7 @@ def test_cdr_readers_match_rclpy():
     raw = wire.encode_estimate(np.array([1.5, -2.0]), cov, stamp)
     e = cdr_read.pose_with_covariance_stamped(raw)
     assert e.header.stamp_ns == 12 * 10**9 + 345 and e.header.frame_id == "map"
+    assert wire.encode_estimate(np.array([1.5, -2.0]), cov, 12 * 10**9 + 345) == raw  # a stamp in ns
     assert list(e.position) == [1.5, -2.0, 0.0] and np.array_equal(e.covariance[:2, :2], cov)
     truth = np.array([[0.0, 1.0], [2.0, 3.0], [4.0, 5.5]])
     h, pos = cdr_read.pose_array(serialize_message(wire.encode_truth(truth, stamp)))

@@ -86,8 +86,9 @@ def _child(kind: str, spec: str, cfg: dict[str, Any], conn: Any) -> None:
             from ..ros.recorder import recorder_factory_for
 
             factory = recorder_factory_for(path, cfg["namespace"])
+        extra = [_estimate_listener(cfg["namespace"])] if kind == "ros+listen" else None
         res = run_simulation(sc, cfg["algorithm"], steps, cfg["seed"], mode="sync", namespace=cfg["namespace"],
-                             recorder_factory=factory)
+                             recorder_factory=factory, extra_nodes=extra)
         size = path.stat().st_size if path.exists() else None
         if path.exists():
             path.unlink()
@@ -102,6 +103,31 @@ def _child(kind: str, spec: str, cfg: dict[str, Any], conn: Any) -> None:
                    "final": res.own_means.tolist()})
     except BaseException as exc:  # report it to the parent instead of dying silently
         conn.send({"error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(limit=-4)})
+
+
+def _estimate_listener(namespace: str) -> Callable[..., Any]:
+    """An ``extra_nodes`` factory: subscriptions to every agent's estimate on a node no executor
+    spins (as the recorder's), so the agents compute and publish their estimates — the part of
+    recording's cost that any listener causes — while this process does nothing with them."""
+    from rclpy.node import Node
+
+    from ..ros import qos, topics, wire
+
+    class EstimateListener(Node):
+        def __init__(self, context: Any, scenario: Any) -> None:
+            super().__init__("bench_estimate_listener", context=context, start_parameter_services=False,
+                             enable_rosout=False)
+            self._quiet = Node("bench_estimate_listener_reader", context=context, start_parameter_services=False,
+                               enable_rosout=False)
+            for i in range(scenario.n):
+                self._quiet.create_subscription(wire.PoseWithCovarianceStamped, topics.estimate(namespace, i),
+                                                lambda _: None, qos.report_profile(), raw=True)
+
+        def destroy_node(self) -> None:
+            self._quiet.destroy_node()
+            super().destroy_node()
+
+    return lambda context, scenario, ticker: EstimateListener(context, scenario)
 
 
 def run_isolated(kind: str, spec: str, cfg: dict[str, Any], timeout: float) -> dict[str, Any]:
@@ -160,6 +186,7 @@ def run_case(spec: str, ns: argparse.Namespace, recorder: bool, tmp: Path, log: 
 
     variants = {"core per-agent": variant("core"), "ROS": variant("ros")}
     if recorder:
+        variants["ROS + estimate listener"] = variant("ros+listen")
         variants["ROS + recording"] = variant("ros+rec")
     log(f"{spec}: {ns.repeats} interleaved repeats of {', '.join(variants)}")
     res = interleaved(variants, ns.repeats)
@@ -178,6 +205,8 @@ def run_case(spec: str, ns: argparse.Namespace, recorder: bool, tmp: Path, log: 
     }
     if "ROS + recording" in res:
         out["ratio_recording_over_ros"] = median(paired_ratios(res["ROS + recording"], res["ROS"]))
+        out["ratio_recording_over_listener"] = median(paired_ratios(res["ROS + recording"],
+                                                                    res["ROS + estimate listener"]))
     return out
 
 
@@ -238,15 +267,22 @@ def _where_time_goes(cases: list[dict]) -> list[str]:
         line = (f"- {c['graph']} n={n}: ROS {num(t_ros)} = the core's step functions {num(t_core)} + messaging "
                 f"{num(t_ros - t_core)} (encode, decode and validate, publish, executor dispatch, world)")
         rec = s.get("ROS + recording", {}).get("median", float("nan"))
-        if rec > 0:
-            line += f"; recording adds {num(1e6 / (rec * n) - t_ros)} (estimates, taking and writing every message)"
+        lis = s.get("ROS + estimate listener", {}).get("median", float("nan"))
+        if rec > 0 and lis > 0:
+            t_lis = 1e6 / (lis * n)
+            line += (f"; recording adds {num(1e6 / (rec * n) - t_ros)}: the agents' estimates (computed for any "
+                     f"listener) {num(t_lis - t_ros)}, the recorder itself (taking, writing, markers) "
+                     f"{num(1e6 / (rec * n) - t_lis)}")
         target = c.get("target")
         if target and core < target:
             line += (f". The target of {target:g} steps/s is more than the step functions alone reach here "
                      f"({num(core)} steps/s), before any messaging")
         lines.append(line + ".")
-    lines += ["", "Estimates are computed and published only while the topic has a subscriber (the recorder "
-              "subscribes), so their cost shows in the recording column.", ""]
+    lines += ["", "Estimates are computed and published only while the topic has a subscriber, so their cost "
+              "shows with any listener: *ROS + estimate listener* subscribes to every estimate topic and does "
+              "nothing else (its node is not spun), which separates the recorder's own cost (*recording / "
+              "estimate listener*) from what the agents do for any listener (issue 4's ≤ 20% target reads "
+              "*recording / no recording*).", ""]
     return lines
 
 
@@ -257,6 +293,7 @@ def _body(cases: list[dict], ns: argparse.Namespace, recorded: bool, why: str) -
     for c in cases:
         s = c["steps_per_second"]
         rec = s.get("ROS + recording")
+        lis = s.get("ROS + estimate listener")
         ros_runs = [r for r in c["runs"] if r["kind"] != "core" and "error" not in r]
         startup = median([r["startup_seconds"] for r in ros_runs])
         diff = max((r.get("max_abs_diff_to_core", float("nan")) for r in ros_runs), default=float("nan"))
@@ -266,9 +303,11 @@ def _body(cases: list[dict], ns: argparse.Namespace, recorded: bool, why: str) -
             f"{c['graph']} n={c['n']} ({c['edges']} edges), {c['steps']} steps",
             f"{num(s['ROS']['median'])} / {num(best_ros)}",
             f"{num(rec['median'])} / {num(rec['best'])}" if rec else "skipped",
+            f"{num(lis['median'])} / {num(lis['best'])}" if lis else "skipped",
             f"{num(s['core per-agent']['median'])} / {num(s['core per-agent']['best'])}",
             num(c["ratio_ros_over_core"]),
             num(c.get("ratio_recording_over_ros")) if rec else "—",
+            num(c.get("ratio_recording_over_listener")) if rec and lis else "—",
             num(startup),
             num(median([r["bytes_per_agent_step"] for r in ros_runs])),
             num(diff),
@@ -286,7 +325,8 @@ def _body(cases: list[dict], ns: argparse.Namespace, recorded: bool, why: str) -
         "proceeds without the late neighbour and the late message is rejected): see the timeouts column.",
         "",
         table(["case", "ROS steps/s median / best", "ROS + recording median / best",
-               "core per-agent steps/s median / best", "ROS / core", "recording / no recording",
+               "ROS + estimate listener median / best", "core per-agent steps/s median / best", "ROS / core",
+               "recording / no recording", "recording / estimate listener",
                "start-up s (median)", "bytes/agent/step", "max abs diff ROS vs core, final means", "failed runs",
                "timeouts / rejected (all runs)", "issue-3 target (median)"],
               rows),

@@ -143,14 +143,22 @@ def covariance(g: InfoGaussian) -> np.ndarray:
 
 
 def marginal_moments(g: InfoGaussian, var: int) -> tuple[np.ndarray, np.ndarray]:
-    """Mean ``(d,)`` and covariance ``(d, d)`` of one variable."""
-    c = cholesky(g.info)
-    idx = g.indices((var,))
-    rhs = np.zeros((g.dim, g.d + 1))
+    """Mean ``(d,)`` and covariance ``(d, d)`` of one variable: one Cholesky solve of
+    ``Lambda [mu, Sigma_{:,v}] = [eta, E_v]``."""
+    k = g.var_ids.index(var) * g.d
+    rhs = _unit_columns(g.dim, k, g.d).copy()
     rhs[:, 0] = g.eta
-    rhs[idx, 1 + np.arange(g.d)] = 1.0
-    sol = cho_solve(c, rhs)
-    return sol[idx, 0], symmetrize(sol[idx, 1:])
+    sol = cho_solve(cholesky(g.info), rhs)[k : k + g.d]
+    return sol[:, 0], symmetrize(sol[:, 1:])
+
+
+@lru_cache(maxsize=4096)
+def _unit_columns(dim: int, start: int, d: int) -> np.ndarray:
+    """``[0, E]`` with ``E`` the ``d`` unit columns of rows ``start..start+d-1`` (read-only template)."""
+    out = np.zeros((dim, d + 1))
+    out[start + np.arange(d), 1 + np.arange(d)] = 1.0
+    out.setflags(write=False)
+    return out
 
 
 def marginalize(g: InfoGaussian, keep: Sequence[int]) -> InfoGaussian:

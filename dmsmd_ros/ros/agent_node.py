@@ -455,7 +455,7 @@ class AgentNode(Node):
 
     def _publish_estimate(self) -> None:
         mu, cov = self.own_estimate()
-        self._pub_estimate.publish(wire.encode_estimate(mu, cov, self.get_clock().now().to_msg()))
+        self._pub_estimate.publish(wire.encode_estimate(mu, cov, self.get_clock().now().nanoseconds))
 
     def status_values(self) -> dict[str, object]:
         v: dict[str, object] = {

@@ -313,13 +313,18 @@ _IDENTITY_QUATERNION = np.array([0.0, 0.0, 0.0, 1.0])
 
 def encode_estimate(mean: np.ndarray, cov: np.ndarray, stamp, frame_id: str = "map") -> bytes:
     """Own-position estimate as CDR ``PoseWithCovarianceStamped``: x, y (z = 0), identity
-    orientation, and the covariance in the 6x6 (x, y, z, rx, ry, rz) block (others 0)."""
+    orientation, and the covariance in the 6x6 (x, y, z, rx, ry, rz) block (others 0).
+    ``stamp``: a ``builtin_interfaces/Time`` or nanoseconds."""
+    if isinstance(stamp, int):
+        sec, nanosec = divmod(stamp, 10**9)
+    else:
+        sec, nanosec = int(stamp.sec), int(stamp.nanosec)
     k = min(3, len(mean))
     pos = np.zeros(3)
     pos[:k] = np.asarray(mean)[:k]
     c = np.zeros((6, 6))
     c[:k, :k] = np.asarray(cov)[:k, :k]
-    return cdr.encode_pose_with_covariance_stamped(int(stamp.sec), int(stamp.nanosec), frame_id, pos,
+    return cdr.encode_pose_with_covariance_stamped(sec, nanosec, frame_id, pos,
                                                    _IDENTITY_QUATERNION, c.ravel())
 
 
