@@ -24,7 +24,9 @@ class Listener:
                                           partial(self._on_estimate, i), qos.report_profile())
             self.node.create_subscription(wire.DiagnosticArray, topics.status(ns, i),
                                           partial(self._on_status, i), qos.report_profile())
-        self.executor = make_executor(self.context)
+        # the SingleThreadedExecutor, as the one-node executables: rclpy 7.1's EventsExecutor was seen
+        # spinning on QoS events once the agents it listens to exit (runner.py)
+        self.executor = make_executor(self.context, default="single")
         self.executor.add_node(self.node)
 
     def _on_estimate(self, i: int, msg) -> None:

@@ -295,13 +295,14 @@ def test_recording_does_not_change_the_estimates(recorded):
 
 
 @pytest.mark.ros
-@pytest.mark.parametrize("compression", ["lz4", "none"])
-def test_compression_options(tmp_path, compression):
+@pytest.mark.parametrize("compression, writer_process", [("lz4", True), ("none", True), ("zstd", False)])
+def test_compression_options(tmp_path, compression, writer_process):
     from mcap.reader import make_reader
 
     sc = make_scenario("line", 3)
     path = tmp_path / f"c_{compression}.mcap"
-    _res, published, factory = record_run(path, sc, unique_namespace("cmp"), steps=5, seed=1, compression=compression)
+    _res, published, factory = record_run(path, sc, unique_namespace("cmp"), steps=5, seed=1, compression=compression,
+                                          writer_process=writer_process)
     assert factory.error is None
     with open(path, "rb") as f:
         summary = make_reader(f).get_summary()
@@ -565,6 +566,51 @@ def test_full_disk_stops_the_recording_cleanly(tmp_path):
         assert not complete and problem == "EndOfFile"
         assert len(msgs) > 100
         _steps_contiguous(msgs)
+
+
+# ---------------------------------------------------------------------------
+# the writer process (dmsmd_ros.ros.mcap_process)
+
+
+def _messages_in(path: Path) -> int:
+    msgs, complete, _ = _linear_scan(path)
+    return len(msgs) if complete else -len(msgs)
+
+
+def test_writer_process_finishes_the_file_of_a_program_that_never_closes_it(tmp_path):
+    path = tmp_path / "noclose.mcap"
+    code = (
+        "import sys\n"
+        "from dmsmd_ros.ros.mcap_process import McapFileProcess\n"
+        f"f = McapFileProcess({str(path)!r})\n"
+        "k = f.add_channel('/t', 'std_msgs/msg/Float64MultiArray', 'float64[] data', [], '', '')\n"
+        "f.put_many([(k, i, i, b'x' * 40) for i in range(1, 501)])\n"
+        "sys.exit(0)\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+                       env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    assert _messages_in(path) == 500  # complete (footer written) and every message in it
+
+
+def test_a_dead_writer_process_is_one_clear_error_and_keeps_the_complete_chunks(tmp_path):
+    from dmsmd_ros.ros.mcap_process import McapFileProcess
+
+    path = tmp_path / "dead.mcap"
+    f = McapFileProcess(path, chunk_size=4096, flush_interval=0.01)
+    k = f.add_channel("/t", "std_msgs/msg/Float64MultiArray", "float64[] data", [], "", "")
+    f.put_many([(k, i, i, b"y" * 100) for i in range(1, 201)])
+    f._send("stats")  # a round trip: everything above is written (and flushed) by now
+    assert f._receive(30)[0] == "stats"
+    f._proc.kill()
+    f._proc.wait()
+    for _ in range(3):
+        f.put_many([(k, 1000, 1000, b"z")])  # refused, counted, no exception
+    assert f.error is not None and "writer process died" in f.error
+    stats = f.close()
+    assert not stats.complete and stats.dropped >= 2 and "writer process died" in stats.error
+    n = _messages_in(path)
+    assert n < 0 and -n >= 150  # incomplete, but the complete chunks are readable
 
 
 # ---------------------------------------------------------------------------

@@ -7,7 +7,9 @@ decoded.  Like ``ros2 bag record`` it asks for the QoS the publishers offer (rel
 are, transient local when all are — the latched ground truth) and stores what they offered.
 The subscriptions sit on a second node that no executor spins; a timer takes their messages in
 batches every ``take_period`` (a callback per message through the driver's executor would cost
-more than the recording itself) and hands them to the file's writer thread.  The recorder also writes a
+more than the recording itself) and hands them to the file's writer: a child process by default
+(:mod:`.mcap_process`, so the MCAP work runs on another core), or a thread of this process
+(``writer_process:=false``; :mod:`.mcap_file`).  The recorder also writes a
 ``visualization_msgs/MarkerArray`` (true positions, estimates, covariance ellipses:
 msg_schemas/markers.md) at ``marker_rate`` Hz to the file and to ``<ns>/viz/markers``, and
 stores the scenario in the file, so a recording is self-contained.
@@ -57,6 +59,7 @@ from ..core.scenario import Scenario, ScenarioError, dump_scenario, load_scenari
 from . import bag_metadata, cdr_read, markers, schemas, topics
 from .agent_node import BOOL, DBL, INT, STR, _desc
 from .mcap_file import COMPRESSIONS, FileStats, McapFile, RecordingError, check_compression, describe_os_error
+from .mcap_process import McapFileProcess
 
 RECORDING_FORMAT = "1"
 MIN_FREE_BYTES = 64 << 10
@@ -75,10 +78,13 @@ RECORDER_PARAMETERS: dict[str, tuple[Any, Any]] = {
                                 float_range=(0.0, 1000.0))),
     "ellipse_sigma": (2.0, _desc("covariance ellipses at this many standard deviations", DBL,
                                  float_range=(0.1, 10.0))),
-    "discovery_period": (0.5, _desc("look for new dmsmd topics this often (s)", DBL, float_range=(0.01, 60.0))),
+    "discovery_period": (0.5, _desc("look for new dmsmd topics this often (s); 10 times less often once every topic "
+                                    "of the scenario is recorded", DBL, float_range=(0.01, 60.0))),
     "qos_depth": (1000, _desc("history depth of the recording subscriptions", INT, int_range=(1, 1000000))),
     "take_period": (0.02, _desc("take the arrived messages this often (s); qos_depth must hold what arrives "
                                 "in between", DBL, float_range=(0.001, 10.0))),
+    "writer_process": (True, _desc("write the file from a child process (on another core) instead of a thread of "
+                                   "this one; the fault behaviour is the same", BOOL)),
     "exit_when_done": (False, _desc("stop once every agent of the scenario has reported finished (or exited); "
                                     "needs scenario", BOOL)),
 }
@@ -267,9 +273,10 @@ class RecorderNode(Node):
         self._drained_last = False
         self._recording_subs: list[_Recorded] = []
         try:
-            self.file = McapFile(self.output.mcap, compression=p["compression"], chunk_size=int(p["chunk_size"]),
-                                 flush_interval=float(p["flush_interval"]), library=f"dmsmd_ros {__version__}",
-                                 final_metadata=self._final_records)
+            writer = McapFileProcess if p["writer_process"] else McapFile
+            self.file = writer(self.output.mcap, compression=p["compression"], chunk_size=int(p["chunk_size"]),
+                               flush_interval=float(p["flush_interval"]), library=f"dmsmd_ros {__version__}",
+                               final_metadata=self._final_records)
         except RecordingError as exc:
             raise RecorderError(str(exc)) from None
         self.source = source
@@ -293,6 +300,7 @@ class RecorderNode(Node):
         self.defer_marginals = source != "simulate"
         self._done_at: float | None = None
         self.done = False
+        self._ticks = 0
 
         try:
             self._write_header_records()
@@ -409,7 +417,7 @@ class RecorderNode(Node):
         log time = DDS reception time, publish time = DDS source time (what rosbag2 stores)."""
         sub = rs.sub
         take, msg_type, key, append = sub.handle.take_message, sub.msg_type, rs.key, batch.append
-        last, lost, taken = rs.last_seq, 0, 0
+        last, lost, taken, kind = rs.last_seq, 0, 0, rs.kind
         with sub.handle:
             while True:
                 got = take(msg_type, True)
@@ -424,7 +432,7 @@ class RecorderNode(Node):
                         lost += seq - last - 1  # the subscription's history overflowed
                     last = seq
                 taken += 1
-                if rs.kind:
+                if kind:
                     self._noticed(rs, raw)
         rs.last_seq = last
         rs.taken += taken
@@ -531,10 +539,13 @@ class RecorderNode(Node):
                 self.get_logger().error(self.file.error)
             self.done = True
             return
-        try:
-            self.discover()
-        except RecorderError as exc:
-            self.get_logger().error(str(exc), once=True)
+        self._ticks += 1
+        # once every topic of the scenario is recorded, look for others (extra nodes) less often
+        if self._ticks % 10 == 0 or self.scenario is None or self._expected():
+            try:
+                self.discover()
+            except RecorderError as exc:
+                self.get_logger().error(str(exc), once=True)
         if self.params["exit_when_done"] and self.scenario is not None:
             for i in self._started - self._finished:  # an agent that exited without a last status
                 if self.count_publishers(topics.estimate(self.ns, i)) == 0:
