@@ -269,10 +269,13 @@ def _where_time_goes(cases: list[dict]) -> list[str]:
         rec = s.get("ROS + recording", {}).get("median", float("nan"))
         lis = s.get("ROS + estimate listener", {}).get("median", float("nan"))
         if rec > 0 and lis > 0:
-            t_lis = 1e6 / (lis * n)
-            line += (f"; recording adds {num(1e6 / (rec * n) - t_ros)}: the agents' estimates (computed for any "
-                     f"listener) {num(t_lis - t_ros)}, the recorder itself (taking, writing, markers) "
-                     f"{num(1e6 / (rec * n) - t_lis)}")
+            t_lis, t_rec = 1e6 / (lis * n), 1e6 / (rec * n)
+            line += f"; recording adds {num(t_rec - t_ros)}"
+            if t_ros <= t_lis <= t_rec:
+                line += (f": the agents' estimates (computed for any listener) {num(t_lis - t_ros)}, the recorder "
+                         f"itself (taking, writing, markers) {num(t_rec - t_lis)}")
+            else:  # the medians are not ordered: this run cannot split the cost
+                line += " (this run's noise is larger than the split between estimates and recorder)"
         target = c.get("target")
         if target and core < target:
             line += (f". The target of {target:g} steps/s is more than the step functions alone reach here "
