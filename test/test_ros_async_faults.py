@@ -1,7 +1,11 @@
 """Asynchronous mode over lossy, delayed links (injected on the receiving side).
 
 The final error of one asynchronous run is a random quantity (it depends on which
-measurements each agent happened to use), so the comparison is over four seeds.
+measurements each agent happened to use and on the timing: one seed's lossy/lossless ratio
+ranges from 0.85 to 1.4 around a mean of about 1.1), so the comparison is over sixteen seeds,
+and the final error of a run is its error averaged over the last ``FINAL_WINDOW`` steps
+(a quarter of a second at 40 Hz: the error at the very last step alone jitters with the timing
+of the last messages by more than the 20% margin).
 """
 
 from __future__ import annotations
@@ -10,20 +14,25 @@ import numpy as np
 import pytest
 from rosutil import unique_namespace
 
+from dmsmd_ros.core.gaussian import marginal_moments
 from dmsmd_ros.core.scenario import make_scenario
 from dmsmd_ros.ros.simulate import run_simulation
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 RATE = 40.0
-SEEDS = (1, 2, 3, 4)
+SEEDS = tuple(range(1, 17))
+FINAL_WINDOW = 10
 
 
 def _error(sc, seed, **params):
     res = run_simulation(sc, "marginal", 160, seed=seed, mode="async", namespace=unique_namespace("async"),
-                         agent_parameters={"rate": RATE, "max_age": 1.0, **params}, stall_timeout=60)
+                         agent_parameters={"rate": RATE, "max_age": 1.0, **params}, stall_timeout=60,
+                         collect_history=True)
     assert np.all(np.isfinite(res.own_means)) and np.all(np.isfinite(res.own_covs))
-    return float(np.linalg.norm(res.own_means - sc.positions, axis=1).mean()), res
+    errors = [[np.linalg.norm(marginal_moments(g, i)[0] - sc.positions[i]) for g in res.history[i][-FINAL_WINDOW:]]
+              for i in range(sc.n)]
+    return float(np.mean(errors)), res
 
 
 @pytest.mark.parametrize("reliability", ["reliable", "best_effort"])
