@@ -636,10 +636,20 @@ def test_recorder_executable_records_a_multi_process_run(tmp_path):
         [executable("recorder", env), "--ros-args", "-p", f"output:={out}", "-p", f"namespace:={ns}",
          "-p", f"scenario:={scenario_file}", "-p", "exit_when_done:=true", "-p", "discovery_period:=0.1"],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(1.0)
+    # start the network once the recorder is up (its writer process started, discovery running)
+    seen = []
+    end = time.monotonic() + 60
+    while time.monotonic() < end and rec.poll() is None:
+        line = rec.stderr.readline()
+        seen.append(line)
+        if f"recording {ns} to" in line:
+            break
+    assert any(f"recording {ns} to" in line for line in seen), seen
+    time.sleep(0.5)
     world, agents = start_network(scenario_file, 8, ns, steps, seed, env)
     try:
         _, rec_err = rec.communicate(timeout=150)
+        rec_err = "".join(seen) + rec_err
         assert rec.returncode == 0, rec_err
         assert "complete" in rec_err
     finally:
