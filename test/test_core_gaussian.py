@@ -36,14 +36,19 @@ def random_gaussian(
 cases = st.tuples(st.integers(0, 2**32 - 1), st.integers(2, 6), st.floats(1.0, 1e5))
 
 
-@settings(max_examples=60, deadline=None)
-@given(cases)
-def test_marginal_is_covariance_subblock(case):
+def gaussian_of_case(case):
+    """(rng, var_ids, Gaussian, mu, cov) of a hypothesis case (seed, variables, condition number)."""
     seed, k, cond = case
     rng = np.random.default_rng(seed)
     ids = tuple(int(v) for v in rng.permutation(20)[:k])
-    g, mu, cov = random_gaussian(rng, ids, cond)
-    keep = tuple(int(v) for v in rng.permutation(ids)[: rng.integers(1, k + 1)])
+    return (rng, ids, *random_gaussian(rng, ids, cond))
+
+
+@settings(max_examples=60, deadline=None)
+@given(cases)
+def test_marginal_is_covariance_subblock(case):
+    rng, ids, g, mu, cov = gaussian_of_case(case)
+    keep = tuple(int(v) for v in rng.permutation(ids)[: rng.integers(1, len(ids) + 1)])
     m = marginalize(g, keep)
     idx = g.indices(keep)
     np.testing.assert_allclose(covariance(m), cov[np.ix_(idx, idx)], rtol=1e-8, atol=1e-10 * np.abs(cov).max())
@@ -137,10 +142,7 @@ def test_marginal_moments_match_joint(rng):
 @settings(max_examples=40, deadline=None)
 @given(cases)
 def test_marginal_moments_of_every_variable_match_the_covariance_form(case):
-    seed, k, cond = case
-    rng = np.random.default_rng(seed)
-    ids = tuple(int(v) for v in rng.permutation(20)[:k])
-    g, mu, cov = random_gaussian(rng, ids, cond)
+    _, ids, g, mu, cov = gaussian_of_case(case)
     for pos, v in enumerate(ids):
         m, c = marginal_moments(g, v)
         block = slice(pos * D, pos * D + D)
