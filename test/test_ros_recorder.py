@@ -295,14 +295,18 @@ def test_recording_does_not_change_the_estimates(recorded):
 
 
 @pytest.mark.ros
-@pytest.mark.parametrize("compression, writer_process", [("lz4", True), ("none", True), ("zstd", False)])
-def test_compression_options(tmp_path, compression, writer_process):
+@pytest.mark.parametrize("compression, writer_process, use_tap", [
+    ("lz4", True, True), ("none", True, True), ("zstd", False, True),
+    ("zstd", True, False),  # the driver recording over DDS subscriptions, as the recorder executable does
+])
+def test_recording_options(tmp_path, compression, writer_process, use_tap):
     from mcap.reader import make_reader
 
     sc = make_scenario("line", 3)
     path = tmp_path / f"c_{compression}.mcap"
     _res, published, factory = record_run(path, sc, unique_namespace("cmp"), steps=5, seed=1, compression=compression,
-                                          writer_process=writer_process)
+                                          writer_process=writer_process, use_tap=use_tap)
+    assert (factory.recorder.tap is not None) == use_tap
     assert factory.error is None
     with open(path, "rb") as f:
         summary = make_reader(f).get_summary()

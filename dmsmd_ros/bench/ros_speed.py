@@ -66,7 +66,9 @@ def parse_case(spec: str) -> tuple[str, int, int]:
 
 
 def _child(kind: str, spec: str, cfg: dict[str, Any], conn: Any) -> None:
-    """One run in a fresh process: ``kind`` is ``core``, ``ros`` or ``ros+rec``; sends a dict back."""
+    """One run in a fresh process: ``kind`` is ``core``, ``ros``, ``ros+rec`` (recording from the
+    publishers' tap, the driver's default) or ``ros+rec-dds`` (recording over DDS subscriptions, as
+    the ``recorder`` executable does); sends a dict back."""
     try:
         os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         if cfg.get("executor"):
@@ -82,13 +84,12 @@ def _child(kind: str, spec: str, cfg: dict[str, Any], conn: Any) -> None:
 
         factory = None
         path = Path(cfg["tmp"]) / f"run_{os.getpid()}.mcap"
-        if kind == "ros+rec":
+        if kind.startswith("ros+rec"):
             from ..ros.recorder import recorder_factory_for
 
-            factory = recorder_factory_for(path, cfg["namespace"])
-        extra = [_estimate_listener(cfg["namespace"])] if kind == "ros+listen" else None
+            factory = recorder_factory_for(path, cfg["namespace"], use_tap=kind == "ros+rec")
         res = run_simulation(sc, cfg["algorithm"], steps, cfg["seed"], mode="sync", namespace=cfg["namespace"],
-                             recorder_factory=factory, extra_nodes=extra)
+                             recorder_factory=factory)
         size = path.stat().st_size if path.exists() else None
         if path.exists():
             path.unlink()
@@ -103,31 +104,6 @@ def _child(kind: str, spec: str, cfg: dict[str, Any], conn: Any) -> None:
                    "final": res.own_means.tolist()})
     except BaseException as exc:  # report it to the parent instead of dying silently
         conn.send({"error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(limit=-4)})
-
-
-def _estimate_listener(namespace: str) -> Callable[..., Any]:
-    """An ``extra_nodes`` factory: subscriptions to every agent's estimate on a node no executor
-    spins (as the recorder's), so the agents compute and publish their estimates — the part of
-    recording's cost that any listener causes — while this process does nothing with them."""
-    from rclpy.node import Node
-
-    from ..ros import qos, topics, wire
-
-    class EstimateListener(Node):
-        def __init__(self, context: Any, scenario: Any) -> None:
-            super().__init__("bench_estimate_listener", context=context, start_parameter_services=False,
-                             enable_rosout=False)
-            self._quiet = Node("bench_estimate_listener_reader", context=context, start_parameter_services=False,
-                               enable_rosout=False)
-            for i in range(scenario.n):
-                self._quiet.create_subscription(wire.PoseWithCovarianceStamped, topics.estimate(namespace, i),
-                                                lambda _: None, qos.report_profile(), raw=True)
-
-        def destroy_node(self) -> None:
-            self._quiet.destroy_node()
-            super().destroy_node()
-
-    return lambda context, scenario, ticker: EstimateListener(context, scenario)
 
 
 def run_isolated(kind: str, spec: str, cfg: dict[str, Any], timeout: float) -> dict[str, Any]:
@@ -186,8 +162,8 @@ def run_case(spec: str, ns: argparse.Namespace, recorder: bool, tmp: Path, log: 
 
     variants = {"core per-agent": variant("core"), "ROS": variant("ros")}
     if recorder:
-        variants["ROS + estimate listener"] = variant("ros+listen")
         variants["ROS + recording"] = variant("ros+rec")
+        variants["ROS + recording over DDS"] = variant("ros+rec-dds")
     log(f"{spec}: {ns.repeats} interleaved repeats of {', '.join(variants)}")
     res = interleaved(variants, ns.repeats)
     for r in runs:
@@ -205,8 +181,7 @@ def run_case(spec: str, ns: argparse.Namespace, recorder: bool, tmp: Path, log: 
     }
     if "ROS + recording" in res:
         out["ratio_recording_over_ros"] = median(paired_ratios(res["ROS + recording"], res["ROS"]))
-        out["ratio_recording_over_listener"] = median(paired_ratios(res["ROS + recording"],
-                                                                    res["ROS + estimate listener"]))
+        out["ratio_dds_recording_over_ros"] = median(paired_ratios(res["ROS + recording over DDS"], res["ROS"]))
     return out
 
 
@@ -267,25 +242,22 @@ def _where_time_goes(cases: list[dict]) -> list[str]:
         line = (f"- {c['graph']} n={n}: ROS {num(t_ros)} = the core's step functions {num(t_core)} + messaging "
                 f"{num(t_ros - t_core)} (encode, decode and validate, publish, executor dispatch, world)")
         rec = s.get("ROS + recording", {}).get("median", float("nan"))
-        lis = s.get("ROS + estimate listener", {}).get("median", float("nan"))
-        if rec > 0 and lis > 0:
-            t_lis, t_rec = 1e6 / (lis * n), 1e6 / (rec * n)
-            line += f"; recording adds {num(t_rec - t_ros)}"
-            if t_ros <= t_lis <= t_rec:
-                line += (f": the agents' estimates (computed for any listener) {num(t_lis - t_ros)}, the recorder "
-                         f"itself (taking, writing, markers) {num(t_rec - t_lis)}")
-            else:  # the medians are not ordered: this run cannot split the cost
-                line += " (this run's noise is larger than the split between estimates and recorder)"
+        dds = s.get("ROS + recording over DDS", {}).get("median", float("nan"))
+        if rec > 0:
+            line += f"; recording adds {num(1e6 / (rec * n) - t_ros)}"
+        if dds > 0:
+            line += f", recording over DDS subscriptions {num(1e6 / (dds * n) - t_ros)}"
         target = c.get("target")
         if target and core < target:
             line += (f". The target of {target:g} steps/s is more than the step functions alone reach here "
                      f"({num(core)} steps/s), before any messaging")
         lines.append(line + ".")
-    lines += ["", "Estimates are computed and published only while the topic has a subscriber, so their cost "
-              "shows with any listener: *ROS + estimate listener* subscribes to every estimate topic and does "
-              "nothing else (its node is not spun), which separates the recorder's own cost (*recording / "
-              "estimate listener*) from what the agents do for any listener (issue 4's ≤ 20% target reads "
-              "*recording / no recording*).", ""]
+    lines += ["", "*ROS + recording* is the driver's recording (`simulate --record`): the recorder takes what "
+              "the world and the agents publish from a tap on their publishers (`dmsmd_ros/ros/tap.py`). "
+              "*ROS + recording over DDS* records the same run through DDS subscriptions, as the `recorder` "
+              "executable records a multi-process run. Both make the agents compute and publish their estimates, "
+              "which they skip while nobody listens. Issue 4's target (≤ 20% slower) reads *recording / no "
+              "recording*.", ""]
     return lines
 
 
@@ -296,7 +268,7 @@ def _body(cases: list[dict], ns: argparse.Namespace, recorded: bool, why: str) -
     for c in cases:
         s = c["steps_per_second"]
         rec = s.get("ROS + recording")
-        lis = s.get("ROS + estimate listener")
+        dds = s.get("ROS + recording over DDS")
         ros_runs = [r for r in c["runs"] if r["kind"] != "core" and "error" not in r]
         startup = median([r["startup_seconds"] for r in ros_runs])
         diff = max((r.get("max_abs_diff_to_core", float("nan")) for r in ros_runs), default=float("nan"))
@@ -306,11 +278,11 @@ def _body(cases: list[dict], ns: argparse.Namespace, recorded: bool, why: str) -
             f"{c['graph']} n={c['n']} ({c['edges']} edges), {c['steps']} steps",
             f"{num(s['ROS']['median'])} / {num(best_ros)}",
             f"{num(rec['median'])} / {num(rec['best'])}" if rec else "skipped",
-            f"{num(lis['median'])} / {num(lis['best'])}" if lis else "skipped",
+            f"{num(dds['median'])} / {num(dds['best'])}" if dds else "skipped",
             f"{num(s['core per-agent']['median'])} / {num(s['core per-agent']['best'])}",
             num(c["ratio_ros_over_core"]),
             num(c.get("ratio_recording_over_ros")) if rec else "—",
-            num(c.get("ratio_recording_over_listener")) if rec and lis else "—",
+            num(c.get("ratio_dds_recording_over_ros")) if dds else "—",
             num(startup),
             num(median([r["bytes_per_agent_step"] for r in ros_runs])),
             num(diff),
@@ -328,8 +300,8 @@ def _body(cases: list[dict], ns: argparse.Namespace, recorded: bool, why: str) -
         "proceeds without the late neighbour and the late message is rejected): see the timeouts column.",
         "",
         table(["case", "ROS steps/s median / best", "ROS + recording median / best",
-               "ROS + estimate listener median / best", "core per-agent steps/s median / best", "ROS / core",
-               "recording / no recording", "recording / estimate listener",
+               "ROS + recording over DDS median / best", "core per-agent steps/s median / best", "ROS / core",
+               "recording / no recording", "recording over DDS / no recording",
                "start-up s (median)", "bytes/agent/step", "max abs diff ROS vs core, final means", "failed runs",
                "timeouts / rejected (all runs)", "issue-3 target (median)"],
               rows),

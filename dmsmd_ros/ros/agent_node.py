@@ -44,6 +44,7 @@ from . import qos, topics, wire
 from .faults import ReceiveFaults
 from .params import BOOL, DBL, INT, STR, ParameterTable, declare_all
 from .params import describe as _desc
+from .tap import PublisherTap, listened, tapped
 from .ticker import Ticker, periodic
 
 MODES = ("sync", "async")
@@ -105,6 +106,7 @@ class AgentNode(Node):
         on_step: Callable[[AgentNode], None] | None = None,
         lightweight: bool = False,
         ticker: Ticker | None = None,
+        tap: PublisherTap | None = None,
     ) -> None:
         # lightweight (the in-process driver): no parameter services and no /rosout publisher,
         # which makes creating hundreds of nodes fast and keeps DDS discovery small
@@ -158,13 +160,15 @@ class AgentNode(Node):
 
         data_qos = qos.data_profile(int(p["qos_depth"]), p["qos_reliability"])
         meas_qos = qos.data_profile(int(p["qos_depth"]))
+        # tap: the driver's recording (tap.py) gets what these publish
         self._pub_to = {
-            j: self.create_publisher(wire.Float64MultiArray, topics.marginal(self.ns, i, j), data_qos)
+            j: tapped(self.create_publisher(wire.Float64MultiArray, topics.marginal(self.ns, i, j), data_qos), tap)
             for j in self.ctx.neighbors
         }
-        self._pub_estimate = self.create_publisher(wire.PoseWithCovarianceStamped, topics.estimate(self.ns, i),
-                                                   qos.report_profile())
-        self._pub_status = self.create_publisher(wire.DiagnosticArray, topics.status(self.ns, i), qos.report_profile())
+        self._pub_estimate = tapped(self.create_publisher(wire.PoseWithCovarianceStamped, topics.estimate(self.ns, i),
+                                                          qos.report_profile()), tap)
+        self._pub_status = tapped(self.create_publisher(wire.DiagnosticArray, topics.status(self.ns, i),
+                                                        qos.report_profile()), tap)
         for j in self.ctx.neighbors:
             self.create_subscription(wire.Float64MultiArray, topics.marginal(self.ns, j, i),
                                      partial(self._on_marginal_raw, j), data_qos, raw=True)
@@ -429,7 +433,7 @@ class AgentNode(Node):
             self.first_step_at = time.monotonic()
         self.step_times.append(time.perf_counter() - started)
         self._publish_outbox(outbox)
-        if state.step % int(self.params["estimate_every"]) == 0 and self._pub_estimate.get_subscription_count():
+        if state.step % int(self.params["estimate_every"]) == 0 and listened(self._pub_estimate):
             self._publish_estimate()  # computed only when someone listens (recorder, viewer, ros2 topic echo)
         steps = int(self.params["steps"])
         if steps and state.step >= steps:

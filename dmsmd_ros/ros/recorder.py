@@ -1,6 +1,9 @@
 """The ``recorder`` executable and the driver's recording node: every dmsmd topic to one MCAP file.
 
-The recorder finds the topics of its namespace by name (:func:`dmsmd_ros.ros.topics.parse`),
+In the single-process driver the recorder takes what the driver's own nodes publish from a
+tap on their publishers (:mod:`.tap`: no DDS reader, log time = publish time = the system clock
+at publishing).  Otherwise (the ``recorder`` executable, and any topic of the namespace that
+is not tapped) it finds the topics by name (:func:`dmsmd_ros.ros.topics.parse`),
 polling the ROS graph, and subscribes to each with a raw subscription: marginals,
 measurements and estimates are CDR bytes already, so they go to the file without ever being
 decoded.  Like ``ros2 bag record`` it asks for the QoS the publishers offer (reliable when all
@@ -60,6 +63,7 @@ from . import bag_metadata, cdr_read, markers, schemas, topics
 from .agent_node import BOOL, DBL, INT, STR, _desc
 from .mcap_file import COMPRESSIONS, FileStats, McapFile, RecordingError, check_compression, describe_os_error
 from .mcap_process import McapFileProcess
+from .tap import PublisherTap
 
 RECORDING_FORMAT = "1"
 MIN_FREE_BYTES = 64 << 10
@@ -249,6 +253,7 @@ class RecorderNode(Node):
         parameter_overrides: list[rclpy.parameter.Parameter] | None = None,
         context: rclpy.context.Context | None = None,
         lightweight: bool = False,
+        tap: PublisherTap | None = None,
     ) -> None:
         super().__init__(node_name, context=context, parameter_overrides=parameter_overrides,
                          start_parameter_services=not lightweight, enable_rosout=not lightweight)
@@ -301,9 +306,15 @@ class RecorderNode(Node):
         self._done_at: float | None = None
         self.done = False
         self._ticks = 0
+        self.tap = tap
+        self._tapped: list[tuple[int, topics.TopicRole | None]] = []  # tap topic index -> (channel key, role)
+        self._tapped_names: dict[str, int] = {}  # topic -> how many of the driver's publishers it has
+        self.foreign_topics: set[str] = set()  # tapped topics that have a publisher outside the driver
 
         try:
             self._write_header_records()
+            if tap is not None:
+                self._bind_tap(tap)
             self._pub_markers = self.create_publisher(_message_class(schemas.ROLE_TYPES["markers"]),
                                                       topics.markers(self.ns), MARKER_QOS)
             self._marker_key = self._channel(topics.markers(self.ns), schemas.ROLE_TYPES["markers"],
@@ -311,6 +322,8 @@ class RecorderNode(Node):
             self.discover()
         except BaseException:
             self.closed = self._drained_last = True
+            if tap is not None:
+                tap.close()
             self.file.close()
             raise
         self.create_timer(float(p["discovery_period"]), self._tick)
@@ -355,7 +368,7 @@ class RecorderNode(Node):
         info = bag_metadata.bag_info(self.output.mcap.name, self._topic_infos(stats), stats.first_ns, stats.last_ns)
         return [
             ("dmsmd_end", {"messages": str(stats.messages), "dropped": str(stats.dropped), "lost": str(self.lost),
-                           "ended_ns": str(time.time_ns())}),
+                           "foreign_topics": ",".join(sorted(self.foreign_topics)), "ended_ns": str(time.time_ns())}),
             ("rosbag2", {"serialized_metadata": bag_metadata.serialized_metadata(info)}),
         ]
 
@@ -368,6 +381,9 @@ class RecorderNode(Node):
         """Subscribe to every new dmsmd topic of the namespace that has a publisher; returns how many."""
         added = 0
         for name, types in self.get_topic_names_and_types():
+            if name in self._tapped_names:
+                self._check_foreign_publishers(name)
+                continue
             if name in self._subs or name in self._ignored:
                 continue
             role = topics.parse(self.ns, name)
@@ -388,6 +404,26 @@ class RecorderNode(Node):
             self._subscribe(name, role, expected, infos)
             added += 1
         return added
+
+    def _bind_tap(self, tap: PublisherTap) -> None:
+        """A channel per tapped publisher's topic (what its publishers offer, as DDS reports it)."""
+        keys: dict[str, int] = {}
+        for t in tap.topics:
+            role = topics.parse(self.ns, t.name)
+            if t.name not in keys:
+                infos = self.get_publishers_info_by_topic(t.name)
+                offers = [i.qos_profile for i in infos] or [t.qos]
+                keys[t.name] = self._channel(t.name, t.type_name, [bag_metadata.qos_dict(q) for q in offers],
+                                             _type_hash_text(infos[0], t.type_name) if infos else "")
+            self._tapped.append((keys[t.name], role))
+            self._tapped_names[t.name] = self._tapped_names.get(t.name, 0) + 1
+
+    def _check_foreign_publishers(self, name: str) -> None:
+        if name not in self.foreign_topics and self.count_publishers(name) > self._tapped_names[name]:
+            self.foreign_topics.add(name)
+            self.get_logger().warning(f"{name} has a publisher outside this process: its messages are not recorded "
+                                      "(the driver records what its own nodes publish; the recorder executable "
+                                      "records from outside)")
 
     def _has_other_subscriber(self, name: str) -> bool:
         """Agents start sending to a neighbour, and the world to an agent, once *a* subscription
@@ -433,33 +469,45 @@ class RecorderNode(Node):
                     last = seq
                 taken += 1
                 if kind:
-                    self._noticed(rs, raw)
+                    self._noticed(kind, rs.role.agent, raw)
         rs.last_seq = last
         rs.taken += taken
         self.lost += lost
         return taken
 
-    def _noticed(self, rs: _Recorded, raw: bytes) -> None:
+    def _noticed(self, kind: int, agent: int | None, raw: bytes) -> None:
         """What the recorder itself uses: estimates (markers), who started and finished, the truth."""
-        agent = rs.role.agent
-        if rs.kind == _ESTIMATE:
+        if kind == _ESTIMATE:
             self._latest_estimate[agent] = raw  # type: ignore[index]
             self._estimates_changed = True
             self._started.add(agent)  # type: ignore[arg-type]
-        elif rs.kind == _STATUS:
+        elif kind == _STATUS:
             self._started.add(agent)  # type: ignore[arg-type]
             if self.params["exit_when_done"] and _finished(raw):
                 self._finished.add(agent)  # type: ignore[arg-type]
-        elif rs.kind == _TRUTH:
+        elif kind == _TRUTH:
             self._truth_raw, self._truth = raw, None
+
+    def _take_tapped(self, batch: list[tuple[int, int, int, bytes]]) -> None:
+        """Move what the tapped publishers published since the last take to ``batch``."""
+        tapped, append = self._tapped, batch.append
+        for index, t, raw in self.tap.take():  # type: ignore[union-attr]
+            key, role = tapped[index]
+            append((key, t, t, raw))
+            kind = _KINDS.get(role.role, 0) if role is not None else 0
+            if kind:
+                self._noticed(kind, role.agent, raw)  # type: ignore[union-attr]
 
     def _collect(self) -> list[tuple[int, int, int, bytes]]:
         """Every message that has arrived, in arrival order (as a callback per message would have
         written them)."""
         batch: list[tuple[int, int, int, bytes]] = []
+        if self.tap is not None:
+            self._take_tapped(batch)
         for rs in list(self._recording_subs):  # discovery may add one meanwhile (main thread)
             self._take(rs, batch)
-        batch.sort(key=_log_time)
+        if self._recording_subs:
+            batch.sort(key=_log_time)
         return batch
 
     def collect(self) -> list[tuple[int, int, int, bytes]]:
@@ -520,7 +568,7 @@ class RecorderNode(Node):
         for i in range(sc.n):
             names += [topics.measurements(self.ns, i), topics.estimate(self.ns, i), topics.status(self.ns, i)]
             names += [topics.marginal(self.ns, i, j) for j in sc.neighbors[i]]
-        return sum(1 for n in names if n not in self._subs)
+        return sum(1 for n in names if n not in self._subs and n not in self._tapped_names)
 
     def _discover_fast(self) -> None:
         if self.closed or self._fast_discovery is None:
@@ -606,7 +654,14 @@ class RecorderNode(Node):
                 self.write_markers()
         except Exception as exc:  # the file matters more than the last picture
             self.get_logger().warning(f"last markers not written: {exc}")
+        try:
+            for name in self._tapped_names:  # a late foreign publisher is named in dmsmd_end too
+                self._check_foreign_publishers(name)
+        except Exception:  # the context is shut down already (Ctrl-C): no graph to ask
+            pass
         self.closed = True
+        if self.tap is not None:
+            self.tap.close()  # the driver's publishers stop queueing for the recording
         stats = self.file.close()
         self.stats = stats
         if stats.complete and self.output.bag_dir is not None:
@@ -638,21 +693,28 @@ def summary_line(output: Output, stats: FileStats) -> str:
 
 
 class RecorderFactory:
-    """``factory(context, scenario)`` -> the recording node of a single-process run (simulate)."""
+    """``factory(context, scenario, tap)`` -> the recording node of a single-process run (simulate).
 
-    def __init__(self, output: Output, namespace: str, compression: str = "zstd", **parameters: Any) -> None:
+    ``use_tap`` (default): the driver wraps its nodes' publishers in a :class:`~.tap.PublisherTap`
+    and passes it here; otherwise (``tap`` None) the recorder subscribes over DDS as the
+    ``recorder`` executable does."""
+
+    def __init__(self, output: Output, namespace: str, compression: str = "zstd", use_tap: bool = True,
+                 **parameters: Any) -> None:
         self.output = output
         self.namespace = namespace
+        self.use_tap = use_tap
         self.parameters = {"namespace": namespace, "compression": compression, "output": str(output.mcap),
                            **parameters}
         self.recorder: RecorderNode | None = None
 
-    def __call__(self, context: rclpy.context.Context, scenario: Scenario) -> RecorderNode:
+    def __call__(self, context: rclpy.context.Context, scenario: Scenario,
+                 tap: PublisherTap | None = None) -> RecorderNode:
         from rclpy.parameter import Parameter
 
         self.recorder = RecorderNode(
             scenario=scenario, output=self.output, source="simulate", context=context, lightweight=True,
-            parameter_overrides=[Parameter(k, value=v) for k, v in self.parameters.items()],
+            parameter_overrides=[Parameter(k, value=v) for k, v in self.parameters.items()], tap=tap,
         )
         # the driver creates the agents and the world first and spins only after this returns
         try:
@@ -677,7 +739,7 @@ class RecorderFactory:
 
 
 def recorder_factory_for(path: str | os.PathLike[str], namespace: str = topics.DEFAULT_NAMESPACE,
-                         compression: str = "zstd", **parameters: Any) -> RecorderFactory:
+                         compression: str = "zstd", use_tap: bool = True, **parameters: Any) -> RecorderFactory:
     """Check everything that can be checked before a run (path, namespace, libraries); raises
     :class:`RecorderError` with a clear message otherwise."""
     try:
@@ -699,7 +761,7 @@ def recorder_factory_for(path: str | os.PathLike[str], namespace: str = topics.D
     unknown = set(parameters) - set(RECORDER_PARAMETERS)
     if unknown:
         raise RecorderError(f"unknown recorder parameters {sorted(unknown)}")
-    return RecorderFactory(resolve_output(path), namespace, compression, **parameters)
+    return RecorderFactory(resolve_output(path), namespace, compression, use_tap, **parameters)
 
 
 # ---------------------------------------------------------------------------

@@ -43,6 +43,7 @@ from ..core.scenario import Scenario, ScenarioError
 from ..core.simulation import simulate as batch_simulate
 from .agent_node import AgentNode, ConfigurationError
 from .runner import make_executor
+from .tap import PublisherTap
 from .ticker import Ticker
 from .world_node import WorldNode
 
@@ -137,7 +138,9 @@ def run_simulation(
     """Run the scenario with ROS nodes in this process and return the final beliefs.
 
     ``recorder_factory(context, scenario)`` may return a node that records the run
-    (it is spun by the same executor and closed at the end); each of ``extra_nodes``
+    (it is spun by the same executor and closed at the end); when the factory's ``use_tap``
+    is true it is called as ``recorder_factory(context, scenario, tap)`` with the
+    :class:`~.tap.PublisherTap` of every publisher of the world and the agents; each of ``extra_nodes``
     is called as ``f(context, scenario, ticker)`` and its node spun alongside (tests use
     it for fault injection).
     """
@@ -152,7 +155,9 @@ def run_simulation(
     try:
         created = time.monotonic()
         ticker = Ticker()  # one ROS timer for every node's periodic work (see ticker.py)
-        world = WorldNode(scenario=scenario, context=context, ticker=ticker, parameter_overrides=[
+        # the recording takes what the nodes publish from their publishers (tap.py), not over DDS
+        tap = PublisherTap() if getattr(recorder_factory, "use_tap", False) else None
+        world = WorldNode(scenario=scenario, context=context, ticker=ticker, tap=tap, parameter_overrides=[
             Parameter("seed", value=seed), Parameter("steps", value=steps), Parameter("mode", value=mode),
             Parameter("namespace", value=namespace),
             # every node exists before spinning starts: no need to hold step 0 back
@@ -173,13 +178,14 @@ def run_simulation(
         for i in range(scenario.n):
             overrides = [Parameter("agent_id", value=i)] + [Parameter(k, value=v) for k, v in params.items()]
             a = AgentNode(node_name=f"agent_{i}", scenario=scenario, context=context, parameter_overrides=overrides,
-                          on_step=on_step if collect_history else None, lightweight=lightweight, ticker=ticker)
+                          on_step=on_step if collect_history else None, lightweight=lightweight, ticker=ticker,
+                          tap=tap)
             if history is not None:
                 history[i].append(a.alg.estimate(a.ctx, a.state))
             agents.append(a)
         nodes.extend(agents)
         if recorder_factory is not None:
-            recorder = recorder_factory(context, scenario)
+            recorder = recorder_factory(*((context, scenario) if tap is None else (context, scenario, tap)))
             nodes.append(recorder)
         for factory in extra_nodes or []:
             nodes.append(factory(context, scenario, ticker))

@@ -33,6 +33,7 @@ from . import qos, topics, wire
 from .agent_node import MODES, ConfigurationError, _load
 from .params import BOOL, DBL, INT, STR, declare_all
 from .params import describe as _desc
+from .tap import PublisherTap, tapped
 from .ticker import Ticker, periodic
 
 WORLD_PARAMETERS: dict[str, tuple[Any, Any]] = {
@@ -62,6 +63,7 @@ class WorldNode(Node):
         parameter_overrides: list[rclpy.parameter.Parameter] | None = None,
         context: rclpy.context.Context | None = None,
         ticker: Ticker | None = None,
+        tap: PublisherTap | None = None,
     ) -> None:
         super().__init__(node_name, context=context, parameter_overrides=parameter_overrides)
         self.params = p = declare_all(self, WORLD_PARAMETERS)
@@ -81,19 +83,20 @@ class WorldNode(Node):
         self._rows = [np.searchsorted(e[:, 0], [i, i + 1]) for i in range(sc.n)]
         self._cache: OrderedDict[int, np.ndarray] = OrderedDict()
         data_qos = qos.data_profile(int(p["qos_depth"]))
-        self._pub = [self.create_publisher(wire.Float64MultiArray, topics.measurements(self.ns, i), data_qos)
-                     for i in range(sc.n)]
+        # tap: the driver's recording (tap.py) gets what these publish
+        self._pub = [tapped(self.create_publisher(wire.Float64MultiArray, topics.measurements(self.ns, i), data_qos),
+                            tap) for i in range(sc.n)]
         self._sent_up_to = [-1] * sc.n  # highest step published to each agent
         self._reported: list[tuple[int, float]] = [(-1, 0.0)] * sc.n  # last reported step, since when
         self.published = 0
         self._seen: set[int] = set()
         self._started_at: float | None = None  # the first status heard starts the start_timeout clock
         self._released = False  # sync: step 0 goes out once every agent is up (or start_timeout)
-        self._pub_status = self.create_publisher(wire.DiagnosticArray, topics.world_status(self.ns),
-                                                 qos.report_profile())
+        self._pub_status = tapped(self.create_publisher(wire.DiagnosticArray, topics.world_status(self.ns),
+                                                        qos.report_profile()), tap)
         if p["publish_truth"]:
-            self._pub_truth = self.create_publisher(wire.PoseArray, topics.ground_truth(self.ns),
-                                                    qos.latched_profile())
+            self._pub_truth = tapped(self.create_publisher(wire.PoseArray, topics.ground_truth(self.ns),
+                                                           qos.latched_profile()), tap)
             self._pub_truth.publish(wire.encode_truth(sc.positions, self.get_clock().now().to_msg()))
         if p["mode"] == "sync":
             for i in range(sc.n):

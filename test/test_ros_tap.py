@@ -1,0 +1,103 @@
+"""The driver's recording tap (dmsmd_ros/ros/tap.py): what is published is queued byte for byte,
+in order; a closed tap queues nothing; estimates count the tap as a listener."""
+
+from __future__ import annotations
+
+import pytest
+
+pytestmark = pytest.mark.ros
+
+
+class FakePublisher:
+    """What the tap needs of an rclpy Publisher; remembers what was published."""
+
+    def __init__(self, topic: str, msg_type: type, subscribers: int = 0) -> None:
+        from rclpy.qos import QoSProfile
+
+        self.topic_name, self.msg_type, self.qos_profile = topic, msg_type, QoSProfile(depth=7)
+        self.subscribers = subscribers
+        self.sent: list[object] = []
+
+    def publish(self, msg: object) -> None:
+        self.sent.append(msg)
+
+    def get_subscription_count(self) -> int:
+        return self.subscribers
+
+
+def test_tapped_messages_are_queued_in_order_as_cdr_bytes():
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import Float64MultiArray
+
+    from dmsmd_ros.ros.tap import PublisherTap
+
+    tap = PublisherTap()
+    a = FakePublisher("/n/agent_0/to_1", Float64MultiArray)
+    b = FakePublisher("/n/agent_0/status", DiagnosticArray)
+    ta, tb = tap.wrap(a), tap.wrap(b)
+    assert [(t.name, t.type_name, t.qos.depth) for t in tap.topics] == [
+        ("/n/agent_0/to_1", "std_msgs/msg/Float64MultiArray", 7),
+        ("/n/agent_0/status", "diagnostic_msgs/msg/DiagnosticArray", 7)]
+    status = DiagnosticArray()
+    status.header.frame_id = "x"
+    ta.publish(b"\x00\x01raw")
+    tb.publish(status)
+    ta.publish(b"second")
+    assert a.sent == [b"\x00\x01raw", b"second"] and b.sent == [status]  # still published
+    got = tap.take()
+    assert [i for i, _, _ in got] == [0, 1, 0]
+    assert got[0][2] == b"\x00\x01raw" and got[2][2] == b"second"  # raw bytes as they were
+    assert isinstance(got[1][2], bytes) and deserialize_message(got[1][2], DiagnosticArray) == status  # serialized
+    times = [t for _, t, _ in got]
+    assert times == sorted(times) and times[0] > 0
+    assert tap.take() == []  # taken once
+
+
+def test_a_closed_tap_queues_nothing_and_stops_counting_as_a_listener():
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+
+    from dmsmd_ros.ros.tap import PublisherTap, listened, tapped
+
+    tap = PublisherTap()
+    pub = FakePublisher("/n/agent_0/estimate", PoseWithCovarianceStamped)
+    assert tapped(pub, None) is pub
+    tp = tapped(pub, tap)
+    assert not listened(pub) and listened(tp)  # the recording listens, DDS does not
+    tp.publish(b"one")
+    tap.close()
+    tp.publish(b"two")
+    assert tap.take() == [] and pub.sent == [b"one", b"two"]
+    assert not listened(tp)
+    pub.subscribers = 1
+    assert listened(tp) and listened(pub)
+
+
+def test_a_foreign_publisher_on_a_tapped_topic_is_reported(tmp_path):
+    """The driver records what its own nodes publish; another publisher on one of those topics
+    is named in a warning (and in ``foreign_topics``) instead of silently missing from the file."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from mcap.reader import make_reader
+    from rclpy.node import Node
+    from rosutil import unique_namespace
+
+    from dmsmd_ros.core.scenario import make_scenario
+    from dmsmd_ros.ros import qos, topics
+    from dmsmd_ros.ros.recorder import recorder_factory_for
+    from dmsmd_ros.ros.simulate import run_simulation
+
+    ns = unique_namespace("foreign")
+    factory = recorder_factory_for(tmp_path / "f.mcap", ns, discovery_period=0.01)
+
+    def intruder(context, scenario, ticker):
+        node = Node("intruder", context=context, start_parameter_services=False, enable_rosout=False)
+        node.create_publisher(DiagnosticArray, topics.status(ns, 1), qos.report_profile())
+        return node
+
+    res = run_simulation(make_scenario("line", 3), "marginal", 40, 1, namespace=ns, recorder_factory=factory,
+                         extra_nodes=[intruder])
+    assert res.steps == 40 and factory.error is None
+    assert factory.recorder.foreign_topics == {topics.status(ns, 1)}
+    with open(tmp_path / "f.mcap", "rb") as f:
+        end = {m.name: m.metadata for m in make_reader(f).iter_metadata()}["dmsmd_end"]
+    assert end["foreign_topics"] == topics.status(ns, 1)
