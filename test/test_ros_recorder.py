@@ -155,6 +155,27 @@ def test_cdr_readers_match_rclpy():
         cdr_read.diagnostic_array(serialize_message(wire.encode_status("a", stamp, {"k": 1}))[:-3])
 
 
+@pytest.mark.ros
+@pytest.mark.parametrize("frame_id", ["", "m", "map", "odom", "base_link", "ümlaut_frame"])
+def test_estimate_bytes_deserialize_in_rclpy(frame_id):
+    """Our struct-packed estimate is a valid PoseWithCovarianceStamped for any frame-id length
+    (the padding before the doubles depends on it)."""
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    from rclpy.serialization import deserialize_message
+
+    from dmsmd_ros.ros import wire
+
+    cov = np.array([[0.5, 0.1], [0.1, 0.25]])
+    m = deserialize_message(wire.encode_estimate(np.array([1.5, -2.0]), cov, 7 * 10**9 + 11, frame_id),
+                            PoseWithCovarianceStamped)
+    assert (m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id) == (7, 11, frame_id)
+    p, q = m.pose.pose.position, m.pose.pose.orientation
+    assert (p.x, p.y, p.z, q.x, q.y, q.z, q.w) == (1.5, -2.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+    expected = np.zeros((6, 6))
+    expected[:2, :2] = cov
+    assert np.array_equal(np.asarray(m.pose.covariance).reshape(6, 6), expected)
+
+
 # ---------------------------------------------------------------------------
 # one recorded run, read back independently
 

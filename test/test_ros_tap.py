@@ -44,11 +44,12 @@ def test_tapped_messages_are_queued_in_order_as_cdr_bytes():
     ta.publish(b"\x00\x01raw")
     tb.publish(status)
     ta.publish(b"second")
-    assert a.sent == [b"\x00\x01raw", b"second"] and b.sent == [status]  # still published
+    assert a.sent == [b"\x00\x01raw", b"second"]  # still published; a message as its bytes:
+    assert len(b.sent) == 1 and deserialize_message(b.sent[0], DiagnosticArray) == status
     got = tap.take()
     assert [i for i, _, _ in got] == [0, 1, 0]
     assert got[0][2] == b"\x00\x01raw" and got[2][2] == b"second"  # raw bytes as they were
-    assert isinstance(got[1][2], bytes) and deserialize_message(got[1][2], DiagnosticArray) == status  # serialized
+    assert got[1][2] == b.sent[0]  # the bytes that went to DDS
     times = [t for _, t, _ in got]
     assert times == sorted(times) and times[0] > 0
     assert tap.take() == []  # taken once
@@ -101,3 +102,32 @@ def test_a_foreign_publisher_on_a_tapped_topic_is_reported(tmp_path):
     with open(tmp_path / "f.mcap", "rb") as f:
         end = {m.name: m.metadata for m in make_reader(f).iter_metadata()}["dmsmd_end"]
     assert end["foreign_topics"] == topics.status(ns, 1)
+
+
+@pytest.mark.parametrize("sim_time", [False, True])
+def test_estimates_are_stamped_with_the_nodes_clock(sim_time):
+    """The estimate's stamp takes a shortcut past ``get_clock().now()`` unless simulated time is
+    on; with ``use_sim_time`` and no /clock yet, ROS time is 0."""
+    import time
+
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from dmsmd_ros.core.scenario import make_scenario
+    from dmsmd_ros.ros.agent_node import AgentNode
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        overrides = [Parameter("agent_id", value=0), Parameter("use_sim_time", value=sim_time)]
+        node = AgentNode(scenario=make_scenario("line", 2), context=context, lightweight=True,
+                         parameter_overrides=overrides)
+        before = time.time_ns()
+        stamp = node._now_ns()
+        if sim_time:
+            assert stamp == node.get_clock().now().nanoseconds == 0
+        else:
+            assert before <= stamp <= time.time_ns()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)

@@ -459,7 +459,13 @@ class AgentNode(Node):
 
     def _publish_estimate(self) -> None:
         mu, cov = self.own_estimate()
-        self._pub_estimate.publish(wire.encode_estimate(mu, cov, self.get_clock().now().nanoseconds))
+        self._pub_estimate.publish(wire.encode_estimate(mu, cov, self._now_ns()))
+
+    def _now_ns(self) -> int:
+        """The node's clock in ns: ``get_clock().now()``, which costs microseconds, only while
+        simulated time is active; the system clock (what it would return) otherwise."""
+        clock = self.get_clock()
+        return clock.now().nanoseconds if clock.ros_time_is_active else time.time_ns()
 
     def status_values(self) -> dict[str, object]:
         v: dict[str, object] = {

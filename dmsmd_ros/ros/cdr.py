@@ -142,16 +142,19 @@ def from_message(msg) -> MultiArray:
     return MultiArray(dims, int(msg.layout.data_offset), data)
 
 
-def encode_pose_with_covariance_stamped(sec: int, nanosec: int, frame_id: str, position: np.ndarray,
-                                        orientation: np.ndarray, covariance: np.ndarray) -> bytes:
-    """CDR bytes of ``geometry_msgs/PoseWithCovarianceStamped`` (the estimate topic)."""
-    buf = bytearray(ENCAPSULATION)
-    buf += struct.pack("<iI", sec, nanosec)
+@lru_cache(maxsize=64)
+def _pose_with_covariance_layout(frame_id: str) -> tuple[struct.Struct, bytes]:
+    """The fixed layout of ``PoseWithCovarianceStamped`` for one frame id: stamp, the string,
+    padding to 8, then 3 + 4 + 36 doubles."""
     raw = frame_id.encode("utf-8") + b"\x00"
-    buf += _U32.pack(len(raw))
-    buf += raw
-    _pad(buf, 8)
-    buf += np.ascontiguousarray(position, dtype="<f8").tobytes()
-    buf += np.ascontiguousarray(orientation, dtype="<f8").tobytes()
-    buf += np.ascontiguousarray(covariance, dtype="<f8").tobytes()
-    return bytes(buf)
+    pad = (-(8 + 4 + len(raw))) % 8  # body offsets: stamp 0..8, length 8..12, string, pad
+    return struct.Struct(f"<4siII{len(raw)}s{pad}x43d"), raw
+
+
+def encode_pose_with_covariance_stamped(sec: int, nanosec: int, frame_id: str, values: np.ndarray) -> bytes:
+    """CDR bytes of ``geometry_msgs/PoseWithCovarianceStamped`` (the estimate topic); ``values``
+    holds the 43 doubles in message order: position (3), orientation (4), covariance (36)."""
+    layout, raw = _pose_with_covariance_layout(frame_id)
+    if values.shape != (43,):
+        raise ValueError("a PoseWithCovariance holds 43 doubles (3 + 4 + 36)")
+    return layout.pack(ENCAPSULATION, sec, nanosec, len(raw), raw, *values.tolist())

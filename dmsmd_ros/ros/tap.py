@@ -51,9 +51,8 @@ class PublisherTap:
         self.topics.append(TappedTopic(pub.topic_name, type_name_of(pub.msg_type), pub.qos_profile))
         return TappedPublisher(pub, self, len(self.topics) - 1)
 
-    def record(self, index: int, msg: Any) -> None:
+    def record(self, index: int, raw: bytes) -> None:
         if self.open:
-            raw = msg if isinstance(msg, bytes) else serialize_message(msg)
             self._queue.append((index, time.time_ns(), raw))
 
     def take(self) -> list[tuple[int, int, bytes]]:
@@ -78,8 +77,11 @@ class TappedPublisher:
         self._index = index
 
     def publish(self, msg: Any) -> None:
-        self.publisher.publish(msg)
-        self.tap.record(self._index, msg)
+        """Publish ``msg`` (a message or its CDR bytes) and queue its bytes; a message is
+        serialized once, here, and published as those bytes."""
+        raw = msg if isinstance(msg, bytes) else serialize_message(msg)
+        self.publisher.publish(raw)
+        self.tap.record(self._index, raw)
 
     def get_subscription_count(self) -> int:
         return self.publisher.get_subscription_count()

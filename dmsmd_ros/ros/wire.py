@@ -308,7 +308,6 @@ def _noise_covariance(flat: np.ndarray, d: int, target: int) -> np.ndarray:
 # estimate, truth, status
 
 
-_IDENTITY_QUATERNION = np.array([0.0, 0.0, 0.0, 1.0])
 
 
 def encode_estimate(mean: np.ndarray, cov: np.ndarray, stamp, frame_id: str = "map") -> bytes:
@@ -320,12 +319,15 @@ def encode_estimate(mean: np.ndarray, cov: np.ndarray, stamp, frame_id: str = "m
     else:
         sec, nanosec = int(stamp.sec), int(stamp.nanosec)
     k = min(3, len(mean))
-    pos = np.zeros(3)
-    pos[:k] = np.asarray(mean)[:k]
-    c = np.zeros((6, 6))
-    c[:k, :k] = np.asarray(cov)[:k, :k]
-    return cdr.encode_pose_with_covariance_stamped(sec, nanosec, frame_id, pos,
-                                                   _IDENTITY_QUATERNION, c.ravel())
+    values = _POSE_TEMPLATE.copy()  # position, orientation (identity), covariance 6x6
+    values[:k] = np.asarray(mean)[:k]
+    values[_COVARIANCE_INDEX[k]] = np.asarray(cov)[:k, :k].ravel()
+    return cdr.encode_pose_with_covariance_stamped(sec, nanosec, frame_id, values)
+
+
+_POSE_TEMPLATE = np.zeros(43)
+_POSE_TEMPLATE[6] = 1.0  # quaternion w
+_COVARIANCE_INDEX = [np.array([7 + 6 * r + c for r in range(k) for c in range(k)], dtype=np.intp) for k in range(4)]
 
 
 def decode_estimate(msg: PoseWithCovarianceStamped | bytes) -> tuple[np.ndarray, np.ndarray]:
