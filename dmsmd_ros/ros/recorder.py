@@ -307,7 +307,7 @@ class RecorderNode(Node):
         self.done = False
         self._ticks = 0
         self.tap = tap
-        self._tapped: list[tuple[int, topics.TopicRole | None]] = []  # tap topic index -> (channel key, role)
+        self._tapped: list[tuple[int, int, int | None]] = []  # tap topic index -> (channel key, kind, agent)
         self._tapped_names: dict[str, int] = {}  # topic -> how many of the driver's publishers it has
         self.foreign_topics: set[str] = set()  # tapped topics that have a publisher outside the driver
 
@@ -409,13 +409,13 @@ class RecorderNode(Node):
         """A channel per tapped publisher's topic (what its publishers offer, as DDS reports it)."""
         keys: dict[str, int] = {}
         for t in tap.topics:
-            role = topics.parse(self.ns, t.name)
+            role = topics.parse(self.ns, t.name)  # None: not a dmsmd topic of this namespace
             if t.name not in keys:
                 infos = self.get_publishers_info_by_topic(t.name)
                 offers = [i.qos_profile for i in infos] or [t.qos]
                 keys[t.name] = self._channel(t.name, t.type_name, [bag_metadata.qos_dict(q) for q in offers],
                                              _type_hash_text(infos[0], t.type_name) if infos else "")
-            self._tapped.append((keys[t.name], role))
+            self._tapped.append((keys[t.name], _KINDS.get(role.role, 0) if role else 0, role.agent if role else None))
             self._tapped_names[t.name] = self._tapped_names.get(t.name, 0) + 1
 
     def _check_foreign_publishers(self, name: str) -> None:
@@ -492,11 +492,10 @@ class RecorderNode(Node):
         """Move what the tapped publishers published since the last take to ``batch``."""
         tapped, append = self._tapped, batch.append
         for index, t, raw in self.tap.take():  # type: ignore[union-attr]
-            key, role = tapped[index]
+            key, kind, agent = tapped[index]
             append((key, t, t, raw))
-            kind = _KINDS.get(role.role, 0) if role is not None else 0
             if kind:
-                self._noticed(kind, role.agent, raw)  # type: ignore[union-attr]
+                self._noticed(kind, agent, raw)
 
     def _collect(self) -> list[tuple[int, int, int, bytes]]:
         """Every message that has arrived, in arrival order (as a callback per message would have
