@@ -358,11 +358,19 @@ def test_bag_directory_with_metadata_v9(tmp_path):
 # faults
 
 
+def _default_sigint() -> None:
+    """In the child before exec: SIGINT as a terminal's Ctrl-C finds it.  A test run started in
+    the background (``cmd &``, nohup) ignores SIGINT, its children inherit that, and Python then
+    leaves SIGINT ignored, as it should for a background job."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _simulate(args: list[str], **kw) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(REPO), "PYTHONUNBUFFERED": "1"}
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     return subprocess.Popen([sys.executable, "-m", "dmsmd_ros.ros.simulate", "--no-progress", *args], cwd=REPO,
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_default_sigint, **kw)
 
 
 @pytest.mark.ros

@@ -307,7 +307,9 @@ def _noise_covariance(flat: np.ndarray, d: int, target: int) -> np.ndarray:
 # ---------------------------------------------------------------------------
 # estimate, truth, status
 
-
+_POSE_TEMPLATE = np.zeros(43)  # PoseWithCovariance: position (3), orientation (4), covariance (36)
+_POSE_TEMPLATE[6] = 1.0  # identity quaternion, w
+_COVARIANCE_INDEX = [np.array([7 + 6 * r + c for r in range(k) for c in range(k)], dtype=np.intp) for k in range(4)]
 
 
 def encode_estimate(mean: np.ndarray, cov: np.ndarray, stamp, frame_id: str = "map") -> bytes:
@@ -319,15 +321,10 @@ def encode_estimate(mean: np.ndarray, cov: np.ndarray, stamp, frame_id: str = "m
     else:
         sec, nanosec = int(stamp.sec), int(stamp.nanosec)
     k = min(3, len(mean))
-    values = _POSE_TEMPLATE.copy()  # position, orientation (identity), covariance 6x6
+    values = _POSE_TEMPLATE.copy()
     values[:k] = np.asarray(mean)[:k]
     values[_COVARIANCE_INDEX[k]] = np.asarray(cov)[:k, :k].ravel()
     return cdr.encode_pose_with_covariance_stamped(sec, nanosec, frame_id, values)
-
-
-_POSE_TEMPLATE = np.zeros(43)
-_POSE_TEMPLATE[6] = 1.0  # quaternion w
-_COVARIANCE_INDEX = [np.array([7 + 6 * r + c for r in range(k) for c in range(k)], dtype=np.intp) for k in range(4)]
 
 
 def decode_estimate(msg: PoseWithCovarianceStamped | bytes) -> tuple[np.ndarray, np.ndarray]:
