@@ -131,3 +131,40 @@ def test_estimates_are_stamped_with_the_nodes_clock(sim_time):
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
+
+
+def test_a_publisher_tapped_after_the_recorder_started_is_recorded(tmp_path):
+    """The recorder makes a channel for every tapped publisher, also one tapped after it bound the tap."""
+    import rclpy
+    from mcap.reader import make_reader
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rosutil import unique_namespace
+    from std_msgs.msg import Float64MultiArray
+
+    from dmsmd_ros.ros import qos, topics
+    from dmsmd_ros.ros.recorder import RecorderNode, resolve_output
+    from dmsmd_ros.ros.tap import PublisherTap
+
+    ns = unique_namespace("late")
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        tap = PublisherTap()
+        node = Node("publisher", context=context, start_parameter_services=False, enable_rosout=False)
+        first = tap.wrap(node.create_publisher(Float64MultiArray, topics.marginal(ns, 0, 1), qos.data_profile(10)))
+        rec = RecorderNode(output=resolve_output(tmp_path / "late.mcap"), context=context, lightweight=True, tap=tap,
+                           parameter_overrides=[Parameter("namespace", value=ns), Parameter("marker_rate", value=0.0)])
+        first.publish(Float64MultiArray(data=[1.0]))
+        late = tap.wrap(node.create_publisher(Float64MultiArray, topics.marginal(ns, 1, 0), qos.data_profile(10)))
+        late.publish(Float64MultiArray(data=[2.0]))
+        assert rec.drain() == 2
+        stats = rec.close()
+        rec.destroy_node()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+    assert stats.complete and stats.error is None
+    with open(tmp_path / "late.mcap", "rb") as f:
+        got = sorted(ch.topic for _, ch, _ in make_reader(f).iter_messages())
+    assert got == sorted([topics.marginal(ns, 0, 1), topics.marginal(ns, 1, 0)])

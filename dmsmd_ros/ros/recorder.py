@@ -309,12 +309,13 @@ class RecorderNode(Node):
         self.tap = tap
         self._tapped: list[tuple[int, int, int | None]] = []  # tap topic index -> (channel key, kind, agent)
         self._tapped_names: dict[str, int] = {}  # topic -> how many of the driver's publishers it has
+        self._tap_keys: dict[str, int] = {}  # tapped topic -> channel key
         self.foreign_topics: set[str] = set()  # tapped topics that have a publisher outside the driver
 
         try:
             self._write_header_records()
             if tap is not None:
-                self._bind_tap(tap)
+                self._bind_tapped_topics()
             self._pub_markers = self.create_publisher(_message_class(schemas.ROLE_TYPES["markers"]),
                                                       topics.markers(self.ns), MARKER_QOS)
             self._marker_key = self._channel(topics.markers(self.ns), schemas.ROLE_TYPES["markers"],
@@ -405,10 +406,11 @@ class RecorderNode(Node):
             added += 1
         return added
 
-    def _bind_tap(self, tap: PublisherTap) -> None:
-        """A channel per tapped publisher's topic (what its publishers offer, as DDS reports it)."""
-        keys: dict[str, int] = {}
-        for t in tap.topics:
+    def _bind_tapped_topics(self) -> None:
+        """A channel per topic of the publishers tapped since the last call (what its publishers
+        offer, as DDS reports it): at start, and whenever a publisher was tapped later."""
+        keys = self._tap_keys
+        for t in self.tap.topics[len(self._tapped):]:  # type: ignore[union-attr]
             role = topics.parse(self.ns, t.name)  # None: not a dmsmd topic of this namespace
             if t.name not in keys:
                 infos = self.get_publishers_info_by_topic(t.name)
@@ -490,6 +492,8 @@ class RecorderNode(Node):
 
     def _take_tapped(self, batch: list[tuple[int, int, int, bytes]]) -> None:
         """Move what the tapped publishers published since the last take to ``batch``."""
+        if len(self._tapped) < len(self.tap.topics):  # type: ignore[union-attr]
+            self._bind_tapped_topics()
         tapped, append = self._tapped, batch.append
         for index, t, raw in self.tap.take():  # type: ignore[union-attr]
             key, kind, agent = tapped[index]

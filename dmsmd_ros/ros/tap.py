@@ -67,7 +67,8 @@ class PublisherTap:
 
 
 class TappedPublisher:
-    """A publisher that also hands every message to its tap; otherwise the rclpy ``Publisher``."""
+    """Publishes through the rclpy ``Publisher`` and hands every message to its tap (what the
+    nodes use of a publisher: ``publish`` and ``get_subscription_count``)."""
 
     __slots__ = ("_index", "publisher", "tap")
 
@@ -85,10 +86,6 @@ class TappedPublisher:
 
     def get_subscription_count(self) -> int:
         return self.publisher.get_subscription_count()
-
-    @property
-    def topic_name(self) -> str:
-        return self.publisher.topic_name
 
 
 def tapped(pub: Publisher, tap: PublisherTap | None) -> Publisher | TappedPublisher:
