@@ -54,7 +54,7 @@ def test_metropolis_weights_are_doubly_stochastic(graph):
 def test_sinkhorn_scales_weighted_adjacency():
     e = graphs.BENCHMARK_GRAPHS["ring_diameters"]
     rng = np.random.default_rng(0)
-    m = adjacency(8, e) * rng.uniform(0.5, 2.0, (8, 8))
+    m = adjacency(8, e).toarray() * rng.uniform(0.5, 2.0, (8, 8))
     m = 0.5 * (m + m.T)
     a = sinkhorn(m, tol=1e-13)
     check_doubly_stochastic(a, 8, e, tol=1e-12)
@@ -137,7 +137,7 @@ def test_yaml_roundtrip_is_exact(tmp_path):
     assert back.edges == sc.edges
     np.testing.assert_array_equal(back.positions, sc.positions)
     np.testing.assert_array_equal(back.noise_cov, sc.noise_cov)
-    np.testing.assert_array_equal(back.weights, sc.weights)
+    np.testing.assert_array_equal(back.weights.toarray(), sc.weights.toarray())
     assert back.variables == sc.variables and back.anchors == sc.anchors
 
 

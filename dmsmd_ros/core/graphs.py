@@ -102,6 +102,8 @@ def random_geometric(n: int, mean_degree: float = 6.0, seed: int = 0) -> tuple[E
     if not 0 < mean_degree <= n - 1:
         raise GraphError(f"mean degree must lie in (0, {n - 1}], got {mean_degree}")
     pts = np.random.default_rng(seed).random((n, 2))
+    if n > _DENSE_GEOMETRIC:
+        return _random_geometric_sparse(n, mean_degree, pts)
     dist = np.sqrt(((pts[:, None, :] - pts[None, :, :]) ** 2).sum(-1))
     lo, hi = 0.0, math.sqrt(2.0)
     for _ in range(50):
@@ -125,6 +127,53 @@ def random_geometric(n: int, mean_degree: float = 6.0, seed: int = 0) -> tuple[E
         edges.add((min(inside[a], outside[b]), max(inside[a], outside[b])))
         main |= comp
     return normalize_edges(n, edges), pts
+
+
+#: above this many agents the geometric graph is built with a k-d tree, not an n x n distance matrix
+_DENSE_GEOMETRIC = 2000
+
+
+def _random_geometric_sparse(n: int, mean_degree: float, pts: np.ndarray) -> tuple[Edges, np.ndarray]:
+    """:func:`random_geometric` in ``O(n log n)`` memory: the same bisection on pair counts
+    from a k-d tree, components joined by their closest pair (scipy's cKDTree)."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(pts)
+    lo, hi = 0.0, math.sqrt(2.0)
+    for _ in range(50):
+        r = 0.5 * (lo + hi)
+        if (tree.count_neighbors(tree, r) - n) / n < mean_degree:
+            lo = r
+        else:
+            hi = r
+    pairs = tree.query_pairs(hi, output_type="ndarray")
+    edges = {(int(a), int(b)) for a, b in pairs}
+    g = nx.Graph()
+    g.add_nodes_from(range(n))
+    g.add_edges_from(edges)
+    comps = sorted(nx.connected_components(g), key=len, reverse=True)
+    main = np.fromiter(comps[0], dtype=int)
+    for comp in comps[1:]:
+        inside = np.fromiter(comp, dtype=int)
+        dist, idx = cKDTree(pts[main]).query(pts[inside])
+        k = int(np.argmin(dist))
+        a, b = int(inside[k]), int(main[idx[k]])
+        edges.add((min(a, b), max(a, b)))
+        main = np.concatenate([main, inside])
+    return normalize_edges(n, edges), pts
+
+
+def edge_count_bound(kind: str, n: int, mean_degree: float = 6.0) -> int:
+    """An upper bound on the edges :func:`build` makes (checked before building)."""
+    if kind == "complete":
+        return n * (n - 1) // 2
+    if kind == "geometric":
+        return int(n * mean_degree / 2 + n)
+    if kind.startswith("circulant:"):
+        return n * max(1, kind.count(",") + 1)
+    if kind in BENCHMARK_GRAPHS:
+        return len(BENCHMARK_GRAPHS[kind])
+    return 2 * n  # line, ring, grid
 
 
 #: The six 8-agent graphs of the paper's Fig. 2, from sparse to dense.

@@ -34,7 +34,7 @@ def _manifest(result: SimulationResult) -> dict[str, str]:
         "summary_json": "final figures (JSON), as printed by the command",
         "positions": "(n, d) true positions",
         "edges": "(E_u, 2) undirected communication edges i < j",
-        "weights": "(n, n) doubly-stochastic pooling weights A",
+        "weights": "(K, 3) the non-zero entries of the doubly-stochastic pooling weights A: row i, column j, A_ij",
         "anchors": "(a,) anchor agent ids (their known position is their true position)",
         "prior": "[lambda0, anchor_information]: weak information on every position, strong on anchors",
         "directed_edges": "(E, 2) (observer i, target j) of each measurement column",
@@ -70,7 +70,7 @@ def save_results(result: SimulationResult, path: str | Path, summary: dict[str, 
         "summary_json": np.array(json.dumps(summary or {})),
         "positions": sc.positions,
         "edges": np.asarray(sc.edges, dtype=np.int64).reshape(-1, 2),
-        "weights": sc.weights,
+        "weights": _triplets(sc.weights),
         "anchors": np.asarray(sc.anchors, dtype=np.int64),
         "prior": np.array([sc.prior.information, sc.prior.anchor_information]),
         "directed_edges": sc.directed_edges,
@@ -94,6 +94,11 @@ def save_results(result: SimulationResult, path: str | Path, summary: dict[str, 
         np.savez_compressed(fh, **arrays)
     tmp.replace(p)
     return p
+
+
+def _triplets(a) -> np.ndarray:
+    coo = a.tocoo()
+    return np.stack([coo.row.astype(float), coo.col.astype(float), coo.data], axis=1)
 
 
 class ResultsFileError(ValueError):

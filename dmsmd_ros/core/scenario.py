@@ -21,13 +21,14 @@ from typing import Any
 
 import networkx as nx
 import numpy as np
+import scipy.sparse as sp
 import yaml
 
-from . import graphs
+from . import graphs, limits, yamlio
 from .gaussian import information_from_covariance
 from .graphs import Edges, GraphError
 from .step_size import StepSize
-from .weights import WeightsError, check_doubly_stochastic, metropolis_hastings, sinkhorn
+from .weights import WeightsError, adjacency, check_doubly_stochastic, metropolis_hastings, sinkhorn
 
 FORMAT_VERSION = 1
 
@@ -46,10 +47,15 @@ class Prior:
     anchor_information: float = 1e6
 
     def __post_init__(self) -> None:
-        for key in ("information", "anchor_information"):
+        for key, bounds in (("information", limits.PRIOR_INFORMATION),
+                            ("anchor_information", limits.ANCHOR_INFORMATION)):
             v = getattr(self, key)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ScenarioError(f"prior.{key} must be a positive finite number, got {v!r}")
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ScenarioError(f"prior.{key} must be a number, got {v!r}")
+            try:
+                limits.check_range(v, bounds, f"prior.{key}")
+            except limits.LimitError as exc:
+                raise ScenarioError(str(exc)) from None
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,7 +65,7 @@ class Scenario:
     positions: np.ndarray
     anchors: tuple[int, ...] = (0,)
     noise_cov: np.ndarray | None = None  # (E_directed, d, d), aligned with directed_edges
-    weights: np.ndarray | None = None  # (n, n); default Metropolis–Hastings
+    weights: sp.csr_matrix | np.ndarray | None = None  # (n, n), kept sparse; default Metropolis–Hastings
     prior: Prior = field(default_factory=Prior)
     step_size: StepSize = field(default_factory=StepSize)
     variables: tuple[tuple[int, ...], ...] | None = None  # X_i; default N_i
@@ -69,8 +75,9 @@ class Scenario:
     def __post_init__(self) -> None:
         set_ = object.__setattr__
         n = self.n
-        if not isinstance(n, int) or n < 2:
-            raise ScenarioError(f"agents must be an integer >= 2, got {n!r}")
+        check_agent_count(n)
+        if len(self.edges) > limits.MAX_EDGES:
+            raise ScenarioError(f"edges: {len(self.edges):,} edges; at most {limits.MAX_EDGES:,} are accepted")
         try:
             edges = graphs.normalize_edges(n, self.edges)
         except GraphError as exc:
@@ -87,6 +94,10 @@ class Scenario:
             raise ScenarioError(f"positions must be {n} rows of equal dimension, got shape {pos.shape}")
         if not np.all(np.isfinite(pos)):
             raise ScenarioError("positions must be finite")
+        if np.max(np.abs(pos)) > limits.MAX_COORDINATE:
+            k = int(np.argmax(np.max(np.abs(pos), axis=1)))
+            raise ScenarioError(f"positions[{k}]: coordinates must lie within ±{limits.MAX_COORDINATE:g}, "
+                                f"got {pos[k].tolist()}")
         set_(self, "positions", pos)
         d = self.d
         anchors = tuple(int(a) for a in self.anchors)
@@ -115,7 +126,7 @@ class Scenario:
             check_doubly_stochastic(self.weights, n, edges)
         except WeightsError as exc:
             raise ScenarioError(f"weights: {exc}") from None
-        set_(self, "weights", np.asarray(self.weights, dtype=float))
+        set_(self, "weights", sp.csr_matrix(self.weights, dtype=float))
         # variable sets and the marginal-consensus assumption
         nb = self.closed_neighborhoods
         if self.variables is None:
@@ -136,6 +147,11 @@ class Scenario:
                     )
                 xs.append(s)
             set_(self, "variables", tuple(xs))
+        state = sum((len(x) * d) ** 2 for x in self.variables)
+        if state > limits.MAX_STATE_FLOATS:
+            raise ScenarioError(
+                f"variables: the agents' information matrices would hold {state:,} floats together; "
+                f"at most {limits.MAX_STATE_FLOATS:,} are accepted (fewer agents or a sparser graph)")
         check_marginal_consensus(n, edges, self.variables)
         if not isinstance(self.prior, Prior):
             raise ScenarioError("prior must be a Prior")
@@ -210,7 +226,7 @@ class Scenario:
         if overrides:
             out["noise"]["edges"] = overrides
         if self.weights_method == "explicit":
-            out["weights"] = self.weights.tolist()
+            out["weights"] = self.weights.toarray().tolist()
         else:
             out["weights"] = self.weights_method
         if self.variables != self.closed_neighborhoods:
@@ -236,13 +252,18 @@ def _components(n: int, edges: Edges) -> list[set[int]]:
 
 
 def _check_covariance(r: np.ndarray, what: str) -> None:
-    if not np.all(np.isfinite(r)):
-        raise ScenarioError(f"{what}: covariance has non-finite entries")
-    if not np.allclose(r, r.T, rtol=0, atol=1e-12 * max(1.0, float(np.max(np.abs(r))))):
-        raise ScenarioError(f"{what}: covariance is not symmetric")
-    eig = np.linalg.eigvalsh(0.5 * (r + r.T))
-    if eig[0] <= 0:
-        raise ScenarioError(f"{what}: covariance is not positive definite (smallest eigenvalue {eig[0]:.3g})")
+    problem = limits.covariance_problem(r)
+    if problem is not None:
+        raise ScenarioError(f"{what}: {problem}")
+
+
+def check_agent_count(n: Any, key: str = "agents") -> int:
+    """``n`` is an integer in ``2 .. MAX_AGENTS`` (checked before anything is allocated)."""
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)):
+        raise ScenarioError(f"{key} must be an integer, got {n!r}")
+    if not 2 <= n <= limits.MAX_AGENTS:
+        raise ScenarioError(f"{key} must lie in 2..{limits.MAX_AGENTS:,}, got {n}")
+    return int(n)
 
 
 def check_marginal_consensus(n: int, edges: Edges, variables: Sequence[Sequence[int]]) -> None:
@@ -295,6 +316,11 @@ def make_scenario(
     for ``geometric`` (scaled so the connection radius is ``spacing``); then
     translated so that the anchor sits at the origin.  Noise ``R_ij = noise * I``.
     """
+    check_agent_count(n)
+    bound = graphs.edge_count_bound(graph, n, mean_degree)
+    if bound > limits.MAX_EDGES:
+        raise ScenarioError(f"graph: a {graph} graph of {n:,} agents has about {bound:,} edges; "
+                            f"at most {limits.MAX_EDGES:,} are accepted")
     try:
         edges, pts = graphs.build(graph, n, seed=seed, mean_degree=mean_degree)
     except GraphError as exc:
@@ -312,6 +338,7 @@ def make_scenario(
     pos = pos - pos[anchor]
     if not (math.isfinite(noise) and noise > 0):
         raise ScenarioError(f"noise must be a positive number, got {noise}")
+    _check_covariance(noise * np.eye(2), f"noise {noise:g}")
     e_dir = 2 * len(edges)
     return Scenario(
         n=n,
@@ -370,18 +397,18 @@ def _cov_to_yaml(r: np.ndarray) -> float | list[list[float]]:
 
 def _cov_from_yaml(value: Any, d: int, key: str) -> np.ndarray:
     if isinstance(value, (int, float)) and not isinstance(value, bool):
-        b = _number(value, key, positive=True)
-        return b * np.eye(d)
+        r = _number(value, key, positive=True) * np.eye(d)
+        _check_covariance(r, key)
+        return r
+    if not isinstance(value, list) or len(value) != d:
+        raise ScenarioError(f"{key} must be a number or a {d}x{d} matrix, got {value!r:.80}")
     try:
         r = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
         raise ScenarioError(f"{key} must be a number or a {d}x{d} matrix, got {value!r}") from None
     if r.shape != (d, d):
         raise ScenarioError(f"{key} must be a number or a {d}x{d} matrix, got shape {r.shape}")
-    try:
-        _check_covariance(r, key)
-    except ScenarioError:
-        raise
+    _check_covariance(r, key)
     return r
 
 
@@ -416,6 +443,7 @@ def scenario_from_dict(data: Any) -> Scenario:
             raise ScenarioError("graph.kind is required")
         if "agents" not in data:
             raise ScenarioError("agents is required")
+        check_agent_count(data["agents"])
         anchors = data.get("anchors", [0])
         if not isinstance(anchors, list) or len(anchors) != 1:
             raise ScenarioError("anchors: a generated graph takes exactly one anchor, e.g. [0]")
@@ -433,10 +461,15 @@ def scenario_from_dict(data: Any) -> Scenario:
         for k in ("agents", "edges", "positions"):
             if k not in data:
                 raise ScenarioError(f"{k} is required (or give graph: {{kind: ...}})")
-        n = _int(data["agents"], "agents")
+        n = check_agent_count(data["agents"])
         edges_raw = data["edges"]
         if not isinstance(edges_raw, list):
             raise ScenarioError("edges must be a list of [i, j] pairs")
+        if len(edges_raw) > limits.MAX_EDGES:
+            raise ScenarioError(f"edges: {len(edges_raw):,} edges; at most {limits.MAX_EDGES:,} are accepted")
+        if not isinstance(data["positions"], list) or len(data["positions"]) != n:
+            got = len(data["positions"]) if isinstance(data["positions"], list) else type(data["positions"]).__name__
+            raise ScenarioError(f"positions must be a list of {n} coordinate rows (one per agent), got {got}")
         for k, e in enumerate(edges_raw):
             ok = isinstance(e, list) and len(e) == 2
             if not (ok and all(isinstance(x, int) and not isinstance(x, bool) for x in e)):
@@ -480,8 +513,6 @@ def scenario_from_dict(data: Any) -> Scenario:
         if weights_spec == "metropolis":
             weights, weights_method = None, "metropolis"
         elif weights_spec == "sinkhorn":
-            from .weights import adjacency
-
             try:
                 weights = sinkhorn(adjacency(n, norm_edges))
             except WeightsError as exc:
@@ -490,6 +521,8 @@ def scenario_from_dict(data: Any) -> Scenario:
         else:
             raise ScenarioError(f"weights must be 'metropolis', 'sinkhorn' or an {n}x{n} matrix, got {weights_spec!r}")
     else:
+        if not isinstance(weights_spec, list) or len(weights_spec) != n:
+            raise ScenarioError(f"weights must be 'metropolis', 'sinkhorn' or an {n}x{n} matrix")
         try:
             weights = np.asarray(weights_spec, dtype=float)
         except (TypeError, ValueError):
@@ -538,19 +571,22 @@ def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario YAML file."""
     p = Path(path)
     try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise ScenarioError(f"scenario file {str(p)!r} does not exist") from None
-    except OSError as exc:
-        raise ScenarioError(f"scenario file {str(p)!r} cannot be read: {exc.strerror}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ScenarioError(f"scenario file {str(p)!r} is not valid YAML{where}") from None
+        data = yamlio.load_file(p, f"scenario file {str(p)!r}")
+    except yamlio.YamlError as exc:
+        raise ScenarioError(str(exc)) from None
     if data is None:
         raise ScenarioError(f"scenario file {str(p)!r} is empty")
+    return scenario_from_dict(data)
+
+
+def scenario_from_yaml(text: str | bytes, what: str = "scenario") -> Scenario:
+    """A scenario from YAML text (a recording's attachment), through the same guarded loader."""
+    try:
+        data = yamlio.loads(text, what)
+    except yamlio.YamlError as exc:
+        raise ScenarioError(str(exc)) from None
+    if data is None:
+        raise ScenarioError(f"{what} is empty")
     return scenario_from_dict(data)
 
 

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from .limits import MAX_STEP_SIZE
+
 
 @dataclass(frozen=True)
 class StepSize:
@@ -19,13 +21,13 @@ class StepSize:
     def __post_init__(self) -> None:
         if self.kind not in ("constant", "robbins_monro"):
             raise ValueError(f"step_size.kind must be 'constant' or 'robbins_monro', got {self.kind!r}")
-        if not self.a > 0:
-            raise ValueError(f"step_size.a must be positive, got {self.a}")
+        if not 0 < self.a <= MAX_STEP_SIZE:
+            raise ValueError(f"step_size.a must lie in (0, {MAX_STEP_SIZE:g}], got {self.a}")
         if self.kind == "robbins_monro":
             if not 0.5 < self.kappa <= 1.0:
                 raise ValueError(f"step_size.kappa must lie in (0.5, 1], got {self.kappa}")
-            if not self.t0 > 0:
-                raise ValueError(f"step_size.t0 must be positive, got {self.t0}")
+            if not 0 < self.t0 < 1e12:
+                raise ValueError(f"step_size.t0 must lie in (0, 1e12), got {self.t0}")
 
     def alpha(self, t: int) -> float:
         """Step size used by the update from step ``t`` to ``t + 1``."""

@@ -2,11 +2,17 @@
 
 ``A`` is symmetric, non-negative, rows and columns sum to one, and
 ``A_ij > 0`` exactly when ``j`` is ``i`` or a neighbour of ``i``.
+
+``A`` has one row per agent with ``deg_i + 1`` entries, so it is kept sparse
+(``scipy.sparse.csr_matrix``): a network of thousands of agents never builds an
+``n x n`` dense matrix.  The functions also accept dense arrays (tests, an
+explicit matrix in a scenario file).
 """
 
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 
 from .graphs import Edges
 
@@ -15,73 +21,79 @@ class WeightsError(ValueError):
     """A weight matrix is not a valid doubly-stochastic matrix for the graph."""
 
 
-def adjacency(n: int, edges: Edges, *, self_loops: bool = True) -> np.ndarray:
-    a = np.zeros((n, n))
-    for i, j in edges:
-        a[i, j] = a[j, i] = 1.0
-    if self_loops:
-        np.fill_diagonal(a, 1.0)
-    return a
+def _edge_arrays(edges: Edges) -> tuple[np.ndarray, np.ndarray]:
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    return e[:, 0], e[:, 1]
 
 
-def metropolis_hastings(n: int, edges: Edges) -> np.ndarray:
+def adjacency(n: int, edges: Edges, *, self_loops: bool = True) -> sp.csr_matrix:
+    """0/1 adjacency (with the diagonal when ``self_loops``), sparse."""
+    i, j = _edge_arrays(edges)
+    rows = np.concatenate([i, j, np.arange(n)]) if self_loops else np.concatenate([i, j])
+    cols = np.concatenate([j, i, np.arange(n)]) if self_loops else np.concatenate([j, i])
+    return sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+
+
+def metropolis_hastings(n: int, edges: Edges) -> sp.csr_matrix:
     """``A_ij = 1 / (1 + max(deg_i, deg_j))`` for edges, ``A_ii = 1 - sum_j A_ij``.
 
     Exact, symmetric and computable from the two endpoints' degrees only.
     """
-    deg = np.zeros(n, dtype=int)
-    for i, j in edges:
-        deg[i] += 1
-        deg[j] += 1
-    a = np.zeros((n, n))
-    for i, j in edges:
-        a[i, j] = a[j, i] = 1.0 / (1.0 + max(deg[i], deg[j]))
-    np.fill_diagonal(a, 1.0 - a.sum(axis=1))
-    return a
+    i, j = _edge_arrays(edges)
+    deg = np.bincount(np.concatenate([i, j]), minlength=n)
+    w = 1.0 / (1.0 + np.maximum(deg[i], deg[j]))
+    row_sums = np.bincount(np.concatenate([i, j]), np.concatenate([w, w]), minlength=n)
+    rows = np.concatenate([i, j, np.arange(n)])
+    cols = np.concatenate([j, i, np.arange(n)])
+    vals = np.concatenate([w, w, 1.0 - row_sums])
+    return sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
 
 
-def sinkhorn(matrix: np.ndarray, *, tol: float = 1e-12, max_iter: int = 100_000) -> np.ndarray:
+def sinkhorn(matrix: np.ndarray | sp.spmatrix, *, tol: float = 1e-12, max_iter: int = 100_000) -> sp.csr_matrix:
     """Symmetric Sinkhorn–Knopp scaling ``D M D`` of a symmetric non-negative matrix.
 
     Converges for a matrix with total support (a connected graph with positive
     diagonal has it).  Raises :class:`WeightsError` when the row sums are not
     within ``tol`` of one after ``max_iter`` sweeps.
     """
-    m = np.asarray(matrix, dtype=float)
+    m = sp.csr_matrix(matrix, dtype=float)
     if m.ndim != 2 or m.shape[0] != m.shape[1]:
         raise WeightsError(f"Sinkhorn needs a square matrix, got shape {m.shape}")
-    if np.any(m < 0) or not np.all(np.isfinite(m)):
+    if np.any(m.data < 0) or not np.all(np.isfinite(m.data)):
         raise WeightsError("Sinkhorn needs finite non-negative entries")
-    if not np.allclose(m, m.T):
+    if abs(m - m.T).max() > 1e-8 * max(1.0, abs(m).max()):
         raise WeightsError("Sinkhorn input must be symmetric (undirected graph)")
-    if np.any(np.diag(m) <= 0):
+    if np.any(m.diagonal() <= 0):
         raise WeightsError("Sinkhorn input needs a positive diagonal (self weights)")
     x = np.ones(m.shape[0])
     for _ in range(max_iter):
         x = np.sqrt(x / (m @ x))
-        scaled = x[:, None] * m * x[None, :]
-        if np.max(np.abs(scaled.sum(axis=1) - 1.0)) < tol:
-            return 0.5 * (scaled + scaled.T)
+        scaled = sp.diags(x) @ m @ sp.diags(x)
+        if np.max(np.abs(np.asarray(scaled.sum(axis=1)).ravel() - 1.0)) < tol:
+            return sp.csr_matrix(0.5 * (scaled + scaled.T))
     raise WeightsError(f"Sinkhorn did not reach tolerance {tol} in {max_iter} iterations")
 
 
-def check_doubly_stochastic(a: np.ndarray, n: int, edges: Edges, *, tol: float = 1e-9) -> None:
+def check_doubly_stochastic(a: np.ndarray | sp.spmatrix, n: int, edges: Edges, *, tol: float = 1e-9) -> None:
     """Raise :class:`WeightsError` naming the first violated property."""
-    a = np.asarray(a, dtype=float)
     if a.shape != (n, n):
         raise WeightsError(f"weights must be {n}x{n}, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
+    m = sp.csr_matrix(a, dtype=float)
+    m.sum_duplicates()
+    if not np.all(np.isfinite(m.data)):
         raise WeightsError("weights have non-finite entries")
-    if np.any(a < -tol):
+    if np.any(m.data < -tol):
         raise WeightsError("weights have negative entries")
-    if not np.allclose(a, a.T, atol=tol, rtol=0):
+    if m.nnz and abs(m - m.T).max() > tol:
         raise WeightsError("weights are not symmetric")
-    rows = a.sum(axis=1)
+    rows = np.asarray(m.sum(axis=1)).ravel()
     if np.max(np.abs(rows - 1.0)) > tol:
         bad = int(np.argmax(np.abs(rows - 1.0)))
         raise WeightsError(f"weights are not stochastic: row {bad} sums to {rows[bad]:.12g}")
-    support = adjacency(n, edges) > 0
-    if np.any((a > tol) != support):
-        i, j = np.argwhere((a > tol) != support)[0]
-        kind = "positive on a non-edge" if a[i, j] > tol else "zero on an edge or diagonal"
+    positive = sp.csr_matrix(m > tol, dtype=float)
+    mismatch = (positive - adjacency(n, edges)).tocoo()
+    mismatch.eliminate_zeros()
+    if mismatch.nnz:
+        i, j, v = int(mismatch.row[0]), int(mismatch.col[0]), mismatch.data[0]
+        kind = "positive on a non-edge" if v > 0 else "zero on an edge or diagonal"
         raise WeightsError(f"weight A[{i},{j}] is {kind}")

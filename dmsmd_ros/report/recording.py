@@ -19,9 +19,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
-from ..core.scenario import Scenario, ScenarioError, scenario_from_dict
+from ..core.scenario import Scenario, ScenarioError, scenario_from_yaml
 from ..ros import cdr, cdr_read, topics
 from ..ros.schemas import ROLE_TYPES
 
@@ -157,8 +156,8 @@ def read_recording(path: str | Path) -> Recording:
             rec.problem = _describe_stop(exc)
     if "scenario.yaml" in attachments:
         try:
-            rec.scenario = scenario_from_dict(yaml.safe_load(attachments["scenario.yaml"].decode("utf-8")))
-        except (ScenarioError, yaml.YAMLError, UnicodeDecodeError, TypeError, AttributeError) as exc:
+            rec.scenario = scenario_from_yaml(attachments["scenario.yaml"], "the stored scenario.yaml")
+        except (ScenarioError, TypeError, AttributeError) as exc:
             rec.scenario_problem = f"the stored scenario is invalid: {exc}"
     else:
         rec.scenario_problem = "no scenario stored in the recording"

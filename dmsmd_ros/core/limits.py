@@ -1,0 +1,91 @@
+"""The package's documented input limits — one place for every bound on what it reads.
+
+Every number a scenario file, a parameter or a received message gives the estimator
+is checked against these before anything is allocated or applied (README,
+"Failure behaviour").  They are wide for real use (positions in metres: a site
+of up to 1,000 km, noise standard deviations from 1 mm to 1 km) and narrow enough that no
+accepted input can overflow, underflow or make a Cholesky factorization fail.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+#: a scenario (or any YAML the package reads) is at most this many bytes ...
+MAX_FILE_BYTES = 8 * 1024 * 1024
+#: ... nested at most this deep ...
+MAX_YAML_DEPTH = 32
+#: ... with at most this many scalars, sequences and mappings in all
+MAX_YAML_NODES = 1_000_000
+
+#: agents of a scenario: 2 .. MAX_AGENTS
+MAX_AGENTS = 10_000
+#: undirected edges of a scenario
+MAX_EDGES = 100_000
+#: floats of every agent's information matrix together (sum over agents of (|X_i| d)^2):
+#: what the batch simulator holds; 400 MB
+MAX_STATE_FLOATS = 50_000_000
+
+#: |coordinate| of a true position
+MAX_COORDINATE = 1e6
+#: eigenvalues of a noise covariance (variance units: m^2, rad^2) ...
+NOISE_VARIANCE = (1e-6, 1e6)
+#: ... and its condition number
+NOISE_CONDITION = 1e6
+#: prior information lambda0 of every variable, and of an anchor's own variable
+PRIOR_INFORMATION = (1e-6, 1e6)
+ANCHOR_INFORMATION = (1e-6, 1e8)
+#: constant step size a, or the a of a Robbins-Monro schedule
+MAX_STEP_SIZE = 100.0
+
+#: largest magnitude of any number in a received message
+MAX_MAGNITUDE = 1e15
+#: eigenvalues of a received information matrix (a marginal or a full estimate) ...
+INFORMATION_EIGENVALUE = (1e-9, 1e15)
+#: ... and its condition number
+INFORMATION_CONDITION = 1e15
+
+
+class LimitError(ValueError):
+    """A value outside the package's documented limits; the message says which limit."""
+
+
+def check_range(value: float, bounds: tuple[float, float], what: str) -> float:
+    lo, hi = bounds
+    if not (math.isfinite(value) and lo <= value <= hi):
+        raise LimitError(f"{what} must lie in [{lo:g}, {hi:g}], got {value!r}")
+    return float(value)
+
+
+def covariance_problem(cov: np.ndarray) -> str | None:
+    """Why ``cov`` is not an acceptable noise covariance (None when it is): finite,
+    symmetric, eigenvalues in :data:`NOISE_VARIANCE`, condition at most :data:`NOISE_CONDITION`."""
+    if not np.all(np.isfinite(cov)):
+        return "covariance has non-finite entries"
+    scale = max(1.0, float(np.max(np.abs(cov)))) if cov.size else 1.0
+    if not np.allclose(cov, cov.T, rtol=0.0, atol=1e-12 * scale):
+        return "covariance is not symmetric"
+    eig = np.linalg.eigvalsh(0.5 * (cov + cov.T))
+    lo, hi = NOISE_VARIANCE
+    if eig[0] <= 0:
+        return f"covariance is not positive definite (smallest eigenvalue {eig[0]:.3g})"
+    if eig[0] < lo or eig[-1] > hi:
+        return f"covariance eigenvalues must lie in [{lo:g}, {hi:g}], got {eig[0]:.3g} .. {eig[-1]:.3g}"
+    if eig[-1] > NOISE_CONDITION * eig[0]:
+        return f"covariance condition number {eig[-1] / eig[0]:.3g} exceeds {NOISE_CONDITION:g}"
+    return None
+
+
+def information_problem(info: np.ndarray) -> str | None:
+    """Why a received information matrix is out of limits (None when it is within them):
+    eigenvalues in :data:`INFORMATION_EIGENVALUE`, condition at most :data:`INFORMATION_CONDITION`.
+    ``info`` is symmetric (checked before)."""
+    eig = np.linalg.eigvalsh(info)
+    lo, hi = INFORMATION_EIGENVALUE
+    if not (eig[0] >= lo and eig[-1] <= hi):  # NaN fails too
+        return f"information eigenvalues must lie in [{lo:g}, {hi:g}], got {eig[0]:.3g} .. {eig[-1]:.3g}"
+    if eig[-1] > INFORMATION_CONDITION * eig[0]:
+        return f"information condition number {eig[-1] / eig[0]:.3g} exceeds {INFORMATION_CONDITION:g}"
+    return None
