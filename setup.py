@@ -15,6 +15,7 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/msg_schemas", sorted(glob("msg_schemas/*"))),
         ("share/" + package_name + "/scenarios", sorted(glob("scenarios/*.yaml"))),
+        ("share/" + package_name + "/fastdds", sorted(glob("dmsmd_ros/ros/fastdds/*.xml"))),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

@@ -23,12 +23,17 @@ MARGINAL_KINDS = (
     "truncated", "extended", "bad_labels", "wrong_section_sizes", "nan", "inf", "asymmetric",
     "indefinite", "foreign_variables", "sender_mismatch", "receiver_mismatch", "not_a_neighbour_sender",
     "stale", "far_future", "duplicate", "magnitude", "empty", "random_bytes", "bad_version",
-    "bad_algorithm", "fractional_step", "negative_step", "dimension",
+    "bad_algorithm", "fractional_step", "negative_step", "dimension", "oversized", "bad_stride",
+    "implausible_future", "ill_conditioned_future",
 )
 MEASUREMENT_KINDS = (
     "truncated", "nan", "magnitude", "wrong_observer", "non_neighbour_target", "duplicate_row",
     "indefinite_noise", "asymmetric_noise", "empty", "random_bytes", "bad_labels", "stale_replay",
+    "tiny_noise_future", "denormal_noise_future", "huge_noise", "huge_z", "oversized", "bad_stride",
 )
+#: floats of an oversized message (the attack used 10 million; a few hundred thousand already exceed
+#: every valid size, and keep the test fast)
+OVERSIZED_FLOATS = 300_000
 
 
 class Fuzzer(Node):
@@ -186,6 +191,18 @@ class Fuzzer(Node):
         if kind == "dimension":
             data[5] = 3.0
             return cdr.encode(dims, data)
+        if kind == "oversized":
+            return cdr.encode(dims, np.concatenate([data, np.zeros(OVERSIZED_FLOATS)]))
+        if kind == "bad_stride":
+            dims[3] = (dims[3][0], dims[3][1], dims[3][2] + 1)
+            return cdr.encode(dims, data)
+        if kind in ("implausible_future", "ill_conditioned_future"):
+            # well formed, for a step the agent has not reached: accepted, it would displace the genuine
+            # message of that step; its information is far above (or its conditioning far below) the limits
+            data[4] += 3
+            info = np.eye(kd) * 1e12 if kind == "implausible_future" else np.diag([1.0] * (kd - 1) + [1e-12])
+            data[info0:] = info.ravel()
+            return cdr.encode(dims, data)
         raise ValueError(kind)
 
     def mutate_measurements(self, kind: str) -> bytes | None:
@@ -227,6 +244,24 @@ class Fuzzer(Node):
             return cdr.encode(dims, data)
         if kind == "stale_replay":
             return self.meas_history[max(0, len(self.meas_history) - 5)]
+        width = dims[2][2]
+        noise = slice(5 + 3, 5 + width)
+        if kind in ("tiny_noise_future", "denormal_noise_future"):
+            # beyond the world's lookahead: accepted, it would displace the genuine measurements of that step
+            data[2] += 60
+            data[noise] = (np.eye(2) * (1e-300 if kind == "tiny_noise_future" else 5e-324)).ravel()
+            return cdr.encode(dims, data)
+        if kind == "huge_noise":
+            data[noise] = (np.eye(2) * 1e14).ravel()
+            return cdr.encode(dims, data)
+        if kind == "huge_z":
+            data[5 + 1] = 1e10
+            return cdr.encode(dims, data)
+        if kind == "oversized":
+            return cdr.encode(dims, np.concatenate([data, np.zeros(OVERSIZED_FLOATS)]))
+        if kind == "bad_stride":
+            dims[0] = (dims[0][0], dims[0][1], dims[0][2] + 2)
+            return cdr.encode(dims, data)
         raise ValueError(kind)
 
 

@@ -42,6 +42,8 @@ def test_fuzzed_agent_is_bit_identical_and_every_rejection_is_counted_and_logged
     assert by_role["marginal"] >= 1000 and by_role["measurements"] >= 1000, by_role
     assert set(k.split(".", 1)[1] for k in fz.sent if k.startswith("marginal.")) == set(
         __import__("fuzzer").MARGINAL_KINDS)
+    assert set(k.split(".", 1)[1] for k in fz.sent if k.startswith("measurements.")) == set(
+        __import__("fuzzer").MEASUREMENT_KINDS)
     # the estimate of every agent is bit-identical to the run without garbage
     assert clean.timeouts == 0 and fuzzed.timeouts == 0
     for a, b in zip(clean.final, fuzzed.final, strict=True):
@@ -54,7 +56,8 @@ def test_fuzzed_agent_is_bit_identical_and_every_rejection_is_counted_and_logged
     assert sum(rejected.values()) + harmless == fz.total, (rejected, harmless, fz.total)
     for reason in ("malformed", "non_finite", "asymmetric", "indefinite", "variables", "sender_mismatch",
                    "receiver_mismatch", "stale", "future", "duplicate", "magnitude", "version", "algorithm",
-                   "dimension", "not_neighbor"):
+                   "dimension", "not_neighbor", "oversized", "noise_limits", "implausible", "information_limits",
+                   "measurement_limits"):
         assert rejected.get(reason, 0) > 0, (reason, rejected)
     # logged once per reason and sender, not once per message
     lines = re.findall(r"\[agent_3\]: rejected a message from (\w+) \((\w+)\)", log)

@@ -23,7 +23,17 @@ def files(tmp_path_factory):
     broken.write_text("agents: 4\nedges: [[0, 1]\n")
     disconnected = d / "disc.yaml"
     disconnected.write_text("agents: 4\nedges: [[0, 1], [2, 3]]\npositions: [[0, 0], [1, 0], [2, 0], [3, 0]]\n")
-    return {"good": good, "shape": shape, "broken": broken, "disconnected": disconnected}
+    junk = d / "junk.yaml"
+    junk.write_bytes(bytes(range(256)) * 16)
+    billion = d / "billion.yaml"
+    billion.write_text("agents: 1000000000\nedges: [[0, 1], [1, 2], [2, 3], [3, 4]]\npositions: []\n")
+    bomb = d / "bomb.yaml"
+    bomb.write_text("agents: 4\nname: *b\na: &a [x, x, x, x]\nb: &b [*a, *a, *a, *a]\n")
+    tiny = d / "tiny_noise.yaml"
+    save_scenario(make_scenario("ring", 8), tiny)
+    tiny.write_text(tiny.read_text().replace("noise: {default: 1.0}", "noise: {default: 1.0e-300}"))
+    return {"good": good, "shape": shape, "broken": broken, "disconnected": disconnected, "junk": junk,
+            "billion": billion, "bomb": bomb, "tiny": tiny}
 
 
 CASES = [
@@ -41,7 +51,24 @@ CASES = [
     ("world", ["-p", "scenario:={good}", "-p", "mode:=sometimes"], "mode 'sometimes'"),
     ("world", ["-p", "scenario:={broken}"], "not valid YAML"),
     ("world", ["-p", "scenario:={good}", "-p", "seed:=-1"], "seed"),
+    ("agent", ["-p", "agent_id:=1", "-p", "scenario:={junk}"], "not UTF-8"),
+    ("agent", ["-p", "agent_id:=1", "-p", "scenario:={billion}"], "agents must lie in 2..10,000"),
+    ("world", ["-p", "scenario:={bomb}"], "aliases"),
+    ("agent", ["-p", "agent_id:=1", "-p", "scenario:={tiny}"], "noise.default"),
 ]
+
+SIMULATE_CASES = [("junk", "not UTF-8"), ("billion", "agents must lie in 2..10,000"), ("bomb", "aliases"),
+                  ("tiny", "noise.default")]
+
+
+@pytest.mark.parametrize("key, message", SIMULATE_CASES)
+def test_simulate_refuses_a_hostile_scenario_file(files, key, message):
+    env = sourced_env()
+    out = subprocess.run([executable("simulate", env), "--scenario", str(files[key]), "--no-progress"], env=env,
+                         capture_output=True, text=True, timeout=120, cwd="/")
+    assert out.returncode == 2, (out.returncode, out.stderr)
+    err = [line for line in out.stderr.splitlines() if line.strip()]
+    assert len(err) == 1 and err[0].startswith("error: ") and message in err[0], out.stderr
 
 
 @pytest.mark.parametrize("name, args, message", CASES)

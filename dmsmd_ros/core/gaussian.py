@@ -116,6 +116,14 @@ def check_information(info: np.ndarray, *, what: str = "information matrix") -> 
         raise NotPositiveDefiniteError(f"{what} is not positive definite") from None
 
 
+def is_healthy(g: InfoGaussian) -> bool:
+    """A belief the estimator can go on from: finite, and an information matrix that
+    Cholesky accepts (symmetry is kept by construction: every update symmetrizes)."""
+    if not (np.all(np.isfinite(g.eta)) and np.all(np.isfinite(g.info))):
+        return False
+    return dpotrf(g.info, lower=1, clean=0)[1] == 0
+
+
 def cholesky(info: np.ndarray) -> np.ndarray:
     """Lower Cholesky factor (LAPACK ``dpotrf``); raises :class:`NotPositiveDefiniteError`."""
     c, err = dpotrf(info, lower=1, clean=0)

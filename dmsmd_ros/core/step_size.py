@@ -35,6 +35,11 @@ class StepSize:
             return self.a
         return self.a / (t + self.t0) ** self.kappa
 
+    @property
+    def max_alpha(self) -> float:
+        """The largest step size of the schedule (its first, for Robbins-Monro)."""
+        return self.a if self.kind == "constant" else self.a / self.t0**self.kappa
+
     def to_dict(self) -> dict[str, object]:
         if self.kind == "constant":
             return {"kind": "constant", "a": self.a}

@@ -37,11 +37,12 @@ import rclpy
 from rclpy.node import Node
 
 from ..core.algorithms import ALGORITHMS, AgentContext, Message
-from ..core.gaussian import NotPositiveDefiniteError, marginal_moments
+from ..core.gaussian import NotPositiveDefiniteError, is_healthy, marginal_moments
 from ..core.measurements import Measurement
 from ..core.scenario import Scenario, ScenarioError, load_scenario
 from . import qos, topics, wire
 from .faults import ReceiveFaults
+from .graph import subscriber_matched
 from .params import BOOL, DBL, INT, STR, ParameterTable, declare_all
 from .params import describe as _desc
 from .tap import PublisherTap, listened, tapped
@@ -146,6 +147,7 @@ class AgentNode(Node):
 
         # expectations per neighbour
         bp = self.algorithm in ("gabp", "gabp_online", "cbp")
+        growth = information_growth(self.scenario)
         self._expect: dict[int, wire.Expect] = {}
         for j in self.ctx.neighbors:
             if self.algorithm == "marginal":
@@ -156,7 +158,10 @@ class AgentNode(Node):
                 ids = (j, i)
             else:
                 ids = (i,)
-            self._expect[j] = wire.Expect(self.algorithm, j, i, self.ctx.d, self.scenario.n, ids, semidefinite=bp)
+            self._expect[j] = wire.Expect(self.algorithm, j, i, self.ctx.d, self.scenario.n, ids, semidefinite=bp,
+                                          growth=growth)
+        self._max_bytes = {j: e.max_bytes for j, e in self._expect.items()}
+        self._max_measurement_bytes = wire.max_measurement_bytes(len(self.ctx.neighbors), self.ctx.d)
 
         data_qos = qos.data_profile(int(p["qos_depth"]), p["qos_reliability"])
         meas_qos = qos.data_profile(int(p["qos_depth"]))
@@ -182,6 +187,7 @@ class AgentNode(Node):
         self._latest: dict[int, tuple[float, Message]] = {}  # async: sender -> (received, message)
         self._latest_meas: tuple[int, list[Measurement]] | None = None
         self._heard: dict[int, float] = {}
+        self._listening: set[int] = set()  # neighbours whose own subscription to my messages has matched
         self._misses: Counter[int] = Counter()
         self.silent: set[int] = set()
         self._ahead: dict[int, Message] = {}  # sender -> latest valid message two or more steps ahead
@@ -218,6 +224,10 @@ class AgentNode(Node):
     # ---- receiving -----------------------------------------------------------
     def _on_marginal_raw(self, sender: int, msg: bytes) -> None:
         try:
+            if len(msg) > self._max_bytes[sender]:  # before anything else: a huge message costs nothing more
+                self.reject("oversized", sender, f"{len(msg):,} bytes; the largest valid message on this topic "
+                            f"has {self._max_bytes[sender]:,}")
+                return
             if self.faults.active:
                 self.faults.receive(sender, msg, self._on_marginal)
             else:
@@ -226,7 +236,10 @@ class AgentNode(Node):
             self.reject("internal", sender, f"{type(exc).__name__}: {exc}")
 
     def _release_delayed(self) -> None:
-        self.faults.release(self._on_marginal)
+        try:
+            self.faults.release(self._on_marginal)
+        except Exception as exc:  # nothing may escape a callback
+            self.reject("internal", "faults", f"{type(exc).__name__}: {exc}")
 
     def _on_marginal(self, sender: int, msg: bytes) -> None:
         try:
@@ -234,39 +247,55 @@ class AgentNode(Node):
         except wire.WireError as exc:
             self.reject(exc.reason, sender, exc.detail)
             return
-        now = time.monotonic()
-        self._heard[sender] = now
+        if self.mode == "async":
+            self._heard_from(sender)
+            self._latest[sender] = (time.monotonic(), m)
+            return
+        t = self.state.step
+        last = int(self.params["steps"])
+        if m.step < t:
+            self.reject("stale", sender, f"message for step {m.step}, agent is at step {t}")
+            return
+        if m.step >= t + int(self.params["max_future"]) or (last and m.step > last):
+            self.reject("future", sender, f"message for step {m.step}, agent is at step {t}"
+                        + (f" of {last}" if last else ""))
+            return
+        if sender in self._inbox.get(m.step, ()):
+            self.reject("duplicate", sender, f"second message for step {m.step}")
+            return
+        # accepted: only now may it end a silence or count as evidence that I am behind
+        self._heard_from(sender)
+        if last and m.step == last:
+            self.counters["after_last_step"] += 1  # a neighbour's final message: no step of mine uses it
+            return
+        self._inbox[m.step][sender] = m
+        if m.step >= t + 2:
+            self._ahead[sender] = m  # the latest accepted message of each neighbour that is ahead of me
+        self._advance()
+
+    def _heard_from(self, sender: int) -> None:
+        """An accepted message from ``sender``: it is alive (its silence, if any, ends)."""
+        self._heard[sender] = time.monotonic()
         if sender in self.silent:
             self.silent.discard(sender)
             self._misses[sender] = 0
             self.get_logger().info(f"neighbour {sender} is back", throttle_duration_sec=10.0)
-        if self.mode == "async":
-            self._latest[sender] = (now, m)
-            return
-        t = self.state.step
-        if m.step >= t + 2:
-            # evidence that I am behind (e.g. restarted): the latest valid message of each neighbour
-            self._ahead[sender] = m
-        if m.step < t:
-            self.reject("stale", sender, f"message for step {m.step}, agent is at step {t}")
-            return
-        if m.step >= t + int(self.params["max_future"]):
-            self.reject("future", sender, f"message for step {m.step}, agent is at step {t}")
-            return
-        if sender in self._inbox[m.step]:
-            self.reject("duplicate", sender, f"second message for step {m.step}")
-            return
-        self._inbox[m.step][sender] = m
-        self._advance()
 
     def _on_measurements(self, msg: bytes) -> None:
+        try:
+            self._receive_measurements(msg)
+        except Exception as exc:  # nothing may escape a callback
+            self.reject("internal", "world", f"{type(exc).__name__}: {exc}")
+
+    def _receive_measurements(self, msg: bytes) -> None:
+        if len(msg) > self._max_measurement_bytes:
+            self.reject("oversized", "world", f"{len(msg):,} bytes; the largest valid measurement message has "
+                        f"{self._max_measurement_bytes:,}")
+            return
         try:
             batch = wire.decode_measurements(msg, self.agent_id, self.ctx.neighbors, self.ctx.d)
         except wire.WireError as exc:
             self.reject(exc.reason, "world", exc.detail)
-            return
-        except Exception as exc:
-            self.reject("internal", "world", f"{type(exc).__name__}: {exc}")
             return
         if self.mode == "async":
             if self._latest_meas is None or batch.step > self._latest_meas[0]:
@@ -276,8 +305,10 @@ class AgentNode(Node):
         if batch.step < t:
             self.counters["measurements_stale"] += 1
             return
-        if batch.step >= t + int(self.params["max_future"]):
-            self.reject("future", "world", f"measurements for step {batch.step}, agent is at step {t}")
+        last = int(self.params["steps"])
+        if batch.step >= t + int(self.params["max_future"]) or (last and batch.step >= last):
+            self.reject("future", "world", f"measurements for step {batch.step}, agent is at step {t}"
+                        + (f" of {last}" if last else ""))
             return
         if batch.step in self._meas:
             self.counters["measurements_repeated"] += 1
@@ -324,7 +355,7 @@ class AgentNode(Node):
             return True
         if self._created is None:
             self._created = time.monotonic()  # not at construction: a driver may create nodes for a while
-        matched = all(pub.get_subscription_count() > 0 for pub in self._pub_to.values())
+        matched = self._neighbours_listening()
         if not matched and time.monotonic() - self._created < float(self.params["start_timeout"]):
             return False
         if not matched:
@@ -335,6 +366,14 @@ class AgentNode(Node):
         self._publish_estimate()
         self._publish_status(force=True)
         return True
+
+    def _neighbours_listening(self) -> bool:
+        """Every neighbour's own node (``agent_<j>``) has matched my publisher to it (a stray
+        subscriber on the topic does not count: see :mod:`.graph`)."""
+        for j, pub in self._pub_to.items():
+            if j not in self._listening and subscriber_matched(self, pub, f"agent_{j}"):
+                self._listening.add(j)
+        return len(self._listening) == len(self._pub_to)
 
     def _give_up_at(self, missing: list[int]) -> float:
         """When to stop waiting for ``missing``: ``timeout`` after the agent became ready — but a
@@ -376,7 +415,8 @@ class AgentNode(Node):
             return
         steps = [self._ahead[j].step for j in active]
         target = min(steps)
-        if target < t + 2 or max(steps) - target > 2:
+        last = int(self.params["steps"])
+        if target < t + 2 or max(steps) - target > 2 or (last and target >= last):
             return
         self.state, outbox = self.alg.restart_at(self.ctx, self.state, target)
         self.counters["catch_ups"] += 1
@@ -422,8 +462,10 @@ class AgentNode(Node):
         started = time.perf_counter()
         try:
             state, outbox = self.alg.step(self.ctx, self.state, inbox, meas)
-        except (ValueError, NotPositiveDefiniteError, np.linalg.LinAlgError) as exc:
-            # validated inputs should never fail here; keep the state and go on without them
+            if not is_healthy(self.alg.estimate(self.ctx, state)):
+                raise NotPositiveDefiniteError("the new belief is not finite and positive definite")
+        except (ValueError, NotPositiveDefiniteError, np.linalg.LinAlgError, FloatingPointError) as exc:
+            # validated inputs should never get here; keep the belief and go on without them
             self.reject("step_failed", "step", f"{type(exc).__name__}: {exc}")
             state, outbox = self.alg.step(self.ctx, self.state, {}, [])
         self.state = state
@@ -496,6 +538,16 @@ class AgentNode(Node):
         msg = wire.encode_status(f"dmsmd/agent_{self.agent_id}", self.get_clock().now().to_msg(),
                                  self.status_values(), level, f"step {self.state.step}")
         self._pub_status.publish(msg)
+
+
+def information_growth(scenario: Scenario) -> wire.InformationGrowth:
+    """The plausibility bound of received information (:class:`.wire.InformationGrowth`) from the
+    scenario every agent reads: the largest prior information, and per step the largest step
+    size times the sum over all measurements of the network of ``lambda_max(H^T W H) =
+    2 lambda_max(W)``."""
+    w_max = np.linalg.eigvalsh(scenario.noise_information)[:, -1]
+    prior = max(scenario.prior.information, scenario.prior.anchor_information)
+    return wire.InformationGrowth(prior, scenario.step_size.max_alpha * 2.0 * float(w_max.sum()))
 
 
 def _load(path: str) -> Scenario:

@@ -68,7 +68,8 @@ class PublisherTap:
 
 class TappedPublisher:
     """Publishes through the rclpy ``Publisher`` and hands every message to its tap (what the
-    nodes use of a publisher: ``publish`` and ``get_subscription_count``)."""
+    nodes use of a publisher: ``publish``, ``get_subscription_count``, and the ``topic_name`` and
+    ``qos_profile`` the start-up guards compare with the ROS graph)."""
 
     __slots__ = ("_index", "publisher", "tap")
 
@@ -86,6 +87,14 @@ class TappedPublisher:
 
     def get_subscription_count(self) -> int:
         return self.publisher.get_subscription_count()
+
+    @property
+    def topic_name(self) -> str:
+        return self.publisher.topic_name
+
+    @property
+    def qos_profile(self) -> Any:
+        return self.publisher.qos_profile
 
 
 def tapped(pub: Publisher, tap: PublisherTap | None) -> Publisher | TappedPublisher:

@@ -19,9 +19,10 @@ from dataclasses import dataclass
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Pose, PoseArray, PoseWithCovarianceStamped
-from scipy.linalg.lapack import dpotrf
+from scipy.linalg.lapack import dsyevd
 from std_msgs.msg import Float64MultiArray
 
+from ..core import limits
 from ..core.algorithms import Message
 from ..core.gaussian import InfoGaussian
 from ..core.measurements import Measurement
@@ -34,7 +35,9 @@ MARGINAL_HEADER = ("version", "algorithm", "sender", "receiver", "step", "d", "n
 MEASUREMENT_SECTIONS = ("header", "rows", "fields")
 MEASUREMENT_HEADER = ("version", "observer", "step", "d", "n_rows")
 #: largest magnitude accepted in any field (information of 1e15 is far beyond any real run)
-MAX_MAGNITUDE = 1e15
+MAX_MAGNITUDE = limits.MAX_MAGNITUDE
+#: largest |z| component of a relative measurement: two coordinates within the limits, plus noise
+MAX_RELATIVE = 2 * limits.MAX_COORDINATE + 1e5
 MAX_STEP = 2**53
 
 
@@ -68,7 +71,9 @@ def _sections(msg: Raw, labels: Sequence[str]) -> tuple[np.ndarray, list[np.ndar
     data = f.data
     total = 0
     out = []
-    for _, size, _ in f.dims:
+    for label, size, stride in f.dims:
+        if stride != size and label != "fields":
+            raise WireError("malformed", f"section {label}: stride {stride} must equal its size {size}")
         out.append(data[total : total + size])
         total += size
     if total != len(data):
@@ -110,6 +115,30 @@ def encode_message(m: Message, algorithm: str) -> bytes:
     return cdr.encode(dims, data)
 
 
+def marginal_size(n_vars: int, d: int) -> int:
+    """Bytes of the marginal layout with ``n_vars`` variables of dimension ``d`` (the CDR length)."""
+    kd = n_vars * d
+    dims = (("header", 7, 7), ("var_ids", n_vars, n_vars), ("eta", kd, kd), ("information", kd * kd, kd * kd))
+    return len(cdr.encode(dims, np.zeros(7 + n_vars + kd + kd * kd)))
+
+
+@dataclass(frozen=True)
+class InformationGrowth:
+    """Twice the most information the network's measurements can have produced by a step:
+    ``bound(t) = 2 (prior + per_step (t + 1))`` on the largest eigenvalue of any belief's or
+    marginal's information matrix (``prior``: the largest prior information; ``per_step``:
+    the largest step size times the sum over every measurement of the network of the
+    largest eigenvalue of its information ``H^T W H``).  A received information matrix
+    above it cannot be genuine (rejected as ``implausible``); the factor 2 is a margin
+    (genuine traffic stays below half of the bound: ``benchmarks/plausibility.md``)."""
+
+    prior: float
+    per_step: float
+
+    def bound(self, step: int) -> float:
+        return 2.0 * (self.prior + self.per_step * (step + 1))
+
+
 @dataclass(frozen=True)
 class Expect:
     """What a receiving agent accepts on one subscription."""
@@ -121,6 +150,12 @@ class Expect:
     n_agents: int
     var_ids: tuple[int, ...] | None  # exact variables expected (None: any valid ids)
     semidefinite: bool = False  # BP messages may carry zero information
+    growth: InformationGrowth | None = None  # plausibility bound of the information (None: not checked)
+
+    @property
+    def max_bytes(self) -> int:
+        """The largest valid message on this subscription (anything longer is rejected unread)."""
+        return marginal_size(len(self.var_ids) if self.var_ids is not None else self.n_agents, self.d)
 
 
 def _int_or_fail(x: float, what: str, lo: int, hi: int) -> int:
@@ -129,18 +164,30 @@ def _int_or_fail(x: float, what: str, lo: int, hi: int) -> int:
     return int(x)
 
 
-def _check_information(lam: np.ndarray, semidefinite: bool) -> np.ndarray:
+def _check_information(lam: np.ndarray, expect: Expect, step: int) -> np.ndarray:
+    """Symmetric, positive definite (semidefinite for BP messages), within the documented
+    limits (``limits.INFORMATION_EIGENVALUE``, ``INFORMATION_CONDITION``) and below the
+    plausibility bound of ``expect.growth`` at ``step``; one symmetric eigenvalue solve."""
     scale = max(1.0, float(np.abs(lam).max()))
     if float(np.abs(lam - lam.T).max()) > 1e-9 * scale:
         raise WireError("asymmetric", "information matrix is not symmetric")
     lam = 0.5 * (lam + lam.T)
-    if semidefinite:
-        if np.linalg.eigvalsh(lam)[0] < -1e-9 * scale:
+    eig, _, err = dsyevd(lam, compute_v=0, lower=1)
+    if err != 0:  # pragma: no cover - LAPACK failure on a finite symmetric matrix
+        raise WireError("indefinite", "information matrix: eigenvalues did not converge")
+    lo, hi = float(eig[0]), float(eig[-1])
+    if expect.semidefinite:
+        if lo < -1e-9 * scale:
             raise WireError("indefinite", "information matrix has a negative eigenvalue")
+    elif lo <= 0:
+        raise WireError("indefinite", "information matrix is not positive definite")
     else:
-        _, err = dpotrf(lam, lower=1, clean=0)
-        if err != 0:
-            raise WireError("indefinite", "information matrix is not positive definite")
+        lo_lim, hi_lim = limits.INFORMATION_EIGENVALUE
+        if lo < lo_lim or hi > hi_lim or hi > limits.INFORMATION_CONDITION * lo:
+            raise WireError("information_limits", limits.information_problem(lam) or "information out of limits")
+    if expect.growth is not None and hi > expect.growth.bound(step):
+        raise WireError("implausible", f"information {hi:.3g} at step {step} exceeds {expect.growth.bound(step):.3g}, "
+                        "the most the network's measurements can have produced")
     return lam
 
 
@@ -156,7 +203,7 @@ def decode_message(msg: Raw, expect: Expect) -> Message:
         fields = _check_fields(h, ids, eta, info, expect)
     step, var_ids = fields
     kd = len(var_ids) * expect.d
-    lam = _check_information(info.reshape(kd, kd), expect.semidefinite)
+    lam = _check_information(info.reshape(kd, kd), expect, step)
     return Message(expect.sender, expect.receiver, step, InfoGaussian(var_ids, lam, eta.copy(), expect.d))
 
 
@@ -239,6 +286,11 @@ def encode_measurement_arrays(observer: int, step: int, targets: np.ndarray, z: 
     return cdr.encode(dims, data)
 
 
+def max_measurement_bytes(n_rows: int, d: int) -> int:
+    """Bytes of the largest valid measurement message: one row per neighbour."""
+    return len(encode_measurement_arrays(0, 0, np.zeros(n_rows), np.zeros((n_rows, d)), np.zeros((n_rows, d, d)), d))
+
+
 @dataclass(frozen=True)
 class MeasurementBatch:
     observer: int
@@ -278,7 +330,10 @@ def decode_measurements(msg: Raw, observer: int, neighbors: Sequence[int], d: in
             raise WireError("duplicate", f"two measurements of {target} in one step")
         seen.add(target)
         cov = _noise_covariance(r[1 + d :], d, target)
-        rows.append(Measurement(observer, target, step, r[1 : 1 + d].copy(), cov))
+        z = r[1 : 1 + d]
+        if float(np.abs(z).max()) > MAX_RELATIVE:
+            raise WireError("measurement_limits", f"measurement of {target} exceeds {MAX_RELATIVE:g} in magnitude")
+        rows.append(Measurement(observer, target, step, z.copy(), cov))
     return MeasurementBatch(observer, step, tuple(rows))
 
 
@@ -295,8 +350,10 @@ def _noise_covariance(flat: np.ndarray, d: int, target: int) -> np.ndarray:
     cov = flat.reshape(d, d).copy()
     if float(np.abs(cov - cov.T).max()) > 1e-12 * max(1.0, float(np.abs(cov).max())):
         raise WireError("asymmetric", f"noise covariance of {target} is not symmetric")
-    if dpotrf(cov, lower=1, clean=0)[1] != 0:
-        raise WireError("indefinite", f"noise covariance of {target} is not positive definite")
+    problem = limits.covariance_problem(cov)
+    if problem is not None:
+        reason = "indefinite" if "positive definite" in problem else "noise_limits"
+        raise WireError(reason, f"noise covariance of {target}: {problem}")
     cov.setflags(write=False)
     if len(_VALID_COVARIANCES) >= 4096:
         _VALID_COVARIANCES.clear()

@@ -31,6 +31,7 @@ from ..core import measurements as meas
 from ..core.scenario import Scenario
 from . import qos, topics, wire
 from .agent_node import MODES, ConfigurationError, _load
+from .graph import subscriber_matched
 from .params import BOOL, DBL, INT, STR, declare_all
 from .params import describe as _desc
 from .tap import PublisherTap, tapped
@@ -90,6 +91,7 @@ class WorldNode(Node):
         self._reported: list[tuple[int, float]] = [(-1, 0.0)] * sc.n  # last reported step, since when
         self.published = 0
         self._seen: set[int] = set()
+        self._matched: set[int] = set()  # agents whose own measurement subscription has matched
         self._started_at: float | None = None  # the first status heard starts the start_timeout clock
         self._released = False  # sync: step 0 goes out once every agent is up (or start_timeout)
         self._pub_status = tapped(self.create_publisher(wire.DiagnosticArray, topics.world_status(self.ns),
@@ -127,13 +129,26 @@ class WorldNode(Node):
 
     def _on_status(self, agent: int, msg: wire.DiagnosticArray) -> None:
         try:
+            self._serve(agent, msg)
+        except Exception as exc:  # nothing may escape a callback
+            self.get_logger().error(f"status of agent {agent} not handled: {type(exc).__name__}: {exc}", once=True)
+
+    def _serve(self, agent: int, msg: wire.DiagnosticArray) -> None:
+        try:
             values = wire.decode_status(msg)
             step = int(values["step"])
         except (wire.WireError, KeyError, ValueError):
             self.get_logger().warning(f"unreadable status from agent {agent}", once=True)
             return
+        if step < 0 or (self.steps and step > self.steps):
+            self.get_logger().warning(f"status of agent {agent} reports step {step}, outside the run", once=True)
+            return
         if self._pub[agent].get_subscription_count() == 0:
-            return  # the agent's subscription has not matched yet; its next status comes soon
+            return  # (a restarted agent) its subscription has not matched yet
+        if agent not in self._matched:
+            if not subscriber_matched(self, self._pub[agent], f"agent_{agent}"):
+                return  # the agent's own subscription has not matched yet; its next status comes soon
+            self._matched.add(agent)
         now = time.monotonic()
         self._seen.add(agent)
         if not self._released:
