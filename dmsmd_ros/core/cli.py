@@ -26,7 +26,8 @@ def add_scenario_arguments(p: argparse.ArgumentParser, *, default_agents: int = 
     g.add_argument("--prior-information", type=float, default=None, help="lambda0 of the weak prior")
     g.add_argument(
         "--step-size", default=None, metavar="SPEC",
-        help="'constant:A' or 'robbins_monro:A,T0,KAPPA' (alpha_t = A/(t+T0)^KAPPA); default constant:1",
+        help="'constant:A', 'robbins_monro:A,T0,KAPPA' (alpha_t = A/(t+T0)^KAPPA) or 'ramp:A,T0' "
+        "(alpha_t = A min(1, (t+1)/T0)); default constant:1",
     )
 
 
@@ -50,9 +51,11 @@ def parse_step_size(spec: str) -> StepSize:
             return StepSize("constant", *(vals or [1.0]))
         if kind == "robbins_monro" and len(vals) == 3:
             return StepSize("robbins_monro", vals[0], vals[1], vals[2])
+        if kind == "ramp" and len(vals) == 2:
+            return StepSize("ramp", vals[0], vals[1])
     except ValueError as exc:
         raise ScenarioError(f"--step-size {spec!r}: {exc}") from None
-    raise ScenarioError(f"--step-size {spec!r}: use 'constant:A' or 'robbins_monro:A,T0,KAPPA'")
+    raise ScenarioError(f"--step-size {spec!r}: use 'constant:A', 'robbins_monro:A,T0,KAPPA' or 'ramp:A,T0'")
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:

@@ -31,6 +31,9 @@ for the localization beliefs and the diagonal form for the mapping weights
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Any
+
 import numpy as np
 
 
@@ -40,17 +43,122 @@ def natural_gradient_step(
     expected_gradient: np.ndarray,
     expected_neg_hessian: np.ndarray,
     alpha: float = 1.0,
+    eta_v: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(Omega+, eta+)`` of one GVI step from the pooled ``v = N(mu_v, Omega_v^-1)``.
 
     ``Omega+ = Omega_v + alpha P`` and ``eta+ = Omega+ mu_v + alpha g``, i.e.
     ``mu+ = mu_v + (Omega+)^-1 alpha g`` without a solve.  ``info_v`` and ``P`` are
     matrices (dense Gaussians) or vectors (diagonal Gaussians: the diagonal of the
-    information and of ``-E[Hess]``); ``g`` and ``mu_v`` are vectors.
+    information and of ``-E[Hess]``); ``g`` and ``mu_v`` are vectors.  With ``eta_v``
+    (``= Omega_v mu_v``) the vector is formed as ``eta_v + alpha (P mu_v + g)`` — the same
+    number without multiplying ``Omega_v`` back (the localization beliefs do this: their
+    ``eta_v`` is exact, ``mu_v`` a solve).
     """
     info = info_v + alpha * expected_neg_hessian
-    if info.ndim == 1:
-        eta = info * mu_v + alpha * expected_gradient
-    else:
-        eta = info @ mu_v + alpha * expected_gradient
+    diagonal = info.ndim == 1
+    if eta_v is not None:
+        p_mu = expected_neg_hessian * mu_v if diagonal else expected_neg_hessian @ mu_v
+        return info, eta_v + alpha * (p_mu + expected_gradient)
+    eta = info * mu_v if diagonal else info @ mu_v
+    return info, eta + alpha * expected_gradient
+
+
+# ---------------------------------------------------------------------------------------------
+# the localization models: expectations over the pooled Gaussian's marginal on each measured pair
+
+HESSIANS = ("gauss_newton", "exact_psd")
+
+
+@dataclass(frozen=True)
+class GviOptions:
+    """How the expectations are taken.
+
+    * ``rule`` — the cubature rule (:mod:`~dmsmd_ros.core.cubature`) over the 4-D marginal on
+      ``(x_i, x_j)``;
+    * ``hessian`` — ``gauss_newton``: ``P = E[J^T W J]``, positive semidefinite by construction;
+      ``exact_psd``: ``P = -E[Hess log q]`` with each measurement's ``P`` projected onto the
+      positive semidefinite cone (negative eigenvalues set to zero);
+    * ``iterations`` — 1 is the paper's explicit step; ``k > 1`` repeats it with the
+      expectations under the new Gaussian ``q_k`` (iterated GVI, towards the fixed point of the
+      variational objective): ``Omega_{k+1} = Omega_v + alpha P(q_k)``,
+      ``eta_{k+1} = Omega_v mu_v + alpha (P(q_k) mu_k + g(q_k))``.
+    """
+
+    rule: str = "spherical_radial"
+    hessian: str = "gauss_newton"
+    iterations: int = 1
+
+    def __post_init__(self) -> None:
+        from .cubature import RULES
+
+        if self.rule not in RULES:
+            raise ValueError(f"gvi rule {self.rule!r} is unknown; choose one of {', '.join(RULES)}")
+        if self.hessian not in HESSIANS:
+            raise ValueError(f"gvi hessian {self.hessian!r} is unknown; choose one of {', '.join(HESSIANS)}")
+        if not (isinstance(self.iterations, int) and 1 <= self.iterations <= 100):
+            raise ValueError(f"gvi iterations must be an integer in 1..100, got {self.iterations!r}")
+
+
+def psd_projection(p: np.ndarray) -> np.ndarray:
+    """Stacked symmetric matrices with their negative eigenvalues set to zero."""
+    vals, vecs = np.linalg.eigh(0.5 * (p + np.swapaxes(p, -1, -2)))
+    return np.einsum("...ak,...k,...bk->...ab", vecs, np.clip(vals, 0.0, None), vecs)
+
+
+def expected_terms(model, z: np.ndarray, w: np.ndarray, mean: np.ndarray, cov: np.ndarray,
+                   options: GviOptions) -> tuple[np.ndarray, np.ndarray]:
+    """``g = E[grad log q]`` ``(M, 2d)`` and ``P`` ``(M, 2d, 2d)`` of ``M`` measurements of one
+    model under ``N(mean, cov)`` on their pairs (``mean (M, 2d)``, ``cov (M, 2d, 2d)``)."""
+    from .cubature import rule, sigma_points
+
+    n = mean.shape[-1]
+    d = n // 2
+    r = rule(options.rule, n)
+    pts = sigma_points(mean, cov, r)  # (M, K, 2d)
+    grad, neg_hess = model.terms(z[:, None], w[:, None], pts[..., :d], pts[..., d:],
+                                 exact=options.hessian != "gauss_newton")
+    g = np.einsum("k,mka->ma", r.weights, grad)
+    p = np.einsum("k,mkab->mab", r.weights, neg_hess)
+    p = psd_projection(p) if options.hessian == "exact_psd" else 0.5 * (p + np.swapaxes(p, -1, -2))
+    return g, p
+
+
+def pair_update(
+    info_v: np.ndarray,
+    eta_v: np.ndarray,
+    groups: list[tuple[Any, np.ndarray, np.ndarray, np.ndarray]],
+    alpha: float,
+    options: GviOptions,
+) -> tuple[np.ndarray, np.ndarray]:
+    """GVI update of a dense Gaussian ``(info_v, eta_v)`` with measurements on pairs of its variables.
+
+    ``groups``: per model ``(model, idx (M, 2d) scalar indices of (x_i, x_j), z (M, m), W (M, m, m))``.
+    One Cholesky of the current information gives its mean and covariance; each measurement
+    contributes ``E (alpha P) E^T`` to the information and its part of
+    :func:`natural_gradient_step`'s vector.
+    """
+    from .gaussian import cho_solve, cholesky
+
+    chol = cholesky(info_v)
+    dim = len(eta_v)
+    sol = cho_solve(chol, np.concatenate([eta_v[:, None], np.eye(dim)], axis=1))
+    mu_v = sol[:, 0]
+    mu, cov = mu_v, sol[:, 1:]
+    info, eta = info_v, eta_v
+    for k in range(options.iterations):
+        g_full = np.zeros(dim)
+        p_full = np.zeros((dim, dim))
+        for model, idx, z, w in groups:
+            g, p = expected_terms(model, z, w, mu[idx], cov[idx[:, :, None], idx[:, None, :]], options)
+            # the gradient of the expansion at mu_k, evaluated at mu_v (k = 0: g itself)
+            g = g + np.einsum("mab,mb->ma", p, mu[idx] - mu_v[idx]) if k else g
+            np.add.at(g_full, idx, g)
+            np.add.at(p_full, (idx[:, :, None], idx[:, None, :]), p)
+        info, eta = natural_gradient_step(info_v, mu_v, g_full, p_full, alpha, eta_v)
+        info = 0.5 * (info + info.T)
+        if k + 1 < options.iterations:
+            chol = cholesky(info)
+            sol = cho_solve(chol, np.concatenate([eta[:, None], np.eye(dim)], axis=1))
+            mu, cov = sol[:, 0], sol[:, 1:]
     return info, eta

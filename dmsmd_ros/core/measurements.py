@@ -1,83 +1,82 @@
-"""Relative-position measurements — the one place that fixes their convention.
+"""Measurements: the stream of every agent's measurements of its neighbours, and the likelihood update.
 
-``z_ij = x_j - x_i + v``, ``v ~ N(0, R_ij)``: "where neighbour j is, seen from i"
-(DESIGN.md §1).  As a linear-Gaussian model over the stacked pair ``(x_i, x_j)``
-the Jacobian is ``H = [-I, I]``.  ``R_ij`` is a covariance; its information
-``W_ij = R_ij^-1`` is computed once per edge by the scenario.
+Each directed edge ``i -> j`` of a scenario has one measurement model
+(:mod:`dmsmd_ros.core.likelihoods`: ``relative`` — the default, ``z_ij = x_j - x_i + v`` —
+``range``, ``bearing``, ``range_bearing``) and a noise covariance ``R_ij``; agent i receives
+one ``z_ij`` per neighbour at every step.  Steps are arrays ``(E, M)`` aligned with
+``scenario.directed_edges``, ``M`` the largest measurement dimension of the scenario's models
+(a model with fewer components leaves the rest zero).
 
-Measurements are generated from ``(seed, t)`` alone, so the world node and the
-batch simulator produce bit-identical streams step by step.
+Measurements are generated from ``(seed, t)`` alone, so the world node and the batch simulator
+produce bit-identical streams step by step.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 
 from .gaussian import InfoGaussian
+from .likelihoods import MODELS
+from .likelihoods.relative import relative_jacobian
 from .scenario import Scenario
 
-
-@lru_cache(maxsize=8)
-def relative_jacobian(d: int) -> np.ndarray:
-    """``H = [-I, I]`` of ``z_ij`` with respect to ``(x_i, x_j)`` (read-only)."""
-    eye = np.eye(d)
-    h = np.concatenate([-eye, eye], axis=1)
-    h.setflags(write=False)
-    return h
-
-
-def pair_information(noise_information: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Information ``(H^T W H, H^T W z)`` of one measurement over ``(x_i, x_j)``."""
-    d = len(z)
-    h = relative_jacobian(d)
-    hw = h.T @ noise_information
-    return hw @ h, hw @ z
+__all__ = ["Measurement", "for_agent", "generate", "generate_step", "likelihood_update", "pair_information",
+           "relative_jacobian", "stacked_pair_information"]
 
 
 @dataclass(frozen=True)
 class Measurement:
-    """Agent ``observer``'s measurement ``z`` of ``target`` at step ``step`` (noise covariance)."""
+    """Agent ``observer``'s measurement ``z`` of ``target`` at step ``step`` (noise covariance,
+    measurement model by name)."""
 
     observer: int
     target: int
     step: int
     z: np.ndarray
     noise_cov: np.ndarray
+    model: str = "relative"
 
 
 def generate_step(scenario: Scenario, seed: int, t: int) -> np.ndarray:
-    """All measurements of step ``t``: ``(E, d)`` aligned with ``scenario.directed_edges``.
+    """All measurements of step ``t``: ``(E, M)`` aligned with ``scenario.directed_edges``.
 
-    ``z = x_j - x_i + L w`` with ``L L^T = R_ij`` and ``w`` standard normal drawn
-    from ``numpy.random.default_rng([seed, t])``.
+    ``z = h(x_i, x_j) + L w`` (angles wrapped) with ``L L^T = R_ij`` and ``w`` standard normal
+    drawn from ``numpy.random.default_rng([seed, t])`` as one ``(E, M)`` array.
     """
     if t < 0 or seed < 0:
         raise ValueError("seed and step must be non-negative")
     e = scenario.directed_edges
-    d = scenario.d
+    width = scenario.z_width
     rng = np.random.default_rng([seed, t])
-    w = rng.standard_normal((len(e), d))
-    chol = np.linalg.cholesky(scenario.noise_cov)
-    true_rel = scenario.positions[e[:, 1]] - scenario.positions[e[:, 0]]
-    return true_rel + np.einsum("eab,eb->ea", chol, w)
+    w = rng.standard_normal((len(e), width))
+    if len(scenario.model_groups) == 1 and scenario.model_groups[0][0].z_dim(scenario.d) == width:
+        model, _ = scenario.model_groups[0]  # one model on every edge (the common case): no gathering
+        return model.sample(scenario.positions[e[:, 0]], scenario.positions[e[:, 1]], scenario.noise_chol, w)
+    out = np.zeros((len(e), width))
+    for model, ks in scenario.model_groups:
+        m = model.z_dim(scenario.d)
+        out[ks, :m] = model.sample(scenario.positions[e[ks, 0]], scenario.positions[e[ks, 1]],
+                                   scenario.noise_chol[ks, :m, :m], w[ks, :m])
+    return out
 
 
 def generate(scenario: Scenario, seed: int, steps: int) -> np.ndarray:
-    """Measurements of steps ``0..steps-1``: ``(steps, E, d)``."""
+    """Measurements of steps ``0..steps-1``: ``(steps, E, M)``."""
     if steps == 0:
-        return np.zeros((0, len(scenario.directed_edges), scenario.d))
+        return np.zeros((0, len(scenario.directed_edges), scenario.z_width))
     return np.stack([generate_step(scenario, seed, t) for t in range(steps)])
 
 
 def for_agent(scenario: Scenario, z_step: np.ndarray, agent: int, t: int) -> list[Measurement]:
-    """Agent ``agent``'s measurements out of one step's ``(E, d)`` array."""
+    """Agent ``agent``'s measurements out of one step's ``(E, M)`` array."""
     e = scenario.directed_edges
     lo, hi = np.searchsorted(e[:, 0], [agent, agent + 1])  # edges are sorted by observer
-    return [Measurement(agent, int(e[k, 1]), t, z_step[k], scenario.noise_cov[k]) for k in range(lo, hi)]
+    names, dims = scenario.edge_models, scenario.edge_z_dims
+    return [Measurement(agent, int(e[k, 1]), t, z_step[k, : dims[k]], scenario.edge_noise(k), names[k])
+            for k in range(lo, hi)]
 
 
 def likelihood_update(
@@ -85,22 +84,50 @@ def likelihood_update(
     measurements: Sequence[Measurement],
     alpha: float,
     noise_information: Callable[[np.ndarray], np.ndarray],
+    gvi=None,
 ) -> InfoGaussian:
-    """Bayesian (tempered) update of ``g`` with an agent's relative measurements.
+    """Bayesian (tempered) update of ``g`` with an agent's measurements (``g`` holds every pair).
 
-    Each ``z_ij`` adds ``alpha H^T W H`` and ``alpha H^T W z`` on ``(x_i, x_j)``
-    (paper Lemma "Likelihood update"); ``g`` must hold both variables.
+    All linear (relative positions): the closed form, each ``z_ij`` adds ``alpha H^T W H`` and
+    ``alpha H^T W z`` on ``(x_i, x_j)`` (paper Lemma "Likelihood update").  Otherwise one GVI
+    step over all of them (:func:`dmsmd_ros.core.gvi.pair_update`, options ``gvi``), in which a
+    linear model contributes exactly the same terms.
     """
     if not measurements:
         return g
-    info = g.info.copy()
-    eta = g.eta.copy()
-    for m in measurements:
-        idx = g.indices((m.observer, m.target))
-        j_pair, hw = _pair_terms(noise_information(m.noise_cov))
-        info[idx[:, None], idx] += alpha * j_pair
-        eta[idx] += alpha * (hw @ m.z)
+    if all(MODELS[m.model].linear for m in measurements):
+        info = g.info.copy()
+        eta = g.eta.copy()
+        for m in measurements:
+            idx = g.indices((m.observer, m.target))
+            j_pair, hw = _pair_terms(noise_information(m.noise_cov))
+            info[idx[:, None], idx] += alpha * j_pair
+            eta[idx] += alpha * (hw @ m.z)
+        return InfoGaussian(g.var_ids, info, eta, g.d)
+    from .gvi import GviOptions, pair_update
+
+    info, eta = pair_update(g.info, g.eta, measurement_groups(g, measurements, noise_information), alpha,
+                            gvi or GviOptions())
     return InfoGaussian(g.var_ids, info, eta, g.d)
+
+
+def measurement_groups(g: InfoGaussian, measurements: Sequence[Measurement],
+                       noise_information: Callable[[np.ndarray], np.ndarray]) -> list[tuple]:
+    """Per model: ``(model, pair indices (M, 2d) in g's layout, z (M, m), W (M, m, m))``."""
+    by_model: dict[str, list[Measurement]] = {}
+    for m in measurements:
+        by_model.setdefault(m.model, []).append(m)
+    return [(MODELS[name], np.stack([g.indices((m.observer, m.target)) for m in ms]),
+             np.stack([m.z for m in ms]), np.stack([noise_information(m.noise_cov) for m in ms]))
+            for name, ms in by_model.items()]
+
+
+def pair_information(noise_information: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Information ``(H^T W H, H^T W z)`` of one relative measurement over ``(x_i, x_j)``."""
+    d = len(z)
+    h = relative_jacobian(d)
+    hw = h.T @ noise_information
+    return hw @ h, hw @ z
 
 
 _PAIR_CACHE: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
@@ -121,7 +148,7 @@ def _pair_terms(noise_information: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def stacked_pair_information(noise_information: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`pair_information` for many measurements at once: ``(E, 2d, 2d)``, ``(E, 2d)``."""
+    """:func:`pair_information` for many relative measurements at once: ``(E, 2d, 2d)``, ``(E, 2d)``."""
     h = relative_jacobian(z.shape[-1])
     hw = np.einsum("ak,eab->ekb", h, noise_information)  # H^T W, (E, 2d, d)
     return np.einsum("ekb,bl->ekl", hw, h), np.einsum("ekb,eb->ek", hw, z)

@@ -24,9 +24,10 @@ import numpy as np
 import scipy.sparse as sp
 import yaml
 
-from . import graphs, limits, yamlio
+from . import graphs, likelihoods, limits, yamlio
 from .gaussian import information_from_covariance
 from .graphs import Edges, GraphError
+from .gvi import GviOptions
 from .step_size import StepSize
 from .weights import WeightsError, adjacency, check_doubly_stochastic, metropolis_hastings, sinkhorn
 
@@ -37,16 +38,49 @@ class ScenarioError(ValueError):
     """An invalid scenario; the message names the key or property at fault."""
 
 
+PRIOR_MEANS = ("zero", "centroid")
+
+
 @dataclass(frozen=True)
 class Prior:
-    """Initial beliefs: weak ``information * I`` at mean 0 for every variable, and a
+    """Initial beliefs: weak ``information * I`` at ``mean`` for every variable, and a
     strong ``anchor_information * I`` at the known position for an anchor's own
-    variable, held by the anchor agent (DESIGN.md §3, "Prior")."""
+    variable, held by the anchor agent (DESIGN.md §3, "Prior").
+
+    ``mean``: ``"zero"`` (the origin, the default), ``"centroid"`` (the anchors' centroid,
+    which every agent knows) or a point."""
 
     information: float = 1e-2
     anchor_information: float = 1e6
+    mean: str | tuple[float, ...] = "zero"
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"information": self.information, "anchor_information": self.anchor_information}
+        if self.mean != "zero":
+            out["mean"] = self.mean if isinstance(self.mean, str) else list(self.mean)
+        return out
+
+    def mean_point(self, anchor_positions: np.ndarray) -> np.ndarray:
+        """The prior mean of a non-anchor variable."""
+        d = anchor_positions.shape[1]
+        if self.mean == "zero":
+            return np.zeros(d)
+        if self.mean == "centroid":
+            return anchor_positions.mean(axis=0)
+        if len(self.mean) != d:
+            raise ScenarioError(f"prior.mean must have {d} coordinates, got {list(self.mean)}")
+        return np.asarray(self.mean, dtype=float)
 
     def __post_init__(self) -> None:
+        if isinstance(self.mean, str):
+            if self.mean not in PRIOR_MEANS:
+                raise ScenarioError(f"prior.mean must be 'zero', 'centroid' or a point, got {self.mean!r}")
+        else:
+            m = tuple(self.mean)
+            if not m or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x)
+                            or abs(x) > limits.MAX_COORDINATE for x in m):
+                raise ScenarioError(f"prior.mean must be 'zero', 'centroid' or a point within the limits, got {m!r}")
+            object.__setattr__(self, "mean", tuple(float(x) for x in m))
         for key, bounds in (("information", limits.PRIOR_INFORMATION),
                             ("anchor_information", limits.ANCHOR_INFORMATION)):
             v = getattr(self, key)
@@ -64,13 +98,18 @@ class Scenario:
     edges: Edges
     positions: np.ndarray
     anchors: tuple[int, ...] = (0,)
-    noise_cov: np.ndarray | None = None  # (E_directed, d, d), aligned with directed_edges
+    noise_cov: np.ndarray | None = None  # (E_directed, M, M), aligned with directed_edges (see models)
     weights: sp.csr_matrix | np.ndarray | None = None  # (n, n), kept sparse; default Metropolis–Hastings
     prior: Prior = field(default_factory=Prior)
     step_size: StepSize = field(default_factory=StepSize)
     variables: tuple[tuple[int, ...], ...] | None = None  # X_i; default N_i
     name: str = "scenario"
     weights_method: str = "metropolis"
+    #: the measurement model of each directed edge (names of :mod:`.likelihoods`; None: all relative).
+    #: ``noise_cov[k]`` is ``M x M`` with ``M`` the largest measurement dimension of the models
+    #: present; edge k's covariance is its top-left ``m_k x m_k`` block (the rest is identity).
+    models: tuple[str, ...] | None = None
+    gvi: GviOptions = field(default_factory=GviOptions)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -109,16 +148,33 @@ class Scenario:
         if len(set(anchors)) != len(anchors):
             raise ScenarioError(f"anchors: repeated anchor ids {list(anchors)}")
         set_(self, "anchors", anchors)
-        # noise
+        # measurement models and noise
         e_dir = len(self.directed_edges)
+        if self.models is None:
+            set_(self, "models", ("relative",) * e_dir)
+        models = tuple(str(m) for m in self.models)
+        if len(models) != e_dir:
+            raise ScenarioError(f"measurement: need one model per directed edge ({e_dir}), got {len(models)}")
+        for name in sorted(set(models)):
+            try:
+                likelihoods.get(name).z_dim(d)
+            except (likelihoods.ModelError, ValueError) as exc:
+                raise ScenarioError(f"measurement.model: {exc}") from None
+        set_(self, "models", models)
+        width = max(likelihoods.get(m).z_dim(d) for m in set(models)) if models else d
         if self.noise_cov is None:
-            set_(self, "noise_cov", np.broadcast_to(np.eye(d), (e_dir, d, d)).copy())
+            set_(self, "noise_cov", np.broadcast_to(np.eye(width), (e_dir, width, width)).copy())
         cov = np.asarray(self.noise_cov, dtype=float)
-        if cov.shape != (e_dir, d, d):
-            raise ScenarioError(f"noise: need one {d}x{d} covariance per directed edge, got shape {cov.shape}")
-        for k, (i, j) in enumerate(self.directed_edges):
-            _check_covariance(cov[k], f"noise for measurement {i}->{j}")
+        if cov.shape != (e_dir, width, width):
+            raise ScenarioError(f"noise: need one {width}x{width} covariance per directed edge, got shape {cov.shape}")
+        dims = self.edge_z_dims
+        flat = np.concatenate([cov.reshape(e_dir, -1), dims[:, None]], axis=1) if e_dir else np.zeros((0, 1))
+        _, first = np.unique(flat, axis=0, return_index=True)  # each distinct covariance is checked once
+        for k in sorted(first.tolist()):
+            i, j = self.directed_edges[k]
+            _check_covariance(cov[k, : dims[k], : dims[k]], f"noise for measurement {i}->{j} ({models[k]})")
         set_(self, "noise_cov", cov)
+        self._check_anchors()
         # weights
         if self.weights is None:
             set_(self, "weights", metropolis_hastings(n, edges))
@@ -158,10 +214,58 @@ class Scenario:
         if not isinstance(self.step_size, StepSize):
             raise ScenarioError("step_size must be a StepSize")
 
+    def _check_anchors(self) -> None:
+        """Enough anchors for every model present (range-only 2-D needs 3 non-collinear ones)."""
+        need = max((likelihoods.get(m) for m in set(self.models)), key=lambda m: m.min_anchors)
+        if len(self.anchors) < need.min_anchors:
+            raise ScenarioError(f"anchors: {len(self.anchors)} anchor(s) for {need.name} measurements; "
+                                f"{need.anchor_reason}")
+        if need.min_anchors >= 3 and all(m == need.name for m in self.models):
+            spread = self.anchor_positions - self.anchor_positions.mean(axis=0)
+            if np.linalg.matrix_rank(spread, tol=1e-6 * max(1.0, float(np.abs(spread).max()))) < self.d:
+                raise ScenarioError(f"anchors: the anchors {list(self.anchors)} are collinear; {need.anchor_reason}")
+
     # ---- derived structure -------------------------------------------------
     @property
     def d(self) -> int:
         return int(np.asarray(self.positions).shape[1])
+
+    @property
+    def z_width(self) -> int:
+        """``M``: the largest measurement dimension of the scenario's models (the last axis of a step)."""
+        return int(np.asarray(self.noise_cov).shape[1])
+
+    @property
+    def linear(self) -> bool:
+        """Every measurement is linear (relative positions): the closed-form updates apply."""
+        return all(likelihoods.get(m).linear for m in set(self.models))
+
+    @property
+    def edge_models(self) -> tuple[str, ...]:
+        return self.models
+
+    @cached_property
+    def edge_z_dims(self) -> np.ndarray:
+        """``m_k`` of each directed edge."""
+        dims = {m: likelihoods.get(m).z_dim(self.d) for m in set(self.models)}
+        return np.array([dims[m] for m in self.models], dtype=np.int64)
+
+    @cached_property
+    def model_groups(self) -> list[tuple[likelihoods.PairModel, np.ndarray]]:
+        """``(model, directed-edge indices)`` for each model present, in the registry's order."""
+        names = np.asarray(self.models)
+        return [(model, np.flatnonzero(names == name)) for name, model in likelihoods.MODELS.items()
+                if np.any(names == name)]
+
+    def edge_noise(self, k: int) -> np.ndarray:
+        """``R`` of directed edge ``k`` (``m_k x m_k``, a view)."""
+        m = self.edge_z_dims[k]
+        return self.noise_cov[k, :m, :m]
+
+    @cached_property
+    def noise_chol(self) -> np.ndarray:
+        """Lower Cholesky factors of every (padded) noise covariance, ``(E, M, M)``."""
+        return np.linalg.cholesky(self.noise_cov) if len(self.noise_cov) else self.noise_cov.copy()
 
     @cached_property
     def neighbors(self) -> tuple[tuple[int, ...], ...]:
@@ -185,8 +289,14 @@ class Scenario:
 
     @cached_property
     def noise_information(self) -> np.ndarray:
-        """``W_ij = R_ij^-1`` per directed edge — the one place covariance becomes information."""
-        return np.stack([information_from_covariance(r) for r in self.noise_cov])
+        """``W_ij = R_ij^-1`` per directed edge (padded like ``noise_cov``) — the one place
+        covariance becomes information."""
+        if not len(self.noise_cov):
+            return self.noise_cov.copy()
+        _, first, inverse = np.unique(self.noise_cov.reshape(len(self.noise_cov), -1), axis=0, return_index=True,
+                                      return_inverse=True)
+        distinct = np.stack([information_from_covariance(self.noise_cov[k]) for k in first])
+        return distinct[np.asarray(inverse).ravel()]
 
     def shared(self, i: int, j: int) -> tuple[int, ...]:
         """``S_ij = X_i ∩ X_j`` (sorted)."""
@@ -202,10 +312,16 @@ class Scenario:
     def with_step_size(self, step_size: StepSize) -> Scenario:
         return _replace(self, step_size=step_size)
 
+    def with_options(self, **changes: Any) -> Scenario:
+        """The same scenario with other ``prior``, ``step_size`` or ``gvi`` (validated again)."""
+        unknown = set(changes) - {"prior", "step_size", "gvi", "name"}
+        if unknown:
+            raise ValueError(f"cannot change {sorted(unknown)} of a scenario")
+        return _replace(self, **changes)
+
     # ---- YAML ----------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         d = self.d
-        default = self.noise_cov[0] if len(self.noise_cov) else np.eye(d)
         out: dict[str, Any] = {
             "dmsmd_scenario": FORMAT_VERSION,
             "name": self.name,
@@ -214,17 +330,12 @@ class Scenario:
             "edges": [list(e) for e in self.edges],
             "positions": self.positions.tolist(),
             "anchors": list(self.anchors),
-            "noise": {"default": _cov_to_yaml(default)},
-            "prior": {"information": self.prior.information, "anchor_information": self.prior.anchor_information},
+            **self._measurement_yaml(),
+            "prior": self.prior.to_dict(),
             "step_size": self.step_size.to_dict(),
         }
-        overrides = {
-            f"{i}->{j}": _cov_to_yaml(self.noise_cov[k])
-            for k, (i, j) in enumerate(self.directed_edges)
-            if not np.array_equal(self.noise_cov[k], default)
-        }
-        if overrides:
-            out["noise"]["edges"] = overrides
+        if self.gvi != GviOptions():
+            out["gvi"] = {"rule": self.gvi.rule, "hessian": self.gvi.hessian, "iterations": self.gvi.iterations}
         if self.weights_method == "explicit":
             out["weights"] = self.weights.toarray().tolist()
         else:
@@ -233,12 +344,33 @@ class Scenario:
             out["variables"] = {i: list(x) for i, x in enumerate(self.variables)}
         return out
 
+    def _measurement_yaml(self) -> dict[str, Any]:
+        """``noise:`` (every edge relative, as before models existed) or ``measurement:``."""
+        d = self.d
+        if not len(self.models):
+            return {"noise": {"default": 1.0}}
+        specs = [(self.models[k], likelihoods.get(self.models[k]).noise_to_yaml(self.edge_noise(k)))
+                 for k in range(len(self.models))]
+        default = specs[0]
+        overrides = {f"{i}->{j}": spec for (i, j), spec in zip(self.directed_edges.tolist(), specs, strict=True)
+                     if spec != default}
+        if set(self.models) == {"relative"}:
+            noise: dict[str, Any] = {"default": _cov_to_yaml(self.edge_noise(0).reshape(d, d))}
+            if overrides:
+                noise["edges"] = {k: _cov_to_yaml(np.asarray(v[1]["noise"], dtype=float) * (
+                    1 if isinstance(v[1]["noise"], list) else np.eye(d))) for k, v in overrides.items()}
+            return {"noise": noise}
+        block: dict[str, Any] = {"model": default[0], **default[1]}
+        if overrides:
+            block["edges"] = {k: {"model": m, **params} for k, (m, params) in overrides.items()}
+        return {"measurement": block}
+
 
 def _replace(s: Scenario, **changes: Any) -> Scenario:
     kw = dict(
         n=s.n, edges=s.edges, positions=s.positions, anchors=s.anchors, noise_cov=s.noise_cov,
         weights=s.weights, prior=s.prior, step_size=s.step_size, variables=s.variables,
-        name=s.name, weights_method=s.weights_method,
+        name=s.name, weights_method=s.weights_method, models=s.models, gvi=s.gvi,
     )
     kw.update(changes)
     return Scenario(**kw)
@@ -307,6 +439,9 @@ def make_scenario(
     prior: Prior | None = None,
     step_size: StepSize | None = None,
     anchor: int = 0,
+    anchors: Sequence[int] | None = None,
+    measurement: Mapping[str, Any] | None = None,
+    gvi: GviOptions | None = None,
     name: str | None = None,
 ) -> Scenario:
     """A scenario from a graph name (see :func:`dmsmd_ros.core.graphs.build`).
@@ -314,7 +449,9 @@ def make_scenario(
     Positions: on a circle (neighbour spacing ``spacing``) for line/ring/circulant/
     complete/benchmark graphs, on a lattice for ``grid``, the generating points
     for ``geometric`` (scaled so the connection radius is ``spacing``); then
-    translated so that the anchor sits at the origin.  Noise ``R_ij = noise * I``.
+    translated so that the (first) anchor sits at the origin.  Noise ``R_ij = noise * I``
+    (relative positions), or ``measurement`` as in a scenario file's ``measurement:`` block
+    (e.g. ``{"model": "range", "sigma": 0.1}``); ``anchors`` replaces the single ``anchor``.
     """
     check_agent_count(n)
     bound = graphs.edge_count_bound(graph, n, mean_degree)
@@ -333,21 +470,28 @@ def make_scenario(
         pos = np.array([[spacing * (k % cols), spacing * (k // cols)] for k in range(n)], dtype=float)
     else:
         pos = _circle_layout(n, spacing)
-    if not 0 <= anchor < n:
-        raise ScenarioError(f"anchors: unknown anchor id {anchor} (agents are 0..{n - 1})")
-    pos = pos - pos[anchor]
+    anchors_t = tuple(int(a) for a in (anchors if anchors is not None else (anchor,)))
+    if not anchors_t or any(not 0 <= a < n for a in anchors_t):
+        raise ScenarioError(f"anchors: unknown anchor id in {list(anchors_t)} (agents are 0..{n - 1})")
+    pos = pos - pos[anchors_t[0]]
     if not (math.isfinite(noise) and noise > 0):
         raise ScenarioError(f"noise must be a positive number, got {noise}")
     _check_covariance(noise * np.eye(2), f"noise {noise:g}")
-    e_dir = 2 * len(edges)
+    directed = sorted({(i, j) for i, j in edges} | {(j, i) for i, j in edges})
+    if measurement is None:
+        models, cov = None, np.broadcast_to(noise * np.eye(2), (len(directed), 2, 2)).copy()
+    else:
+        models, cov = measurement_plan({**measurement}, 2, directed, "measurement")
     return Scenario(
         n=n,
         edges=edges,
         positions=pos,
-        anchors=(anchor,),
-        noise_cov=np.broadcast_to(noise * np.eye(2), (e_dir, 2, 2)).copy(),
+        anchors=anchors_t,
+        noise_cov=cov,
+        models=models,
         prior=prior or Prior(),
         step_size=step_size or StepSize(),
+        gvi=gvi or GviOptions(),
         name=name or f"{graph}{n}",
     )
 
@@ -357,12 +501,14 @@ def make_scenario(
 
 _TOP_KEYS = {
     "dmsmd_scenario", "name", "agents", "dimension", "edges", "positions", "anchors",
-    "noise", "weights", "prior", "step_size", "variables", "graph",
+    "noise", "measurement", "weights", "prior", "step_size", "variables", "graph", "gvi",
 }
 _GRAPH_KEYS = {"kind", "seed", "mean_degree", "spacing"}
 _NOISE_KEYS = {"default", "edges"}
-_PRIOR_KEYS = {"information", "anchor_information"}
+_PRIOR_KEYS = {"information", "anchor_information", "mean"}
 _STEP_KEYS = {"kind", "a", "t0", "kappa"}
+_GVI_KEYS = {"rule", "hessian", "iterations"}
+_PARAMETER_KEYS = {k for m in likelihoods.MODELS.values() for k in m.parameter_keys}
 
 
 def _check_keys(mapping: Mapping[str, Any], allowed: set[str], where: str) -> None:
@@ -421,17 +567,22 @@ def scenario_from_dict(data: Any) -> Scenario:
     name = str(data.get("name", "scenario"))
     prior_d = data.get("prior", {}) or {}
     _check_keys(prior_d, _PRIOR_KEYS, "prior")
-    prior = Prior(**{k: _number(v, f"prior.{k}", positive=True) for k, v in prior_d.items()})
+    prior = Prior(**{k: (_prior_mean(v) if k == "mean" else _number(v, f"prior.{k}", positive=True))
+                     for k, v in prior_d.items()})
+    gvi_d = data.get("gvi", {}) or {}
+    _check_keys(gvi_d, _GVI_KEYS, "gvi")
+    try:
+        gvi = GviOptions(**{k: (_int(v, "gvi.iterations") if k == "iterations" else str(v)) for k, v in gvi_d.items()})
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from None
     step_d = data.get("step_size", {}) or {}
     _check_keys(step_d, _STEP_KEYS, "step_size")
     try:
         step = StepSize(**{k: (v if k == "kind" else _number(v, f"step_size.{k}")) for k, v in step_d.items()})
     except ValueError as exc:
         raise ScenarioError(str(exc)) from None
-    noise_d = data.get("noise", {"default": 1.0})
-    if isinstance(noise_d, (int, float)) and not isinstance(noise_d, bool):
-        noise_d = {"default": noise_d}
-    _check_keys(noise_d, _NOISE_KEYS, "noise")
+    if "noise" in data and "measurement" in data:
+        raise ScenarioError("noise: give the noise inside measurement (measurement.noise for relative positions)")
 
     if "graph" in data:
         g = data["graph"]
@@ -445,15 +596,15 @@ def scenario_from_dict(data: Any) -> Scenario:
             raise ScenarioError("agents is required")
         check_agent_count(data["agents"])
         anchors = data.get("anchors", [0])
-        if not isinstance(anchors, list) or len(anchors) != 1:
-            raise ScenarioError("anchors: a generated graph takes exactly one anchor, e.g. [0]")
+        if not isinstance(anchors, list) or not anchors:
+            raise ScenarioError("anchors must be a non-empty list of agent ids, e.g. [0]")
         base = make_scenario(
             str(g["kind"]),
             _int(data["agents"], "agents"),
             seed=_int(g.get("seed", 0), "graph.seed"),
             mean_degree=_number(g.get("mean_degree", 6.0), "graph.mean_degree", positive=True),
             spacing=_number(g.get("spacing", 10.0), "graph.spacing", positive=True),
-            anchor=_int(anchors[0], "anchors[0]"),
+            anchors=[_int(a, "anchors[]") for a in anchors],
             name=name,
         )
         n, edges, positions, anchors_t = base.n, base.edges, base.positions, base.anchors
@@ -491,18 +642,10 @@ def scenario_from_dict(data: Any) -> Scenario:
     except GraphError as exc:
         raise ScenarioError(f"edges: {exc}") from None
     nb_pairs = sorted({(i, j) for i, j in undirected} | {(j, i) for i, j in undirected})
-    default = _cov_from_yaml(noise_d.get("default", 1.0), d, "noise.default")
-    cov = np.broadcast_to(default, (len(nb_pairs), d, d)).copy()
-    index = {p: k for k, p in enumerate(nb_pairs)}
-    for key, val in (noise_d.get("edges") or {}).items():
-        try:
-            a_s, b_s = str(key).split("->")
-            pair = (int(a_s), int(b_s))
-        except ValueError:
-            raise ScenarioError(f"noise.edges key {key!r} must look like 'i->j'") from None
-        if pair not in index:
-            raise ScenarioError(f"noise.edges.{key}: {pair[0]} and {pair[1]} are not neighbours")
-        cov[index[pair]] = _cov_from_yaml(val, d, f"noise.edges.{key}")
+    if "measurement" in data:
+        models, cov = measurement_plan(data["measurement"], d, nb_pairs, "measurement")
+    else:
+        models, cov = None, _relative_noise(data.get("noise", {"default": 1.0}), d, nb_pairs)
     weights_spec = data.get("weights", "metropolis")
     weights_method = "explicit"
     try:
@@ -547,13 +690,95 @@ def scenario_from_dict(data: Any) -> Scenario:
         positions=positions,
         anchors=anchors_t,
         noise_cov=cov,
+        models=models,
         weights=weights,
         prior=prior,
         step_size=step,
         variables=variables,
         name=name,
         weights_method=weights_method,
+        gvi=gvi,
     )
+
+
+def _prior_mean(value: Any) -> str | tuple[float, ...]:
+    if isinstance(value, str):
+        return value
+    if isinstance(value, list) and value:
+        return tuple(_number(v, "prior.mean[]") for v in value)
+    raise ScenarioError(f"prior.mean must be 'zero', 'centroid' or a point [x, y], got {value!r}")
+
+
+def _edge_key(key: Any, index: Mapping[tuple[int, int], int], where: str) -> int:
+    try:
+        a_s, b_s = str(key).split("->")
+        pair = (int(a_s), int(b_s))
+    except ValueError:
+        raise ScenarioError(f"{where} key {key!r} must look like 'i->j'") from None
+    if pair not in index:
+        raise ScenarioError(f"{where}.{key}: {pair[0]} and {pair[1]} are not neighbours")
+    return index[pair]
+
+
+def _relative_noise(noise_d: Any, d: int, nb_pairs: Sequence[tuple[int, int]]) -> np.ndarray:
+    """The ``noise:`` block (relative positions on every edge): ``(E, d, d)``."""
+    if isinstance(noise_d, (int, float)) and not isinstance(noise_d, bool):
+        noise_d = {"default": noise_d}
+    _check_keys(noise_d, _NOISE_KEYS, "noise")
+    default = _cov_from_yaml(noise_d.get("default", 1.0), d, "noise.default")
+    cov = np.broadcast_to(default, (len(nb_pairs), d, d)).copy()
+    index = {p: k for k, p in enumerate(nb_pairs)}
+    edges_d = noise_d.get("edges") or {}
+    if not isinstance(edges_d, Mapping):
+        raise ScenarioError("noise.edges must map 'i->j' to a covariance")
+    for key, val in edges_d.items():
+        cov[_edge_key(key, index, "noise.edges")] = _cov_from_yaml(val, d, f"noise.edges.{key}")
+    return cov
+
+
+def measurement_plan(spec: Any, d: int, nb_pairs: Sequence[tuple[int, int]],
+                     where: str) -> tuple[tuple[str, ...], np.ndarray]:
+    """The ``measurement:`` block: a default model with its noise parameters, and per directed
+    edge ``"i->j": {model: ..., <parameters>}`` overrides.  Returns the model of every directed
+    edge and the noise covariances padded to ``(E, M, M)`` (identity outside each edge's block)."""
+
+    def one(entry: Any, key: str, base: tuple[str, dict[str, Any]] | None) -> tuple[str, np.ndarray]:
+        _check_keys(entry, {"model", *_PARAMETER_KEYS} | ({"edges"} if base is None else set()), key)
+        name = str(entry.get("model", base[0] if base else "relative"))
+        try:
+            model = likelihoods.get(name)
+        except likelihoods.ModelError as exc:
+            raise ScenarioError(f"{key}.model: {exc}") from None
+        wrong = sorted(set(entry) - {"model", "edges", *model.parameter_keys})
+        if wrong:
+            raise ScenarioError(f"{key}.{wrong[0]}: not a parameter of the {name} model "
+                                f"(it takes {', '.join(model.parameter_keys)})")
+        params = {k: entry[k] for k in model.parameter_keys if k in entry}
+        if base is not None and name == base[0]:
+            params = {**base[1], **params}
+        try:
+            r = model.noise_from_yaml(params, d, key)
+        except likelihoods.ModelError as exc:
+            raise ScenarioError(str(exc)) from None
+        _check_covariance(r, key)
+        return name, r
+
+    if not isinstance(spec, Mapping):
+        raise ScenarioError(f"{where} must be a mapping like {{model: range, sigma: 0.1}}")
+    default_name, default_cov = one(spec, where, None)
+    base = (default_name, {k: spec[k] for k in likelihoods.get(default_name).parameter_keys if k in spec})
+    entries: list[tuple[str, np.ndarray]] = [(default_name, default_cov)] * len(nb_pairs)
+    index = {p: k for k, p in enumerate(nb_pairs)}
+    edges_d = spec.get("edges") or {}
+    if not isinstance(edges_d, Mapping):
+        raise ScenarioError(f"{where}.edges must map 'i->j' to {{model: ..., <parameters>}}")
+    for key, entry in edges_d.items():
+        entries[_edge_key(key, index, f"{where}.edges")] = one(entry, f"{where}.edges.{key}", base)
+    width = max((len(r) for _, r in entries), default=d)
+    cov = np.broadcast_to(np.eye(width), (len(entries), width, width)).copy()
+    for k, (_, r) in enumerate(entries):
+        cov[k, : len(r), : len(r)] = r
+    return tuple(name for name, _ in entries), cov
 
 
 def _parse_int(s: str, key: str) -> int:

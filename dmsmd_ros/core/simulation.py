@@ -20,6 +20,7 @@ import numpy as np
 
 from . import measurements as meas
 from .algorithms import ALGORITHMS, AgentContext, Message, centralized, get
+from .algorithms.base import check_supported
 from .gaussian import InfoGaussian, mean
 from .scenario import Scenario
 
@@ -126,15 +127,15 @@ def simulate(
         raise ValueError("steps must be non-negative")
     options = dict(options or {})
     z = meas.generate(scenario, seed, steps) if measurements is None else np.asarray(measurements, dtype=float)
-    if z.shape != (steps, len(scenario.directed_edges), scenario.d):
-        raise ValueError(f"measurements must have shape {(steps, len(scenario.directed_edges), scenario.d)}")
+    if z.shape != (steps, len(scenario.directed_edges), scenario.z_width):
+        raise ValueError(f"measurements must have shape {(steps, len(scenario.directed_edges), scenario.z_width)}")
     if algorithm == "centralized":
         return _simulate_centralized(scenario, steps, seed, z, options, record)
-    get(algorithm)
+    check_supported(get(algorithm), scenario)
     if path == "auto":
         from . import vectorized
 
-        path = "vectorized" if vectorized.supports(algorithm, options) else "agents"
+        path = "vectorized" if vectorized.supports(algorithm, options, scenario) else "agents"
     if path == "vectorized":
         from . import vectorized
 

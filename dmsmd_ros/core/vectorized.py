@@ -46,7 +46,7 @@ _BUCKETS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 10, 12, 14, 16, 20, 24, 28, 32, 40, 48, 6
 _BORDER = 1e300  # the bordered matrix's corner; only the last pivot sees it
 
 
-def supports(algorithm: str, options: Mapping[str, Any]) -> bool:
+def supports(algorithm: str, options: Mapping[str, Any], scenario: Scenario | None = None) -> bool:
     return algorithm in ("marginal", "full")
 
 
@@ -160,9 +160,11 @@ class MarginalEngine:
         self.pool_info = _pooling_operator(tgt_info, rev_info, w_el, self.n_info, len(self.msg_info))
         self.pool_eta = _pooling_operator(tgt_eta, rev_eta, w_eel, self.n_eta, len(self.msg_eta))
 
-        # likelihood: constant information per agent, and where H^T W z lands
+        # likelihood: constant information per agent, and where H^T W z lands (relative positions);
+        # a nonlinear scenario goes through the batched GVI update instead
         e = scenario.directed_edges
-        j_e, _ = stacked_pair_information(scenario.noise_information, np.zeros((len(e), d)))
+        j_e = (stacked_pair_information(scenario.noise_information, np.zeros((len(e), d)))[0] if scenario.linear
+               else np.zeros((len(e), 2 * d, 2 * d)))
         self.j_flat = np.zeros(n_info)
         pair_idx = np.zeros((len(e), 2 * d), dtype=np.int64)
         for k, (i, j) in enumerate(e):
@@ -172,6 +174,7 @@ class MarginalEngine:
             np.add.at(self.j_flat, flat.ravel(), j_e[k].ravel())
         self.pair_eta_idx = pair_idx.ravel()
         self.noise_information = scenario.noise_information
+        self.gvi = None if scenario.linear else PairGviBatch(scenario, self.var_ids, self.info_off, self.eta_off)
 
         # worker threads for the marginals (numpy's linalg releases the GIL)
         if threads is None:
@@ -249,6 +252,10 @@ class MarginalEngine:
         self.ext[self.n_info : self.n_info + self.n_eta] += self.pool_eta @ self.msg_eta
 
     def likelihood_update(self, z_step: np.ndarray, alpha: float) -> None:
+        if self.gvi is not None:
+            self.gvi.update(self.ext[: self.n_info], self.ext[self.n_info : self.n_info + self.n_eta], z_step, alpha,
+                            self.scenario.gvi)
+            return
         _, h_e = stacked_pair_information(self.noise_information, z_step)
         self.ext[: self.n_info] += alpha * self.j_flat
         self.ext[self.n_info : self.n_info + self.n_eta] += np.bincount(
@@ -277,6 +284,76 @@ class MarginalEngine:
             for k, i in enumerate(idx):
                 out[i] = mu[k].reshape(-1, self.d)
         return out  # type: ignore[return-value]
+
+
+class PairGviBatch:
+    """The GVI likelihood update (:func:`dmsmd_ros.core.gvi.pair_update`) of every agent's belief at
+    once, the beliefs stored flat (agent i's information at ``info_off[i]``, row-major ``D_i x D_i``,
+    its vector at ``eta_off[i]``).
+
+    Per step: the means and covariances of all beliefs by one batched Cholesky per belief size,
+    the pair marginal of every measurement gathered from them, the expectations of every model
+    for all its measurements in one call (:func:`~dmsmd_ros.core.gvi.expected_terms`), and one
+    scatter-add of ``alpha P`` and ``alpha (P mu + g)``.
+    """
+
+    def __init__(self, scenario: Scenario, var_ids: list[tuple[int, ...]], info_off: np.ndarray,
+                 eta_off: np.ndarray) -> None:
+        d = scenario.d
+        self.scenario, self.d = scenario, d
+        dims = np.array([len(x) * d for x in var_ids])
+        # agents grouped by belief size: flat indices of their matrices and vectors
+        self.by_dim: list[tuple[np.ndarray, np.ndarray]] = []
+        for dim in sorted(set(dims.tolist())):
+            members = np.flatnonzero(dims == dim)
+            info_idx = info_off[members, None] + np.arange(dim * dim)[None, :]
+            eta_idx = eta_off[members, None] + np.arange(dim)[None, :]
+            self.by_dim.append((info_idx.reshape(len(members), dim, dim), eta_idx))
+        # every measurement: the flat indices of its pair in the observer's belief
+        e = scenario.directed_edges
+        pos = [{v: k for k, v in enumerate(x)} for x in var_ids]
+        self.groups = []
+        for model, ks in scenario.model_groups:
+            obs, tgt = e[ks, 0], e[ks, 1]
+            blocks = np.array([[pos[i][i], pos[i][j]] for i, j in zip(obs.tolist(), tgt.tolist(), strict=True)])
+            local = (blocks[:, :, None] * d + np.arange(d)).reshape(len(ks), 2 * d)  # (K, 2d) in i's layout
+            eta_pair = eta_off[obs, None] + local
+            info_pair = info_off[obs, None, None] + local[:, :, None] * dims[obs, None, None] + local[:, None, :]
+            m = model.z_dim(d)
+            self.groups.append((model, ks, m, eta_pair, info_pair, scenario.noise_information[ks, :m, :m]))
+
+    def moments(self, info: np.ndarray, eta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Every belief's mean and covariance, laid out like ``eta`` and ``info``."""
+        mu = np.empty_like(eta)
+        cov = np.empty_like(info)
+        for info_idx, eta_idx in self.by_dim:
+            chol = np.linalg.cholesky(info[info_idx])
+            inv = np.linalg.inv(chol)
+            sigma = np.einsum("mka,mkb->mab", inv, inv)
+            mu[eta_idx] = np.einsum("mab,mb->ma", sigma, eta[eta_idx])
+            cov[info_idx] = sigma
+        return mu, cov
+
+    def update(self, info: np.ndarray, eta: np.ndarray, z_step: np.ndarray, alpha: float, options) -> None:
+        """Replace the pooled beliefs ``(info, eta)`` (flat views) by their GVI update in place."""
+        from .gvi import expected_terms
+
+        info_v, eta_v = info.copy(), eta.copy()
+        mu_v, cov = self.moments(info_v, eta_v)
+        mu = mu_v
+        for k in range(options.iterations):
+            d_info = np.zeros_like(info_v)
+            d_eta = np.zeros_like(eta_v)
+            for model, ks, m, eta_pair, info_pair, w in self.groups:
+                g, p = expected_terms(model, z_step[ks, :m], w, mu[eta_pair], cov[info_pair], options)
+                if k:
+                    g = g + np.einsum("mab,mb->ma", p, mu[eta_pair] - mu_v[eta_pair])
+                np.add.at(d_info, info_pair, alpha * p)
+                np.add.at(d_eta, eta_pair, alpha * (np.einsum("mab,mb->ma", p, mu_v[eta_pair]) + g))
+            info[:] = info_v + d_info
+            eta[:] = eta_v + d_eta
+            if k + 1 < options.iterations:
+                mu, cov = self.moments(info, eta)
 
 
 def _pooling_operator(rows: list, cols: list, vals: list, n_rows: int, n_cols: int) -> sp.csr_matrix:
@@ -313,7 +390,8 @@ class FullEngine:
             self.info[i] = g.info
             self.eta[i] = g.eta
         e = scenario.directed_edges
-        j_e, _ = stacked_pair_information(scenario.noise_information, np.zeros((len(e), d)))
+        j_e = (stacked_pair_information(scenario.noise_information, np.zeros((len(e), d)))[0] if scenario.linear
+               else np.zeros((len(e), 2 * d, 2 * d)))
         idx = np.concatenate([e[:, :1] * d + np.arange(d), e[:, 1:] * d + np.arange(d)], axis=1)
         self.obs = e[:, 0]
         self.pair_idx = idx
@@ -323,6 +401,8 @@ class FullEngine:
         self.eta_idx = (e[:, 0, None] * big_n + idx).ravel()
         self.noise_information = scenario.noise_information
         self.floats_per_agent = np.array([len(nb) * (big_n * big_n + big_n) for nb in scenario.neighbors])
+        self.gvi = None if scenario.linear else PairGviBatch(
+            scenario, self.var_ids, np.arange(n) * big_n * big_n, np.arange(n) * big_n)
 
     def belief(self, i: int) -> InfoGaussian:
         return InfoGaussian(self.var_ids[i], self.info[i].copy(), self.eta[i].copy(), self.d)
@@ -333,6 +413,9 @@ class FullEngine:
         self.info = (self.a @ self.info.reshape(n, -1)).reshape(self.info.shape)
         self.eta = self.a @ self.eta
         # likelihood update
+        if self.gvi is not None:
+            self.gvi.update(self.info.reshape(-1), self.eta.reshape(-1), z_step, alpha, self.scenario.gvi)
+            return
         _, h_e = stacked_pair_information(self.noise_information, z_step)
         self.info.reshape(-1)[self.j_idx] += alpha * self.j_val
         self.eta.reshape(-1)[:] += np.bincount(self.eta_idx, alpha * h_e.ravel(), minlength=self.eta.size)

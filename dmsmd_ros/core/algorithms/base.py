@@ -24,6 +24,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from ..gaussian import InfoGaussian, information_from_covariance
+from ..gvi import GviOptions
 from ..measurements import Measurement
 from ..scenario import Prior, Scenario
 from ..step_size import StepSize
@@ -68,6 +69,7 @@ class AgentContext:
     prior: Prior
     step_size: StepSize
     options: Mapping[str, Any] = field(default_factory=dict)
+    gvi: GviOptions = field(default_factory=GviOptions)  # how nonlinear likelihoods are applied
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, agent: int, **options: Any) -> AgentContext:
@@ -86,6 +88,7 @@ class AgentContext:
             prior=scenario.prior,
             step_size=scenario.step_size,
             options=dict(options),
+            gvi=scenario.gvi,
         )
 
     def alpha(self, t: int) -> float:
@@ -110,20 +113,32 @@ class AgentContext:
 def prior_over(ctx: AgentContext, var_ids: Sequence[int], *, owner_only: bool = True) -> InfoGaussian:
     """The agent's prior over ``var_ids`` (DESIGN.md §3, "Prior").
 
-    Weak ``information * I`` at 0 for every variable; for an anchor variable a
-    strong ``anchor_information * I`` at its known position — held by the anchor
-    agent itself (``owner_only``), or by everyone (the centralized oracle).
+    Weak ``information * I`` at the prior mean (the origin by default) for every variable;
+    for an anchor variable a strong ``anchor_information * I`` at its known position — held
+    by the anchor agent itself (``owner_only``), or by everyone (the centralized oracle).
     """
     d = ctx.d
     k = len(var_ids)
     diag = np.full(k * d, ctx.prior.information)
-    eta = np.zeros(k * d)
+    if ctx.prior.mean == "zero":
+        eta = np.zeros(k * d)
+    else:
+        anchor_positions = np.array([ctx.anchors[a] for a in sorted(ctx.anchors)])
+        eta = np.tile(ctx.prior.information * ctx.prior.mean_point(anchor_positions), k)
     for pos, v in enumerate(var_ids):
         if v in ctx.anchors and (not owner_only or v == ctx.agent_id):
             sl = slice(pos * d, pos * d + d)
             diag[sl] = ctx.prior.anchor_information
             eta[sl] = ctx.prior.anchor_information * ctx.anchors[v]
     return InfoGaussian(tuple(var_ids), np.diag(diag), eta, d)
+
+
+def check_supported(module: Any, scenario: Scenario) -> None:
+    """An algorithm marked ``linear_only`` (the BP variants) runs only on relative positions."""
+    if getattr(module, "linear_only", False) and not scenario.linear:
+        others = sorted(set(scenario.models) - {"relative"})
+        raise ValueError(f"algorithm {module.name} supports only the relative-position model; the scenario has "
+                         f"{', '.join(others)} measurements (use centralized, full or marginal)")
 
 
 def check_inbox(ctx: AgentContext, step: int, inbox: Mapping[int, Message]) -> None:

@@ -82,4 +82,6 @@ def step(
     return online_step(ctx, state, inbox, measurements, cbp_message)
 
 
+#: Gaussian BP messages are closed form only for the linear model
+linear_only = True
 name = "cbp"

@@ -71,7 +71,7 @@ def step(
     check_inbox(ctx, state.step, inbox)
     check_measurements(ctx, measurements)
     v = pool(ctx, state, inbox)
-    belief = likelihood_update(v, measurements, ctx.alpha(state.step), noise_information)
+    belief = likelihood_update(v, measurements, ctx.alpha(state.step), noise_information, ctx.gvi)
     new = FullState(state.step + 1, belief)
     return new, _outbox(ctx, new)
 

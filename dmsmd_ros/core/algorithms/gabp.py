@@ -145,4 +145,6 @@ def stored_floats(ctx: AgentContext, state: GaBPState) -> int:
             + sum(gaussian_floats(f) for f in state.factors.values()))
 
 
+#: Gaussian BP messages are closed form only for the linear model
+linear_only = True
 name = "gabp"

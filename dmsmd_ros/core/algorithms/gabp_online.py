@@ -121,4 +121,6 @@ def stored_floats(ctx: AgentContext, state: OnlineBPState) -> int:
     return gaussian_floats(state.belief)
 
 
+#: Gaussian BP messages are closed form only for the linear model
+linear_only = True
 name = "gabp_online"

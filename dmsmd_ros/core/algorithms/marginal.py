@@ -84,7 +84,7 @@ def step(
     check_inbox(ctx, state.step, inbox)
     check_measurements(ctx, measurements)
     v = pool(ctx, state, inbox)
-    belief = likelihood_update(v, measurements, ctx.alpha(state.step), noise_information)
+    belief = likelihood_update(v, measurements, ctx.alpha(state.step), noise_information, ctx.gvi)
     new = MarginalState(state.step + 1, belief, generate_messages(ctx, state.step + 1, belief))
     return new, _outbox(ctx, new)
 

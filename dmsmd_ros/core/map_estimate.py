@@ -1,0 +1,116 @@
+"""The batch MAP reference: the best any estimator can do with the same data and prior.
+
+``x* = argmax p(x) prod_t prod_(i->j) q(z_ijt | x_i, x_j)^alpha_t`` over every position, with
+every measurement of steps ``0..T-1`` and the scenario's prior (weak ``lambda0 I`` at the prior
+mean, strong ``anchor_information I`` at each anchor) — a nonlinear least-squares problem in
+whitened residuals, solved by ``scipy.optimize.least_squares`` (trust region, sparse Jacobian
+from each model's analytic ``dh/dx``).  For relative positions it is the posterior mean, one
+linear solve (:func:`dmsmd_ros.core.algorithms.centralized.posterior`).
+
+Range-only and bearing-only problems can have several local optima (folded or mirrored
+networks); :func:`batch_map` starts from the truth by default, which makes it the reference
+"best achievable" line, or from any other point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.optimize import least_squares
+
+from .algorithms import centralized
+from .scenario import Scenario
+
+
+@dataclass(frozen=True)
+class MapEstimate:
+    positions: np.ndarray  # (n, d)
+    cost: float  # 1/2 sum of squared whitened residuals at the optimum
+    success: bool
+    message: str
+
+
+def _whitening(scenario: Scenario) -> np.ndarray:
+    """``S_k`` with ``S_k^T S_k = W_k`` per directed edge (padded like the noise), ``(E, M, M)``."""
+    return np.swapaxes(np.linalg.cholesky(scenario.noise_information), -1, -2)
+
+
+def sufficient_measurements(scenario: Scenario, z: np.ndarray) -> tuple[np.ndarray, float]:
+    """``(z_bar (E, M), A)``: the step-size-weighted mean measurement of every edge and ``A = sum_t alpha_t``.
+
+    ``sum_t alpha_t ||z_t - h||^2_W = A ||z_bar - h||^2_W + const``, so the MAP needs only these.
+    Angle components are averaged as offsets from each edge's circular mean, which is exact as
+    long as no measurement lies more than ``pi - |z_bar - h|`` from that mean (with a bearing
+    noise of 0.5 rad, a six-sigma event).
+    """
+    steps = len(z)
+    alphas = np.array([scenario.alpha(t) for t in range(steps)])
+    total = float(alphas.sum())
+    z_bar = np.einsum("t,tem->em", alphas, z) / total
+    for model, ks in scenario.model_groups:
+        for c, angular in enumerate(model.angular):
+            if angular:
+                a = z[:, ks, c]
+                centre = np.arctan2(np.sin(a).mean(axis=0), np.cos(a).mean(axis=0))
+                offsets = _wrap(a - centre)
+                z_bar[ks, c] = _wrap(centre + np.einsum("t,tk->k", alphas, offsets) / total)
+    return z_bar, total
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    from .likelihoods import wrap_angle
+
+    return wrap_angle(a)
+
+
+def batch_map(scenario: Scenario, z: np.ndarray, *, x0: np.ndarray | None = None, max_nfev: int = 500,
+              tol: float = 1e-14) -> MapEstimate:
+    """The MAP positions given the measurements ``z`` (``(T, E, M)``), started from ``x0``
+    (default: the true positions)."""
+    n, d = scenario.n, scenario.d
+    e = scenario.directed_edges
+    prior = centralized.prior(scenario)
+    lam = np.diag(prior.info).copy()  # diagonal prior: weak everywhere, strong on the anchors
+    prior_mean = prior.eta / lam
+    sqrt_lam = np.sqrt(lam)
+    z_bar, total = sufficient_measurements(scenario, z) if len(z) else (np.zeros_like(z[0:1].sum(0)), 0.0)
+    white = np.sqrt(total) * _whitening(scenario)
+    groups = []
+    for model, ks in scenario.model_groups:
+        m = model.z_dim(d)
+        cols = np.concatenate([e[ks, :1] * d + np.arange(d), e[ks, 1:] * d + np.arange(d)], axis=1)  # (K, 2d)
+        groups.append((model, ks, m, cols, white[ks, :m, :m], z_bar[ks, :m]))
+    rows_total = n * d + sum(len(ks) * m for _, ks, m, *_ in groups)
+    dense = n * d <= 400
+
+    def residuals(x: np.ndarray) -> np.ndarray:
+        pos = x.reshape(n, d)
+        out = [sqrt_lam * (x - prior_mean)]
+        for model, ks, _m, _cols, s, zk in groups:
+            r = model.residual(zk, model.predict(pos[e[ks, 0]], pos[e[ks, 1]]))  # (K, m)
+            out.append(np.einsum("kab,kb->ka", s, r).ravel())
+        return np.concatenate(out)
+
+    def jacobian(x: np.ndarray) -> sp.csr_matrix | np.ndarray:
+        pos = x.reshape(n, d)
+        rows = [np.arange(n * d)]
+        cols_l = [np.arange(n * d)]
+        vals = [sqrt_lam]
+        offset = n * d
+        for model, ks, m, cols, s, _zk in groups:
+            jac = -np.einsum("kab,kbc->kac", s, model.jacobian(pos[e[ks, 0]], pos[e[ks, 1]]))  # (K, m, 2d)
+            r_idx = offset + np.arange(len(ks) * m).reshape(len(ks), m)
+            rows.append(np.broadcast_to(r_idx[..., None], jac.shape).ravel())
+            cols_l.append(np.broadcast_to(cols[:, None, :], jac.shape).ravel())
+            vals.append(jac.ravel())
+            offset += len(ks) * m
+        out = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols_l))),
+                            shape=(rows_total, n * d))
+        return out.toarray() if dense else out
+
+    start = (scenario.positions if x0 is None else np.asarray(x0, dtype=float)).ravel()
+    res = least_squares(residuals, start, jac=jacobian, method="trf", tr_solver="exact" if dense else "lsmr",
+                        x_scale="jac", ftol=tol, xtol=tol, gtol=tol, max_nfev=max_nfev)
+    return MapEstimate(res.x.reshape(n, d), float(res.cost), bool(res.success), str(res.message))
