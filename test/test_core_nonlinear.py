@@ -1,0 +1,292 @@
+"""Nonlinear measurements (ranges, bearings, both): models, cubature, the GVI update, MAP, rigidity, scenarios.
+
+Every numerical claim is checked against an exact answer: finite differences for the
+derivatives, exact polynomial moments and a large Monte Carlo for the cubature rules, the
+closed-form Bayes update for GVI with the linear model, the one-linear-solve posterior for the
+MAP of relative positions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dmsmd_ros.core import cubature, likelihoods, rigidity
+from dmsmd_ros.core import measurements as meas
+from dmsmd_ros.core.algorithms import centralized
+from dmsmd_ros.core.gaussian import InfoGaussian, linear_gaussian_update, mean
+from dmsmd_ros.core.gvi import GviOptions, expected_terms, pair_update, psd_projection
+from dmsmd_ros.core.likelihoods.base import wrap_angle
+from dmsmd_ros.core.map_estimate import batch_map
+from dmsmd_ros.core.scenario import Prior, ScenarioError, dump_scenario, make_scenario, scenario_from_dict
+from dmsmd_ros.core.simulation import simulate
+from dmsmd_ros.core.step_size import StepSize
+
+RANGE = {"model": "range", "sigma": 0.1}
+BEARING = {"model": "bearing", "sigma": 0.05}
+RANGE_BEARING = {"model": "range_bearing", "sigma_range": 0.1, "sigma_bearing": 0.05}
+NONLINEAR = ("range", "bearing", "range_bearing")
+
+
+def _random_pairs(rng: np.random.Generator, k: int) -> tuple[np.ndarray, np.ndarray]:
+    xi = rng.uniform(-5, 5, (k, 2))
+    xj = xi + rng.uniform(1, 4, (k, 1)) * np.stack([np.cos(a := rng.uniform(-np.pi, np.pi, k)), np.sin(a)], -1)
+    return xi, xj
+
+
+@pytest.mark.parametrize("name", NONLINEAR)
+def test_derivatives_match_finite_differences(name):
+    model = likelihoods.get(name)
+    rng = np.random.default_rng(1)
+    xi, xj = _random_pairs(rng, 20)
+    m = model.z_dim(2)
+    z = model.predict(xi, xj) + rng.normal(0, 0.2, (20, m))
+    z = model.residual(z, np.zeros_like(z))
+    w = np.broadcast_to(np.diag(rng.uniform(1, 10, m)), (20, m, m))
+    x = np.concatenate([xi, xj], axis=1)
+    h = 1e-6
+
+    def ll(xx):
+        return model.log_likelihood(z, w, xx[:, :2], xx[:, 2:])
+
+    def grad(xx):
+        return model.gradient(z, w, xx[:, :2], xx[:, 2:])
+
+    num_grad = np.stack([(ll(x + h * e) - ll(x - h * e)) / (2 * h) for e in np.eye(4)], -1)
+    np.testing.assert_allclose(model.gradient(z, w, xi, xj), num_grad, rtol=1e-6, atol=1e-6)
+    num_hess = np.stack([(grad(x + h * e) - grad(x - h * e)) / (2 * h) for e in np.eye(4)], -1)
+    np.testing.assert_allclose(model.hessian(z, w, xi, xj), num_hess, rtol=1e-5, atol=1e-5)
+    # Gauss-Newton is positive semidefinite
+    assert np.all(np.linalg.eigvalsh(model.gauss_newton(w, xi, xj)) > -1e-9)
+
+
+def test_bearings_are_wrapped_to_minus_pi_pi():
+    a = np.array([np.pi, -np.pi, 3 * np.pi, -3.5 * np.pi, 0.1])
+    np.testing.assert_allclose(wrap_angle(a), [np.pi, np.pi, np.pi, 0.5 * np.pi, 0.1], atol=1e-15)
+    model = likelihoods.get("bearing")
+    # a residual across the cut: measured just above -pi, predicted just below pi
+    r = model.residual(np.array([[-np.pi + 0.01]]), np.array([[np.pi - 0.01]]))
+    np.testing.assert_allclose(r, [[0.02]], atol=1e-12)
+    sc = make_scenario("complete", 6, anchors=[0, 1], measurement={"model": "bearing", "sigma": 0.5})
+    z = meas.generate(sc, 3, 200)[..., 0]
+    assert np.all(z > -np.pi) and np.all(z <= np.pi)
+
+
+@pytest.mark.parametrize("rule, degree", [("spherical_radial", 3), ("unscented", 3), ("gauss_hermite3", 5),
+                                          ("gauss_hermite5", 9), ("linearized", 1)])
+def test_cubature_rules_are_exact_for_their_polynomial_degree(rule, degree):
+    rng = np.random.default_rng(4)
+    n = 4
+    a = rng.standard_normal((n, n))
+    cov = a @ a.T + np.eye(n)
+    mu = rng.standard_normal(n)
+    r = cubature.rule(rule, n)
+    assert np.isclose(r.weights.sum(), 1.0)
+    pts = cubature.sigma_points(mu, cov, r)
+    np.testing.assert_allclose(r.weights @ pts, mu, atol=1e-12)
+    if degree >= 2:
+        centred = pts - mu
+        np.testing.assert_allclose(np.einsum("k,ka,kb->ab", r.weights, centred, centred), cov, atol=1e-10)
+    if degree >= 5:  # E[x_0^4] = 3 Sigma_00^2 (per-coordinate degree of the tensor rules)
+        c = (pts - mu)[:, 0]
+        assert np.isclose(r.weights @ c**4, 3 * cov[0, 0] ** 2, rtol=1e-10)
+
+
+#: cubature against a Monte Carlo of 400,000 samples, for pairs whose position uncertainty is 10% of
+#: their distance per coordinate: the largest error of E[grad log q] and of E[J^T W J], relative to
+#: their largest entry, allowed per rule (on top of four Monte Carlo standard errors)
+MC_TOLERANCE = {"spherical_radial": (0.08, 0.01), "unscented": (0.06, 0.01), "gauss_hermite3": (0.01, 0.002),
+                "gauss_hermite5": (0.01, 0.002)}
+
+
+@pytest.mark.parametrize("name", NONLINEAR)
+@pytest.mark.parametrize("rule", list(MC_TOLERANCE))
+def test_cubature_expectations_match_a_large_monte_carlo(name, rule):
+    model = likelihoods.get(name)
+    rng = np.random.default_rng(7)
+    k = 4
+    xi, xj = _random_pairs(rng, k)
+    mu = np.concatenate([xi, xj], axis=1)
+    dist = np.linalg.norm(xj - xi, axis=1)
+    q, _ = np.linalg.qr(rng.standard_normal((k, 4, 4)))
+    cov = np.einsum("kab,kb,kcb->kac", q, np.broadcast_to((0.1 * dist[:, None]) ** 2, (k, 4)), q)
+    m = model.z_dim(2)
+    z = model.residual(model.predict(xi, xj) + 0.05, np.zeros((k, m)))
+    w = np.broadcast_to(np.eye(m) * 4.0, (k, m, m))
+    g, p = expected_terms(model, z, w, mu, cov, GviOptions(rule=rule))
+    chol = np.linalg.cholesky(cov)
+    grads, gns = [], []
+    for _ in range(2):  # 2 x 200,000 samples
+        s = mu[:, None, :] + np.einsum("kab,ksb->ksa", chol, rng.standard_normal((k, 200_000, 4)))
+        grad, gn = model.terms(z[:, None], w[:, None], s[..., :2], s[..., 2:], exact=False)
+        grads.append(grad)
+        gns.append(gn)
+    grad, gn = np.concatenate(grads, axis=1), np.concatenate(gns, axis=1)
+    n_mc = grad.shape[1]
+    g_mc, p_mc = grad.mean(axis=1), gn.mean(axis=1)
+    se_g, se_p = grad.std(axis=1).max() / np.sqrt(n_mc), gn.std(axis=1).max() / np.sqrt(n_mc)
+    tol_g, tol_p = MC_TOLERANCE[rule]
+    assert np.max(np.abs(g - g_mc)) <= tol_g * np.max(np.abs(g_mc)) + 4 * se_g
+    assert np.max(np.abs(p - p_mc)) <= tol_p * np.max(np.abs(p_mc)) + 4 * se_p
+
+
+@pytest.mark.parametrize("rule", cubature.RULES)
+@pytest.mark.parametrize("iterations", [1, 3])
+def test_gvi_with_the_linear_model_is_the_closed_form_bayes_update(rule, iterations):
+    rng = np.random.default_rng(2)
+    a = rng.standard_normal((6, 6))
+    info = a @ a.T + 0.5 * np.eye(6)
+    g = InfoGaussian((3, 5, 8), info, rng.standard_normal(6), 2)
+    ms = [meas.Measurement(3, 5, 0, rng.standard_normal(2), np.array([[2.0, 0.3], [0.3, 1.0]])),
+          meas.Measurement(3, 8, 0, rng.standard_normal(2), np.eye(2) * 0.5)]
+    closed = g
+    for m in ms:
+        closed = linear_gaussian_update(closed, (m.observer, m.target), likelihoods.get("relative").jacobian(
+            np.zeros(2), np.zeros(2)), np.linalg.inv(m.noise_cov), m.z, 0.7)
+    groups = meas.measurement_groups(g, ms, lambda c: np.linalg.inv(c))
+    info_gvi, eta_gvi = pair_update(g.info, g.eta, groups, 0.7, GviOptions(rule=rule, iterations=iterations))
+    np.testing.assert_allclose(info_gvi, closed.info, rtol=0, atol=1e-10 * np.abs(closed.info).max())
+    np.testing.assert_allclose(eta_gvi, closed.eta, rtol=0, atol=1e-10 * np.abs(closed.eta).max())
+
+
+def test_psd_projection_keeps_only_the_non_negative_part():
+    p = np.array([[[2.0, 0.0], [0.0, -1.0]]])
+    np.testing.assert_allclose(psd_projection(p), [[[2.0, 0.0], [0.0, 0.0]]], atol=1e-15)
+
+
+def _well_posed(spec=RANGE, **kw) -> object:
+    return make_scenario("circulant_1_2", 8, anchors=[0, 3, 5], measurement=spec, prior=Prior(mean="centroid"), **kw)
+
+
+@pytest.mark.parametrize("spec", [RANGE, BEARING, RANGE_BEARING], ids=lambda s: s["model"])
+@pytest.mark.parametrize("algorithm", ["marginal", "full"])
+@pytest.mark.parametrize("gvi", [GviOptions(), GviOptions(rule="gauss_hermite5"),
+                                 GviOptions(rule="spherical_radial", hessian="exact_psd", iterations=3)],
+                         ids=["default", "gh5", "exact_psd_iterated"])
+def test_vectorized_equals_per_agent(spec, algorithm, gvi):
+    if spec["model"] == "bearing" and gvi != GviOptions():
+        # the wrapped bearing residual jumps by 2 pi where a cubature point crosses the cut at +-pi: two
+        # implementations that differ in the last bit can put a point on either side, so agreement to
+        # 1e-12 is checked with the default rule only (whose points stay clear of the cut here)
+        pytest.skip("bearing: default rule only (see the comment)")
+    sc = _well_posed(spec, gvi=gvi, step_size=StepSize("ramp", 1.0, 10))
+    a = simulate(sc, algorithm, 40, seed=3, path="agents", record="none")
+    b = simulate(sc, algorithm, 40, seed=3, path="vectorized", record="none")
+    # 1e-12; the PSD projection's eigendecompositions, iterated, amplify last-bit differences to ~1e-11
+    tol = 1e-12 if gvi.hessian == "gauss_newton" else 1e-10
+    for ga, gb in zip(a.final, b.final, strict=True):
+        np.testing.assert_allclose(gb.info, ga.info, rtol=0, atol=tol * np.abs(ga.info).max())
+        np.testing.assert_allclose(gb.eta, ga.eta, rtol=0, atol=tol * np.abs(ga.eta).max())
+
+
+@pytest.mark.parametrize("spec", [RANGE, BEARING], ids=lambda s: s["model"])
+def test_marginal_equals_full_state_on_the_complete_graph(spec):
+    sc = make_scenario("complete", 6, anchors=[0, 2, 4], measurement=spec, prior=Prior(mean="centroid"))
+    a = simulate(sc, "marginal", 30, seed=1, path="agents", record="none")
+    b = simulate(sc, "full", 30, seed=1, path="agents", record="none")
+    for ga, gb in zip(a.final, b.final, strict=True):
+        np.testing.assert_allclose(ga.info, gb.info, rtol=0, atol=1e-12 * np.abs(gb.info).max())
+        np.testing.assert_allclose(ga.eta, gb.eta, rtol=0, atol=1e-12 * np.abs(gb.eta).max())
+
+
+def test_the_map_of_relative_positions_is_the_exact_posterior_mean():
+    sc = make_scenario("geometric", 15, noise=2.0, seed=3)
+    z = meas.generate(sc, 1, 60)
+    post = mean(centralized.posterior(sc, z))
+    np.testing.assert_allclose(batch_map(sc, z).positions, post, rtol=0, atol=1e-9)
+
+
+def test_the_map_of_a_well_posed_range_network_is_accurate_and_centralized_gvi_reaches_it():
+    sc = _well_posed(gvi=GviOptions(iterations=3), step_size=StepSize("ramp", 1.0, 20))
+    res = simulate(sc, "centralized", 300, seed=1, record="none")
+    m = batch_map(sc, res.measurements)
+    assert m.success
+    map_err = np.linalg.norm(m.positions - sc.positions, axis=1).mean()
+    assert map_err < 0.01
+    gvi_mean = mean(res.final[0])
+    assert np.linalg.norm(gvi_mean - m.positions, axis=1).mean() < 0.1 * map_err
+
+
+def test_rigidity_check():
+    assert not rigidity.check(make_scenario("ring", 8, anchors=[0, 1, 2], measurement=RANGE)).ok  # a flexible chain
+    assert rigidity.check(make_scenario("circulant_1_2", 8, anchors=[0, 3, 5], measurement=RANGE)).ok
+    assert rigidity.check(make_scenario("complete", 6, anchors=[0, 2, 4], measurement=RANGE)).ok
+    assert not rigidity.check(make_scenario("ring", 8, anchors=[0, 4], measurement=BEARING)).identifiable
+    assert rigidity.check(make_scenario("ring", 8)).ok
+    w = rigidity.check(make_scenario("ring", 8, anchors=[0, 1, 2], measurement=RANGE))
+    assert "not generically globally rigid" in " ".join(w.warnings(None))
+
+
+BASE = {"agents": 4, "edges": [[0, 1], [1, 2], [2, 3], [0, 2], [1, 3]],
+        "positions": [[0, 0], [10, 0], [10, 10], [0, 10]], "anchors": [0, 1, 2]}
+
+
+def test_measurement_block_default_and_per_edge():
+    sc = scenario_from_dict({**BASE, "measurement": {"model": "range", "sigma": 0.1,
+                                                      "edges": {"0->1": {"model": "bearing", "sigma": 0.02},
+                                                                "2->3": {"sigma": 0.5}}}})
+    k01, k23, k10 = sc.edge_index[(0, 1)], sc.edge_index[(2, 3)], sc.edge_index[(1, 0)]
+    assert sc.models[k01] == "bearing" and sc.models[k23] == "range" and sc.models[k10] == "range"
+    np.testing.assert_allclose(sc.edge_noise(k01), [[0.02**2]])
+    np.testing.assert_allclose(sc.edge_noise(k23), [[0.25]])
+    back = scenario_from_dict(__import__("yaml").safe_load(dump_scenario(sc)))
+    assert back.models == sc.models and np.array_equal(back.noise_cov, sc.noise_cov)
+    z = meas.generate_step(sc, 0, 0)
+    assert z.shape == (len(sc.directed_edges), 1)
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"measurement": {"model": "sonar"}}, "unknown measurement model 'sonar'"),
+    ({"measurement": {"model": "range", "sigma": 0}}, r"measurement\.sigma must be a positive number"),
+    ({"measurement": {"model": "range", "sigma": -1}}, r"measurement\.sigma"),
+    ({"measurement": {"model": "range", "sigma": 1.0e-6}}, r"measurement.*eigenvalues"),
+    ({"measurement": {"model": "range", "noise": 1.0}}, "not a parameter of the range model"),
+    ({"measurement": {"model": "range", "sigma": 0.1}, "anchors": [0, 1]}, "3 non-collinear anchors"),
+    ({"measurement": {"model": "range", "sigma": 0.1}, "anchors": [0, 1, 2],
+      "positions": [[0, 0], [10, 0], [20, 0], [0, 10]]}, "collinear"),
+    ({"measurement": {"model": "bearing", "sigma": 0.1}, "anchors": [0]}, "2 anchors"),
+    ({"measurement": {"model": "range", "sigma": 0.1, "edges": {"0->3": {"sigma": 1}}}}, "not neighbours"),
+    ({"measurement": {"model": "range", "sigma": 0.1}, "noise": 1.0}, "give the noise inside measurement"),
+    ({"gvi": {"rule": "simpson"}}, "gvi rule 'simpson'"),
+    ({"gvi": {"iterations": 0}}, "gvi iterations"),
+    ({"prior": {"mean": "somewhere"}}, "prior.mean"),
+])
+def test_bad_measurement_blocks_are_clear_errors(change, message):
+    with pytest.raises(ScenarioError, match=message):
+        scenario_from_dict({**BASE, **change})
+
+
+def test_the_bp_algorithms_refuse_a_nonlinear_scenario():
+    sc = _well_posed()
+    for alg in ("gabp", "gabp_online", "cbp"):
+        with pytest.raises(ValueError, match="supports only the relative-position model"):
+            simulate(sc, alg, 2)
+
+
+def test_prior_mean_at_the_anchors_centroid():
+    sc = _well_posed()
+    res = simulate(sc, "marginal", 0, record="full")
+    mu = res.trace.means[1][0]  # agent 1 holds non-anchor variables at the centroid
+    centroid = sc.positions[[0, 3, 5]].mean(axis=0)
+    held = res.trace.var_ids[1]
+    for k, v in enumerate(held):
+        if v not in sc.anchors:
+            np.testing.assert_allclose(mu[k], centroid, atol=1e-9)
+
+
+@pytest.mark.slow
+def test_hundred_thousand_range_steps_stay_positive_definite():
+    from dmsmd_ros.core.vectorized import MarginalEngine
+
+    sc = _well_posed()
+    eng = MarginalEngine(sc, threads=1)
+    for t in range(100_000):
+        eng.step(meas.generate_step(sc, 5, t), 1.0)
+        if (t + 1) % 20_000 == 0:
+            for i in range(sc.n):
+                g = eng.belief(i)
+                assert np.all(np.isfinite(g.info)) and np.all(np.isfinite(g.eta))
+                assert np.max(np.abs(g.info - g.info.T)) <= 1e-12 * np.max(np.abs(g.info))
+                np.linalg.cholesky(g.info)  # positive definite, or this raises
+    own = np.array([mean(eng.belief(i))[eng.belief(i).var_ids.index(i)] for i in range(sc.n)])
+    assert np.linalg.norm(own - sc.positions, axis=1).mean() < 0.05
