@@ -4,6 +4,7 @@ Examples::
 
     python -m dmsmd_ros.batch --agents 12 --graph geometric --noise 2 --steps 200 --algorithm marginal --seed 7
     python -m dmsmd_ros.batch --scenario ring.yaml --steps 500 --algorithm gabp --out results/ring_gabp.npz
+    python -m dmsmd_ros.batch --scenario scenarios/uwb20.yaml --steps 500 --algorithm marginal --seed 1
 
 The results file format is described in the README ("Results files").
 """
@@ -14,7 +15,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from .core import cli
+import numpy as np
+
+from .core import cli, rigidity
 from .core.metrics import summarize
 from .core.results import save_results
 from .core.scenario import ScenarioError
@@ -26,6 +29,7 @@ COLUMNS = [
     ("final_gap", "gap to central", ".2e"),
     ("consensus_gap_mean", "consensus gap", ".2e"),
     ("mean_nees", "NEES", ".2f"),
+    ("error_ratio_to_map", "error/MAP error", ".2f"),
     ("floats_stored_per_agent", "floats stored/agent", ".0f"),
     ("bytes_sent_per_agent_step", "bytes/agent/step", ".0f"),
     ("agent_steps_per_second", "agent-steps/s", ".0f"),
@@ -77,8 +81,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     summary = summarize(result, central).as_dict()
+    if not scenario.linear:
+        from .core.map_estimate import batch_map
+
+        best = batch_map(scenario, result.measurements)
+        summary["map_error"] = float(np.linalg.norm(best.positions - scenario.positions, axis=1).mean())
+        summary["error_ratio_to_map"] = summary["final_error"] / summary["map_error"]
     save_results(result, out, summary)
     print(f"{scenario.name}: {scenario.n} agents, {len(scenario.edges)} edges, {args.steps} steps, seed {args.seed}")
+    for w in rigidity.check(scenario).warnings(scenario) if not scenario.linear else []:
+        print(f"warning: {w}", file=sys.stderr)
     print(cli.format_table([summary], COLUMNS))
     print(f"results: {out}")
     return 0

@@ -12,7 +12,9 @@ noise ``R_ij`` is the *covariance* of agent i's measurement of j.
 
 from __future__ import annotations
 
+import json
 import math
+from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -351,7 +353,8 @@ class Scenario:
             return {"noise": {"default": 1.0}}
         specs = [(self.models[k], likelihoods.get(self.models[k]).noise_to_yaml(self.edge_noise(k)))
                  for k in range(len(self.models))]
-        default = specs[0]
+        keys = [json.dumps(spec, sort_keys=True) for spec in specs]
+        default = specs[keys.index(Counter(keys).most_common(1)[0][0])]  # the most common is the default
         overrides = {f"{i}->{j}": spec for (i, j), spec in zip(self.directed_edges.tolist(), specs, strict=True)
                      if spec != default}
         if set(self.models) == {"relative"}:
