@@ -89,3 +89,30 @@ def information_problem(info: np.ndarray) -> str | None:
     if eig[-1] > INFORMATION_CONDITION * eig[0]:
         return f"information condition number {eig[-1] / eig[0]:.3g} exceeds {INFORMATION_CONDITION:g}"
     return None
+
+# ---- the mapping example (dmsmd_ros.mapping): checked before anything is built or allocated
+#: robots of a mapping scenario: 1 .. MAX_MAP_ROBOTS
+MAX_MAP_ROBOTS = 64
+#: side of a floor (m)
+MAX_FLOOR_SIZE = 1_000.0
+#: wall segments of a floor
+MAX_WALLS = 100_000
+#: waypoints of one robot's trajectory
+MAX_WAYPOINTS = 100_000
+#: RBF feature points of a map (the weights are these plus one bias)
+MAX_MAP_FEATURES = 100_000
+#: beams of one LiDAR scan, and its largest range (m)
+MAX_BEAMS = 10_000
+MAX_RANGE = 1_000.0
+#: labelled points of one robot's training stream, and of every robot's streams together
+MAX_ROBOT_POINTS = 2_000_000
+MAX_MAP_POINTS = 20_000_000
+#: featurized entries (points x features within the kernel cutoff) held in memory at once: 4 GB
+MAX_FEATURIZED = 250_000_000
+#: kernel parameters gamma1 (amplitude) and gamma2 (inverse squared length, 1/m^2)
+KERNEL_GAMMA = (1e-6, 1e6)
+#: points per step (mini-batch) and steps of one run
+MAX_BATCH = 100_000
+MAX_MAP_STEPS = 100_000_000
+#: prior information of every weight
+WEIGHT_PRIOR_INFORMATION = (1e-6, 1e6)

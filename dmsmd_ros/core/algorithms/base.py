@@ -98,13 +98,19 @@ class AgentContext:
         missing neighbour's weight is spread proportionally (a timeout in the
         ROS layer, or a dropped message).
         """
-        w = {self.agent_id: self.weights[self.agent_id]}
-        for j in received:
-            w[j] = self.weights[j]
-        total = sum(w.values())
-        if len(w) == len(self.weights):
-            return w
-        return {k: v / total for k, v in w.items()}
+        return pooling_weights(self.agent_id, self.weights, received)
+
+
+def pooling_weights(agent_id: int, weights: Mapping[int, float], received: Sequence[int]) -> dict[int, float]:
+    """``A_ij`` over ``{i} ∪ received`` from the row ``weights`` of A, renormalized to sum to one
+    (unchanged when every neighbour is present); shared by every per-agent algorithm."""
+    w = {agent_id: weights[agent_id]}
+    for j in received:
+        w[j] = weights[j]
+    if len(w) == len(weights):
+        return w
+    total = sum(w.values())
+    return {k: v / total for k, v in w.items()}
 
 
 def prior_over(ctx: AgentContext, var_ids: Sequence[int], *, owner_only: bool = True) -> InfoGaussian:
@@ -126,8 +132,16 @@ def prior_over(ctx: AgentContext, var_ids: Sequence[int], *, owner_only: bool = 
     return InfoGaussian(tuple(var_ids), np.diag(diag), eta, d)
 
 
-def check_inbox(ctx: AgentContext, step: int, inbox: Mapping[int, Message]) -> None:
-    """Messages must be for this agent, for this step, from a neighbour keyed by its id."""
+class Addressed(Protocol):
+    """What :func:`check_inbox` needs of a context: the agent's id and its neighbours (keys of ``shared``)."""
+
+    agent_id: int
+    shared: Mapping[int, Any]
+
+
+def check_inbox(ctx: Addressed, step: int, inbox: Mapping[int, Any]) -> None:
+    """Messages (anything with ``sender``, ``receiver``, ``step``) must be for this agent, for this
+    step, from a neighbour keyed by its id."""
     for j, m in inbox.items():
         if j not in ctx.shared:
             raise StepInputError(f"agent {ctx.agent_id}: message from {j}, which is not a neighbour")
