@@ -7,6 +7,7 @@ Subcommands (``--help`` on each for its options; defaults are the committed runs
     communication   floats stored and CDR bytes sent per agent per step, n = 8 .. 1000
     scaling         core wall time per step vs n, memory, DMSMD at n=1000, DSMD in a minute
     ros             steps/s of the single-process ROS driver (8, 50, 200 agents)
+    mapping         the paper's distributed-mapping example: 7 robots, 1000 features, 100k steps, gap discs
     all             all of the above, one after the other
 """
 
@@ -27,6 +28,7 @@ SUBCOMMANDS = {
     "communication": "communication",
     "scaling": "scaling",
     "ros": "ros_speed",
+    "mapping": "mapping",
 }
 DEFAULT_OUT = provenance.REPO / "benchmarks"
 
