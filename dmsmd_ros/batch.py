@@ -4,8 +4,9 @@ Examples::
 
     python -m dmsmd_ros.batch --agents 12 --graph geometric --noise 2 --steps 200 --algorithm marginal --seed 7
     python -m dmsmd_ros.batch --scenario ring.yaml --steps 500 --algorithm gabp --out results/ring_gabp.npz
+    python -m dmsmd_ros.batch --mapping scenarios/office7.yaml     # the mapping example (its own options)
 
-The results file format is described in the README ("Results files").
+The results file format is described in the README ("Results files", "Distributed mapping").
 """
 
 from __future__ import annotations
@@ -44,10 +45,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="per-agent step functions or the vectorized engine (default auto)")
     p.add_argument("--out", type=Path, default=None,
                    help="results file (default results/<scenario>_<algorithm>_seed<S>.npz)")
+    p.add_argument("--mapping", metavar="FILE",
+                   help="run a mapping scenario instead (options: python -m dmsmd_ros.batch --mapping FILE --help)")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if any(a == "--mapping" or a.startswith("--mapping=") for a in argv):
+        from .mapping.batch import main as mapping_main
+
+        return mapping_main(argv)
     args = build_parser().parse_args(argv)
     if args.steps < 0:
         print("error: --steps must be non-negative", file=sys.stderr)

@@ -105,8 +105,8 @@ class ResultsFileError(ValueError):
     """A results file is missing, truncated or not a dmsmd results file."""
 
 
-def load_results(path: str | Path) -> dict[str, Any]:
-    """The arrays of a results file, after checking its format tag."""
+def load_results(path: str | Path, fmt: str = FORMAT) -> dict[str, Any]:
+    """The arrays of a results file, after checking its format tag (``fmt``)."""
     try:
         with np.load(Path(path), allow_pickle=False) as data:
             out = {k: data[k] for k in data.files}
@@ -114,6 +114,6 @@ def load_results(path: str | Path) -> dict[str, Any]:
         raise ResultsFileError(f"{path}: no such file") from None
     except (OSError, ValueError, EOFError) as exc:
         raise ResultsFileError(f"{path}: not a readable .npz results file ({exc})") from None
-    if str(out.get("format", "")) != FORMAT:
-        raise ResultsFileError(f"{path}: not a {FORMAT} file")
+    if str(out.get("format", "")) != fmt:
+        raise ResultsFileError(f"{path}: not a {fmt} file")
     return out

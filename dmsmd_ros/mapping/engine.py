@@ -145,7 +145,7 @@ class MapRun:
     featurize_seconds: float
     step_seconds: float
     eval_seconds: float
-    timings: dict[str, float] = field(default_factory=dict)
+    snapshots: list[list[DiagGaussian | InfoGaussian]] = field(default_factory=list)  # per checkpoint (keep_estimates)
 
     def estimate_of(self, robot: int) -> DiagGaussian | InfoGaussian:
         return self.final[0] if self.algorithm == "centralized" else self.final[robot]
@@ -246,9 +246,11 @@ def _costs(algorithm: str, ctxs: list[RobotContext], n: int) -> tuple[np.ndarray
 
 def simulate(data: MappingData, algorithm: str, steps: int | None = None, *,
              options: Mapping[str, Any] | None = None, path: str = "auto", eval_every: int | None = None,
-             holdings: str = "threshold", progress: Callable[[int], None] | None = None) -> MapRun:
+             holdings: str = "threshold", progress: Callable[[int], None] | None = None,
+             keep_estimates: bool = False) -> MapRun:
     """Run ``algorithm`` on ``data``; ``options`` override the scenario's estimation options
-    (``batch_size``, ``xi``, ``likelihood_scale``, ``prior_information``, ``step_size``)."""
+    (``batch_size``, ``xi``, ``likelihood_scale``, ``prior_information``, ``step_size``).
+    ``keep_estimates`` keeps every robot's estimate at every checkpoint (``MapRun.snapshots``)."""
     sc = data.scenario
     steps = sc.estimation.steps if steps is None else int(steps)
     if not 0 <= steps <= limits.MAX_MAP_STEPS:
@@ -267,12 +269,15 @@ def simulate(data: MappingData, algorithm: str, steps: int | None = None, *,
     eval_seconds = time.perf_counter() - started
     checkpoints = _eval_points(steps, every)
     records: list[dict[str, dict[str, np.ndarray]]] = []
+    snapshots: list[list[DiagGaussian | InfoGaussian]] = []
     n = len(data.robots)
 
     def record(estimates: list[DiagGaussian | InfoGaussian]) -> None:
         nonlocal eval_seconds
         t0 = time.perf_counter()
         records.append(evaluator.estimate_scores(estimates))
+        if keep_estimates:
+            snapshots.append(list(estimates))
         eval_seconds += time.perf_counter() - t0
 
     step_seconds = 0.0
@@ -328,7 +333,7 @@ def simulate(data: MappingData, algorithm: str, steps: int | None = None, *,
     curves = {kind: {m: np.stack([r[kind][m] for r in records]) for m in ("l1", "nll")} for kind in KINDS}
     stored, fl, by = _costs(algorithm, ctxs, n)
     return MapRun(algorithm, options, steps, data.seed, path, ctxs, np.array(checkpoints), curves, final,
-                  final_scores, stored, fl, by, featurize_seconds, step_seconds, eval_seconds)
+                  final_scores, stored, fl, by, featurize_seconds, step_seconds, eval_seconds, snapshots)
 
 
 __all__ = ["KINDS", "VECTORIZED", "Evaluator", "MapRun", "VectorEngine", "simulate"]
