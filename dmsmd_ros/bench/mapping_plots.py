@@ -158,8 +158,7 @@ def maps_figure(path: Path, data: MappingData, runs: Mapping[str, MapRun], prov:
     rows = int(np.ceil((n + 3) / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.2 * rows), squeeze=False)
     ext = (0, lay.floor.width, 0, lay.floor.height)
-    cmap = plt.cm.gray_r.copy()
-    cmap.set_bad("#cfe3f7")
+    cmap = plt.cm.gray_r.with_extremes(bad="#cfe3f7")
     panels: list[tuple[str, Any]] = [("true floor plan", None)]
     panels.append(("centralized", ("centralized", 0, False)))
     panels.append(("marginal, robot 0, without the unknown mask", ("marginal", 0, False)))
