@@ -37,13 +37,15 @@ def test_mapping_bench_tiny(tmp_path: Path, tiny_file: Path) -> None:
         assert (out / f"mapping_{fig}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     data = _json(out / "mapping.json")
     assert {"centralized", "full", "marginal", "isolated", "marginal_c_robots", "marginal_c_one",
-            "marginal_b1", "centralized_b1", "marginal_xi_authors", "marginal_sinkhorn"} <= set(data["runs"])
+            "marginal_b1", "centralized_b1", "marginal_xi_authors", "marginal_sinkhorn",
+            "centralized_alpha_n"} <= set(data["runs"])
     assert len(data["goals"]) == 6 and all(isinstance(g["met"], bool) for g in data["goals"])
     m = data["runs"]["marginal"]
     assert len(m["final"]["verification"]) == 3
     assert all(0 <= r["l1"] <= 1 and r["points"] > 0 for r in m["final"]["verification"])
     assert data["layout"]["total_weights"] == sum(data["layout"]["weights"])
-    assert set(data["small_map"]["runs"]) == {"centralized", "marginal", "full_covariance", "isolated"}
+    assert set(data["small_map"]["runs"]) == {"centralized", "centralized_full_covariance", "marginal",
+                                              "full_covariance", "isolated"}
     rows = _csv(out / "mapping.csv")
     runs = {r["run"] for r in rows}
     assert "marginal" in runs and "small_full_covariance" in runs

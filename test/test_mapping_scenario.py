@@ -35,7 +35,7 @@ def test_office7_is_the_papers_setting():
     assert [len(h) for h in again.layout.holdings] == counts
 
 
-def test_office_small_has_about_200_features():
+def test_office_small_has_about_200_features():  # the full-covariance check
     sc = load_mapping_scenario(REPO / "scenarios" / "office_small.yaml")
     assert 180 <= sc.layout.features.n_features <= 220
 

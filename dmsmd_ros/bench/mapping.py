@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from ..core.likelihoods.bernoulli_sigmoid import predictive
+from ..core.step_size import StepSize
 from ..mapping import data as mdata
 from ..mapping import engine, metrics
 from ..mapping.data import MappingData
@@ -36,6 +37,7 @@ from .provenance import REPO
 PAPER_COUNTS = (208, 195, 247, 188, 180, 224, 216)
 PAPER_SHARED_LAST = (62, 66, 88, 41, 11, 42)
 MAIN = ("centralized", "full", "marginal", "isolated")
+SMALL_MAP = ("centralized", "centralized_full_covariance", "marginal", "full_covariance", "isolated")
 SCALE_NAMES = {"holders": "c = holders of the weight", "robots": "c = n (the authors' code)", "one": "c = 1"}
 GOALS = {
     "l1_vs_centralized": 1.10,  # marginal final L1 <= 1.10 x centralized, every robot
@@ -76,7 +78,13 @@ def runs_of(sc: MappingScenario, variants: bool) -> list[tuple[str, str, dict[st
     out.append((f"marginal_xi_{other_xi}", "marginal", {"xi": other_xi}, None))
     other_w = "sinkhorn" if est.weights != "sinkhorn" else "metropolis"
     out.append((f"marginal_{other_w}", "marginal", {}, other_w))
+    # the control for c = n: the centralized reference with every likelihood tempered by n
+    out.append(("centralized_alpha_n", "centralized", {"step_size": StepSize("constant", float(sc.n_robots))}, None))
     return out
+
+
+def _plain_options(options: dict[str, Any]) -> dict[str, Any]:
+    return {k: (v.to_dict() if isinstance(v, StepSize) else v) for k, v in options.items()}
 
 
 def _mean(x: list[float]) -> float:
@@ -123,13 +131,13 @@ def _layout_tables(sc: MappingScenario) -> dict[str, Any]:
 
 
 def _summary(label: str, run: MapRun, data: MappingData) -> dict[str, Any]:
-    return {"label": label, "algorithm": run.algorithm, "options": run.options, "steps": run.steps,
+    return {"label": label, "algorithm": run.algorithm, "options": _plain_options(run.options), "steps": run.steps,
             "path": run.path, "final": run.final_scores, "means": _set_means(run),
             "floats_stored": run.floats_stored, "floats_sent_per_step": run.floats_sent,
             "bytes_sent_per_step": run.bytes_sent, "featurize_seconds": round(run.featurize_seconds, 2),
             "step_seconds": round(run.step_seconds, 2), "total_seconds": round(run.total_seconds, 2),
             "eval_seconds": round(run.eval_seconds, 2),
-            "edge_known": _edge_known(run, data) if run.algorithm != "centralized" else None}
+            "edge_known": None if run.central else _edge_known(run, data)}
 
 
 def _goals(s: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
@@ -192,7 +200,7 @@ def run(ns: argparse.Namespace, out: Path, prov: dict[str, Any], log: Callable[[
         sd = mdata.generate(ssc, ns.seed)
         s_steps = ssc.estimation.steps if ns.small_steps is None else ns.small_steps
         s_every = max(1, min(ssc.estimation.eval_every, s_steps // 8 or 1))
-        for alg in ("centralized", "marginal", "full_covariance", "isolated"):
+        for alg in SMALL_MAP:
             log(f"small map: {alg}, {s_steps} steps")
             small_runs[alg] = engine.simulate(sd, alg, s_steps, eval_every=s_every)
         small = {"scenario": str(ns.small_scenario.name), "steps": s_steps, "layout": _layout_tables(ssc),
@@ -331,14 +339,17 @@ def _body(sc: MappingScenario, config: dict[str, Any], layout: dict[str, Any], r
     rows = []
     for lab in variants:
         m = s[lab]["means"]
-        opts = ", ".join(f"{k}={v}" for k, v in s[lab]["options"].items()) or "defaults"
+        opts = ", ".join(f"{k}={v['a']:g}" if k == "step_size" else f"{k}={v}"
+                         for k, v in s[lab]["options"].items()) or "defaults"
         if s[lab].get("weights") != est.weights:
             opts += f", weights={s[lab]['weights']}"
         rows.append([lab, opts, num(m["verification"]["l1"]), num(m["verification"]["nll"]), num(m["gap"]["l1"]),
                      num(m["gap"]["nll"]), num(m["edge"]["l1"]), num(s[lab]["total_seconds"])])
     lines += [table(["run", "options", "L1", "NLL", "gap L1", "gap NLL", "edge L1", "run time (s)"], rows), ""]
     lines += [
-        "Likelihood scale: " + "; ".join(f"`{k}`: {v}" for k, v in SCALE_NAMES.items()) + ".",
+        "Likelihood scale: " + "; ".join(f"`{k}`: {v}" for k, v in SCALE_NAMES.items()) + ". "
+        "`centralized_alpha_n` is the centralized reference with every likelihood tempered by n "
+        "(step size a = n): the control for c = n.",
         "",
         "## Speed",
         "",

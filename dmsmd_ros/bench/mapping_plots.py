@@ -255,7 +255,8 @@ def gaps_figure(path: Path, data: MappingData, runs: Mapping[str, MapRun], prov:
 def fullcov_figure(path: Path, runs: Mapping[str, MapRun], prov: Mapping[str, Any], labels: Sequence[str]) -> Path:
     """Small map: L1 over steps of the diagonal and the full-covariance marginal DGVI and the references."""
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
-    colors = {"centralized": "black", "marginal": "tab:red", "full_covariance": "tab:purple", "isolated": "tab:green"}
+    colors = {"centralized": "black", "centralized_full_covariance": "0.5", "marginal": "tab:red",
+              "full_covariance": "tab:purple", "isolated": "tab:green"}
     for ax, kind in zip(axes, ("verification", "gap"), strict=True):
         for lab in labels:
             r = runs[lab]

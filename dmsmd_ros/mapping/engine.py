@@ -147,11 +147,16 @@ class MapRun:
     eval_seconds: float
     snapshots: list[list[DiagGaussian | InfoGaussian]] = field(default_factory=list)  # per checkpoint (keep_estimates)
 
+    @property
+    def central(self) -> bool:
+        """One estimator for every robot (the centralized references)."""
+        return self.algorithm in algorithms.CENTRAL_ALGORITHMS
+
     def estimate_of(self, robot: int) -> DiagGaussian | InfoGaussian:
-        return self.final[0] if self.algorithm == "centralized" else self.final[robot]
+        return self.final[0] if self.central else self.final[robot]
 
     def context_of(self, robot: int) -> RobotContext:
-        return self.contexts[0] if self.algorithm == "centralized" else self.contexts[robot]
+        return self.contexts[0] if self.central else self.contexts[robot]
 
     @property
     def total_seconds(self) -> float:
@@ -231,9 +236,10 @@ class VectorEngine:
 
 def _costs(algorithm: str, ctxs: list[RobotContext], n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Floats stored, floats and bytes sent per robot per step."""
-    if algorithm == "centralized":
+    if algorithm in algorithms.CENTRAL_ALGORITHMS:
         k = len(ctxs[0].ids)
-        return np.full(n, 2 * k), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
+        stored = 2 * k if algorithm == "centralized" else k * (k + 1) // 2 + k
+        return np.full(n, stored), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
     if algorithm == "full_covariance":
         stored = np.array([len(c.ids) * (len(c.ids) + 1) // 2 + len(c.ids) for c in ctxs])
         fl = np.array([sum(len(s) * (len(s) + 1) // 2 + len(s) for s in c.shared.values()) for c in ctxs])
@@ -301,7 +307,7 @@ def simulate(data: MappingData, algorithm: str, steps: int | None = None, *,
         alg = algorithms.get(algorithm)
         batch = ctxs[0].batch_size
         estimate = alg.estimate
-        if algorithm == "centralized":
+        if algorithm in algorithms.CENTRAL_ALGORITHMS:
             states = [alg.init(ctxs[0])]
             outboxes: list[list[Any]] = [[]]
         else:
@@ -318,7 +324,7 @@ def simulate(data: MappingData, algorithm: str, steps: int | None = None, *,
             if t == steps:
                 break
             t0 = time.perf_counter()
-            if algorithm == "centralized":
+            if algorithm in algorithms.CENTRAL_ALGORITHMS:
                 states = [alg.step(ctxs[0], states[0], [data.points_at(r, t, batch) for r in range(n)])]
             else:
                 inboxes = route(outboxes, n)

@@ -89,11 +89,14 @@ def expectations(cols: np.ndarray, vals: np.ndarray, y: np.ndarray, mean: np.nda
     return g, p
 
 
-def expectations_dense(phi: np.ndarray, y: np.ndarray, mean: np.ndarray, s2: np.ndarray, xi: float
-                       ) -> tuple[np.ndarray, np.ndarray]:
-    """Full-covariance form: ``g = Phi^T r`` and ``P = Phi^T diag(gamma) Phi`` for dense ``Phi`` ``(B, F)``,
-    with the logit variances ``s2_b = phi_b^T Sigma phi_b`` given."""
+def expectations_dense(phi: np.ndarray, y: np.ndarray, mean: np.ndarray, s2: np.ndarray, xi: float,
+                       weights: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Full-covariance form: ``g = Phi^T W r`` and ``P = Phi^T W diag(gamma) Phi`` for dense ``Phi`` ``(B, F)``,
+    with the logit variances ``s2_b = phi_b^T Sigma phi_b`` given; ``W = diag(weights)`` tempers each
+    point's likelihood (``q^w``; default 1)."""
     r, gamma = point_terms(y, phi @ mean, s2, xi)
+    if weights is not None:
+        r, gamma = weights * r, weights * gamma
     return phi.T @ r, phi.T @ (gamma[:, None] * phi)
 
 

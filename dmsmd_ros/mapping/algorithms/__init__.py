@@ -8,6 +8,7 @@ name               what                                                   weight
 ``marginal``       marginal DGVI, the paper (Lemma ``dgvis``)             X_i (kernels near its path + bias)
 ``isolated``       marginal model, no messages (ablation)                 X_i
 ``full_covariance`` marginal DGVI with dense Gaussians (small maps)       X_i
+``centralized_full_covariance`` the reference with a dense Gaussian       all (one estimator)
 =================  =====================================================  ==============================
 
 :func:`contexts` builds the robots' :class:`~.base.RobotContext` from a scenario: the held
@@ -15,7 +16,7 @@ ids, neighbours, row of A, shared ids, featurizer, prior, step sizes, ``xi``, ba
 the likelihood scale ``c`` per weight — ``one`` (1), ``robots`` (n, the authors' choice) or
 ``holders`` (the number of robots holding the weight, so that the consensus information
 grows at the centralized rate); the isolated robots and the centralized estimator always
-use 1.
+use 1 (the dense per-robot form tempers each point instead: :mod:`.full_covariance`).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ import numpy as np
 
 from ...core.likelihoods.bernoulli_sigmoid import resolve_xi
 from ..scenario import MappingScenario
-from . import centralized, full_covariance, full_state, isolated, marginal
+from . import centralized, centralized_full_covariance, full_covariance, full_state, isolated, marginal
 from .base import MapMessage, MapState, RobotContext
 
 #: distributed algorithms (name -> module with init / step / estimate / stored_floats)
@@ -37,13 +38,18 @@ ROBOT_ALGORITHMS: dict[str, ModuleType] = {
     "isolated": isolated,
     "full_covariance": full_covariance,
 }
-ALL_NAMES = ("centralized", *ROBOT_ALGORITHMS)
+#: one estimator with every robot's points (name -> module with init / step(ctx, state, points) / estimate)
+CENTRAL_ALGORITHMS: dict[str, ModuleType] = {
+    "centralized": centralized,
+    "centralized_full_covariance": centralized_full_covariance,
+}
+ALL_NAMES = (*CENTRAL_ALGORITHMS, *ROBOT_ALGORITHMS)
 _OPTIONS = {"batch_size", "xi", "likelihood_scale", "prior_information", "step_size"}
 
 
 def get(name: str) -> ModuleType:
-    if name == "centralized":
-        return centralized
+    if name in CENTRAL_ALGORITHMS:
+        return CENTRAL_ALGORITHMS[name]
     try:
         return ROBOT_ALGORITHMS[name]
     except KeyError:
@@ -70,7 +76,7 @@ def contexts(scenario: MappingScenario, algorithm: str, *, holdings: str = "thre
     every = fs.all_ids
     common = dict(prior_information=est.prior_information, step_size=est.step_size, xi=xi,
                   batch_size=est.batch_size)
-    if algorithm == "centralized":
+    if algorithm in CENTRAL_ALGORITHMS:
         return [RobotContext(0, 1, every, (), {0: 1.0}, {}, fs.everything, **common)]
     if algorithm == "full" or holdings == "all":
         held = [every] * n
@@ -96,4 +102,5 @@ def contexts(scenario: MappingScenario, algorithm: str, *, holdings: str = "thre
     return out
 
 
-__all__ = ["ALL_NAMES", "ROBOT_ALGORITHMS", "MapMessage", "MapState", "RobotContext", "contexts", "get"]
+__all__ = ["ALL_NAMES", "CENTRAL_ALGORITHMS", "ROBOT_ALGORITHMS", "MapMessage", "MapState", "RobotContext", "contexts",
+           "get"]

@@ -6,9 +6,12 @@ with ``d = 1``): the message to j is the Schur-complement marginal on ``S_ij``, 
 merging and pooling are :func:`dmsmd_ros.core.gaussian.merge_and_pool`, and the
 likelihood step uses the full ``-E[Hess] = Phi^T diag(gamma) Phi`` with the logit
 variances ``s2 = phi^T Sigma phi`` of the full covariance
-(:func:`dmsmd_ros.core.likelihoods.bernoulli_sigmoid.expectations_dense`).  A per-weight
-likelihood scale ``c`` enters as ``c * g`` and ``D P D`` with ``D = diag(sqrt(c))``, which
-is ``c * p`` on the diagonal — the diagonal algorithm's scaling.
+(:func:`dmsmd_ros.core.likelihoods.bernoulli_sigmoid.expectations_dense`).  The likelihood
+scale is a tempering of each point's likelihood, ``q(z_b)^{c_b}`` with ``c_b`` the
+``phi**2``-weighted mean of the scales ``c`` of the weights the point touches: a consistent
+Newton step (scaling ``g`` and ``P`` per weight is not, once ``P`` couples weights; it
+diverged in the benchmark), and the diagonal algorithm's per-weight scale wherever a point
+touches a single weight.
 
 Each step factorizes every robot's information matrix, so this is for maps of a few
 hundred features (the benchmark's small floor).
@@ -91,9 +94,10 @@ def likelihood_update(ctx: RobotContext, v: InfoGaussian, points: LabelledPoints
     c = cholesky(v.info)
     mu = cho_solve(c, v.eta)
     s2 = np.sum(phi.T * cho_solve(c, np.ascontiguousarray(phi.T)), axis=0)
-    g, p = bs.expectations_dense(phi, points.label, mu, s2, ctx.xi)
-    d = np.sqrt(ctx.scale)
-    info, eta = natural_gradient_step(v.info, mu, ctx.scale * g, d[:, None] * p * d[None, :], ctx.alpha(t))
+    phi2 = phi * phi
+    c_point = (phi2 @ ctx.scale) / np.maximum(np.sum(phi2, axis=1), 1e-300)
+    g, p = bs.expectations_dense(phi, points.label, mu, s2, ctx.xi, c_point)
+    info, eta = natural_gradient_step(v.info, mu, g, p, ctx.alpha(t))
     return InfoGaussian(v.var_ids, symmetrize(info), eta, 1)
 
 
