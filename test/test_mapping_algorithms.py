@@ -187,3 +187,27 @@ def test_contexts_and_scales():
         algorithms.contexts(sc, "marginal", gamma=3)
     with pytest.raises(ValueError, match="unknown mapping algorithm"):
         algorithms.contexts(sc, "gabp")
+
+
+def test_occupancy_grid_with_unknown_cells():
+    from dmsmd_ros.mapping import metrics
+
+    d = tiny_data()
+    run = engine.simulate(d, "marginal", 20, eval_every=20)
+    floor = d.scenario.layout.floor
+    xs, ys = metrics.grid_centers(floor, 0.5)
+    ctx = run.context_of(1)
+    prob, mass = metrics.occupancy_grid(run.estimate_of(1), ctx.featurizer, xs, ys, ctx.xi)
+    assert prob.shape == mass.shape == (len(ys), len(xs))
+    assert np.all((prob > 0) & (prob < 1)) and np.nanmin(mass) >= 0 and np.nanmax(mass) <= 1 + 1e-12
+    cells = metrics.occupancy_values(prob, mass, 0.5)
+    assert cells.dtype == np.int8
+    unknown = cells == -1
+    np.testing.assert_array_equal(unknown, ~(mass >= 0.5))
+    assert 0 < unknown.mean() < 1  # a robot knows its own part of the floor only
+    assert np.all((cells[~unknown] >= 0) & (cells[~unknown] <= 100))
+    # the trajectory's cells are known to the robot
+    traj = d.scenario.layout.trajectories[1].waypoints
+    ix = np.clip((traj[:, 0] / 0.5).astype(int), 0, len(xs) - 1)
+    iy = np.clip((traj[:, 1] / 0.5).astype(int), 0, len(ys) - 1)
+    assert not np.any(unknown[iy, ix])
