@@ -58,7 +58,7 @@ def test_mapping_batch_writes_a_self_describing_file(tmp_path: Path, tiny_file: 
     out = tmp_path / "r.npz"
     assert batch_main(["--mapping", str(tiny_file), "--steps", "20", "--eval-every", "10", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
-    assert "tiny: 3 robots" in printed and "results:" in printed
+    assert "tiny: 3 robots holding" in printed and "results:" in printed
     r = load_mapping_results(out)
     assert str(r["format"]) == FORMAT
     manifest = json.loads(str(r["manifest"]))

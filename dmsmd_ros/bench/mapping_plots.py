@@ -155,7 +155,7 @@ def maps_figure(path: Path, data: MappingData, runs: Mapping[str, MapRun], prov:
     xs, ys = metrics.grid_centers(lay.floor, resolution)
     n = lay.n_robots
     cols = 3
-    rows = int(np.ceil((n + 3) / cols))
+    rows = int(np.ceil((n + 4) / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.2 * rows), squeeze=False)
     ext = (0, lay.floor.width, 0, lay.floor.height)
     cmap = plt.cm.gray_r.with_extremes(bad="#cfe3f7")
@@ -163,6 +163,7 @@ def maps_figure(path: Path, data: MappingData, runs: Mapping[str, MapRun], prov:
     panels.append(("centralized", ("centralized", 0, False)))
     panels.append(("marginal, robot 0, without the unknown mask", ("marginal", 0, False)))
     panels += [(f"marginal, robot {k} (unknown: held mass < {unknown:g})", ("marginal", k, True)) for k in range(n)]
+    panels.append(("isolated, robot 0 (unknown masked): no consensus", ("isolated", 0, True)))
     for ax, (title, spec) in zip(axes.ravel(), panels, strict=False):
         if spec is None:
             ax.imshow(np.zeros((2, 2)), extent=ext, cmap=ListedColormap(["white"]), origin="lower")
@@ -175,7 +176,7 @@ def maps_figure(path: Path, data: MappingData, runs: Mapping[str, MapRun], prov:
             img = np.ma.masked_where(~(mass >= unknown), prob) if mask else prob
             ax.imshow(img, extent=ext, origin="lower", cmap=cmap, vmin=0, vmax=1, interpolation="nearest")
             _walls(ax, data, "tab:red", 0.3)
-            if name == "marginal":
+            if name != "centralized":
                 t = lay.trajectories[k]
                 ax.plot(t.waypoints[:, 0], t.waypoints[:, 1], lw=0.4, color="tab:orange")
                 c = data.robots[k].gap_center

@@ -34,7 +34,7 @@ COLUMNS = [
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m dmsmd_ros.batch --mapping", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m dmsmd_ros.batch", description=__doc__.split("\n\n")[0])
     p.add_argument("--mapping", type=Path, required=True, metavar="FILE", help="mapping scenario YAML file")
     p.add_argument("--algorithm", default="marginal", choices=ALL_NAMES, help="estimator (default %(default)s)")
     p.add_argument("--steps", type=int, default=None, help="training steps (default: the scenario's)")
@@ -104,8 +104,10 @@ def main(argv: list[str] | None = None) -> int:
                "mean_nll": float(np.nanmean([r["nll"] for r in rows])),
                "featurize_seconds": run.featurize_seconds, "step_seconds": run.step_seconds}
     save_mapping_results(run, data, out, summary)
-    print(f"{sc.name}: {len(data.robots)} robots, {sc.layout.features.n_weights} weights, {run.steps} steps of "
-          f"B = {run.contexts[0].batch_size}, {args.algorithm} ({run.path}), data seed {seed}")
+    held = sum(len(h) for h in sc.layout.holdings)
+    print(f"{sc.name}: {len(data.robots)} robots holding {held:,} weights of a "
+          f"{sc.layout.features.n_weights:,}-weight map, {run.steps} steps of B = {run.contexts[0].batch_size}, "
+          f"{args.algorithm} ({run.path}), data seed {seed}")
     print(cli.format_table(rows, COLUMNS))
     print(f"mean L1 {summary['mean_l1']:.4f}, NLL {summary['mean_nll']:.4f}; "
           f"featurization {run.featurize_seconds:.1f} s, steps {run.step_seconds:.1f} s")
