@@ -24,10 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from ..core.likelihoods.bernoulli_sigmoid import predictive
 from ..core.step_size import StepSize
 from ..mapping import data as mdata
-from ..mapping import engine, metrics
+from ..mapping import engine
 from ..mapping.data import MappingData
 from ..mapping.engine import MapRun
 from ..mapping.scenario import LIKELIHOOD_SCALES, MappingScenario, load_mapping_scenario
@@ -108,9 +107,7 @@ def _edge_known(run: MapRun, data: MappingData) -> list[dict[str, float]]:
             out.append({"unknown_share": float("nan"), "l1_known": float("nan")})
             continue
         mass = np.nan_to_num(lay.features.index(lay.holdings[k]).held_mass(e.xy))
-        ctx = run.context_of(k)
-        m, s2 = metrics.logit_moments(run.estimate_of(k), ctx.featurizer.featurize(e.xy))
-        p = predictive(m, s2, ctx.xi)
+        p = run.predict(k, e.xy)
         known = mass >= thr
         out.append({"unknown_share": float(np.mean(~known)),
                     "l1_known": float(np.mean(np.abs(e.label[known] - p[known]))) if np.any(known) else float("nan")})

@@ -97,14 +97,6 @@ def inputs_figure(path: Path, data: MappingData, prov: Mapping[str, Any]) -> Pat
     return save(fig, path, prov)
 
 
-def _verification_predictions(run: MapRun, data: MappingData, robot: int) -> np.ndarray:
-    from ..core.likelihoods.bernoulli_sigmoid import predictive
-
-    ctx = run.context_of(robot)
-    m, s2 = metrics.logit_moments(run.estimate_of(robot), ctx.featurizer.featurize(data.robots[robot].verification.xy))
-    return predictive(m, s2, ctx.xi)
-
-
 def predictions_figure(path: Path, data: MappingData, runs: Mapping[str, MapRun], prov: Mapping[str, Any]) -> Path:
     """Predicted classes on the verification points; occupancy probability of two robots; L1 over steps."""
     marg = runs["marginal"]
@@ -112,7 +104,7 @@ def predictions_figure(path: Path, data: MappingData, runs: Mapping[str, MapRun]
     fig, axes = plt.subplots(1, 3, figsize=(15, 3.9))
     ax = axes[0]
     for k, rd in enumerate(data.robots):
-        p = _verification_predictions(marg, data, k)
+        p = marg.predict(k, data.robots[k].verification.xy)
         xy = rd.verification.xy
         ax.scatter(xy[p <= 0.5, 0], xy[p <= 0.5, 1], s=0.6, color="0.75")
         ax.scatter(xy[p > 0.5, 0], xy[p > 0.5, 1], s=0.6, color=_ROBOT_COLORS[k % 10])
@@ -122,7 +114,7 @@ def predictions_figure(path: Path, data: MappingData, runs: Mapping[str, MapRun]
     sc = None
     for k in robots:
         xy = data.robots[k].verification.xy
-        sc = ax.scatter(xy[:, 0], xy[:, 1], c=_verification_predictions(marg, data, k), s=1.0, cmap="viridis",
+        sc = ax.scatter(xy[:, 0], xy[:, 1], c=marg.predict(k, data.robots[k].verification.xy), s=1.0, cmap="viridis",
                         vmin=0, vmax=1)
     _walls(ax, data, "0.5", 0.3)
     fig.colorbar(sc, ax=ax, fraction=0.03, pad=0.01).ax.tick_params(labelsize=6)

@@ -72,10 +72,6 @@ class MappingData:
     def points_at(self, robot: int, t: int, batch: int) -> LabelledPoints:
         return self.robots[robot].training.take(self.batch_indices(robot, t, batch))
 
-    @property
-    def training_sizes(self) -> list[int]:
-        return [len(r.training) for r in self.robots]
-
 
 def robot_scans(scenario: MappingScenario, seed: int, robot: int, kind: int) -> tuple[np.ndarray, LabelledPoints]:
     """Poses and labelled points of robot ``robot``'s training (``kind`` 0) or verification (1) scans.

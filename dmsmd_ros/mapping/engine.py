@@ -158,6 +158,11 @@ class MapRun:
     def context_of(self, robot: int) -> RobotContext:
         return self.contexts[0] if self.central else self.contexts[robot]
 
+    def predict(self, robot: int, xy: np.ndarray) -> np.ndarray:
+        """``P(y = 1 | x)`` of robot ``robot``'s final model at the points ``xy``."""
+        ctx = self.context_of(robot)
+        return bs.predictive(*logit_moments(self.estimate_of(robot), ctx.featurizer.featurize(xy)), ctx.xi)
+
     @property
     def total_seconds(self) -> float:
         """Featurization plus stepping (the evaluations are not part of a run)."""

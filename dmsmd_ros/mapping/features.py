@@ -76,9 +76,6 @@ class Featurized:
         np.add.at(out, (np.arange(len(self.cols))[:, None], self.cols), self.vals)
         return out
 
-    def take(self, rows: np.ndarray) -> Featurized:
-        return Featurized(self.cols[rows], self.vals[rows])
-
 
 @dataclass(frozen=True, eq=False)
 class FeatureSet:

@@ -79,11 +79,6 @@ class FloorPlan:
         return ((xy[:, 0] >= -margin) & (xy[:, 0] <= self.width + margin)
                 & (xy[:, 1] >= -margin) & (xy[:, 1] <= self.height + margin))
 
-    @property
-    def loop_length(self) -> float:
-        c = self.corridor_loop
-        return float(np.sum(np.linalg.norm(np.roll(c, -1, axis=0) - c, axis=1))) if len(c) else 0.0
-
 
 def walls_floor(width: float, height: float, walls: np.ndarray) -> FloorPlan:
     """A floor from explicit wall segments (no rooms; trajectories must then be given as waypoints)."""

@@ -321,9 +321,6 @@ class MappingScenario:
         """The same scenario with other estimation options (validated again)."""
         return replace(self, estimation=replace(self.estimation, **changes))
 
-    def with_data(self, **changes: Any) -> MappingScenario:
-        return replace(self, data=replace(self.data, **changes))
-
     def to_dict(self) -> dict[str, Any]:
         f = self.floor
         floor: dict[str, Any] = {"kind": f.kind, "width": f.width, "height": f.height}
@@ -534,8 +531,6 @@ def mapping_scenario_from_dict(data: Any) -> MappingScenario:
     ro = _section(data, "robots", _ROBOTS)
     wps = ro.pop("waypoints", None)
     rkw = _plain_numbers(ro, "robots", {"count", "seed"}, set())
-    if "count" in rkw:
-        _count(rkw["count"], "robots.count", 2, limits.MAX_MAP_ROBOTS)
     if wps is not None:
         if not isinstance(wps, list) or len(wps) > limits.MAX_MAP_ROBOTS:
             raise ScenarioError(f"robots.waypoints must be a list of at most {limits.MAX_MAP_ROBOTS} polylines")
@@ -547,8 +542,6 @@ def mapping_scenario_from_dict(data: Any) -> MappingScenario:
     li = _plain_numbers(_section(data, "lidar", _LIDAR), "lidar", {"beams", "free_per_beam"}, {"no_return"})
     if "fov_deg" in li:
         li["fov"] = math.radians(_num(li.pop("fov_deg"), "lidar.fov_deg", 0.0, 360.0, open_lo=True))
-    if "beams" in li:
-        _count(li["beams"], "lidar.beams", 1, limits.MAX_BEAMS)
     try:
         lidar = LidarConfig(**li)
     except ScanError as exc:
