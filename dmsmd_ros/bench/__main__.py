@@ -6,8 +6,8 @@ Subcommands (``--help`` on each for its options; defaults are the committed runs
     fig1            the paper's Fig. 1 (8-agent ring, 1600 steps)
     communication   floats stored and CDR bytes sent per agent per step, n = 8 .. 1000
     scaling         core wall time per step vs n, memory, DMSMD at n=1000, DSMD in a minute
-    ros             steps/s of the single-process ROS driver (8, 50, 200 agents)
     mapping         the paper's distributed-mapping example: 7 robots, 1000 features, 100k steps, gap discs
+    ros             steps/s of the single-process ROS driver (8, 50, 200 agents)
     all             all of the above, one after the other
 """
 
@@ -27,8 +27,8 @@ SUBCOMMANDS = {
     "fig1": "fig1",
     "communication": "communication",
     "scaling": "scaling",
-    "ros": "ros_speed",
     "mapping": "mapping",
+    "ros": "ros_speed",
 }
 DEFAULT_OUT = provenance.REPO / "benchmarks"
 
