@@ -132,16 +132,8 @@ def prior_over(ctx: AgentContext, var_ids: Sequence[int], *, owner_only: bool = 
     return InfoGaussian(tuple(var_ids), np.diag(diag), eta, d)
 
 
-class Addressed(Protocol):
-    """What :func:`check_inbox` needs of a context: the agent's id and its neighbours (keys of ``shared``)."""
-
-    agent_id: int
-    shared: Mapping[int, Any]
-
-
-def check_inbox(ctx: Addressed, step: int, inbox: Mapping[int, Any]) -> None:
-    """Messages (anything with ``sender``, ``receiver``, ``step``) must be for this agent, for this
-    step, from a neighbour keyed by its id."""
+def check_inbox(ctx: AgentContext, step: int, inbox: Mapping[int, Message]) -> None:
+    """Messages must be for this agent, for this step, from a neighbour keyed by its id."""
     for j, m in inbox.items():
         if j not in ctx.shared:
             raise StepInputError(f"agent {ctx.agent_id}: message from {j}, which is not a neighbour")

@@ -131,9 +131,11 @@ def marginal_for(ctx: RobotContext, belief: DiagGaussian, j: int) -> DiagGaussia
 
 
 def check_messages(ctx: RobotContext, step: int, inbox: Mapping[int, MapMessage], *, full: bool = False) -> None:
-    """Addressing (:func:`~dmsmd_ros.core.algorithms.base.check_inbox`), then each marginal: over exactly
-    ``S_ij`` (all my ids when ``full``), finite, information within the documented limits."""
-    check_inbox(ctx, step, inbox)
+    """Addressing (:func:`~dmsmd_ros.core.algorithms.base.check_inbox`, which reads only the context's
+    ``agent_id`` and ``shared`` and the messages' ``sender``, ``receiver`` and ``step``), then each
+    marginal: over exactly ``S_ij`` (all my ids when ``full``), finite, information within the
+    documented limits."""
+    check_inbox(ctx, step, inbox)  # type: ignore[arg-type]  # a RobotContext addresses like an AgentContext
     for j, m in inbox.items():
         if not isinstance(m, MapMessage) or not isinstance(m.marginal, DiagGaussian):
             raise StepInputError(f"robot {ctx.agent_id}: message from {j} is not a diagonal marginal")

@@ -72,7 +72,7 @@ def init(ctx: RobotContext) -> tuple[DenseState, list[Message]]:
 
 
 def _check(ctx: RobotContext, step: int, inbox: Mapping[int, Message]) -> None:
-    check_inbox(ctx, step, inbox)
+    check_inbox(ctx, step, inbox)  # type: ignore[arg-type]  # a RobotContext addresses like an AgentContext
     for j, m in inbox.items():
         g = m.gaussian
         if not isinstance(g, InfoGaussian) or g.d != 1 or g.var_ids != tuple(int(v) for v in ctx.shared[j]):
