@@ -7,7 +7,8 @@ One subcommand of ``python -m dmsmd_ros.bench`` (or ``scripts/bench``) per table
 * ``communication`` — floats stored, CDR bytes sent per agent per step (:mod:`.communication`),
 * ``scaling`` — core wall time per step vs n, memory, DMSMD at n = 1000, DSMD in a minute
   (:mod:`.scaling`, :mod:`.throughput`),
-* ``ros`` — steps/s of the single-process ROS driver (:mod:`.ros_speed`).
+* ``ros`` — steps/s of the single-process ROS driver (:mod:`.ros_speed`),
+* ``mapping`` — the paper's distributed-mapping example (:mod:`.mapping`, figures in :mod:`.mapping_plots`).
 
 Every output file carries its provenance (:mod:`.provenance`); every speed figure is
 also given as a ratio against a baseline measured in the same run (:mod:`.timing`).

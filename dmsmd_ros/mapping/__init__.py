@@ -10,10 +10,11 @@ on the weights it shares by exchanging diagonal-Gaussian marginals (Lemma ``dgvi
 * :mod:`.features` — RBF feature points, featurization, per-robot feature subsets, held kernel mass,
 * :mod:`.scenario` — the YAML mapping scenario (schema, validation) and the builder of all data,
 * :mod:`.data` — training streams, verification sets and data-gap discs per robot,
-* :mod:`.algorithms` — the per-robot step functions (centralized, full-state, marginal,
-  isolated, full-covariance marginal),
+* :mod:`.algorithms` — the step functions (centralized, full-state, marginal, isolated,
+  full-covariance marginal and centralized),
 * :mod:`.engine` — the vectorized engine across robots and the batch simulator,
-* :mod:`.metrics` — L1, NLL, accuracy, AUC; occupancy grids with unknown cells.
+* :mod:`.metrics` — L1, NLL, accuracy, AUC; occupancy grids with unknown cells,
+* :mod:`.results`, :mod:`.batch` — the self-describing results file and ``python -m dmsmd_ros.batch --mapping``.
 
 The numerical pieces shared with localization live in :mod:`dmsmd_ros.core`
 (:mod:`~dmsmd_ros.core.diagonal`, :mod:`~dmsmd_ros.core.gvi`,
