@@ -101,13 +101,19 @@ class AgentContext:
         missing neighbour's weight is spread proportionally (a timeout in the
         ROS layer, or a dropped message).
         """
-        w = {self.agent_id: self.weights[self.agent_id]}
-        for j in received:
-            w[j] = self.weights[j]
-        total = sum(w.values())
-        if len(w) == len(self.weights):
-            return w
-        return {k: v / total for k, v in w.items()}
+        return pooling_weights(self.agent_id, self.weights, received)
+
+
+def pooling_weights(agent_id: int, weights: Mapping[int, float], received: Sequence[int]) -> dict[int, float]:
+    """``A_ij`` over ``{i} ∪ received`` from the row ``weights`` of A, renormalized to sum to one
+    (unchanged when every neighbour is present); shared by every per-agent algorithm."""
+    w = {agent_id: weights[agent_id]}
+    for j in received:
+        w[j] = weights[j]
+    if len(w) == len(weights):
+        return w
+    total = sum(w.values())
+    return {k: v / total for k, v in w.items()}
 
 
 def prior_over(ctx: AgentContext, var_ids: Sequence[int], *, owner_only: bool = True) -> InfoGaussian:
