@@ -8,8 +8,9 @@ the 4-D marginal of the pooled Gaussian on a measured pair ``(x_i, x_j)``.
   filter: ``2n`` points ``±sqrt(n) e_k``, equal weights; exact for polynomials of degree 3.
 * ``gauss_hermite3``, ``gauss_hermite5`` — tensor products of the 3- and 5-point
   Gauss–Hermite rules (``3^n``, ``5^n`` points); exact to degree 5 and 9 per coordinate.
-* ``unscented`` — the unscented transform's ``2n + 1`` points (``alpha = 1``, ``beta = 0``,
-  ``kappa = 3 - n``, the classic choice; the centre weight is negative for ``n > 3``).
+* ``unscented`` — the unscented transform's ``2n + 1`` points with ``alpha = 1``, ``beta = 0`` and
+  ``kappa = 1``: every weight positive, so a Gauss–Newton ``P`` stays positive semidefinite (the
+  classic ``kappa = 3 - n`` makes the centre weight negative in 4-D, and ``P`` indefinite).
 * ``linearized`` — one point at the mean: the expectation replaced by the value at ``mu``
   (the EKF-style update in the same framework, for comparison).
 """
@@ -46,7 +47,7 @@ def rule(name: str, n: int) -> Rule:
         pts = np.array(list(itertools.product(x, repeat=n)))
         w = np.prod(np.array(list(itertools.product(w1, repeat=n))), axis=1)
     elif name == "unscented":
-        kappa = 3.0 - n
+        kappa = 1.0
         lam = n + kappa  # alpha = 1
         eye = np.sqrt(lam) * np.eye(n)
         pts = np.concatenate([np.zeros((1, n)), eye, -eye])

@@ -1,0 +1,337 @@
+"""Nonlinear measurements: ranges and bearings by GVI, against the batch MAP (the best achievable).
+
+Cases: the 8-agent ring and random geometric graphs of 8, 20 and 50 agents (mean degree 5);
+range with 3 or 4 anchors (the agents nearest the corners of the site, or random ones) and
+bearing with 4 anchors; three noise levels; ``--seeds`` measurement seeds; ``T`` steps.  Each
+case is marked well-posed or not by :mod:`dmsmd_ros.core.rigidity`.  On every run, with the
+same measurements: centralized GVI (the reference), full-state DSMD, marginal DMSMD, and
+DMSMD with the update linearized at the mean (the EKF-style alternative); the batch MAP started
+from the truth.  An ablation varies one GVI option at a time on two cases (cubature rule,
+Hessian form, iterations, step sizes, prior mean).  The last table: agent-steps/s of marginal
+range localization at n = 1000 (vectorized engine).
+
+Figures per cell: error at T and averaged over the run, gap to centralized GVI, ratio to the
+MAP's error, NEES with its chi^2 interval, the fraction of folded runs (error > 10x the MAP's),
+the error after the first step and after five (and over sigma), time per agent-step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..core import measurements as meas
+from ..core import metrics, rigidity, yamlio
+from ..core.gvi import GviOptions
+from ..core.map_estimate import batch_map
+from ..core.scenario import Prior, Scenario, make_scenario, scenario_from_dict
+from ..core.simulation import simulate
+from ..core.step_size import StepSize
+from . import provenance, stats
+
+#: the options every nonlinear run uses unless the ablation changes one (README, "Nonlinear measurements")
+DEFAULT_GVI = GviOptions(rule="spherical_radial", hessian="gauss_newton", iterations=3)
+DEFAULT_STEP = StepSize("ramp", 1.0, 50)
+DEFAULT_PRIOR_MEAN = "centroid"
+FOLD_FACTOR = 10.0
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    graph: str
+    n: int
+    model: str
+    anchors: str  # corners3 | corners4 | random4
+    sigmas: tuple[float, ...]
+
+
+RANGE_SIGMAS = (0.1, 0.5, 1.0)
+BEARING_SIGMAS = (0.01, 0.05, 0.1)
+CASES = (
+    Case("uwb20-range", "file:scenarios/uwb20.yaml", 20, "range", "file", RANGE_SIGMAS),
+    Case("uwb20-bearing", "file:scenarios/uwb20.yaml", 20, "bearing", "file", BEARING_SIGMAS),
+    Case("ring8-range-corners3", "ring", 8, "range", "corners3", RANGE_SIGMAS),
+    Case("geo8-range-corners3", "geometric", 8, "range", "corners3", RANGE_SIGMAS),
+    Case("geo20-range-corners3", "geometric", 20, "range", "corners3", RANGE_SIGMAS),
+    Case("geo20-range-corners4", "geometric", 20, "range", "corners4", RANGE_SIGMAS),
+    Case("geo20-range-random4", "geometric", 20, "range", "random4", RANGE_SIGMAS),
+    Case("geo50-range-corners4", "geometric", 50, "range", "corners4", RANGE_SIGMAS),
+    Case("geo50-range-random4", "geometric", 50, "range", "random4", RANGE_SIGMAS),
+    Case("geo20-bearing-corners4", "geometric", 20, "bearing", "corners4", BEARING_SIGMAS),
+    Case("geo50-bearing-corners4", "geometric", 50, "bearing", "corners4", BEARING_SIGMAS),
+)
+MAIN = (
+    ("centralized", "centralized", {}),
+    ("full", "full", {}),
+    ("marginal", "marginal", {}),
+    ("marginal_linearized", "marginal", {"gvi": replace(DEFAULT_GVI, rule="linearized")}),
+)
+ABLATION_CASES = ("uwb20-range", "geo20-bearing-corners4")
+ABLATION = (
+    ("default", {}),
+    ("rule gauss_hermite3", {"gvi": replace(DEFAULT_GVI, rule="gauss_hermite3")}),
+    ("rule gauss_hermite5", {"gvi": replace(DEFAULT_GVI, rule="gauss_hermite5")}),
+    ("rule unscented", {"gvi": replace(DEFAULT_GVI, rule="unscented")}),
+    ("rule linearized", {"gvi": replace(DEFAULT_GVI, rule="linearized")}),
+    ("hessian exact_psd", {"gvi": replace(DEFAULT_GVI, hessian="exact_psd")}),
+    ("iterations 1", {"gvi": replace(DEFAULT_GVI, iterations=1)}),
+    ("iterations 5", {"gvi": replace(DEFAULT_GVI, iterations=5)}),
+    ("step constant", {"step_size": StepSize()}),
+    ("step ramp 200", {"step_size": StepSize("ramp", 1.0, 200)}),
+    ("prior mean zero", {"prior_mean": "zero"}),
+    ("paper's explicit step (iterations 1, constant step, mean zero)",
+     {"gvi": replace(DEFAULT_GVI, iterations=1), "step_size": StepSize(), "prior_mean": "zero"}),
+)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--steps", type=int, default=500)
+    p.add_argument("--seeds", type=int, default=10)
+    p.add_argument("--cases", nargs="+", default=[c.name for c in CASES], help="subset of the case names")
+    p.add_argument("--ablation-seeds", type=int, default=10)
+    p.add_argument("--no-ablation", action="store_true")
+    p.add_argument("--throughput-agents", type=int, default=1000)
+    p.add_argument("--throughput-steps", type=int, default=30)
+
+
+def anchor_ids(kind: str, positions: np.ndarray, seed: int = 0) -> list[int]:
+    """The agents nearest the site's corners (3 or 4), or 4 random agents."""
+    if kind.startswith("random"):
+        rng = np.random.default_rng(seed)
+        return sorted(rng.choice(len(positions), int(kind[-1]), replace=False).tolist())
+    lo, hi = positions.min(axis=0), positions.max(axis=0)
+    corners = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])[: int(kind[-1])]
+    out: list[int] = []
+    for c in corners:
+        order = np.argsort(np.linalg.norm(positions - c, axis=1))
+        out.append(int(next(k for k in order if k not in out)))
+    return out
+
+
+def build(case: Case, sigma: float, **changes: Any) -> Scenario:
+    prior_mean = changes.get("prior_mean", DEFAULT_PRIOR_MEAN)
+    step, gvi = changes.get("step_size", DEFAULT_STEP), changes.get("gvi", DEFAULT_GVI)
+    if case.graph.startswith("file:"):  # a scenario file's layout and anchors, this case's model and noise
+        data = yamlio.load_file(provenance.REPO / case.graph[5:])
+        data.update(measurement={"model": case.model, "sigma": sigma}, name=case.name,
+                    prior={**data.get("prior", {}), "mean": prior_mean if isinstance(prior_mean, str) else
+                           list(prior_mean)}, step_size=step.to_dict(), gvi=vars_of(gvi))
+        return scenario_from_dict(data)
+    base = make_scenario(case.graph, case.n, seed=1, mean_degree=5.0)
+    anchors = anchor_ids(case.anchors, base.positions)
+    return make_scenario(case.graph, case.n, seed=1, mean_degree=5.0, anchors=anchors,
+                         measurement={"model": case.model, "sigma": sigma}, prior=Prior(mean=prior_mean),
+                         step_size=step, gvi=gvi, name=case.name)
+
+
+def run_one(sc: Scenario, algorithm: str, z: np.ndarray, central_own: np.ndarray | None,
+            map_error: float, sigma: float) -> tuple[dict[str, Any], np.ndarray | None]:
+    started = time.perf_counter()
+    try:
+        res = simulate(sc, algorithm, len(z), 0, record="own", measurements=z)
+    except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:  # a run that breaks is a result too
+        return {"failed": f"{type(exc).__name__}: {exc}", "sigma": sigma}, None
+    wall = time.perf_counter() - started
+    mu, cov = metrics.own_estimates(res)
+    free = np.array([i not in sc.anchors for i in range(sc.n)])
+    err = metrics.error(mu[:, free], sc.positions[free])
+    out = {
+        "final_error": float(err[-1]), "mean_error": float(err[1:].mean()),
+        "error_1": float(err[1]), "error_5": float(err[min(5, len(err) - 1)]),
+        "ratio_to_map": float(err[-1] / map_error), "folded": bool(err[-1] > FOLD_FACTOR * map_error),
+        "nees": float(np.nanmean(metrics.nees(mu[-1:], cov[-1:], sc.positions)[0][free])),
+        "us_per_agent_step": 1e6 * wall / (len(z) * (1 if algorithm == "centralized" else sc.n)),
+        "sigma": sigma, "failed": "",
+    }
+    if central_own is not None:
+        out["gap"] = float(np.linalg.norm(mu[-1, free] - central_own[-1, free], axis=1).mean())
+    return out, mu
+
+
+def run_cell(case: Case, sigma: float, seeds: int, steps: int, algs, log, **changes: Any) -> dict[str, Any]:
+    sc = build(case, sigma, **changes)
+    well = rigidity.check(sc)
+    free = np.array([i not in sc.anchors for i in range(sc.n)])
+    runs: dict[str, list[dict[str, Any]]] = {lab: [] for lab, _, _ in algs}
+    map_errors = []
+    curves: dict[str, list[np.ndarray]] = {lab: [] for lab, _, _ in algs}
+    for seed in range(seeds):
+        z = meas.generate(sc, seed, steps)
+        best = batch_map(sc, z)
+        map_err = float(np.linalg.norm(best.positions[free] - sc.positions[free], axis=1).mean())
+        map_errors.append(map_err)
+        central_own = None
+        for lab, alg, opts in algs:
+            s = sc.with_options(**opts) if opts else sc
+            r, mu = run_one(s, alg, z, central_own, map_err, sigma)
+            if alg == "centralized":
+                central_own = mu
+            runs[lab].append(r)
+            if mu is not None:
+                curves[lab].append(metrics.error(mu[:, free], sc.positions[free]))
+    cell = {"case": case.name, "model": case.model, "n": case.n, "anchors": list(sc.anchors), "sigma": sigma,
+            "well_posed": well.ok, "identifiable": well.identifiable, "globally_rigid": well.globally_rigid,
+            "map_error_mean": float(np.mean(map_errors)), "algorithms": {}}
+    for lab, all_runs in runs.items():
+        rs = [r for r in all_runs if not r["failed"]]
+        agg: dict[str, Any] = {"failed_fraction": 1 - len(rs) / len(all_runs),
+                               "failures": sorted({r["failed"] for r in all_runs if r["failed"]})}
+        if rs:
+            agg.update({k: float(np.mean([r[k] for r in rs])) for k in rs[0] if k not in ("folded", "failed")})
+            # a failed run counts as folded: it did not reach the answer
+            agg["folded_fraction"] = float(np.mean([r["folded"] for r in rs] + [True] * (len(all_runs) - len(rs))))
+            agg["ratio_to_map_median"] = float(np.median([r["ratio_to_map"] for r in rs]))
+            agg["ratio_to_map_max"] = float(np.max([r["ratio_to_map"] for r in rs]))
+            agg["nees_interval"] = stats.nees_interval(2, len(rs))
+            agg["nees_class"] = stats.nees_class(agg["nees"], agg["nees_interval"])
+            agg["median_curve"] = np.median(np.stack(curves[lab]), axis=0)
+        else:
+            agg.update({"folded_fraction": 1.0, "ratio_to_map_median": float("nan"), "nees_class": "n/a"})
+        cell["algorithms"][lab] = agg
+    log(f"{case.name} sigma {sigma}: " + ", ".join(f"{lab} x{a['ratio_to_map_median']:.2f} folded "
+                                                   f"{a['folded_fraction']:.0%}" for lab, a in cell["algorithms"].items()))
+    return cell
+
+
+def throughput(n: int, steps: int) -> dict[str, float]:
+    from ..core.vectorized import MarginalEngine
+
+    case = Case("geo-range", "geometric", n, "range", "corners4", (0.1,))
+    sc = build(case, 0.1)
+    eng = MarginalEngine(sc)
+    zs = [meas.generate_step(sc, 0, t) for t in range(steps)]
+    eng.step(zs[0], sc.alpha(0))
+    started = time.perf_counter()
+    for t in range(1, steps):
+        eng.step(zs[t], sc.alpha(t))
+    wall = time.perf_counter() - started
+    return {"agents": n, "edges": len(sc.edges), "steps": steps - 1, "seconds_per_step": wall / (steps - 1),
+            "agent_steps_per_second": n * (steps - 1) / wall}
+
+
+def run(ns: argparse.Namespace, out: Path, prov: dict[str, Any], log: Callable[[str], None]) -> list[Path]:
+    from . import output
+    from .provenance import finish
+
+    started = time.perf_counter()
+    cases = [c for c in CASES if c.name in ns.cases]
+    cells = [run_cell(c, s, ns.seeds, ns.steps, MAIN, log) for c in cases for s in c.sigmas]
+    ablation = []
+    if not ns.no_ablation:
+        for name in ABLATION_CASES:
+            case = next(c for c in CASES if c.name == name)
+            sigma = case.sigmas[0]
+            for label, changes in ABLATION:
+                algs = (("centralized", "centralized", {}), ("marginal", "marginal", {}))
+                cell = run_cell(case, sigma, ns.ablation_seeds, ns.steps, algs, log, **changes)
+                cell["variant"] = label
+                ablation.append(cell)
+    tp = throughput(ns.throughput_agents, ns.throughput_steps)
+    log(f"throughput {tp}")
+    prov = finish(prov, time.perf_counter() - started)
+    data = {"config": {"steps": ns.steps, "seeds": ns.seeds, "default_gvi": vars_of(DEFAULT_GVI),
+                       "default_step": DEFAULT_STEP.to_dict(), "default_prior_mean": DEFAULT_PRIOR_MEAN},
+            "cells": _plain_cells(cells), "ablation": _plain_cells(ablation), "throughput": tp, "goals": goals(cells, tp)}
+    rows = [{"case": c["case"], "sigma": c["sigma"], "well_posed": c["well_posed"], "algorithm": lab,
+             **{k: v for k, v in a.items() if isinstance(v, (int, float, str))}}
+            for c in cells for lab, a in c["algorithms"].items()]
+    cols = ["case", "sigma", "well_posed", "algorithm", "final_error", "mean_error", "gap", "ratio_to_map_median",
+            "ratio_to_map_max", "folded_fraction", "nees", "nees_class", "error_1", "error_5", "us_per_agent_step"]
+    files = [output.write_json(out / "nonlinear.json", prov, data),
+             output.write_csv(out / "nonlinear.csv", prov, rows, cols),
+             _figure(out / "nonlinear.png", cells, prov)]
+    files.append(output.write_markdown(out / "nonlinear.md", "Nonlinear measurements: ranges and bearings by GVI",
+                                       prov, _body(data, cells, ablation)))
+    return files
+
+
+def vars_of(g: GviOptions) -> dict[str, Any]:
+    return {"rule": g.rule, "hessian": g.hessian, "iterations": g.iterations}
+
+
+def _plain_cells(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [{**c, "algorithms": {lab: {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in a.items()}
+                                 for lab, a in c["algorithms"].items()}} for c in cells]
+
+
+def goals(cells: list[dict[str, Any]], tp: dict[str, float]) -> list[dict[str, Any]]:
+    well = [c for c in cells if c["well_posed"]]
+    worst = max((c["algorithms"]["marginal"]["ratio_to_map_median"] for c in well), default=float("nan"))
+    folds = sum(c["algorithms"]["marginal"]["folded_fraction"] > 0 for c in well)
+    honest = [c for c in well if c["algorithms"]["centralized"]["nees_class"] == "honest"]
+    return [
+        {"goal": "marginal DMSMD error at T <= 1.10x the batch MAP's in every well-posed cell (median over seeds)",
+         "measured": f"worst cell {worst:.2f}x", "met": bool(worst <= 1.10)},
+        {"goal": "no folded marginal run in a well-posed cell (the MAP from the truth never folds)",
+         "measured": f"{folds} of {len(well)} well-posed cells have folded runs", "met": folds == 0},
+        {"goal": "centralized GVI's NEES honest (inside its chi^2 interval)",
+         "measured": f"{len(honest)} of {len(well)} well-posed cells", "met": len(honest) == len(well)},
+        {"goal": ">= 10,000 agent-steps/s, marginal range localization at n = 1000 (2 cores)",
+         "measured": f"{tp['agent_steps_per_second']:,.0f}", "met": tp["agent_steps_per_second"] >= 10_000},
+    ]
+
+
+def _figure(path: Path, cells: list[dict[str, Any]], prov: dict[str, Any]) -> Path:
+    from .plots import plt, save
+
+    shown = [c for c in cells if c["sigma"] in (RANGE_SIGMAS[0], BEARING_SIGMAS[0])][:6]
+    fig, axes = plt.subplots(2, 3, figsize=(15, 8.5), squeeze=False)
+    for ax, c in zip(axes.ravel(), shown, strict=False):
+        for lab, a in c["algorithms"].items():
+            ax.semilogy(np.maximum(a["median_curve"], 1e-6), label=lab)
+        ax.axhline(c["map_error_mean"], color="k", ls=":", label="batch MAP")
+        ax.set_title(f"{c['case']}, sigma {c['sigma']:g}" + ("" if c["well_posed"] else " (not well-posed)"),
+                     fontsize=9)
+        ax.set_xlabel("step")
+        ax.set_ylabel("error of free agents (median over seeds)")
+    axes[0, 0].legend(fontsize=8)
+    fig.tight_layout(rect=(0, 0.03, 1, 1))
+    return save(fig, path, prov)
+
+
+def _body(data: dict[str, Any], cells: list[dict[str, Any]], ablation: list[dict[str, Any]]) -> str:
+    from .output import num, table
+
+    cfg = data["config"]
+    lines = ["Default options of every run: GVI " + ", ".join(f"{k} {v}" for k, v in cfg["default_gvi"].items())
+             + f"; step size {cfg['default_step']}; prior mean {cfg['default_prior_mean']}. "
+             f"{cfg['seeds']} seeds, T = {cfg['steps']}. Errors are over the free (non-anchor) agents; "
+             f"'folded': error at T > {FOLD_FACTOR:g}x the batch MAP's (started from the truth). Ratios to the MAP are "
+             "medians over seeds (the max in the CSV).", "", "## Goals", "",
+             table(["goal", "measured", "met"], [[g["goal"], g["measured"], "yes" if g["met"] else "no"]
+                                                  for g in data["goals"]]), "", "## Every cell", ""]
+    head = ["case", "σ", "well-posed", "MAP error", "algorithm", "error T", "mean error", "gap to central", "/ MAP",
+            "folded", "NEES (class)", "error t=1", "t=1 / σ", "µs/agent-step"]
+    rows = []
+    for c in cells:
+        for lab, a in c["algorithms"].items():
+            rows.append([c["case"], num(c["sigma"]), "yes" if c["well_posed"] else "no", num(c["map_error_mean"]), lab,
+                         num(a["final_error"]), num(a["mean_error"]), num(a.get("gap")), num(a["ratio_to_map_median"]),
+                         f"{a['folded_fraction']:.0%}", f"{num(a['nees'])} ({a['nees_class']})", num(a["error_1"]),
+                         num(a["error_1"] / c["sigma"]), num(a["us_per_agent_step"])])
+    lines.append(table(head, rows))
+    if ablation:
+        lines += ["", "## One option at a time", "",
+                  "On " + " and ".join(ABLATION_CASES) + f" (first noise level, {ablation[0]['sigma']}...):", ""]
+        rows = []
+        for c in ablation:
+            for lab in ("centralized", "marginal"):
+                a = c["algorithms"][lab]
+                rows.append([c["case"], c["variant"], lab, num(a["final_error"]), num(a["ratio_to_map_median"]),
+                             f"{a['folded_fraction']:.0%}", f"{num(a['nees'])} ({a['nees_class']})",
+                             num(a["error_1"])])
+        lines.append(table(["case", "variant", "algorithm", "error T", "/ MAP", "folded", "NEES (class)", "error t=1"],
+                           rows))
+    tp = data["throughput"]
+    lines += ["", "## Throughput", "",
+              f"Marginal range localization, vectorized engine, {tp['agents']:,} agents ({tp['edges']:,} edges), "
+              f"{tp['steps']} steps: {num(tp['seconds_per_step'] * 1e3)} ms per step, "
+              f"{tp['agent_steps_per_second']:,.0f} agent-steps/s."]
+    return "\n".join(lines)
