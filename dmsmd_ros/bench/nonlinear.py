@@ -195,8 +195,9 @@ def run_cell(case: Case, sigma: float, seeds: int, steps: int, algs, log, **chan
         else:
             agg.update({"folded_fraction": 1.0, "ratio_to_map_median": float("nan"), "nees_class": "n/a"})
         cell["algorithms"][lab] = agg
-    log(f"{case.name} sigma {sigma}: " + ", ".join(f"{lab} x{a['ratio_to_map_median']:.2f} folded "
-                                                   f"{a['folded_fraction']:.0%}" for lab, a in cell["algorithms"].items()))
+    summary = (f"{lab} x{a['ratio_to_map_median']:.2f} folded {a['folded_fraction']:.0%}"
+               for lab, a in cell["algorithms"].items())
+    log(f"{case.name} sigma {sigma}: " + ", ".join(summary))
     return cell
 
 
@@ -238,7 +239,8 @@ def run(ns: argparse.Namespace, out: Path, prov: dict[str, Any], log: Callable[[
     prov = finish(prov, time.perf_counter() - started)
     data = {"config": {"steps": ns.steps, "seeds": ns.seeds, "default_gvi": vars_of(DEFAULT_GVI),
                        "default_step": DEFAULT_STEP.to_dict(), "default_prior_mean": DEFAULT_PRIOR_MEAN},
-            "cells": _plain_cells(cells), "ablation": _plain_cells(ablation), "throughput": tp, "goals": goals(cells, tp)}
+            "cells": _plain_cells(cells), "ablation": _plain_cells(ablation), "throughput": tp,
+            "goals": goals(cells, tp)}
     rows = [{"case": c["case"], "sigma": c["sigma"], "well_posed": c["well_posed"], "algorithm": lab,
              **{k: v for k, v in a.items() if isinstance(v, (int, float, str))}}
             for c in cells for lab, a in c["algorithms"].items()]

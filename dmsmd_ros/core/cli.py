@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import argparse
 import math
-from typing import Any
-
 from dataclasses import replace
+from typing import Any
 
 from .algorithms import ALL_NAMES
 from .cubature import RULES

@@ -41,7 +41,8 @@ def _manifest(result: SimulationResult) -> dict[str, str]:
         "noise_cov": "(E, M, M) measurement noise covariance R_ij per directed edge (its model's m x m block)",
         "models": "(E,) measurement model of each directed edge (relative, range, bearing, range_bearing)",
         "step_sizes": "(T,) alpha_t used by the update from step t to t+1",
-        "measurements": "(T, E, M) z_ij at each step (relative: x_j - x_i + v; range, bearing: see models), v ~ N(0, R_ij)",
+        "measurements": "(T, E, M) z_ij at each step (relative: x_j - x_i + v; range, bearing: see models), "
+                        "v ~ N(0, R_ij)",
         "floats_sent": "(T, n) floats each agent sent at each step",
         "stored_floats": "(n,) floats each agent stores at the end",
     }
