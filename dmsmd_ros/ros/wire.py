@@ -13,7 +13,7 @@ bytes (:mod:`.cdr`); decoders accept bytes or a message object.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,7 +22,7 @@ from geometry_msgs.msg import Pose, PoseArray, PoseWithCovarianceStamped
 from scipy.linalg.lapack import dsyevd
 from std_msgs.msg import Float64MultiArray
 
-from ..core import limits
+from ..core import likelihoods, limits
 from ..core.algorithms import Message
 from ..core.gaussian import InfoGaussian
 from ..core.measurements import Measurement
@@ -33,10 +33,13 @@ ALGORITHM_CODES = {"marginal": 1, "full": 2, "gabp": 3, "gabp_online": 4, "cbp":
 MARGINAL_SECTIONS = ("header", "var_ids", "eta", "information")
 MARGINAL_HEADER = ("version", "algorithm", "sender", "receiver", "step", "d", "n_vars")
 MEASUREMENT_SECTIONS = ("header", "rows", "fields")
-MEASUREMENT_HEADER = ("version", "observer", "step", "d", "n_rows")
+MEASUREMENT_HEADER = ("version", "observer", "step", "d", "n_rows", "z_width")
+#: the measurement layout's version: 2 added the model column (1: relative positions only)
+MEASUREMENT_VERSION = 2
 #: largest magnitude accepted in any field (information of 1e15 is far beyond any real run)
 MAX_MAGNITUDE = limits.MAX_MAGNITUDE
-#: largest |z| component of a relative measurement: two coordinates within the limits, plus noise
+#: largest |z| component of a measurement (a relative position or a range: two coordinates within the
+#: limits, plus noise)
 MAX_RELATIVE = 2 * limits.MAX_COORDINATE + 1e5
 MAX_STEP = 2**53
 
@@ -263,32 +266,66 @@ def _check_fields(h: list[float], ids: np.ndarray, eta: np.ndarray, info: np.nda
 # measurements (world -> agent)
 
 
-def encode_measurements(observer: int, step: int, rows: Sequence[Measurement], d: int) -> bytes:
-    """CDR bytes of the measurement layout (msg_schemas/measurements.md)."""
-    if not rows:
-        return encode_measurement_arrays(observer, step, np.zeros(0), np.zeros((0, d)), np.zeros((0, d, d)), d)
-    return encode_measurement_arrays(observer, step, np.array([m.target for m in rows], dtype=float),
-                                     np.array([m.z for m in rows]), np.array([m.noise_cov for m in rows]), d)
+def measurement_width(z_width: int) -> int:
+    """Numbers per measurement row: ``target, model, z (M), R (M x M)``."""
+    return 2 + z_width + z_width * z_width
 
 
-def encode_measurement_arrays(observer: int, step: int, targets: np.ndarray, z: np.ndarray, noise_cov: np.ndarray,
-                              d: int) -> bytes:
-    """The same bytes from arrays: ``targets (m,)``, ``z (m, d)``, ``noise_cov (m, d, d)`` (the world's path)."""
-    width = 1 + d + d * d
-    m = len(targets)
-    data = np.empty(len(MEASUREMENT_HEADER) + m * width)
-    data[:5] = (VERSION, observer, step, d, m)
-    body = data[5:].reshape(m, width)
+def encode_measurements(observer: int, step: int, rows: Sequence[Measurement], d: int, z_width: int | None = None
+                        ) -> bytes:
+    """CDR bytes of the measurement layout (msg_schemas/measurements.md) from :class:`Measurement` rows;
+    ``z_width`` (``M``) defaults to the largest measurement dimension of the rows."""
+    width = z_width or max((len(m.z) for m in rows), default=d)
+    k = len(rows)
+    z = np.zeros((k, width))
+    cov = np.broadcast_to(np.eye(width), (k, width, width)).copy()
+    for r, m in enumerate(rows):
+        q = len(m.z)
+        z[r, :q] = m.z
+        cov[r, :q, :q] = m.noise_cov
+    codes = np.array([likelihoods.get(m.model).code for m in rows], dtype=float)
+    return encode_measurement_arrays(observer, step, np.array([m.target for m in rows], dtype=float), codes, z, cov,
+                                     d)
+
+
+def encode_measurement_arrays(observer: int, step: int, targets: np.ndarray, codes: np.ndarray, z: np.ndarray,
+                              noise_cov: np.ndarray, d: int) -> bytes:
+    """The same bytes from arrays: ``targets (k,)``, model ``codes (k,)``, ``z (k, M)`` and ``noise_cov (k, M, M)``
+    padded as the scenario pads them (zeros after a model's ``m`` components, identity outside its ``m x m``
+    block) — the world's path."""
+    k, width = z.shape
+    row = measurement_width(width)
+    data = np.empty(len(MEASUREMENT_HEADER) + k * row)
+    data[:6] = (MEASUREMENT_VERSION, observer, step, d, k, width)
+    body = data[6:].reshape(k, row)
     body[:, 0] = targets
-    body[:, 1 : 1 + d] = z
-    body[:, 1 + d :] = noise_cov.reshape(m, d * d)
-    dims = [("header", 5, 5), ("rows", m * width, m * width), ("fields", 0, width)]
+    body[:, 1] = codes
+    body[:, 2 : 2 + width] = z
+    body[:, 2 + width :] = noise_cov.reshape(k, width * width)
+    dims = [("header", 6, 6), ("rows", k * row, k * row), ("fields", 0, row)]
     return cdr.encode(dims, data)
 
 
-def max_measurement_bytes(n_rows: int, d: int) -> int:
-    """Bytes of the largest valid measurement message: one row per neighbour."""
-    return len(encode_measurement_arrays(0, 0, np.zeros(n_rows), np.zeros((n_rows, d)), np.zeros((n_rows, d, d)), d))
+@dataclass(frozen=True)
+class MeasurementExpect:
+    """What an agent accepts on its measurement topic: its own measurements, of its neighbours,
+    each with the model the scenario gives that edge."""
+
+    observer: int
+    models: Mapping[int, str]  # neighbour -> model name
+    d: int
+    z_width: int
+
+    @property
+    def max_bytes(self) -> int:
+        """The largest valid message: one row per neighbour."""
+        k = len(self.models)
+        return len(encode_measurement_arrays(0, 0, np.zeros(k), np.zeros(k), np.zeros((k, self.z_width)),
+                                             np.zeros((k, self.z_width, self.z_width)), self.d))
+
+
+def max_measurement_bytes(expect: MeasurementExpect) -> int:
+    return expect.max_bytes
 
 
 @dataclass(frozen=True)
@@ -298,56 +335,79 @@ class MeasurementBatch:
     rows: tuple[Measurement, ...]
 
 
-def decode_measurements(msg: Raw, observer: int, neighbors: Sequence[int], d: int) -> MeasurementBatch:
+def decode_measurements(msg: Raw, expect: MeasurementExpect) -> MeasurementBatch:
+    """Validate and decode one step's measurements; raises :class:`WireError` naming the first failed check."""
+    d, width, observer = expect.d, expect.z_width, expect.observer
+    row = measurement_width(width)
     data, (header, body, _), f = _sections(msg, MEASUREMENT_SECTIONS)
-    width = 1 + d + d * d
-    if len(header) != len(MEASUREMENT_HEADER) or f.dims[2][1] != 0 or f.dims[2][2] != width:
-        raise WireError("malformed", f"header of {len(MEASUREMENT_HEADER)} and rows of {width} numbers expected")
-    if len(body) % width:
+    if len(header) != len(MEASUREMENT_HEADER) or f.dims[2][1] != 0 or f.dims[2][2] != row:
+        raise WireError("malformed", f"header of {len(MEASUREMENT_HEADER)} and rows of {row} numbers expected")
+    if len(body) % row:
         raise WireError("malformed", "data length does not match the layout")
     _check_values(data)
-    version, obs, step, d_msg, n_rows = header.tolist()
-    if _int_or_fail(version, "version", 0, MAX_STEP) != VERSION:
-        raise WireError("version", f"wire version {version}, expected {VERSION}")
+    version, obs, step, d_msg, n_rows, z_width = header.tolist()
+    if _int_or_fail(version, "version", 0, MAX_STEP) != MEASUREMENT_VERSION:
+        raise WireError("version", f"wire version {version}, expected {MEASUREMENT_VERSION}")
     obs = _int_or_fail(obs, "observer", 0, MAX_STEP)
     if obs != observer:
         raise WireError("sender_mismatch", f"measurements of agent {obs} on the topic of agent {observer}")
     step = _int_or_fail(step, "step", 0, MAX_STEP)
     if _int_or_fail(d_msg, "d", 1, 16) != d:
         raise WireError("dimension", f"measurement dimension {d_msg}, expected {d}")
+    if _int_or_fail(z_width, "z_width", 1, 16) != width:
+        raise WireError("dimension", f"measurement width {z_width}, expected {width}")
     n_rows = _int_or_fail(n_rows, "n_rows", 0, 1 << 20)
-    if n_rows * width != len(body):
-        raise WireError("malformed", f"{n_rows} rows announced, {len(body) // width} present")
+    if n_rows * row != len(body):
+        raise WireError("malformed", f"{n_rows} rows announced, {len(body) // row} present")
     rows = []
     seen = set()
-    allowed = set(neighbors)
-    table = body.reshape(n_rows, width)
-    for r, target in zip(table, table[:, 0].tolist(), strict=True):
-        if target != int(target) or int(target) not in allowed:
+    table = body.reshape(n_rows, row)
+    for r, target, code in zip(table, table[:, 0].tolist(), table[:, 1].tolist(), strict=True):
+        if target != int(target) or int(target) not in expect.models:
             raise WireError("not_neighbor", f"measurement of {target}, which is not a neighbour of {observer}")
         target = int(target)
         if target in seen:
             raise WireError("duplicate", f"two measurements of {target} in one step")
         seen.add(target)
-        cov = _noise_covariance(r[1 + d :], d, target)
-        z = r[1 : 1 + d]
+        model = likelihoods.BY_CODE.get(int(code)) if code == int(code) else None
+        if model is None:
+            raise WireError("model", f"measurement of {target}: unknown model code {code!r}")
+        if model.name != expect.models[target]:
+            raise WireError("model", f"measurement of {target} is {model.name}; the scenario says "
+                            f"{expect.models[target]}")
+        m = model.z_dim(d)
+        z, cov_flat = r[2 : 2 + width], r[2 + width :]
+        cov = _noise_covariance(cov_flat, width, m, target)
+        if np.any(z[m:] != 0.0):
+            raise WireError("malformed", f"measurement of {target}: {model.name} has {m} components, the padding "
+                            "must be zero")
+        z = z[:m]
         if float(np.abs(z).max()) > MAX_RELATIVE:
             raise WireError("measurement_limits", f"measurement of {target} exceeds {MAX_RELATIVE:g} in magnitude")
-        rows.append(Measurement(observer, target, step, z.copy(), cov))
+        problem = model.z_problem(z)
+        if problem is not None:
+            raise WireError("measurement_limits", f"measurement of {target}: {problem}")
+        rows.append(Measurement(observer, target, step, z.copy(), cov, model.name))
     return MeasurementBatch(observer, step, tuple(rows))
 
 
-#: noise covariances already validated, by their bytes: the same R_ij comes with every
+#: noise covariances already validated, by their bytes and size: the same R_ij comes with every
 #: measurement of an edge, so it is checked once (the arrays handed out are read-only)
-_VALID_COVARIANCES: dict[bytes, np.ndarray] = {}
+_VALID_COVARIANCES: dict[tuple[bytes, int], np.ndarray] = {}
 
 
-def _noise_covariance(flat: np.ndarray, d: int, target: int) -> np.ndarray:
-    key = flat.tobytes()
+def _noise_covariance(flat: np.ndarray, width: int, m: int, target: int) -> np.ndarray:
+    """The ``m x m`` noise covariance of a row (padded to ``width x width`` with the identity)."""
+    key = (flat.tobytes(), m)
     cov = _VALID_COVARIANCES.get(key)
     if cov is not None:
         return cov
-    cov = flat.reshape(d, d).copy()
+    full = flat.reshape(width, width)
+    pad = np.eye(width)
+    pad[:m, :m] = full[:m, :m]
+    if not np.array_equal(full, pad):
+        raise WireError("malformed", f"noise covariance of {target}: outside its {m}x{m} block it must be the identity")
+    cov = full[:m, :m].copy()
     if float(np.abs(cov - cov.T).max()) > 1e-12 * max(1.0, float(np.abs(cov).max())):
         raise WireError("asymmetric", f"noise covariance of {target} is not symmetric")
     problem = limits.covariance_problem(cov)
