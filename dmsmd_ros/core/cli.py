@@ -10,6 +10,8 @@ from typing import Any
 from .algorithms import ALL_NAMES
 from .cubature import RULES
 from .gvi import HESSIANS, GviOptions
+from .pooling import ESTIMATES, PoolingOptions, PoolingOptionsError
+from .pooling import from_mapping as pooling_from_mapping
 from .scenario import Prior, Scenario, ScenarioError, load_scenario, make_scenario
 from .step_size import StepSize
 
@@ -34,6 +36,8 @@ def add_scenario_arguments(p: argparse.ArgumentParser, *, default_agents: int = 
     g.add_argument("--mean-degree", type=float, default=6.0, help="target mean degree for --graph geometric")
     g.add_argument("--graph-seed", type=int, default=None, help="seed of the random graph (default: --seed)")
     g.add_argument("--prior-information", type=float, default=None, help="lambda0 of the weak prior")
+    g.add_argument("--weights", default=None, choices=("metropolis", "sinkhorn", "fastest"),
+                   help="pooling weights (default metropolis; fastest: optimized for the graph, see README)")
     g.add_argument(
         "--step-size", default=None, metavar="SPEC",
         help="'constant:A', 'robbins_monro:A,T0,KAPPA' (alpha_t = A/(t+T0)^KAPPA) or 'ramp:A,T0' "
@@ -50,6 +54,16 @@ def add_algorithm_arguments(
     g.add_argument("--gvi-rule", default=None, choices=RULES, help="cubature rule (default spherical_radial)")
     g.add_argument("--gvi-hessian", default=None, choices=HESSIANS, help="gauss_newton (default) or exact_psd")
     g.add_argument("--gvi-iterations", type=int, default=None, help="GVI iterations per step (default 1)")
+    g = p.add_argument_group("pooling algorithms full and marginal (override the scenario's estimation block)")
+    g.add_argument("--estimate", default=None, choices=ESTIMATES,
+                   help="read the estimate after pooling (pooled) or after the likelihood (updated, the paper)")
+    g.add_argument("--likelihood-scale", default=None, metavar="C",
+                   help="likelihoods count C times: 1 (the paper), n (the number of agents) or a number")
+    g.add_argument("--rounds", type=int, default=None,
+                   help="pooling rounds (messages to each neighbour) per measurement step (default 1)")
+    g.add_argument("--split-prior", action=argparse.BooleanOptionalAction, default=None,
+                   help="share every prior among its holders so the network holds it C times (consensus on "
+                   "measurements)")
     p.add_argument("--damping", type=float, default=None, help="message damping in [0, 1) for gabp")
     p.add_argument("--cbp-alpha", type=float, default=None, help="circular BP alpha in (0, 1] (default 0.8)")
 
@@ -80,6 +94,20 @@ def _gvi_from_args(args: argparse.Namespace, base: GviOptions) -> GviOptions:
         return replace(base, **changes)
     except ValueError as exc:
         raise ScenarioError(f"--gvi-{next(iter(changes))}: {exc}") from None
+
+
+def _pooling_from_args(args: argparse.Namespace, base: PoolingOptions) -> PoolingOptions:
+    flags = {"estimate": "--estimate", "likelihood_scale": "--likelihood-scale", "rounds": "--rounds",
+             "split_prior": "--split-prior"}
+    out = base
+    for key, flag in flags.items():
+        value = getattr(args, key, None)
+        if value is not None:
+            try:
+                out = pooling_from_mapping({key: value}, "", out)
+            except PoolingOptionsError as exc:
+                raise ScenarioError(f"{flag}: {exc}") from None
+    return out
 
 
 def _prior_mean(spec: str) -> str | tuple[float, ...]:
@@ -122,7 +150,13 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         gvi = _gvi_from_args(args, sc.gvi)
         if gvi != sc.gvi:
             changes["gvi"] = gvi
-        return sc.with_options(**changes) if changes else sc
+        pool = _pooling_from_args(args, sc.pooling)
+        if pool != sc.pooling:
+            changes["pooling"] = pool
+        sc = sc.with_options(**changes) if changes else sc
+        if getattr(args, "weights", None):
+            sc = sc.with_weights(args.weights)
+        return sc
     prior = Prior() if args.prior_information is None else Prior(information=args.prior_information)
     if getattr(args, "prior_mean", None):
         prior = replace(prior, mean=_prior_mean(args.prior_mean))
@@ -139,6 +173,7 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         args.graph, args.agents, noise=args.noise, seed=graph_seed, mean_degree=args.mean_degree, prior=prior,
         step_size=parse_step_size(args.step_size) if args.step_size else None, anchors=anchors,
         measurement=_measurement(args), gvi=_gvi_from_args(args, GviOptions()),
+        weights=getattr(args, "weights", None) or "metropolis", pooling=_pooling_from_args(args, PoolingOptions()),
     )
 
 

@@ -26,12 +26,13 @@ import numpy as np
 import scipy.sparse as sp
 import yaml
 
-from . import graphs, likelihoods, limits, yamlio
+from . import graphs, likelihoods, limits, pooling, yamlio
 from .gaussian import information_from_covariance
 from .graphs import Edges, GraphError
 from .gvi import GviOptions
+from .pooling import PoolingOptions
 from .step_size import StepSize
-from .weights import WeightsError, adjacency, check_doubly_stochastic, metropolis_hastings, sinkhorn
+from .weights import WeightsError, adjacency, check_doubly_stochastic, fastest_mixing, metropolis_hastings, sinkhorn
 
 FORMAT_VERSION = 1
 
@@ -112,6 +113,8 @@ class Scenario:
     #: present; edge k's covariance is its top-left ``m_k x m_k`` block (the rest is identity).
     models: tuple[str, ...] | None = None
     gvi: GviOptions = field(default_factory=GviOptions)
+    #: options of the pooling algorithms (full, marginal): reading, likelihood scale, rounds
+    pooling: PoolingOptions = field(default_factory=PoolingOptions)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -215,6 +218,8 @@ class Scenario:
             raise ScenarioError("prior must be a Prior")
         if not isinstance(self.step_size, StepSize):
             raise ScenarioError("step_size must be a StepSize")
+        if not isinstance(self.pooling, PoolingOptions):
+            raise ScenarioError("estimation must be PoolingOptions")
 
     def _check_anchors(self) -> None:
         """Enough anchors for every model present (range-only 2-D needs 3 non-collinear ones)."""
@@ -300,6 +305,12 @@ class Scenario:
         distinct = np.stack([information_from_covariance(self.noise_cov[k]) for k in first])
         return distinct[np.asarray(inverse).ravel()]
 
+    @cached_property
+    def holders(self) -> tuple[int, ...]:
+        """Number of agents holding each variable (``deg_v + 1`` with the default variable sets)."""
+        counts = Counter(v for xi in self.variables for v in xi)
+        return tuple(counts[v] for v in range(self.n))
+
     def shared(self, i: int, j: int) -> tuple[int, ...]:
         """``S_ij = X_i ∩ X_j`` (sorted)."""
         return tuple(sorted(set(self.variables[i]) & set(self.variables[j])))
@@ -315,11 +326,17 @@ class Scenario:
         return _replace(self, step_size=step_size)
 
     def with_options(self, **changes: Any) -> Scenario:
-        """The same scenario with other ``prior``, ``step_size`` or ``gvi`` (validated again)."""
-        unknown = set(changes) - {"prior", "step_size", "gvi", "name"}
+        """The same scenario with other ``prior``, ``step_size``, ``gvi`` or ``pooling`` (validated again)."""
+        unknown = set(changes) - {"prior", "step_size", "gvi", "pooling", "name"}
         if unknown:
             raise ValueError(f"cannot change {sorted(unknown)} of a scenario")
         return _replace(self, **changes)
+
+    def with_weights(self, method: str) -> Scenario:
+        """The same scenario with the pooling weights of a named method (:func:`weight_matrix`)."""
+        w = weight_matrix(method, self.n, self.edges)
+        return _replace(self, weights=w if w is not None else metropolis_hastings(self.n, self.edges),
+                        weights_method=method)
 
     # ---- YAML ----------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -338,6 +355,9 @@ class Scenario:
         }
         if self.gvi != GviOptions():
             out["gvi"] = {"rule": self.gvi.rule, "hessian": self.gvi.hessian, "iterations": self.gvi.iterations}
+        if self.pooling != PoolingOptions():
+            out["estimation"] = {k: v for k, v in self.pooling.to_dict().items()
+                                 if v != PoolingOptions().to_dict()[k]}
         if self.weights_method == "explicit":
             out["weights"] = self.weights.toarray().tolist()
         else:
@@ -373,7 +393,7 @@ def _replace(s: Scenario, **changes: Any) -> Scenario:
     kw = dict(
         n=s.n, edges=s.edges, positions=s.positions, anchors=s.anchors, noise_cov=s.noise_cov,
         weights=s.weights, prior=s.prior, step_size=s.step_size, variables=s.variables,
-        name=s.name, weights_method=s.weights_method, models=s.models, gvi=s.gvi,
+        name=s.name, weights_method=s.weights_method, models=s.models, gvi=s.gvi, pooling=s.pooling,
     )
     kw.update(changes)
     return Scenario(**kw)
@@ -446,6 +466,8 @@ def make_scenario(
     measurement: Mapping[str, Any] | None = None,
     gvi: GviOptions | None = None,
     name: str | None = None,
+    weights: str = "metropolis",
+    pooling: PoolingOptions | None = None,
 ) -> Scenario:
     """A scenario from a graph name (see :func:`dmsmd_ros.core.graphs.build`).
 
@@ -454,7 +476,9 @@ def make_scenario(
     for ``geometric`` (scaled so the connection radius is ``spacing``); then
     translated so that the (first) anchor sits at the origin.  Noise ``R_ij = noise * I``
     (relative positions), or ``measurement`` as in a scenario file's ``measurement:`` block
-    (e.g. ``{"model": "range", "sigma": 0.1}``); ``anchors`` replaces the single ``anchor``.
+    (e.g. ``{"model": "range", "sigma": 0.1}``); ``anchors`` replaces the single ``anchor``;
+    ``weights``: ``metropolis``, ``sinkhorn`` or ``fastest`` (:mod:`.weights`); ``pooling``: the
+    options of the pooling algorithms (:mod:`.pooling`).
     """
     check_agent_count(n)
     bound = graphs.edge_count_bound(graph, n, mean_degree)
@@ -492,11 +516,28 @@ def make_scenario(
         anchors=anchors_t,
         noise_cov=cov,
         models=models,
+        weights=weight_matrix(weights, n, edges),
+        weights_method=weights,
         prior=prior or Prior(),
         step_size=step_size or StepSize(),
         gvi=gvi or GviOptions(),
+        pooling=pooling or PoolingOptions(),
         name=name or f"{graph}{n}",
     )
+
+
+def weight_matrix(method: str, n: int, edges: Edges) -> sp.csr_matrix | None:
+    """The pooling weights of a named method (None: the default, Metropolis-Hastings)."""
+    try:
+        if method == "metropolis":
+            return None
+        if method == "sinkhorn":
+            return sinkhorn(adjacency(n, edges))
+        if method == "fastest":
+            return fastest_mixing(n, edges)
+    except WeightsError as exc:
+        raise ScenarioError(f"weights: {exc}") from None
+    raise ScenarioError(f"weights must be {_WEIGHT_CHOICES} or an {n}x{n} matrix, got {method!r}")
 
 
 # ---------------------------------------------------------------------------
@@ -504,7 +545,7 @@ def make_scenario(
 
 _TOP_KEYS = {
     "dmsmd_scenario", "name", "agents", "dimension", "edges", "positions", "anchors",
-    "noise", "measurement", "weights", "prior", "step_size", "variables", "graph", "gvi",
+    "noise", "measurement", "weights", "prior", "step_size", "variables", "graph", "gvi", "estimation",
 }
 _GRAPH_KEYS = {"kind", "seed", "mean_degree", "spacing"}
 _NOISE_KEYS = {"default", "edges"}
@@ -577,6 +618,10 @@ def scenario_from_dict(data: Any) -> Scenario:
     try:
         gvi = GviOptions(**{k: (_int(v, "gvi.iterations") if k == "iterations" else str(v)) for k, v in gvi_d.items()})
     except ValueError as exc:
+        raise ScenarioError(str(exc)) from None
+    try:
+        pool_opts = pooling.from_mapping(data.get("estimation"), "estimation")
+    except pooling.PoolingOptionsError as exc:
         raise ScenarioError(str(exc)) from None
     step_d = data.get("step_size", {}) or {}
     _check_keys(step_d, _STEP_KEYS, "step_size")
@@ -656,23 +701,14 @@ def scenario_from_dict(data: Any) -> Scenario:
     except GraphError as exc:
         raise ScenarioError(f"edges: {exc}") from None
     if isinstance(weights_spec, str):
-        if weights_spec == "metropolis":
-            weights, weights_method = None, "metropolis"
-        elif weights_spec == "sinkhorn":
-            try:
-                weights = sinkhorn(adjacency(n, norm_edges))
-            except WeightsError as exc:
-                raise ScenarioError(f"weights: {exc}") from None
-            weights_method = "sinkhorn"
-        else:
-            raise ScenarioError(f"weights must be 'metropolis', 'sinkhorn' or an {n}x{n} matrix, got {weights_spec!r}")
+        weights, weights_method = weight_matrix(weights_spec, n, norm_edges), weights_spec
     else:
         if not isinstance(weights_spec, list) or len(weights_spec) != n:
-            raise ScenarioError(f"weights must be 'metropolis', 'sinkhorn' or an {n}x{n} matrix")
+            raise ScenarioError(f"weights must be {_WEIGHT_CHOICES} or an {n}x{n} matrix")
         try:
             weights = np.asarray(weights_spec, dtype=float)
         except (TypeError, ValueError):
-            raise ScenarioError(f"weights must be 'metropolis', 'sinkhorn' or an {n}x{n} matrix") from None
+            raise ScenarioError(f"weights must be {_WEIGHT_CHOICES} or an {n}x{n} matrix") from None
     variables = None
     if "variables" in data:
         vd = data["variables"]
@@ -701,7 +737,11 @@ def scenario_from_dict(data: Any) -> Scenario:
         name=name,
         weights_method=weights_method,
         gvi=gvi,
+        pooling=pool_opts,
     )
+
+
+_WEIGHT_CHOICES = "'metropolis', 'sinkhorn', 'fastest'"
 
 
 def _prior_mean(value: Any) -> str | tuple[float, ...]:

@@ -2,7 +2,9 @@
 
 :func:`simulate` runs one algorithm on a scenario for ``steps`` synchronous
 steps with the measurements of :func:`dmsmd_ros.core.measurements.generate_step`
-and records what every agent believes after each step.  ``path="agents"`` calls
+and records what every agent believes after each step — for the pooling algorithms at the
+point of the configured reading (``scenario.pooling.estimate``; index t holds the estimate that
+uses the measurements of steps ``0..t-1``).  ``path="agents"`` calls
 the per-agent step functions (exactly what the ROS nodes call);
 ``path="vectorized"`` runs the batched implementation in
 :mod:`dmsmd_ros.core.vectorized` (marginal and full only), which a test shows
@@ -156,21 +158,45 @@ def _simulate_agents(
     inits = [alg.init(c) for c in ctxs]
     states = [s for s, _ in inits]
     outboxes = [o for _, o in inits]
-    beliefs = [alg.estimate(c, s) for c, s in zip(ctxs, states, strict=True)]
-    rec = _Recorder(record, [b.var_ids for b in beliefs], steps, scenario.d, list(range(n)))
-    rec.put(0, beliefs)
+    phased = hasattr(alg, "combine")  # the pooling algorithms: rounds and readings (algorithms/base.py)
+    rounds = scenario.pooling.rounds if phased else 1
+    pooled = phased and scenario.pooling.estimate == "pooled"
+    rec = _Recorder(record, [alg.estimate(c, s).var_ids for c, s in zip(ctxs, states, strict=True)], steps,
+                    scenario.d, list(range(n)))
+
+    def estimates() -> list[InfoGaussian]:
+        return [alg.estimate(c, s) for c, s in zip(ctxs, states, strict=True)]
+
+    def combine_rounds(sent: np.ndarray | None) -> None:
+        nonlocal states, outboxes
+        for _ in range(rounds):
+            if sent is not None:
+                sent += [sum(m.floats for m in out) for out in outboxes]
+            inboxes = route(outboxes, n)
+            pairs = [alg.combine(c, states[i], inboxes[i]) for i, c in enumerate(ctxs)]
+            states, outboxes = [p[0] for p in pairs], [p[1] for p in pairs]
+
+    if not pooled:
+        rec.put(0, estimates())
     floats = np.zeros((steps, n), dtype=np.int64)
     for t in range(steps):
-        inboxes = route(outboxes, n)
-        floats[t] = [sum(m.floats for m in out) for out in outboxes]
-        new_states, outboxes = [], []
-        for i, c in enumerate(ctxs):
-            s, out = alg.step(c, states[i], inboxes[i], meas.for_agent(scenario, z[t], i, t))
-            new_states.append(s)
-            outboxes.append(out)
-        states = new_states
-        beliefs = [alg.estimate(c, s) for c, s in zip(ctxs, states, strict=True)]
-        rec.put(t + 1, beliefs)
+        if phased:
+            combine_rounds(floats[t])
+            if pooled:
+                rec.put(t, estimates())
+            pairs = [alg.adapt(c, states[i], meas.for_agent(scenario, z[t], i, t)) for i, c in enumerate(ctxs)]
+        else:
+            inboxes = route(outboxes, n)
+            floats[t] = [sum(m.floats for m in out) for out in outboxes]
+            pairs = [alg.step(c, states[i], inboxes[i], meas.for_agent(scenario, z[t], i, t))
+                     for i, c in enumerate(ctxs)]
+        states, outboxes = [p[0] for p in pairs], [p[1] for p in pairs]
+        if not pooled:
+            rec.put(t + 1, estimates())
+    if pooled:  # the pooled estimate of the last step needs that step's messages
+        combine_rounds(None)
+        rec.put(steps, estimates())
+    beliefs = estimates()
     wall = time.perf_counter() - started
     stored = np.array([alg.stored_floats(c, s) for c, s in zip(ctxs, states, strict=True)])
     return SimulationResult(

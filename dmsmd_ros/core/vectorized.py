@@ -22,6 +22,12 @@ DMSMD, one step for all agents at once:
   scatter-add over all edges.
 * *likelihood update*: ``alpha_t`` times the (constant) measurement information,
   plus ``alpha_t H^T W z`` scattered per measurement.
+
+The options of the pooling algorithms (``scenario.pooling``) are the per-agent ones: ``rounds``
+repeats message generation and pooling (:meth:`MarginalEngine.combine`), ``likelihood_scale``
+multiplies the step size of :meth:`~MarginalEngine.adapt`, ``split_prior`` changes the prior
+(:func:`~dmsmd_ros.core.algorithms.base.pooling_prior`), and :func:`simulate` reads the estimate
+where the per-agent simulator does.
 """
 
 from __future__ import annotations
@@ -37,7 +43,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .algorithms import AgentContext
-from .algorithms.base import prior_over
+from .algorithms.base import pooling_prior
 from .gaussian import InfoGaussian
 from .measurements import stacked_pair_information
 from .scenario import Scenario
@@ -97,9 +103,11 @@ class MarginalEngine:
         self.msg_eoff = np.concatenate([[0], np.cumsum(s_sizes)])
         self.msg_info = np.zeros(int(self.msg_off[-1]) + 1)  # + dump slot
         self.msg_eta = np.zeros(int(self.msg_eoff[-1]) + 1)
+        self.rounds = scenario.pooling.rounds
+        self.scale = scenario.pooling.scale(n)
         self.floats_per_agent = np.zeros(n, dtype=np.int64)
         for (i, _), s in zip(ops, s_sizes, strict=True):
-            self.floats_per_agent[i] += s * s + s
+            self.floats_per_agent[i] += self.rounds * (s * s + s)
 
         def scal(i: int, vars_: tuple[int, ...]) -> np.ndarray:
             return (np.array([pos[i][v] for v in vars_], dtype=np.int64)[:, None] * d + np.arange(d)).ravel()
@@ -192,7 +200,7 @@ class MarginalEngine:
 
         # prior
         for i in range(n):
-            g = prior_over(AgentContext.from_scenario(scenario, i), self.var_ids[i])
+            g = pooling_prior(AgentContext.from_scenario(scenario, i), self.var_ids[i])
             self.set_belief(i, g)
 
     # ---- state access --------------------------------------------------------
@@ -252,6 +260,7 @@ class MarginalEngine:
         self.ext[self.n_info : self.n_info + self.n_eta] += self.pool_eta @ self.msg_eta
 
     def likelihood_update(self, z_step: np.ndarray, alpha: float) -> None:
+        """Every agent's likelihood of one step with step size ``alpha`` (the scale not included)."""
         if self.gvi is not None:
             self.gvi.update(self.ext[: self.n_info], self.ext[self.n_info : self.n_info + self.n_eta], z_step, alpha,
                             self.scenario.gvi)
@@ -262,13 +271,23 @@ class MarginalEngine:
             self.pair_eta_idx, alpha * h_e.ravel(), minlength=self.n_eta
         )
 
-    def step(self, z_step: np.ndarray, alpha: float) -> None:
+    def combine(self) -> None:
+        """One pooling round of every agent: message generation, edge merging, geometric pooling."""
         self.generate_messages()
         self.merge_and_pool()
-        self.likelihood_update(z_step, alpha)
+
+    def adapt(self, z_step: np.ndarray, alpha: float) -> None:
+        """The likelihood of one step, ``l^(c alpha)`` (c the likelihood scale)."""
+        self.likelihood_update(z_step, self.scale * alpha)
         info = self.ext[: self.n_info]
         if not np.all(np.isfinite(info)):
             raise FloatingPointError("non-finite information in the vectorized DMSMD step")
+
+    def step(self, z_step: np.ndarray, alpha: float) -> None:
+        """``rounds`` pooling rounds, then the likelihood: one measurement step."""
+        for _ in range(self.rounds):
+            self.combine()
+        self.adapt(z_step, alpha)
 
     def means(self) -> list[np.ndarray]:
         """Every agent's mean ``(len(X_i), d)``, batched by dimension."""
@@ -385,8 +404,10 @@ class FullEngine:
         self.a = sp.csr_matrix(scenario.weights)
         self.info = np.zeros((n, big_n, big_n))
         self.eta = np.zeros((n, big_n))
+        self.rounds = scenario.pooling.rounds
+        self.scale = scenario.pooling.scale(n)
         for i in range(n):
-            g = prior_over(AgentContext.from_scenario(scenario, i), tuple(range(n)))
+            g = pooling_prior(AgentContext.from_scenario(scenario, i), tuple(range(n)))
             self.info[i] = g.info
             self.eta[i] = g.eta
         e = scenario.directed_edges
@@ -400,19 +421,28 @@ class FullEngine:
         self.j_val = np.bincount(inv, j_e.ravel())
         self.eta_idx = (e[:, 0, None] * big_n + idx).ravel()
         self.noise_information = scenario.noise_information
-        self.floats_per_agent = np.array([len(nb) * (big_n * big_n + big_n) for nb in scenario.neighbors])
+        self.floats_per_agent = np.array([self.rounds * len(nb) * (big_n * big_n + big_n) for nb in scenario.neighbors])
         self.gvi = None if scenario.linear else PairGviBatch(
             scenario, self.var_ids, np.arange(n) * big_n * big_n, np.arange(n) * big_n)
 
     def belief(self, i: int) -> InfoGaussian:
         return InfoGaussian(self.var_ids[i], self.info[i].copy(), self.eta[i].copy(), self.d)
 
-    def step(self, z_step: np.ndarray, alpha: float) -> None:
+    def combine(self) -> None:
+        """One pooling round: ``v_i = sum_j A_ij p_j`` (the message is the whole ``p_j``)."""
         n = self.scenario.n
-        # geometric pooling v_i = sum_j A_ij p_j (the message is the whole p_j)
         self.info = (self.a @ self.info.reshape(n, -1)).reshape(self.info.shape)
         self.eta = self.a @ self.eta
-        # likelihood update
+
+    def step(self, z_step: np.ndarray, alpha: float) -> None:
+        """``rounds`` pooling rounds, then the likelihood: one measurement step."""
+        for _ in range(self.rounds):
+            self.combine()
+        self.adapt(z_step, alpha)
+
+    def adapt(self, z_step: np.ndarray, alpha: float) -> None:
+        """The likelihood of one step, ``l^(c alpha)`` (c the likelihood scale)."""
+        alpha = self.scale * alpha
         if self.gvi is not None:
             self.gvi.update(self.info.reshape(-1), self.eta.reshape(-1), z_step, alpha, self.scenario.gvi)
             return
@@ -446,13 +476,27 @@ def simulate(
     started = time.perf_counter()
     eng = make_engine(scenario, algorithm)
     n = scenario.n
+    pooled = scenario.pooling.estimate == "pooled"
     rec = _Recorder(record, eng.var_ids, steps, scenario.d, list(range(n)))
-    if record != "none":
-        rec.put(0, [eng.belief(i) for i in range(n)])
-    for t in range(steps):
-        eng.step(z[t], scenario.alpha(t))
+
+    def put(t: int) -> None:
         if record != "none":
-            rec.put(t + 1, [eng.belief(i) for i in range(n)])
+            rec.put(t, [eng.belief(i) for i in range(n)])
+
+    if not pooled:
+        put(0)
+    for t in range(steps):
+        for _ in range(eng.rounds):
+            eng.combine()
+        if pooled:
+            put(t)
+        eng.adapt(z[t], scenario.alpha(t))
+        if not pooled:
+            put(t + 1)
+    if pooled:  # the pooled estimate of the last step needs that step's messages
+        for _ in range(eng.rounds):
+            eng.combine()
+        put(steps)
     wall = time.perf_counter() - started
     beliefs = [eng.belief(i) for i in range(n)]
     stored = np.array([b.dim * (b.dim + 1) // 2 + b.dim for b in beliefs])

@@ -97,3 +97,72 @@ def check_doubly_stochastic(a: np.ndarray | sp.spmatrix, n: int, edges: Edges, *
         i, j, v = int(mismatch.row[0]), int(mismatch.col[0]), mismatch.data[0]
         kind = "positive on a non-edge" if v > 0 else "zero on an edge or diagonal"
         raise WeightsError(f"weight A[{i},{j}] is {kind}")
+
+
+#: largest graph :func:`fastest_mixing` optimizes (a dense eigendecomposition per iteration)
+FASTEST_MAX_AGENTS = 200
+#: every edge weight and every self-weight of :func:`fastest_mixing` is at least this
+FASTEST_FLOOR = 1e-2
+
+
+def second_largest_modulus(a: np.ndarray | sp.spmatrix) -> float:
+    """SLEM ``max(lambda_2, -lambda_n)`` of a symmetric stochastic matrix: the factor by which one
+    pooling round shrinks a disagreement, at worst."""
+    m = a.toarray() if sp.issparse(a) else np.asarray(a, dtype=float)
+    n = len(m)
+    return float(np.max(np.abs(np.linalg.eigvalsh(m - np.full((n, n), 1.0 / n)))))
+
+
+def fastest_mixing(n: int, edges: Edges, *, q: int = 32, floor: float = FASTEST_FLOOR) -> sp.csr_matrix:
+    """Symmetric doubly-stochastic weights on the graph with (nearly) the smallest SLEM.
+
+    The fastest-mixing Markov chain problem (Boyd, Diaconis, Xiao 2004): minimize the SLEM of
+    ``A = I - B^T diag(w) B`` (B the edge-node incidence matrix, so A is symmetric with unit row
+    sums) over edge weights ``w >= floor`` with self-weights ``A_ii >= floor``.  The SLEM is
+    convex but not smooth; it is replaced by the smooth convex Schatten norm
+    ``tr((A - 11^T/n)^(2q))^(1/(2q))`` (within a factor ``(n-1)^(1/(2q))`` of it, 1.03 for n = 8),
+    minimized by scipy's SLSQP from the Metropolis–Hastings weights.  The floor keeps every
+    weight of the graph positive (Assumption "dsmat").  Returns whichever of the result and
+    Metropolis–Hastings has the smaller SLEM.  A global computation on the whole graph (every
+    agent gets the same matrix from the scenario file), for graphs of at most
+    :data:`FASTEST_MAX_AGENTS` agents.
+    """
+    from scipy.optimize import minimize
+
+    if n > FASTEST_MAX_AGENTS:
+        raise WeightsError(f"fastest-mixing weights are computed for at most {FASTEST_MAX_AGENTS} agents, got {n}")
+    mh = metropolis_hastings(n, edges)
+    if not len(edges) or second_largest_modulus(mh) < 1e-12:
+        return mh
+    i, j = _edge_arrays(edges)
+    m = len(i)
+    b = np.zeros((m, n))
+    b[np.arange(m), i] = 1.0
+    b[np.arange(m), j] = -1.0
+    avg = np.full((n, n), 1.0 / n)
+
+    def matrix(w: np.ndarray) -> np.ndarray:
+        return np.eye(n) - b.T @ (w[:, None] * b)
+
+    def objective(w: np.ndarray) -> tuple[float, np.ndarray]:
+        vals, vecs = np.linalg.eigh(matrix(w) - avg)
+        top = float(np.max(np.abs(vals)))
+        r = np.abs(vals) / top
+        total = float(np.sum(r ** (2 * q)))
+        value = top * total ** (1.0 / (2 * q))
+        coef = total ** (1.0 / (2 * q) - 1.0) * r ** (2 * q - 1) * np.sign(vals)
+        grad_a = (vecs * coef) @ vecs.T  # d value / d A
+        return value, -np.einsum("ea,ab,eb->e", b, grad_a, b)
+
+    deg_rows = np.abs(b).T  # (n, m): which edges meet each agent
+    w0 = np.clip(mh.tocsr()[i, j].A1, floor, None)
+    res = minimize(objective, w0, jac=True, method="SLSQP", bounds=[(floor, 1.0)] * m,
+                   constraints=[{"type": "ineq", "fun": lambda w: 1.0 - floor - deg_rows @ w,
+                                 "jac": lambda w: -deg_rows}],
+                   options={"maxiter": 500, "ftol": 1e-12})
+    w = np.clip(res.x, floor, None)
+    scale = np.max(deg_rows @ w) / (1.0 - floor)
+    if scale > 1.0:  # SLSQP may end a rounding error outside the self-weight constraint
+        w = w / scale
+    best = sp.csr_matrix(matrix(w))
+    return best if second_largest_modulus(best) < second_largest_modulus(mh) else mh

@@ -6,13 +6,43 @@ An algorithm is a module-level object with
 * ``step(ctx, state, inbox, measurements) -> (state, outbox)`` — one step t -> t+1
   from the messages received for step t and the agent's measurements of step t;
   the outbox holds the messages of step t+1,
-* ``estimate(ctx, state) -> InfoGaussian`` — the agent's current belief,
+* ``estimate(ctx, state) -> InfoGaussian`` — the Gaussian the state holds,
 * ``restart_at(ctx, state, step) -> (state, outbox)`` — continue from another step
   number (a restarted agent catching up with its neighbours).
 
 States are never mutated: a step returns a new state, so an input that makes a
 step raise leaves the old state untouched.  The same functions run in the batch
 simulator, the ROS agent node and the benchmarks.
+
+Rounds and readings (the pooling algorithms ``full`` and ``marginal``, options
+:class:`~dmsmd_ros.core.pooling.PoolingOptions` in ``ctx.pooling``)
+-------------------------------------------------------------------------------
+A measurement step of a pooling algorithm is ``k = ctx.pooling.rounds`` pooling rounds and one
+likelihood update.  Every message carries ``(step, round)``; the state has ``step`` (likelihoods
+of steps ``0..step-1`` applied) and ``round`` (pooling rounds done in this step).  Two more
+functions expose the phases:
+
+* ``combine(ctx, state, inbox) -> (state, outbox)`` — one pooling round with the messages keyed
+  ``(state.step, state.round)``; the new state has ``round + 1``; the outbox holds the messages
+  of ``(step, round + 1)`` while rounds remain, and nothing after the last round;
+* ``adapt(ctx, state, measurements) -> (state, outbox)`` — after the k-th round: the likelihood
+  update with the measurements of ``state.step``; the new state is ``(step + 1, round 0)`` and
+  the outbox holds the messages of ``(step + 1, 0)``.
+
+``step`` is ``combine`` then ``adapt`` and needs ``k = 1``: with the paper's options it is the
+step it always was (same states, same messages, ``estimate`` as before).  ``restart_at(ctx,
+state, step, round=0)`` continues from ``(step, round)``.  :func:`at_reading` says whether a
+state is where the configured estimate is read: ``updated`` after ``adapt`` (and ``init``),
+round 0, the paper's ``p_i(step)``; ``pooled`` after the k-th ``combine``, the pooled
+``v_i(step)``, which uses the same measurements (steps ``0..step-1``) and needs the messages of
+``step``.  A node therefore runs, per step t (sync mode):
+
+    for r in 0..k-1:   wait for the messages keyed (t, r) of every neighbour; combine; publish its outbox
+    if pooled:         publish estimate(ctx, state)              (data of steps 0..t-1)
+    wait for the measurements of t; adapt; publish its outbox    (keyed (t + 1, 0))
+    if updated:        publish estimate(ctx, state)              (data of steps 0..t)
+
+and, to report the pooled estimate of the last step T, the k rounds of step T without ``adapt``.
 """
 
 from __future__ import annotations
@@ -26,6 +56,7 @@ import numpy as np
 from ..gaussian import InfoGaussian, information_from_covariance
 from ..gvi import GviOptions
 from ..measurements import Measurement
+from ..pooling import PoolingOptions
 from ..scenario import Prior, Scenario
 from ..step_size import StepSize
 
@@ -36,12 +67,13 @@ class StepInputError(ValueError):
 
 @dataclass(frozen=True)
 class Message:
-    """One Gaussian from ``sender`` to ``receiver`` for step ``step``."""
+    """One Gaussian from ``sender`` to ``receiver`` for step ``step``, pooling round ``round``."""
 
     sender: int
     receiver: int
     step: int
     gaussian: InfoGaussian
+    round: int = 0
 
     @property
     def floats(self) -> int:
@@ -55,7 +87,9 @@ class AgentContext:
     """Everything agent ``agent_id`` knows: its row of the scenario, nothing more.
 
     ``shared[j]`` is ``S_ij`` (an edge property both ends agree on);
-    ``anchors`` maps anchor ids to their known positions.
+    ``anchors`` maps anchor ids to their known positions; ``holders[v]`` is the number of agents
+    that hold variable v (for ``split_prior``: a count each holder knows from the scenario file,
+    ``deg_v + 1`` with the default variable sets).
     """
 
     agent_id: int
@@ -70,6 +104,8 @@ class AgentContext:
     step_size: StepSize
     options: Mapping[str, Any] = field(default_factory=dict)
     gvi: GviOptions = field(default_factory=GviOptions)  # how nonlinear likelihoods are applied
+    pooling: PoolingOptions = field(default_factory=PoolingOptions)  # reading, scale, rounds (full, marginal)
+    holders: Mapping[int, int] = field(default_factory=dict)
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, agent: int, **options: Any) -> AgentContext:
@@ -89,10 +125,16 @@ class AgentContext:
             step_size=scenario.step_size,
             options=dict(options),
             gvi=scenario.gvi,
+            pooling=scenario.pooling,
+            holders={v: scenario.holders[v] for v in scenario.variables[agent]},
         )
 
     def alpha(self, t: int) -> float:
         return self.step_size.alpha(t)
+
+    def likelihood_step(self, t: int) -> float:
+        """``c alpha_t``: the step size of the likelihood of step t, times the likelihood scale."""
+        return self.pooling.scale(self.n_agents) * self.step_size.alpha(t)
 
     def pooling_weights(self, received: Sequence[int]) -> dict[int, float]:
         """``A_ij`` over ``{i} ∪ received``, renormalized to sum to one.
@@ -116,6 +158,14 @@ def pooling_weights(agent_id: int, weights: Mapping[int, float], received: Seque
     return {k: v / total for k, v in w.items()}
 
 
+def _weak_prior_eta(ctx: AgentContext) -> np.ndarray:
+    """``lambda0 * prior mean`` of a non-anchor variable."""
+    if ctx.prior.mean == "zero":
+        return np.zeros(ctx.d)
+    anchor_positions = np.array([ctx.anchors[a] for a in sorted(ctx.anchors)])
+    return ctx.prior.information * ctx.prior.mean_point(anchor_positions)
+
+
 def prior_over(ctx: AgentContext, var_ids: Sequence[int], *, owner_only: bool = True) -> InfoGaussian:
     """The agent's prior over ``var_ids`` (DESIGN.md §3, "Prior").
 
@@ -126,11 +176,7 @@ def prior_over(ctx: AgentContext, var_ids: Sequence[int], *, owner_only: bool = 
     d = ctx.d
     k = len(var_ids)
     diag = np.full(k * d, ctx.prior.information)
-    if ctx.prior.mean == "zero":
-        eta = np.zeros(k * d)
-    else:
-        anchor_positions = np.array([ctx.anchors[a] for a in sorted(ctx.anchors)])
-        eta = np.tile(ctx.prior.information * ctx.prior.mean_point(anchor_positions), k)
+    eta = np.tile(_weak_prior_eta(ctx), k)
     for pos, v in enumerate(var_ids):
         if v in ctx.anchors and (not owner_only or v == ctx.agent_id):
             sl = slice(pos * d, pos * d + d)
@@ -147,8 +193,9 @@ def check_supported(module: Any, scenario: Scenario) -> None:
                          f"{', '.join(others)} measurements (use centralized, full or marginal)")
 
 
-def check_inbox(ctx: AgentContext, step: int, inbox: Mapping[int, Message]) -> None:
-    """Messages must be for this agent, for this step, from a neighbour keyed by its id."""
+def check_inbox(ctx: AgentContext, step: int, inbox: Mapping[int, Message], round: int = 0) -> None:
+    """Messages must be for this agent, for this step and pooling round, from a neighbour keyed by its id
+    (a message type without rounds counts as round 0)."""
     for j, m in inbox.items():
         if j not in ctx.shared:
             raise StepInputError(f"agent {ctx.agent_id}: message from {j}, which is not a neighbour")
@@ -156,6 +203,9 @@ def check_inbox(ctx: AgentContext, step: int, inbox: Mapping[int, Message]) -> N
             raise StepInputError(f"agent {ctx.agent_id}: message keyed {j} is {m.sender}->{m.receiver}")
         if m.step != step:
             raise StepInputError(f"agent {ctx.agent_id}: message from {j} is for step {m.step}, not {step}")
+        if getattr(m, "round", 0) != round:
+            raise StepInputError(f"agent {ctx.agent_id}: message from {j} is for round {m.round} of step {step}, "
+                                 f"not round {round}")
 
 
 def check_measurements(ctx: AgentContext, measurements: Sequence[Measurement]) -> None:
@@ -173,6 +223,62 @@ def check_measurements(ctx: AgentContext, measurements: Sequence[Measurement]) -
 def belief_estimate(ctx: AgentContext, state: Any) -> InfoGaussian:
     """``estimate`` of every algorithm whose state has a ``belief``."""
     return state.belief
+
+
+def at_reading(ctx: AgentContext, state: Any) -> bool:
+    """Is ``state`` where the configured estimate is read (module docstring, "Rounds and readings")?
+    ``updated``: round 0 (after ``init`` or ``adapt``); ``pooled``: after the last pooling round.
+    Algorithms without rounds (the BP family) are read after every step."""
+    r = getattr(state, "round", 0)
+    if ctx.pooling.estimate == "pooled" and hasattr(state, "round"):
+        return r == ctx.pooling.rounds
+    return r == 0
+
+
+def split_prior(ctx: AgentContext, prior: InfoGaussian) -> InfoGaussian:
+    """``split_prior``: the network holds the centralized prior exactly c times.
+
+    Every holder of a variable v keeps ``c / holders[v]`` times its weak prior on v; an anchor
+    agent keeps, on its own variable, c times the strong anchor prior minus what the other holders
+    keep of their weak one — so that, summed over the holders, the prior of every variable is c
+    times the centralized one (:func:`dmsmd_ros.core.algorithms.centralized.prior`).
+    """
+    c = ctx.pooling.scale(ctx.n_agents)
+    d = prior.d
+    info, eta = prior.info.copy(), prior.eta.copy()
+    lam0 = ctx.prior.information
+    weak_eta = _weak_prior_eta(ctx)
+    for k, v in enumerate(prior.var_ids):
+        sl = slice(k * d, k * d + d)
+        h = ctx.holders[v]
+        if v in ctx.anchors and v == ctx.agent_id:
+            rest = (h - 1) / h
+            info[sl, sl] = c * (prior.info[sl, sl] - rest * lam0 * np.eye(d))
+            eta[sl] = c * (prior.eta[sl] - rest * weak_eta)
+        else:
+            info[sl, sl] *= c / h
+            eta[sl] *= c / h
+    return InfoGaussian(prior.var_ids, info, eta, d)
+
+
+def pooling_prior(ctx: AgentContext, var_ids: Sequence[int]) -> InfoGaussian:
+    """The prior a pooling algorithm starts from: :func:`prior_over`, split when ``split_prior``."""
+    p = prior_over(ctx, var_ids)
+    return split_prior(ctx, p) if ctx.pooling.split_prior else p
+
+
+def check_phase(ctx: AgentContext, state: Any, phase: str) -> None:
+    """``combine`` needs a round left, ``adapt`` (and ``step``'s likelihood) all rounds done."""
+    k = ctx.pooling.rounds
+    if phase == "combine" and state.round >= k:
+        raise StepInputError(f"agent {ctx.agent_id}: all {k} pooling round(s) of step {state.step} are done; "
+                             "adapt with the measurements next")
+    if phase == "adapt" and state.round != k:
+        raise StepInputError(f"agent {ctx.agent_id}: {state.round} of {k} pooling round(s) of step {state.step} "
+                             "done; combine before adapting")
+    if phase == "step" and k != 1:
+        raise StepInputError(f"agent {ctx.agent_id}: step() runs one pooling round; with rounds = {k} call "
+                             "combine k times, then adapt")
 
 
 def gaussian_floats(g: InfoGaussian) -> int:

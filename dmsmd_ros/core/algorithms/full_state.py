@@ -6,6 +6,23 @@ Every agent keeps a Gaussian over all positions.  One step t -> t+1:
 2. *geometric pooling*: ``v_i = prod_{j in N_i} p_j^{A_ij}``
    (``Omega^g = sum_j A_ij Omega_j``, ``eta^g = sum_j A_ij eta_j``);
 3. *likelihood update* with the agent's measurements, step ``alpha_t``.
+
+Options (``ctx.pooling``, :mod:`dmsmd_ros.core.pooling`) as in :mod:`.marginal`: ``rounds`` k
+pooling rounds (:func:`combine`) before the likelihood ``l_i^(c alpha_t)`` (:func:`adapt`), the
+estimate read after the last round (``pooled``) or after the likelihood (``updated``).
+
+Consensus on measurements (``likelihood_scale: n``, ``split_prior``, ``estimate: pooled``).
+Stack the agents' information pairs ``q_i = (Lambda_i, eta_i)``; a pooling round is ``q <- A q``,
+linear, and the step is ``q(t+1) = A^k (q(t) + n l(t))`` read at ``q(t+1)`` (adapt then
+combine; ``l_i(t)`` agent i's likelihood information).  A is doubly stochastic, so the average
+``q_bar`` obeys ``q_bar(t+1) = q_bar(t) + sum_i l_i(t)`` from ``q_bar(0)`` = the centralized prior
+(split): ``q_bar(t)`` is the centralized posterior, information and vector.  The disagreement
+``q_i - q_bar`` is driven by ``n (l_i - l_bar)`` and contracted by the SLEM of ``A^k``: it stays
+``O(n / (1 - SLEM^k))`` — for the information a constant, for the vector a stationary noise — while
+``q_bar`` grows like t.  So every agent's information is ``Lambda_c(t) + O(1)`` (its covariance
+tends to the centralized one) and its mean is ``mu_c + O(1/t)``: asymptotically efficient
+(gap / centralized error ``~ 1/sqrt(t)``) with one exchange per step.  The marginal form and its
+derivation are in :mod:`.marginal`; on the complete graph the two are one algorithm.
 """
 
 from __future__ import annotations
@@ -22,16 +39,18 @@ from .base import (
     belief_estimate,
     check_inbox,
     check_measurements,
+    check_phase,
     gaussian_floats,
     noise_information,
-    prior_over,
+    pooling_prior,
 )
 
 
 @dataclass(frozen=True)
 class FullState:
     step: int
-    belief: InfoGaussian  # p_i over all n positions
+    belief: InfoGaussian  # p_i over all n positions (v_i after a pooling round)
+    round: int = 0  # pooling rounds done in this step
 
 
 def _all(ctx: AgentContext) -> tuple[int, ...]:
@@ -39,11 +58,11 @@ def _all(ctx: AgentContext) -> tuple[int, ...]:
 
 
 def _outbox(ctx: AgentContext, state: FullState) -> list[Message]:
-    return [Message(ctx.agent_id, j, state.step, state.belief) for j in ctx.neighbors]
+    return [Message(ctx.agent_id, j, state.step, state.belief, state.round) for j in ctx.neighbors]
 
 
 def init(ctx: AgentContext) -> tuple[FullState, list[Message]]:
-    state = FullState(0, prior_over(ctx, _all(ctx)))
+    state = FullState(0, pooling_prior(ctx, _all(ctx)))
     return state, _outbox(ctx, state)
 
 
@@ -62,23 +81,45 @@ def pool(ctx: AgentContext, state: FullState, inbox: Mapping[int, Message]) -> I
     return geometric_mean(gs, w)
 
 
+def combine(ctx: AgentContext, state: FullState, inbox: Mapping[int, Message]) -> tuple[FullState, list[Message]]:
+    """One pooling round with the estimates of ``(step, round)``; the outbox holds the next
+    round's messages, or nothing after the last round."""
+    check_phase(ctx, state, "combine")
+    check_inbox(ctx, state.step, inbox, state.round)
+    new = FullState(state.step, pool(ctx, state, inbox), state.round + 1)
+    return new, (_outbox(ctx, new) if new.round < ctx.pooling.rounds else [])
+
+
+def adapt(ctx: AgentContext, state: FullState,
+          measurements: Sequence[Measurement]) -> tuple[FullState, list[Message]]:
+    """The likelihood update of step ``state.step`` after the last pooling round."""
+    check_phase(ctx, state, "adapt")
+    check_measurements(ctx, measurements)
+    belief = likelihood_update(state.belief, measurements, ctx.likelihood_step(state.step), noise_information,
+                               ctx.gvi)
+    new = FullState(state.step + 1, belief)
+    return new, _outbox(ctx, new)
+
+
 def step(
     ctx: AgentContext,
     state: FullState,
     inbox: Mapping[int, Message],
     measurements: Sequence[Measurement],
 ) -> tuple[FullState, list[Message]]:
-    check_inbox(ctx, state.step, inbox)
+    """:func:`combine` then :func:`adapt` (one pooling round per step)."""
+    check_phase(ctx, state, "step")
+    check_inbox(ctx, state.step, inbox, state.round)
     check_measurements(ctx, measurements)
-    v = pool(ctx, state, inbox)
-    belief = likelihood_update(v, measurements, ctx.alpha(state.step), noise_information, ctx.gvi)
-    new = FullState(state.step + 1, belief)
-    return new, _outbox(ctx, new)
+    pooled, _ = combine(ctx, state, inbox)
+    return adapt(ctx, pooled, measurements)
 
 
-def restart_at(ctx: AgentContext, state: FullState, step: int) -> tuple[FullState, list[Message]]:
-    """Keep the belief, continue from ``step`` (a rejoining agent catching up with its neighbours)."""
-    new = replace(state, step=step)
+def restart_at(ctx: AgentContext, state: FullState, step: int, round: int = 0) -> tuple[FullState, list[Message]]:
+    """Keep the belief, continue from ``(step, round)`` (a rejoining agent catching up with its neighbours)."""
+    if not 0 <= round < ctx.pooling.rounds:
+        raise StepInputError(f"agent {ctx.agent_id}: round {round} is outside 0..{ctx.pooling.rounds - 1}")
+    new = replace(state, step=step, round=round)
     return new, _outbox(ctx, new)
 
 

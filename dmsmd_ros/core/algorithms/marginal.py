@@ -11,6 +11,72 @@ Agent i keeps ``p_i`` over ``X_i``.  One step t -> t+1:
 
 A neighbour whose message is missing is left out of the pool and the remaining
 weights are renormalized (:meth:`AgentContext.pooling_weights`).
+
+Options (``ctx.pooling``, :mod:`dmsmd_ros.core.pooling`)
+---------------------------------------------------------
+Steps 1–3 are one pooling round (:func:`combine`); with ``rounds`` k they are repeated k times,
+each round with fresh messages, before the likelihood update (:func:`adapt`) applies
+``l_i^(c alpha_t)`` (``likelihood_scale`` c).  ``estimate: pooled`` reads the agent's estimate
+after the k-th round (``v_i``), ``updated`` after the likelihood (``p_i``, the paper).  The
+protocol of the phases is in :mod:`.base` ("Rounds and readings").
+
+Consensus on measurements: why the pooled reading with ``likelihood_scale: n`` and
+``split_prior`` is asymptotically efficient, in marginal form
+-------------------------------------------------------------------------------------
+Each agent holds only ``X_i`` (the paper's marginal-consensus assumption: the holders of every
+variable induce a connected subgraph).  Let ``E_i`` embed ``X_i`` in the vector of all
+variables, ``Lambda_i, eta_i`` agent i's information pair, ``M_ij`` its marginal on ``S_ij``.
+
+*Two invariants of pooling.*  One round gives
+``Lambda_i' = Lambda_i + sum_j A_ij E_ij (M_ji - M_ij) E_ij^T`` (and the same for eta).  Summed over
+agents the terms of ``(i, j)`` and ``(j, i)`` cancel, because ``A_ij = A_ji`` and
+``S_ij = S_ji``, so pooling keeps
+
+    S = sum_i E_i Lambda_i E_i^T,        s = sum_i E_i eta_i
+
+(with every message present; a renormalized pool after a loss breaks the symmetry).
+
+*What the likelihoods and priors add.*  Each measurement is applied by one agent, its observer,
+as ``c alpha_t (H^T W H, H^T W z)`` on its pair; summed, the network adds c times what the
+centralized posterior adds in a step.  With ``split_prior`` the holders of each variable share
+its prior so that the sum is c times the centralized prior (:func:`.base.split_prior`).  Hence
+after t steps, whatever the graph,
+
+    S(t) = c Lambda_c(t),        s(t) = c eta_c(t),
+
+``(Lambda_c, eta_c)`` the centralized posterior (:func:`.centralized.posterior`).
+
+*The manifold's mean is the centralized mean.*  On the marginal consensus manifold (the
+paper's Definition "mcm") the beliefs are the marginals of one joint ``N(mu, Lambda^-1)``:
+``Lambda_i = marg_{X_i}(Lambda)`` and ``eta_i = Lambda_i mu_{X_i}``.  Then
+``s = sum_i E_i Lambda_i E_i^T mu = S mu``, so
+
+    mu = S^-1 s = Lambda_c(t)^-1 eta_c(t),
+
+the centralized posterior mean, exactly.  Repeated pooling rounds converge to the manifold
+(Proposition "m_mix_eqm") and keep S and s, so as the rounds per step grow the pooled reading's
+means tend to the centralized means (a test checks it against the linear solve).
+
+*One exchange per step.*  With k = 1 the beliefs are off the manifold by what the last few
+steps injected: each step adds ``O(c)`` to one agent's pair and pooling contracts the
+disagreement geometrically (rate: the mixing of A), so the disagreement stays ``O(c)`` while S
+grows like t.  The means are then ``mu_c + O(1/t)``, and the gap to the centralized posterior,
+relative to its error ``O(1/sqrt(t))``, vanishes like ``1/sqrt(t)``: the estimator is
+asymptotically efficient (its error covariance tends to the centralized posterior's) with one
+message per neighbour and step, the same messages as the paper's.  The same argument holds for
+any c and for the paper's unsplit prior, with ``S(t) = c Lambda_c(t) + (the prior's excess)``:
+the prior then counts ``holders / c`` times as much as the centralized prior and biases the
+means by ``O(1/t)`` — the bias that c = n with the split prior removes.  The updated reading
+adds each agent's own newest likelihood on top of ``v_i``: an extra ``O(c/t)`` off the manifold.
+
+*The covariance.*  The manifold's joint information solves
+``sum_i E_i marg_{X_i}(Lambda) E_i^T = c Lambda_c(t)``; it is ``Lambda_c`` only where
+marginalizing creates no fill-in.  Full-state DSMD (every ``X_i`` the whole vector, marg = the
+identity) has ``Lambda = Lambda_c`` for ``c = n``: its covariance is the centralized one.  In
+marginal form the Schur complements add terms between variables two hops apart that the
+likelihoods cannot match, so the covariance is approximate (``benchmarks/accuracy.md`` measures
+NEES per graph).  On the complete graph ``X_i`` is every variable and this module computes the
+full-state algorithm (a test checks 1e-12).
 """
 
 from __future__ import annotations
@@ -27,17 +93,19 @@ from .base import (
     belief_estimate,
     check_inbox,
     check_measurements,
+    check_phase,
     gaussian_floats,
     noise_information,
-    prior_over,
+    pooling_prior,
 )
 
 
 @dataclass(frozen=True)
 class MarginalState:
     step: int
-    belief: InfoGaussian  # p_i over X_i
-    sent: Mapping[int, InfoGaussian]  # my marginals on S_ij at this step (= the messages sent)
+    belief: InfoGaussian  # p_i over X_i (v_i after a pooling round)
+    sent: Mapping[int, InfoGaussian]  # my marginals on S_ij at this (step, round) (= the messages sent)
+    round: int = 0  # pooling rounds done in this step
 
 
 def generate_messages(ctx: AgentContext, step: int, belief: InfoGaussian) -> dict[int, InfoGaussian]:
@@ -46,11 +114,11 @@ def generate_messages(ctx: AgentContext, step: int, belief: InfoGaussian) -> dic
 
 
 def _outbox(ctx: AgentContext, state: MarginalState) -> list[Message]:
-    return [Message(ctx.agent_id, j, state.step, g) for j, g in state.sent.items()]
+    return [Message(ctx.agent_id, j, state.step, g, state.round) for j, g in state.sent.items()]
 
 
 def init(ctx: AgentContext) -> tuple[MarginalState, list[Message]]:
-    belief = prior_over(ctx, ctx.variables)
+    belief = pooling_prior(ctx, ctx.variables)
     state = MarginalState(0, belief, generate_messages(ctx, 0, belief))
     return state, _outbox(ctx, state)
 
@@ -75,23 +143,52 @@ def pool(ctx: AgentContext, state: MarginalState, inbox: Mapping[int, Message]) 
     return merge_and_pool(state.belief, merges, weights[ctx.agent_id], [weights[j] for j in received])
 
 
+def combine(ctx: AgentContext, state: MarginalState,
+            inbox: Mapping[int, Message]) -> tuple[MarginalState, list[Message]]:
+    """One pooling round (edge merging + geometric pooling) with the messages of ``(step, round)``;
+    the outbox holds the next round's marginals, or nothing after the last round."""
+    check_phase(ctx, state, "combine")
+    check_inbox(ctx, state.step, inbox, state.round)
+    v = pool(ctx, state, inbox)
+    r = state.round + 1
+    sent = generate_messages(ctx, state.step, v) if r < ctx.pooling.rounds else {}
+    new = MarginalState(state.step, v, sent, r)
+    return new, _outbox(ctx, new)
+
+
+def adapt(ctx: AgentContext, state: MarginalState,
+          measurements: Sequence[Measurement]) -> tuple[MarginalState, list[Message]]:
+    """The likelihood update of step ``state.step`` (``l_i^(c alpha_t)``) after the last pooling
+    round; the outbox holds the marginals of ``(step + 1, 0)``."""
+    check_phase(ctx, state, "adapt")
+    check_measurements(ctx, measurements)
+    belief = likelihood_update(state.belief, measurements, ctx.likelihood_step(state.step), noise_information,
+                               ctx.gvi)
+    new = MarginalState(state.step + 1, belief, generate_messages(ctx, state.step + 1, belief))
+    return new, _outbox(ctx, new)
+
+
 def step(
     ctx: AgentContext,
     state: MarginalState,
     inbox: Mapping[int, Message],
     measurements: Sequence[Measurement],
 ) -> tuple[MarginalState, list[Message]]:
-    check_inbox(ctx, state.step, inbox)
+    """:func:`combine` then :func:`adapt` (one pooling round per step)."""
+    check_phase(ctx, state, "step")
+    check_inbox(ctx, state.step, inbox, state.round)
     check_measurements(ctx, measurements)
-    v = pool(ctx, state, inbox)
-    belief = likelihood_update(v, measurements, ctx.alpha(state.step), noise_information, ctx.gvi)
-    new = MarginalState(state.step + 1, belief, generate_messages(ctx, state.step + 1, belief))
-    return new, _outbox(ctx, new)
+    pooled, _ = combine(ctx, state, inbox)
+    return adapt(ctx, pooled, measurements)
 
 
-def restart_at(ctx: AgentContext, state: MarginalState, step: int) -> tuple[MarginalState, list[Message]]:
-    """Keep the belief, continue from ``step`` (a rejoining agent catching up with its neighbours)."""
-    new = replace(state, step=step)
+def restart_at(ctx: AgentContext, state: MarginalState, step: int,
+               round: int = 0) -> tuple[MarginalState, list[Message]]:
+    """Keep the belief, continue from ``(step, round)`` (a rejoining agent catching up with its neighbours)."""
+    if not 0 <= round < ctx.pooling.rounds:
+        raise StepInputError(f"agent {ctx.agent_id}: round {round} is outside 0..{ctx.pooling.rounds - 1}")
+    sent = state.sent or generate_messages(ctx, step, state.belief)
+    new = replace(state, step=step, round=round, sent=sent)
     return new, _outbox(ctx, new)
 
 
