@@ -49,8 +49,11 @@ def test_parser_knows_every_subcommand() -> None:
 
 def test_accuracy_tiny(tmp_path: Path) -> None:
     assert main(["accuracy", "--out", str(tmp_path), "--quiet", "--graphs", "line", "complete", "--noises", "1", "10",
-                 "--seeds", "2", "--steps", "30", "--tune-seeds", "1", "--alphas", "0.5", "1.0"]) == 0
+                 "--seeds", "2", "--steps", "30", "--tune-seeds", "1", "--alphas", "0.5", "1.0",
+                 "--variants", "marginal pooled", "marginal CM", "marginal CM k=2", "full CM",
+                 "--asymptotic-steps", "250", "--asymptotic-seeds", "2"]) == 0
     _outputs(tmp_path, "accuracy")
+    assert (tmp_path / "accuracy_pareto.png").read_bytes()[:8] == PNG
     data = _json(tmp_path / "accuracy.json")
     cells = data["cells"]
     assert len(cells) == 2 * 2 * 7
@@ -63,8 +66,18 @@ def test_accuracy_tiny(tmp_path: Path) -> None:
     assert {s["best_alpha"] for s in data["sweep"]} <= {0.5, 1.0}
     assert len(data["claims"]) == 5
     assert all(v["verdict"] in ("holds", "partly", "fails", "not tested") for v in data["claims"])
+    variants = {(c["graph"], c["noise"], c["algorithm"]): c for c in data["variant_cells"]}
+    assert len(variants) == 2 * 2 * (4 + 3)  # four configurations and the causal floor for k = 1, 2, 3
+    for g in ("line", "complete"):
+        one, two = variants[(g, 1.0, "marginal CM")], variants[(g, 1.0, "marginal CM k=2")]
+        assert two["bytes_per_agent_step"] == 2 * one["bytes_per_agent_step"] > 0
+        assert two["messages_per_agent_step"] == 2 * one["messages_per_agent_step"]
+    # on the complete graph the efficient method is the centralized posterior (pooling is exact averaging)
+    assert variants[("complete", 10.0, "marginal CM")]["gap_mean"] < 1e-9
+    assert [g["met"] for g in data["goals"]][-1] is None and len(data["goals"]) == 4
+    assert set(data["asymptotic"]["rows"]) == {"marginal", "marginal CM", "full CM"}
     rows = _csv(tmp_path / "accuracy.csv")
-    assert len(rows) == 2 * 2 * 2 * 7
+    assert len(rows) == 2 * 2 * 2 * (7 + 4 + 3)
     # every algorithm saw the same measurements: the centralized error does not depend on who runs next to it
     central = {(r["graph"], r["noise"], r["seed"]): float(r["final_error"]) for r in rows
                if r["algorithm"] == "centralized"}

@@ -1,10 +1,13 @@
-"""Numerical health over long runs: 100,000 steps of DMSMD on the 8-ring with alpha = 1.
+"""Numerical health over long runs: 100,000 steps of DMSMD on the 8-ring with alpha = 1,
+and of every option of the pooling algorithms (readings, likelihood scale n with the split
+prior, 3 rounds, fastest-mixing weights, full-state consensus on measurements).
 
 Safeguards in the core: every marginal and every pooled information matrix is
 symmetrized (``0.5 (L + L^T)``), and every Cholesky failure raises instead of being
 patched; there is no cap on information.  This test shows they suffice: information
-grows linearly (about ``t * deg / b`` per position), stays finite, symmetric and
-positive definite, and the estimate stays accurate.
+grows linearly (about ``c * t * deg / b`` per position), stays finite, symmetric and
+positive definite, and the estimate stays accurate.  The engines are the vectorized ones,
+equal to the per-agent step functions to 1e-12 (test_core_vectorized.py).
 """
 
 from __future__ import annotations
@@ -13,33 +16,52 @@ import numpy as np
 import pytest
 
 from dmsmd_ros.core import measurements as meas
-from dmsmd_ros.core.gaussian import mean
+from dmsmd_ros.core.gaussian import InfoGaussian, mean
+from dmsmd_ros.core.pooling import CONSENSUS_ON_MEASUREMENTS, PAPER, PoolingOptions
 from dmsmd_ros.core.scenario import make_scenario
-from dmsmd_ros.core.vectorized import MarginalEngine
+from dmsmd_ros.core.vectorized import make_engine
 
 pytestmark = pytest.mark.slow
 
+CM = CONSENSUS_ON_MEASUREMENTS
+CASES = {
+    "marginal paper": ("marginal", PAPER, "metropolis"),
+    "marginal consensus on measurements": ("marginal", CM, "metropolis"),
+    "marginal CM, 3 rounds": ("marginal", PoolingOptions(**{**CM.__dict__, "rounds": 3}), "metropolis"),
+    "marginal CM, fastest weights": ("marginal", CM, "fastest"),
+    "marginal updated, c = n": ("marginal", PoolingOptions(likelihood_scale="n", split_prior=True), "metropolis"),
+    "full CM, 2 rounds": ("full", PoolingOptions(**{**CM.__dict__, "rounds": 2}), "metropolis"),
+}
 
-def test_hundred_thousand_steps_stay_healthy():
-    sc = make_scenario("ring", 8, noise=1.0)
-    eng = MarginalEngine(sc, threads=1)
+
+def _healthy(g: InfoGaussian) -> float:
+    """Finite, positive definite (Cholesky raises otherwise); returns the relative asymmetry."""
+    assert np.all(np.isfinite(g.info)) and np.all(np.isfinite(g.eta))
+    np.linalg.cholesky(g.info)
+    return float(np.max(np.abs(g.info - g.info.T)) / np.max(np.abs(g.info)))
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_hundred_thousand_steps_stay_healthy(case):
+    algorithm, pooling, weights = CASES[case]
+    sc = make_scenario("ring", 8, noise=1.0, weights=weights, pooling=pooling)
+    eng = make_engine(sc, algorithm)
     steps, check_every = 100_000, 10_000
     errors = []
     for t in range(steps):
-        eng.step(meas.generate_step(sc, 5, t), 1.0)
+        for _ in range(eng.rounds):
+            eng.combine()
+        if (t + 1) % check_every == 0:  # the pooled reading: after the rounds, before the likelihood
+            assert max(_healthy(eng.belief(i)) for i in range(sc.n)) < 1e-12
+        eng.adapt(meas.generate_step(sc, 5, t), 1.0)
         if (t + 1) % check_every == 0:
-            worst_asym = 0.0
-            for i in range(sc.n):
-                g = eng.belief(i)
-                assert np.all(np.isfinite(g.info)) and np.all(np.isfinite(g.eta))
-                worst_asym = max(worst_asym, float(np.max(np.abs(g.info - g.info.T)) / np.max(np.abs(g.info))))
-                np.linalg.cholesky(g.info)  # positive definite, or this raises
-            assert worst_asym < 1e-12
+            assert max(_healthy(eng.belief(i)) for i in range(sc.n)) < 1e-12
             own = np.array([mean(eng.belief(i))[eng.belief(i).var_ids.index(i)] for i in range(sc.n)])
             errors.append(float(np.linalg.norm(own - sc.positions, axis=1).mean()))
-    # information grows linearly and stays far below anything that could overflow
+    # information grows linearly (c times faster with the scale) and stays far below anything that could overflow
     lam = eng.belief(3).info
-    assert 1e4 < lam.max() < 1e7
+    c = pooling.scale(sc.n)
+    assert 1e4 < lam.max() < c * 1e7
     # accurate, and not drifting: the error at the end is below its value after 10k steps
     assert errors[-1] < 0.01
     assert errors[-1] <= errors[0]

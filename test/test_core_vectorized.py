@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from dmsmd_ros.core.gaussian import mean
+from dmsmd_ros.core.pooling import CONSENSUS_ON_MEASUREMENTS, PAPER, PoolingOptions
 from dmsmd_ros.core.scenario import make_scenario, scenario_from_dict
 from dmsmd_ros.core.simulation import simulate
 from dmsmd_ros.core.step_size import StepSize
@@ -25,9 +26,24 @@ def _scenarios():
     })
 
 
+CM = CONSENSUS_ON_MEASUREMENTS
+#: every option of the pooling algorithms the engines support
+POOLING = {
+    "paper": PAPER,
+    "pooled": PoolingOptions(estimate="pooled"),
+    "consensus on measurements": CM,
+    "CM 3 rounds": PoolingOptions(**{**CM.__dict__, "rounds": 3}),
+    "updated c=2.5, 2 rounds": PoolingOptions(likelihood_scale=2.5, rounds=2),
+}
+
+
 @pytest.mark.parametrize("sc", list(_scenarios()), ids=lambda s: s.name)
 @pytest.mark.parametrize("algorithm", ["marginal", "full"])
-def test_vectorized_equals_per_agent(sc, algorithm):
+@pytest.mark.parametrize("pooling", list(POOLING))
+def test_vectorized_equals_per_agent(sc, algorithm, pooling):
+    sc = sc.with_options(pooling=POOLING[pooling])
+    if pooling == "consensus on measurements" and sc.n == 8:
+        sc = sc.with_weights("fastest")
     a = simulate(sc, algorithm, 80, seed=11, path="agents", record="none")
     b = simulate(sc, algorithm, 80, seed=11, path="vectorized", record="none")
     for ga, gb in zip(a.final, b.final, strict=True):
@@ -39,6 +55,16 @@ def test_vectorized_equals_per_agent(sc, algorithm):
         np.testing.assert_allclose(mu_b, mu_a, rtol=0, atol=1e-12 * max(1.0, np.abs(mu_a).max()))
     np.testing.assert_array_equal(a.floats_sent, b.floats_sent)
     np.testing.assert_array_equal(a.stored_floats, b.stored_floats)
+
+
+@pytest.mark.parametrize("algorithm", ["marginal", "full"])
+@pytest.mark.parametrize("pooling", ["pooled", "CM 3 rounds", "paper"])
+def test_vectorized_records_the_same_readings(algorithm, pooling):
+    sc = make_scenario("geometric", 12, noise=2.0, seed=3, pooling=POOLING[pooling])
+    a = simulate(sc, algorithm, 25, seed=2, path="agents", record="own")
+    b = simulate(sc, algorithm, 25, seed=2, path="vectorized", record="own")
+    np.testing.assert_allclose(b.trace.own_means, a.trace.own_means, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(b.trace.own_covs, a.trace.own_covs, rtol=1e-10, atol=0)
 
 
 def test_two_threads_give_the_same_bits():

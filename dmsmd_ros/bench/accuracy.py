@@ -1,11 +1,15 @@
-"""The accuracy grid — the paper's Fig. 2, extended (issue 5, "Accuracy grid").
+"""The accuracy grid — the paper's Fig. 2, extended.
 
 8 agents on the six benchmark graphs, noise covariance ``R_ij = b I2`` for each b,
 T steps, several seeds, anchor agent 0 at the origin.  For each (graph, b, seed)
 one measurement stream is generated and *every* algorithm runs on it: the
-centralized posterior, DSMD (``full``), DMSMD (``marginal``), GaBP in both forms
+centralized posterior, DSMD (``full``), DMSMD (``marginal``) — both as the paper
+prints them (:data:`dmsmd_ros.core.pooling.PAPER`) —, GaBP in both forms
 and circular BP with alpha = 0.8 (the paper's) and with the alpha that a small
-sweep on separate tuning seeds found best for that (graph, b).
+sweep on separate tuning seeds found best for that (graph, b).  On the same streams the
+options of the pooling algorithms run as :data:`VARIANTS` (readings, likelihood scale,
+rounds, weights), and the causal reference (:mod:`.causal`) gives the floor of any algorithm
+with k exchanges per step.  A long run on one graph measures how the gap shrinks with T.
 
 Per run: error at T and averaged over steps 1..T (DESIGN.md §4 ``error``), gap to
 the centralized mean at T, NEES of every non-anchor agent at T, and the error
@@ -21,6 +25,7 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -29,14 +34,50 @@ import numpy as np
 from ..core import measurements as meas
 from ..core import metrics
 from ..core.graphs import BENCHMARK_GRAPHS
-from ..core.scenario import make_scenario
+from ..core.pooling import CONSENSUS_ON_MEASUREMENTS, PAPER, PoolingOptions
+from ..core.scenario import Scenario, make_scenario
 from ..core.simulation import simulate
+from ..core.weights import fastest_mixing
 from . import stats
+from .causal import causal_means
 
 #: the columns of the tables, in order; ``cbp_best`` is circular BP with the swept alpha
 ALGORITHMS = ("centralized", "full", "marginal", "gabp", "gabp_online", "cbp", "cbp_best")
 SETTLE_FRACTIONS = (0.1, 0.02)
 TUNE_SEED_OFFSET = 1000
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One configuration of a pooling algorithm on the grid; ``method`` names its curve in the
+    Pareto figure (the same method with more rounds continues the curve)."""
+
+    label: str
+    algorithm: str
+    pooling: PoolingOptions
+    method: str
+    weights: str = "metropolis"
+
+
+_CM = CONSENSUS_ON_MEASUREMENTS
+VARIANTS: tuple[Variant, ...] = (
+    Variant("marginal pooled", "marginal", PoolingOptions(estimate="pooled"), "marginal pooled"),
+    Variant("marginal updated c=n", "marginal", PoolingOptions(likelihood_scale="n", split_prior=True),
+            "marginal updated c=n"),
+    Variant("marginal CM", "marginal", _CM, "marginal CM"),
+    Variant("marginal CM k=2", "marginal", PoolingOptions(**{**_CM.__dict__, "rounds": 2}), "marginal CM"),
+    Variant("marginal CM k=3", "marginal", PoolingOptions(**{**_CM.__dict__, "rounds": 3}), "marginal CM"),
+    Variant("marginal CM fastest", "marginal", _CM, "marginal CM fastest weights", weights="fastest"),
+    Variant("full pooled", "full", PoolingOptions(estimate="pooled"), "full pooled"),
+    Variant("full CM", "full", _CM, "full CM"),
+    Variant("full CM k=2", "full", PoolingOptions(**{**_CM.__dict__, "rounds": 2}), "full CM"),
+)
+VARIANT_LABELS = tuple(v.label for v in VARIANTS)
+#: the causal reference with k exchanges per step, for these k
+CAUSAL_ROUNDS = (1, 2, 3)
+CAUSAL_LABELS = tuple(f"causal k={k}" for k in CAUSAL_ROUNDS)
+#: the long run: these variants (the paper's, and the efficient method in both forms)
+ASYMPTOTIC = ("marginal", "marginal CM", "full CM")
 
 
 @dataclass(frozen=True)
@@ -50,6 +91,10 @@ class Config:
     tune_seeds: int = 3
     agents: int = 8
     workers: int = 1
+    variants: tuple[str, ...] = VARIANT_LABELS
+    asymptotic_graph: str = "ring"
+    asymptotic_steps: int = 4000
+    asymptotic_seeds: int = 10
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -62,11 +107,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tune-seeds", type=int, default=c.tune_seeds,
                    help=f"seeds {TUNE_SEED_OFFSET}.. used only to pick the best alpha (default %(default)s)")
     p.add_argument("--workers", type=int, default=c.workers, help="processes (default %(default)s)")
+    p.add_argument("--variants", nargs="*", default=list(c.variants), choices=list(VARIANT_LABELS),
+                   help="options of the pooling algorithms to run on the grid (default: all)")
+    p.add_argument("--asymptotic-graph", default=c.asymptotic_graph, choices=list(BENCHMARK_GRAPHS))
+    p.add_argument("--asymptotic-steps", type=int, default=c.asymptotic_steps,
+                   help="length of the long run that measures the gap against T (default %(default)s)")
+    p.add_argument("--asymptotic-seeds", type=int, default=c.asymptotic_seeds)
 
 
 def config_from(ns: argparse.Namespace) -> Config:
     return Config(graphs=tuple(ns.graphs), noises=tuple(ns.noises), seeds=ns.seeds, steps=ns.steps,
-                  alphas=tuple(ns.alphas), tune_seeds=ns.tune_seeds, workers=ns.workers)
+                  alphas=tuple(ns.alphas), tune_seeds=ns.tune_seeds, workers=ns.workers,
+                  variants=tuple(ns.variants), asymptotic_graph=ns.asymptotic_graph,
+                  asymptotic_steps=ns.asymptotic_steps, asymptotic_seeds=ns.asymptotic_seeds)
 
 
 # ---------------------------------------------------------------------------
@@ -82,6 +135,7 @@ def _one_run(sc: Any, algorithm: str, options: dict[str, Any], z: np.ndarray, st
     free = [i for i in range(sc.n) if i not in sc.anchors]
     ne = metrics.nees(mu[-1:], cov[-1:], truth)[0][free]
     gap = float(metrics.gap(mu[-1:], central_means[-1:])[0]) if central_means is not None else 0.0
+    rounds = sc.pooling.rounds if algorithm in ("full", "marginal") else 1
     return {
         "final_error": float(err[-1]),
         "mean_error": float(err[1:].mean()) if steps else float(err[0]),
@@ -89,18 +143,50 @@ def _one_run(sc: Any, algorithm: str, options: dict[str, Any], z: np.ndarray, st
         "nees": float(ne.mean()),
         "curve": err,
         "means": mu,
+        "bytes": float(metrics.payload_bytes(r.floats_sent).mean()) if steps else 0.0,
+        "messages": 0.0 if algorithm == "centralized" else rounds * 2.0 * len(sc.edges) / sc.n,
     }
 
 
+def _causal_run(sc: Scenario, z: np.ndarray, rounds: int, central_means: np.ndarray) -> dict[str, Any]:
+    mu = causal_means(sc, z, rounds)
+    err = metrics.error(mu, sc.positions)
+    return {"final_error": float(err[-1]), "mean_error": float(err[1:].mean()) if len(err) > 1 else float(err[0]),
+            "gap": float(metrics.gap(mu[-1:], central_means[-1:])[0]), "nees": float("nan"), "curve": err,
+            "means": mu, "bytes": float("nan"), "messages": rounds * 2.0 * len(sc.edges) / sc.n}
+
+
+@lru_cache(maxsize=16)
+def _fastest(graph: str, agents: int) -> Any:
+    sc = make_scenario(graph, agents)
+    return fastest_mixing(sc.n, sc.edges)
+
+
+def variant_scenario(sc: Scenario, graph: str, v: Variant) -> Scenario:
+    """The grid cell's scenario with a variant's options (weights from the graph alone)."""
+    out = sc.with_options(pooling=v.pooling)
+    if v.weights == "fastest":
+        out = out.with_weights("fastest", _fastest(graph, sc.n))
+    elif v.weights != "metropolis":
+        out = out.with_weights(v.weights)
+    return out
+
+
 def run_cell(graph: str, noise: float, seed: int, steps: int, agents: int,
-             runs: Sequence[tuple[str, str, dict[str, Any]]]) -> dict[str, dict[str, Any]]:
-    """``runs``: (label, algorithm, options); returns label -> figures (centralized always first)."""
-    sc = make_scenario(graph, agents, noise=noise, seed=seed)
+             runs: Sequence[tuple[str, str, dict[str, Any]]], variants: Sequence[Variant] = (),
+             causal: Sequence[int] = ()) -> dict[str, dict[str, Any]]:
+    """``runs``: (label, algorithm, options) with the paper's options; ``variants``: the pooling
+    options; ``causal``: the causal reference for these k; returns label -> figures (centralized first)."""
+    sc = make_scenario(graph, agents, noise=noise, seed=seed, pooling=PAPER)
     z = meas.generate(sc, seed, steps)
     out = {"centralized": _one_run(sc, "centralized", {}, z, steps, seed, None)}
     cmu = out["centralized"]["means"]
     for lab, alg, opts in runs:
         out[lab] = _one_run(sc, alg, opts, z, steps, seed, cmu)
+    for v in variants:
+        out[v.label] = _one_run(variant_scenario(sc, graph, v), v.algorithm, {}, z, steps, seed, cmu)
+    for k in causal:
+        out[f"causal k={k}"] = _causal_run(sc, z, k, cmu)
     for v in out.values():
         del v["means"]
     return out
@@ -113,12 +199,13 @@ def _sweep_task(args: tuple[str, float, int, int, int, tuple[float, ...]]) -> tu
     return graph, noise, seed, {a: res[f"cbp@{a}"]["final_error"] for a in alphas}
 
 
-def _grid_task(args: tuple[str, float, int, int, int, float, float]) -> tuple[str, float, int, dict]:
-    graph, noise, seed, steps, agents, cbp_alpha, best_alpha = args
+def _grid_task(args: tuple) -> tuple[str, float, int, dict]:
+    graph, noise, seed, steps, agents, cbp_alpha, best_alpha, labels = args
     runs = [("full", "full", {}), ("marginal", "marginal", {}), ("gabp", "gabp", {}),
             ("gabp_online", "gabp_online", {}), ("cbp", "cbp", {"cbp_alpha": cbp_alpha}),
             ("cbp_best", "cbp", {"cbp_alpha": best_alpha})]
-    return graph, noise, seed, run_cell(graph, noise, seed, steps, agents, runs)
+    variants = [v for v in VARIANTS if v.label in labels]
+    return graph, noise, seed, run_cell(graph, noise, seed, steps, agents, runs, variants, CAUSAL_ROUNDS)
 
 
 def _map(fn: Callable, tasks: list, workers: int, progress: Callable[[str], None]) -> list:
@@ -157,7 +244,7 @@ def sweep(cfg: Config, progress: Callable[[str], None]) -> dict[tuple[str, float
 
 def run_grid(cfg: Config, best: dict[tuple[str, float], dict[str, Any]],
              progress: Callable[[str], None]) -> list[tuple[str, float, int, dict]]:
-    tasks = [(g, b, s, cfg.steps, cfg.agents, cfg.cbp_alpha, best[(g, b)]["best_alpha"])
+    tasks = [(g, b, s, cfg.steps, cfg.agents, cfg.cbp_alpha, best[(g, b)]["best_alpha"], cfg.variants)
              for g in cfg.graphs for b in cfg.noises for s in range(cfg.seeds)]
     return _map(_grid_task, tasks, cfg.workers, lambda m: progress(f"grid {m}"))
 
@@ -176,6 +263,8 @@ class Cell:
     curve: np.ndarray  # (T+1,) seed-mean error curve
     nees_interval: tuple[float, float]
     alpha: float | None = None
+    bytes: float = float("nan")  # payload bytes sent per agent per step (8 per float)
+    messages: float = float("nan")  # messages sent per agent per step
 
     @property
     def nees_mean(self) -> float:
@@ -198,6 +287,7 @@ class Cell:
             if len(self.average) > 1 else 0.0,
             "gap_mean": float(self.gap.mean()), "gap_std": float(self.gap.std(ddof=1)) if len(self.gap) > 1 else 0.0,
             "nees_mean": self.nees_mean, "nees_interval": list(self.nees_interval), "nees_class": self.nees_class,
+            "bytes_per_agent_step": self.bytes, "messages_per_agent_step": self.messages,
         }
         for f in SETTLE_FRACTIONS:
             out[f"settle_{f:g}"] = self.settle(f)
@@ -225,6 +315,8 @@ def aggregate(results: Iterable[tuple[str, float, int, dict]], best: dict[tuple[
             curve=np.mean([r["curve"] for r in runs], axis=0),
             nees_interval=stats.nees_interval(d, len(runs)),
             alpha=alpha,
+            bytes=float(np.mean([r["bytes"] for r in runs])),
+            messages=float(np.mean([r["messages"] for r in runs])),
         )
     return cells
 
@@ -235,11 +327,43 @@ def raw_rows(results: Iterable[tuple[str, float, int, dict]], cells: Cells) -> l
         for alg, v in res.items():
             rows.append({"graph": g, "noise": b, "seed": seed, "algorithm": alg, "alpha": cells[(g, b, alg)].alpha,
                          "final_error": v["final_error"], "mean_error": v["mean_error"], "gap": v["gap"],
-                         "nees": v["nees"]})
+                         "nees": v["nees"], "bytes": v["bytes"], "messages": v["messages"]})
     return rows
 
 
-RAW_COLUMNS = ("graph", "noise", "seed", "algorithm", "alpha", "final_error", "mean_error", "gap", "nees")
+RAW_COLUMNS = ("graph", "noise", "seed", "algorithm", "alpha", "final_error", "mean_error", "gap", "nees", "bytes",
+               "messages")
+
+
+def _asymptotic_task(args: tuple) -> dict[str, np.ndarray]:
+    graph, seed, steps, agents = args
+    sc = make_scenario(graph, agents, noise=1.0, seed=seed, pooling=PAPER)
+    z = meas.generate(sc, seed, steps)
+    central = simulate(sc, "centralized", steps, seed, record="own", measurements=z).trace.own_means
+    out = {"central_error": metrics.error(central, sc.positions)}
+    by_label = {v.label: v for v in VARIANTS}
+    for lab in ASYMPTOTIC:
+        v = by_label.get(lab)
+        sv = sc if v is None else variant_scenario(sc, graph, v)
+        mu = simulate(sv, v.algorithm if v else lab, steps, seed, record="own", measurements=z).trace.own_means
+        out[lab] = metrics.gap(mu, central)
+    return out
+
+
+def asymptotic(cfg: Config, progress: Callable[[str], None]) -> dict[str, Any]:
+    """Gap to the centralized mean, relative to the centralized error, against T on one graph (b = 1),
+    and the slope of its log against log T (-1/2: asymptotically efficient)."""
+    tasks = [(cfg.asymptotic_graph, s, cfg.asymptotic_steps, cfg.agents) for s in range(cfg.asymptotic_seeds)]
+    runs = _map(_asymptotic_task, tasks, cfg.workers, lambda m: progress(f"long run {m}"))
+    ts = [t for t in (125, 250, 500, 1000, 2000, 4000, 8000, 16000) if t <= cfg.asymptotic_steps]
+    cerr = np.mean([r["central_error"] for r in runs], axis=0)
+    rows = {}
+    for lab in ASYMPTOTIC:
+        gap = np.mean([r[lab] for r in runs], axis=0)
+        rel = [float(gap[t] / cerr[t]) for t in ts]
+        slope = float(np.polyfit(np.log(ts), np.log(rel), 1)[0]) if len(ts) > 1 else float("nan")
+        rows[lab] = {"relative_gap": rel, "slope": slope}
+    return {"graph": cfg.asymptotic_graph, "noise": 1.0, "seeds": cfg.asymptotic_seeds, "t": ts, "rows": rows}
 
 
 def curve_samples(cells: Cells, steps: int) -> dict[str, Any]:
@@ -259,19 +383,27 @@ def run(ns: argparse.Namespace, out: Path, prov: dict[str, Any], log: Callable[[
     results = run_grid(cfg, best, log)
     cells = aggregate(results, best, cfg.cbp_alpha)
     verdicts = claims.check(cells, cfg)
+    long_run = asymptotic(cfg, log)
+    goals = accuracy_report.goals(cells, cfg)
     prov = finish(prov, time.perf_counter() - started)
     data = {
         "config": asdict(cfg),
         "sweep": [{"graph": g, "noise": b, **v} for (g, b), v in best.items()],
-        "cells": [c.summary() for c in cells.values()],
+        "cells": [c.summary() for (g, b, a), c in cells.items() if a in ALGORITHMS],
+        "variants": [{"label": v.label, "algorithm": v.algorithm, "options": v.pooling.to_dict(), "weights": v.weights,
+                      "method": v.method} for v in VARIANTS if v.label in cfg.variants],
+        "variant_cells": [c.summary() for (g, b, a), c in cells.items() if a not in ALGORITHMS],
         "claims": verdicts,
+        "goals": goals,
+        "asymptotic": long_run,
         "error_curves": curve_samples(cells, cfg.steps),
     }
     files = [
         output.write_json(out / "accuracy.json", prov, data),
         output.write_csv(out / "accuracy.csv", prov, raw_rows(results, cells), RAW_COLUMNS),
         plots.accuracy_figure(out / "accuracy.png", cells, cfg, prov),
+        plots.pareto_figure(out / "accuracy_pareto.png", cells, cfg, prov),
     ]
     files.append(output.write_markdown(out / "accuracy.md", "Accuracy grid (the paper's Fig. 2, extended)", prov,
-                                       accuracy_report.body(cells, cfg, best, verdicts)))
+                                       accuracy_report.body(cells, cfg, best, verdicts, goals, long_run)))
     return files

@@ -141,3 +141,45 @@ def loglog_figure(path: Path, panels: Sequence[tuple[str, str, Mapping[str, tupl
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return save(fig, path, prov)
+
+
+def pareto_figure(path: Path, cells: Cells, cfg: Config, prov: Mapping[str, Any]) -> Path:
+    """Gap at T (% of the centralized error, mean over the noise levels) against payload bytes per agent
+    per step: one panel per graph, one curve per method (more rounds continue a method's curve); the
+    causal floor drawn at the bytes of k marginal exchanges."""
+    from .accuracy import CAUSAL_LABELS, CAUSAL_ROUNDS, VARIANTS
+    from .accuracy_report import rel_gap
+
+    methods: dict[str, list[str]] = {"marginal (paper)": ["marginal"], "full (paper)": ["full"], "GaBP": ["gabp"]}
+    for v in VARIANTS:
+        if v.label in cfg.variants:
+            methods.setdefault(v.method, []).append(v.label)
+    ng = len(cfg.graphs)
+    cols = min(ng, 3)
+    rows = -(-ng // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.9 * rows), squeeze=False)
+    colors = plt.cm.tab10(np.linspace(0, 1, 10))
+    for k, g in enumerate(cfg.graphs):
+        ax = axes[k // cols, k % cols]
+        for m, (name, labels) in enumerate(methods.items()):
+            pts = sorted((cells[(g, cfg.noises[0], a)].bytes,
+                          100 * np.mean([rel_gap(cells, g, b, a) for b in cfg.noises])) for a in labels)
+            xs, ys = zip(*pts, strict=True)
+            ax.plot(xs, np.maximum(ys, 1e-3), marker="o", ms=4, lw=1.2, color=colors[m % 10], label=name)
+        base = cells[(g, cfg.noises[0], "marginal")].bytes
+        ys = [100 * np.mean([rel_gap(cells, g, b, lab) for b in cfg.noises]) for lab in CAUSAL_LABELS]
+        ax.plot([r * base for r in CAUSAL_ROUNDS], np.maximum(ys, 1e-3), "k--", marker="x", ms=5, lw=1.0,
+                label="causal floor (k exchanges)")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.set_title(f"{g} ({_edges(g)} edges)", fontsize=9)
+        ax.set_xlabel("bytes per agent per step")
+        ax.set_ylabel("gap at T, % of the centralized error")
+    for k in range(ng, rows * cols):
+        axes[k // cols, k % cols].axis("off")
+    axes[0, -1].legend(fontsize=6, loc="best")
+    fig.suptitle(f"{cfg.agents} agents, T = {cfg.steps}, mean over b ∈ {{{', '.join(f'{b:g}' for b in cfg.noises)}}} "
+                 f"and {cfg.seeds} seeds", fontsize=10)
+    fig.tight_layout()
+    return save(fig, path, prov)

@@ -332,9 +332,10 @@ class Scenario:
             raise ValueError(f"cannot change {sorted(unknown)} of a scenario")
         return _replace(self, **changes)
 
-    def with_weights(self, method: str) -> Scenario:
-        """The same scenario with the pooling weights of a named method (:func:`weight_matrix`)."""
-        w = weight_matrix(method, self.n, self.edges)
+    def with_weights(self, method: str, matrix: sp.spmatrix | None = None) -> Scenario:
+        """The same scenario with the pooling weights of a named method (:func:`weight_matrix`), or
+        ``matrix`` already computed by that method for this graph (validated again)."""
+        w = matrix if matrix is not None else weight_matrix(method, self.n, self.edges)
         return _replace(self, weights=w if w is not None else metropolis_hastings(self.n, self.edges),
                         weights_method=method)
 

@@ -407,7 +407,7 @@ class FullEngine:
         self.rounds = scenario.pooling.rounds
         self.scale = scenario.pooling.scale(n)
         for i in range(n):
-            g = pooling_prior(AgentContext.from_scenario(scenario, i), tuple(range(n)))
+            g = pooling_prior(AgentContext.from_scenario(scenario, i), tuple(range(n)), dict.fromkeys(range(n), n))
             self.info[i] = g.info
             self.eta[i] = g.eta
         e = scenario.directed_edges

@@ -235,10 +235,11 @@ def at_reading(ctx: AgentContext, state: Any) -> bool:
     return r == 0
 
 
-def split_prior(ctx: AgentContext, prior: InfoGaussian) -> InfoGaussian:
+def split_prior(ctx: AgentContext, prior: InfoGaussian, holders: Mapping[int, int]) -> InfoGaussian:
     """``split_prior``: the network holds the centralized prior exactly c times.
 
-    Every holder of a variable v keeps ``c / holders[v]`` times its weak prior on v; an anchor
+    Every holder of a variable v keeps ``c / holders[v]`` times its weak prior on v (``holders``: how
+    many agents hold each variable — ``ctx.holders`` in marginal form, n in full-state form); an anchor
     agent keeps, on its own variable, c times the strong anchor prior minus what the other holders
     keep of their weak one — so that, summed over the holders, the prior of every variable is c
     times the centralized one (:func:`dmsmd_ros.core.algorithms.centralized.prior`).
@@ -250,7 +251,7 @@ def split_prior(ctx: AgentContext, prior: InfoGaussian) -> InfoGaussian:
     weak_eta = _weak_prior_eta(ctx)
     for k, v in enumerate(prior.var_ids):
         sl = slice(k * d, k * d + d)
-        h = ctx.holders[v]
+        h = holders[v]
         if v in ctx.anchors and v == ctx.agent_id:
             rest = (h - 1) / h
             info[sl, sl] = c * (prior.info[sl, sl] - rest * lam0 * np.eye(d))
@@ -261,10 +262,11 @@ def split_prior(ctx: AgentContext, prior: InfoGaussian) -> InfoGaussian:
     return InfoGaussian(prior.var_ids, info, eta, d)
 
 
-def pooling_prior(ctx: AgentContext, var_ids: Sequence[int]) -> InfoGaussian:
-    """The prior a pooling algorithm starts from: :func:`prior_over`, split when ``split_prior``."""
+def pooling_prior(ctx: AgentContext, var_ids: Sequence[int], holders: Mapping[int, int] | None = None) -> InfoGaussian:
+    """The prior a pooling algorithm starts from: :func:`prior_over`, split when ``split_prior``
+    (``holders`` default ``ctx.holders``)."""
     p = prior_over(ctx, var_ids)
-    return split_prior(ctx, p) if ctx.pooling.split_prior else p
+    return split_prior(ctx, p, ctx.holders if holders is None else holders) if ctx.pooling.split_prior else p
 
 
 def check_phase(ctx: AgentContext, state: Any, phase: str) -> None:

@@ -62,7 +62,7 @@ def _outbox(ctx: AgentContext, state: FullState) -> list[Message]:
 
 
 def init(ctx: AgentContext) -> tuple[FullState, list[Message]]:
-    state = FullState(0, pooling_prior(ctx, _all(ctx)))
+    state = FullState(0, pooling_prior(ctx, _all(ctx), dict.fromkeys(_all(ctx), ctx.n_agents)))
     return state, _outbox(ctx, state)
 
 
