@@ -41,6 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m dmsmd_ros.batch", description=__doc__.split("\n\n")[0])
     cli.add_scenario_arguments(p, default_agents=12, default_graph="geometric")
     cli.add_algorithm_arguments(p)
+    cli.add_pooling_arguments(p)
     p.add_argument("--steps", type=int, default=200, help="number of steps (default %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="measurement (and graph) seed (default %(default)s)")
     p.add_argument("--record", choices=("full", "own"), default="full",
@@ -96,7 +97,9 @@ def main(argv: list[str] | None = None) -> int:
         summary["map_error"] = float(np.linalg.norm(best.positions - scenario.positions, axis=1).mean())
         summary["error_ratio_to_map"] = summary["final_error"] / summary["map_error"]
     save_results(result, out, summary)
-    print(f"{scenario.name}: {scenario.n} agents, {len(scenario.edges)} edges, {args.steps} steps, seed {args.seed}")
+    options = f", {scenario.pooling.label()}" if args.algorithm in ("full", "marginal") else ""
+    print(f"{scenario.name}: {scenario.n} agents, {len(scenario.edges)} edges, {args.steps} steps, seed {args.seed}"
+          f"{options}")
     for w in rigidity.check(scenario).warnings(scenario) if not scenario.linear else []:
         print(f"warning: {w}", file=sys.stderr)
     print(cli.format_table([summary], COLUMNS))

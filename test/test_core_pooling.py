@@ -25,6 +25,7 @@ from dmsmd_ros.core.scenario import (
     scenario_from_yaml,
 )
 from dmsmd_ros.core.simulation import agent_contexts, route, simulate
+from dmsmd_ros.core.step_size import StepSize
 from dmsmd_ros.core.vectorized import make_engine
 from dmsmd_ros.core.weights import (
     WeightsError,
@@ -268,3 +269,54 @@ def test_the_causal_reference():
     other = causal_means(weak, z, rounds=1)
     np.testing.assert_allclose(other[:4, 5], one[:4, 5], rtol=0, atol=1e-9)
     assert np.abs(other[4, 5] - one[4, 5]).max() > 1e-3
+
+
+RANGE = {"model": "range", "sigma": 0.1}
+
+
+def _range_scenario(graph: str, n: int, pooling: PoolingOptions):
+    return make_scenario(graph, n, anchors=[0, 3, 5] if n > 6 else [0, 2, 4], measurement=RANGE,
+                         prior=Prior(mean="centroid"), step_size=StepSize("ramp", 1.0, 10), pooling=pooling)
+
+
+@pytest.mark.parametrize("algorithm", ["marginal", "full"])
+@pytest.mark.parametrize("pooling", [CM, _opts(rounds=2), PoolingOptions(estimate="pooled", likelihood_scale=2.0)],
+                         ids=lambda p: p.label())
+def test_gvi_likelihoods_take_the_options_too(algorithm, pooling):
+    """Range measurements (GVI updates): vectorized = per-agent for every option, 1e-12."""
+    sc = _range_scenario("circulant_1_2", 8, pooling)
+    a = simulate(sc, algorithm, 30, seed=3, path="agents", record="none")
+    b = simulate(sc, algorithm, 30, seed=3, path="vectorized", record="none")
+    for ga, gb in zip(a.final, b.final, strict=True):
+        np.testing.assert_allclose(gb.info, ga.info, rtol=0, atol=1e-12 * np.abs(ga.info).max())
+        np.testing.assert_allclose(gb.eta, ga.eta, rtol=0, atol=1e-12 * np.abs(ga.eta).max())
+
+
+def test_gvi_marginal_equals_full_state_on_the_complete_graph_with_the_efficient_method():
+    sc = _range_scenario("complete", 6, _opts(rounds=2))
+    a = simulate(sc, "marginal", 30, seed=1, path="agents", record="none")
+    b = simulate(sc, "full", 30, seed=1, path="agents", record="none")
+    for ga, gb in zip(a.final, b.final, strict=True):
+        np.testing.assert_allclose(ga.info, gb.info, rtol=0, atol=1e-12 * np.abs(gb.info).max())
+        np.testing.assert_allclose(ga.eta, gb.eta, rtol=0, atol=1e-12 * np.abs(gb.eta).max())
+
+
+def test_the_batch_command_takes_the_options(tmp_path, capsys):
+    from dmsmd_ros import batch
+    from dmsmd_ros.core.results import load_results
+
+    out = tmp_path / "cm.npz"
+    assert batch.main(["--agents", "8", "--graph", "ring", "--steps", "20", "--estimate", "pooled",
+                       "--likelihood-scale", "n", "--split-prior", "--rounds", "2", "--weights", "fastest",
+                       "--out", str(out)]) == 0
+    assert "pooled c=n k=2 split" in capsys.readouterr().out
+    sc = scenario_from_yaml(str(load_results(out)["scenario_yaml"]))
+    assert sc.pooling == _opts(rounds=2) and sc.weights_method == "fastest"
+    # a scenario file's block, overridden by a flag
+    path = tmp_path / "s.yaml"
+    path.write_text(dump_scenario(make_scenario("ring", 6, pooling=_opts(rounds=3))))
+    assert batch.main(["--scenario", str(path), "--steps", "5", "--rounds", "1", "--out", str(out)]) == 0
+    assert scenario_from_yaml(str(load_results(out)["scenario_yaml"])).pooling == CM
+    for flag, value in (("--rounds", "0"), ("--likelihood-scale", "-2"), ("--likelihood-scale", "nan")):
+        assert batch.main(["--agents", "8", "--graph", "ring", "--steps", "5", flag, value, "--out", str(out)]) == 2
+        assert f"error: {flag}:" in capsys.readouterr().err

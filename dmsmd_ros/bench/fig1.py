@@ -19,6 +19,7 @@ import numpy as np
 
 from ..core import measurements as meas
 from ..core import metrics
+from ..core.pooling import PAPER
 from ..core.scenario import make_scenario
 from ..core.simulation import simulate
 from . import stats
@@ -46,7 +47,7 @@ def run(ns: argparse.Namespace, out: Path, prov: dict[str, Any], log: Callable[[
     from .provenance import finish
 
     started = time.perf_counter()
-    sc = make_scenario("ring", ns.agents, noise=ns.noise, seed=ns.seed)
+    sc = make_scenario("ring", ns.agents, noise=ns.noise, seed=ns.seed, pooling=PAPER)  # the paper's Fig. 1
     z = meas.generate(sc, ns.seed, ns.steps)
     means: dict[str, np.ndarray] = {}
     errors: dict[str, np.ndarray] = {}

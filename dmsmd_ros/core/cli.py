@@ -54,6 +54,12 @@ def add_algorithm_arguments(
     g.add_argument("--gvi-rule", default=None, choices=RULES, help="cubature rule (default spherical_radial)")
     g.add_argument("--gvi-hessian", default=None, choices=HESSIANS, help="gauss_newton (default) or exact_psd")
     g.add_argument("--gvi-iterations", type=int, default=None, help="GVI iterations per step (default 1)")
+    p.add_argument("--damping", type=float, default=None, help="message damping in [0, 1) for gabp")
+    p.add_argument("--cbp-alpha", type=float, default=None, help="circular BP alpha in (0, 1] (default 0.8)")
+
+
+def add_pooling_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of the pooling algorithms (:mod:`.pooling`), overriding a scenario's ``estimation`` block."""
     g = p.add_argument_group("pooling algorithms full and marginal (override the scenario's estimation block)")
     g.add_argument("--estimate", default=None, choices=ESTIMATES,
                    help="read the estimate after pooling (pooled) or after the likelihood (updated, the paper)")
@@ -64,8 +70,6 @@ def add_algorithm_arguments(
     g.add_argument("--split-prior", action=argparse.BooleanOptionalAction, default=None,
                    help="share every prior among its holders so the network holds it C times (consensus on "
                    "measurements)")
-    p.add_argument("--damping", type=float, default=None, help="message damping in [0, 1) for gabp")
-    p.add_argument("--cbp-alpha", type=float, default=None, help="circular BP alpha in (0, 1] (default 0.8)")
 
 
 def parse_step_size(spec: str) -> StepSize:

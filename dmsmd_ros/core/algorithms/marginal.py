@@ -176,8 +176,6 @@ def step(
 ) -> tuple[MarginalState, list[Message]]:
     """:func:`combine` then :func:`adapt` (one pooling round per step)."""
     check_phase(ctx, state, "step")
-    check_inbox(ctx, state.step, inbox, state.round)
-    check_measurements(ctx, measurements)
     pooled, _ = combine(ctx, state, inbox)
     return adapt(ctx, pooled, measurements)
 
