@@ -9,6 +9,7 @@ from dmsmd_ros.core import measurements as meas
 from dmsmd_ros.core import metrics
 from dmsmd_ros.core.algorithms import ALGORITHMS, AgentContext, Message, StepInputError, centralized
 from dmsmd_ros.core.gaussian import InfoGaussian, covariance, marginal_moments, mean
+from dmsmd_ros.core.pooling import PAPER
 from dmsmd_ros.core.scenario import make_scenario
 from dmsmd_ros.core.simulation import agent_contexts, route, simulate
 from dmsmd_ros.core.step_size import StepSize
@@ -60,7 +61,7 @@ GAP_TOLERANCE = {"ring": 1e-2, "line": 2e-2, "geometric": 1e-2, "grid": 1e-2, "c
 @pytest.mark.parametrize("graph, n", [("ring", 8), ("line", 8), ("geometric", 12), ("grid", 9), ("circulant_1_2", 8)])
 @pytest.mark.parametrize("algorithm", ["marginal", "full"])
 def test_distributed_means_converge_to_centralized(graph, n, algorithm):
-    sc = make_scenario(graph, n, noise=1.0, seed=3)
+    sc = make_scenario(graph, n, noise=1.0, seed=3, pooling=PAPER)  # the paper's algorithms
     T = 1000
     central = simulate(sc, "centralized", T, seed=1, record="own")
     res = simulate(sc, algorithm, T, seed=1, path="vectorized")

@@ -78,7 +78,7 @@ def test_two_threads_give_the_same_bits():
 
 
 def test_means_of_the_engine_match_cholesky_solves():
-    sc = make_scenario("geometric", 25, seed=2)
+    sc = make_scenario("geometric", 25, seed=2, pooling=PAPER)  # read after the likelihood, as eng.step leaves it
     res = simulate(sc, "marginal", 10, seed=1, path="vectorized", record="none")
     eng = MarginalEngine(sc)
     z = res.measurements

@@ -40,7 +40,7 @@ class PoolingOptionsError(ValueError):
 
 @dataclass(frozen=True)
 class PoolingOptions:
-    estimate: str = "updated"
+    estimate: str = "pooled"
     likelihood_scale: str | float = 1.0
     rounds: int = 1
     split_prior: bool = False
@@ -91,7 +91,8 @@ class PoolingOptions:
 
 #: the paper's Algorithms 1-2 as printed
 PAPER = PoolingOptions(estimate="updated", likelihood_scale=1.0, rounds=1, split_prior=False)
-#: the package's default
+#: the package's default: the paper's run read at the pooled Gaussian (benchmarks/accuracy.md, "The default
+#: estimate": a lower gap in every cell of the accuracy grid, for full and marginal, errors nowhere worse)
 DEFAULT = PoolingOptions()
 #: consensus on measurements: the efficient method (scale n, network-split prior, pooled reading)
 CONSENSUS_ON_MEASUREMENTS = PoolingOptions(estimate="pooled", likelihood_scale="n", rounds=1, split_prior=True)
