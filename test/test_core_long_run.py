@@ -65,3 +65,18 @@ def test_hundred_thousand_steps_stay_healthy(case):
     # accurate, and not drifting: the error at the end is below its value after 10k steps
     assert errors[-1] < 0.01
     assert errors[-1] <= errors[0]
+
+
+def test_hundred_thousand_range_steps_with_consensus_on_measurements():
+    """The GVI likelihoods with the largest step the options make: c alpha_t = n."""
+    from dmsmd_ros.core.scenario import Prior
+
+    sc = make_scenario("circulant_1_2", 8, anchors=[0, 3, 5], measurement={"model": "range", "sigma": 0.1},
+                       prior=Prior(mean="centroid"), pooling=CM)
+    eng = make_engine(sc, "marginal")
+    for t in range(100_000):
+        eng.step(meas.generate_step(sc, 5, t), 1.0)
+        if (t + 1) % 20_000 == 0:
+            assert max(_healthy(eng.belief(i)) for i in range(sc.n)) < 1e-12
+    own = np.array([mean(eng.belief(i))[eng.belief(i).var_ids.index(i)] for i in range(sc.n)])
+    assert np.linalg.norm(own - sc.positions, axis=1).mean() < 0.05

@@ -129,7 +129,7 @@ def goals(cells: Cells, cfg: Config) -> list[dict[str, Any]]:
     labels = ["marginal", "full", *variant_labels(cfg)]
     out = []
 
-    def summary(cands: list[str], test, text) -> tuple[list[str], list[str]]:
+    def summary(cands: list[str], test) -> tuple[list[str], list[str]]:
         lines, winners = [], []
         for a in cands:
             ok = [k for k in keys if test(a, *k)]
@@ -147,7 +147,7 @@ def goals(cells: Cells, cfg: Config) -> list[dict[str, Any]]:
 
     one = [a for a in labels if rounds_of(a) == 1]
     ok1, lines1 = summary(one, lambda a, g, b: rel_gap(cells, g, b, a) <= GAP_ONE_EXCHANGE
-                          and ratio(cells, g, b, a, "average") <= AVERAGE_ONE_EXCHANGE, "")
+                          and ratio(cells, g, b, a, "average") <= AVERAGE_ONE_EXCHANGE)
     gap_only = [a for a in one if all(rel_gap(cells, g, b, a) <= GAP_ONE_EXCHANGE for g, b in keys)]
     avg_floor = [f"{g} b={b:g} ({num(ratio(cells, g, b, CAUSAL_LABELS[0], 'average'))}×)" for g, b in keys
                  if ratio(cells, g, b, CAUSAL_LABELS[0], "average") > AVERAGE_ONE_EXCHANGE]
@@ -163,7 +163,7 @@ def goals(cells: Cells, cfg: Config) -> list[dict[str, Any]]:
                     + (": " + ", ".join(avg_floor) if avg_floor else "") + ".",
     })
     two = [a for a in labels if rounds_of(a) <= 2]
-    ok2, lines2 = summary(two, lambda a, g, b: rel_gap(cells, g, b, a) <= GAP_TWO_EXCHANGES, "")
+    ok2, lines2 = summary(two, lambda a, g, b: rel_gap(cells, g, b, a) <= GAP_TWO_EXCHANGES)
     out.append({
         "goal": f"At most 2× the bytes: gap ≤ {num(100 * GAP_TWO_EXCHANGES)}% in every cell.",
         "met": bool(ok2),
@@ -171,7 +171,7 @@ def goals(cells: Cells, cfg: Config) -> list[dict[str, Any]]:
                                                                                  "two exchanges per step"),
     })
     dist = [*labels, "gabp"]
-    ok3, lines3 = summary(dist, lambda a, g, b: cells[(g, b, a)].nees_class == "honest", "")
+    ok3, lines3 = summary(dist, lambda a, g, b: cells[(g, b, a)].nees_class == "honest")
     out.append({
         "goal": "A variant whose NEES is honest (inside its χ² interval) in every cell.",
         "met": bool(ok3),

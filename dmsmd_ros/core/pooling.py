@@ -73,10 +73,6 @@ class PoolingOptions:
         """The factor c of every likelihood (``n`` resolved to the number of agents)."""
         return float(n_agents) if self.likelihood_scale == "n" else float(self.likelihood_scale)
 
-    @property
-    def is_paper(self) -> bool:
-        return self == PAPER
-
     def to_dict(self) -> dict[str, Any]:
         c = self.likelihood_scale
         return {"estimate": self.estimate, "likelihood_scale": c if isinstance(c, str) or c != int(c) else int(c),
