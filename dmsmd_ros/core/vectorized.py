@@ -329,8 +329,8 @@ class PairGviBatch:
         for info_idx, eta_idx in self.by_dim:
             chol = np.linalg.cholesky(info[info_idx])
             inv = np.linalg.inv(chol)
-            sigma = np.einsum("mka,mkb->mab", inv, inv)
-            mu[eta_idx] = np.einsum("mab,mb->ma", sigma, eta[eta_idx])
+            sigma = np.swapaxes(inv, -1, -2) @ inv  # (L L^T)^-1 = L^-T L^-1, batched BLAS
+            mu[eta_idx] = (sigma @ eta[eta_idx][..., None])[..., 0]
             cov[info_idx] = sigma
         return mu, cov
 
