@@ -14,6 +14,7 @@ keeps the belief and is counted.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -91,15 +92,19 @@ def test_forged_far_future_marginals_are_no_evidence_for_a_catch_up(context):
     node.destroy_node()
 
 
-def test_a_catch_up_never_goes_past_the_last_step(context):
-    node = _agent(context, steps=100, max_future=1000)
+@pytest.mark.parametrize("estimate", ["updated", "pooled"])
+def test_a_catch_up_never_goes_past_the_last_step(context, estimate):
+    node = _agent(context, steps=100, max_future=1000, estimate=estimate)
     node.started = True
     for j in node.ctx.neighbors:
         node._on_marginal_raw(j, _marginal(node, j, 150))  # within max_future, after the run's end
     assert node.rejected["future"] == 2 and not node._ahead
     for j in node.ctx.neighbors:
-        node._on_marginal_raw(j, _marginal(node, j, 100))  # a neighbour's final message: used by no step
-    assert node.counters["after_last_step"] == 2 and not node._ahead
+        node._on_marginal_raw(j, _marginal(node, j, 100))  # a neighbour's final message
+    if estimate == "updated":  # used by no step
+        assert node.counters["after_last_step"] == 2 and not node._ahead
+    else:  # the pooled estimate of the last step pools it: kept, but no catch-up to the end either
+        assert node.counters["after_last_step"] == 0 and len(node._inbox[(100, 0)]) == 2
     node._step_started -= 60.0
     node._maybe_catch_up(node.state.step)
     assert node.state.step == 0 and node.counters["catch_ups"] == 0
@@ -137,14 +142,15 @@ def test_implausible_information_is_rejected(context):
     node = _agent(context)
     node.started = True
     node._on_marginal_raw(2, _marginal(node, 2, 3, scale=1e12))  # well formed, a future step, absurd information
-    assert node.rejected["implausible"] == 1 and 3 not in node._inbox
+    assert node.rejected["implausible"] == 1 and (3, 0) not in node._inbox
     node._on_marginal_raw(2, _marginal(node, 2, 3, scale=5.0))  # the genuine one is still accepted
-    assert 2 in node._inbox[3]
+    assert 2 in node._inbox[(3, 0)]
     node.destroy_node()
 
 
 class _Broken:
-    """An algorithm whose step produces a non-finite belief (or raises)."""
+    """An algorithm whose phases (combine with messages, adapt with measurements) produce a
+    non-finite belief (or raise)."""
 
     def __init__(self, alg, mode: str) -> None:
         self.alg, self.mode, self.name = alg, mode, alg.name
@@ -152,14 +158,19 @@ class _Broken:
     def __getattr__(self, name):
         return getattr(self.alg, name)
 
-    def step(self, ctx, state, inbox, measurements):
-        if inbox or measurements:
-            if self.mode == "raise":
-                raise np.linalg.LinAlgError("boom")
-            new, out = self.alg.step(ctx, state, inbox, measurements)
-            bad = InfoGaussian(new.belief.var_ids, new.belief.info * np.nan, new.belief.eta, new.belief.d)
-            return type(new)(new.step, bad, {j: marginalize(bad, ctx.shared[j]) for j in ctx.neighbors}), out
-        return self.alg.step(ctx, state, inbox, measurements)
+    def _broken(self, ctx, new, out):
+        if self.mode == "raise":
+            raise np.linalg.LinAlgError("boom")
+        bad = InfoGaussian(new.belief.var_ids, new.belief.info * np.nan, new.belief.eta, new.belief.d)
+        return replace(new, belief=bad, sent={j: marginalize(bad, ctx.shared[j]) for j in ctx.neighbors}), out
+
+    def combine(self, ctx, state, inbox):
+        new, out = self.alg.combine(ctx, state, inbox)
+        return self._broken(ctx, new, out) if inbox else (new, out)
+
+    def adapt(self, ctx, state, measurements):
+        new, out = self.alg.adapt(ctx, state, measurements)
+        return self._broken(ctx, new, out) if measurements else (new, out)
 
 
 @pytest.mark.parametrize("mode", ["raise", "nan"])
@@ -173,7 +184,8 @@ def test_a_failed_step_keeps_the_belief_and_is_counted(context, mode):
         node._on_marginal_raw(j, _marginal(node, j, 0))
     step, info2, eta2 = _snapshot(node)
     assert step == 1 and (info2, eta2) == (info, eta)  # the step went on without the inputs
-    assert node.rejected["step_failed"] == 1 and "internal" not in node.rejected
+    # both phases failed: the pooling round (went on without the messages) and the likelihood update
+    assert node.rejected["step_failed"] == 2 and "internal" not in node.rejected
     node.destroy_node()
 
 

@@ -55,7 +55,20 @@ def stop(procs):
             p.kill()
 
 
-def test_eight_agent_processes_match_the_single_process_run(tmp_path):
+def _ros_args(params: dict) -> list[str]:
+    out = []
+    for k, v in params.items():
+        # strings quoted: ROS parameters are YAML 1.1, where a bare n is false
+        out += ["-p", f"{k}:={str(v).lower() if isinstance(v, bool) else repr(v) if isinstance(v, str) else v}"]
+    return out
+
+
+#: the package's defaults (the pooled reading), and consensus on measurements with two rounds as ROS parameters
+OPTIONS = {"defaults": {}, "CM, 2 rounds": {"likelihood_scale": "n", "split_prior": True, "rounds": 2}}
+
+
+@pytest.mark.parametrize("label", list(OPTIONS))
+def test_eight_agent_processes_match_the_single_process_run(tmp_path, label):
     sc = make_scenario("ring", 8, noise=2.0)
     path = tmp_path / "ring8.yaml"
     save_scenario(sc, path)
@@ -63,7 +76,10 @@ def test_eight_agent_processes_match_the_single_process_run(tmp_path):
     steps, seed = 40, 5
     env = sourced_env()
     listener = Listener(8, ns)
-    world, agents = start_network(path, 8, ns, steps, seed, env)
+    # timeout 10 s: nine processes starting on a loaded machine make chains of waits at step 0 (a late
+    # agent's neighbours wait start_timeout for it, theirs only timeout), and any timeout breaks the equality
+    world, agents = start_network(path, 8, ns, steps, seed, env,
+                                  agent_args=[*_ros_args(OPTIONS[label]), "-p", "timeout:=10.0"])
     try:
         done = listener.spin_until(
             lambda: len(listener.status) == 8 and all(s.get("finished") == "True" for s in listener.status.values()),
@@ -78,7 +94,8 @@ def test_eight_agent_processes_match_the_single_process_run(tmp_path):
         listener.close()
     counters = {i: (s["rejected_total"], s.get("timeouts", "0")) for i, s in listener.status.items()}
     assert all(c == ("0", "0") for c in counters.values()), counters
-    single = run_simulation(sc, "marginal", steps, seed, namespace=unique_namespace("single"))
+    single = run_simulation(sc, "marginal", steps, seed, namespace=unique_namespace("single"),
+                            agent_parameters=OPTIONS[label])
     for i in range(8):
         mu, cov = listener.estimates[i]
         np.testing.assert_allclose(mu, single.own_means[i], rtol=0, atol=1e-9)
@@ -94,13 +111,14 @@ def _step(listener, i) -> int:
     return int(listener.status.get(i, {}).get("step", -1))
 
 
-def test_killed_agent_is_dropped_then_rejoins_after_restart(tmp_path):
+@pytest.mark.parametrize("rounds", [1, 2])
+def test_killed_agent_is_dropped_then_rejoins_after_restart(tmp_path, rounds):
     sc = make_scenario("ring", 8, noise=1.0)
     path = tmp_path / "ring8.yaml"
     save_scenario(sc, path)
     ns = unique_namespace("kill")
     env = sourced_env()
-    args = ["-p", "timeout:=1.0", "-p", "silence_after:=3", "-p", "status_every:=5"]
+    args = ["-p", "timeout:=1.0", "-p", "silence_after:=3", "-p", "status_every:=5", "-p", f"rounds:={rounds}"]
     listener = Listener(8, ns)
     world, agents = start_network(path, 8, ns, 0, 3, env, agent_args=args)
     procs = [world, *agents]

@@ -55,6 +55,13 @@ CASES = [
     ("agent", ["-p", "agent_id:=1", "-p", "scenario:={billion}"], "agents must lie in 2..10,000"),
     ("world", ["-p", "scenario:={bomb}"], "aliases"),
     ("agent", ["-p", "agent_id:=1", "-p", "scenario:={tiny}"], "noise.default"),
+    ("agent", ["-p", "agent_id:=1", "-p", "scenario:={good}", "-p", "likelihood_scale:=-2"], "likelihood_scale"),
+    ("agent", ["-p", "agent_id:=1", "-p", "scenario:={good}", "-p", "likelihood_scale:=m"], "likelihood_scale"),
+    ("agent", ["-p", "agent_id:=1", "-p", "scenario:={good}", "-p", "likelihood_scale:=n"], "quote it"),
+    ("agent", ["-p", "agent_id:=1", "-p", "scenario:={good}", "-p", "estimate:=later"], "estimate must be one of"),
+    ("agent", ["-p", "agent_id:=1", "-p", "scenario:={good}", "-p", "split_prior:=3"], "split_prior"),
+    ("agent", ["-p", "agent_id:=1", "-p", "scenario:={good}", "-p", "rounds:=2", "-p", "mode:=async"],
+     "rounds = 2 needs mode sync"),
 ]
 
 SIMULATE_CASES = [("junk", "not UTF-8"), ("billion", "agents must lie in 2..10,000"), ("bomb", "aliases"),

@@ -188,3 +188,39 @@ def test_a_noise_covariance_is_checked_even_after_a_valid_one_was_seen():
     again = wire.decode_measurements(wire.encode_measurements(3, 9, good, 2), 3, (2, 4), 2)
     assert not again.rows[0].noise_cov.flags.writeable  # validated once, shared read-only
     np.testing.assert_array_equal(again.rows[0].noise_cov, good[0].noise_cov)
+
+
+EXPECT_ROUNDS = Expect("marginal", 2, 3, 2, 8, (1, 2, 3), rounds=3)
+
+
+def test_messages_of_rounds_carry_the_round_in_layout_version_2():
+    m = Message(2, 3, 4, _message().gaussian, round=2)
+    raw = wire.encode_message(m, "marginal", rounds=3)
+    fields = cdr.decode(raw)
+    assert fields.dims[0] == ("header", 8, 8) and fields.data[0] == wire.ROUNDS_VERSION and fields.data[5] == 2
+    assert len(raw) == EXPECT_ROUNDS.max_bytes == len(wire.encode_message(m, "marginal")) + 8
+    back = wire.decode_message(raw, EXPECT_ROUNDS)
+    assert (back.step, back.round) == (4, 2)
+    np.testing.assert_array_equal(back.gaussian.info, m.gaussian.info)
+    # one round: the version-1 bytes of before, round 0
+    assert wire.decode_message(wire.encode_message(m, "marginal"), EXPECT).round == 0
+
+
+@pytest.mark.parametrize("index, value, reason", [(5, 3.0, "round"), (5, 1.5, "malformed"), (5, -1.0, "malformed"),
+                                                  (0, 1.0, "version"), (6, 3.0, "dimension")])
+def test_a_bad_round_field_is_rejected(index, value, reason):
+    raw = _with(wire.encode_message(Message(2, 3, 4, _message().gaussian, round=1), "marginal", rounds=3),
+                _set(index, value))
+    with pytest.raises(WireError) as exc:
+        wire.decode_message(raw, EXPECT_ROUNDS)
+    assert exc.value.reason == reason
+
+
+def test_a_sender_with_another_number_of_rounds_is_a_version_mismatch():
+    m = _message()
+    with pytest.raises(WireError) as exc:
+        wire.decode_message(wire.encode_message(m, "marginal"), EXPECT_ROUNDS)
+    assert exc.value.reason == "version"
+    with pytest.raises(WireError) as exc:
+        wire.decode_message(wire.encode_message(m, "marginal", rounds=2), EXPECT)
+    assert exc.value.reason == "version"

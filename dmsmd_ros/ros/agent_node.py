@@ -17,6 +17,16 @@ Modes:
 * ``async`` — a timer at ``rate`` Hz steps with the newest message of each
   neighbour younger than ``max_age`` seconds and the newest unused measurements.
 
+The pooling algorithms (``full``, ``marginal``) run the phases of a step
+(:mod:`dmsmd_ros.core.algorithms.base`, "Rounds and readings"): in sync mode each of the
+``rounds`` pooling rounds waits for the neighbours' messages keyed ``(step, round)`` (timeouts
+and silences per round) and ``combine`` pools them; ``adapt`` then applies the measurements of
+the step.  The estimate is published (and handed to ``on_step``) where the configured reading
+is: after ``adapt`` (``updated``) or after the last round (``pooled``; the run then ends with
+the rounds of the last step, whose messages it uses).  The options come from the scenario's
+``estimation`` block, overridden by the parameters ``estimate``, ``likelihood_scale``,
+``rounds`` and ``split_prior``.
+
 Everything received is decoded by :mod:`dmsmd_ros.ros.wire`; a rejection is
 counted per reason (status topic, ``rejected.<reason>``) and logged once per
 reason and sender.
@@ -37,8 +47,11 @@ import rclpy
 from rclpy.node import Node
 
 from ..core.algorithms import ALGORITHMS, AgentContext, Message
-from ..core.gaussian import NotPositiveDefiniteError, is_healthy, marginal_moments
+from ..core.algorithms.base import at_reading as at_reading_point
+from ..core.gaussian import InfoGaussian, NotPositiveDefiniteError, is_healthy, marginal_moments
 from ..core.measurements import Measurement
+from ..core.pooling import MAX_ROUNDS, PoolingOptionsError
+from ..core.pooling import from_mapping as pooling_from_mapping
 from ..core.scenario import Scenario, ScenarioError, load_scenario
 from . import qos, topics, wire
 from .faults import ReceiveFaults
@@ -91,6 +104,15 @@ AGENT_PARAMETERS: ParameterTable = {
     "max_delay": (0.0, _desc("fault injection: delay received marginals by up to this many seconds", DBL,
                              float_range=(0.0, 60.0))),
     "fault_seed": (0, _desc("seed of the fault injection", INT, int_range=(0, 2**31 - 1))),
+    # the options of the pooling algorithms full and marginal (core/pooling.py); empty / 0: the scenario's
+    "estimate": ("", _desc("full, marginal: pooled (after pooling) | updated (after the likelihood, the paper); "
+                           "empty: the scenario's estimation block", STR)),
+    "likelihood_scale": ("", _desc("full, marginal: likelihoods count c times: 1 (the paper), n or a number; "
+                                   "empty: the scenario's", STR, dynamic=True)),
+    "rounds": (0, _desc("full, marginal: pooling rounds (messages to each neighbour) per step; 0: the scenario's",
+                        INT, int_range=(0, MAX_ROUNDS))),
+    "split_prior": ("", _desc("full, marginal: true | false, share each prior among its holders (consensus on "
+                              "measurements); empty: the scenario's", STR, dynamic=True)),
 }
 
 
@@ -116,6 +138,7 @@ class AgentNode(Node):
         self.params = p = declare_all(self, AGENT_PARAMETERS)
         self.scenario = scenario if scenario is not None else _load(p["scenario"])
         _validate(p, self.scenario)
+        self.scenario = _with_pooling_parameters(p, self.scenario)
         if p["step_size"]:
             from ..core.cli import parse_step_size
 
@@ -133,6 +156,12 @@ class AgentNode(Node):
         self.alg = ALGORITHMS[p["algorithm"]]
         self.algorithm = p["algorithm"]
         self.mode = p["mode"]
+        # the pooling algorithms run the phases of a step (module docstring); the others whole steps
+        self.phased = hasattr(self.alg, "combine")
+        self.rounds = self.ctx.pooling.rounds if self.phased else 1
+        self.pooled = self.phased and self.ctx.pooling.estimate == "pooled"
+        if self.rounds > 1 and self.mode != "sync":
+            raise ConfigurationError(f"rounds = {self.rounds} needs mode sync (async mode pools once per step)")
         self.ns = p["namespace"]
         self.on_step = on_step
         self.counters: Counter[str] = Counter()
@@ -144,6 +173,7 @@ class AgentNode(Node):
         self.first_step_at: float | None = None  # when the first step completed (rates after start-up)
         self.on_finish: Callable[[], None] | None = None
         self.step_times: list[float] = []
+        self._step_phase_time = 0.0  # the phases of the current step so far (pooling algorithms)
 
         # expectations per neighbour
         bp = self.algorithm in ("gabp", "gabp_online", "cbp")
@@ -159,7 +189,7 @@ class AgentNode(Node):
             else:
                 ids = (i,)
             self._expect[j] = wire.Expect(self.algorithm, j, i, self.ctx.d, self.scenario.n, ids, semidefinite=bp,
-                                          growth=growth)
+                                          growth=growth, rounds=self.rounds)
         self._max_bytes = {j: e.max_bytes for j, e in self._expect.items()}
         self._max_measurement_bytes = wire.max_measurement_bytes(len(self.ctx.neighbors), self.ctx.d)
 
@@ -182,7 +212,9 @@ class AgentNode(Node):
 
         # state
         self.state, outbox = self.alg.init(self.ctx)
-        self._inbox: dict[int, dict[int, Message]] = defaultdict(dict)  # step -> sender -> message
+        #: the state at the latest reading (what the estimate topic publishes); None before the first
+        self.reading = None if self.pooled else self.state
+        self._inbox: dict[tuple[int, int], dict[int, Message]] = defaultdict(dict)  # (step, round) -> sender -> msg
         self._meas: dict[int, list[Measurement]] = {}
         self._latest: dict[int, tuple[float, Message]] = {}  # async: sender -> (received, message)
         self._latest_meas: tuple[int, list[Measurement]] | None = None
@@ -252,23 +284,25 @@ class AgentNode(Node):
             self._latest[sender] = (time.monotonic(), m)
             return
         t = self.state.step
+        key = (m.step, m.round)
         last = int(self.params["steps"])
-        if m.step < t:
-            self.reject("stale", sender, f"message for step {m.step}, agent is at step {t}")
+        if key < self._key():
+            self.reject("stale", sender, f"message for {_step_text(key, self.rounds)}, agent is at "
+                        f"{_step_text(self._key(), self.rounds)}")
             return
         if m.step >= t + int(self.params["max_future"]) or (last and m.step > last):
             self.reject("future", sender, f"message for step {m.step}, agent is at step {t}"
                         + (f" of {last}" if last else ""))
             return
-        if sender in self._inbox.get(m.step, ()):
-            self.reject("duplicate", sender, f"second message for step {m.step}")
+        if sender in self._inbox.get(key, ()):
+            self.reject("duplicate", sender, f"second message for {_step_text(key, self.rounds)}")
             return
         # accepted: only now may it end a silence or count as evidence that I am behind
         self._heard_from(sender)
-        if last and m.step == last:
+        if last and m.step == last and not self.pooled:
             self.counters["after_last_step"] += 1  # a neighbour's final message: no step of mine uses it
             return
-        self._inbox[m.step][sender] = m
+        self._inbox[key][sender] = m
         if m.step >= t + 2:
             self._ahead[sender] = m  # the latest accepted message of each neighbour that is ahead of me
         self._advance()
@@ -317,18 +351,33 @@ class AgentNode(Node):
         self._advance()
 
     # ---- synchronous rounds --------------------------------------------------
-    def _waiting_for(self, t: int) -> list[int]:
-        have = self._inbox.get(t, {})
+    def _key(self) -> tuple[int, int]:
+        """``(step, round)`` of the messages the agent uses next (after the last round: ``(step, rounds)``)."""
+        return self.state.step, getattr(self.state, "round", 0)
+
+    def _adapting(self) -> bool:
+        """Every pooling round of the step is done: the measurements are next."""
+        return self.phased and self.state.round == self.rounds
+
+    def _waiting_for(self) -> list[int]:
+        if self._adapting():
+            return []
+        have = self._inbox.get(self._key(), {})
         return [j for j in self.ctx.neighbors if j not in have and j not in self.silent]
 
     def _advance(self, *, timed_out: bool = False) -> None:
-        """Take every step whose inputs are complete (or whose wait has timed out)."""
+        """Take every phase (or step) whose inputs are complete (or whose wait has timed out)."""
         while self.started and not self.finished:
             t = self.state.step
-            if t not in self._meas:
+            if self._adapting():
+                if t not in self._meas:
+                    return
+                self._do_adapt(self._meas.pop(t))
+                continue
+            if not self.phased and t not in self._meas:
                 self._ready_since = None
                 return
-            missing = self._waiting_for(t)
+            missing = self._waiting_for()
             if missing:
                 now = time.monotonic()
                 if self._ready_since is None:
@@ -343,10 +392,13 @@ class AgentNode(Node):
                         self.get_logger().warning(f"neighbour {j} is silent; continuing without it",
                                                   throttle_duration_sec=10.0)
                 timed_out = False
-            inbox = self._inbox.pop(t, {})
+            inbox = self._inbox.pop(self._key(), {})
             for j in inbox:
                 self._misses[j] = 0
-            self._do_step(inbox, self._meas.pop(t))
+            if self.phased:
+                self._do_combine(inbox)
+            else:
+                self._do_step(inbox, self._meas.pop(t))
             self._ready_since = None
 
     def _start_if_ready(self) -> bool:
@@ -363,7 +415,8 @@ class AgentNode(Node):
         self.started = True
         self._publish_outbox(self._initial_outbox)
         self._initial_outbox = []
-        self._publish_estimate()
+        if self.reading is not None:
+            self._publish_estimate()
         self._publish_status(force=True)
         return True
 
@@ -389,12 +442,11 @@ class AgentNode(Node):
         try:
             if not self._start_if_ready() or self.mode != "sync" or self.finished:
                 return
-            t = self.state.step
-            self._maybe_catch_up(t)
-            missing = self._waiting_for(t)
+            self._maybe_catch_up(self.state.step)
+            missing = self._waiting_for()
             if self._ready_since is not None and missing and time.monotonic() >= self._give_up_at(missing):
                 self._advance(timed_out=True)
-            elif t in self._meas and not self._waiting_for(t):
+            elif not missing and (self.phased or self.state.step in self._meas):
                 self._advance()
             self._publish_status()
         except Exception as exc:
@@ -406,7 +458,7 @@ class AgentNode(Node):
         neighbour not silent has sent a valid message for a later step and those steps agree
         (within 2), continue from the earliest of them, keeping my belief.  A forged message on
         one neighbour's topic cannot trigger this while the genuine messages keep coming."""
-        if not self._ahead or self._inbox.get(t):
+        if not self._ahead or self._inbox.get(self._key()):
             return
         if time.monotonic() - self._step_started < float(self.params["timeout"]):
             return
@@ -418,16 +470,21 @@ class AgentNode(Node):
         last = int(self.params["steps"])
         if target < t + 2 or max(steps) - target > 2 or (last and target >= last):
             return
-        self.state, outbox = self.alg.restart_at(self.ctx, self.state, target)
+        # the earliest (step, round) among the neighbours' latest messages
+        key = min((self._ahead[j].step, self._ahead[j].round) for j in active)
+        if self.phased:
+            self.state, outbox = self.alg.restart_at(self.ctx, self.state, *key)
+        else:
+            self.state, outbox = self.alg.restart_at(self.ctx, self.state, target)
         self.counters["catch_ups"] += 1
         self.get_logger().warning(f"neighbours are at step {target}, I was at {t}: catching up")
-        for step in [x for x in self._inbox if x < target]:
-            del self._inbox[step]
+        for k in [x for x in self._inbox if x < key]:
+            del self._inbox[k]
         for step in [x for x in self._meas if x < target]:
             del self._meas[step]
         for j, m in self._ahead.items():
-            if m.step >= target and j not in self._inbox[m.step]:
-                self._inbox[m.step][j] = m
+            if (m.step, m.round) >= key and j not in self._inbox[(m.step, m.round)]:
+                self._inbox[(m.step, m.round)][j] = m
         self._ahead.clear()
         self._ready_since = None
         self._step_started = time.monotonic()
@@ -459,45 +516,88 @@ class AgentNode(Node):
 
     # ---- the step ------------------------------------------------------------
     def _do_step(self, inbox: dict[int, Message], meas: list[Measurement]) -> None:
+        """One whole step (the BP family; async mode); the pooling algorithms: combine, then adapt."""
+        if self.phased:
+            self._do_combine(inbox)
+            if not self.finished:
+                self._do_adapt(meas)
+            return
         started = time.perf_counter()
+        state, outbox = self._guarded(lambda: self.alg.step(self.ctx, self.state, inbox, meas),
+                                      lambda: self.alg.step(self.ctx, self.state, {}, []))
+        self._after_phase(state, outbox, started)
+
+    def _do_combine(self, inbox: dict[int, Message]) -> None:
+        started = time.perf_counter()
+        state, outbox = self._guarded(lambda: self.alg.combine(self.ctx, self.state, inbox),
+                                      lambda: self.alg.combine(self.ctx, self.state, {}))
+        self._after_phase(state, outbox, started)
+
+    def _do_adapt(self, meas: list[Measurement]) -> None:
+        started = time.perf_counter()
+        state, outbox = self._guarded(lambda: self.alg.adapt(self.ctx, self.state, meas),
+                                      lambda: self.alg.adapt(self.ctx, self.state, []))
+        self._after_phase(state, outbox, started)
+
+    def _guarded(self, run: Callable[[], tuple[Any, list[Message]]],
+                 without_inputs: Callable[[], tuple[Any, list[Message]]]) -> tuple[Any, list[Message]]:
         try:
-            state, outbox = self.alg.step(self.ctx, self.state, inbox, meas)
+            state, outbox = run()
             if not is_healthy(self.alg.estimate(self.ctx, state)):
                 raise NotPositiveDefiniteError("the new belief is not finite and positive definite")
         except (ValueError, NotPositiveDefiniteError, np.linalg.LinAlgError, FloatingPointError) as exc:
             # validated inputs should never get here; keep the belief and go on without them
             self.reject("step_failed", "step", f"{type(exc).__name__}: {exc}")
-            state, outbox = self.alg.step(self.ctx, self.state, {}, [])
+            state, outbox = without_inputs()
+        return state, outbox
+
+    def _after_phase(self, state: Any, outbox: list[Message], started: float) -> None:
+        new_step = state.step != self.state.step
         self.state = state
         self._step_started = time.monotonic()
-        self._ahead = {j: m for j, m in self._ahead.items() if m.step >= state.step + 2}
-        if self.first_step_at is None:
-            self.first_step_at = time.monotonic()
-        self.step_times.append(time.perf_counter() - started)
         self._publish_outbox(outbox)
-        if state.step % int(self.params["estimate_every"]) == 0 and listened(self._pub_estimate):
-            self._publish_estimate()  # computed only when someone listens (recorder, viewer, ros2 topic echo)
+        if new_step:
+            self._ahead = {j: m for j, m in self._ahead.items() if m.step >= state.step + 2}
+            if self.first_step_at is None:
+                self.first_step_at = time.monotonic()
+        if self.phased:
+            self._step_phase_time += time.perf_counter() - started
+            if new_step:
+                self.step_times.append(self._step_phase_time)
+                self._step_phase_time = 0.0
+        else:
+            self.step_times.append(time.perf_counter() - started)
+        at_reading = at_reading_point(self.ctx, state)
+        if at_reading:
+            self.reading = state
+            if state.step % int(self.params["estimate_every"]) == 0 and listened(self._pub_estimate):
+                self._publish_estimate()  # computed only when someone listens (recorder, viewer, ros2 topic echo)
         steps = int(self.params["steps"])
-        if steps and state.step >= steps:
+        if steps and state.step >= steps and (at_reading or not self.pooled):
             self.finished = True
             self._publish_status(force=True)
             if self.on_finish is not None:
                 self.on_finish()
-        elif state.step % int(self.params["status_every"]) == 0:
+        elif new_step and state.step % int(self.params["status_every"]) == 0:
             self._publish_status(force=True)
-        if self.on_step is not None:
+        if at_reading and self.on_step is not None:
             self.on_step(self)
 
     # ---- publishing ----------------------------------------------------------
     def _publish_outbox(self, outbox: list[Message]) -> None:
         for m in outbox:
-            raw = wire.encode_message(m, self.algorithm)
+            raw = wire.encode_message(m, self.algorithm, self.rounds)
             self._pub_to[m.receiver].publish(raw)
             self.messages_sent += 1
             self.bytes_sent += len(raw)
 
+    def estimate(self) -> InfoGaussian:
+        """The Gaussian at the latest reading (the configured ``estimate``; before the first
+        pooled reading, the belief)."""
+        return self.alg.estimate(self.ctx, self.reading if self.reading is not None else self.state)
+
     def own_estimate(self) -> tuple[np.ndarray, np.ndarray]:
-        return marginal_moments(self.alg.estimate(self.ctx, self.state), self.agent_id)
+        return marginal_moments(self.estimate(), self.agent_id)
 
     def _publish_estimate(self) -> None:
         mu, cov = self.own_estimate()
@@ -544,10 +644,33 @@ def information_growth(scenario: Scenario) -> wire.InformationGrowth:
     """The plausibility bound of received information (:class:`.wire.InformationGrowth`) from the
     scenario every agent reads: the largest prior information, and per step the largest step
     size times the sum over all measurements of the network of ``lambda_max(H^T W H) =
-    2 lambda_max(W)``."""
+    2 lambda_max(W)`` — both times the likelihood scale c when it exceeds 1 (the pooling
+    algorithms apply ``l^(c alpha_t)``, and the split prior gives an anchor c times its prior)."""
     w_max = np.linalg.eigvalsh(scenario.noise_information)[:, -1]
     prior = max(scenario.prior.information, scenario.prior.anchor_information)
-    return wire.InformationGrowth(prior, scenario.step_size.max_alpha * 2.0 * float(w_max.sum()))
+    c = max(1.0, scenario.pooling.scale(scenario.n))
+    return wire.InformationGrowth(c * prior, c * scenario.step_size.max_alpha * 2.0 * float(w_max.sum()))
+
+
+def _with_pooling_parameters(p: dict[str, Any], scenario: Scenario) -> Scenario:
+    """The scenario with the pooling options the parameters override (empty / 0: the scenario's)."""
+    changes = {k: p[k] for k in ("estimate", "likelihood_scale", "split_prior") if p[k] != ""}
+    if p["rounds"]:
+        changes["rounds"] = int(p["rounds"])
+    if isinstance(changes.get("likelihood_scale"), bool):  # YAML 1.1, which ROS parameters use, reads n as false
+        raise ConfigurationError("parameter likelihood_scale must be 1, n or a positive number; a bare n reads as "
+                                 "the boolean false in ROS parameters: quote it, -p \"likelihood_scale:='n'\"")
+    if not changes:
+        return scenario
+    try:
+        pooling = pooling_from_mapping(changes, "", scenario.pooling)
+    except PoolingOptionsError as exc:
+        raise ConfigurationError(f"parameter {exc}") from None
+    return scenario.with_options(pooling=pooling)
+
+
+def _step_text(key: tuple[int, int], rounds: int) -> str:
+    return f"step {key[0]}" if rounds == 1 else f"step {key[0]} round {key[1]}"
 
 
 def _load(path: str) -> Scenario:

@@ -13,9 +13,12 @@ INT, DBL, STR, BOOL = (ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_
                        ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_BOOL)
 
 
-def describe(text: str, kind: int, *, read_only: bool = True, **ranges: Any) -> ParameterDescriptor:
-    """A descriptor; ``int_range=(lo, hi)`` / ``float_range=(lo, hi)`` make rclpy reject values outside."""
-    d = ParameterDescriptor(description=text, type=kind, read_only=read_only)
+def describe(text: str, kind: int, *, read_only: bool = True, dynamic: bool = False,
+             **ranges: Any) -> ParameterDescriptor:
+    """A descriptor; ``int_range=(lo, hi)`` / ``float_range=(lo, hi)`` make rclpy reject values outside;
+    ``dynamic``: any type (``kind`` is the default's; the node validates the value, e.g. ``n`` or ``8``)."""
+    d = ParameterDescriptor(description=text, type=ParameterType.PARAMETER_NOT_SET if dynamic else kind,
+                            read_only=read_only, dynamic_typing=dynamic)
     if "int_range" in ranges:
         lo, hi = ranges["int_range"]
         d.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=1)]

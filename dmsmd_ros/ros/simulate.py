@@ -63,7 +63,7 @@ class DriverResult:
     bytes_per_agent_step: float
     rejected: int
     timeouts: int
-    history: list[list[InfoGaussian]] | None = None  # history[i][t]: agent i's belief after step t
+    history: list[list[InfoGaussian]] | None = None  # history[i][t]: agent i's estimate of step t (as the batch's)
     status: list[dict[str, Any]] = field(default_factory=list)
     interrupted: bool = False
 
@@ -171,8 +171,8 @@ def run_simulation(
         if "cbp_alpha" in options:
             params["cbp_alpha"] = float(options["cbp_alpha"])
 
-        def on_step(node: AgentNode) -> None:
-            history[node.agent_id].append(node.alg.estimate(node.ctx, node.state))  # type: ignore[index]
+        def on_step(node: AgentNode) -> None:  # every new estimate (the reading of the configured options)
+            history[node.agent_id].append(node.estimate())  # type: ignore[index]
 
         agents: list[AgentNode] = []
         for i in range(scenario.n):
@@ -180,8 +180,8 @@ def run_simulation(
             a = AgentNode(node_name=f"agent_{i}", scenario=scenario, context=context, parameter_overrides=overrides,
                           on_step=on_step if collect_history else None, lightweight=lightweight, ticker=ticker,
                           tap=tap)
-            if history is not None:
-                history[i].append(a.alg.estimate(a.ctx, a.state))
+            if history is not None and a.reading is not None:  # the pooled reading of step 0 needs its messages
+                history[i].append(a.estimate())
             agents.append(a)
         nodes.extend(agents)
         if recorder_factory is not None:
@@ -235,7 +235,7 @@ def run_simulation(
     done_steps = min((a.state.step for a in agents), default=0)
     span = (ended - first_step_at) if first_step_at else float("nan")
     rate = (done_steps - 1) / span if first_step_at and span > 0 and done_steps > 1 else float("nan")
-    final = [a.alg.estimate(a.ctx, a.state) for a in agents]
+    final = [a.estimate() for a in agents]
     own = [a.own_estimate() for a in agents]
     return DriverResult(
         scenario=scenario, algorithm=algorithm, steps=done_steps, seed=seed, mode=mode, final=final,
@@ -295,6 +295,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="simulate", description="Run every dmsmd agent and the world in one process.")
     cli.add_scenario_arguments(p)
     cli.add_algorithm_arguments(p, allow_centralized=False)
+    cli.add_pooling_arguments(p)
     p.add_argument("--steps", type=int, default=500, help="number of steps (default %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="measurement (and graph) seed (default %(default)s)")
     p.add_argument("--mode", choices=("sync", "async"), default="sync", help="agent mode (default sync)")
@@ -341,7 +342,8 @@ def main(args: list[str] | None = None) -> int:
     if ns.rate is not None:
         agent_params["rate"] = ns.rate
     signal.signal(signal.SIGTERM, _terminate)
-    print(f"{scenario.name}: {scenario.n} agents, {len(scenario.edges)} edges, {ns.algorithm}, {ns.mode}, "
+    options = f", {scenario.pooling.label()}" if ns.algorithm in ("full", "marginal") else ""
+    print(f"{scenario.name}: {scenario.n} agents, {len(scenario.edges)} edges, {ns.algorithm}{options}, {ns.mode}, "
           f"{ns.steps} steps, seed {ns.seed}", flush=True)
     try:
         res = run_simulation(

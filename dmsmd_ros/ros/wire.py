@@ -29,9 +29,13 @@ from ..core.measurements import Measurement
 from . import cdr
 
 VERSION = 1
+#: the marginal layout with a pooling round (``rounds`` > 1, msg_schemas/marginal.md): the header gains ``round``
+#: after ``step``; version 1 (round 0 only) is unchanged, so a network with one round sends the same bytes
+ROUNDS_VERSION = 2
 ALGORITHM_CODES = {"marginal": 1, "full": 2, "gabp": 3, "gabp_online": 4, "cbp": 5}
 MARGINAL_SECTIONS = ("header", "var_ids", "eta", "information")
 MARGINAL_HEADER = ("version", "algorithm", "sender", "receiver", "step", "d", "n_vars")
+MARGINAL_HEADER_ROUNDS = ("version", "algorithm", "sender", "receiver", "step", "round", "d", "n_vars")
 MEASUREMENT_SECTIONS = ("header", "rows", "fields")
 MEASUREMENT_HEADER = ("version", "observer", "step", "d", "n_rows", "z_width")
 #: the measurement layout's version: 2 added the model column (1: relative positions only)
@@ -103,26 +107,33 @@ def to_message(raw: bytes) -> Float64MultiArray:
 # marginals (and every other estimator-to-estimator message)
 
 
-def encode_message(m: Message, algorithm: str) -> bytes:
-    """CDR bytes of the marginal layout (msg_schemas/marginal.md)."""
+def encode_message(m: Message, algorithm: str, rounds: int = 1) -> bytes:
+    """CDR bytes of the marginal layout (msg_schemas/marginal.md): version 1, or with ``rounds`` > 1
+    version 2, whose header carries the message's pooling round."""
     g = m.gaussian
     k = len(g.var_ids)
     kd = k * g.d
-    header = (VERSION, ALGORITHM_CODES[algorithm], m.sender, m.receiver, m.step, g.d, k)
-    data = np.empty(len(header) + k + kd + kd * kd)
-    data[:7] = header
-    data[7 : 7 + k] = g.var_ids
-    data[7 + k : 7 + k + kd] = g.eta
-    data[7 + k + kd :] = g.info.ravel()
-    dims = [("header", 7, 7), ("var_ids", k, k), ("eta", kd, kd), ("information", kd * kd, kd * kd)]
+    if rounds > 1:
+        header: tuple[int, ...] = (ROUNDS_VERSION, ALGORITHM_CODES[algorithm], m.sender, m.receiver, m.step, m.round,
+                                   g.d, k)
+    else:
+        header = (VERSION, ALGORITHM_CODES[algorithm], m.sender, m.receiver, m.step, g.d, k)
+    h = len(header)
+    data = np.empty(h + k + kd + kd * kd)
+    data[:h] = header
+    data[h : h + k] = g.var_ids
+    data[h + k : h + k + kd] = g.eta
+    data[h + k + kd :] = g.info.ravel()
+    dims = [("header", h, h), ("var_ids", k, k), ("eta", kd, kd), ("information", kd * kd, kd * kd)]
     return cdr.encode(dims, data)
 
 
-def marginal_size(n_vars: int, d: int) -> int:
+def marginal_size(n_vars: int, d: int, rounds: int = 1) -> int:
     """Bytes of the marginal layout with ``n_vars`` variables of dimension ``d`` (the CDR length)."""
     kd = n_vars * d
-    dims = (("header", 7, 7), ("var_ids", n_vars, n_vars), ("eta", kd, kd), ("information", kd * kd, kd * kd))
-    return len(cdr.encode(dims, np.zeros(7 + n_vars + kd + kd * kd)))
+    h = len(MARGINAL_HEADER_ROUNDS if rounds > 1 else MARGINAL_HEADER)
+    dims = (("header", h, h), ("var_ids", n_vars, n_vars), ("eta", kd, kd), ("information", kd * kd, kd * kd))
+    return len(cdr.encode(dims, np.zeros(h + n_vars + kd + kd * kd)))
 
 
 @dataclass(frozen=True)
@@ -154,11 +165,16 @@ class Expect:
     var_ids: tuple[int, ...] | None  # exact variables expected (None: any valid ids)
     semidefinite: bool = False  # BP messages may carry zero information
     growth: InformationGrowth | None = None  # plausibility bound of the information (None: not checked)
+    rounds: int = 1  # pooling rounds per step: > 1 expects layout version 2 with rounds 0..rounds-1
+
+    @property
+    def version(self) -> int:
+        return ROUNDS_VERSION if self.rounds > 1 else VERSION
 
     @property
     def max_bytes(self) -> int:
         """The largest valid message on this subscription (anything longer is rejected unread)."""
-        return marginal_size(len(self.var_ids) if self.var_ids is not None else self.n_agents, self.d)
+        return marginal_size(len(self.var_ids) if self.var_ids is not None else self.n_agents, self.d, self.rounds)
 
 
 def _int_or_fail(x: float, what: str, lo: int, hi: int) -> int:
@@ -197,17 +213,29 @@ def _check_information(lam: np.ndarray, expect: Expect, step: int) -> np.ndarray
 def decode_message(msg: Raw, expect: Expect) -> Message:
     """Validate and decode; raises :class:`WireError` naming the first failed check."""
     data, (header, ids, eta, info), _ = _sections(msg, MARGINAL_SECTIONS)
-    if len(header) != len(MARGINAL_HEADER):
-        raise WireError("malformed", f"header must have {len(MARGINAL_HEADER)} numbers, got {len(header)}")
+    size = len(MARGINAL_HEADER_ROUNDS if expect.rounds > 1 else MARGINAL_HEADER)
+    if len(header) != size:
+        other = {len(MARGINAL_HEADER): VERSION, len(MARGINAL_HEADER_ROUNDS): ROUNDS_VERSION}.get(len(header))
+        if other is not None and header[0] == other:  # the other layout: a sender with another number of rounds
+            raise WireError("version", f"wire version {other}, this agent speaks {expect.version} "
+                            f"(rounds = {expect.rounds})")
+        raise WireError("malformed", f"header must have {size} numbers, got {len(header)}")
     _check_values(data)
     h = header.tolist()
+    rnd = 0
+    if expect.rounds > 1:
+        rnd_field = h.pop(5)
+        if h[0] == ROUNDS_VERSION:
+            rnd = _int_or_fail(rnd_field, "round", 0, MAX_STEP)
+            if rnd >= expect.rounds:
+                raise WireError("round", f"round {rnd}; this network pools rounds 0..{expect.rounds - 1}")
     fields = _expected_fields(h, ids, eta, info, expect)
     if fields is None:  # not what this subscription expects: find the first failed check
         fields = _check_fields(h, ids, eta, info, expect)
     step, var_ids = fields
     kd = len(var_ids) * expect.d
     lam = _check_information(info.reshape(kd, kd), expect, step)
-    return Message(expect.sender, expect.receiver, step, InfoGaussian(var_ids, lam, eta.copy(), expect.d))
+    return Message(expect.sender, expect.receiver, step, InfoGaussian(var_ids, lam, eta.copy(), expect.d), rnd)
 
 
 def _expected_fields(h: list[float], ids: np.ndarray, eta: np.ndarray, info: np.ndarray,
@@ -215,7 +243,7 @@ def _expected_fields(h: list[float], ids: np.ndarray, eta: np.ndarray, info: np.
     """The common case in one comparison: every header field and variable id exactly as
     ``expect`` says (the checks of :func:`_check_fields` then all pass); None otherwise."""
     want = expect.var_ids
-    if want is None or h[:4] != [VERSION, ALGORITHM_CODES[expect.algorithm], expect.sender, expect.receiver]:
+    if want is None or h[:4] != [expect.version, ALGORITHM_CODES[expect.algorithm], expect.sender, expect.receiver]:
         return None
     step = h[4]
     if h[5] != expect.d or h[6] != len(want) or not (0 <= step < MAX_STEP) or step != int(step):
@@ -231,8 +259,8 @@ def _check_fields(h: list[float], ids: np.ndarray, eta: np.ndarray, info: np.nda
     """Every header and variable check in order; raises the first that fails."""
     version, code, sender, receiver, step, d, k = h
     version = _int_or_fail(version, "version", 0, MAX_STEP)
-    if version != VERSION:
-        raise WireError("version", f"wire version {version}, this agent speaks {VERSION}")
+    if version != expect.version:
+        raise WireError("version", f"wire version {version}, this agent speaks {expect.version}")
     code = _int_or_fail(code, "algorithm", 0, MAX_STEP)
     if code != ALGORITHM_CODES[expect.algorithm]:
         want = ALGORITHM_CODES[expect.algorithm]
