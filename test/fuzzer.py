@@ -30,6 +30,7 @@ MEASUREMENT_KINDS = (
     "truncated", "nan", "magnitude", "wrong_observer", "non_neighbour_target", "duplicate_row",
     "indefinite_noise", "asymmetric_noise", "empty", "random_bytes", "bad_labels", "stale_replay",
     "tiny_noise_future", "denormal_noise_future", "huge_noise", "huge_z", "oversized", "bad_stride",
+    "unknown_model", "wrong_model", "wrong_width",
 )
 #: floats of an oversized message (the attack used 10 million; a few hundred thousand already exceed
 #: every valid size, and keep the test fast)
@@ -84,7 +85,8 @@ class Fuzzer(Node):
     def _on_meas(self, raw: bytes) -> None:
         if self._genuine(raw) and raw not in self.meas_history[-3:]:
             try:
-                wire.decode_measurements(raw, self.target, self.neighbors, 2)
+                expect = wire.MeasurementExpect(self.target, dict.fromkeys(self.neighbors, "relative"), 2, 2)
+                wire.decode_measurements(raw, expect)
             except wire.WireError:
                 return
             self.meas_history.append(raw)
@@ -206,34 +208,48 @@ class Fuzzer(Node):
         raise ValueError(kind)
 
     def mutate_measurements(self, kind: str) -> bytes | None:
+        """Layout version 2 (msg_schemas/measurements.md): header ``version, observer, step, d,
+        n_rows, z_width`` (6), then rows ``target, model, z (M), R (M x M)``; relative 2-D: M = 2."""
         base = self.meas_history[-1]
         f = cdr.decode(base)
         dims = list(f.dims)
         data = f.data.copy()
+        h = 6  # first row: target at h, model code at h + 1, z at h + 2 .., R after z
+        width = dims[2][2]
+        m = int(data[5])
+        z0, r0 = h + 2, h + 2 + m
         if kind == "truncated":
             return cdr.encode(dims, data[:-2])
         if kind == "nan":
-            data[5 + 1] = np.nan
+            data[z0] = np.nan
             return cdr.encode(dims, data)
         if kind == "magnitude":
-            data[5 + 1] = 1e300
+            data[z0] = 1e300
             return cdr.encode(dims, data)
         if kind == "wrong_observer":
             data[1] = float((self.target + 1) % self.n_agents)
             return cdr.encode(dims, data)
         if kind == "non_neighbour_target":
             others = [a for a in range(self.n_agents) if a not in self.neighbors]
-            data[5] = float(others[0])
+            data[h] = float(others[0])
             return cdr.encode(dims, data)
         if kind == "duplicate_row":
-            width = dims[2][2]
-            data[5 + width] = data[5]
+            data[h + width] = data[h]
             return cdr.encode(dims, data)
         if kind == "indefinite_noise":
-            data[5 + 3 : 5 + 7] = [-1.0, 0.0, 0.0, -1.0]
+            data[r0 : r0 + 4] = [-1.0, 0.0, 0.0, -1.0]
             return cdr.encode(dims, data)
         if kind == "asymmetric_noise":
-            data[5 + 4] = 0.7
+            data[r0 + 1] = 0.7
+            return cdr.encode(dims, data)
+        if kind == "unknown_model":
+            data[h + 1] = 99.0
+            return cdr.encode(dims, data)
+        if kind == "wrong_model":  # a range code on a relative-position edge
+            data[h + 1] = 2.0
+            return cdr.encode(dims, data)
+        if kind == "wrong_width":
+            data[5] = 1.0
             return cdr.encode(dims, data)
         if kind == "empty":
             return cdr.encode([], np.zeros(0))
@@ -244,18 +260,17 @@ class Fuzzer(Node):
             return cdr.encode(dims, data)
         if kind == "stale_replay":
             return self.meas_history[max(0, len(self.meas_history) - 5)]
-        width = dims[2][2]
-        noise = slice(5 + 3, 5 + width)
+        noise = slice(r0, r0 + m * m)
         if kind in ("tiny_noise_future", "denormal_noise_future"):
             # beyond the world's lookahead: accepted, it would displace the genuine measurements of that step
             data[2] += 60
-            data[noise] = (np.eye(2) * (1e-300 if kind == "tiny_noise_future" else 5e-324)).ravel()
+            data[noise] = (np.eye(m) * (1e-300 if kind == "tiny_noise_future" else 5e-324)).ravel()
             return cdr.encode(dims, data)
         if kind == "huge_noise":
-            data[noise] = (np.eye(2) * 1e14).ravel()
+            data[noise] = (np.eye(m) * 1e14).ravel()
             return cdr.encode(dims, data)
         if kind == "huge_z":
-            data[5 + 1] = 1e10
+            data[z0] = 1e10
             return cdr.encode(dims, data)
         if kind == "oversized":
             return cdr.encode(dims, np.concatenate([data, np.zeros(OVERSIZED_FLOATS)]))

@@ -68,6 +68,36 @@ def test_centralized_reference_is_the_exact_posterior_of_the_recorded_measuremen
 
 
 @pytest.mark.ros
+def test_a_range_run_is_reported_with_centralized_gvi_and_the_batch_map(tmp_path):
+    """Nonlinear measurements in a recording: the centralized reference is centralized GVI of the
+    recorded measurements (= the batch simulator's, 1e-9) and the summary has the batch MAP's error."""
+    from test_ros_sync import nonlinear_scenario
+
+    from dmsmd_ros.core.map_estimate import batch_map
+    from dmsmd_ros.core.simulation import simulate
+
+    sc = nonlinear_scenario("range")
+    steps, seed = 25, 2
+    path = tmp_path / "range8.mcap"
+    res, _, factory = record_run(path, sc, unique_namespace("repnl"), steps=steps, seed=seed)
+    assert factory.error is None and res.rejected == 0
+    rec = read_recording(path)
+    ser = analysis.analyse(rec)
+    batch = simulate(sc, "centralized", steps, seed, path="agents")
+    for t in (1, 10, steps):
+        np.testing.assert_allclose(ser.central_means[t], batch.trace.means[0][t].reshape(sc.n, sc.d), rtol=0,
+                                   atol=1e-9)
+    z = measurements.generate(sc, seed, steps)
+    expected = np.linalg.norm(batch_map(sc, z).positions - sc.positions, axis=1).mean()
+    assert ser.map_step == steps and ser.map_error == pytest.approx(expected, rel=1e-9)
+    out = tmp_path / "out"
+    assert report_main([str(path), "--out", str(out), "--quiet"]) == 0
+    v = json.loads((out / "summary.json").read_text())
+    assert v["map_final_error"] == pytest.approx(expected, rel=1e-9)
+    assert "batch MAP" in (out / "summary.md").read_text()
+
+
+@pytest.mark.ros
 def test_estimate_trajectories_are_the_agents_estimates(recorded):
     sc, path, res = recorded
     ser = analysis.analyse(read_recording(path))

@@ -124,7 +124,7 @@ def test_oversized_messages_are_rejected_unread(context):
     node = _agent(context)
     node.started = True
     before = _snapshot(node)
-    one_row = wire.encode_measurement_arrays(3, 5, np.zeros(1), np.zeros((1, 2)), np.zeros((1, 2, 2)), 2)
+    one_row = wire.encode_measurement_arrays(3, 5, np.zeros(1), np.ones(1), np.zeros((1, 2)), np.zeros((1, 2, 2)), 2)
     huge = one_row + bytes(80_000_000)
     node._on_measurements(huge)
     node._on_marginal_raw(2, _marginal(node, 2, 0) + bytes(80_000_000))

@@ -57,7 +57,7 @@ def test_fuzzed_agent_is_bit_identical_and_every_rejection_is_counted_and_logged
     for reason in ("malformed", "non_finite", "asymmetric", "indefinite", "variables", "sender_mismatch",
                    "receiver_mismatch", "stale", "future", "duplicate", "magnitude", "version", "algorithm",
                    "dimension", "not_neighbor", "oversized", "noise_limits", "implausible", "information_limits",
-                   "measurement_limits"):
+                   "measurement_limits", "model"):
         assert rejected.get(reason, 0) > 0, (reason, rejected)
     # logged once per reason and sender, not once per message
     lines = re.findall(r"\[agent_3\]: rejected a message from (\w+) \((\w+)\)", log)

@@ -85,6 +85,42 @@ def test_eight_agent_processes_match_the_single_process_run(tmp_path):
         np.testing.assert_allclose(cov, single.own_covs[i], rtol=1e-9, atol=0)
 
 
+@pytest.mark.parametrize("model", ["range", "bearing"])
+def test_nonlinear_agent_processes_match_the_batch_run(tmp_path, model):
+    """Ranges and bearings (GVI) over the wire, one process per agent: equal to the batch simulator."""
+    from test_ros_sync import nonlinear_scenario
+
+    from dmsmd_ros.core.metrics import own_estimates
+    from dmsmd_ros.core.simulation import simulate
+
+    sc = nonlinear_scenario(model)
+    path = tmp_path / f"{model}8.yaml"
+    save_scenario(sc, path)
+    ns = unique_namespace("mpnl")
+    steps, seed = 30, 5
+    env = sourced_env()
+    listener = Listener(8, ns)
+    world, agents = start_network(path, 8, ns, steps, seed, env)
+    try:
+        done = listener.spin_until(
+            lambda: len(listener.status) == 8 and all(s.get("finished") == "True" for s in listener.status.values()),
+            timeout=120,
+        )
+        listener.spin_for(0.5)
+        assert done, {i: s.get("step") for i, s in listener.status.items()}
+        codes = [a.wait(timeout=30) for a in agents]
+        assert codes == [0] * 8, [a.log_path.read_text()[-2000:] for a in agents]
+    finally:
+        stop([world, *agents])
+        listener.close()
+    assert all(s["rejected_total"] == "0" for s in listener.status.values())
+    mu, cov = own_estimates(simulate(sc, "marginal", steps, seed, record="own"))
+    for i in range(8):
+        got_mu, got_cov = listener.estimates[i]
+        np.testing.assert_allclose(got_mu, mu[-1, i], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(got_cov, cov[-1, i], rtol=1e-9, atol=0)
+
+
 def _errors(listener, sc, agents):
     return {i: float(np.linalg.norm(listener.estimates[i][0] - sc.positions[i])) for i in agents
             if i in listener.estimates}

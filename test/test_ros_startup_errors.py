@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import subprocess
+from pathlib import Path
 
 import pytest
 from rosutil import executable, sourced_env
@@ -32,8 +33,16 @@ def files(tmp_path_factory):
     tiny = d / "tiny_noise.yaml"
     save_scenario(make_scenario("ring", 8), tiny)
     tiny.write_text(tiny.read_text().replace("noise: {default: 1.0}", "noise: {default: 1.0e-300}"))
+    uwb = Path(__file__).resolve().parents[1] / "scenarios" / "uwb20.yaml"
+    text = uwb.read_text()
+    nonlinear = {}
+    for key, old, new in [("lidar", "model: range", "model: lidar"), ("sigma0", "sigma: 0.1}", "sigma: 0}"),
+                          ("one_anchor", "anchors: [0, 1, 2, 3]", "anchors: [0]")]:
+        nonlinear[key] = d / f"{key}.yaml"
+        assert old in text
+        nonlinear[key].write_text(text.replace(old, new))
     return {"good": good, "shape": shape, "broken": broken, "disconnected": disconnected, "junk": junk,
-            "billion": billion, "bomb": bomb, "tiny": tiny}
+            "billion": billion, "bomb": bomb, "tiny": tiny, "uwb": uwb, **nonlinear}
 
 
 CASES = [
@@ -55,10 +64,25 @@ CASES = [
     ("agent", ["-p", "agent_id:=1", "-p", "scenario:={billion}"], "agents must lie in 2..10,000"),
     ("world", ["-p", "scenario:={bomb}"], "aliases"),
     ("agent", ["-p", "agent_id:=1", "-p", "scenario:={tiny}"], "noise.default"),
+    ("agent", ["-p", "agent_id:=5", "-p", "scenario:={uwb}", "-p", "algorithm:=gabp"],
+     "supports only the relative-position model"),
+    ("agent", ["-p", "agent_id:=5", "-p", "scenario:={lidar}"], "unknown measurement model 'lidar'"),
+    ("world", ["-p", "scenario:={sigma0}"], "measurement.sigma must be a positive number"),
+    ("agent", ["-p", "agent_id:=5", "-p", "scenario:={one_anchor}"], "3 non-collinear anchors are needed"),
 ]
 
 SIMULATE_CASES = [("junk", "not UTF-8"), ("billion", "agents must lie in 2..10,000"), ("bomb", "aliases"),
-                  ("tiny", "noise.default")]
+                  ("tiny", "noise.default"), ("lidar", "unknown measurement model"),
+                  ("one_anchor", "3 non-collinear anchors")]
+
+
+def test_simulate_refuses_a_bp_algorithm_on_nonlinear_measurements(files):
+    env = sourced_env()
+    out = subprocess.run([executable("simulate", env), "--scenario", str(files["uwb"]), "--algorithm", "gabp",
+                          "--no-progress"], env=env, capture_output=True, text=True, timeout=120, cwd="/")
+    assert out.returncode == 2, (out.returncode, out.stderr)
+    err = [line for line in out.stderr.splitlines() if line.strip()]
+    assert len(err) == 1 and "supports only the relative-position model" in err[0], out.stderr
 
 
 @pytest.mark.parametrize("key, message", SIMULATE_CASES)

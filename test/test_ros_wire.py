@@ -46,10 +46,75 @@ def test_our_cdr_bytes_are_rclpys():
     assert wire.decode_message(msg, EXPECT).gaussian.var_ids == (1, 2, 3)
 
 
+REL = wire.MeasurementExpect(3, {2: "relative", 4: "relative"}, 2, 2)
+#: agent 3 measures the range of 2 and the bearing of 4 (the scenario's width: 2, relative or range_bearing)
+MIXED = wire.MeasurementExpect(3, {2: "range", 4: "bearing"}, 2, 1)
+
+
+def _nonlinear(z2: float, z4: float, sigma2: float = 0.1, sigma4: float = 0.02, code2: int = 2, code4: int = 3,
+               step: int = 7) -> bytes:
+    return wire.encode_measurement_arrays(3, step, np.array([2.0, 4.0]), np.array([float(code2), float(code4)]),
+                                          np.array([[z2], [z4]]), np.array([[[sigma2**2]], [[sigma4**2]]]), 2)
+
+
+def test_range_and_bearing_measurements_round_trip():
+    batch = wire.decode_measurements(_nonlinear(3.5, -2.0), MIXED)
+    assert [(r.target, r.model) for r in batch.rows] == [(2, "range"), (4, "bearing")]
+    assert batch.rows[0].z.tolist() == [3.5] and batch.rows[1].z.tolist() == [-2.0]
+    np.testing.assert_array_equal(batch.rows[1].noise_cov, [[0.02**2]])
+    assert len(_nonlinear(3.5, -2.0)) == MIXED.max_bytes
+    # the Measurement path pads as the array path does
+    rows = [Measurement(3, 2, 7, np.array([3.5]), np.array([[0.1**2]]), "range"),
+            Measurement(3, 4, 7, np.array([-2.0]), np.array([[0.02**2]]), "bearing")]
+    assert wire.encode_measurements(3, 7, rows, 2) == _nonlinear(3.5, -2.0)
+
+
+@pytest.mark.parametrize(
+    "raw, reason",
+    [
+        (_nonlinear(-0.5, 0.0), "measurement_limits"),  # a negative range
+        (_nonlinear(np.nan, 0.0), "non_finite"),
+        (_nonlinear(1.0, 3.5), "measurement_limits"),  # a bearing outside (-pi, pi]
+        (_nonlinear(1.0, -np.pi), "measurement_limits"),  # -pi is outside, pi inside
+        (_nonlinear(1.0, 0.0, sigma2=0.0), "indefinite"),  # sigma = 0
+        (_nonlinear(1.0, 0.0, code2=3), "model"),  # a bearing where the scenario says range
+        (_nonlinear(1.0, 0.0, code4=77), "model"),  # an unknown model code
+        (_nonlinear(1.0, 0.0, code4=2.5), "model"),
+    ],
+)
+def test_bad_nonlinear_measurements_are_rejected(raw, reason):
+    with pytest.raises(WireError) as exc:
+        wire.decode_measurements(raw, MIXED)
+    assert exc.value.reason == reason, exc.value.detail
+
+
+def test_a_bearing_of_pi_is_accepted():
+    assert wire.decode_measurements(_nonlinear(1.0, np.pi), MIXED).rows[1].z.tolist() == [np.pi]
+
+
+def test_padding_and_width_are_checked():
+    rows = [Measurement(3, 2, 7, np.array([3.5]), np.array([[0.01]]), "range")]
+    two = wire.MeasurementExpect(3, {2: "range", 4: "relative"}, 2, 2)
+    raw = wire.encode_measurements(3, 7, rows, 2, z_width=2)
+    assert wire.decode_measurements(raw, two).rows[0].z.tolist() == [3.5]
+    with pytest.raises(WireError) as exc:  # the scenario's width is 2, this message has 1
+        wire.decode_measurements(wire.encode_measurements(3, 7, rows, 2), two)
+    assert exc.value.reason in ("malformed", "dimension")
+    f = cdr.decode(raw)
+    data = f.data.copy()
+    data[6 + 3] = 1.0  # the padded second z component of a range
+    with pytest.raises(WireError, match="padding"):
+        wire.decode_measurements(cdr.encode(f.dims, data), two)
+    data = f.data.copy()
+    data[6 + 4 + 1] = 0.5  # off the 1x1 block of its noise covariance
+    with pytest.raises(WireError, match="identity"):
+        wire.decode_measurements(cdr.encode(f.dims, data), two)
+
+
 def test_measurements_round_trip():
     rows = [Measurement(3, 2, 7, np.array([1.0, -2.0]), np.array([[2.0, 0.3], [0.3, 1.0]])),
             Measurement(3, 4, 7, np.array([0.5, 0.25]), np.eye(2))]
-    batch = wire.decode_measurements(wire.encode_measurements(3, 7, rows, 2), 3, (2, 4), 2)
+    batch = wire.decode_measurements(wire.encode_measurements(3, 7, rows, 2), REL)
     assert batch.step == 7 and [r.target for r in batch.rows] == [2, 4]
     np.testing.assert_array_equal(batch.rows[0].noise_cov, rows[0].noise_cov)
     np.testing.assert_array_equal(batch.rows[1].z, rows[1].z)
@@ -134,10 +199,10 @@ def test_garbage_bytes_are_malformed(raw):
 )
 def test_bad_measurements_are_rejected(rows, reason):
     with pytest.raises(WireError) as exc:
-        wire.decode_measurements(wire.encode_measurements(3, 0, rows, 2), 3, (2, 4), 2)
+        wire.decode_measurements(wire.encode_measurements(3, 0, rows, 2), REL)
     assert exc.value.reason == reason
     with pytest.raises(WireError, match="sender_mismatch"):
-        wire.decode_measurements(wire.encode_measurements(5, 0, [], 2), 3, (2, 4), 2)
+        wire.decode_measurements(wire.encode_measurements(5, 0, [], 2), REL)
 
 
 def test_topic_names_parse_back():
@@ -180,11 +245,11 @@ def test_sections_that_do_not_fit_the_header_are_malformed_not_an_exception():
 
 def test_a_noise_covariance_is_checked_even_after_a_valid_one_was_seen():
     good = [Measurement(3, 2, 7, np.array([1.0, -2.0]), np.array([[2.0, 0.3], [0.3, 1.0]]))]
-    assert wire.decode_measurements(wire.encode_measurements(3, 7, good, 2), 3, (2, 4), 2).rows[0].target == 2
+    assert wire.decode_measurements(wire.encode_measurements(3, 7, good, 2), REL).rows[0].target == 2
     bad = [Measurement(3, 2, 8, np.array([1.0, -2.0]), np.array([[2.0, 0.3], [0.3, -1.0]]))]
     with pytest.raises(WireError) as err:
-        wire.decode_measurements(wire.encode_measurements(3, 8, bad, 2), 3, (2, 4), 2)
+        wire.decode_measurements(wire.encode_measurements(3, 8, bad, 2), REL)
     assert err.value.reason == "indefinite"
-    again = wire.decode_measurements(wire.encode_measurements(3, 9, good, 2), 3, (2, 4), 2)
+    again = wire.decode_measurements(wire.encode_measurements(3, 9, good, 2), REL)
     assert not again.rows[0].noise_cov.flags.writeable  # validated once, shared read-only
     np.testing.assert_array_equal(again.rows[0].noise_cov, good[0].noise_cov)

@@ -156,7 +156,8 @@ def format_table(rows: list[dict[str, Any]], columns: list[tuple[str, str, str]]
     cells = [[h for _, h, _ in columns]]
     for r in rows:
         cells.append([
-            ("-" if (isinstance(r.get(k), float) and math.isnan(r[k])) else format(r[k], f)) if k in r else "-"
+            ("-" if (isinstance(r.get(k), float) and math.isnan(r[k])) else format(r[k], f))
+            if r.get(k) is not None else "-"
             for k, _, f in columns
         ])
     widths = [max(len(row[c]) for row in cells) for c in range(len(columns))]

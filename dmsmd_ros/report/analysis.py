@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..core import likelihoods
 from ..core.algorithms import centralized
 from .recording import Recording
 
@@ -39,6 +40,8 @@ class Series:
     central_means: np.ndarray | None = None  # (T+1, n, 2)
     central_error: np.ndarray | None = None  # (T+1,) mean over agents
     central_note: str = ""
+    map_step: int | None = None  # nonlinear models: the batch MAP of the measurements of steps 0..map_step-1
+    map_error: float | None = None  # its error, mean over agents
     consensus_steps: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     consensus_gap: np.ndarray = field(default_factory=lambda: np.zeros(0))
     bytes_steps: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
@@ -90,7 +93,8 @@ def _measurement_steps(rec: Recording, last_step: int) -> tuple[np.ndarray, list
     sc = rec.scenario
     assert sc is not None
     e_index = sc.edge_index
-    d = sc.d
+    m_width = sc.z_width
+    codes = np.array([likelihoods.get(name).code for name in sc.models])
     notes: list[str] = []
     seed = rec.world_status.get("seed")
     regenerate = None
@@ -103,14 +107,16 @@ def _measurement_steps(rec: Recording, last_step: int) -> tuple[np.ndarray, list
     zs, filled, mismatch, noise_mismatch = [], 0, 0, 0
     for t in range(last_step):
         got = rec.measurements.get(t, {})
-        z = np.full((len(sc.directed_edges), d), np.nan)
+        z = np.full((len(sc.directed_edges), m_width), np.nan)
         for observer, rows in got.items():
+            if rows.shape[1] != 2 + m_width + m_width * m_width:
+                continue  # not this scenario's layout: treated as missing
             for row in rows:
                 k = e_index.get((observer, int(row[0])))
-                if k is None:
+                if k is None or int(row[1]) != codes[k]:
                     continue
-                z[k] = row[1 : 1 + d]
-                if not np.allclose(row[1 + d :].reshape(d, d), sc.noise_cov[k], rtol=1e-12, atol=0):
+                z[k] = row[2 : 2 + m_width]
+                if not np.allclose(row[2 + m_width :].reshape(m_width, m_width), sc.noise_cov[k], rtol=1e-12, atol=0):
                     noise_mismatch += 1
         missing = np.isnan(z).any(axis=1)
         if missing.any() or regenerate is not None:
@@ -134,30 +140,39 @@ def _measurement_steps(rec: Recording, last_step: int) -> tuple[np.ndarray, list
                      f"from the world's seed {seed}; every recorded measurement equals its regenerated value")
     if noise_mismatch:
         notes.append(f"{noise_mismatch} recorded noise covariances differ from the scenario's")
-    return (np.stack(zs) if zs else np.zeros((0, len(sc.directed_edges), d))), notes
+    return (np.stack(zs) if zs else np.zeros((0, len(sc.directed_edges), m_width))), notes
 
 
-def centralized_reference(rec: Recording, last_step: int) -> tuple[np.ndarray, np.ndarray, str]:
-    """Means of the exact posterior after steps 0..t-1 for t = 0..T (T <= last_step)."""
+def centralized_reference(rec: Recording, last_step: int, z_notes: tuple[np.ndarray, list[str]] | None = None
+                          ) -> tuple[np.ndarray, np.ndarray, str]:
+    """Means of the centralized estimate after steps 0..t-1 for t = 0..T (T <= last_step): the
+    exact posterior for relative positions, centralized GVI for the nonlinear models."""
     sc = rec.scenario
     assert sc is not None
-    z, notes = _measurement_steps(rec, last_step)
+    z, notes = z_notes if z_notes is not None else _measurement_steps(rec, last_step)
+    notes = list(notes)
     T = min(len(z), last_step)
     if T < last_step:
         notes.insert(0, f"the recording holds every measurement of steps 0..{T - 1} only; the centralized "
                      f"reference stops at step {T}")
     note = "; ".join(notes)
-    p = centralized.prior(sc)
-    info, eta = p.info.copy(), p.eta.copy()
     n, d = sc.n, sc.d
     means = np.zeros((T + 1, n, d))
-    for t in range(T + 1):
-        means[t] = np.linalg.solve(info, eta).reshape(n, d)
+    state = centralized.init(sc)
+    for t in range(T + 1):  # the centralized step: closed form for relative positions, GVI otherwise
+        means[t] = np.linalg.solve(state.belief.info, state.belief.eta).reshape(n, d)
         if t < T:
-            di, de = centralized.measurement_information(sc, z[t], sc.alpha(t))
-            info += di
-            eta += de
+            state = centralized.step(sc, state, z[t])
     return np.arange(T + 1), means, note
+
+
+def map_reference_error(scenario, z: np.ndarray, truth: np.ndarray) -> float:
+    """Mean error over agents of the batch MAP (:func:`dmsmd_ros.core.map_estimate.batch_map`, started
+    from the truth) of the measurements ``z``: the best achievable with them."""
+    from ..core.map_estimate import batch_map
+
+    est = batch_map(scenario, z)
+    return float(np.linalg.norm(est.positions - truth[: scenario.n, :2], axis=1).mean())
 
 
 def analyse(rec: Recording) -> Series:
@@ -189,10 +204,14 @@ def analyse(rec: Recording) -> Series:
     elif rec.scenario.d != 2:
         ser.central_note = "centralized reference omitted: only 2-D positions are plotted"
     else:
-        ts, cm, note = centralized_reference(rec, ser.last_step)
+        z_notes = _measurement_steps(rec, ser.last_step)
+        ts, cm, note = centralized_reference(rec, ser.last_step, z_notes)
         ser.central_steps, ser.central_means, ser.central_note = ts, cm, note
         if truth is not None:
             ser.central_error = np.linalg.norm(cm - truth[None, : rec.scenario.n, :2], axis=2).mean(axis=1)
+            if not rec.scenario.linear and len(ts) > 1:
+                ser.map_step = int(ts[-1])
+                ser.map_error = map_reference_error(rec.scenario, z_notes[0][: ser.map_step], truth)
     if rec.consensus:
         ks = np.array(sorted(rec.consensus))
         ser.consensus_steps = ks
@@ -226,6 +245,7 @@ def summary_values(rec: Recording, ser: Series) -> dict[str, object]:
         "final_error": None,
         "central_final_error": None,
         "gap_to_central": None,
+        "map_final_error": ser.map_error,
         "consensus_gap": float(ser.consensus_gap[-1]) if len(ser.consensus_gap) else None,
         "bytes_per_agent_step": None,
         "notes": list(ser.notes) + ([ser.central_note] if ser.central_note else []),

@@ -85,7 +85,11 @@ def error(ser: Series, path: Path, title: str) -> Path:
                     label=f"agent {i}" if len(ser.agents) <= 10 else None)
     if ser.central_error is not None and ser.central_steps is not None:
         ax.plot(ser.central_steps, np.maximum(ser.central_error, 1e-12), "k--", lw=1.6,
-                label="centralized posterior (mean over agents)")
+                label="centralized posterior (mean over agents)" if ser.map_error is None
+                else "centralized GVI (mean over agents)")
+    if ser.map_error is not None and ser.map_step is not None:
+        ax.axhline(max(ser.map_error, 1e-12), color="0.4", ls=":", lw=1.4,
+                   label=f"batch MAP of steps 0..{ser.map_step - 1} (mean over agents)")
     ax.set_yscale("log")
     _label(ax, "step t", "||mu_i,t - x_i||", f"{title}: estimation error")
     ax.grid(alpha=0.3, which="both")

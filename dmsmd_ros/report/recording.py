@@ -285,6 +285,13 @@ def _mean_gap(a: tuple, b: tuple) -> float | None:
 
 
 def _measurements(rec: Recording, observer: int, data: bytes) -> None:
+    """Rows ``target, model code, z (M), R (M x M)`` of the measurement layout version 2
+    (msg_schemas/measurements.md); another version or a row width that does not match is an error."""
     header, rows, _ = _sections(data, 3)
-    step, d, n_rows = int(header[2]), int(header[3]), int(header[4])
-    rec.measurements[step][observer] = rows.reshape(n_rows, 1 + d + d * d).copy() if n_rows else np.zeros((0, 1))
+    if len(header) != 6 or int(header[0]) != 2:
+        raise ValueError("measurement message of an unknown layout (version 2 expected)")
+    step, n_rows, width = int(header[2]), int(header[4]), int(header[5])
+    row = 2 + width + width * width
+    if n_rows < 0 or width < 1 or n_rows * row != len(rows):
+        raise ValueError("measurement rows do not match their header")
+    rec.measurements[step][observer] = rows.reshape(n_rows, row).copy() if n_rows else np.zeros((0, row))

@@ -31,8 +31,10 @@ def markdown(values: dict[str, object], figures: list[Path]) -> str:
         f"| messages | {v['messages']} ({roles}) |",
         f"| duration | {_fmt(v['duration_s'], '.2f')} s |",
         f"| final error (mean over agents) | {_fmt(v['final_error'])} |",
-        f"| centralized posterior error | {_fmt(v['central_final_error'])} |",
+        f"| centralized error (exact posterior; GVI for nonlinear models) | {_fmt(v['central_final_error'])} |",
         f"| gap to centralized | {_fmt(v['gap_to_central'], '.3e')} |",
+        *([f"| batch MAP error (the best achievable) | {_fmt(v['map_final_error'])} |"]
+          if v.get("map_final_error") is not None else []),
         f"| consensus gap (last step) | {_fmt(v['consensus_gap'], '.3e')} |",
         f"| bytes per agent per step | {_fmt(v['bytes_per_agent_step'], '.0f')} |",
     ]

@@ -37,6 +37,7 @@ import rclpy
 from rclpy.node import Node
 
 from ..core.algorithms import ALGORITHMS, AgentContext, Message
+from ..core.algorithms.base import check_supported
 from ..core.gaussian import NotPositiveDefiniteError, is_healthy, marginal_moments
 from ..core.measurements import Measurement
 from ..core.scenario import Scenario, ScenarioError, load_scenario
@@ -161,7 +162,10 @@ class AgentNode(Node):
             self._expect[j] = wire.Expect(self.algorithm, j, i, self.ctx.d, self.scenario.n, ids, semidefinite=bp,
                                           growth=growth)
         self._max_bytes = {j: e.max_bytes for j, e in self._expect.items()}
-        self._max_measurement_bytes = wire.max_measurement_bytes(len(self.ctx.neighbors), self.ctx.d)
+        edge = self.scenario.edge_index
+        self._meas_expect = wire.MeasurementExpect(
+            i, {j: self.scenario.models[edge[(i, j)]] for j in self.ctx.neighbors}, self.ctx.d, self.scenario.z_width)
+        self._max_measurement_bytes = self._meas_expect.max_bytes
 
         data_qos = qos.data_profile(int(p["qos_depth"]), p["qos_reliability"])
         meas_qos = qos.data_profile(int(p["qos_depth"]))
@@ -293,7 +297,7 @@ class AgentNode(Node):
                         f"{self._max_measurement_bytes:,}")
             return
         try:
-            batch = wire.decode_measurements(msg, self.agent_id, self.ctx.neighbors, self.ctx.d)
+            batch = wire.decode_measurements(msg, self._meas_expect)
         except wire.WireError as exc:
             self.reject(exc.reason, "world", exc.detail)
             return
@@ -448,7 +452,7 @@ class AgentNode(Node):
             self.counters["aged_out"] += sum(1 for ts, _ in self._latest.values() if now - ts > max_age)
             meas: list[Measurement] = []
             if self._latest_meas is not None:
-                meas = [Measurement(z.observer, z.target, t, z.z, z.noise_cov) for z in self._latest_meas[1]]
+                meas = [Measurement(z.observer, z.target, t, z.z, z.noise_cov, z.model) for z in self._latest_meas[1]]
                 self._latest_meas = None
             if self.algorithm in ("gabp_online", "cbp") or not self.params["reuse_messages"]:
                 for j in inbox:  # each message is pooled once (the online BP forms always)
@@ -540,14 +544,25 @@ class AgentNode(Node):
         self._pub_status.publish(msg)
 
 
-def information_growth(scenario: Scenario) -> wire.InformationGrowth:
+def information_growth(scenario: Scenario) -> wire.InformationGrowth | None:
     """The plausibility bound of received information (:class:`.wire.InformationGrowth`) from the
     scenario every agent reads: the largest prior information, and per step the largest step
-    size times the sum over all measurements of the network of ``lambda_max(H^T W H) =
-    2 lambda_max(W)``."""
-    w_max = np.linalg.eigvalsh(scenario.noise_information)[:, -1]
+    size times the sum over all measurements of the network of the information one measurement
+    can add (its model's ``information_bound``: ``2 lambda_max(W)`` for relative positions and
+    ranges).  None (not checked) where a model has no useful bound (bearings: ``1/rho^2``)."""
+    exact = scenario.gvi.hessian != "gauss_newton"
+    per_step = 0.0
+    w = scenario.noise_information
+    for model, idx in scenario.model_groups:
+        m = model.z_dim(scenario.d)
+        distinct, counts = np.unique(w[idx, :m, :m].reshape(len(idx), m * m), axis=0, return_counts=True)
+        for wk, count in zip(distinct, counts.tolist(), strict=True):
+            bound = model.information_bound(wk.reshape(m, m), exact)
+            if bound is None:
+                return None
+            per_step += count * bound
     prior = max(scenario.prior.information, scenario.prior.anchor_information)
-    return wire.InformationGrowth(prior, scenario.step_size.max_alpha * 2.0 * float(w_max.sum()))
+    return wire.InformationGrowth(prior, scenario.step_size.max_alpha * per_step)
 
 
 def _load(path: str) -> Scenario:
@@ -569,6 +584,10 @@ def _validate(p: dict[str, Any], scenario: Scenario) -> None:
         raise ConfigurationError(f"parameter agent_id {i} is out of range: the scenario has agents 0..{scenario.n - 1}")
     if p["algorithm"] not in ALGORITHMS:
         raise ConfigurationError(f"parameter algorithm {p['algorithm']!r} is unknown; choose {', '.join(ALGORITHMS)}")
+    try:
+        check_supported(ALGORITHMS[p["algorithm"]], scenario)
+    except ValueError as exc:
+        raise ConfigurationError(f"parameter algorithm: {exc}") from None
     if p["mode"] not in MODES:
         raise ConfigurationError(f"parameter mode {p['mode']!r} is unknown; choose sync or async")
     if p["qos_reliability"] not in qos.RELIABILITY:

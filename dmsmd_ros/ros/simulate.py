@@ -38,6 +38,8 @@ from rclpy.task import Future
 
 from ..core import cli
 from ..core import metrics as core_metrics
+from ..core.algorithms import ALGORITHMS
+from ..core.algorithms.base import check_supported
 from ..core.gaussian import InfoGaussian, mean
 from ..core.scenario import Scenario, ScenarioError
 from ..core.simulation import simulate as batch_simulate
@@ -145,6 +147,10 @@ def run_simulation(
     it for fault injection).
     """
     options = dict(options or {})
+    try:  # before any node: one clear error (the agents would each raise it)
+        check_supported(ALGORITHMS[algorithm], scenario)
+    except ValueError as exc:
+        raise ConfigurationError(f"parameter algorithm: {exc}") from None
     context = rclpy.Context()
     rclpy.init(context=context, args=args)
     history: list[list[InfoGaussian]] | None = [[] for _ in range(scenario.n)] if collect_history else None
@@ -254,6 +260,7 @@ COLUMNS = [
     ("steps", "steps", "d"),
     ("final_error", "error", ".4f"),
     ("gap", "gap to central", ".2e"),
+    ("map_error", "MAP error", ".4f"),
     ("consensus_gap", "consensus gap", ".2e"),
     ("bytes", "bytes/agent/step", ".0f"),
     ("rate", "steps/s", ".1f"),
@@ -267,11 +274,19 @@ def summary_row(res: DriverResult) -> dict[str, Any]:
     central = batch_simulate(sc, "centralized", res.steps, res.seed, record="none")
     c_mu = mean(central.final[0])
     cg = core_metrics.consensus_gap_of(res.final, sc.edges)[0]
+    map_error = None
+    if not sc.linear:  # the best achievable with these measurements (for relative positions: the central column)
+        from ..core.map_estimate import batch_map
+        from ..core.measurements import generate
+
+        est = batch_map(sc, generate(sc, res.seed, res.steps))
+        map_error = float(np.linalg.norm(est.positions - sc.positions, axis=1).mean())
     return {
         "algorithm": res.algorithm,
         "steps": res.steps,
         "final_error": float(np.linalg.norm(res.own_means - sc.positions, axis=1).mean()),
         "gap": float(np.linalg.norm(res.own_means - c_mu, axis=1).mean()),
+        "map_error": map_error,
         "consensus_gap": cg,
         "bytes": res.bytes_per_agent_step,
         "rate": res.steps_per_second,

@@ -324,10 +324,6 @@ class MeasurementExpect:
                                              np.zeros((k, self.z_width, self.z_width)), self.d))
 
 
-def max_measurement_bytes(expect: MeasurementExpect) -> int:
-    return expect.max_bytes
-
-
 @dataclass(frozen=True)
 class MeasurementBatch:
     observer: int

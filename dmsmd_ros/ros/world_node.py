@@ -27,6 +27,7 @@ import numpy as np
 import rclpy
 from rclpy.node import Node
 
+from ..core import likelihoods
 from ..core import measurements as meas
 from ..core.scenario import Scenario
 from . import qos, topics, wire
@@ -82,6 +83,7 @@ class WorldNode(Node):
         self.lookahead = int(p["lookahead"])
         e = sc.directed_edges
         self._rows = [np.searchsorted(e[:, 0], [i, i + 1]) for i in range(sc.n)]
+        self._codes = np.array([likelihoods.get(name).code for name in sc.models], dtype=float)
         self._cache: OrderedDict[int, np.ndarray] = OrderedDict()
         data_qos = qos.data_profile(int(p["qos_depth"]))
         # tap: the driver's recording (tap.py) gets what these publish
@@ -123,8 +125,9 @@ class WorldNode(Node):
         sc = self.scenario
         z = self.measurements_of(t)
         lo, hi = self._rows[agent]
-        self._pub[agent].publish(wire.encode_measurement_arrays(agent, t, sc.directed_edges[lo:hi, 1], z[lo:hi],
-                                                                sc.noise_cov[lo:hi], sc.d))
+        self._pub[agent].publish(wire.encode_measurement_arrays(agent, t, sc.directed_edges[lo:hi, 1],
+                                                                self._codes[lo:hi], z[lo:hi], sc.noise_cov[lo:hi],
+                                                                sc.d))
         self.published += 1
 
     def _on_status(self, agent: int, msg: wire.DiagnosticArray) -> None:

@@ -106,6 +106,13 @@ class PairModel:
             neg_hess = neg_hess - np.einsum("...a,...akl->...kl", wr, self.second_derivatives(xi, xj))
         return grad, neg_hess
 
+    def information_bound(self, w: np.ndarray, exact: bool) -> float | None:
+        """An upper bound on the largest eigenvalue of the information one measurement adds to
+        ``(x_i, x_j)`` in a step of size 1 (``J^T W J``, or with ``exact`` the PSD-projected
+        ``-E[Hess log q]``), for every valid ``z`` and every Gaussian; None where no useful bound
+        exists.  Receivers use it to bound the information a neighbour can plausibly hold."""
+        return None
+
     # ---- data -----------------------------------------------------------------------------
     def sample(self, xi: np.ndarray, xj: np.ndarray, noise_chol: np.ndarray, w: np.ndarray) -> np.ndarray:
         """A measurement of the true pair: ``h(x_i, x_j) + L w`` with ``L L^T = R`` and ``w`` standard

@@ -63,6 +63,12 @@ class RangeModel(PairModel):
         top = np.concatenate([a, -a], axis=-1)
         return np.concatenate([top, -top], axis=-2)[..., None, :, :]
 
+    def information_bound(self, w: np.ndarray, exact: bool) -> float | None:
+        """``2 w``: in ``delta = x_j - x_i`` the Gauss–Newton term is ``w u u^T`` and the exact
+        ``-Hess log q = w [u u^T + (rho - z)/rho (I - u u^T)]`` has no eigenvalue above ``w`` for
+        ``z >= 0``; the pair ``[-I, I]`` doubles it."""
+        return 2.0 * float(w[0, 0])
+
     def z_problem(self, z: np.ndarray) -> str | None:
         if z[0] < 0:
             return f"a range must be non-negative, got {z[0]!r}"

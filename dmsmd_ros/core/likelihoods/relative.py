@@ -48,6 +48,10 @@ class RelativeModel(PairModel):
         d = xi.shape[-1]
         return np.zeros((*xi.shape[:-1], d, 2 * d, 2 * d))
 
+    def information_bound(self, w: np.ndarray, exact: bool) -> float | None:
+        """``H^T W H`` with ``H = [-I, I]``: ``2 lambda_max(W)``."""
+        return 2.0 * float(np.linalg.eigvalsh(w)[-1])
+
     def noise_from_yaml(self, spec: Mapping[str, Any], d: int, key: str) -> np.ndarray:
         value = spec.get("noise", 1.0)
         if isinstance(value, (int, float)) and not isinstance(value, bool):
