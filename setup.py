@@ -26,11 +26,11 @@ setup(
     tests_require=["pytest"],
     entry_points={
         "console_scripts": [
-            "agent = dmsmd_ros.ros.agent_node:main",
-            "world = dmsmd_ros.ros.world_node:main",
-            "simulate = dmsmd_ros.ros.simulate:main",
+            "agent = dmsmd_ros.ros.executables:agent",
+            "world = dmsmd_ros.ros.executables:world",
+            "simulate = dmsmd_ros.ros.executables:simulate",
             "batch = dmsmd_ros.batch:main",
-            "recorder = dmsmd_ros.ros.recorder:main",
+            "recorder = dmsmd_ros.ros.executables:recorder",
             "report = dmsmd_ros.report.__main__:main",
             "bench = dmsmd_ros.bench.__main__:main",
         ],

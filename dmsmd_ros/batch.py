@@ -33,7 +33,9 @@ COLUMNS = [
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m dmsmd_ros.batch", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m dmsmd_ros.batch", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog="examples:\n" + __doc__.split("Examples::\n\n")[1].split("\n\n")[0])
     cli.add_scenario_arguments(p, default_agents=12, default_graph="geometric")
     cli.add_algorithm_arguments(p)
     p.add_argument("--steps", type=int, default=200, help="number of steps (default %(default)s)")

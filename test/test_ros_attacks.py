@@ -43,10 +43,9 @@ def context():
 
 
 def _agent(context, i: int = 3, ns: str | None = None, **params) -> AgentNode:
-    overrides = [Parameter("agent_id", value=i), Parameter("namespace", value=ns or unique_namespace("atk"))]
-    overrides += [Parameter(k, value=v) for k, v in params.items()]
-    return AgentNode(node_name=f"agent_{i}", scenario=SC, context=context, parameter_overrides=overrides,
-                     lightweight=True)
+    overrides = [Parameter("agent_id", value=i)] + [Parameter(k, value=v) for k, v in params.items()]
+    return AgentNode(node_name=f"agent_{i}", namespace=ns or unique_namespace("atk"), scenario=SC, context=context,
+                     parameter_overrides=overrides, lightweight=True)
 
 
 def _marginal(node: AgentNode, sender: int, step: int, scale: float = 1.0) -> bytes:

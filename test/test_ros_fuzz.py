@@ -60,7 +60,7 @@ def test_fuzzed_agent_is_bit_identical_and_every_rejection_is_counted_and_logged
                    "measurement_limits"):
         assert rejected.get(reason, 0) > 0, (reason, rejected)
     # logged once per reason and sender, not once per message
-    lines = re.findall(r"\[agent_3\]: rejected a message from (\w+) \((\w+)\)", log)
+    lines = re.findall(r"\[[\w.]*agent_3\]: rejected a message from (\w+) \((\w+)\)", log)
     assert lines, log[-2000:]
     assert max(Counter(lines).values()) == 1, Counter(lines).most_common(3)
     assert len(lines) < 60

@@ -86,12 +86,12 @@ def test_agents_on_two_hosts_converge_as_in_one_process(tmp_path):
             procs.append(hosts.run(1, [sys.executable, str(HERE / "collect_estimates.py"), "8", ns, str(out), "150"],
                                    env, tmp_path / "collector.log"))
             procs.append(hosts.run(0, [executable("world", env), "--ros-args", "-p", f"scenario:={path}",
-                                       "-p", f"seed:={seed}", "-p", f"steps:={steps}", "-p", f"namespace:={ns}"],
+                                       "-p", f"seed:={seed}", "-p", f"steps:={steps}", "-r", f"__ns:={ns}"],
                                    env, tmp_path / "world.log"))
             for i in range(8):
                 procs.append(hosts.run(i % 2, [executable("agent", env), "--ros-args", "-p", f"agent_id:={i}",
                                                "-p", f"scenario:={path}", "-p", f"steps:={steps}",
-                                               "-p", f"namespace:={ns}"], env, tmp_path / f"agent_{i}.log"))
+                                               "-r", f"__ns:={ns}"], env, tmp_path / f"agent_{i}.log"))
             assert procs[0].wait(timeout=180) == 0, (tmp_path / "collector.log").read_text()[-3000:]
         finally:
             for p in procs:

@@ -30,13 +30,13 @@ def start_network(scenario_file, n, ns, steps, seed, env, agent_args=(), world_a
     log_dir = Path(scenario_file).parent
     world = launch(
         [executable("world", env), "--ros-args", "-p", f"scenario:={scenario_file}", "-p", f"seed:={seed}",
-         "-p", f"steps:={steps}", "-p", f"namespace:={ns}", *world_args],
+         "-p", f"steps:={steps}", "-r", f"__ns:={ns}", *world_args],
         env, log_dir, "world",
     )
     agents = [
         launch(
             [executable("agent", env), "--ros-args", "-p", f"agent_id:={i}", "-p", f"scenario:={scenario_file}",
-             "-p", f"steps:={steps}", "-p", f"namespace:={ns}", *agent_args],
+             "-p", f"steps:={steps}", "-r", f"__ns:={ns}", *agent_args],
             env, log_dir, f"agent_{i}",
         )
         for i in range(n)

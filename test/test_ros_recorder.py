@@ -394,7 +394,8 @@ def test_unwritable_path_is_a_clear_error_before_the_run(tmp_path, case):
 @pytest.mark.parametrize("args, message", [
     (["-p", "output:=/proc/dmsmd/x.mcap"], "cannot create directory"),
     (["-p", "compression:=brotli"], "parameter compression"),
-    (["-p", "namespace:=no_slash"], "parameter namespace"),
+    (["-p", "namespace:=/elsewhere"], "-r __ns:="),
+    (["-r", "__ns:=/a b"], "ROS arguments"),
     (["-p", "scenario:=/nonexistent.yaml"], "does not exist"),
 ])
 def test_recorder_executable_stops_on_bad_parameters(tmp_path, args, message):
@@ -469,8 +470,8 @@ def test_a_signal_mid_run_finishes_the_file(tmp_path, sig):
     finally:
         if p.poll() is None:
             p.kill()
-    assert p.returncode == 130, (out, err)
-    assert "Traceback" not in err, err
+    assert p.returncode == 0, (out, err)  # a stop by signal is a clean stop (README, "Signals")
+    assert "Traceback" not in err and "FATAL" not in err and f"stopped by {sig.name}" in err, err
     data = path.read_bytes()
     assert data.endswith(MCAP_MAGIC)
     with open(path, "rb") as f:
@@ -494,7 +495,7 @@ def test_recorder_executable_finishes_its_file_on_a_signal(tmp_path, sig):
     scenario_file = tmp_path / "line.yaml"
     save_scenario(make_scenario("line", 3), scenario_file)
     rec = subprocess.Popen([executable("recorder", env), "--ros-args", "-p", f"output:={out}",
-                            "-p", f"namespace:={unique_namespace('idle')}", "-p", f"scenario:={scenario_file}"],
+                            "-r", f"__ns:={unique_namespace('idle')}", "-p", f"scenario:={scenario_file}"],
                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         _wait_for_file(out, 100, rec)
@@ -594,7 +595,7 @@ def test_full_disk_stops_the_recording_cleanly(tmp_path):
         assert "Traceback" not in err, err
         assert err.count("no space left on the device") <= 2, err  # once from the node, once in the summary
         assert "no space left on the device" in err, err
-        assert p.returncode in (1, 130), (out, err)
+        assert p.returncode == 1, (out, err)  # the recording failed
         msgs, complete, problem = _linear_scan(path)
         assert not complete and problem == "EndOfFile"
         assert len(msgs) > 100
@@ -666,7 +667,7 @@ def test_recorder_executable_records_a_multi_process_run(tmp_path):
     env = sourced_env()
     out = tmp_path / "mp.mcap"
     rec = subprocess.Popen(
-        [executable("recorder", env), "--ros-args", "-p", f"output:={out}", "-p", f"namespace:={ns}",
+        [executable("recorder", env), "--ros-args", "-p", f"output:={out}", "-r", f"__ns:={ns}",
          "-p", f"scenario:={scenario_file}", "-p", "exit_when_done:=true", "-p", "discovery_period:=0.1"],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     # start the network once the recorder is up (its writer process started, discovery running)

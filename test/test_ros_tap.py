@@ -153,8 +153,8 @@ def test_a_publisher_tapped_after_the_recorder_started_is_recorded(tmp_path):
         tap = PublisherTap()
         node = Node("publisher", context=context, start_parameter_services=False, enable_rosout=False)
         first = tap.wrap(node.create_publisher(Float64MultiArray, topics.marginal(ns, 0, 1), qos.data_profile(10)))
-        rec = RecorderNode(output=resolve_output(tmp_path / "late.mcap"), context=context, lightweight=True, tap=tap,
-                           parameter_overrides=[Parameter("namespace", value=ns), Parameter("marker_rate", value=0.0)])
+        rec = RecorderNode(output=resolve_output(tmp_path / "late.mcap"), namespace=ns, context=context,
+                           lightweight=True, tap=tap, parameter_overrides=[Parameter("marker_rate", value=0.0)])
         first.publish(Float64MultiArray(data=[1.0]))
         late = tap.wrap(node.create_publisher(Float64MultiArray, topics.marginal(ns, 1, 0), qos.data_profile(10)))
         late.publish(Float64MultiArray(data=[2.0]))

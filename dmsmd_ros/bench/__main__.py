@@ -9,6 +9,8 @@ Subcommands (``--help`` on each for its options; defaults are the committed runs
     ros             steps/s of the single-process ROS driver (8, 50, 200 agents)
     robustness      hostile input: the plausibility bound on genuine traffic, what oversized messages cost
     all             all of the above, one after the other
+
+Example: ``bench communication`` (``bench accuracy --help`` for one subcommand's options).
 """
 
 from __future__ import annotations

@@ -144,7 +144,7 @@ def oversized(ns: argparse.Namespace, profile: bool, tmp: Path, log: Callable[[s
     scenario = tmp / "ring8.yaml"
     save_scenario(make_scenario("ring", 8), scenario)
     topic_ns = f"/robust{os.getpid()}_{int(profile)}"
-    common = ["--ros-args", "-p", f"scenario:={scenario}", "-p", f"namespace:={topic_ns}", "-p", "steps:=100000"]
+    common = ["--ros-args", "-p", f"scenario:={scenario}", "-r", f"__ns:={topic_ns}", "-p", "steps:=100000"]
     mod = [sys.executable, "-m"]
     procs = [subprocess.Popen([*mod, "dmsmd_ros.ros.world_node", *common], env=env, stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL)]

@@ -15,7 +15,11 @@ from .recording import ReportError, read_recording
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="report", description="Plots and a summary from a dmsmd MCAP recording.")
+    p = argparse.ArgumentParser(
+        prog="report", description="Plots and a summary from a dmsmd MCAP recording.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="exit status: 0 report written; 1 written from an incomplete recording; 2 nothing written\n\n"
+        "example:\n  ros2 run dmsmd_ros report runs/ring.mcap --out runs/ring_report")
     p.add_argument("recording", type=Path, help="the .mcap file (or a rosbag2 bag directory holding one)")
     p.add_argument("--out", type=Path, default=None, help="output directory (default: <RUN>_report next to it)")
     p.add_argument("--quiet", action="store_true", help="print only problems")

@@ -29,7 +29,6 @@ import time
 from collections import Counter, defaultdict
 from collections.abc import Callable
 from functools import partial
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -43,8 +42,9 @@ from ..core.scenario import Scenario, ScenarioError, load_scenario
 from . import qos, topics, wire
 from .faults import ReceiveFaults
 from .graph import subscriber_matched
-from .params import BOOL, DBL, INT, STR, ParameterTable, declare_all
+from .params import BOOL, DBL, INT, STR, ParameterTable, ReplacedParameterError, declare_all
 from .params import describe as _desc
+from .scenario_files import ScenarioNotFound, resolve
 from .tap import PublisherTap, listened, tapped
 from .ticker import Ticker, periodic
 
@@ -57,8 +57,9 @@ class ConfigurationError(ValueError):
 
 #: name -> (default, descriptor); declared up front by every agent node
 AGENT_PARAMETERS: ParameterTable = {
-    "agent_id": (-1, _desc("this agent's id, 0..n-1 (required)", INT)),
-    "scenario": ("", _desc("scenario YAML file (required); the agent reads only its own row", STR)),
+    "agent_id": (-1, _desc("this agent's id, 0..n-1; the node is named agent_<agent_id>", INT, required=True)),
+    "scenario": ("", _desc("scenario: the name of an installed one (ring8) or a YAML file; every agent and the "
+                           "world need the same", STR, required=True)),
     "algorithm": ("marginal", _desc("marginal | full | gabp | gabp_online | cbp", STR)),
     "mode": ("sync", _desc("sync (rounds keyed by step) | async (timer at rate)", STR)),
     "rate": (20.0, _desc("async: steps per second; sync: watchdog rate", DBL, float_range=(0.01, 10000.0))),
@@ -77,7 +78,6 @@ AGENT_PARAMETERS: ParameterTable = {
     "qos_depth": (200, _desc("history depth of marginal and measurement subscriptions", INT,
                              int_range=(1, 100000))),
     "qos_reliability": ("reliable", _desc("reliable | best_effort (marginals)", STR)),
-    "namespace": (topics.DEFAULT_NAMESPACE, _desc("topic namespace", STR)),
     "status_every": (10, _desc("publish the status every this many steps (and when waiting)", INT,
                                int_range=(1, 1000000))),
     "estimate_every": (1, _desc("publish the estimate every this many steps", INT, int_range=(1, 1000000))),
@@ -95,12 +95,15 @@ AGENT_PARAMETERS: ParameterTable = {
 
 
 class AgentNode(Node):
-    """One agent of the network.  ``scenario`` may be passed directly by the in-process driver."""
+    """One agent of the network, the node ``<namespace>/agent_<agent_id>`` (``node_name`` None: from
+    the ``agent_id`` of ``parameter_overrides``).  ``scenario`` may be passed directly by the
+    in-process driver."""
 
     def __init__(
         self,
         *,
-        node_name: str = "dmsmd_agent",
+        node_name: str | None = None,
+        namespace: str = topics.DEFAULT_NAMESPACE,
         scenario: Scenario | None = None,
         parameter_overrides: list[rclpy.parameter.Parameter] | None = None,
         context: rclpy.context.Context | None = None,
@@ -111,11 +114,21 @@ class AgentNode(Node):
     ) -> None:
         # lightweight (the in-process driver): no parameter services and no /rosout publisher,
         # which makes creating hundreds of nodes fast and keeps DDS discovery small
-        super().__init__(node_name, context=context, parameter_overrides=parameter_overrides,
+        if node_name is None:
+            given = [o.value for o in parameter_overrides or [] if o.name == "agent_id"]
+            node_name = f"agent_{given[-1]}" if given and isinstance(given[-1], int) and given[-1] >= 0 else "agent"
+        super().__init__(node_name, namespace=namespace, context=context, parameter_overrides=parameter_overrides,
                          start_parameter_services=not lightweight, enable_rosout=not lightweight)
-        self.params = p = declare_all(self, AGENT_PARAMETERS)
+        try:
+            self.params = p = declare_all(self, AGENT_PARAMETERS)
+        except ReplacedParameterError as exc:
+            raise ConfigurationError(str(exc)) from None
         self.scenario = scenario if scenario is not None else _load(p["scenario"])
         _validate(p, self.scenario)
+        if self.get_name() != f"agent_{p['agent_id']}":
+            raise ConfigurationError(f"this node is {self.get_fully_qualified_name()} but has agent_id "
+                                     f"{p['agent_id']}: an agent's node is agent_<agent_id> (its neighbours find it "
+                                     "by that name)")
         if p["step_size"]:
             from ..core.cli import parse_step_size
 
@@ -133,13 +146,14 @@ class AgentNode(Node):
         self.alg = ALGORITHMS[p["algorithm"]]
         self.algorithm = p["algorithm"]
         self.mode = p["mode"]
-        self.ns = p["namespace"]
+        self.ns = self.get_namespace()  # the topics are relative names under it
         self.on_step = on_step
         self.counters: Counter[str] = Counter()
         self.rejected: Counter[str] = Counter()
         self._logged: set[tuple[str, int | str]] = set()
         self.bytes_sent = 0
         self.messages_sent = 0
+        self.messages_received = 0  # neighbour messages accepted
         self.finished = False
         self.first_step_at: float | None = None  # when the first step completed (rates after start-up)
         self.on_finish: Callable[[], None] | None = None
@@ -166,18 +180,19 @@ class AgentNode(Node):
         data_qos = qos.data_profile(int(p["qos_depth"]), p["qos_reliability"])
         meas_qos = qos.data_profile(int(p["qos_depth"]))
         # tap: the driver's recording (tap.py) gets what these publish
+        rel = topics.RELATIVE  # relative names: the topics live under the node's namespace
         self._pub_to = {
-            j: tapped(self.create_publisher(wire.Float64MultiArray, topics.marginal(self.ns, i, j), data_qos), tap)
+            j: tapped(self.create_publisher(wire.Float64MultiArray, topics.marginal(rel, i, j), data_qos), tap)
             for j in self.ctx.neighbors
         }
-        self._pub_estimate = tapped(self.create_publisher(wire.PoseWithCovarianceStamped, topics.estimate(self.ns, i),
+        self._pub_estimate = tapped(self.create_publisher(wire.PoseWithCovarianceStamped, topics.estimate(rel, i),
                                                           qos.report_profile()), tap)
-        self._pub_status = tapped(self.create_publisher(wire.DiagnosticArray, topics.status(self.ns, i),
+        self._pub_status = tapped(self.create_publisher(wire.DiagnosticArray, topics.status(rel, i),
                                                         qos.report_profile()), tap)
         for j in self.ctx.neighbors:
-            self.create_subscription(wire.Float64MultiArray, topics.marginal(self.ns, j, i),
+            self.create_subscription(wire.Float64MultiArray, topics.marginal(rel, j, i),
                                      partial(self._on_marginal_raw, j), data_qos, raw=True)
-        self.create_subscription(wire.Float64MultiArray, topics.measurements(self.ns, i), self._on_measurements,
+        self.create_subscription(wire.Float64MultiArray, topics.measurements(rel, i), self._on_measurements,
                                  meas_qos, raw=True)
 
         # state
@@ -189,6 +204,7 @@ class AgentNode(Node):
         self._heard: dict[int, float] = {}
         self._listening: set[int] = set()  # neighbours whose own subscription to my messages has matched
         self._misses: Counter[int] = Counter()
+        self._gave_up: dict[int, set[int]] = defaultdict(set)  # sender -> recent steps taken without it
         self.silent: set[int] = set()
         self._ahead: dict[int, Message] = {}  # sender -> latest valid message two or more steps ahead
         self._step_started = time.monotonic()
@@ -249,11 +265,18 @@ class AgentNode(Node):
             return
         if self.mode == "async":
             self._heard_from(sender)
+            self.messages_received += 1
             self._latest[sender] = (time.monotonic(), m)
             return
         t = self.state.step
         last = int(self.params["steps"])
         if m.step < t:
+            if m.step in self._gave_up[sender]:
+                # the neighbour's message of a step taken without it after `timeout`: genuine traffic
+                # that came too late (the neighbour was itself waiting), not a rejection
+                self._gave_up[sender].discard(m.step)
+                self.counters["late"] += 1
+                return
             self.reject("stale", sender, f"message for step {m.step}, agent is at step {t}")
             return
         if m.step >= t + int(self.params["max_future"]) or (last and m.step > last):
@@ -265,6 +288,7 @@ class AgentNode(Node):
             return
         # accepted: only now may it end a silence or count as evidence that I am behind
         self._heard_from(sender)
+        self.messages_received += 1
         if last and m.step == last:
             self.counters["after_last_step"] += 1  # a neighbour's final message: no step of mine uses it
             return
@@ -306,9 +330,13 @@ class AgentNode(Node):
             self.counters["measurements_stale"] += 1
             return
         last = int(self.params["steps"])
-        if batch.step >= t + int(self.params["max_future"]) or (last and batch.step >= last):
+        if batch.step >= t + int(self.params["max_future"]):
             self.reject("future", "world", f"measurements for step {batch.step}, agent is at step {t}"
                         + (f" of {last}" if last else ""))
+            return
+        if last and batch.step >= last:
+            # a world that does not know this agent's `steps` serves beyond them: no step of mine uses it
+            self.counters["measurements_after_last_step"] += 1
             return
         if batch.step in self._meas:
             self.counters["measurements_repeated"] += 1
@@ -338,6 +366,10 @@ class AgentNode(Node):
                 for j in missing:
                     self._misses[j] += 1
                     self.counters["timeouts"] += 1
+                    steps_without = self._gave_up[j]
+                    steps_without.add(t)
+                    if len(steps_without) > 64:
+                        steps_without.discard(min(steps_without))
                     if self._misses[j] >= int(self.params["silence_after"]) and j not in self.silent:
                         self.silent.add(j)
                         self.get_logger().warning(f"neighbour {j} is silent; continuing without it",
@@ -529,6 +561,18 @@ class AgentNode(Node):
             v[f"rejected.{k}"] = c
         return v
 
+    def end_summary(self) -> str:
+        """The executable's last log line: what this agent did."""
+        steps = int(self.params["steps"])
+        rejected = sum(self.rejected.values())
+        reasons = ", ".join(f"{k} {c}" for k, c in sorted(self.rejected.items()))
+        c = self.counters
+        return (f"agent {self.agent_id}: step {self.state.step}" + (f" of {steps}" if steps else "")
+                + f", {self.messages_sent} messages sent ({self.bytes_sent:,} bytes), {self.messages_received} "
+                f"received, {rejected} rejected" + (f" ({reasons})" if reasons else "")
+                + f", {c['timeouts']} timeouts, {c['late']} late, {c['catch_ups']} catch-ups"
+                + (f", silent neighbours {sorted(self.silent)}" if self.silent else ""))
+
     def _publish_status(self, force: bool = False) -> None:
         now = time.monotonic()
         if not force and now - self._last_status < 0.25:
@@ -550,15 +594,19 @@ def information_growth(scenario: Scenario) -> wire.InformationGrowth:
     return wire.InformationGrowth(prior, scenario.step_size.max_alpha * 2.0 * float(w_max.sum()))
 
 
-def _load(path: str) -> Scenario:
-    if not path:
-        raise ConfigurationError("parameter scenario is required (a scenario YAML file)")
-    if not Path(path).exists():
-        raise ConfigurationError(f"parameter scenario: file {path!r} does not exist")
+def _load(value: str) -> Scenario:
+    """The scenario of parameter ``scenario``: a file, or the name of an installed one."""
+    if not value:
+        raise ConfigurationError("parameter scenario is required (an installed scenario's name, such as ring8, "
+                                 "or a scenario YAML file)")
+    try:
+        path = resolve(value)
+    except ScenarioNotFound as exc:
+        raise ConfigurationError(f"parameter scenario: {exc}") from None
     try:
         return load_scenario(path)
     except ScenarioError as exc:
-        raise ConfigurationError(f"scenario {path!r}: {exc}") from None
+        raise ConfigurationError(f"scenario {str(path)!r}: {exc}") from None
 
 
 def _validate(p: dict[str, Any], scenario: Scenario) -> None:
@@ -573,30 +621,55 @@ def _validate(p: dict[str, Any], scenario: Scenario) -> None:
         raise ConfigurationError(f"parameter mode {p['mode']!r} is unknown; choose sync or async")
     if p["qos_reliability"] not in qos.RELIABILITY:
         raise ConfigurationError(f"parameter qos_reliability {p['qos_reliability']!r}: use reliable or best_effort")
+
+
+USAGE = [
+    "ros2 run dmsmd_ros agent --ros-args -p agent_id:=N -p scenario:=NAME|FILE [-p NAME:=VALUE ...]",
+    "ros2 run dmsmd_ros agent --ros-args --params-file FILE [-r __ns:=/NAMESPACE]",
+]
+ABOUT = """One agent of a dmsmd network (consensus on marginal densities): it exchanges marginals with its
+neighbours' agents and takes its measurements from the world node. The node is
+<namespace>/agent_<agent_id>, namespace /dmsmd unless remapped (-r __ns:=/x, or a launch file's
+namespace); its topics are relative names under it: agent_<i>/to_<j>, agent_<i>/measurements,
+agent_<i>/estimate, agent_<i>/status."""
+NOTES = """A parameters file from `ros2 param dump /dmsmd/agent_3`, or a /** file with agent_id in it, names
+the node (agent_3) by itself; -p agent_id:=N picks one agent of a file that holds several. Integers are
+accepted for double parameters (-p rate:=5).
+
+Without ros2cli (ROS 2 from PyPI) the executable is install/dmsmd_ros/lib/dmsmd_ros/agent. Exit status:
+0 when done (steps reached, with exit_when_done) or stopped by SIGINT or SIGTERM, 2 on bad
+parameters. It ends with one log line: steps, messages, rejections, timeouts."""
+EXAMPLES = [
+    "ros2 run dmsmd_ros agent --ros-args -p agent_id:=3 -p scenario:=ring8 -p steps:=200",
+    "ros2 param dump /dmsmd/agent_3 > a3.yaml && ros2 run dmsmd_ros agent --ros-args --params-file a3.yaml",
+]
+
+
+def help_text() -> str:
+    from .params import help_text as render
+
+    return render(usage=USAGE, about=ABOUT, table=AGENT_PARAMETERS, notes=NOTES, examples=EXAMPLES)
+
+
+def node_name_from_args(argv: list[str]) -> str:
+    """The node's name, ``agent_<agent_id>``, from the ROS arguments (:mod:`.rosargs`)."""
+    from .rosargs import AmbiguousAgent, agent_node_name
+
     try:
-        topics.check_namespace(p["namespace"])
-    except ValueError as exc:
-        raise ConfigurationError(f"parameter namespace: {exc}") from None
-
-
-def agent_id_from_args(argv: list[str]) -> int | None:
-    """``agent_id:=N`` from ``--ros-args -p`` (to name the node ``agent_N``)."""
-    for k, a in enumerate(argv):
-        if a in ("-p", "--param") and k + 1 < len(argv) and argv[k + 1].startswith("agent_id:="):
-            try:
-                return int(argv[k + 1].split(":=", 1)[1])
-            except ValueError:
-                return None
-    return None
+        return agent_node_name(argv, topics.DEFAULT_NAMESPACE)
+    except AmbiguousAgent as exc:
+        raise ConfigurationError(str(exc)) from None
 
 
 def main(args: list[str] | None = None) -> int:
+    from .rosargs import wants_help
     from .runner import run_node
 
     argv = sys.argv if args is None else args
-    aid = agent_id_from_args(argv)
-    name = f"agent_{aid}" if aid is not None and aid >= 0 else "dmsmd_agent"
-    return run_node(lambda: AgentNode(node_name=name), args, exit_attr="finished")
+    if wants_help(argv):
+        print(help_text(), end="")
+        return 0
+    return run_node(lambda: AgentNode(node_name=node_name_from_args(argv)), args, exit_attr="finished")
 
 
 if __name__ == "__main__":

@@ -6,8 +6,9 @@ process owns the :class:`.McapFile` (its writer thread, chunking, compression an
 rule of :mod:`.mcap_file`); the recording node sends it batches of already-serialized messages
 over a pipe and goes on while the second core writes them.
 
-* The child ignores SIGINT and SIGTERM: the parent finishes the recording (``close``) when it is
-  interrupted, as with the in-process writer.
+* The child runs in its own session (a terminal's Ctrl-C does not reach it) and ignores SIGINT and
+  SIGTERM: the parent finishes the recording (``close``) when it is interrupted, as with the
+  in-process writer.
 * The child dies with its parent (``PR_SET_PDEATHSIG``): after a SIGKILL of the parent the file
   holds every message up to the last complete chunk, exactly as with the in-process writer.
 * A write failure in the child (disk full) comes back as :attr:`McapFileProcess.error`.
@@ -109,7 +110,8 @@ class McapFileProcess:
         env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, env.get("PYTHONPATH", "")) if p)
         self._proc = subprocess.Popen(
             [sys.executable, "-m", __name__, str(theirs.fileno()), os.fspath(self.path), json.dumps(options)],
-            pass_fds=(theirs.fileno(),), env=env, stdin=subprocess.DEVNULL)
+            pass_fds=(theirs.fileno(),), env=env, stdin=subprocess.DEVNULL,
+            start_new_session=True)  # a terminal's Ctrl-C goes to the recorder, which closes the file
         theirs.close()
         self._conn = Connection(mine.detach())
         reply = self._receive(START_TIMEOUT)

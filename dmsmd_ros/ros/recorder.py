@@ -31,9 +31,12 @@ An output path ending in ``.mcap`` is one file; any other path is a rosbag2 bag 
 :mod:`.mcap_file` (SIGKILL, full disk) — the executable exits 0 after a clean stop, 1 when the
 file could not be completed, 2 on bad parameters or an unwritable path.
 
+The recorder records the namespace it is in (``/dmsmd`` unless remapped with ``-r __ns:=/x``):
+the node is ``<namespace>/recorder``.  On SIGINT or SIGTERM it finishes the file and exits 0.
+
 Example (start it before the network; ``ros2 run dmsmd_ros recorder`` on a ROS install)::
 
-    recorder --ros-args -p output:=runs/ring.mcap -p scenario:=scenarios/ring8.yaml -p exit_when_done:=true
+    recorder --ros-args -p output:=runs/ring.mcap -p scenario:=ring8 -p exit_when_done:=true
 """
 
 from __future__ import annotations
@@ -63,17 +66,18 @@ from . import bag_metadata, cdr_read, markers, schemas, topics
 from .agent_node import BOOL, DBL, INT, STR, _desc
 from .mcap_file import COMPRESSIONS, FileStats, McapFile, RecordingError, check_compression, describe_os_error
 from .mcap_process import McapFileProcess
+from .params import ParameterTable, ReplacedParameterError, declare_all
+from .scenario_files import ScenarioNotFound, resolve
 from .tap import PublisherTap
 
 RECORDING_FORMAT = "1"
 MIN_FREE_BYTES = 64 << 10
 
-RECORDER_PARAMETERS: dict[str, tuple[Any, Any]] = {
+RECORDER_PARAMETERS: ParameterTable = {
     "output": ("", _desc("MCAP file (name ends in .mcap) or rosbag2 bag directory (any other name); "
                          "default dmsmd_<UTC time>.mcap in the current directory", STR)),
-    "namespace": (topics.DEFAULT_NAMESPACE, _desc("topic namespace to record", STR)),
-    "scenario": ("", _desc("scenario YAML file of the run, stored in the recording (the report needs it for the "
-                           "centralized reference)", STR)),
+    "scenario": ("", _desc("scenario of the run (an installed one's name or a YAML file), stored in the recording "
+                           "(the report needs it for the centralized reference)", STR)),
     "compression": ("zstd", _desc("chunk compression: zstd | lz4 | none", STR)),
     "chunk_size": (1 << 20, _desc("uncompressed bytes per chunk", INT, int_range=(4096, 2**31 - 1))),
     "flush_interval": (1.0, _desc("close the chunk in progress at least this often (s): what a SIGKILL can lose",
@@ -241,12 +245,13 @@ MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=R
 
 
 class RecorderNode(Node):
-    """Records one namespace.  The driver passes ``scenario`` and a resolved ``output`` directly."""
+    """Records the namespace it is in.  The driver passes ``scenario`` and a resolved ``output`` directly."""
 
     def __init__(
         self,
         *,
-        node_name: str = "dmsmd_recorder",
+        node_name: str = "recorder",
+        namespace: str = topics.DEFAULT_NAMESPACE,
         scenario: Scenario | None = None,
         output: Output | None = None,
         source: str = "recorder",
@@ -255,22 +260,19 @@ class RecorderNode(Node):
         lightweight: bool = False,
         tap: PublisherTap | None = None,
     ) -> None:
-        super().__init__(node_name, context=context, parameter_overrides=parameter_overrides,
+        super().__init__(node_name, namespace=namespace, context=context, parameter_overrides=parameter_overrides,
                          start_parameter_services=not lightweight, enable_rosout=not lightweight)
-        for name, (default, desc) in RECORDER_PARAMETERS.items():
-            self.declare_parameter(name, default, desc)
-        p = {name: self.get_parameter(name).value for name in RECORDER_PARAMETERS}
-        self.params = p
         try:
-            self.ns = topics.check_namespace(p["namespace"])
-        except ValueError as exc:
-            raise RecorderError(f"parameter namespace: {exc}") from None
+            self.params = p = declare_all(self, RECORDER_PARAMETERS)
+        except ReplacedParameterError as exc:
+            raise RecorderError(str(exc)) from None
+        self.ns = self.get_namespace()  # what it records: the dmsmd topics of its own namespace
         if p["compression"] not in COMPRESSIONS:
             raise RecorderError(f"parameter compression {p['compression']!r}: use one of {', '.join(COMPRESSIONS)}")
         if scenario is None and p["scenario"]:
             try:
-                scenario = load_scenario(p["scenario"])
-            except ScenarioError as exc:
+                scenario = load_scenario(resolve(p["scenario"]))
+            except (ScenarioError, ScenarioNotFound) as exc:
                 raise RecorderError(f"parameter scenario: {exc}") from None
         self.scenario = scenario
         self.output = output if output is not None else resolve_output(p["output"] or default_output())
@@ -293,8 +295,8 @@ class RecorderNode(Node):
         self.lost = 0  # messages a subscription's history dropped before they were taken
         # the recording subscriptions live on a node that no executor spins: a timer takes their
         # messages in batches, which costs far less than one executor callback per message
-        self._reader = Node(f"{node_name}_reader", context=context, start_parameter_services=False,
-                            enable_rosout=False)
+        self._reader = Node(f"{node_name}_reader", namespace=self.ns, context=context,
+                            start_parameter_services=False, enable_rosout=False)
         self._ignored: set[str] = set()
         self._latest_estimate: dict[int, bytes] = {}
         self._estimates_changed = False
@@ -317,7 +319,7 @@ class RecorderNode(Node):
             if tap is not None:
                 self._bind_tapped_topics()
             self._pub_markers = self.create_publisher(_message_class(schemas.ROLE_TYPES["markers"]),
-                                                      topics.markers(self.ns), MARKER_QOS)
+                                                      topics.markers(topics.RELATIVE), MARKER_QOS)
             self._marker_key = self._channel(topics.markers(self.ns), schemas.ROLE_TYPES["markers"],
                                              [bag_metadata.qos_dict(MARKER_QOS)], "")
             self.discover()
@@ -436,8 +438,8 @@ class RecorderNode(Node):
         marginals once agent i has started (its first status or estimate is in): the first
         marginals of a multi-process run may then be missing from the file.  In the driver every
         subscription exists and has matched before anything is sent, so nothing is missed."""
-        me = (self.get_name(), self.get_namespace())
-        return any((s.node_name, s.node_namespace) != me for s in self.get_subscriptions_info_by_topic(name))
+        mine = {(nd.get_name(), nd.get_namespace()) for nd in (self, self._reader)}
+        return any((s.node_name, s.node_namespace) not in mine for s in self.get_subscriptions_info_by_topic(name))
 
     def _subscribe(self, name: str, role: topics.TopicRole, type_name: str, infos: list[Any]) -> None:
         offers = [i.qos_profile for i in infos]
@@ -707,8 +709,7 @@ class RecorderFactory:
         self.output = output
         self.namespace = namespace
         self.use_tap = use_tap
-        self.parameters = {"namespace": namespace, "compression": compression, "output": str(output.mcap),
-                           **parameters}
+        self.parameters = {"compression": compression, "output": str(output.mcap), **parameters}
         self.recorder: RecorderNode | None = None
 
     def __call__(self, context: rclpy.context.Context, scenario: Scenario,
@@ -717,7 +718,8 @@ class RecorderFactory:
 
         self.recorder = RecorderNode(
             scenario=scenario, output=self.output, source="simulate", context=context, lightweight=True,
-            parameter_overrides=[Parameter(k, value=v) for k, v in self.parameters.items()], tap=tap,
+            namespace=self.namespace, tap=tap,
+            parameter_overrides=[Parameter(k, value=v) for k, v in self.parameters.items()],
         )
         # the driver creates the agents and the world first and spins only after this returns
         try:
@@ -771,12 +773,46 @@ def recorder_factory_for(path: str | os.PathLike[str], namespace: str = topics.D
 # the executable
 
 
+USAGE = [
+    "ros2 run dmsmd_ros recorder --ros-args -p output:=FILE.mcap|BAG_DIR -p scenario:=NAME|FILE [-p NAME:=VALUE ...]",
+    "ros2 run dmsmd_ros recorder --ros-args --params-file FILE [-r __ns:=/NAMESPACE]",
+]
+ABOUT = """Records every dmsmd topic of its namespace (/dmsmd unless remapped with -r __ns:=/x; the node is
+<namespace>/recorder) to one MCAP file (ros2 profile, as rosbag2 writes it) or a rosbag2 bag directory, with
+Foxglove markers (viz/markers) and the scenario. Start it before the network."""
+NOTES = """On SIGINT or SIGTERM (and with exit_when_done once every agent has finished) the file is finished:
+summary, statistics and indexes. It ends with one log line: messages and topics recorded, complete or not.
+
+Exit status: 0 when the file is complete (after exit_when_done or a signal), 1 when it could not be completed
+(a full disk), 2 on bad parameters or an unwritable path. Needs the Python package mcap (pip install mcap
+zstandard)."""
+EXAMPLES = [
+    "ros2 run dmsmd_ros recorder --ros-args -p output:=runs/ring.mcap -p scenario:=ring8 -p exit_when_done:=true",
+    "ros2 run dmsmd_ros recorder --ros-args -p output:=runs/ring_bag -r __ns:=/lab   # a bag directory, namespace /lab",
+]
+
+
+def help_text() -> str:
+    from .params import help_text as render
+
+    return render(usage=USAGE, about=ABOUT, table=RECORDER_PARAMETERS, notes=NOTES, examples=EXAMPLES)
+
+
 def main(args: list[str] | None = None) -> int:
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-    from .runner import START_ERRORS
+    from . import stop
+    from .rosargs import wants_help
+    from .runner import START_ERRORS, init, stop_reason
 
-    rclpy.init(args=args)
+    if wants_help(sys.argv if args is None else args):
+        print(help_text(), end="")
+        return 0
+    stopper = stop.install()
+    error = init(args)
+    if error is not None:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     try:
         node = RecorderNode()
     except (RecorderError, *START_ERRORS) as exc:
@@ -786,17 +822,21 @@ def main(args: list[str] | None = None) -> int:
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
-        while rclpy.ok() and not node.done:
+        while not stopper.requested and rclpy.ok() and not node.done:
             executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except (KeyboardInterrupt, ExternalShutdownException):  # only when used as a library without stop.install
         pass
     finally:
         stats = node.close()
+        try:
+            line = f"{summary_line(node.output, stats)}; {stop_reason(node.done)}"
+            (node.get_logger().info if stats.complete else node.get_logger().error)(line)
+        except Exception:  # the line is a courtesy; the shutdown must go on
+            pass
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
         rclpy.try_shutdown()
-    print(summary_line(node.output, stats), file=sys.stderr)
-    return 0 if stats.complete else 1
+    return (stop.EXIT_STOPPED if stopper.requested else 0) if stats.complete else 1
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Running one node as an executable: init, clear start-up errors, spin, clean shutdown."""
+"""Running one node as an executable: init, clear start-up errors, spin, clean shutdown, a last log line."""
 
 from __future__ import annotations
 
@@ -15,6 +15,8 @@ from rclpy.exceptions import (
 )
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+
+from . import stop
 
 START_ERRORS = (InvalidParameterTypeException, InvalidParameterValueException, ParameterException, ValueError)
 
@@ -34,13 +36,37 @@ def make_executor(context: rclpy.context.Context | None = None, default: str = "
     return SingleThreadedExecutor(context=context)
 
 
+def init(args: list[str] | None, context: rclpy.context.Context | None = None) -> str | None:
+    """``rclpy.init`` without rclpy's signal handlers (:mod:`.stop`); the error message when rcl
+    refuses the ROS arguments (an unreadable ``--params-file``, a malformed ``-p``), else None."""
+    try:
+        rclpy.init(args=args, context=context, **stop.rclpy_init_options())
+    except Exception as exc:  # RCLError and friends: rcl's own message names the argument
+        text = " ".join(str(exc).split())
+        return f"the ROS arguments were not accepted: {text}"
+    return None
+
+
+def stop_reason(done: bool) -> str:
+    """Why the spin loop ended, for the last log line."""
+    if stop.STOP.requested:
+        return f"stopped by {stop.STOP.name}"
+    return "done" if done else "shut down"
+
+
 def run_node(factory: Callable[[], Node], args: list[str] | None = None, *, exit_attr: str | None = None,
              linger: float = 1.0) -> int:
-    """Spin the node until Ctrl-C / SIGTERM, or until ``node.<exit_attr>`` (with ``exit_when_done``).
+    """Spin the node until SIGINT / SIGTERM, or until ``node.<exit_attr>`` (with ``exit_when_done``).
 
-    A bad parameter or scenario stops the executable with one message and exit code 2.
+    A bad parameter or scenario stops the executable with one message and exit code 2; otherwise it
+    ends with one log line (``node.end_summary()``, and why it ended) and exit code 0
+    (:data:`.stop.EXIT_STOPPED` after a signal).
     """
-    rclpy.init(args=args)
+    stopper = stop.install()
+    error = init(args)
+    if error is not None:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     try:
         node = factory()
     except START_ERRORS as exc:
@@ -52,17 +78,25 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, *, exit
     executor = make_executor(default="single")
     executor.add_node(node)
     done_at: float | None = None
+    done = False
     try:
-        while rclpy.ok():
+        while not stopper.requested and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
             if exit_attr and getattr(node, exit_attr, False) and node.get_parameter("exit_when_done").value:
                 done_at = done_at or time.monotonic()
                 if time.monotonic() - done_at >= linger:
+                    done = True
                     break
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except (KeyboardInterrupt, ExternalShutdownException):  # only when used as a library without stop.install
         pass
     finally:
+        summary = getattr(node, "end_summary", None)
+        if summary is not None:
+            try:
+                node.get_logger().info(f"{summary()}; {stop_reason(done)}")
+            except Exception:  # the line is a courtesy; the shutdown must go on
+                pass
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return stop.EXIT_STOPPED if stopper.requested else 0

@@ -4,14 +4,16 @@ Launch is not available, so this driver builds the scenario, creates the world
 node and one :class:`~dmsmd_ros.ros.agent_node.AgentNode` per agent in one rclpy
 context, and spins them with one executor from the main thread
 (EventsExecutor, falling back to SingleThreadedExecutor).  It shows a progress
-bar and ends with a summary table; the exit code is 0 on success, 1 when the
-run stalls or fails, 2 on bad arguments and 130 on Ctrl-C.
+bar (on a terminal; otherwise a line every few seconds) and ends with a summary table;
+the exit code is 0 on success and after a stop by SIGINT or SIGTERM (the summary covers
+the steps done, a recording is finished), 1 when the run stalls or fails, 2 on bad
+arguments.  The nodes live in ``--namespace`` (``/dmsmd``; ``--ros-args -r __ns:=/x`` too).
 
 Examples::
 
     simulate                                   # the paper's 8-agent ring, 500 steps
     simulate --agents 50 --graph geometric --noise 2 --steps 500 --algorithm marginal --seed 1
-    simulate --scenario ring.yaml --record runs/ring.mcap
+    simulate --scenario ring8 --record runs/ring.mcap
 """
 
 from __future__ import annotations
@@ -19,7 +21,6 @@ from __future__ import annotations
 import argparse
 import faulthandler
 import os
-import signal
 import sys
 import time
 from dataclasses import dataclass, field
@@ -41,8 +42,10 @@ from ..core import metrics as core_metrics
 from ..core.gaussian import InfoGaussian, mean
 from ..core.scenario import Scenario, ScenarioError
 from ..core.simulation import simulate as batch_simulate
+from . import stop, topics
 from .agent_node import AgentNode, ConfigurationError
 from .runner import make_executor
+from .scenario_files import ScenarioNotFound, resolve
 from .tap import PublisherTap
 from .ticker import Ticker
 from .world_node import WorldNode
@@ -72,11 +75,17 @@ class Stalled(RuntimeError):
     """No agent made progress for the stall timeout."""
 
 
+#: seconds between two progress lines when stderr is not a terminal (a log file, a pipe)
+PROGRESS_LINE_EVERY = 5.0
+
+
 class _Watch:
     """Progress bar, stall detection and the end of the run (a timer and the agents' last step)."""
 
     def __init__(self, agents: list[AgentNode], steps: int, stall_timeout: float, progress: bool, future: Future):
         self.agents, self.steps, self.stall_timeout, self.progress = agents, steps, stall_timeout, progress
+        self.tty = progress and sys.stderr.isatty()  # a bar redrawn with \r; else a line now and then
+        self.last_line = time.monotonic()
         self.future = future
         self.first_step_at: float | None = None
         self.last_min = 0
@@ -104,14 +113,18 @@ class _Watch:
         elif now - self.last_progress > self.stall_timeout and not self.future.done():
             self.stalled = f"no progress for {self.stall_timeout:.0f} s at step {lo}"
             self.future.set_result(False)
-        if self.progress:
+        if self.progress and (self.tty or now - self.last_line >= PROGRESS_LINE_EVERY):
+            self.last_line = now
             el = now - (self.first_step_at or now)
-            sys.stderr.write(_progress(lo, self.steps, lo / el if el > 0 else 0.0))
+            sys.stderr.write(_progress(lo, self.steps, lo / el if el > 0 else 0.0, tty=self.tty))
             sys.stderr.flush()
         self.check()
 
 
-def _progress(done: int, total: int, rate: float, width: int = 30) -> str:
+def _progress(done: int, total: int, rate: float, width: int = 30, tty: bool = True) -> str:
+    """A bar frame (``\r``, redrawn in place on a terminal) or a line of its own."""
+    if not tty:
+        return f"progress: {done}/{total} steps, {rate:.1f} steps/s\n"
     frac = done / total if total else 1.0
     bar = "#" * int(frac * width) + "." * (width - int(frac * width))
     return f"\r[{bar}] {done}/{total} steps  {rate:7.1f} steps/s"
@@ -137,6 +150,10 @@ def run_simulation(
 ) -> DriverResult:
     """Run the scenario with ROS nodes in this process and return the final beliefs.
 
+    The nodes live in ``namespace`` (a ``-r __ns:=`` among ``args`` moves them all).  The run ends
+    when every agent has made ``steps`` steps, on a stall, or when :data:`.stop.STOP` is set (the
+    executable's SIGINT / SIGTERM; ``interrupted`` in the result).
+
     ``recorder_factory(context, scenario)`` may return a node that records the run
     (it is spun by the same executor and closed at the end); when the factory's ``use_tap``
     is true it is called as ``recorder_factory(context, scenario, tap)`` with the
@@ -146,7 +163,7 @@ def run_simulation(
     """
     options = dict(options or {})
     context = rclpy.Context()
-    rclpy.init(context=context, args=args)
+    rclpy.init(context=context, args=args, **stop.rclpy_init_options())
     history: list[list[InfoGaussian]] | None = [[] for _ in range(scenario.n)] if collect_history else None
     nodes: list[Any] = []
     executor = None
@@ -157,14 +174,14 @@ def run_simulation(
         ticker = Ticker()  # one ROS timer for every node's periodic work (see ticker.py)
         # the recording takes what the nodes publish from their publishers (tap.py), not over DDS
         tap = PublisherTap() if getattr(recorder_factory, "use_tap", False) else None
-        world = WorldNode(scenario=scenario, context=context, ticker=ticker, tap=tap, parameter_overrides=[
+        world = WorldNode(scenario=scenario, namespace=namespace, context=context, ticker=ticker, tap=tap,
+                          parameter_overrides=[
             Parameter("seed", value=seed), Parameter("steps", value=steps), Parameter("mode", value=mode),
-            Parameter("namespace", value=namespace),
             # every node exists before spinning starts: no need to hold step 0 back
-            Parameter("start_timeout", value=0.0),
+            Parameter("start_timeout", value=0.0), Parameter("exit_when_done", value=False),
         ])
         nodes.append(world)
-        params = {"steps": steps, "mode": mode, "namespace": namespace, "algorithm": algorithm,
+        params = {"steps": steps, "mode": mode, "algorithm": algorithm,
                   "exit_when_done": False, "timeout": driver_timeout(scenario.n), **(agent_parameters or {})}
         if "damping" in options:
             params["damping"] = float(options["damping"])
@@ -177,7 +194,8 @@ def run_simulation(
         agents: list[AgentNode] = []
         for i in range(scenario.n):
             overrides = [Parameter("agent_id", value=i)] + [Parameter(k, value=v) for k, v in params.items()]
-            a = AgentNode(node_name=f"agent_{i}", scenario=scenario, context=context, parameter_overrides=overrides,
+            a = AgentNode(node_name=f"agent_{i}", namespace=namespace, scenario=scenario, context=context,
+                          parameter_overrides=overrides,
                           on_step=on_step if collect_history else None, lightweight=lightweight, ticker=ticker,
                           tap=tap)
             if history is not None:
@@ -194,7 +212,7 @@ def run_simulation(
             executor.add_node(nd)
         startup = time.monotonic() - created
         watch = _Watch(agents, steps, stall_timeout, progress, Future())
-        driver = Node("dmsmd_driver", context=context)
+        driver = Node("driver", namespace=namespace, context=context)
         nodes.append(driver)
         ticker.add(0.1, watch.tick)
         driver.create_timer(min(0.01, ticker.min_period), ticker.tick)
@@ -205,12 +223,12 @@ def run_simulation(
         # never running a callback (a livelock in C++); its spin_once does not have that problem
         watch.arm()
         try:
-            while not watch.future.done() and context.ok():
+            while not watch.future.done() and context.ok() and not stop.STOP.requested:
                 executor.spin_once(timeout_sec=0.05)
         finally:
             faulthandler.cancel_dump_traceback_later()
         if not watch.future.done():
-            raise KeyboardInterrupt  # the context was shut down (SIGINT / SIGTERM)
+            raise KeyboardInterrupt  # stopped (SIGINT / SIGTERM), or the context was shut down
         if watch.stalled:
             raise Stalled(watch.stalled)
         firsts = [a.first_step_at for a in agents if a.first_step_at is not None]
@@ -223,7 +241,7 @@ def run_simulation(
         startup = locals().get("startup", 0.0)
         agents = locals().get("agents", [])
     finally:
-        if progress:
+        if progress and sys.stderr.isatty():
             sys.stderr.write("\n")
         if recorder is not None:
             recorder.close()
@@ -291,15 +309,32 @@ def driver_timeout(n_agents: int) -> float:
 DEFAULT_RECORDING = Path("runs") / "demo.mcap"
 
 
+EPILOG = """\
+--scenario takes an installed scenario's name (ring8: in $(ros2 pkg prefix --share dmsmd_ros)/scenarios/)
+or a YAML file. ROS arguments follow --ros-args (e.g. --ros-args -r __ns:=/lab).
+
+exit status: 0 on success and after a stop by SIGINT or SIGTERM (a recording is finished), 1 when the
+run stalls or fails, 2 on bad arguments.
+
+examples:
+  ros2 run dmsmd_ros simulate                              # the paper's 8-agent ring, 500 steps
+  ros2 run dmsmd_ros simulate --agents 50 --graph geometric --noise 2 --steps 500 --seed 1
+  ros2 run dmsmd_ros simulate --scenario ring8 --algorithm gabp --damping 0.2 --record runs/ring.mcap
+"""
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="simulate", description="Run every dmsmd agent and the world in one process.")
+    p = argparse.ArgumentParser(
+        prog="simulate", description="Run every dmsmd agent and the world in one process.",
+        formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EPILOG)
     cli.add_scenario_arguments(p)
     cli.add_algorithm_arguments(p, allow_centralized=False)
     p.add_argument("--steps", type=int, default=500, help="number of steps (default %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="measurement (and graph) seed (default %(default)s)")
     p.add_argument("--mode", choices=("sync", "async"), default="sync", help="agent mode (default sync)")
     p.add_argument("--rate", type=float, default=None, help="async: agent and world steps per second")
-    p.add_argument("--namespace", default="/dmsmd", help="topic namespace (default %(default)s)")
+    p.add_argument("--namespace", default="/dmsmd",
+                   help="the nodes' namespace, under which their topics are (default %(default)s)")
     p.add_argument("--record", type=Path, nargs="?", const=DEFAULT_RECORDING, default=None, metavar="FILE.mcap",
                    help="record the run to MCAP (a name without .mcap: a rosbag2 bag directory); "
                    f"--record alone: {DEFAULT_RECORDING}")
@@ -308,11 +343,8 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _terminate(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt
-
-
 def main(args: list[str] | None = None) -> int:
+    stopper = stop.install()
     argv = sys.argv[1:] if args is None else args
     if "--ros-args" in argv:
         k = argv.index("--ros-args")
@@ -324,8 +356,11 @@ def main(args: list[str] | None = None) -> int:
         print("error: --steps must be at least 1", file=sys.stderr)
         return 2
     try:
+        topics.check_namespace(ns.namespace)
+        if ns.scenario:
+            ns.scenario = str(resolve(ns.scenario))
         scenario = cli.scenario_from_args(ns)
-    except ScenarioError as exc:
+    except (ScenarioError, ScenarioNotFound, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     recorder_factory = None
@@ -340,7 +375,6 @@ def main(args: list[str] | None = None) -> int:
     agent_params: dict[str, Any] = {}
     if ns.rate is not None:
         agent_params["rate"] = ns.rate
-    signal.signal(signal.SIGTERM, _terminate)
     print(f"{scenario.name}: {scenario.n} agents, {len(scenario.edges)} edges, {ns.algorithm}, {ns.mode}, "
           f"{ns.steps} steps, seed {ns.seed}", flush=True)
     try:
@@ -362,11 +396,12 @@ def main(args: list[str] | None = None) -> int:
         print(f"recording: {recorder_factory.summary()}")
         if recorder_factory.error:
             print(f"error: {recorder_factory.error}", file=sys.stderr)
-    if res.interrupted:
-        print("interrupted", file=sys.stderr)
-        return 130
     if recorder_factory is not None and recorder_factory.error:
         return 1
+    if res.interrupted:
+        why = f"stopped by {stopper.name}" if stopper.requested else "interrupted"
+        print(f"{why} after {res.steps} of {ns.steps} steps", file=sys.stderr)
+        return stop.EXIT_STOPPED
     if not np.all(np.isfinite(res.own_means)):
         print("error: non-finite estimates", file=sys.stderr)
         return 1

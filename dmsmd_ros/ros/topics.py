@@ -1,16 +1,19 @@
-"""Topic names — one namespace scheme for every dmsmd topic (README, "Topics").
+"""Topic names — one scheme for every dmsmd topic (README, "Topics").
 
-``<ns>`` defaults to ``/dmsmd``::
+The nodes create their topics as *relative* names, so a topic lives under the node's
+namespace (``/dmsmd`` unless remapped with ``--ros-args -r __ns:=/x``, or set by a launch file)::
 
-    <ns>/agent_<i>/to_<j>        std_msgs/Float64MultiArray          i's message to neighbour j
-    <ns>/agent_<i>/measurements  std_msgs/Float64MultiArray          world -> i, z_ij and R_ij of one step
-    <ns>/agent_<i>/estimate      geometry_msgs/PoseWithCovarianceStamped   i's own position (frame map)
-    <ns>/agent_<i>/status        diagnostic_msgs/DiagnosticArray     step, counters
-    <ns>/world/ground_truth      geometry_msgs/PoseArray             true positions (latched)
-    <ns>/world/status            diagnostic_msgs/DiagnosticArray     world heartbeat
-    <ns>/viz/markers             visualization_msgs/MarkerArray      ellipses and truth (recorder)
+    agent_<i>/to_<j>        std_msgs/Float64MultiArray          i's message to neighbour j
+    agent_<i>/measurements  std_msgs/Float64MultiArray          world -> i, z_ij and R_ij of one step
+    agent_<i>/estimate      geometry_msgs/PoseWithCovarianceStamped   i's own position (frame map)
+    agent_<i>/status        diagnostic_msgs/DiagnosticArray     step, counters
+    world/ground_truth      geometry_msgs/PoseArray             true positions (latched)
+    world/status            diagnostic_msgs/DiagnosticArray     world heartbeat
+    viz/markers             visualization_msgs/MarkerArray      ellipses and truth (recorder)
 
-``ros2 topic echo /dmsmd/agent_3/to_4`` shows one agent's traffic to one neighbour.
+Every function takes the namespace first: ``""`` gives the relative name (what the nodes
+use), a namespace gives the absolute name (``marginal("/dmsmd", 3, 4) == "/dmsmd/agent_3/to_4"``,
+what ``ros2 topic echo`` and the test listeners use).
 """
 
 from __future__ import annotations
@@ -19,42 +22,49 @@ import re
 from dataclasses import dataclass
 
 DEFAULT_NAMESPACE = "/dmsmd"
+RELATIVE = ""  # the namespace argument that gives relative names
 
 _NS_RE = re.compile(r"^(/[A-Za-z][A-Za-z0-9_]*)+$")
 
 
 def check_namespace(ns: str) -> str:
-    if not _NS_RE.match(ns):
+    if ns != "/" and not _NS_RE.match(ns):
         raise ValueError(f"namespace {ns!r} must look like /name or /a/b (letters, digits, underscores)")
     return ns
 
 
+def _join(ns: str, rel: str) -> str:
+    if not ns:
+        return rel
+    return f"{ns.rstrip('/')}/{rel}"
+
+
 def marginal(ns: str, sender: int, receiver: int) -> str:
-    return f"{ns}/agent_{sender}/to_{receiver}"
+    return _join(ns, f"agent_{sender}/to_{receiver}")
 
 
 def measurements(ns: str, agent: int) -> str:
-    return f"{ns}/agent_{agent}/measurements"
+    return _join(ns, f"agent_{agent}/measurements")
 
 
 def estimate(ns: str, agent: int) -> str:
-    return f"{ns}/agent_{agent}/estimate"
+    return _join(ns, f"agent_{agent}/estimate")
 
 
 def status(ns: str, agent: int) -> str:
-    return f"{ns}/agent_{agent}/status"
+    return _join(ns, f"agent_{agent}/status")
 
 
 def ground_truth(ns: str) -> str:
-    return f"{ns}/world/ground_truth"
+    return _join(ns, "world/ground_truth")
 
 
 def world_status(ns: str) -> str:
-    return f"{ns}/world/status"
+    return _join(ns, "world/status")
 
 
 def markers(ns: str) -> str:
-    return f"{ns}/viz/markers"
+    return _join(ns, "viz/markers")
 
 
 @dataclass(frozen=True)
@@ -68,10 +78,11 @@ _AGENT_RE = re.compile(r"^/agent_(\d+)/(to_(\d+)|measurements|estimate|status)$"
 
 
 def parse(ns: str, topic: str) -> TopicRole | None:
-    """The role of a dmsmd topic under ``ns`` (None if it is not one)."""
-    if not topic.startswith(ns + "/"):
+    """The role of a dmsmd topic under the absolute namespace ``ns`` (None if it is not one)."""
+    prefix = ns.rstrip("/")
+    if not topic.startswith(prefix + "/"):
         return None
-    rest = topic[len(ns):]
+    rest = topic[len(prefix):]
     if rest == "/world/ground_truth":
         return TopicRole("ground_truth")
     if rest == "/world/status":

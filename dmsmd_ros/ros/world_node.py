@@ -12,7 +12,12 @@ estimator state and a restarted world serves the same stream.
   seconds (lost message, restarted world or agent).
 * ``async``: a timer at ``rate`` Hz publishes step k to every agent, k = 0, 1, ...
 
-The true positions go out once, latched, on ``<ns>/world/ground_truth``.
+The true positions go out once, latched, on ``world/ground_truth`` (relative names: the
+topics live under the node's namespace, ``/dmsmd`` unless remapped).
+
+The run ends for the world (``exit_when_done``, on by default) once every agent of the scenario
+has reported its last step (``finished`` in its status), or, with ``steps``, once every step is
+served (async) or every agent has reached it (sync).
 """
 
 from __future__ import annotations
@@ -21,7 +26,6 @@ import sys
 import time
 from collections import OrderedDict
 from functools import partial
-from typing import Any
 
 import numpy as np
 import rclpy
@@ -32,13 +36,14 @@ from ..core.scenario import Scenario
 from . import qos, topics, wire
 from .agent_node import MODES, ConfigurationError, _load
 from .graph import subscriber_matched
-from .params import BOOL, DBL, INT, STR, declare_all
+from .params import BOOL, DBL, INT, STR, ParameterTable, ReplacedParameterError, declare_all
 from .params import describe as _desc
 from .tap import PublisherTap, tapped
 from .ticker import Ticker, periodic
 
-WORLD_PARAMETERS: dict[str, tuple[Any, Any]] = {
-    "scenario": ("", _desc("scenario YAML file (required)", STR)),
+WORLD_PARAMETERS: ParameterTable = {
+    "scenario": ("", _desc("scenario: the name of an installed one (ring8) or a YAML file; the agents need the same",
+                           STR, required=True)),
     "seed": (0, _desc("measurement seed", INT, int_range=(0, 2**31 - 1))),
     "mode": ("sync", _desc("sync (serve each agent's steps) | async (timer at rate)", STR)),
     "rate": (20.0, _desc("async: steps per second", DBL, float_range=(0.01, 10000.0))),
@@ -50,8 +55,10 @@ WORLD_PARAMETERS: dict[str, tuple[Any, Any]] = {
     "start_timeout": (30.0, _desc("sync: wait this long for every agent's first status before serving step 0 "
                                   "to those present", DBL, float_range=(0.0, 3600.0))),
     "qos_depth": (200, _desc("history depth of the measurement publishers", INT, int_range=(1, 100000))),
-    "namespace": (topics.DEFAULT_NAMESPACE, _desc("topic namespace", STR)),
     "publish_truth": (True, _desc("publish the ground truth (latched)", BOOL)),
+    "exit_when_done": (True, _desc("leave the executable once the run is over: every agent reported its last step, "
+                                   "or (with steps) every step is served (async) or reached by every agent (sync)",
+                                   BOOL)),
 }
 
 
@@ -60,23 +67,24 @@ class WorldNode(Node):
         self,
         *,
         node_name: str = "world",
+        namespace: str = topics.DEFAULT_NAMESPACE,
         scenario: Scenario | None = None,
         parameter_overrides: list[rclpy.parameter.Parameter] | None = None,
         context: rclpy.context.Context | None = None,
         ticker: Ticker | None = None,
         tap: PublisherTap | None = None,
     ) -> None:
-        super().__init__(node_name, context=context, parameter_overrides=parameter_overrides)
-        self.params = p = declare_all(self, WORLD_PARAMETERS)
+        super().__init__(node_name, namespace=namespace, context=context, parameter_overrides=parameter_overrides)
+        try:
+            self.params = p = declare_all(self, WORLD_PARAMETERS)
+        except ReplacedParameterError as exc:
+            raise ConfigurationError(str(exc)) from None
         if p["mode"] not in MODES:
             raise ConfigurationError(f"parameter mode {p['mode']!r} is unknown; choose sync or async")
-        try:
-            topics.check_namespace(p["namespace"])
-        except ValueError as exc:
-            raise ConfigurationError(f"parameter namespace: {exc}") from None
         self.scenario = scenario if scenario is not None else _load(p["scenario"])
         sc = self.scenario
-        self.ns = p["namespace"]
+        self.ns = self.get_namespace()  # the topics are relative names under it
+        rel = topics.RELATIVE
         self.seed = int(p["seed"])
         self.steps = int(p["steps"])
         self.lookahead = int(p["lookahead"])
@@ -85,27 +93,30 @@ class WorldNode(Node):
         self._cache: OrderedDict[int, np.ndarray] = OrderedDict()
         data_qos = qos.data_profile(int(p["qos_depth"]))
         # tap: the driver's recording (tap.py) gets what these publish
-        self._pub = [tapped(self.create_publisher(wire.Float64MultiArray, topics.measurements(self.ns, i), data_qos),
+        self._pub = [tapped(self.create_publisher(wire.Float64MultiArray, topics.measurements(rel, i), data_qos),
                             tap) for i in range(sc.n)]
         self._sent_up_to = [-1] * sc.n  # highest step published to each agent
         self._reported: list[tuple[int, float]] = [(-1, 0.0)] * sc.n  # last reported step, since when
         self.published = 0
+        self.finished: set[int] = set()  # agents that reported their last step
+        self.reached: list[int] = [-1] * sc.n  # the last step each agent reported
+        self.done = False  # the run is over for the world (exit_when_done)
         self._seen: set[int] = set()
         self._matched: set[int] = set()  # agents whose own measurement subscription has matched
         self._started_at: float | None = None  # the first status heard starts the start_timeout clock
         self._released = False  # sync: step 0 goes out once every agent is up (or start_timeout)
-        self._pub_status = tapped(self.create_publisher(wire.DiagnosticArray, topics.world_status(self.ns),
+        self._pub_status = tapped(self.create_publisher(wire.DiagnosticArray, topics.world_status(rel),
                                                         qos.report_profile()), tap)
         if p["publish_truth"]:
-            self._pub_truth = tapped(self.create_publisher(wire.PoseArray, topics.ground_truth(self.ns),
+            self._pub_truth = tapped(self.create_publisher(wire.PoseArray, topics.ground_truth(rel),
                                                            qos.latched_profile()), tap)
             self._pub_truth.publish(wire.encode_truth(sc.positions, self.get_clock().now().to_msg()))
-        if p["mode"] == "sync":
-            for i in range(sc.n):
-                self.create_subscription(wire.DiagnosticArray, topics.status(self.ns, i),
-                                         partial(self._on_status, i), qos.report_profile())
-        else:
-            self._next_step = 0
+        # sync: each agent's status is what it is served from; async: only who has finished
+        for i in range(sc.n):
+            self.create_subscription(wire.DiagnosticArray, topics.status(rel, i), partial(self._on_status, i),
+                                     qos.report_profile())
+        self._next_step = 0
+        if p["mode"] == "async":
             periodic(self, ticker, 1.0 / float(p["rate"]), self._tick)
         periodic(self, ticker, 1.0, self._heartbeat)
         self.get_logger().info(f"world: {sc.n} agents, {len(sc.edges)} edges, seed {self.seed}, {p['mode']}")
@@ -139,6 +150,9 @@ class WorldNode(Node):
             step = int(values["step"])
         except (wire.WireError, KeyError, ValueError):
             self.get_logger().warning(f"unreadable status from agent {agent}", once=True)
+            return
+        self._note_progress(agent, step, values.get("finished") == "True")
+        if self.params["mode"] != "sync":
             return
         if step < 0 or (self.steps and step > self.steps):
             self.get_logger().warning(f"status of agent {agent} reports step {step}, outside the run", once=True)
@@ -181,6 +195,27 @@ class WorldNode(Node):
     def _done(self, t: int) -> bool:
         return bool(self.steps) and t >= self.steps
 
+    def _note_progress(self, agent: int, step: int, finished: bool) -> None:
+        """What the end of the run is decided on: who finished, how far each agent got."""
+        if 0 <= step and (not self.steps or step <= self.steps):
+            self.reached[agent] = max(self.reached[agent], step)
+        if finished:
+            self.finished.add(agent)
+        self._check_done()
+
+    def _check_done(self) -> None:
+        n = self.scenario.n
+        if self.done:
+            return
+        if len(self.finished) >= n:
+            self.done = True
+        elif self.steps and self.params["mode"] == "sync":
+            self.done = min(self.reached) >= self.steps
+        elif self.steps:
+            self.done = self._next_step >= self.steps
+        if self.done and self.params["exit_when_done"]:
+            self.get_logger().info("the run is over: leaving")
+
     def _tick(self) -> None:
         t = self._next_step
         if self._done(t):
@@ -188,6 +223,16 @@ class WorldNode(Node):
         for i in range(self.scenario.n):
             self.publish_step(i, t)
         self._next_step += 1
+        if self._done(self._next_step):
+            self._check_done()
+
+    def end_summary(self) -> str:
+        """The executable's last log line: what the world did."""
+        served = [s for s in self.reached if s >= 0]
+        return (f"world: {self.published} measurement messages to {self.scenario.n} agents"
+                + (f" (steps 0..{self.steps - 1})" if self.steps else "")
+                + f", {len(self.finished)} of {self.scenario.n} agents finished"
+                + (f", agents reported steps {min(served)}..{max(served)}" if served else ""))
 
     def _heartbeat(self) -> None:
         self._pub_status.publish(wire.encode_status(
@@ -196,10 +241,39 @@ class WorldNode(Node):
              "mode": self.params["mode"]}))
 
 
+USAGE = [
+    "ros2 run dmsmd_ros world --ros-args -p scenario:=NAME|FILE [-p NAME:=VALUE ...]",
+    "ros2 run dmsmd_ros world --ros-args --params-file FILE [-r __ns:=/NAMESPACE]",
+]
+ABOUT = """The world of a dmsmd network: it owns the true positions and publishes each agent's relative-position
+measurements (agent_<i>/measurements), the ground truth (world/ground_truth, latched) and a heartbeat
+(world/status). The node is <namespace>/world, namespace /dmsmd unless remapped (-r __ns:=/x); the
+measurements of step t depend only on (seed, t), so a restarted world serves the same stream."""
+NOTES = """With exit_when_done (the default) the world leaves once every agent has reported its last step, or
+once its own steps are served (async) or reached by every agent (sync); it ends with one log line:
+messages published, agents finished. Integers are accepted for double parameters.
+
+Exit status: 0 when done or stopped by SIGINT or SIGTERM, 2 on bad parameters."""
+EXAMPLES = [
+    "ros2 run dmsmd_ros world --ros-args -p scenario:=ring8 -p seed:=1",
+    "ros2 param dump /dmsmd/world > world.yaml && ros2 run dmsmd_ros world --ros-args --params-file world.yaml",
+]
+
+
+def help_text() -> str:
+    from .params import help_text as render
+
+    return render(usage=USAGE, about=ABOUT, table=WORLD_PARAMETERS, notes=NOTES, examples=EXAMPLES)
+
+
 def main(args: list[str] | None = None) -> int:
+    from .rosargs import wants_help
     from .runner import run_node
 
-    return run_node(lambda: WorldNode(), args)
+    if wants_help(sys.argv if args is None else args):
+        print(help_text(), end="")
+        return 0
+    return run_node(lambda: WorldNode(), args, exit_attr="done")
 
 
 if __name__ == "__main__":

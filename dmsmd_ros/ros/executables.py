@@ -1,0 +1,33 @@
+"""The console entry points of the ROS executables (``ros2 run dmsmd_ros <name>``).
+
+Each installs the SIGINT / SIGTERM handling of :mod:`.stop` first, before numpy, scipy and
+rclpy are imported (a second or more on a loaded machine), so that a signal at any moment of
+the start-up is a clean stop too, then runs the executable's ``main``.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+from . import stop
+
+
+def _run(module: str, args: list[str] | None) -> int:
+    stop.install()
+    return importlib.import_module(f"{__package__}.{module}").main(args)
+
+
+def agent(args: list[str] | None = None) -> int:
+    return _run("agent_node", args)
+
+
+def world(args: list[str] | None = None) -> int:
+    return _run("world_node", args)
+
+
+def recorder(args: list[str] | None = None) -> int:
+    return _run("recorder", args)
+
+
+def simulate(args: list[str] | None = None) -> int:
+    return _run("simulate", args)
