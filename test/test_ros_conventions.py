@@ -192,22 +192,29 @@ def test_installed_scenarios_are_found_by_name():
 
 
 def test_a_neighbours_message_after_the_wait_for_it_is_late_not_stale(context):
-    """Agent 3 takes step 0 without neighbour 2 after `timeout`; 2's message of step 0 arrives after
-    that (2 was itself waiting): it is counted as late, not rejected; a second copy is stale."""
+    """Agent 3 takes steps 0 and 1 without neighbour 2 (a timeout, then 2 is silent: silence_after 1);
+    2's messages of those steps arrive afterwards (2 was itself waiting for its other neighbour): they
+    are late, not rejected, and the first of them ends 2's silence; a copy of one is stale."""
     from test_ros_attacks import _marginal, _measurements
 
     node = AgentNode(scenario=make_scenario("ring", 8), context=context, lightweight=True,
                      namespace=unique_namespace("late"),
-                     parameter_overrides=[Parameter("agent_id", value=3), Parameter("timeout", value=60.0)])
+                     parameter_overrides=[Parameter("agent_id", value=3), Parameter("timeout", value=60.0),
+                                          Parameter("silence_after", value=1)])
     node.started = True
-    node._on_measurements(_measurements(node, 0, 1.0))
-    node._on_marginal_raw(4, _marginal(node, 4, 0))
-    node._advance(timed_out=True)  # the wait for 2 is over
-    assert node.state.step == 1 and node.counters["timeouts"] == 1
+    for t in (0, 1):
+        node._on_measurements(_measurements(node, t, 1.0))
+        node._on_marginal_raw(4, _marginal(node, 4, t))
+        node._advance(timed_out=True)  # the wait for 2 is over (step 1: 2 is silent, not waited for)
+    assert node.state.step == 2 and node.counters["timeouts"] == 1 and node.silent == {2}
     node._on_marginal_raw(2, _marginal(node, 2, 0))
-    assert node.counters["late"] == 1 and not node.rejected
-    node._on_marginal_raw(2, _marginal(node, 2, 0))
+    assert node.counters["late"] == 1 and not node.rejected and not node.silent  # waited for again
+    node._on_marginal_raw(2, _marginal(node, 2, 0))  # a copy
     assert node.rejected["stale"] == 1
+    node._on_marginal_raw(2, _marginal(node, 2, 1))
+    assert node.counters["late"] == 2 and node.rejected["stale"] == 1
+    node._on_marginal_raw(2, _marginal(node, 2, 2))  # on time again: accepted
+    assert 2 in node._inbox[2] and node.counters["late"] == 2
     node.destroy_node()
 
 

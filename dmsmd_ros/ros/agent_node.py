@@ -204,7 +204,10 @@ class AgentNode(Node):
         self._heard: dict[int, float] = {}
         self._listening: set[int] = set()  # neighbours whose own subscription to my messages has matched
         self._misses: Counter[int] = Counter()
-        self._gave_up: dict[int, set[int]] = defaultdict(set)  # sender -> recent steps taken without it
+        # late messages: sender -> the highest step of its messages accepted or counted late, and the first
+        # step taken without it since its last accepted message
+        self._latest_from: dict[int, int] = {}
+        self._missed_from: dict[int, int] = {}
         self.silent: set[int] = set()
         self._ahead: dict[int, Message] = {}  # sender -> latest valid message two or more steps ahead
         self._step_started = time.monotonic()
@@ -271,11 +274,15 @@ class AgentNode(Node):
         t = self.state.step
         last = int(self.params["steps"])
         if m.step < t:
-            if m.step in self._gave_up[sender]:
-                # the neighbour's message of a step taken without it after `timeout`: genuine traffic
-                # that came too late (the neighbour was itself waiting), not a rejection
-                self._gave_up[sender].discard(m.step)
+            if self._is_late(sender, m.step):
+                # the neighbour's next message, for a step taken without it (after `timeout`, or while it
+                # was silent): genuine traffic that came too late (the neighbour was itself waiting), not
+                # a rejection.  A silent neighbour is then alive and only behind: wait for it again, or
+                # this agent runs ahead of it and every message of it arrives late.
+                self._latest_from[sender] = m.step
                 self.counters["late"] += 1
+                if sender in self.silent:
+                    self._end_silence(sender)
                 return
             self.reject("stale", sender, f"message for step {m.step}, agent is at step {t}")
             return
@@ -289,6 +296,8 @@ class AgentNode(Node):
         # accepted: only now may it end a silence or count as evidence that I am behind
         self._heard_from(sender)
         self.messages_received += 1
+        self._latest_from[sender] = max(m.step, self._latest_from.get(sender, -1))
+        self._missed_from.pop(sender, None)
         if last and m.step == last:
             self.counters["after_last_step"] += 1  # a neighbour's final message: no step of mine uses it
             return
@@ -301,9 +310,12 @@ class AgentNode(Node):
         """An accepted message from ``sender``: it is alive (its silence, if any, ends)."""
         self._heard[sender] = time.monotonic()
         if sender in self.silent:
-            self.silent.discard(sender)
-            self._misses[sender] = 0
-            self.get_logger().info(f"neighbour {sender} is back", throttle_duration_sec=10.0)
+            self._end_silence(sender)
+
+    def _end_silence(self, sender: int) -> None:
+        self.silent.discard(sender)
+        self._misses[sender] = 0
+        self.get_logger().info(f"neighbour {sender} is back", throttle_duration_sec=10.0)
 
     def _on_measurements(self, msg: bytes) -> None:
         try:
@@ -366,10 +378,6 @@ class AgentNode(Node):
                 for j in missing:
                     self._misses[j] += 1
                     self.counters["timeouts"] += 1
-                    steps_without = self._gave_up[j]
-                    steps_without.add(t)
-                    if len(steps_without) > 64:
-                        steps_without.discard(min(steps_without))
                     if self._misses[j] >= int(self.params["silence_after"]) and j not in self.silent:
                         self.silent.add(j)
                         self.get_logger().warning(f"neighbour {j} is silent; continuing without it",
@@ -378,8 +386,23 @@ class AgentNode(Node):
             inbox = self._inbox.pop(t, {})
             for j in inbox:
                 self._misses[j] = 0
+            if len(inbox) < len(self.ctx.neighbors):
+                self._note_steps_without(t, inbox)
             self._do_step(inbox, self._meas.pop(t))
             self._ready_since = None
+
+    def _note_steps_without(self, t: int, inbox: dict[int, Message]) -> None:
+        """Step t is taken without the neighbours missing from ``inbox`` (timed out, or silent)."""
+        for j in self.ctx.neighbors:
+            if j not in inbox:
+                self._missed_from.setdefault(j, t)
+
+    def _is_late(self, sender: int, step: int) -> bool:
+        """A message for a past step is late (not stale) when it is the sender's next one (its messages
+        come in order) and that step was taken without it; a copy of one already seen, or of a step
+        that had the sender's message, is stale."""
+        since = self._missed_from.get(sender)
+        return since is not None and since <= step and step > self._latest_from.get(sender, -1)
 
     def _start_if_ready(self) -> bool:
         """Publish the step-0 messages once neighbours listen (DDS discovery takes a moment)."""
