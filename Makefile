@@ -9,7 +9,8 @@ SOURCES := $(shell find dmsmd_ros msg_schemas scenarios resource -type f -not -n
 BUILT := install/dmsmd_ros/share/dmsmd_ros/package.xml
 # keep DDS on this host (README, "Several hosts" for the other case)
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
-ENV := source $(VENV)/bin/activate && source install/setup.bash
+# the wheels' packages live in the venv, which install/setup.bash leaves off AMENT_PREFIX_PATH (README)
+ENV := source $(VENV)/bin/activate && source install/setup.bash && export AMENT_PREFIX_PATH="$$AMENT_PREFIX_PATH:$$VIRTUAL_ENV"
 RUN := install/dmsmd_ros/lib/dmsmd_ros
 
 .PHONY: venv build demo test lint bench clean

@@ -1,0 +1,149 @@
+"""The README's command blocks, run verbatim from the README text, so that the README cannot drift from
+the code.
+
+Every ```bash block of the README is listed in :data:`BLOCKS` by its first line: run (alone, or
+after the block it depends on), or skipped with the reason.  A block that is not listed fails the
+test: a new block is classified when it is written.  ros2cli is not on PyPI, so the blocks run with
+a stand-in ``ros2`` on the PATH that does what the README's two verbs do with the ament index:
+``ros2 run PKG EXE ARGS`` executes ``<prefix>/lib/PKG/EXE``, ``ros2 pkg prefix [--share] PKG``
+prints the prefix (or share directory).  Each block runs in ``bash -e`` in an empty directory.
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+import textwrap
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+from rosutil import REPO, sourced_env
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+README = REPO / "README.md"
+
+ROS2_STAND_IN = f"""#!{sys.executable}
+\"\"\"A stand-in for the ros2cli verbs the README uses (``ros2 run``, ``ros2 pkg prefix``).\"\"\"
+import os
+import sys
+
+from ament_index_python.packages import get_package_prefix, get_package_share_directory
+
+args = sys.argv[1:]
+if args[:1] == ["run"] and len(args) >= 3:
+    pkg, exe, rest = args[1], args[2], args[3:]
+    path = os.path.join(get_package_prefix(pkg), "lib", pkg, exe)
+    os.execv(path, [path, *rest])
+if args[:2] == ["pkg", "prefix"]:
+    names = [a for a in args[2:] if a != "--share"]
+    print(get_package_share_directory(names[0]) if "--share" in args else get_package_prefix(names[0]))
+    sys.exit(0)
+sys.exit("ros2 stand-in: only `ros2 run` and `ros2 pkg prefix` are here, not: ros2 " + " ".join(args))
+"""
+
+
+@dataclass(frozen=True)
+class Run:
+    after: str = ""  # the first line of a block to run after this one, in the same shell
+    check: str = ""  # bash lines appended to the block (checks of what it did)
+    timeout: float = 600.0
+
+
+@dataclass(frozen=True)
+class Skip:
+    reason: str
+
+
+@dataclass(frozen=True)
+class Within:
+    """Run verbatim as the ``after`` of another block (not a second time on its own)."""
+
+    block: str
+
+
+RECORDER = "ros2 run dmsmd_ros recorder --ros-args -p output:=runs/ring.mcap -p scenario:=ring8 \\"
+NETWORK = "for i in $(seq 0 7); do"
+
+BLOCKS: dict[str, Run | Skip | Within] = {
+    "make demo    # venv + ROS 2 Jazzy wheels + colcon build, then the default simulation (8-agent ring)": Skip(
+        "builds its own .venv from PyPI (network) and `make test` runs this suite: the CI (.ci/run) runs both"),
+    NETWORK: Within(RECORDER),  # the network that the recorder block records
+    'export AMENT_PREFIX_PATH="$AMENT_PREFIX_PATH:$VIRTUAL_ENV"': Run(
+        check="python -c \"from ament_index_python import get_package_prefix as g; print(g('geometry_msgs'))\""),
+    "ros2 run dmsmd_ros simulate                                   # the paper's 8-agent ring, 500 steps": Run(),
+    "python -m dmsmd_ros.batch --agents 12 --graph geometric --noise 2 --steps 200 --algorithm marginal --seed 7":
+        Run(),
+    RECORDER: Run(after=NETWORK, check="wait\nros2 run dmsmd_ros report runs/ring.mcap --out runs/ring_report"),
+    "export FASTRTPS_DEFAULT_PROFILES_FILE=$(ros2 pkg prefix --share dmsmd_ros)/fastdds/bounded_memory.xml": Run(
+        check='test -f "$FASTRTPS_DEFAULT_PROFILES_FILE" && test "$RMW_FASTRTPS_USE_QOS_FROM_XML" = 1'),
+    "export ROS_DOMAIN_ID=17": Skip(
+        "moves to another DDS domain with subnet-wide discovery, and its agent waits for a network spread over "
+        "several hosts: test_ros_hosts.py runs that case (two network namespaces)"),
+}
+
+
+def readme_blocks() -> dict[str, str]:
+    """Every ```bash block of the README by its first line (indented blocks of list items too)."""
+    blocks: dict[str, str] = {}
+    for m in re.finditer(r"^( *)```bash\n(.*?)^\1```", README.read_text(), flags=re.S | re.M):
+        text = textwrap.dedent(m.group(2))
+        first = text.splitlines()[0].strip()
+        assert first not in blocks, f"two README blocks start with {first!r}: make them differ"
+        blocks[first] = text
+    return blocks
+
+
+def test_every_readme_block_is_run_or_skipped_with_a_reason():
+    blocks = readme_blocks()
+    unknown = sorted(set(blocks) - set(BLOCKS))
+    assert not unknown, f"README blocks that this test neither runs nor skips (add them to BLOCKS): {unknown}"
+    gone = sorted(set(BLOCKS) - set(blocks))
+    assert not gone, f"BLOCKS lists blocks that are no longer in the README: {gone}"
+    for first, how in BLOCKS.items():
+        if isinstance(how, Within):
+            host = BLOCKS[how.block]
+            assert isinstance(host, Run) and host.after == first, first
+
+
+@pytest.fixture(scope="module")
+def shell_env(tmp_path_factory) -> dict[str, str]:
+    bindir = tmp_path_factory.mktemp("bin")
+    ros2 = bindir / "ros2"
+    ros2.write_text(ROS2_STAND_IN)
+    ros2.chmod(0o755)
+    env = sourced_env()
+    env["PATH"] = f"{bindir}:{Path(sys.executable).parent}:{env.get('PATH', '')}"
+    env.setdefault("VIRTUAL_ENV", sys.prefix)
+    return env
+
+
+RUNNABLE = [first for first, how in BLOCKS.items() if isinstance(how, Run)]
+
+
+@pytest.mark.parametrize("first", RUNNABLE)
+def test_readme_block_runs(first, shell_env, tmp_path):
+    blocks = readme_blocks()
+    how = BLOCKS[first]
+    assert isinstance(how, Run)
+    script = blocks[first]
+    if how.after:
+        script += "\n" + blocks[how.after]
+    script += "\n" + how.check + "\n"
+    log = tmp_path / "out.log"
+    with open(log, "w") as out:
+        proc = subprocess.run(["bash", "-e", "-c", script], env=shell_env, cwd=tmp_path, stdout=out,
+                              stderr=subprocess.STDOUT, text=True, timeout=how.timeout)
+    text = log.read_text()
+    assert proc.returncode == 0, f"README block {first!r} failed ({proc.returncode}):\n{text[-4000:]}"
+    assert "Traceback" not in text and "FATAL" not in text and "error:" not in text, text[-4000:]
+    if how.after == NETWORK:  # the one-process-per-agent network ends by itself, each node with its last line
+        assert len(re.findall(r"agent \d: step 200 of 200, .*; done", text)) == 8, text[-4000:]
+        assert re.search(r"world: .*, 8 of 8 agents finished.*; done", text), text[-4000:]
+    if first == RECORDER:
+        assert re.search(r"recorded \d+ messages on \d+ topics to runs/ring.mcap: complete; done", text), text[-4000:]
+        assert (tmp_path / "runs" / "ring_report" / "summary.md").exists()
+    if first.startswith("export AMENT_PREFIX_PATH"):  # the wheels' packages are found
+        assert text.strip().splitlines()[-1] == shell_env["VIRTUAL_ENV"], text
