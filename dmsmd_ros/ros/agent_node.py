@@ -20,6 +20,11 @@ Modes:
 Everything received is decoded by :mod:`dmsmd_ros.ros.wire`; a rejection is
 counted per reason (status topic, ``rejected.<reason>``) and logged once per
 reason and sender.
+
+The node is ``<namespace>/agent_<agent_id>`` (namespace ``/dmsmd`` unless remapped with
+``-r __ns:=``); its topics are relative names under it (:mod:`.topics`).  The executable takes
+the node name from the ``agent_id`` its ROS arguments give it (:mod:`.rosargs`), so a
+parameters file alone starts the right node.
 """
 
 from __future__ import annotations
@@ -423,8 +428,8 @@ class AgentNode(Node):
         return True
 
     def _neighbours_listening(self) -> bool:
-        """Every neighbour's own node (``agent_<j>``) has matched my publisher to it (a stray
-        subscriber on the topic does not count: see :mod:`.graph`)."""
+        """Every neighbour's own node (``agent_<j>`` of my namespace) has matched my publisher to it
+        (a stray subscriber on the topic does not count: see :mod:`.graph`)."""
         for j, pub in self._pub_to.items():
             if j not in self._listening and subscriber_matched(self, pub, f"agent_{j}"):
                 self._listening.add(j)
@@ -696,4 +701,6 @@ def main(args: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from dmsmd_ros.ros import stop as _stop
+
+    sys.exit(_stop.run(main))

@@ -14,7 +14,7 @@ from . import stop
 
 def _run(module: str, args: list[str] | None) -> int:
     stop.install()
-    return importlib.import_module(f"{__package__}.{module}").main(args)
+    return stop.run(importlib.import_module(f"{__package__}.{module}").main, args)
 
 
 def agent(args: list[str] | None = None) -> int:

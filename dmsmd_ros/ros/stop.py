@@ -17,6 +17,7 @@ This module imports nothing heavy: it runs before the rest of the package is loa
 from __future__ import annotations
 
 import signal
+from collections.abc import Callable
 from typing import Any
 
 #: the exit code of every executable that was stopped by SIGINT or SIGTERM after a clean shutdown
@@ -64,6 +65,24 @@ def install() -> StopRequest:
             signal.signal(sig, STOP.handle)
         STOP.installed = True
     return STOP
+
+
+def ignore_further() -> None:
+    """The executable is about to exit: a stop signal from here on changes nothing.  (Python's
+    finalization would otherwise put back the default action, and a signal in that last moment
+    would kill the process: exit -2 or -15 instead of 0.)"""
+    if STOP.installed:
+        for sig in SIGNALS:
+            signal.signal(sig, signal.SIG_IGN)
+
+
+def run(main: Callable[[list[str] | None], int], args: list[str] | None = None) -> int:
+    """An executable's ``main(args)`` with the signal handling of this module around it."""
+    install()
+    try:
+        return main(args)
+    finally:
+        ignore_further()
 
 
 def rclpy_init_options() -> dict[str, Any]:

@@ -277,4 +277,6 @@ def main(args: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from dmsmd_ros.ros import stop as _stop
+
+    sys.exit(_stop.run(main))
