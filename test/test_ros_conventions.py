@@ -146,6 +146,8 @@ def test_the_agents_node_name_comes_from_its_parameters(tmp_path):
     assert name("--params-file", str(network), "-p", "agent_id:=1") == "agent_1"
     assert name("--params-file", str(dumped), "-r", "__ns:=/dmsmd") == "agent_3"
     assert name("--params-file", str(wildcard), "-r", "__ns:=/lab") == "agent_5"
+    at_lab = _dump_file(tmp_path / "lab3.yaml", "/lab/agent_3", agent_id=3)
+    assert name("--params-file", str(at_lab), "-r", "agent_3:__ns:=/lab") == "agent_3"
     assert name() == "agent"  # the node then reports the missing agent_id
     with pytest.raises(rosargs.AmbiguousAgent, match="choose one with -p agent_id"):
         name("--params-file", str(network))

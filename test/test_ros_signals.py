@@ -202,3 +202,19 @@ def test_signals_at_random_moments_stop_simulate_cleanly(tmp_path):
         assert "\r" not in text  # stderr is a file: progress lines, no \r frames
         assert out.exists() and _complete(out), text[-3000:]
     print(f"signals by phase: {PHASES}")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_an_offline_tool_is_interrupted_with_one_line(tmp_path, sig):
+    env = sourced_env()
+    p = Process("batch", [executable("batch", env), "--agents", "300", "--graph", "geometric", "--steps", "5000",
+                          "--out", str(tmp_path / "r.npz")], env, tmp_path)
+    p.start()
+    assert p.proc is not None
+    p.wait_until_handling()
+    time.sleep(1.0)
+    p.proc.send_signal(sig)
+    assert p.proc.wait(timeout=60) == 130
+    text = p.text()
+    assert "interrupted" in text and "Traceback" not in text, text
+    assert not (tmp_path / "r.npz").exists()

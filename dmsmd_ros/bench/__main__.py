@@ -78,6 +78,12 @@ def run_one(name: str, ns: argparse.Namespace, argv: list[str], parent: list[str
 
 
 def main(argv: list[str] | None = None) -> int:
+    from ..core.cli import run_interruptible
+
+    return run_interruptible(_main, argv)
+
+
+def _main(argv: list[str] | None) -> int:
     args = sys.argv[1:] if argv is None else list(argv)
     ns = build_parser().parse_args(args)
     if ns.command != "all":

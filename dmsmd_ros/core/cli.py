@@ -4,11 +4,34 @@ from __future__ import annotations
 
 import argparse
 import math
+import signal
+import sys
+from collections.abc import Callable
 from typing import Any
 
 from .algorithms import ALL_NAMES
 from .scenario import Prior, Scenario, ScenarioError, load_scenario, make_scenario
 from .step_size import StepSize
+
+#: the exit code of an offline tool (batch, report, bench) that was interrupted: its output is not
+#: (completely) written, so not 0 as for the ROS executables, which a signal stops as they should stop
+EXIT_INTERRUPTED = 130
+
+
+def run_interruptible(main: Callable[[list[str] | None], int], argv: list[str] | None = None) -> int:
+    """An offline tool's ``main``: SIGTERM interrupts it as Ctrl-C does, and either ends it with one
+    line instead of a traceback, exit code :data:`EXIT_INTERRUPTED`."""
+    if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        return main(argv)
+    except KeyboardInterrupt:
+        print("interrupted: what was not finished is not written", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
 
 
 def add_scenario_arguments(p: argparse.ArgumentParser, *, default_agents: int = 8, default_graph: str = "ring") -> None:

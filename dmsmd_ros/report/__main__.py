@@ -32,6 +32,12 @@ def default_out(path: Path) -> Path:
 
 
 def main(args: list[str] | None = None) -> int:
+    from ..core.cli import run_interruptible
+
+    return run_interruptible(_main, args)
+
+
+def _main(args: list[str] | None) -> int:
     ns = build_parser().parse_args(args)
     try:
         rec = read_recording(ns.recording)

@@ -61,7 +61,8 @@ class RosArgs:
     """The parameter entries by node key (in rcl's order) and the ``__ns`` remap of the node."""
 
     entries: dict[str, dict[str, Any]] = field(default_factory=dict)
-    namespace: str | None = None
+    namespace: str | None = None  # -r __ns:=NS
+    node_namespaces: dict[str, str] = field(default_factory=dict)  # -r NODE:__ns:=NS
     command_line: dict[str, Any] = field(default_factory=dict)  # the global -p NAME:=VALUE
 
     def add(self, key: str, name: str, value: Any) -> None:
@@ -150,8 +151,12 @@ def parse(argv: list[str]) -> RosArgs:
             _file_entries(value, out)
         elif flag in ("-r", "--remap") and ":=" in value:
             lhs, rhs = value.split(":=", 1)
-            if lhs == "__ns" and out.namespace is None:  # rcl: the first matching rule wins
-                out.namespace = rhs if rhs.startswith("/") else "/" + rhs
+            node, _, what = lhs.rpartition(":")
+            ns = rhs if rhs.startswith("/") else "/" + rhs
+            if what == "__ns" and not node and out.namespace is None:  # rcl: the first matching rule wins
+                out.namespace = ns
+            elif what == "__ns" and node:
+                out.node_namespaces.setdefault(node, ns)
         k += 2 if flag in _WITH_VALUE else 1
     return out
 
@@ -164,7 +169,11 @@ def agent_node_name(argv: list[str], default_namespace: str, fallback: str = "ag
     """``agent_<k>`` for the agent that the ROS arguments of ``argv`` describe (module doc);
     ``fallback`` when they name no agent (the node then reports the missing ``agent_id``)."""
     args = parse(argv)
-    ns = (args.namespace or default_namespace).rstrip("/")
+
+    def ns_of(k: int) -> str:
+        return args.node_namespaces.get(f"agent_{k}", args.namespace or default_namespace).rstrip("/")
+
+    ns = ns_of(-1)
     candidates: set[int] = set()
     for key, params in args.entries.items():
         m = _AGENT_NAME.match(key.rsplit("/", 1)[-1])
@@ -173,7 +182,7 @@ def agent_node_name(argv: list[str], default_namespace: str, fallback: str = "ag
         value = params.get("agent_id")
         if isinstance(value, int) and not isinstance(value, bool) and value >= 0:
             candidates.add(value)
-    consistent = sorted(k for k in candidates if args.value_for(f"{ns}/agent_{k}", "agent_id") == k)
+    consistent = sorted(k for k in candidates if args.value_for(f"{ns_of(k)}/agent_{k}", "agent_id") == k)
     chosen = args.command_line.get("agent_id")
     if chosen in consistent:
         return f"agent_{chosen}"
