@@ -35,6 +35,10 @@ class Listener:
     def _on_status(self, i: int, msg) -> None:
         self.status[i] = wire.decode_status(msg)
 
+    def all_matched(self) -> bool:
+        """Every subscription has matched a publisher (every agent is up and seen)."""
+        return all(sub.get_publisher_count() > 0 for sub in self.node.subscriptions)
+
     def spin_until(self, predicate, timeout: float) -> bool:
         end = time.monotonic() + timeout
         while time.monotonic() < end:

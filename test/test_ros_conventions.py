@@ -298,28 +298,36 @@ def test_a_remapped_namespace_moves_the_whole_network(tmp_path):
     env = sourced_env()
     remap = ["-r", f"__ns:={ns}"]
     expected = {f"{ns}/recorder", f"{ns}/world", *(f"{ns}/agent_{i}" for i in range(3))}
-    probe = Probe("ns_probe")  # before the network: it may be done within seconds
+    probe = Probe("ns_probe")
     rec = _launch([executable("recorder", env), "--ros-args", *remap, "-p", f"output:={tmp_path / 'ns.mcap'}",
                    "-p", f"scenario:={path}", "-p", "exit_when_done:=true"], env, tmp_path / "recorder.log", tmp_path)
-    world = _launch([executable("world", env), "--ros-args", *remap, "-p", f"scenario:={path}"], env,
-                    tmp_path / "world.log", tmp_path)
     agents = [_launch([executable("agent", env), "--ros-args", *remap, "-p", f"agent_id:={i}",
                        "-p", f"scenario:={path}", "-p", "steps:=300"], env, tmp_path / f"agent_{i}.log", tmp_path)
               for i in range(3)]
-    procs = [rec, world, *agents]
+    procs = [rec, *agents]
     try:
         with probe:
             topics_of: dict[str, set[str]] = {}
             of_agent_1 = {topics.marginal(ns, 1, 0), topics.marginal(ns, 0, 1), topics.measurements(ns, 1),
                           topics.status(ns, 1)}
 
-            def every_node_seen() -> bool:  # what the graph showed at any time of the run
+            def seen(fqns: set[str]) -> bool:  # what the graph showed at any time of the run
                 for fqn in probe.nodes():
                     topics_of.setdefault(fqn, set()).update(probe.topics_of(fqn))
-                return expected <= set(topics_of) and topics_of[f"{ns}/agent_1"] >= of_agent_1 and all(
-                    topics_of[f] for f in expected - {f"{ns}/recorder"})
+                return fqns <= set(topics_of) and all(topics_of[f] for f in fqns - {f"{ns}/recorder"})
 
-            assert probe.wait_for(every_node_seen, 120), topics_of
+            def recording() -> bool:  # the recorder subscribes to every agent's status
+                return all(any(s.node_name == "recorder_reader" and s.node_namespace == ns
+                               for s in probe.node.get_subscriptions_info_by_topic(topics.status(ns, i)))
+                           for i in range(3))
+
+            # the agents wait for the world's measurements: the run starts only with the world
+            assert probe.wait_for(lambda: seen(expected - {f"{ns}/world"}) and topics_of[f"{ns}/agent_1"] >= of_agent_1
+                                  and recording(), 120), topics_of
+            world = _launch([executable("world", env), "--ros-args", *remap, "-p", f"scenario:={path}"], env,
+                            tmp_path / "world.log", tmp_path)
+            procs.insert(1, world)
+            assert probe.wait_for(lambda: seen(expected), 120), topics_of
             assert not any(n.startswith("/dmsmd/") for n in topics_of), topics_of
             for fqn in expected:
                 assert all(t.startswith(ns + "/") for t in topics_of[fqn]), (fqn, topics_of[fqn])

@@ -26,13 +26,10 @@ def launch(cmd, env, log_dir: Path | None = None, name: str = "proc"):
     return proc
 
 
-def start_network(scenario_file, n, ns, steps, seed, env, agent_args=(), world_args=()):
+def start_network(scenario_file, n, ns, steps, seed, env, agent_args=(), world_args=(), before_world=None):
+    """The agents, then (once ``before_world()`` returned: the test's listeners are matched) the world:
+    the agents cannot step before the world serves them, so a short run cannot end unseen."""
     log_dir = Path(scenario_file).parent
-    world = launch(
-        [executable("world", env), "--ros-args", "-p", f"scenario:={scenario_file}", "-p", f"seed:={seed}",
-         "-p", f"steps:={steps}", "-r", f"__ns:={ns}", *world_args],
-        env, log_dir, "world",
-    )
     agents = [
         launch(
             [executable("agent", env), "--ros-args", "-p", f"agent_id:={i}", "-p", f"scenario:={scenario_file}",
@@ -41,6 +38,13 @@ def start_network(scenario_file, n, ns, steps, seed, env, agent_args=(), world_a
         )
         for i in range(n)
     ]
+    if before_world is not None:
+        before_world()
+    world = launch(
+        [executable("world", env), "--ros-args", "-p", f"scenario:={scenario_file}", "-p", f"seed:={seed}",
+         "-p", f"steps:={steps}", "-r", f"__ns:={ns}", *world_args],
+        env, log_dir, "world",
+    )
     return world, agents
 
 
@@ -63,7 +67,8 @@ def test_eight_agent_processes_match_the_single_process_run(tmp_path):
     steps, seed = 40, 5
     env = sourced_env()
     listener = Listener(8, ns)
-    world, agents = start_network(path, 8, ns, steps, seed, env)
+    world, agents = start_network(path, 8, ns, steps, seed, env,
+                                  before_world=lambda: listener.spin_until(listener.all_matched, 120))
     try:
         done = listener.spin_until(
             lambda: len(listener.status) == 8 and all(s.get("finished") == "True" for s in listener.status.values()),

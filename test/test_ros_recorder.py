@@ -24,7 +24,7 @@ from recutil import REPO, compare, decoded_by_rosbags, mismatches, record_run, r
 from rosutil import unique_namespace
 
 from dmsmd_ros.core.scenario import dump_scenario, make_scenario, save_scenario
-from dmsmd_ros.ros import bag_metadata, markers, schemas
+from dmsmd_ros.ros import bag_metadata, markers, schemas, topics
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -679,8 +679,15 @@ def test_recorder_executable_records_a_multi_process_run(tmp_path):
         if f"recording {ns} to" in line:
             break
     assert any(f"recording {ns} to" in line for line in seen), seen
-    time.sleep(0.5)
-    world, agents = start_network(scenario_file, 8, ns, steps, seed, env)
+    from ros_probe import Probe
+
+    def recorder_sees_every_agent() -> None:  # its subscriptions to every agent's status are up
+        with Probe("recorder_probe") as probe:
+            probe.wait_for(lambda: all(
+                any(s.node_name == "recorder_reader" for s in probe.node.get_subscriptions_info_by_topic(
+                    topics.status(ns, i))) for i in range(8)), 120)
+
+    world, agents = start_network(scenario_file, 8, ns, steps, seed, env, before_world=recorder_sees_every_agent)
     try:
         _, rec_err = rec.communicate(timeout=150)
         rec_err = "".join(seen) + rec_err
