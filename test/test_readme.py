@@ -11,10 +11,13 @@ prints the prefix (or share directory).  Each block runs in ``bash -e`` in an em
 
 from __future__ import annotations
 
+import os
 import re
+import signal
 import subprocess
 import sys
 import textwrap
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -49,7 +52,7 @@ sys.exit("ros2 stand-in: only `ros2 run` and `ros2 pkg prefix` are here, not: ro
 class Run:
     after: str = ""  # the first line of a block to run after this one, in the same shell
     check: str = ""  # bash lines appended to the block (checks of what it did)
-    timeout: float = 600.0
+    timeout: float = 300.0
 
 
 @dataclass(frozen=True)
@@ -123,6 +126,22 @@ def shell_env(tmp_path_factory) -> dict[str, str]:
 RUNNABLE = [first for first, how in BLOCKS.items() if isinstance(how, Run)]
 
 
+def _end_group(pgid: int) -> None:
+    """SIGTERM, then SIGKILL, to what is left of the block's process group."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(pgid, sig)
+        except ProcessLookupError:
+            return
+        end = time.monotonic() + 20
+        while time.monotonic() < end:
+            try:
+                os.killpg(pgid, 0)
+            except ProcessLookupError:
+                return
+            time.sleep(0.1)
+
+
 @pytest.mark.parametrize("first", RUNNABLE)
 def test_readme_block_runs(first, shell_env, tmp_path):
     blocks = readme_blocks()
@@ -133,11 +152,17 @@ def test_readme_block_runs(first, shell_env, tmp_path):
         script += "\n" + blocks[how.after]
     script += "\n" + how.check + "\n"
     log = tmp_path / "out.log"
-    with open(log, "w") as out:
-        proc = subprocess.run(["bash", "-e", "-c", script], env=shell_env, cwd=tmp_path, stdout=out,
-                              stderr=subprocess.STDOUT, text=True, timeout=how.timeout)
+    with open(log, "w") as out:  # its own process group: what the block starts in the background ends with it
+        proc = subprocess.Popen(["bash", "-e", "-c", script], env=shell_env, cwd=tmp_path, stdout=out,
+                                stderr=subprocess.STDOUT, text=True, start_new_session=True)
+        try:
+            code = proc.wait(timeout=how.timeout)
+        except subprocess.TimeoutExpired:
+            code = None
+        finally:
+            _end_group(proc.pid)
     text = log.read_text()
-    assert proc.returncode == 0, f"README block {first!r} failed ({proc.returncode}):\n{text[-4000:]}"
+    assert code == 0, f"README block {first!r} failed ({code}):\n{text[-4000:]}"
     assert "Traceback" not in text and "FATAL" not in text and "error:" not in text, text[-4000:]
     if how.after == NETWORK:  # the one-process-per-agent network ends by itself, each node with its last line
         assert len(re.findall(r"agent \d: step 200 of 200, .*; done", text)) == 8, text[-4000:]

@@ -17,6 +17,7 @@ import re
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -446,3 +447,40 @@ def test_dumped_parameters_files_start_the_same_nodes(tmp_path):
         _clean(p)
     assert AGENT_LINE.search(_last_line(second[0])) and "stopped by SIGINT" in _last_line(second[0])
     assert RECORDER_LINE.search(_last_line(second[2])), _last_line(second[2])
+
+
+def test_the_recorder_leaves_when_the_world_has_left_after_the_run(context, tmp_path):
+    """exit_when_done: agents the recorder never saw (they ran before it was up) do not keep it waiting
+    once the world, which leaves after the run, is gone and every agent it saw has finished."""
+    from rclpy.node import Node
+
+    from dmsmd_ros.ros import qos, wire
+    from dmsmd_ros.ros.recorder import RecorderNode, resolve_output
+    from dmsmd_ros.ros.runner import make_executor
+
+    ns = unique_namespace("recdone")
+    rec = RecorderNode(scenario=make_scenario("ring", 8), output=resolve_output(tmp_path / "r.mcap"), namespace=ns,
+                       context=context, lightweight=True, parameter_overrides=[Parameter("exit_when_done", value=True),
+                                                                               Parameter("marker_rate", value=0.0)])
+    world = Node("world", namespace=ns, context=context, start_parameter_services=False, enable_rosout=False)
+    world.create_publisher(wire.DiagnosticArray, topics.world_status(topics.RELATIVE), qos.report_profile())
+    executor = make_executor(context, default="single")
+    executor.add_node(rec)
+
+    def spin_until(predicate, timeout: float = 30.0) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+            if predicate():
+                return True
+        return False
+
+    rec._started = rec._finished = set(range(6))  # agents 6 and 7 were never seen
+    assert spin_until(lambda: rec.count_publishers(topics.world_status(ns)) > 0)
+    assert not spin_until(lambda: rec.done, 2.0)  # the world is still there
+    world.destroy_node()
+    assert spin_until(lambda: rec.done)
+    stats = rec.close()
+    executor.shutdown(timeout_sec=1.0)
+    rec.destroy_node()
+    assert stats.complete

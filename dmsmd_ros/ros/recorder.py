@@ -93,8 +93,8 @@ RECORDER_PARAMETERS: ParameterTable = {
                                 "in between", DBL, float_range=(0.001, 10.0))),
     "writer_process": (True, _desc("write the file from a child process (on another core) instead of a thread of "
                                    "this one; the fault behaviour is the same", BOOL)),
-    "exit_when_done": (False, _desc("stop once every agent of the scenario has reported finished (or exited); "
-                                    "needs scenario", BOOL)),
+    "exit_when_done": (False, _desc("stop once every agent of the scenario has reported finished (or exited), or "
+                                    "once the world has left after the run; needs scenario", BOOL)),
 }
 
 
@@ -306,6 +306,7 @@ class RecorderNode(Node):
         self._started: set[int] = set()  # agents whose status or estimate has arrived
         self.defer_marginals = source != "simulate"
         self._done_at: float | None = None
+        self._world_seen = False
         self.done = False
         self._ticks = 0
         self.tap = tap
@@ -600,13 +601,30 @@ class RecorderNode(Node):
             except RecorderError as exc:
                 self.get_logger().error(str(exc), once=True)
         if self.params["exit_when_done"] and self.scenario is not None:
-            for i in self._started - self._finished:  # an agent that exited without a last status
-                if self.count_publishers(topics.estimate(self.ns, i)) == 0:
-                    self._finished.add(i)
-            if len(self._finished) >= self.scenario.n:
-                self._done_at = self._done_at or time.monotonic()
-                if time.monotonic() - self._done_at >= 1.0:  # let the last messages arrive
-                    self.done = True
+            self._check_done()
+
+    def _check_done(self) -> None:
+        """exit_when_done: every agent of the scenario has finished (its last status, or it exited after
+        it was seen), or the world has left after the run (it does once every agent has finished) and
+        every agent seen has finished: an agent that was never seen ran before the recorder saw it."""
+        assert self.scenario is not None
+        for i in self._started - self._finished:  # an agent that exited without a last status
+            if self.count_publishers(topics.estimate(self.ns, i)) == 0:
+                self._finished.add(i)
+        world_up = self.count_publishers(topics.world_status(self.ns)) > 0
+        self._world_seen = self._world_seen or world_up
+        everyone = len(self._finished) >= self.scenario.n
+        world_left = self._world_seen and not world_up and self._started and self._started <= self._finished
+        if not (everyone or world_left):
+            self._done_at = None
+            return
+        self._done_at = self._done_at or time.monotonic()
+        if time.monotonic() - self._done_at >= 1.0:  # let the last messages arrive
+            self.done = True
+            missed = sorted(set(range(self.scenario.n)) - self._started)
+            if missed:
+                self.get_logger().warning(f"agents {missed} are not in the recording: they ran before the recorder "
+                                          "saw them (start the recorder before the network)")
 
     # ---- markers -------------------------------------------------------------
     def truth(self) -> np.ndarray | None:
