@@ -6,13 +6,15 @@ after the block it depends on), or skipped with the reason.  A block that is not
 test: a new block is classified when it is written.  ros2cli is not on PyPI, so the blocks run with
 a stand-in ``ros2`` on the PATH that does what the README's two verbs do with the ament index:
 ``ros2 run PKG EXE ARGS`` executes ``<prefix>/lib/PKG/EXE``, ``ros2 pkg prefix [--share] PKG``
-prints the prefix (or share directory).  Each block runs in ``bash -e`` in an empty directory.
+prints the prefix (or share directory).  Each block runs in ``bash -e`` in an empty directory (after
+the block's ``before`` lines: what it expects to find there, such as the source tree's ``scenarios/``).
 """
 
 from __future__ import annotations
 
 import os
 import re
+import shlex
 import signal
 import subprocess
 import sys
@@ -50,6 +52,7 @@ sys.exit("ros2 stand-in: only `ros2 run` and `ros2 pkg prefix` are here, not: ro
 
 @dataclass(frozen=True)
 class Run:
+    before: str = ""  # bash lines run before the block (what it expects in its directory)
     after: str = ""  # the first line of a block to run after this one, in the same shell
     check: str = ""  # bash lines appended to the block (checks of what it did)
     timeout: float = 300.0
@@ -69,6 +72,8 @@ class Within:
 
 RECORDER = "ros2 run dmsmd_ros recorder --ros-args -p output:=runs/ring.mcap -p scenario:=ring8 \\"
 NETWORK = "for i in $(seq 0 7); do"
+NONLINEAR = "python -m dmsmd_ros.batch --scenario scenarios/uwb20.yaml --steps 500 --seed 1"
+SOURCE_SCENARIOS = f"cp -r {shlex.quote(str(REPO / 'scenarios'))} scenarios"  # paths as from the source tree
 
 BLOCKS: dict[str, Run | Skip | Within] = {
     "make demo    # venv + ROS 2 Jazzy wheels + colcon build, then the default simulation (8-agent ring)": Skip(
@@ -82,6 +87,10 @@ BLOCKS: dict[str, Run | Skip | Within] = {
     RECORDER: Run(after=NETWORK, check="wait\nros2 run dmsmd_ros report runs/ring.mcap --out runs/ring_report"),
     "export FASTRTPS_DEFAULT_PROFILES_FILE=$(ros2 pkg prefix --share dmsmd_ros)/fastdds/bounded_memory.xml": Run(
         check='test -f "$FASTRTPS_DEFAULT_PROFILES_FILE" && test "$RMW_FASTRTPS_USE_QOS_FROM_XML" = 1'),
+    NONLINEAR: Run(before=SOURCE_SCENARIOS, check="test -f results/uwb20_marginal_seed1.npz"),
+    "python -m dmsmd_ros.batch --mapping scenarios/office7.yaml                          # marginal DGVI, 100k steps":
+        Skip("long: runs of 100k and 20k steps on the 7-robot office and the benchmark of every mapping method; "
+             "test_mapping_bench.py runs the batch and the benchmark on a tiny scenario"),
     "export ROS_DOMAIN_ID=17": Skip(
         "moves to another DDS domain with subnet-wide discovery, and its agent waits for a network spread over "
         "several hosts: test_ros_hosts.py runs that case (two network namespaces)"),
@@ -147,7 +156,7 @@ def test_readme_block_runs(first, shell_env, tmp_path):
     blocks = readme_blocks()
     how = BLOCKS[first]
     assert isinstance(how, Run)
-    script = blocks[first]
+    script = (how.before + "\n" if how.before else "") + blocks[first]
     if how.after:
         script += "\n" + blocks[how.after]
     script += "\n" + how.check + "\n"
@@ -170,5 +179,7 @@ def test_readme_block_runs(first, shell_env, tmp_path):
     if first == RECORDER:
         assert re.search(r"recorded \d+ messages on \d+ topics to runs/ring.mcap: complete; done", text), text[-4000:]
         assert (tmp_path / "runs" / "ring_report" / "summary.md").exists()
+    if first == NONLINEAR:  # both runs, each with its ratio to the batch MAP
+        assert len(re.findall(r"^ *marginal +\d", text, flags=re.M)) == 2 and text.count("error/MAP error") == 2, text
     if first.startswith("export AMENT_PREFIX_PATH"):  # the wheels' packages are found
         assert text.strip().splitlines()[-1] == shell_env["VIRTUAL_ENV"], text

@@ -6,6 +6,8 @@ Subcommands (``--help`` on each for its options; defaults are the committed runs
     fig1            the paper's Fig. 1 (8-agent ring, 1600 steps)
     communication   floats stored and CDR bytes sent per agent per step, n = 8 .. 1000
     scaling         core wall time per step vs n, memory, DMSMD at n=1000, DSMD in a minute
+    mapping         the paper's distributed-mapping example: 7 robots, 1000 features, 100k steps, gap discs
+    nonlinear       ranges and bearings by GVI against the batch MAP; options one at a time; n = 1000 throughput
     ros             steps/s of the single-process ROS driver (8, 50, 200 agents)
     robustness      hostile input: the plausibility bound on genuine traffic, what oversized messages cost
     all             all of the above, one after the other
@@ -29,6 +31,8 @@ SUBCOMMANDS = {
     "fig1": "fig1",
     "communication": "communication",
     "scaling": "scaling",
+    "mapping": "mapping",
+    "nonlinear": "nonlinear",
     "ros": "ros_speed",
     "robustness": "robustness",
 }

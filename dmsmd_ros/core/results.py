@@ -38,9 +38,11 @@ def _manifest(result: SimulationResult) -> dict[str, str]:
         "anchors": "(a,) anchor agent ids (their known position is their true position)",
         "prior": "[lambda0, anchor_information]: weak information on every position, strong on anchors",
         "directed_edges": "(E, 2) (observer i, target j) of each measurement column",
-        "noise_cov": "(E, d, d) measurement noise covariance R_ij per directed edge",
+        "noise_cov": "(E, M, M) measurement noise covariance R_ij per directed edge (its model's m x m block)",
+        "models": "(E,) measurement model of each directed edge (relative, range, bearing, range_bearing)",
         "step_sizes": "(T,) alpha_t used by the update from step t to t+1",
-        "measurements": "(T, E, d) z_ij at each step; z_ij = x_j - x_i + v, v ~ N(0, R_ij)",
+        "measurements": "(T, E, M) z_ij at each step (relative: x_j - x_i + v; range, bearing: see models), "
+                        "v ~ N(0, R_ij)",
         "floats_sent": "(T, n) floats each agent sent at each step",
         "stored_floats": "(n,) floats each agent stores at the end",
     }
@@ -75,6 +77,7 @@ def save_results(result: SimulationResult, path: str | Path, summary: dict[str, 
         "prior": np.array([sc.prior.information, sc.prior.anchor_information]),
         "directed_edges": sc.directed_edges,
         "noise_cov": sc.noise_cov,
+        "models": np.array(sc.models, dtype=str),
         "step_sizes": np.array([sc.alpha(t) for t in range(result.steps)]),
         "measurements": result.measurements,
         "floats_sent": result.floats_sent,
@@ -105,8 +108,8 @@ class ResultsFileError(ValueError):
     """A results file is missing, truncated or not a dmsmd results file."""
 
 
-def load_results(path: str | Path) -> dict[str, Any]:
-    """The arrays of a results file, after checking its format tag."""
+def load_results(path: str | Path, fmt: str = FORMAT) -> dict[str, Any]:
+    """The arrays of a results file, after checking its format tag (``fmt``)."""
     try:
         with np.load(Path(path), allow_pickle=False) as data:
             out = {k: data[k] for k in data.files}
@@ -114,6 +117,6 @@ def load_results(path: str | Path) -> dict[str, Any]:
         raise ResultsFileError(f"{path}: no such file") from None
     except (OSError, ValueError, EOFError) as exc:
         raise ResultsFileError(f"{path}: not a readable .npz results file ({exc})") from None
-    if str(out.get("format", "")) != FORMAT:
-        raise ResultsFileError(f"{path}: not a {FORMAT} file")
+    if str(out.get("format", "")) != fmt:
+        raise ResultsFileError(f"{path}: not a {fmt} file")
     return out

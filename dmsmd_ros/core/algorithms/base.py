@@ -24,6 +24,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from ..gaussian import InfoGaussian, information_from_covariance
+from ..gvi import GviOptions
 from ..measurements import Measurement
 from ..scenario import Prior, Scenario
 from ..step_size import StepSize
@@ -68,6 +69,7 @@ class AgentContext:
     prior: Prior
     step_size: StepSize
     options: Mapping[str, Any] = field(default_factory=dict)
+    gvi: GviOptions = field(default_factory=GviOptions)  # how nonlinear likelihoods are applied
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, agent: int, **options: Any) -> AgentContext:
@@ -86,6 +88,7 @@ class AgentContext:
             prior=scenario.prior,
             step_size=scenario.step_size,
             options=dict(options),
+            gvi=scenario.gvi,
         )
 
     def alpha(self, t: int) -> float:
@@ -98,32 +101,50 @@ class AgentContext:
         missing neighbour's weight is spread proportionally (a timeout in the
         ROS layer, or a dropped message).
         """
-        w = {self.agent_id: self.weights[self.agent_id]}
-        for j in received:
-            w[j] = self.weights[j]
-        total = sum(w.values())
-        if len(w) == len(self.weights):
-            return w
-        return {k: v / total for k, v in w.items()}
+        return pooling_weights(self.agent_id, self.weights, received)
+
+
+def pooling_weights(agent_id: int, weights: Mapping[int, float], received: Sequence[int]) -> dict[int, float]:
+    """``A_ij`` over ``{i} ∪ received`` from the row ``weights`` of A, renormalized to sum to one
+    (unchanged when every neighbour is present); shared by every per-agent algorithm."""
+    w = {agent_id: weights[agent_id]}
+    for j in received:
+        w[j] = weights[j]
+    if len(w) == len(weights):
+        return w
+    total = sum(w.values())
+    return {k: v / total for k, v in w.items()}
 
 
 def prior_over(ctx: AgentContext, var_ids: Sequence[int], *, owner_only: bool = True) -> InfoGaussian:
     """The agent's prior over ``var_ids`` (DESIGN.md §3, "Prior").
 
-    Weak ``information * I`` at 0 for every variable; for an anchor variable a
-    strong ``anchor_information * I`` at its known position — held by the anchor
-    agent itself (``owner_only``), or by everyone (the centralized oracle).
+    Weak ``information * I`` at the prior mean (the origin by default) for every variable;
+    for an anchor variable a strong ``anchor_information * I`` at its known position — held
+    by the anchor agent itself (``owner_only``), or by everyone (the centralized oracle).
     """
     d = ctx.d
     k = len(var_ids)
     diag = np.full(k * d, ctx.prior.information)
-    eta = np.zeros(k * d)
+    if ctx.prior.mean == "zero":
+        eta = np.zeros(k * d)
+    else:
+        anchor_positions = np.array([ctx.anchors[a] for a in sorted(ctx.anchors)])
+        eta = np.tile(ctx.prior.information * ctx.prior.mean_point(anchor_positions), k)
     for pos, v in enumerate(var_ids):
         if v in ctx.anchors and (not owner_only or v == ctx.agent_id):
             sl = slice(pos * d, pos * d + d)
             diag[sl] = ctx.prior.anchor_information
             eta[sl] = ctx.prior.anchor_information * ctx.anchors[v]
     return InfoGaussian(tuple(var_ids), np.diag(diag), eta, d)
+
+
+def check_supported(module: Any, scenario: Scenario) -> None:
+    """An algorithm marked ``linear_only`` (the BP variants) runs only on relative positions."""
+    if getattr(module, "linear_only", False) and not scenario.linear:
+        others = sorted(set(scenario.models) - {"relative"})
+        raise ValueError(f"algorithm {module.name} supports only the relative-position model; the scenario has "
+                         f"{', '.join(others)} measurements (use centralized, full or marginal)")
 
 
 def check_inbox(ctx: AgentContext, step: int, inbox: Mapping[int, Message]) -> None:
