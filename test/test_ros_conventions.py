@@ -192,6 +192,10 @@ def test_installed_scenarios_are_found_by_name():
     assert resolve(str(Path(__file__).parents[1] / "scenarios" / "ring8.yaml")).name == "ring8.yaml"  # a path
     with pytest.raises(ScenarioNotFound, match=r"does not exist; installed scenarios: .*ring8"):
         resolve("ring9")
+    assert "uwb20" in installed_names() and "office7" not in installed_names()  # no mapping scenarios
+    for name in ("office7", str(Path(__file__).parents[1] / "scenarios" / "office7.yaml")):
+        with pytest.raises(ScenarioNotFound, match=r"is a scenario of the mapping example \(python -m dmsmd_ros.batch"):
+            resolve(name)
 
 
 def test_a_neighbours_message_after_the_wait_for_it_is_late_not_stale(context):

@@ -2,15 +2,22 @@
 
 The installed copies are in ``$(ros2 pkg prefix --share dmsmd_ros)/scenarios/`` (from a source
 tree without an install, in ``scenarios/`` of the tree).  A path that exists is always that file.
+The mapping example's scenarios (``dmsmd_mapping:`` files, for ``python -m dmsmd_ros.batch --mapping``)
+are installed beside them but are not scenarios of the estimation network: they are not listed, and
+naming one is an error that says so.
 """
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
+
+_MAPPING_TAG = re.compile(rb"^dmsmd_mapping\s*:", re.MULTILINE)
+_HEAD_BYTES = 65536  # where the format tag of a scenario file is looked for
 
 
 class ScenarioNotFound(ValueError):
-    """Neither a file nor the name of an installed scenario."""
+    """Neither a file nor the name of an installed scenario (or a scenario of the mapping example)."""
 
 
 def installed_dirs() -> list[Path]:
@@ -28,8 +35,25 @@ def installed_dirs() -> list[Path]:
     return [d for d in dirs if d.is_dir()]
 
 
+def is_mapping_scenario(path: Path) -> bool:
+    """``path`` is a scenario of the mapping example (its ``dmsmd_mapping:`` format tag)."""
+    try:
+        with open(path, "rb") as f:
+            return bool(_MAPPING_TAG.search(f.read(_HEAD_BYTES)))
+    except OSError:
+        return False
+
+
 def installed_names() -> list[str]:
-    return sorted({p.stem for d in installed_dirs() for p in d.glob("*.yaml")})
+    """The installed scenarios of the estimation network, by name."""
+    return sorted({p.stem for d in installed_dirs() for p in d.glob("*.yaml") if not is_mapping_scenario(p)})
+
+
+def _checked(path: Path, value: str) -> Path:
+    if is_mapping_scenario(path):
+        raise ScenarioNotFound(f"{value!r} is a scenario of the mapping example (python -m dmsmd_ros.batch "
+                               f"--mapping {path}), not of the estimation network")
+    return path
 
 
 def resolve(value: str) -> Path:
@@ -37,12 +61,12 @@ def resolve(value: str) -> Path:
     (``ring8`` or ``ring8.yaml``)."""
     path = Path(value).expanduser()
     if path.exists():
-        return path
+        return _checked(path, value)
     if "/" not in value:
         name = value if value.endswith((".yaml", ".yml")) else value + ".yaml"
         for d in installed_dirs():
             if (d / name).is_file():
-                return d / name
+                return _checked(d / name, value)
     names = installed_names()
     where = f"; installed scenarios: {', '.join(names)} (in {installed_dirs()[0]})" if names else ""
     raise ScenarioNotFound(f"file {value!r} does not exist{where}")
