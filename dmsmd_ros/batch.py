@@ -38,7 +38,9 @@ COLUMNS = [
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m dmsmd_ros.batch", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m dmsmd_ros.batch", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog="examples:\n" + __doc__.split("Examples::\n\n")[1].split("\n\n")[0])
     cli.add_scenario_arguments(p, default_agents=12, default_graph="geometric")
     cli.add_algorithm_arguments(p)
     cli.add_pooling_arguments(p)
@@ -56,6 +58,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    return cli.run_interruptible(_main, argv)
+
+
+def _main(argv: list[str] | None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if any(a == "--mapping" or a.startswith("--mapping=") for a in argv):
         from .mapping.batch import main as mapping_main

@@ -30,6 +30,11 @@ the rounds of the last step, whose messages it uses).  The options come from the
 Everything received is decoded by :mod:`dmsmd_ros.ros.wire`; a rejection is
 counted per reason (status topic, ``rejected.<reason>``) and logged once per
 reason and sender.
+
+The node is ``<namespace>/agent_<agent_id>`` (namespace ``/dmsmd`` unless remapped with
+``-r __ns:=``); its topics are relative names under it (:mod:`.topics`).  The executable takes
+the node name from the ``agent_id`` its ROS arguments give it (:mod:`.rosargs`), so a
+parameters file alone starts the right node.
 """
 
 from __future__ import annotations
@@ -39,7 +44,6 @@ import time
 from collections import Counter, defaultdict
 from collections.abc import Callable
 from functools import partial
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -57,8 +61,9 @@ from ..core.scenario import Scenario, ScenarioError, load_scenario
 from . import qos, topics, wire
 from .faults import ReceiveFaults
 from .graph import subscriber_matched
-from .params import BOOL, DBL, INT, STR, ParameterTable, declare_all
+from .params import BOOL, DBL, INT, STR, ParameterTable, ReplacedParameterError, declare_all
 from .params import describe as _desc
+from .scenario_files import ScenarioNotFound, resolve
 from .tap import PublisherTap, listened, tapped
 from .ticker import Ticker, periodic
 
@@ -71,8 +76,9 @@ class ConfigurationError(ValueError):
 
 #: name -> (default, descriptor); declared up front by every agent node
 AGENT_PARAMETERS: ParameterTable = {
-    "agent_id": (-1, _desc("this agent's id, 0..n-1 (required)", INT)),
-    "scenario": ("", _desc("scenario YAML file (required); the agent reads only its own row", STR)),
+    "agent_id": (-1, _desc("this agent's id, 0..n-1; the node is named agent_<agent_id>", INT, required=True)),
+    "scenario": ("", _desc("scenario: the name of an installed one (ring8) or a YAML file; every agent and the "
+                           "world need the same", STR, required=True)),
     "algorithm": ("marginal", _desc("marginal | full | gabp | gabp_online | cbp", STR)),
     "mode": ("sync", _desc("sync (rounds keyed by step) | async (timer at rate)", STR)),
     "rate": (20.0, _desc("async: steps per second; sync: watchdog rate", DBL, float_range=(0.01, 10000.0))),
@@ -91,7 +97,6 @@ AGENT_PARAMETERS: ParameterTable = {
     "qos_depth": (200, _desc("history depth of marginal and measurement subscriptions", INT,
                              int_range=(1, 100000))),
     "qos_reliability": ("reliable", _desc("reliable | best_effort (marginals)", STR)),
-    "namespace": (topics.DEFAULT_NAMESPACE, _desc("topic namespace", STR)),
     "status_every": (10, _desc("publish the status every this many steps (and when waiting)", INT,
                                int_range=(1, 1000000))),
     "estimate_every": (1, _desc("publish the estimate every this many steps", INT, int_range=(1, 1000000))),
@@ -118,12 +123,15 @@ AGENT_PARAMETERS: ParameterTable = {
 
 
 class AgentNode(Node):
-    """One agent of the network.  ``scenario`` may be passed directly by the in-process driver."""
+    """One agent of the network, the node ``<namespace>/agent_<agent_id>`` (``node_name`` None: from
+    the ``agent_id`` of ``parameter_overrides``).  ``scenario`` may be passed directly by the
+    in-process driver."""
 
     def __init__(
         self,
         *,
-        node_name: str = "dmsmd_agent",
+        node_name: str | None = None,
+        namespace: str = topics.DEFAULT_NAMESPACE,
         scenario: Scenario | None = None,
         parameter_overrides: list[rclpy.parameter.Parameter] | None = None,
         context: rclpy.context.Context | None = None,
@@ -134,12 +142,22 @@ class AgentNode(Node):
     ) -> None:
         # lightweight (the in-process driver): no parameter services and no /rosout publisher,
         # which makes creating hundreds of nodes fast and keeps DDS discovery small
-        super().__init__(node_name, context=context, parameter_overrides=parameter_overrides,
+        if node_name is None:
+            given = [o.value for o in parameter_overrides or [] if o.name == "agent_id"]
+            node_name = f"agent_{given[-1]}" if given and isinstance(given[-1], int) and given[-1] >= 0 else "agent"
+        super().__init__(node_name, namespace=namespace, context=context, parameter_overrides=parameter_overrides,
                          start_parameter_services=not lightweight, enable_rosout=not lightweight)
-        self.params = p = declare_all(self, AGENT_PARAMETERS)
+        try:
+            self.params = p = declare_all(self, AGENT_PARAMETERS)
+        except ReplacedParameterError as exc:
+            raise ConfigurationError(str(exc)) from None
         self.scenario = scenario if scenario is not None else _load(p["scenario"])
         _validate(p, self.scenario)
         self.scenario = _with_pooling_parameters(p, self.scenario)
+        if self.get_name() != f"agent_{p['agent_id']}":
+            raise ConfigurationError(f"this node is {self.get_fully_qualified_name()} but has agent_id "
+                                     f"{p['agent_id']}: an agent's node is agent_<agent_id> (its neighbours find it "
+                                     "by that name)")
         if p["step_size"]:
             from ..core.cli import parse_step_size
 
@@ -163,13 +181,14 @@ class AgentNode(Node):
         self.pooled = self.phased and self.ctx.pooling.estimate == "pooled"
         if self.rounds > 1 and self.mode != "sync":
             raise ConfigurationError(f"rounds = {self.rounds} needs mode sync (async mode pools once per step)")
-        self.ns = p["namespace"]
+        self.ns = self.get_namespace()  # the topics are relative names under it
         self.on_step = on_step
         self.counters: Counter[str] = Counter()
         self.rejected: Counter[str] = Counter()
         self._logged: set[tuple[str, int | str]] = set()
         self.bytes_sent = 0
         self.messages_sent = 0
+        self.messages_received = 0  # neighbour messages accepted
         self.finished = False
         self.first_step_at: float | None = None  # when the first step completed (rates after start-up)
         self.on_finish: Callable[[], None] | None = None
@@ -200,18 +219,19 @@ class AgentNode(Node):
         data_qos = qos.data_profile(int(p["qos_depth"]), p["qos_reliability"])
         meas_qos = qos.data_profile(int(p["qos_depth"]))
         # tap: the driver's recording (tap.py) gets what these publish
+        rel = topics.RELATIVE  # relative names: the topics live under the node's namespace
         self._pub_to = {
-            j: tapped(self.create_publisher(wire.Float64MultiArray, topics.marginal(self.ns, i, j), data_qos), tap)
+            j: tapped(self.create_publisher(wire.Float64MultiArray, topics.marginal(rel, i, j), data_qos), tap)
             for j in self.ctx.neighbors
         }
-        self._pub_estimate = tapped(self.create_publisher(wire.PoseWithCovarianceStamped, topics.estimate(self.ns, i),
+        self._pub_estimate = tapped(self.create_publisher(wire.PoseWithCovarianceStamped, topics.estimate(rel, i),
                                                           qos.report_profile()), tap)
-        self._pub_status = tapped(self.create_publisher(wire.DiagnosticArray, topics.status(self.ns, i),
+        self._pub_status = tapped(self.create_publisher(wire.DiagnosticArray, topics.status(rel, i),
                                                         qos.report_profile()), tap)
         for j in self.ctx.neighbors:
-            self.create_subscription(wire.Float64MultiArray, topics.marginal(self.ns, j, i),
+            self.create_subscription(wire.Float64MultiArray, topics.marginal(rel, j, i),
                                      partial(self._on_marginal_raw, j), data_qos, raw=True)
-        self.create_subscription(wire.Float64MultiArray, topics.measurements(self.ns, i), self._on_measurements,
+        self.create_subscription(wire.Float64MultiArray, topics.measurements(rel, i), self._on_measurements,
                                  meas_qos, raw=True)
 
         # state
@@ -225,6 +245,10 @@ class AgentNode(Node):
         self._heard: dict[int, float] = {}
         self._listening: set[int] = set()  # neighbours whose own subscription to my messages has matched
         self._misses: Counter[int] = Counter()
+        # late messages: sender -> the highest step of its messages accepted or counted late, and the first
+        # step taken without it since its last accepted message
+        self._latest_from: dict[int, tuple[int, int]] = {}
+        self._missed_from: dict[int, tuple[int, int]] = {}
         self.silent: set[int] = set()
         self._ahead: dict[int, Message] = {}  # sender -> latest valid message two or more steps ahead
         self._step_started = time.monotonic()
@@ -285,12 +309,23 @@ class AgentNode(Node):
             return
         if self.mode == "async":
             self._heard_from(sender)
+            self.messages_received += 1
             self._latest[sender] = (time.monotonic(), m)
             return
         t = self.state.step
         key = (m.step, m.round)
         last = int(self.params["steps"])
         if key < self._key():
+            if self._is_late(sender, key):
+                # the neighbour's next message, for a step (round) taken without it (after `timeout`, or while
+                # it was silent): genuine traffic that came too late (the neighbour was itself waiting), not
+                # a rejection.  A silent neighbour is then alive and only behind: wait for it again, or
+                # this agent runs ahead of it and every message of it arrives late.
+                self._latest_from[sender] = key
+                self.counters["late"] += 1
+                if sender in self.silent:
+                    self._end_silence(sender)
+                return
             self.reject("stale", sender, f"message for {_step_text(key, self.rounds)}, agent is at "
                         f"{_step_text(self._key(), self.rounds)}")
             return
@@ -303,6 +338,9 @@ class AgentNode(Node):
             return
         # accepted: only now may it end a silence or count as evidence that I am behind
         self._heard_from(sender)
+        self.messages_received += 1
+        self._latest_from[sender] = max(key, self._latest_from.get(sender, (-1, 0)))
+        self._missed_from.pop(sender, None)
         if last and m.step == last and not self.pooled:
             self.counters["after_last_step"] += 1  # a neighbour's final message: no step of mine uses it
             return
@@ -315,9 +353,12 @@ class AgentNode(Node):
         """An accepted message from ``sender``: it is alive (its silence, if any, ends)."""
         self._heard[sender] = time.monotonic()
         if sender in self.silent:
-            self.silent.discard(sender)
-            self._misses[sender] = 0
-            self.get_logger().info(f"neighbour {sender} is back", throttle_duration_sec=10.0)
+            self._end_silence(sender)
+
+    def _end_silence(self, sender: int) -> None:
+        self.silent.discard(sender)
+        self._misses[sender] = 0
+        self.get_logger().info(f"neighbour {sender} is back", throttle_duration_sec=10.0)
 
     def _on_measurements(self, msg: bytes) -> None:
         try:
@@ -344,9 +385,13 @@ class AgentNode(Node):
             self.counters["measurements_stale"] += 1
             return
         last = int(self.params["steps"])
-        if batch.step >= t + int(self.params["max_future"]) or (last and batch.step >= last):
+        if batch.step >= t + int(self.params["max_future"]):
             self.reject("future", "world", f"measurements for step {batch.step}, agent is at step {t}"
                         + (f" of {last}" if last else ""))
+            return
+        if last and batch.step >= last:
+            # a world that does not know this agent's `steps` serves beyond them: no step of mine uses it
+            self.counters["measurements_after_last_step"] += 1
             return
         if batch.step in self._meas:
             self.counters["measurements_repeated"] += 1
@@ -399,11 +444,27 @@ class AgentNode(Node):
             inbox = self._inbox.pop(self._key(), {})
             for j in inbox:
                 self._misses[j] = 0
+            if len(inbox) < len(self.ctx.neighbors):
+                self._note_steps_without(self._key(), inbox)
             if self.phased:
                 self._do_combine(inbox)
             else:
                 self._do_step(inbox, self._meas.pop(t))
             self._ready_since = None
+
+    def _note_steps_without(self, key: tuple[int, int], inbox: dict[int, Message]) -> None:
+        """The step (round) ``key`` is taken without the neighbours missing from ``inbox`` (timed out,
+        or silent)."""
+        for j in self.ctx.neighbors:
+            if j not in inbox:
+                self._missed_from.setdefault(j, key)
+
+    def _is_late(self, sender: int, key: tuple[int, int]) -> bool:
+        """A message for a past ``(step, round)`` is late (not stale) when it is the sender's next one
+        (its messages come in order) and that step was taken without it; a copy of one already seen,
+        or of a step that had the sender's message, is stale."""
+        since = self._missed_from.get(sender)
+        return since is not None and since <= key and key > self._latest_from.get(sender, (-1, 0))
 
     def _start_if_ready(self) -> bool:
         """Publish the step-0 messages once neighbours listen (DDS discovery takes a moment)."""
@@ -425,8 +486,8 @@ class AgentNode(Node):
         return True
 
     def _neighbours_listening(self) -> bool:
-        """Every neighbour's own node (``agent_<j>``) has matched my publisher to it (a stray
-        subscriber on the topic does not count: see :mod:`.graph`)."""
+        """Every neighbour's own node (``agent_<j>`` of my namespace) has matched my publisher to it
+        (a stray subscriber on the topic does not count: see :mod:`.graph`)."""
         for j, pub in self._pub_to.items():
             if j not in self._listening and subscriber_matched(self, pub, f"agent_{j}"):
                 self._listening.add(j)
@@ -633,6 +694,18 @@ class AgentNode(Node):
             v[f"rejected.{k}"] = c
         return v
 
+    def end_summary(self) -> str:
+        """The executable's last log line: what this agent did."""
+        steps = int(self.params["steps"])
+        rejected = sum(self.rejected.values())
+        reasons = ", ".join(f"{k} {c}" for k, c in sorted(self.rejected.items()))
+        c = self.counters
+        return (f"agent {self.agent_id}: step {self.state.step}" + (f" of {steps}" if steps else "")
+                + f", {self.messages_sent} messages sent ({self.bytes_sent:,} bytes), {self.messages_received} "
+                f"received, {rejected} rejected" + (f" ({reasons})" if reasons else "")
+                + f", {c['timeouts']} timeouts, {c['late']} late, {c['catch_ups']} catch-ups"
+                + (f", silent neighbours {sorted(self.silent)}" if self.silent else ""))
+
     def _publish_status(self, force: bool = False) -> None:
         now = time.monotonic()
         if not force and now - self._last_status < 0.25:
@@ -689,15 +762,19 @@ def _step_text(key: tuple[int, int], rounds: int) -> str:
     return f"step {key[0]}" if rounds == 1 else f"step {key[0]} round {key[1]}"
 
 
-def _load(path: str) -> Scenario:
-    if not path:
-        raise ConfigurationError("parameter scenario is required (a scenario YAML file)")
-    if not Path(path).exists():
-        raise ConfigurationError(f"parameter scenario: file {path!r} does not exist")
+def _load(value: str) -> Scenario:
+    """The scenario of parameter ``scenario``: a file, or the name of an installed one."""
+    if not value:
+        raise ConfigurationError("parameter scenario is required (an installed scenario's name, such as ring8, "
+                                 "or a scenario YAML file)")
+    try:
+        path = resolve(value)
+    except ScenarioNotFound as exc:
+        raise ConfigurationError(f"parameter scenario: {exc}") from None
     try:
         return load_scenario(path)
     except ScenarioError as exc:
-        raise ConfigurationError(f"scenario {path!r}: {exc}") from None
+        raise ConfigurationError(f"scenario {str(path)!r}: {exc}") from None
 
 
 def _validate(p: dict[str, Any], scenario: Scenario) -> None:
@@ -716,31 +793,58 @@ def _validate(p: dict[str, Any], scenario: Scenario) -> None:
         raise ConfigurationError(f"parameter mode {p['mode']!r} is unknown; choose sync or async")
     if p["qos_reliability"] not in qos.RELIABILITY:
         raise ConfigurationError(f"parameter qos_reliability {p['qos_reliability']!r}: use reliable or best_effort")
+
+
+USAGE = [
+    "ros2 run dmsmd_ros agent --ros-args -p agent_id:=N -p scenario:=NAME|FILE [-p NAME:=VALUE ...]",
+    "ros2 run dmsmd_ros agent --ros-args --params-file FILE [-r __ns:=/NAMESPACE]",
+]
+ABOUT = """One agent of a dmsmd network (consensus on marginal densities): it exchanges marginals with its
+neighbours' agents and takes its measurements from the world node. The node is
+<namespace>/agent_<agent_id>, namespace /dmsmd unless remapped (-r __ns:=/x, or a launch file's
+namespace); its topics are relative names under it: agent_<i>/to_<j>, agent_<i>/measurements,
+agent_<i>/estimate, agent_<i>/status."""
+NOTES = """A parameters file from `ros2 param dump /dmsmd/agent_3`, or a /** file with agent_id in it, names
+the node (agent_3) by itself; -p agent_id:=N picks one agent of a file that holds several. Integers are
+accepted for double parameters (-p rate:=5).
+
+Without ros2cli (ROS 2 from PyPI) the executable is install/dmsmd_ros/lib/dmsmd_ros/agent. Exit status:
+0 when done (steps reached, with exit_when_done) or stopped by SIGINT or SIGTERM, 2 on bad
+parameters. It ends with one log line: steps, messages, rejections, timeouts."""
+EXAMPLES = [
+    "ros2 run dmsmd_ros agent --ros-args -p agent_id:=3 -p scenario:=ring8 -p steps:=200",
+    "ros2 param dump /dmsmd/agent_3 > a3.yaml && ros2 run dmsmd_ros agent --ros-args --params-file a3.yaml",
+]
+
+
+def help_text() -> str:
+    from .params import help_text as render
+
+    return render(usage=USAGE, about=ABOUT, table=AGENT_PARAMETERS, notes=NOTES, examples=EXAMPLES)
+
+
+def node_name_from_args(argv: list[str]) -> str:
+    """The node's name, ``agent_<agent_id>``, from the ROS arguments (:mod:`.rosargs`)."""
+    from .rosargs import AmbiguousAgent, agent_node_name
+
     try:
-        topics.check_namespace(p["namespace"])
-    except ValueError as exc:
-        raise ConfigurationError(f"parameter namespace: {exc}") from None
-
-
-def agent_id_from_args(argv: list[str]) -> int | None:
-    """``agent_id:=N`` from ``--ros-args -p`` (to name the node ``agent_N``)."""
-    for k, a in enumerate(argv):
-        if a in ("-p", "--param") and k + 1 < len(argv) and argv[k + 1].startswith("agent_id:="):
-            try:
-                return int(argv[k + 1].split(":=", 1)[1])
-            except ValueError:
-                return None
-    return None
+        return agent_node_name(argv, topics.DEFAULT_NAMESPACE)
+    except AmbiguousAgent as exc:
+        raise ConfigurationError(str(exc)) from None
 
 
 def main(args: list[str] | None = None) -> int:
+    from .rosargs import wants_help
     from .runner import run_node
 
     argv = sys.argv if args is None else args
-    aid = agent_id_from_args(argv)
-    name = f"agent_{aid}" if aid is not None and aid >= 0 else "dmsmd_agent"
-    return run_node(lambda: AgentNode(node_name=name), args, exit_attr="finished")
+    if wants_help(argv):
+        print(help_text(), end="")
+        return 0
+    return run_node(lambda: AgentNode(node_name=node_name_from_args(argv)), args, exit_attr="finished")
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from dmsmd_ros.ros import stop as _stop
+
+    sys.exit(_stop.run(main))
