@@ -65,6 +65,14 @@ class InfoGaussian:
         if len(set(self.var_ids)) != len(self.var_ids):
             raise ValueError(f"repeated variable ids {self.var_ids}")
 
+    @classmethod
+    def trusted(cls, var_ids: tuple[int, ...], info: np.ndarray, eta: np.ndarray, d: int) -> InfoGaussian:
+        """The same object without the shape checks of ``__post_init__``: for the step functions'
+        own results, whose shapes follow from validated inputs (:mod:`.stacked`)."""
+        g = object.__new__(cls)
+        g.__dict__.update(var_ids=var_ids, info=info, eta=eta, d=d)  # what the frozen __init__ stores
+        return g
+
     @property
     def dim(self) -> int:
         return len(self.var_ids) * self.d

@@ -22,6 +22,7 @@ from .gaussian import InfoGaussian
 from .likelihoods import MODELS
 from .likelihoods.relative import relative_jacobian
 from .scenario import Scenario
+from .stacked import STACKED_LIKELIHOOD_MAX_DIM, linear_update
 
 __all__ = ["Measurement", "for_agent", "generate", "generate_step", "likelihood_update", "pair_information",
            "relative_jacobian", "stacked_pair_information"]
@@ -96,6 +97,10 @@ def likelihood_update(
     if not measurements:
         return g
     if all(MODELS[m.model].linear for m in measurements):
+        if g.dim <= STACKED_LIKELIHOOD_MAX_DIM:  # small beliefs (the marginal form): one bincount for all
+            j_pairs, hw = _stacked_pair_terms([noise_information(m.noise_cov) for m in measurements])
+            return linear_update(g, tuple((m.observer, m.target) for m in measurements), j_pairs, hw,
+                                 np.array([m.z for m in measurements]), alpha)
         info = g.info.copy()
         eta = g.eta.copy()
         for m in measurements:
@@ -131,6 +136,23 @@ def pair_information(noise_information: np.ndarray, z: np.ndarray) -> tuple[np.n
 
 
 _PAIR_CACHE: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+_STACKED_CACHE: dict[tuple[bytes, ...], tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _stacked_pair_terms(noise_informations: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """``(H^T W H, H^T W)`` of several noise informations, stacked ``(M, 2d, 2d)``, ``(M, 2d, d)``;
+    memoized (an agent's measurements come with the same covariances every step)."""
+    key = tuple(w.tobytes() for w in noise_informations)
+    hit = _STACKED_CACHE.get(key)
+    if hit is None:
+        terms = [_pair_terms(w) for w in noise_informations]
+        hit = (np.stack([t[0] for t in terms]), np.stack([t[1] for t in terms]))
+        for a in hit:
+            a.setflags(write=False)
+        if len(_STACKED_CACHE) > 4096:
+            _STACKED_CACHE.clear()
+        _STACKED_CACHE[key] = hit
+    return hit
 
 
 def _pair_terms(noise_information: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -84,6 +84,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 
+from .. import stacked
 from ..gaussian import InfoGaussian, marginalize, merge_and_pool
 from ..measurements import Measurement, likelihood_update
 from .base import (
@@ -109,7 +110,12 @@ class MarginalState:
 
 
 def generate_messages(ctx: AgentContext, step: int, belief: InfoGaussian) -> dict[int, InfoGaussian]:
-    """Message generation: the marginal of ``p_i`` on ``S_ij`` for each neighbour j."""
+    """Message generation: the marginal of ``p_i`` on ``S_ij`` for each neighbour j (Schur
+    complements, DESIGN.md §2) — all of them from one batched factorization
+    (:func:`dmsmd_ros.core.stacked.all_marginals`) when the belief has the agent's layout."""
+    plan = stacked.marginal_plan(ctx)
+    if belief.var_ids == plan.var_ids:
+        return stacked.all_marginals(plan, belief)
     return {j: marginalize(belief, ctx.shared[j]) for j in ctx.neighbors}
 
 
@@ -129,16 +135,27 @@ def pool(ctx: AgentContext, state: MarginalState, inbox: Mapping[int, Message]) 
     ``v_i = p_i^{A_ii} prod_j (p_i(X_i \\ S_ij | S_ij) p_ji(S_ij))^{A_ij}``, computed by
     :func:`~dmsmd_ros.core.gaussian.merge_and_pool` (the fused form of
     ``geometric_mean`` over ``edge_merge``; my own marginal on ``S_ij`` is the
-    message I sent j, ``state.sent[j]``).
+    message I sent j, ``state.sent[j]``); with the agent's layout every merge is one stacked
+    operation (:func:`dmsmd_ros.core.stacked.merge_and_pool`).
     """
     received = [j for j in ctx.neighbors if j in inbox]
     weights = ctx.pooling_weights(received)
+    shared = ctx.shared
     for j in received:
-        if inbox[j].gaussian.var_ids != ctx.shared[j]:
+        if inbox[j].gaussian.var_ids != shared[j]:
             raise StepInputError(
                 f"agent {ctx.agent_id}: marginal from {j} is over {inbox[j].gaussian.var_ids}, "
-                f"expected {ctx.shared[j]}"
+                f"expected {shared[j]}"
             )
+    plan = stacked.marginal_plan(ctx)
+    sent = state.sent
+    if state.belief.var_ids == plan.var_ids:
+        if not isinstance(sent, stacked.Marginals):  # a state built elsewhere: its marginals one by one
+            sent = [sent[j] for j in received]
+            if any(g.var_ids != shared[j] for g, j in zip(sent, received, strict=True)):
+                raise StepInputError(f"agent {ctx.agent_id}: the state's own marginals are not over S_ij")
+        return stacked.merge_and_pool(plan, state.belief, received, [inbox[j].gaussian for j in received], sent,
+                                      [weights[j] for j in received])
     merges = [(inbox[j].gaussian, state.sent[j]) for j in received]
     return merge_and_pool(state.belief, merges, weights[ctx.agent_id], [weights[j] for j in received])
 
