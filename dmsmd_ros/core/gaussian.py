@@ -127,7 +127,7 @@ def check_information(info: np.ndarray, *, what: str = "information matrix") -> 
 def is_healthy(g: InfoGaussian) -> bool:
     """A belief the estimator can go on from: finite, and an information matrix that
     Cholesky accepts (symmetry is kept by construction: every update symmetrizes)."""
-    if not (np.all(np.isfinite(g.eta)) and np.all(np.isfinite(g.info))):
+    if not (np.isfinite(g.eta).all() and np.isfinite(g.info).all()):
         return False
     return dpotrf(g.info, lower=1, clean=0)[1] == 0
 

@@ -98,7 +98,7 @@ def likelihood_update(
         return g
     if all(MODELS[m.model].linear for m in measurements):
         if g.dim <= STACKED_LIKELIHOOD_MAX_DIM:  # small beliefs (the marginal form): one bincount for all
-            j_pairs, hw = _stacked_pair_terms([noise_information(m.noise_cov) for m in measurements])
+            j_pairs, hw = _stacked_pair_terms(measurements, noise_information)
             return linear_update(g, tuple((m.observer, m.target) for m in measurements), j_pairs, hw,
                                  np.array([m.z for m in measurements]), alpha)
         info = g.info.copy()
@@ -136,16 +136,18 @@ def pair_information(noise_information: np.ndarray, z: np.ndarray) -> tuple[np.n
 
 
 _PAIR_CACHE: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
-_STACKED_CACHE: dict[tuple[bytes, ...], tuple[np.ndarray, np.ndarray]] = {}
+_STACKED_CACHE: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
 
 
-def _stacked_pair_terms(noise_informations: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """``(H^T W H, H^T W)`` of several noise informations, stacked ``(M, 2d, 2d)``, ``(M, 2d, d)``;
-    memoized (an agent's measurements come with the same covariances every step)."""
-    key = tuple(w.tobytes() for w in noise_informations)
+def _stacked_pair_terms(measurements: Sequence[Measurement],
+                        noise_information: Callable[[np.ndarray], np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """``(H^T W H, H^T W)`` of the measurements' noise informations ``W = noise_information(R)``, stacked
+    ``(M, 2d, 2d)``, ``(M, 2d, d)``; memoized by the covariances (an agent's measurements come with the
+    same covariances every step) and the function."""
+    key = (noise_information, *(np.ascontiguousarray(m.noise_cov, dtype=float).tobytes() for m in measurements))
     hit = _STACKED_CACHE.get(key)
     if hit is None:
-        terms = [_pair_terms(w) for w in noise_informations]
+        terms = [_pair_terms(noise_information(m.noise_cov)) for m in measurements]
         hit = (np.stack([t[0] for t in terms]), np.stack([t[1] for t in terms]))
         for a in hit:
             a.setflags(write=False)

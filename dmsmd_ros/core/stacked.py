@@ -35,6 +35,7 @@ import numpy as np
 from .gaussian import InfoGaussian, NotPositiveDefiniteError
 
 _BORDER = 1e300  # the bordered matrix's corner (as in the vectorized engine); only the last pivot sees it
+_BORDER_CELL = np.array([_BORDER])
 #: beliefs up to this many scalars use the stacked likelihood update (a ``bincount`` of ``D^2`` bins)
 STACKED_LIKELIHOOD_MAX_DIM = 64
 
@@ -55,12 +56,13 @@ class MarginalPlan:
     sizes: tuple[int, ...]  # scalar size of each S_ij
     offsets: tuple[int, ...]  # start of each neighbour's part in the flat layout (and the total at the end)
     gather: np.ndarray  # (m, D + 1, D + 1): the bordered matrices, indices into [info (D*D), eta (D), BIG]
-    r_mask: np.ndarray  # (m, D + 1, D + 1): 1 in the columns of R_ij (the factor's columns the Schur terms use)
+    r_mask: np.ndarray  # (m, 1, D + 1): 1 in the columns of R_ij (the factor's columns the Schur terms use)
     out: np.ndarray  # flat layout <- the m bordered matrices: each S x S block, then its border-row part
     out_t: np.ndarray  # the same with every block transposed (for the symmetrization)
     targets: tuple[np.ndarray, ...]  # per neighbour: where its part of the flat layout lands in [info (D*D), eta]
     all_targets: np.ndarray  # every neighbour's, concatenated
     weights: np.ndarray  # the flat layout's pooling weights A_ij with every neighbour present
+    counts: np.ndarray  # numbers per neighbour in the flat layout
 
 
 class Marginals(dict):
@@ -93,8 +95,8 @@ def _build_plan(ctx: Any) -> MarginalPlan:
     shared = tuple(tuple(ctx.shared[j]) for j in nb)
     size = dim + 1
     big = dim * dim + dim
-    gather = np.empty((m, size, size), dtype=np.intp)
-    r_mask = np.zeros((m, size, size))
+    gather = np.empty((m, size, size), dtype=np.int32)  # int32: half the memory a step reads
+    r_mask = np.zeros((m, 1, size))  # broadcast over the rows
     out, out_t, targets, weights, offsets = [], [], [], [], [0]
     for k, (j, sv) in enumerate(zip(nb, shared, strict=True)):
         s = scal(sv)
@@ -104,7 +106,7 @@ def _build_plan(ctx: Any) -> MarginalPlan:
         gather[k, -1, :-1] = dim * dim + order
         gather[k, :-1, -1] = dim * dim + order
         gather[k, -1, -1] = big
-        r_mask[k, :, : len(r)] = 1.0
+        r_mask[k, 0, : len(r)] = 1.0
         rows = np.arange(len(r), dim)
         base = k * size * size
         border = base + dim * size + rows
@@ -117,9 +119,9 @@ def _build_plan(ctx: Any) -> MarginalPlan:
         return np.concatenate(xs) if xs else np.zeros(0, dt)
 
     plan = MarginalPlan(var_ids, d, dim, nb, shared, tuple(len(s) * d for s in shared), tuple(offsets), gather,
-                        r_mask, cat(out, np.intp), cat(out_t, np.intp), tuple(targets), cat(targets, np.intp),
-                        cat(weights, float))
-    for a in (gather, r_mask, plan.out, plan.out_t, *targets, plan.all_targets, plan.weights):
+                        r_mask, cat(out, np.int32), cat(out_t, np.int32), tuple(targets), cat(targets, np.intp),
+                        cat(weights, float), np.diff(offsets))
+    for a in (gather, r_mask, plan.out, plan.out_t, *targets, plan.all_targets, plan.weights, plan.counts):
         a.setflags(write=False)
     return plan
 
@@ -131,9 +133,11 @@ def _cholesky_stack(a: np.ndarray) -> np.ndarray:
             return np.linalg.cholesky(a)
         except np.linalg.LinAlgError:
             raise NotPositiveDefiniteError("information matrix is not positive definite") from None
-    with np.errstate(invalid="ignore"):
-        f = _CHOLESKY_LO(a, signature="d->d")  # numpy.linalg.cholesky's own kernel, without its wrapper
-    if np.isnan(f[:, 0, 0]).any():  # a failed factorization is all NaN
+    try:  # numpy.linalg.cholesky's own kernel without its wrapper (whose errstate costs more than the kernel)
+        f = _CHOLESKY_LO(a, signature="d->d")
+    except RuntimeWarning:  # a failure, with warnings turned into errors
+        raise NotPositiveDefiniteError("information matrix is not positive definite") from None
+    if np.isnan(f[:, 0, 0]).any():  # a failed factorization is all NaN (numpy warns "invalid value")
         raise NotPositiveDefiniteError("information matrix is not positive definite")
     return f
 
@@ -158,12 +162,7 @@ def all_marginals(plan: MarginalPlan, belief: InfoGaussian) -> Marginals:
     if not plan.neighbors:
         out.flat = np.zeros(0)
         return out
-    dim = plan.dim
-    ext = np.empty(dim * dim + dim + 1)
-    ext[: dim * dim] = belief.info.ravel()
-    ext[dim * dim : dim * dim + dim] = belief.eta
-    ext[-1] = _BORDER
-    a = ext[plan.gather]
+    a = np.concatenate((belief.info.ravel(), belief.eta, _BORDER_CELL))[plan.gather]
     fr = _cholesky_stack(a) * plan.r_mask
     q = (a - fr @ fr.transpose(0, 2, 1)).ravel()
     flat = 0.5 * (q[plan.out] + q[plan.out_t])  # eta entries: 0.5 (x + x) = x exactly
@@ -178,12 +177,14 @@ def all_marginals(plan: MarginalPlan, belief: InfoGaussian) -> Marginals:
 
 
 def merge_and_pool(plan: MarginalPlan, own: InfoGaussian, received: Sequence[int], incoming: Sequence[InfoGaussian],
-                   own_marginals: Sequence[InfoGaussian] | Marginals, weights: Sequence[float]) -> InfoGaussian:
+                   own_marginals: Sequence[InfoGaussian] | Marginals,
+                   weights: Sequence[float] | None) -> InfoGaussian:
     """``v_i = Lambda_i + sum_j w_j E_j (Lambda_ji - Lambda_ij) E_j^T`` (same for eta; eq. (m_mixed), the
     fused edge merging and geometric pooling of :func:`dmsmd_ros.core.gaussian.merge_and_pool`), every
     neighbour in one weighted ``bincount``.  ``incoming[k]`` and ``own_marginals[k]`` are over
-    ``S_{i, received[k]}`` (checked by the caller), ``weights[k]`` their pooling weights; ``own_marginals``
-    may be the :class:`Marginals` of every neighbour (its flat layout is then used as it is)."""
+    ``S_{i, received[k]}`` (checked by the caller), ``weights[k]`` their pooling weights (None: every
+    neighbour received, the weights ``A_ij`` of the plan); ``own_marginals`` may be the :class:`Marginals`
+    of every neighbour (its flat layout is then used as it is)."""
     dim = plan.dim
     if not received:
         return InfoGaussian.trusted(own.var_ids, 0.5 * (own.info + own.info.T), own.eta.copy(), own.d)
@@ -194,7 +195,7 @@ def merge_and_pool(plan: MarginalPlan, own: InfoGaussian, received: Sequence[int
             mine = own_marginals.flat
         else:
             mine = np.concatenate([x for g in own_marginals for x in (g.info.ravel(), g.eta)])
-        w = np.repeat(np.asarray(weights, dtype=float), np.diff(plan.offsets))
+        w = plan.weights if weights is None else np.repeat(np.asarray(weights, dtype=float), plan.counts)
     else:
         k_of = {j: k for k, j in enumerate(plan.neighbors)}
         ks = [k_of[j] for j in received]

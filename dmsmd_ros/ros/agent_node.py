@@ -122,6 +122,17 @@ AGENT_PARAMETERS: ParameterTable = {
 }
 
 
+#: what a lightweight node (the in-process driver's) leaves out besides parameter services and /rosout
+LIGHTWEIGHT_OVERRIDE = rclpy.parameter.Parameter("start_type_description_service", value=False)
+
+
+def watchdog_period(rate: float, timeout: float) -> float:
+    """Sync mode: seconds between two watchdog runs (start, timeouts, catch-up, status heartbeat):
+    ``1 / rate``, but at least a 40th of the timeout, and at most 20 ms unless the timeout is longer
+    than 0.8 s (a timeout is then noticed within 2.5% of it)."""
+    return min(1.0 / rate, max(0.02, timeout / 40.0))
+
+
 class AgentNode(Node):
     """One agent of the network, the node ``<namespace>/agent_<agent_id>`` (``node_name`` None: from
     the ``agent_id`` of ``parameter_overrides``).  ``scenario`` may be passed directly by the
@@ -145,6 +156,8 @@ class AgentNode(Node):
         if node_name is None:
             given = [o.value for o in parameter_overrides or [] if o.name == "agent_id"]
             node_name = f"agent_{given[-1]}" if given and isinstance(given[-1], int) and given[-1] >= 0 else "agent"
+        if lightweight:  # nor the type description service (a ROS service per node, ~10 ms each to create)
+            parameter_overrides = [*(parameter_overrides or []), LIGHTWEIGHT_OVERRIDE]
         super().__init__(node_name, namespace=namespace, context=context, parameter_overrides=parameter_overrides,
                          start_parameter_services=not lightweight, enable_rosout=not lightweight)
         try:
@@ -264,7 +277,7 @@ class AgentNode(Node):
         if self.mode == "async":
             periodic(self, ticker, period, self._async_tick)
         else:
-            periodic(self, ticker, min(0.02, period), self._watchdog)
+            periodic(self, ticker, watchdog_period(float(p["rate"]), float(p["timeout"])), self._watchdog)
         if self.faults.active:
             periodic(self, ticker, 0.002, self._release_delayed)
         hello = (f"agent {i}/{self.scenario.n}: {self.algorithm}, {self.mode}, neighbours {list(self.ctx.neighbors)}, "

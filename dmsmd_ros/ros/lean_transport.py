@@ -35,7 +35,7 @@ from ..core.algorithms import Message
 from ..core.gaussian import InfoGaussian
 from ..core.scenario import Scenario
 from . import qos, topics, wire
-from .agent_node import AGENT_PARAMETERS
+from .agent_node import AGENT_PARAMETERS, LIGHTWEIGHT_OVERRIDE
 from .runner import make_executor
 
 #: the agents' default history depth (parameter qos_depth)
@@ -63,7 +63,7 @@ class _LeanAgent(Node):
     def __init__(self, scenario: Scenario, i: int, namespace: str, context: rclpy.context.Context, rounds: int,
                  measurements: bool, run: _Run) -> None:
         super().__init__(f"agent_{i}", namespace=namespace, context=context, start_parameter_services=False,
-                         enable_rosout=False)
+                         enable_rosout=False, parameter_overrides=[LIGHTWEIGHT_OVERRIDE])
         self.i, self.rounds, self.run = i, rounds, run
         self.neighbors = tuple(scenario.neighbors[i])
         profile = qos.data_profile(DEPTH)
@@ -123,7 +123,7 @@ class _LeanWorld(Node):
 
     def __init__(self, scenario: Scenario, namespace: str, context: rclpy.context.Context, rounds: int) -> None:
         super().__init__("world", namespace=namespace, context=context, start_parameter_services=False,
-                         enable_rosout=False)
+                         enable_rosout=False, parameter_overrides=[LIGHTWEIGHT_OVERRIDE])
         self.rounds = rounds
         e = scenario.directed_edges
         self.pubs = []

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import faulthandler
+import gc
 import os
 import sys
 import time
@@ -93,6 +94,7 @@ class _Watch:
         self.last_min = 0
         self.last_progress = time.monotonic()
         self.stalled = ""
+        self.armed_at = 0.0
 
     def check(self) -> None:
         if not self.future.done() and all(a.finished for a in self.agents):
@@ -100,12 +102,15 @@ class _Watch:
 
     def arm(self) -> None:
         """Last resort against a livelock inside the executor (no Python callback runs any more):
-        dump every thread's stack and exit(1) when no tick happened for the stall timeout + 30 s."""
-        faulthandler.dump_traceback_later(self.stall_timeout + 30.0, exit=True)
+        dump every thread's stack and exit(1) when no tick happened for the stall timeout + 30 s
+        (re-armed at most every 5 s: each call restarts faulthandler's watchdog thread)."""
+        faulthandler.dump_traceback_later(self.stall_timeout + 35.0, exit=True)
+        self.armed_at = time.monotonic()
 
     def tick(self) -> None:
-        self.arm()
         now = time.monotonic()
+        if now - self.armed_at >= 5.0:
+            self.arm()
         lo = min(a.state.step for a in self.agents)
         if self.first_step_at is None:
             firsts = [a.first_step_at for a in self.agents if a.first_step_at is not None]
@@ -175,6 +180,7 @@ def run_simulation(
     executor = None
     recorder = None
     interrupted = False
+    frozen = False
     try:
         created = time.monotonic()
         ticker = Ticker()  # one ROS timer for every node's periodic work (see ticker.py)
@@ -189,6 +195,8 @@ def run_simulation(
         nodes.append(world)
         params = {"steps": steps, "mode": mode, "algorithm": algorithm,
                   "exit_when_done": False, "timeout": driver_timeout(scenario.n), **(agent_parameters or {})}
+        if mode == "sync" and "rate" not in params:  # the watchdog's rate: every node is local, and the
+            params["rate"] = DRIVER_WATCHDOG_RATE  # timeout long (agent_node.watchdog_period)
         if "damping" in options:
             params["damping"] = float(options["damping"])
         if "cbp_alpha" in options:
@@ -217,6 +225,11 @@ def run_simulation(
         for nd in nodes:
             executor.add_node(nd)
         startup = time.monotonic() - created
+        # the nodes, the scenario and the plans live for the whole run: out of the collector's way
+        # (its full passes would walk them again and again); undone in the finally below
+        gc.collect()
+        gc.freeze()
+        frozen = True
         watch = _Watch(agents, steps, stall_timeout, progress, Future())
         driver = Node("driver", namespace=namespace, context=context)
         nodes.append(driver)
@@ -256,6 +269,8 @@ def run_simulation(
         for nd in nodes:
             nd.destroy_node()
         rclpy.try_shutdown(context=context)
+        if frozen:
+            gc.unfreeze()
     done_steps = min((a.state.step for a in agents), default=0)
     span = (ended - first_step_at) if first_step_at else float("nan")
     rate = (done_steps - 1) / span if first_step_at and span > 0 and done_steps > 1 else float("nan")
@@ -311,6 +326,11 @@ def summary_row(res: DriverResult) -> dict[str, Any]:
         "rejected": res.rejected,
         "timeouts": res.timeouts,
     }
+
+
+#: sync mode in the driver: watchdog runs per second of each agent (timeouts, status heartbeat); the
+#: executables' default is 20 (parameter rate)
+DRIVER_WATCHDOG_RATE = 5.0
 
 
 def driver_timeout(n_agents: int) -> float:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -25,6 +26,7 @@ from std_msgs.msg import Float64MultiArray
 from ..core import likelihoods, limits
 from ..core.algorithms import Message
 from ..core.gaussian import InfoGaussian
+from ..core.likelihoods.base import PairModel
 from ..core.measurements import Measurement
 from . import cdr
 
@@ -210,8 +212,72 @@ def _check_information(lam: np.ndarray, expect: Expect, step: int) -> np.ndarray
     return lam
 
 
+@dataclass(frozen=True)
+class _Layout:
+    """What a message on one subscription looks like when every field is as expected (the fast path)."""
+
+    dims: tuple[tuple[str, int, int], ...]
+    total: int
+    head: int  # header + var_ids numbers
+    kd: int
+    template: list[float]  # header and var_ids, with 0 in the step (and round) slots
+    slots: tuple[int, ...]  # step (and round) positions
+
+
+def _layout(expect: Expect) -> _Layout | None:
+    """The expected layout of ``expect`` (None: any variable ids accepted, no fast path); kept on it."""
+    lay = expect.__dict__.get("_layout", False)
+    if lay is False:
+        lay = None
+        if expect.var_ids is not None:
+            k = len(expect.var_ids)
+            kd = k * expect.d
+            h = len(MARGINAL_HEADER_ROUNDS if expect.rounds > 1 else MARGINAL_HEADER)
+            dims = (("header", h, h), ("var_ids", k, k), ("eta", kd, kd), ("information", kd * kd, kd * kd))
+            top = [expect.version, ALGORITHM_CODES[expect.algorithm], expect.sender, expect.receiver, 0]
+            top += [0, expect.d, k] if expect.rounds > 1 else [expect.d, k]
+            lay = _Layout(dims, h + k + kd + kd * kd, h + k, kd, [float(x) for x in (*top, *expect.var_ids)],
+                          (4, 5) if expect.rounds > 1 else (4,))
+        expect.__dict__["_layout"] = lay  # frozen dataclass: a cache beside its fields
+    return lay
+
+
+def _decode_expected(msg: Raw, expect: Expect) -> Message | None:
+    """The common case in a few vectorized checks: layout, sizes, header and variable ids exactly as
+    ``expect`` says, every value finite and within the magnitude limit, step (and round) valid — what
+    every check of the full path accepts; the information matrix then gets the same checks
+    (:func:`_check_information`).  None when anything differs (the full path then names the failure)."""
+    lay = _layout(expect)
+    if lay is None:
+        return None
+    f = _fields(msg)
+    data = f.data
+    if f.dims != lay.dims or f.data_offset != 0 or len(data) != lay.total:
+        return None
+    if not float(np.abs(data).max()) <= MAX_MAGNITUDE:  # NaN compares false
+        return None
+    head = data[: lay.head].tolist()
+    step = head[4]
+    rnd = head[5] if len(lay.slots) == 2 else 0.0
+    for k in lay.slots:
+        head[k] = 0.0
+    if head != lay.template or not (0 <= step < MAX_STEP and step == int(step)):
+        return None
+    if not (0 <= rnd < expect.rounds and rnd == int(rnd)):
+        return None
+    kd = lay.kd
+    step = int(step)
+    lam = _check_information(data[lay.head + kd :].reshape(kd, kd), expect, step)
+    eta = data[lay.head : lay.head + kd].copy()
+    return Message(expect.sender, expect.receiver, step, InfoGaussian.trusted(expect.var_ids, lam, eta, expect.d),
+                   int(rnd))
+
+
 def decode_message(msg: Raw, expect: Expect) -> Message:
     """Validate and decode; raises :class:`WireError` naming the first failed check."""
+    fast = _decode_expected(msg, expect)
+    if fast is not None:
+        return fast
     data, (header, ids, eta, info), _ = _sections(msg, MARGINAL_SECTIONS)
     size = len(MARGINAL_HEADER_ROUNDS if expect.rounds > 1 else MARGINAL_HEADER)
     if len(header) != size:
@@ -383,9 +449,73 @@ def decode_measurements(msg: Raw, expect: MeasurementExpect) -> MeasurementBatch
     n_rows = _int_or_fail(n_rows, "n_rows", 0, 1 << 20)
     if n_rows * row != len(body):
         raise WireError("malformed", f"{n_rows} rows announced, {len(body) // row} present")
+    table = body.reshape(n_rows, row)
+    fast = _known_rows(table, width, expect, observer, step)
+    if fast is not None:
+        return MeasurementBatch(observer, step, fast)
+    rows = _checked_rows(table, width, expect, observer, step)
+    _remember_rows(table, width, expect, rows)
+    return MeasurementBatch(observer, step, tuple(rows))
+
+
+@dataclass(frozen=True)
+class _KnownRows:
+    """Rows whose targets, model codes and noise covariances passed every check before."""
+
+    targets: tuple[int, ...]
+    names: tuple[str, ...]
+    dims: tuple[int, ...]  # components of each row's model
+    covs: tuple[np.ndarray, ...]  # read-only, validated
+    padding: np.ndarray  # (rows, width) True where z must be zero
+    z_checks: tuple[tuple[int, Any], ...]  # (row, model) of the models with their own z check
+
+
+def _rows_key(table: np.ndarray, width: int) -> bytes:
+    return table[:, :2].tobytes() + table[:, 2 + width :].tobytes()
+
+
+def _known_rows(table: np.ndarray, width: int, expect: MeasurementExpect, observer: int,
+                step: int) -> tuple[Measurement, ...] | None:
+    """The common case: the same targets, models and covariances as a message accepted before (the world
+    sends them every step), so only the measurements themselves are checked, in a few vectorized
+    operations; None otherwise (the full checks run)."""
+    cache = expect.__dict__.get("_known")
+    if not cache:
+        return None
+    known = cache.get(_rows_key(table, width))
+    if known is None:
+        return None
+    z = table[:, 2 : 2 + width]
+    if z[known.padding].any() or (len(z) and float(np.abs(z).max()) > MAX_RELATIVE):
+        return None
+    if any(model.z_problem(z[r, : known.dims[r]]) is not None for r, model in known.z_checks):
+        return None
+    z = z.copy()
+    z.setflags(write=False)
+    return tuple(Measurement(observer, t, step, z[r, :m], cov, name) for r, (t, m, cov, name) in
+                 enumerate(zip(known.targets, known.dims, known.covs, known.names, strict=True)))
+
+
+def _remember_rows(table: np.ndarray, width: int, expect: MeasurementExpect, rows: list[Measurement]) -> None:
+    cache = expect.__dict__.setdefault("_known", {})  # frozen dataclass: a cache beside its fields
+    if len(cache) >= 64:
+        cache.clear()
+    dims = tuple(len(m.z) for m in rows)
+    padding = np.zeros((len(rows), width), dtype=bool)
+    for r, m in enumerate(dims):
+        padding[r, m:] = True
+    models = [likelihoods.get(m.model) for m in rows]
+    z_checks = tuple((r, mdl) for r, mdl in enumerate(models) if type(mdl).z_problem is not PairModel.z_problem)
+    cache[_rows_key(table, width)] = _KnownRows(tuple(m.target for m in rows), tuple(m.model for m in rows), dims,
+                                                tuple(m.noise_cov for m in rows), padding, z_checks)
+
+
+def _checked_rows(table: np.ndarray, width: int, expect: MeasurementExpect, observer: int,
+                  step: int) -> list[Measurement]:
+    """Every row check in order; raises the first that fails."""
+    d = expect.d
     rows = []
     seen = set()
-    table = body.reshape(n_rows, row)
     for r, target, code in zip(table, table[:, 0].tolist(), table[:, 1].tolist(), strict=True):
         if target != int(target) or int(target) not in expect.models:
             raise WireError("not_neighbor", f"measurement of {target}, which is not a neighbour of {observer}")
@@ -412,7 +542,7 @@ def decode_measurements(msg: Raw, expect: MeasurementExpect) -> MeasurementBatch
         if problem is not None:
             raise WireError("measurement_limits", f"measurement of {target}: {problem}")
         rows.append(Measurement(observer, target, step, z.copy(), cov, model.name))
-    return MeasurementBatch(observer, step, tuple(rows))
+    return rows
 
 
 #: noise covariances already validated, by their bytes and size: the same R_ij comes with every

@@ -154,8 +154,9 @@ def pool(ctx: AgentContext, state: MarginalState, inbox: Mapping[int, Message]) 
             sent = [sent[j] for j in received]
             if any(g.var_ids != shared[j] for g, j in zip(sent, received, strict=True)):
                 raise StepInputError(f"agent {ctx.agent_id}: the state's own marginals are not over S_ij")
+        every = len(received) == len(plan.neighbors)  # then the weights are the row of A unchanged
         return stacked.merge_and_pool(plan, state.belief, received, [inbox[j].gaussian for j in received], sent,
-                                      [weights[j] for j in received])
+                                      None if every else [weights[j] for j in received])
     merges = [(inbox[j].gaussian, state.sent[j]) for j in received]
     return merge_and_pool(state.belief, merges, weights[ctx.agent_id], [weights[j] for j in received])
 
