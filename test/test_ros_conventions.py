@@ -212,7 +212,8 @@ def test_a_neighbours_message_after_the_wait_for_it_is_late_not_stale(context):
     for t in (0, 1):
         node._on_measurements(_measurements(node, t, 1.0))
         node._on_marginal_raw(4, _marginal(node, 4, t))
-        node._advance(timed_out=True)  # the wait for 2 is over (step 1: 2 is silent, not waited for)
+        if t == 0:
+            node._advance(timed_out=True)  # the wait for 2 is over (step 1: 2 is silent, not waited for)
     assert node.state.step == 2 and node.counters["timeouts"] == 1 and node.silent == {2}
     node._on_marginal_raw(2, _marginal(node, 2, 0))
     assert node.counters["late"] == 1 and not node.rejected and not node.silent  # waited for again
@@ -221,7 +222,7 @@ def test_a_neighbours_message_after_the_wait_for_it_is_late_not_stale(context):
     node._on_marginal_raw(2, _marginal(node, 2, 1))
     assert node.counters["late"] == 2 and node.rejected["stale"] == 1
     node._on_marginal_raw(2, _marginal(node, 2, 2))  # on time again: accepted
-    assert 2 in node._inbox[2] and node.counters["late"] == 2
+    assert 2 in node._inbox[(2, 0)] and node.counters["late"] == 2
     node.destroy_node()
 
 

@@ -555,23 +555,27 @@ def test_sigkill_keeps_every_complete_chunk(tmp_path):
         time.sleep(1.5)  # more chunks, and one in progress
         killed_at = time.time_ns()
         p.send_signal(signal.SIGKILL)
-        p.communicate(timeout=30)
+        _, err = p.communicate(timeout=30)
     finally:
         if p.poll() is None:
             p.kill()
     msgs, complete, problem = _linear_scan(path)
-    assert not complete and problem == "EndOfFile"  # no footer: the file just stops after a complete chunk
+    # no footer: the file just stops after a complete chunk.  Or, rarely, complete: the kernel closes
+    # the dead parent's pipe before it sends the writer its death signal (PR_SET_PDEATHSIG), and a
+    # writer that sees the end of the pipe in that moment finishes the file (mcap_process.py)
+    assert (not complete and problem == "EndOfFile") or (complete and not problem), (p.returncode, err[-3000:])
     assert len(msgs) > 1000
     steps = _steps_contiguous(msgs)  # no holes: a complete prefix of every edge's stream
     assert min(len(s) for s in steps.values()) > 10
     # what is lost is at most the chunk in progress: flush_interval (1 s) plus scheduling slack
     assert killed_at - max(t for _, t, _ in msgs) < 3 * 10**9
-    # the report reads it too, says it is incomplete, and exits 1
+    # the report reads it too, says whether it is incomplete (exit 1), and exits 0 on a finished file
     from recutil import run
 
     r = run(["-m", "dmsmd_ros.report", str(path), "--out", str(tmp_path / "rep")])
-    assert r.returncode == 1 and "incomplete" in r.stderr and "Traceback" not in r.stderr, r.stderr
-    assert json.loads((tmp_path / "rep" / "summary.json").read_text())["complete"] is False
+    assert "Traceback" not in r.stderr, r.stderr
+    assert r.returncode == (0 if complete else 1) and (complete or "incomplete" in r.stderr), r.stderr
+    assert json.loads((tmp_path / "rep" / "summary.json").read_text())["complete"] is complete
 
 
 @pytest.mark.ros

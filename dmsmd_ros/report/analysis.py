@@ -59,13 +59,16 @@ class Series:
 
 
 def estimate_steps(stamps: np.ndarray, status: list[tuple[int, int]]) -> tuple[np.ndarray, str]:
-    """Steps of an agent's estimates (stamps sorted) from its statuses ``(stamp, step)``.
+    """Steps of an agent's estimates (stamps sorted) from its statuses ``(stamp, s)``, where ``s``
+    is the status's ``estimate_step`` (the step of the agent's latest estimate; recordings
+    without it: its ``step``, which is the same for the ``updated`` reading).
 
     Estimate ``k`` of the file is step ``(k + o) * e``: ``e`` is ``estimate_every`` and ``o`` the
     number of estimates sent before the recording started (a recorder started late, or
     subscribing a moment after the agent's first message).  Both are found from the statuses:
-    a status of step ``s`` sees ``s // e + 1 - o`` estimates stamped no later than itself.
+    a status with ``s`` sees ``s // e + 1 - o`` estimates stamped no later than itself.
     """
+    status = [(t, s) for t, s in status if s >= 0]  # s = -1: no estimate yet (the pooled reading)
     k = len(stamps)
     if k == 0:
         return np.zeros(0, dtype=int), "exact"
@@ -81,6 +84,15 @@ def estimate_steps(stamps: np.ndarray, status: list[tuple[int, int]]) -> tuple[n
             return (np.arange(k) + o) * e, "exact"
     ts = np.array([t for t, _ in status], dtype=float)
     return np.rint(np.interp(stamps.astype(float), ts, steps.astype(float))).astype(int), "interpolated"
+
+
+def _estimate_step(step: int, values: dict[str, str]) -> int:
+    """The status's ``estimate_step`` (its ``step`` in recordings without it)."""
+    v = values.get("estimate_step")
+    try:
+        return int(v) if v is not None else step
+    except ValueError:
+        return step
 
 
 def _measurement_steps(rec: Recording, last_step: int) -> tuple[np.ndarray, list[str]]:
@@ -183,7 +195,7 @@ def analyse(rec: Recording) -> Series:
     for i in agents:
         est = sorted(rec.estimates.get(i, []), key=lambda e: e.stamp_ns)
         stamps = np.array([e.stamp_ns for e in est], dtype=np.int64)
-        s, how = estimate_steps(stamps, [(t, st) for t, st, _ in rec.status.get(i, [])])
+        s, how = estimate_steps(stamps, [(t, _estimate_step(st, v)) for t, st, v in rec.status.get(i, [])])
         mappings.add(how)
         steps[i] = s
         means[i] = np.array([e.mean for e in est]).reshape(-1, 2)

@@ -238,6 +238,12 @@ class AgentNode(Node):
         self.state, outbox = self.alg.init(self.ctx)
         #: the state at the latest reading (what the estimate topic publishes); None before the first
         self.reading = None if self.pooled else self.state
+        #: the state whose marginals the agent sent last (the consensus gap on the wire is theirs)
+        self.sent_state = self.state
+        #: the step of the latest estimate on the estimate topic (in the status: the report maps each
+        #: estimate message to its step by it); -1 before the first (the pooled reading comes after
+        #: the first pooling round)
+        self.estimate_step = -1 if self.pooled else 0
         self._inbox: dict[tuple[int, int], dict[int, Message]] = defaultdict(dict)  # (step, round) -> sender -> msg
         self._meas: dict[int, list[Measurement]] = {}
         self._latest: dict[int, tuple[float, Message]] = {}  # async: sender -> (received, message)
@@ -415,8 +421,11 @@ class AgentNode(Node):
         return [j for j in self.ctx.neighbors if j not in have and j not in self.silent]
 
     def _advance(self, *, timed_out: bool = False) -> None:
-        """Take every phase (or step) whose inputs are complete (or whose wait has timed out)."""
+        """Take every phase (or step) whose inputs are complete (or whose wait has timed out).
+        ``timed_out`` is about the wait of the phase due at the call, not of the ones after it."""
+        timed_out_key = self._key() if timed_out else None
         while self.started and not self.finished:
+            timed_out = timed_out_key is not None and self._key() == timed_out_key
             t = self.state.step
             if self._adapting():
                 if t not in self._meas:
@@ -440,7 +449,7 @@ class AgentNode(Node):
                         self.silent.add(j)
                         self.get_logger().warning(f"neighbour {j} is silent; continuing without it",
                                                   throttle_duration_sec=10.0)
-                timed_out = False
+                timed_out_key = None
             inbox = self._inbox.pop(self._key(), {})
             for j in inbox:
                 self._misses[j] = 0
@@ -621,6 +630,8 @@ class AgentNode(Node):
         self.state = state
         self._step_started = time.monotonic()
         self._publish_outbox(outbox)
+        if outbox:
+            self.sent_state = state
         if new_step:
             self._ahead = {j: m for j, m in self._ahead.items() if m.step >= state.step + 2}
             if self.first_step_at is None:
@@ -635,8 +646,10 @@ class AgentNode(Node):
         at_reading = at_reading_point(self.ctx, state)
         if at_reading:
             self.reading = state
-            if state.step % int(self.params["estimate_every"]) == 0 and listened(self._pub_estimate):
-                self._publish_estimate()  # computed only when someone listens (recorder, viewer, ros2 topic echo)
+            if state.step % int(self.params["estimate_every"]) == 0:
+                self.estimate_step = state.step
+                if listened(self._pub_estimate):
+                    self._publish_estimate()  # computed only when someone listens (recorder, viewer, topic echo)
         steps = int(self.params["steps"])
         if steps and state.step >= steps and (at_reading or not self.pooled):
             self.finished = True
@@ -677,6 +690,7 @@ class AgentNode(Node):
     def status_values(self) -> dict[str, object]:
         v: dict[str, object] = {
             "step": self.state.step,
+            "estimate_step": self.estimate_step,
             "algorithm": self.algorithm,
             "mode": self.mode,
             "finished": self.finished,

@@ -14,7 +14,8 @@ ParameterTable = dict[str, tuple[Any, ParameterDescriptor]]  # name -> (default,
 
 INT, DBL, STR, BOOL = (ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_DOUBLE,
                        ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_BOOL)
-TYPE_NAMES = {INT: "integer", DBL: "double", STR: "string", BOOL: "bool"}
+TYPE_NAMES = {INT: "integer", DBL: "double", STR: "string", BOOL: "bool",
+              ParameterType.PARAMETER_NOT_SET: "string or number (dynamic type)"}
 
 #: parameters the executables no longer read, and what to use instead (passing one is an error, not a
 #: silent no-op that would leave the node somewhere else than the user meant)

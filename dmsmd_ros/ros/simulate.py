@@ -71,6 +71,7 @@ class DriverResult:
     history: list[list[InfoGaussian]] | None = None  # history[i][t]: agent i's estimate of step t (as the batch's)
     status: list[dict[str, Any]] = field(default_factory=list)
     interrupted: bool = False
+    sent: list[InfoGaussian] = field(default_factory=list)  # the beliefs whose marginals each agent sent last
 
 
 class Stalled(RuntimeError):
@@ -260,9 +261,10 @@ def run_simulation(
     span = (ended - first_step_at) if first_step_at else float("nan")
     rate = (done_steps - 1) / span if first_step_at and span > 0 and done_steps > 1 else float("nan")
     final = [a.estimate() for a in agents]
+    sent = [a.alg.estimate(a.ctx, a.sent_state) for a in agents]
     own = [a.own_estimate() for a in agents]
     return DriverResult(
-        scenario=scenario, algorithm=algorithm, steps=done_steps, seed=seed, mode=mode, final=final,
+        scenario=scenario, algorithm=algorithm, steps=done_steps, seed=seed, mode=mode, final=final, sent=sent,
         own_means=np.array([o[0] for o in own]) if own else np.zeros((0, 2)),
         own_covs=np.array([o[1] for o in own]) if own else np.zeros((0, 2, 2)),
         steps_per_second=rate, startup_seconds=startup,
@@ -291,7 +293,9 @@ def summary_row(res: DriverResult) -> dict[str, Any]:
     sc = res.scenario
     central = batch_simulate(sc, "centralized", res.steps, res.seed, record="none")
     c_mu = mean(central.final[0])
-    cg = core_metrics.consensus_gap_of(res.final, sc.edges)[0]
+    # the consensus gap of the marginals last exchanged (what a recording of the wire shows; with the
+    # pooled reading the estimates are the pooled Gaussians, one phase later)
+    cg = core_metrics.consensus_gap_of(res.sent or res.final, sc.edges)[0]
     map_error = None
     if not sc.linear:  # the best achievable with these measurements (for relative positions: the central column)
         from ..core.map_estimate import batch_map
