@@ -28,6 +28,8 @@ setup(
         "console_scripts": [
             "agent = dmsmd_ros.ros.agent_node:main",
             "world = dmsmd_ros.ros.world_node:main",
+            "mapper = dmsmd_ros.ros.mapper_node:main",
+            "mapping_world = dmsmd_ros.ros.mapping_world_node:main",
             "simulate = dmsmd_ros.ros.simulate:main",
             "batch = dmsmd_ros.batch:main",
             "recorder = dmsmd_ros.ros.recorder:main",

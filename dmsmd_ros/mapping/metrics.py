@@ -9,7 +9,9 @@
 * :func:`occupancy_grid` evaluates a robot's occupancy probability and its held kernel
   mass (:meth:`.features.FeatureIndex.held_mass`) on a grid of cells;
   :func:`occupancy_values` turns them into ``nav_msgs/OccupancyGrid`` values: 0..100,
-  and -1 (unknown) where the held mass is below ``unknown_mass``.
+  and -1 (unknown) where the held mass is below ``unknown_mass``;
+  :class:`GridModel` keeps a grid featurized for one robot's model (a mapper publishes
+  its map every second); :func:`floor_plan_values` rasterizes the true walls.
 """
 
 from __future__ import annotations
@@ -77,3 +79,40 @@ def occupancy_values(prob: np.ndarray, mass: np.ndarray, unknown_mass: float) ->
     out = np.rint(100.0 * np.asarray(prob)).astype(np.int8)
     out[~(np.asarray(mass) >= unknown_mass)] = -1  # NaN mass (no kernel reaches the cell) is unknown too
     return out
+
+
+class GridModel:
+    """The cells of a grid featurized once for one model (``featurizer``): its occupancy values
+    for any estimate over the model's ids (:func:`occupancy_values` of :func:`occupancy_grid`, without
+    featurizing again)."""
+
+    def __init__(self, featurizer: FeatureIndex, xs: np.ndarray, ys: np.ndarray, xi: float) -> None:
+        gx, gy = np.meshgrid(xs, ys)
+        xy = np.column_stack([gx.ravel(), gy.ravel()])
+        self.shape = gx.shape
+        self.xi = xi
+        self.featurized = featurizer.featurize(xy)
+        self.mass = featurizer.held_mass(xy).reshape(gx.shape)
+
+    def probability(self, estimate: DiagGaussian | InfoGaussian) -> np.ndarray:
+        return bs.predictive(*logit_moments(estimate, self.featurized), self.xi).reshape(self.shape)
+
+    def values(self, estimate: DiagGaussian | InfoGaussian, unknown_mass: float) -> np.ndarray:
+        return occupancy_values(self.probability(estimate), self.mass, unknown_mass)
+
+
+def floor_plan_values(floor: FloorPlan, xs: np.ndarray, ys: np.ndarray, resolution: float) -> np.ndarray:
+    """``(len(ys), len(xs))`` OccupancyGrid values of the true floor: 100 in cells a wall passes within
+    half a cell of the centre (in max-norm: the cell the wall crosses), 0 elsewhere."""
+    gx, _gy = np.meshgrid(xs, ys)
+    occupied = np.zeros(gx.shape, dtype=bool)
+    half = resolution / 2.0
+    for x1, y1, x2, y2 in floor.walls:
+        length = float(np.hypot(x2 - x1, y2 - y1))
+        k = max(2, int(np.ceil(length / (0.25 * resolution))) + 1)
+        t = np.linspace(0.0, 1.0, k)
+        px, py = x1 + t * (x2 - x1), y1 + t * (y2 - y1)
+        ix = np.clip(np.floor((px - (xs[0] - half)) / resolution).astype(int), 0, len(xs) - 1)
+        iy = np.clip(np.floor((py - (ys[0] - half)) / resolution).astype(int), 0, len(ys) - 1)
+        occupied[iy, ix] = True
+    return np.where(occupied, 100, 0).astype(np.int8)

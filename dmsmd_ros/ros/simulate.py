@@ -12,6 +12,7 @@ Examples::
     simulate                                   # the paper's 8-agent ring, 500 steps
     simulate --agents 50 --graph geometric --noise 2 --steps 500 --algorithm marginal --seed 1
     simulate --scenario ring.yaml --record runs/ring.mcap
+    simulate --mapping scenarios/office_small.yaml --steps 2000   # the mapping robots (map_simulate.py)
 """
 
 from __future__ import annotations
@@ -310,8 +311,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="simulate", description="Run every dmsmd agent and the world in one process.")
     cli.add_scenario_arguments(p)
     cli.add_algorithm_arguments(p, allow_centralized=False)
-    p.add_argument("--steps", type=int, default=500, help="number of steps (default %(default)s)")
-    p.add_argument("--seed", type=int, default=0, help="measurement (and graph) seed (default %(default)s)")
+    p.add_argument("--steps", type=int, default=None,
+                   help="number of steps (default 500; --mapping: the scenario's estimation.steps)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="measurement (and graph) seed (default 0; --mapping: the scenario's data.seed)")
+    p.add_argument("--mapping", type=Path, default=None, metavar="FILE",
+                   help="run the mapping robots of this mapping scenario (mapping_world and one mapper per robot)")
+    p.add_argument("--map-rate", type=float, default=1.0,
+                   help="--mapping with --record: OccupancyGrid publications per second and robot (default 1)")
     p.add_argument("--mode", choices=("sync", "async"), default="sync", help="agent mode (default sync)")
     p.add_argument("--rate", type=float, default=None, help="async: agent and world steps per second")
     p.add_argument("--namespace", default="/dmsmd", help="topic namespace (default %(default)s)")
@@ -335,9 +342,17 @@ def main(args: list[str] | None = None) -> int:
     else:
         ros_args = []
     ns = build_parser().parse_args(argv)
+    ns.steps_given, ns.seed_given = ns.steps is not None, ns.seed is not None
+    ns.steps = 500 if ns.steps is None else ns.steps
+    ns.seed = 0 if ns.seed is None else ns.seed
     if ns.steps < 1:
         print("error: --steps must be at least 1", file=sys.stderr)
         return 2
+    if ns.mapping is not None:
+        from .map_simulate import main_mapping
+
+        signal.signal(signal.SIGTERM, _terminate)
+        return main_mapping(ns, ros_args)
     try:
         scenario = cli.scenario_from_args(ns)
     except ScenarioError as exc:

@@ -10,6 +10,16 @@
     <ns>/world/status            diagnostic_msgs/DiagnosticArray     world heartbeat
     <ns>/viz/markers             visualization_msgs/MarkerArray      ellipses and truth (recorder)
 
+The mapping robots (``mapper``, ``mapping_world``; README, "Distributed mapping with ROS")::
+
+    <ns>/robot_<i>/scan          sensor_msgs/LaserScan               world (or the robot) -> mapper i
+    <ns>/robot_<i>/pose          geometry_msgs/PoseStamped           world (or the robot) -> mapper i, frame map
+    <ns>/robot_<i>/to_<j>        std_msgs/Float64MultiArray          i's diagonal marginal to neighbour j
+    <ns>/robot_<i>/map           nav_msgs/OccupancyGrid              i's map (frame map)
+    <ns>/robot_<i>/status        diagnostic_msgs/DiagnosticArray     step, scans, counters
+    <ns>/robot_<i>/verification  std_msgs/Float64MultiArray          world: i's verification points (latched)
+    <ns>/world/floor_plan        nav_msgs/OccupancyGrid              world: the true floor plan (latched)
+
 ``ros2 topic echo /dmsmd/agent_3/to_4`` shows one agent's traffic to one neighbour.
 """
 
@@ -57,14 +67,45 @@ def markers(ns: str) -> str:
     return f"{ns}/viz/markers"
 
 
+def robot_scan(ns: str, robot: int) -> str:
+    return f"{ns}/robot_{robot}/scan"
+
+
+def robot_pose(ns: str, robot: int) -> str:
+    return f"{ns}/robot_{robot}/pose"
+
+
+def map_marginal(ns: str, sender: int, receiver: int) -> str:
+    return f"{ns}/robot_{sender}/to_{receiver}"
+
+
+def robot_map(ns: str, robot: int) -> str:
+    return f"{ns}/robot_{robot}/map"
+
+
+def robot_status(ns: str, robot: int) -> str:
+    return f"{ns}/robot_{robot}/status"
+
+
+def robot_verification(ns: str, robot: int) -> str:
+    return f"{ns}/robot_{robot}/verification"
+
+
+def floor_plan(ns: str) -> str:
+    return f"{ns}/world/floor_plan"
+
+
 @dataclass(frozen=True)
 class TopicRole:
     role: str  # marginal | measurements | estimate | status | ground_truth | world_status | markers
+    #            mapping: map_marginal | scan | pose | map | robot_status | verification | floor_plan
     agent: int | None = None
     receiver: int | None = None
 
 
 _AGENT_RE = re.compile(r"^/agent_(\d+)/(to_(\d+)|measurements|estimate|status)$")
+_ROBOT_RE = re.compile(r"^/robot_(\d+)/(to_(\d+)|scan|pose|map|status|verification)$")
+_ROBOT_ROLES = {"scan": "scan", "pose": "pose", "map": "map", "status": "robot_status", "verification": "verification"}
 
 
 def parse(ns: str, topic: str) -> TopicRole | None:
@@ -78,6 +119,13 @@ def parse(ns: str, topic: str) -> TopicRole | None:
         return TopicRole("world_status")
     if rest == "/viz/markers":
         return TopicRole("markers")
+    if rest == "/world/floor_plan":
+        return TopicRole("floor_plan")
+    r = _ROBOT_RE.match(rest)
+    if r:
+        if r.group(3) is not None:
+            return TopicRole("map_marginal", int(r.group(1)), int(r.group(3)))
+        return TopicRole(_ROBOT_ROLES[r.group(2)], int(r.group(1)))
     m = _AGENT_RE.match(rest)
     if not m:
         return None

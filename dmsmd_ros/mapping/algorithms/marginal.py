@@ -61,5 +61,14 @@ def step(ctx: RobotContext, state: MapState, inbox: Mapping[int, MapMessage],
     return new, outbox(ctx, new)
 
 
+def restart_at(ctx: RobotContext, state: MapState, step: int) -> tuple[MapState, list[MapMessage]]:
+    """Continue at ``step`` with the belief of ``state`` (a restarted robot joining neighbours that are
+    ahead): the state and the messages of that step."""
+    if step < 0:
+        raise ValueError(f"step must be non-negative, got {step}")
+    new = MapState(int(step), state.belief)
+    return new, outbox(ctx, new)
+
+
 estimate = belief_estimate
 stored_floats = diagonal_floats

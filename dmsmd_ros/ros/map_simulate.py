@@ -1,0 +1,292 @@
+"""``simulate --mapping FILE``: the mapping world and every mapper node in one process.
+
+The driver of :mod:`.simulate` for the mapping robots: one rclpy context, the
+:class:`~.mapping_world_node.MappingWorldNode` and one :class:`~.mapper_node.MapperNode` per
+robot, spun by one executor from the main thread, a progress bar, and a summary table — L1 of
+every robot's map on its verification points, bytes per robot per step, steps/s — beside the
+same numbers of the batch simulator on the same stream (:func:`dmsmd_ros.mapping.stream.streamed_data`).
+"""
+
+from __future__ import annotations
+
+import faulthandler
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import rclpy
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.task import Future
+
+from ..core import cli
+from ..core.diagonal import DiagGaussian
+from ..mapping import algorithms as map_algorithms
+from ..mapping import engine
+from ..mapping.data import MappingData
+from ..mapping.scenario import MappingScenario
+from ..mapping.stream import streamed_data
+from .mapper_node import ALGORITHM, MapperNode
+from .mapping_world_node import MappingWorldNode
+from .runner import make_executor
+from .simulate import Stalled, _progress, driver_timeout
+from .tap import PublisherTap
+from .ticker import Ticker
+
+
+@dataclass
+class MapDriverResult:
+    scenario: MappingScenario
+    steps: int
+    seed: int
+    mode: str
+    final: list[DiagGaussian]
+    steps_per_second: float
+    startup_seconds: float
+    bytes_per_robot_step: list[float]
+    rejected: int
+    timeouts: int
+    history: list[list[DiagGaussian]] | None = None  # history[i][t]: robot i's belief after step t
+    status: list[dict[str, Any]] = field(default_factory=list)
+    maps: list[np.ndarray] = field(default_factory=list)  # every robot's final OccupancyGrid values
+    interrupted: bool = False
+
+
+class _Watch:
+    def __init__(self, mappers: list[MapperNode], steps: int, stall_timeout: float, progress: bool,
+                 future: Future) -> None:
+        self.mappers, self.steps, self.stall_timeout, self.progress = mappers, steps, stall_timeout, progress
+        self.future = future
+        self.last_min = -1
+        self.last_progress = time.monotonic()
+        self.stalled = ""
+
+    def check(self) -> None:
+        if not self.future.done() and all(m.finished for m in self.mappers):
+            self.future.set_result(True)
+
+    def arm(self) -> None:
+        faulthandler.dump_traceback_later(self.stall_timeout + 30.0, exit=True)
+
+    def tick(self) -> None:
+        self.arm()
+        now = time.monotonic()
+        lo = min(m.state.step for m in self.mappers)
+        if lo != self.last_min:
+            self.last_min, self.last_progress = lo, now
+        elif now - self.last_progress > self.stall_timeout and not self.future.done():
+            self.stalled = f"no progress for {self.stall_timeout:.0f} s at step {lo}"
+            self.future.set_result(False)
+        if self.progress:
+            firsts = [m.first_step_at for m in self.mappers if m.first_step_at is not None]
+            el = now - min(firsts) if firsts else 0.0
+            sys.stderr.write(_progress(lo, self.steps, lo / el if el > 0 else 0.0))
+            sys.stderr.flush()
+        self.check()
+
+
+def run_mapping(
+    scenario: MappingScenario,
+    steps: int,
+    seed: int | None = None,
+    *,
+    mode: str = "sync",
+    namespace: str = "/dmsmd",
+    mapper_parameters: dict[str, Any] | None = None,
+    world_parameters: dict[str, Any] | None = None,
+    collect_history: bool = False,
+    progress: bool = False,
+    stall_timeout: float = 30.0,
+    recorder_factory: Any = None,
+    args: list[str] | None = None,
+    extra_nodes: list[Any] | None = None,
+) -> MapDriverResult:
+    """Run the mapping scenario with ROS nodes in this process; return the final beliefs (and, with
+    ``collect_history``, every belief of every step).  ``recorder_factory`` and ``extra_nodes`` as in
+    :func:`.simulate.run_simulation`."""
+    seed = scenario.data.seed if seed is None else int(seed)
+    n = scenario.n_robots
+    context = rclpy.Context()
+    rclpy.init(context=context, args=args)
+    history: list[list[DiagGaussian]] | None = [[] for _ in range(n)] if collect_history else None
+    nodes: list[Any] = []
+    executor = None
+    recorder = None
+    interrupted = False
+    mappers: list[MapperNode] = []
+    startup = 0.0
+    first_step_at: float | None = None
+    try:
+        created = time.monotonic()
+        ticker = Ticker()
+        tap = PublisherTap() if getattr(recorder_factory, "use_tap", False) else None
+        world = MappingWorldNode(scenario=scenario, context=context, ticker=ticker, tap=tap, parameter_overrides=[
+            Parameter("seed", value=seed), Parameter("mode", value=mode), Parameter("namespace", value=namespace),
+            *[Parameter(k, value=v) for k, v in (world_parameters or {}).items()]])
+        nodes.append(world)
+        params = {"steps": steps, "mode": mode, "namespace": namespace, "exit_when_done": False,
+                  "timeout": driver_timeout(n), "map_rate": 0.0, **(mapper_parameters or {})}
+        ctxs = map_algorithms.contexts(scenario, ALGORITHM)
+
+        def on_step(node: MapperNode) -> None:
+            history[node.robot_id].append(node.estimate())  # type: ignore[index]
+
+        for i in range(n):
+            overrides = [Parameter("robot_id", value=i)] + [Parameter(k, value=v) for k, v in params.items()]
+            m = MapperNode(node_name=f"mapper_{i}", scenario=scenario, context=context, parameter_overrides=overrides,
+                           on_step=on_step if collect_history else None, lightweight=True, ticker=ticker, tap=tap,
+                           contexts=ctxs)
+            if history is not None:
+                history[i].append(m.estimate())
+            mappers.append(m)
+        nodes.extend(mappers)
+        if recorder_factory is not None:
+            recorder = recorder_factory(*((context, scenario) if tap is None else (context, scenario, tap)))
+            nodes.append(recorder)
+        for factory in extra_nodes or []:
+            nodes.append(factory(context, scenario, ticker))
+        executor = make_executor(context)
+        for nd in nodes:
+            executor.add_node(nd)
+        startup = time.monotonic() - created
+        watch = _Watch(mappers, steps, stall_timeout, progress, Future())
+        driver = Node("dmsmd_map_driver", context=context)
+        nodes.append(driver)
+        ticker.add(0.1, watch.tick)
+        driver.create_timer(min(0.01, ticker.min_period), ticker.tick)
+        for m in mappers:
+            m.on_finish = watch.check
+        executor.add_node(driver)
+        watch.arm()
+        try:
+            while not watch.future.done() and context.ok():
+                executor.spin_once(timeout_sec=0.05)
+        finally:
+            faulthandler.cancel_dump_traceback_later()
+        if not watch.future.done():
+            raise KeyboardInterrupt
+        if watch.stalled:
+            raise Stalled(watch.stalled)
+        ended = time.monotonic()
+    except KeyboardInterrupt:
+        interrupted = True
+        ended = time.monotonic()
+    finally:
+        if progress:
+            sys.stderr.write("\n")
+        if recorder is not None:
+            recorder.close()
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+        for nd in nodes:
+            nd.destroy_node()
+        rclpy.try_shutdown(context=context)
+    firsts = [m.first_step_at for m in mappers if m.first_step_at is not None]
+    first_step_at = min(firsts) if firsts else None
+    done = min((m.state.step for m in mappers), default=0)
+    span = (ended - first_step_at) if first_step_at else float("nan")
+    rate = (done - 1) / span if first_step_at and span > 0 and done > 1 else float("nan")
+    return MapDriverResult(
+        scenario=scenario, steps=done, seed=seed, mode=mode, final=[m.estimate() for m in mappers],
+        steps_per_second=rate, startup_seconds=startup,
+        bytes_per_robot_step=[m.bytes_sent / max(done, 1) for m in mappers],
+        rejected=sum(sum(m.rejected.values()) for m in mappers),
+        timeouts=sum(m.counters["timeouts"] for m in mappers), history=history,
+        status=[m.status_values() for m in mappers], interrupted=interrupted)
+
+
+COLUMNS = [
+    ("robot", "robot", "d"),
+    ("l1", "L1", ".4f"),
+    ("batch_l1", "batch L1", ".4f"),
+    ("gap", "max |ROS - batch|", ".1e"),
+    ("bytes", "bytes/step", ".0f"),
+    ("rejected", "rejected", "d"),
+    ("timeouts", "timeouts", "d"),
+]
+
+
+def summary_rows(res: MapDriverResult, data: MappingData | None = None) -> tuple[list[dict[str, Any]], float]:
+    """One row per robot: L1 on its verification points (the ROS run's and the batch simulator's on the same
+    stream and steps), the largest difference of the weights' means, bytes per step; and the batch's
+    per-robot step functions' time per step (s)."""
+    sc = res.scenario
+    data = data if data is not None else streamed_data(sc, res.seed)
+    ctxs = map_algorithms.contexts(sc, ALGORITHM)
+    ev = engine.Evaluator(data, ctxs, ctxs[0].xi)
+    ros = ev.final(res.final)["verification"]
+    batch = engine.simulate(data, ALGORITHM, res.steps, path="robots", eval_every=max(res.steps, 1))
+    ref = batch.final_scores["verification"]
+    rows = []
+    for i in range(sc.n_robots):
+        st = res.status[i] if res.status else {}
+        rows.append({"robot": i, "l1": ros[i]["l1"], "batch_l1": ref[i]["l1"],
+                     "gap": float(np.max(np.abs(res.final[i].mean - batch.final[i].mean))),
+                     "bytes": res.bytes_per_robot_step[i], "rejected": int(st.get("rejected_total", 0)),
+                     "timeouts": int(st.get("timeouts", 0))})
+    return rows, batch.step_seconds / max(res.steps, 1)
+
+
+def main_mapping(ns: Any, ros_args: list[str]) -> int:
+    """``simulate --mapping FILE`` (called by :func:`.simulate.main` with its parsed arguments)."""
+    from ..core.scenario import ScenarioError
+    from ..mapping.scenario import load_mapping_scenario
+
+    try:
+        sc = load_mapping_scenario(ns.mapping)
+    except ScenarioError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    steps = ns.steps if ns.steps_given else sc.estimation.steps
+    recorder_factory = None
+    if ns.record is not None:
+        from .recorder import RecorderError, recorder_factory_for
+
+        try:
+            recorder_factory = recorder_factory_for(ns.record, ns.namespace)
+        except RecorderError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+    mapper_params: dict[str, Any] = {}
+    world_params: dict[str, Any] = {}
+    if ns.rate is not None:
+        mapper_params["rate"] = ns.rate
+        world_params["rate"] = ns.rate
+    if recorder_factory is not None:
+        mapper_params["map_rate"] = ns.map_rate
+    seed = sc.data.seed if ns.seed_given is False else ns.seed
+    print(f"{sc.name}: {sc.n_robots} robots, {len(sc.layout.edges)} sharing edges, {ALGORITHM} DGVI, {ns.mode}, "
+          f"{steps} steps of B = {sc.estimation.batch_size} points, data seed {seed}", flush=True)
+    try:
+        res = run_mapping(sc, steps, seed, mode=ns.mode, namespace=ns.namespace, mapper_parameters=mapper_params,
+                          world_parameters=world_params, progress=not ns.no_progress, stall_timeout=ns.stall_timeout,
+                          recorder_factory=recorder_factory, args=["dmsmd_simulate", *ros_args])
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except Stalled as exc:
+        print(f"error: the run stalled: {exc}", file=sys.stderr)
+        return 1
+    rows, batch_step = summary_rows(res)
+    if ns.mode != "sync":
+        for r in rows:  # an async run is not the batch's computation
+            r["gap"] = None
+    print(cli.format_table(rows, COLUMNS))
+    print(f"mean L1 {np.mean([r['l1'] for r in rows]):.4f} (batch {np.mean([r['batch_l1'] for r in rows]):.4f}); "
+          f"{res.steps_per_second:.1f} steps/s (the batch's per-robot step functions: "
+          f"{1.0 / batch_step if batch_step > 0 else float('nan'):.1f} steps/s); start-up {res.startup_seconds:.2f} s")
+    if recorder_factory is not None:
+        print(f"recording: {recorder_factory.summary()}")
+        if recorder_factory.error:
+            print(f"error: {recorder_factory.error}", file=sys.stderr)
+    if res.interrupted:
+        print("interrupted", file=sys.stderr)
+        return 130
+    if recorder_factory is not None and recorder_factory.error:
+        return 1
+    if not all(np.all(np.isfinite(g.mean)) for g in res.final):
+        print("error: non-finite estimates", file=sys.stderr)
+        return 1
+    return 0

@@ -1,0 +1,628 @@
+"""The ``mapper`` executable: one mapping robot as an rclpy node, calling the core's marginal DGVI step functions.
+
+Inputs are what a robot publishes: its ``sensor_msgs/LaserScan`` and its pose as
+``geometry_msgs/PoseStamped`` in the ``map`` frame (README, "Distributed mapping with ROS").
+A scan is paired with the pose of the same stamp (within ``pose_tolerance``); the pair becomes
+labelled points by :func:`dmsmd_ros.mapping.lidar.scan_to_points` (free points evenly spaced:
+:mod:`dmsmd_ros.mapping.stream`), appended to the robot's point queue in stamp order.
+
+One synchronous step t -> t+1 (:func:`dmsmd_ros.mapping.algorithms.marginal.step`, Lemma
+``dgvis``): the next ``B`` points of the queue and every active neighbour's diagonal marginal of
+step t -> edge merging and geometric pooling -> the GVI likelihood step -> the marginals of step
+t+1 to the neighbours.  A neighbour whose message has not come ``timeout`` seconds after the robot
+was ready is left out (weights renormalized; counted) and, after ``silence_after`` misses, not
+waited for until it is heard again; a robot that finds every neighbour two or more steps ahead (it
+was restarted) continues at their step with its belief.  In ``async`` mode a timer at ``rate`` Hz
+steps with the newest marginal of each neighbour younger than ``max_age`` and up to ``B`` points.
+
+Every input is validated (:mod:`.map_wire`, msg_schemas/map_marginal.md and map_inputs.md); a
+rejection is counted per reason (status, ``rejected.<reason>``) and logged once per reason and
+sender; a step that fails keeps the state.  The map goes out as ``nav_msgs/OccupancyGrid`` at
+``map_rate`` Hz: ``round(100 P(occupied))``, -1 where the robot's held kernel mass is below the
+scenario's ``estimation.unknown_mass`` (:func:`dmsmd_ros.mapping.metrics.occupancy_values`).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections import Counter, defaultdict, deque
+from collections.abc import Callable
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import OccupancyGrid
+from rclpy.node import Node
+from sensor_msgs.msg import LaserScan
+
+from ..core.algorithms.base import StepInputError
+from ..core.diagonal import DiagonalError
+from ..core.scenario import ScenarioError
+from ..mapping import algorithms as map_algorithms
+from ..mapping.algorithms import MapMessage, RobotContext
+from ..mapping.algorithms import marginal as marginal_alg
+from ..mapping.lidar import LabelledPoints, ScanError
+from ..mapping.metrics import GridModel, grid_centers
+from ..mapping.scenario import MappingScenario, load_mapping_scenario
+from ..mapping.stream import ScanFields
+from . import map_wire, qos, topics, wire
+from .agent_node import MODES, ConfigurationError
+from .graph import subscriber_matched
+from .params import BOOL, DBL, INT, STR, ParameterTable, declare_all
+from .params import describe as _desc
+from .tap import PublisherTap, listened, tapped
+from .ticker import Ticker, periodic
+
+#: name -> (default, descriptor); declared up front by every mapper node
+MAPPER_PARAMETERS: ParameterTable = {
+    "robot_id": (-1, _desc("this robot's id, 0..n-1 (required)", INT)),
+    "scenario": ("", _desc("mapping scenario YAML file (required): features, holdings, sensor, options", STR)),
+    "mode": ("sync", _desc("sync (rounds keyed by step) | async (timer at rate)", STR)),
+    "rate": (20.0, _desc("async: steps per second; sync: watchdog rate", DBL, float_range=(0.01, 10000.0))),
+    "steps": (0, _desc("stop after this many steps (0: run until shut down)", INT, int_range=(0, 2**31 - 1))),
+    "timeout": (2.0, _desc("sync: seconds to wait for a neighbour's marginal before stepping without it", DBL,
+                           float_range=(0.0, 3600.0))),
+    "silence_after": (3, _desc("sync: consecutive timeouts after which a neighbour is not waited for", INT,
+                               int_range=(1, 1000000))),
+    "max_age": (2.0, _desc("async: neighbour marginals older than this many seconds are not pooled", DBL,
+                           float_range=(0.0, 3600.0))),
+    "max_future": (1000, _desc("sync: marginals this many steps ahead or more are rejected", INT,
+                               int_range=(2, 2**31 - 1))),
+    "pose_tolerance": (0.001, _desc("a scan pairs with a pose whose stamp is at most this many seconds away", DBL,
+                                    float_range=(0.0, 10.0))),
+    "pose_wait": (2.0, _desc("seconds a scan waits for its pose before it is dropped (counted)", DBL,
+                             float_range=(0.0, 3600.0))),
+    "max_queued_points": (2_000_000, _desc("points held in the queue at most (older scans are dropped)", INT,
+                                           int_range=(1, 100_000_000))),
+    "map_rate": (1.0, _desc("OccupancyGrid publications per second (0: none)", DBL, float_range=(0.0, 100.0))),
+    "map_resolution": (0.2, _desc("OccupancyGrid cell size in metres", DBL, float_range=(0.01, 100.0))),
+    "qos_depth": (200, _desc("history depth of the marginal, scan and pose subscriptions", INT,
+                             int_range=(1, 100000))),
+    "namespace": (topics.DEFAULT_NAMESPACE, _desc("topic namespace", STR)),
+    "status_every": (10, _desc("publish the status every this many steps (and while waiting)", INT,
+                               int_range=(1, 1000000))),
+    "start_timeout": (10.0, _desc("seconds to wait for neighbours' subscriptions before the first marginals", DBL,
+                                  float_range=(0.0, 3600.0))),
+    "exit_when_done": (True, _desc("leave the executable after `steps` steps", BOOL)),
+}
+
+#: the algorithm a mapper runs (the paper's marginal DGVI)
+ALGORITHM = "marginal"
+
+
+class PointQueue:
+    """Labelled points in arrival order; :meth:`take` removes the next ``n`` (the robot's stream)."""
+
+    def __init__(self, limit: int) -> None:
+        self._parts: deque[LabelledPoints] = deque()
+        self._offset = 0  # points of the first part already taken
+        self.size = 0
+        self.limit = limit
+        self.dropped = 0
+
+    def append(self, pts: LabelledPoints) -> None:
+        if not len(pts):
+            return
+        self._parts.append(pts)
+        self.size += len(pts)
+        while self.size > self.limit and len(self._parts) > 1:
+            old = self._parts.popleft()
+            self.size -= len(old) - self._offset
+            self.dropped += len(old) - self._offset
+            self._offset = 0
+
+    def take(self, n: int) -> LabelledPoints:
+        n = min(n, self.size)
+        xy, lab = [], []
+        need = n
+        while need:
+            head = self._parts[0]
+            k = min(need, len(head) - self._offset)
+            xy.append(head.xy[self._offset:self._offset + k])
+            lab.append(head.label[self._offset:self._offset + k])
+            self._offset += k
+            need -= k
+            if self._offset == len(head):
+                self._parts.popleft()
+                self._offset = 0
+        self.size -= n
+        if not xy:
+            return LabelledPoints(np.zeros((0, 2)), np.zeros(0))
+        return LabelledPoints(np.concatenate(xy), np.concatenate(lab))
+
+
+class MapperNode(Node):
+    """One mapping robot.  ``scenario`` may be passed directly by the in-process driver."""
+
+    def __init__(
+        self,
+        *,
+        node_name: str = "dmsmd_mapper",
+        scenario: MappingScenario | None = None,
+        parameter_overrides: list[rclpy.parameter.Parameter] | None = None,
+        context: rclpy.context.Context | None = None,
+        on_step: Callable[[MapperNode], None] | None = None,
+        lightweight: bool = False,
+        ticker: Ticker | None = None,
+        tap: PublisherTap | None = None,
+        contexts: list[RobotContext] | None = None,
+    ) -> None:
+        super().__init__(node_name, context=context, parameter_overrides=parameter_overrides,
+                         start_parameter_services=not lightweight, enable_rosout=not lightweight)
+        self.params = p = declare_all(self, MAPPER_PARAMETERS)
+        self.scenario = sc = scenario if scenario is not None else load_mapping(p["scenario"])
+        _validate(p, sc)
+        self.robot_id = i = int(p["robot_id"])
+        ctxs = contexts if contexts is not None else map_algorithms.contexts(sc, ALGORITHM)
+        self.ctx = ctx = ctxs[i]
+        self.alg = marginal_alg
+        self.mode = p["mode"]
+        self.ns = p["namespace"]
+        self.on_step = on_step
+        self.on_finish: Callable[[], None] | None = None
+        self.counters: Counter[str] = Counter()
+        self.rejected: Counter[str] = Counter()
+        self._logged: set[tuple[str, int | str]] = set()
+        self.bytes_sent = 0
+        self.messages_sent = 0
+        self.finished = False
+        self.first_step_at: float | None = None
+        self.step_times: list[float] = []
+        self.batch = ctx.batch_size
+        self.sensor = ScanFields.of(sc.lidar)
+        self.beams = sc.lidar.beams
+        growth = map_wire.InformationBound.of(ctx, float(sc.n_robots), sc.features.gamma1)
+        self._expect = {j: map_wire.MapExpect(j, i, ctx.shared[j], growth) for j in ctx.neighbors}
+        self._max_bytes = {j: e.max_bytes for j, e in self._expect.items()}
+
+        data_qos = qos.data_profile(int(p["qos_depth"]))
+        self._pub_to = {j: tapped(self.create_publisher(wire.Float64MultiArray, topics.map_marginal(self.ns, i, j),
+                                                        data_qos), tap) for j in ctx.neighbors}
+        self._pub_map = tapped(self.create_publisher(OccupancyGrid, topics.robot_map(self.ns, i),
+                                                     qos.latched_profile()), tap)
+        self._pub_status = tapped(self.create_publisher(wire.DiagnosticArray, topics.robot_status(self.ns, i),
+                                                        qos.report_profile()), tap)
+        for j in ctx.neighbors:
+            self.create_subscription(wire.Float64MultiArray, topics.map_marginal(self.ns, j, i),
+                                     partial(self._on_marginal_raw, j), data_qos, raw=True)
+        self.create_subscription(LaserScan, topics.robot_scan(self.ns, i), self._on_scan, data_qos)
+        self.create_subscription(PoseStamped, topics.robot_pose(self.ns, i), self._on_pose, data_qos)
+
+        # state
+        self.state, outbox = self.alg.init(ctx)
+        self.queue = PointQueue(int(p["max_queued_points"]))
+        self.scans = 0  # scans turned into points
+        self._last_scan_stamp = -1
+        self._poses: dict[int, map_wire.Pose2D] = {}
+        self._pending: dict[int, tuple[float, map_wire.Scan]] = {}  # stamp -> (received, scan)
+        self._inbox: dict[int, dict[int, MapMessage]] = defaultdict(dict)
+        self._latest: dict[int, tuple[float, MapMessage]] = {}
+        self._heard: dict[int, float] = {}
+        self._listening: set[int] = set()
+        self._misses: Counter[int] = Counter()
+        self.silent: set[int] = set()
+        self._ahead: dict[int, MapMessage] = {}
+        self._step_started = time.monotonic()
+        self._ready_since: float | None = None
+        self._last_status = 0.0
+        self.started = False
+        self._initial_outbox = outbox
+        self._created: float | None = None
+        self._grid: GridModel | None = None
+        self.maps_published = 0
+        period = 1.0 / float(p["rate"])
+        if self.mode == "async":
+            periodic(self, ticker, period, self._async_tick)
+        periodic(self, ticker, min(0.02, period) if self.mode == "sync" else 0.05, self._watchdog)
+        if float(p["map_rate"]) > 0:
+            periodic(self, ticker, 1.0 / float(p["map_rate"]), self._publish_map_tick)
+        hello = (f"mapper {i}/{sc.n_robots}: {self.mode}, neighbours {list(ctx.neighbors)}, holds {len(ctx.ids)} of "
+                 f"{sc.layout.features.n_weights} weights")
+        (self.get_logger().debug if lightweight else self.get_logger().info)(hello)
+
+    # ---- rejections ----------------------------------------------------------
+    def reject(self, reason: str, sender: int | str, detail: str) -> None:
+        self.rejected[reason] += 1
+        key = (reason, sender)
+        if key not in self._logged:
+            self._logged.add(key)
+            self.get_logger().warning(f"rejected a message from {sender} ({reason}): {detail}; "
+                                      "further rejections of this kind are only counted")
+
+    # ---- scans and poses -----------------------------------------------------
+    def _on_pose(self, msg: PoseStamped) -> None:
+        try:
+            try:
+                pose = map_wire.decode_pose(msg)
+            except wire.WireError as exc:
+                self.reject(exc.reason, "pose", exc.detail)
+                return
+            self._poses[pose.stamp] = pose
+            if len(self._poses) > 1000:  # bounded: the oldest poses go
+                for k in sorted(self._poses)[:len(self._poses) - 1000]:
+                    del self._poses[k]
+            self._convert_pending()
+        except Exception as exc:  # nothing may escape a callback
+            self.reject("internal", "pose", f"{type(exc).__name__}: {exc}")
+
+    def _on_scan(self, msg: LaserScan) -> None:
+        try:
+            try:
+                scan = map_wire.decode_scan(msg, self.sensor, self.beams)
+            except wire.WireError as exc:
+                self.reject(exc.reason, "scan", exc.detail)
+                return
+            if scan.stamp <= self._last_scan_stamp or scan.stamp in self._pending:
+                self.reject("scan_stale", "scan", f"stamp {scan.stamp} ns is not after the last scan's")
+                return
+            self._pending[scan.stamp] = (time.monotonic(), scan)
+            if len(self._pending) > 1000:
+                oldest = min(self._pending)
+                del self._pending[oldest]
+                self.counters["scans_without_pose"] += 1
+            self._convert_pending()
+        except Exception as exc:  # nothing may escape a callback
+            self.reject("internal", "scan", f"{type(exc).__name__}: {exc}")
+
+    def _pose_for(self, stamp: int) -> map_wire.Pose2D | None:
+        pose = self._poses.get(stamp)
+        if pose is not None:
+            return pose
+        tol = float(self.params["pose_tolerance"]) * 1e9
+        best = min(self._poses, key=lambda s: abs(s - stamp), default=None)
+        return self._poses[best] if best is not None and abs(best - stamp) <= tol else None
+
+    def _convert_pending(self) -> None:
+        """Turn the pending scans into points, oldest first, while the oldest has its pose."""
+        now = time.monotonic()
+        while self._pending:
+            stamp = min(self._pending)
+            received, scan = self._pending[stamp]
+            pose = self._pose_for(stamp)
+            if pose is None:
+                if now - received < float(self.params["pose_wait"]):
+                    return
+                del self._pending[stamp]
+                self.counters["scans_without_pose"] += 1
+                continue
+            del self._pending[stamp]
+            self._last_scan_stamp = stamp
+            try:
+                pts = scan.points(self.sensor, pose)
+            except ScanError as exc:
+                self.reject("scan_fields", "scan", str(exc))
+                continue
+            self.queue.append(pts)
+            self.scans += 1
+            for k in [s for s in self._poses if s <= stamp]:
+                del self._poses[k]
+        if self.mode == "sync":
+            self._advance()
+
+    # ---- marginals -----------------------------------------------------------
+    def _on_marginal_raw(self, sender: int, msg: bytes) -> None:
+        try:
+            if len(msg) > self._max_bytes[sender]:
+                self.reject("oversized", sender, f"{len(msg):,} bytes; the largest valid marginal on this topic "
+                            f"has {self._max_bytes[sender]:,}")
+                return
+            self._on_marginal(sender, msg)
+        except Exception as exc:  # nothing may escape a callback
+            self.reject("internal", sender, f"{type(exc).__name__}: {exc}")
+
+    def _on_marginal(self, sender: int, msg: bytes) -> None:
+        try:
+            m = map_wire.decode_map_marginal(msg, self._expect[sender])
+        except wire.WireError as exc:
+            self.reject(exc.reason, sender, exc.detail)
+            return
+        if self.mode == "async":
+            self._heard_from(sender)
+            self._latest[sender] = (time.monotonic(), m)
+            return
+        t = self.state.step
+        last = int(self.params["steps"])
+        if m.step < t:
+            self.reject("stale", sender, f"marginal for step {m.step}, robot is at step {t}")
+            return
+        if m.step >= t + int(self.params["max_future"]) or (last and m.step > last):
+            self.reject("future", sender, f"marginal for step {m.step}, robot is at step {t}"
+                        + (f" of {last}" if last else ""))
+            return
+        if sender in self._inbox.get(m.step, ()):
+            self.reject("duplicate", sender, f"second marginal for step {m.step}")
+            return
+        self._heard_from(sender)
+        if last and m.step == last:
+            self.counters["after_last_step"] += 1
+            return
+        self._inbox[m.step][sender] = m
+        if m.step >= t + 2:
+            self._ahead[sender] = m
+        self._advance()
+
+    def _heard_from(self, sender: int) -> None:
+        self._heard[sender] = time.monotonic()
+        if sender in self.silent:
+            self.silent.discard(sender)
+            self._misses[sender] = 0
+            self.get_logger().info(f"neighbour {sender} is back", throttle_duration_sec=10.0)
+
+    # ---- synchronous rounds --------------------------------------------------
+    def _waiting_for(self, t: int) -> list[int]:
+        have = self._inbox.get(t, {})
+        return [j for j in self.ctx.neighbors if j not in have and j not in self.silent]
+
+    def _advance(self, *, timed_out: bool = False) -> None:
+        """Take every step whose inputs are complete (or whose wait has timed out)."""
+        while self.started and not self.finished:
+            t = self.state.step
+            if self.queue.size < self.batch:
+                self._ready_since = None
+                return
+            missing = self._waiting_for(t)
+            if missing:
+                now = time.monotonic()
+                if self._ready_since is None:
+                    self._ready_since = now
+                if not (timed_out or now >= self._give_up_at(missing)):
+                    return
+                for j in missing:
+                    self._misses[j] += 1
+                    self.counters["timeouts"] += 1
+                    if self._misses[j] >= int(self.params["silence_after"]) and j not in self.silent:
+                        self.silent.add(j)
+                        self.get_logger().warning(f"neighbour {j} is silent; continuing without it",
+                                                  throttle_duration_sec=10.0)
+                timed_out = False
+            inbox = self._inbox.pop(t, {})
+            for j in inbox:
+                self._misses[j] = 0
+            self._do_step(inbox, self.queue.take(self.batch))
+            self._ready_since = None
+
+    def _give_up_at(self, missing: list[int]) -> float:
+        assert self._ready_since is not None
+        deadline = self._ready_since + float(self.params["timeout"])
+        if any(j not in self._heard for j in missing):
+            deadline = max(deadline, (self._created or 0.0) + float(self.params["start_timeout"]))
+        return deadline
+
+    def _start_if_ready(self) -> bool:
+        if self.started:
+            return True
+        if self._created is None:
+            self._created = time.monotonic()
+        for j, pub in self._pub_to.items():
+            if j not in self._listening and subscriber_matched(self, pub, f"mapper_{j}"):
+                self._listening.add(j)
+        matched = len(self._listening) == len(self._pub_to)
+        if not matched and time.monotonic() - self._created < float(self.params["start_timeout"]):
+            return False
+        if not matched:
+            self.get_logger().warning("not every neighbour is listening yet; starting anyway")
+        self.started = True
+        self._publish_outbox(self._initial_outbox)
+        self._initial_outbox = []
+        self._publish_status(force=True)
+        return True
+
+    def _watchdog(self) -> None:
+        try:
+            if self._pending:
+                self._convert_pending()  # a scan whose pose never came is dropped after pose_wait
+            if not self._start_if_ready() or self.finished:
+                self._publish_status()
+                return
+            if self.mode == "sync":
+                t = self.state.step
+                self._maybe_catch_up(t)
+                missing = self._waiting_for(t)
+                if self._ready_since is not None and missing and time.monotonic() >= self._give_up_at(missing):
+                    self._advance(timed_out=True)
+                elif self.queue.size >= self.batch and not missing:
+                    self._advance()
+            self._publish_status()
+        except Exception as exc:  # nothing may escape a callback
+            self.reject("internal", "watchdog", f"{type(exc).__name__}: {exc}")
+
+    def _maybe_catch_up(self, t: int) -> None:
+        """Join the neighbours when every active one is two or more steps ahead (as the localization
+        agents do: :meth:`dmsmd_ros.ros.agent_node.AgentNode._maybe_catch_up`), keeping the belief."""
+        if not self._ahead or self._inbox.get(t):
+            return
+        if time.monotonic() - self._step_started < float(self.params["timeout"]):
+            return
+        active = [j for j in self.ctx.neighbors if j not in self.silent]
+        if not active or any(j not in self._ahead for j in active):
+            return
+        steps = [self._ahead[j].step for j in active]
+        target = min(steps)
+        last = int(self.params["steps"])
+        if target < t + 2 or max(steps) - target > 2 or (last and target >= last):
+            return
+        self.state, outbox = self.alg.restart_at(self.ctx, self.state, target)
+        self.counters["catch_ups"] += 1
+        self.get_logger().warning(f"neighbours are at step {target}, I was at {t}: catching up")
+        for step in [x for x in self._inbox if x < target]:
+            del self._inbox[step]
+        for j, m in self._ahead.items():
+            if m.step >= target and j not in self._inbox[m.step]:
+                self._inbox[m.step][j] = m
+        self._ahead.clear()
+        self._ready_since = None
+        self._step_started = time.monotonic()
+        self._publish_outbox(outbox)
+        self._publish_status(force=True)
+        self._advance()
+
+    # ---- asynchronous timer --------------------------------------------------
+    def _async_tick(self) -> None:
+        try:
+            if not self._start_if_ready() or self.finished or not self.queue.size:
+                return
+            now = time.monotonic()
+            t = self.state.step
+            max_age = float(self.params["max_age"])
+            inbox = {j: MapMessage(m.sender, m.receiver, t, m.marginal)
+                     for j, (ts, m) in self._latest.items() if now - ts <= max_age}
+            self.counters["aged_out"] += sum(1 for ts, _ in self._latest.values() if now - ts > max_age)
+            for j in inbox:
+                del self._latest[j]
+            self._do_step(inbox, self.queue.take(self.batch))
+        except Exception as exc:  # nothing may escape a callback
+            self.reject("internal", "timer", f"{type(exc).__name__}: {exc}")
+
+    # ---- the step ------------------------------------------------------------
+    def _do_step(self, inbox: dict[int, MapMessage], points: LabelledPoints) -> None:
+        started = time.perf_counter()
+        try:
+            state, outbox = self.alg.step(self.ctx, self.state, inbox, points)
+            b = state.belief
+            if not (np.all(np.isfinite(b.mean)) and np.all(np.isfinite(b.info)) and np.all(b.info > 0)):
+                raise FloatingPointError("the new belief is not finite with positive information")
+        except (StepInputError, DiagonalError, ValueError, FloatingPointError) as exc:
+            # validated inputs should never get here; keep the belief, count the step
+            self.reject("step_failed", "step", f"{type(exc).__name__}: {exc}")
+            state, outbox = self.alg.restart_at(self.ctx, self.state, self.state.step + 1)
+        self.state = state
+        self._step_started = time.monotonic()
+        self._ahead = {j: m for j, m in self._ahead.items() if m.step >= state.step + 2}
+        if self.first_step_at is None:
+            self.first_step_at = time.monotonic()
+        self.step_times.append(time.perf_counter() - started)
+        self._publish_outbox(outbox)
+        steps = int(self.params["steps"])
+        if steps and state.step >= steps:
+            self.finished = True
+            self._publish_status(force=True)
+            self.publish_map()
+            if self.on_finish is not None:
+                self.on_finish()
+        elif state.step % int(self.params["status_every"]) == 0:
+            self._publish_status(force=True)
+        if self.on_step is not None:
+            self.on_step(self)
+
+    # ---- publishing ----------------------------------------------------------
+    def _publish_outbox(self, outbox: list[MapMessage]) -> None:
+        for m in outbox:
+            raw = map_wire.encode_map_marginal(m)
+            self._pub_to[m.receiver].publish(raw)
+            self.messages_sent += 1
+            self.bytes_sent += len(raw)
+
+    def estimate(self):
+        return self.alg.estimate(self.ctx, self.state)
+
+    def map_values(self) -> np.ndarray:
+        """The OccupancyGrid values of the current estimate (cells featurized once, on first use)."""
+        if self._grid is None:
+            xs, ys = grid_centers(self.scenario.layout.floor, float(self.params["map_resolution"]))
+            self._grid = GridModel(self.ctx.featurizer, xs, ys, self.ctx.xi)
+        return self._grid.values(self.estimate(), self.scenario.estimation.unknown_mass)
+
+    def publish_map(self) -> None:
+        if not listened(self._pub_map):
+            return
+        values = self.map_values()
+        self._pub_map.publish(map_wire.encode_grid(values, float(self.params["map_resolution"]),
+                                                   self.get_clock().now().to_msg()))
+        self.maps_published += 1
+
+    def _publish_map_tick(self) -> None:
+        try:
+            if self.started and not self.finished:
+                self.publish_map()
+        except Exception as exc:  # nothing may escape a callback
+            self.reject("internal", "map", f"{type(exc).__name__}: {exc}")
+
+    def status_values(self) -> dict[str, object]:
+        waiting = ""
+        if self.started and not self.finished:
+            waiting = "points" if self.queue.size < self.batch else (
+                "neighbours" if self._waiting_for(self.state.step) else "")
+        v: dict[str, object] = {
+            "step": self.state.step,
+            "algorithm": ALGORITHM,
+            "mode": self.mode,
+            "finished": self.finished,
+            "scans": self.scans,
+            "points_queued": self.queue.size,
+            "waiting_for": waiting,
+            "messages_sent": self.messages_sent,
+            "bytes_sent": self.bytes_sent,
+            "maps_published": self.maps_published,
+            "rejected_total": sum(self.rejected.values()),
+            "silent_neighbors": ",".join(str(j) for j in sorted(self.silent)),
+        }
+        if self.queue.dropped:
+            v["points_dropped"] = self.queue.dropped
+        for k, c in sorted(self.counters.items()):
+            v[k] = c
+        for k, c in sorted(self.rejected.items()):
+            v[f"rejected.{k}"] = c
+        return v
+
+    def _publish_status(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if not force and now - self._last_status < 0.25:
+            return
+        self._last_status = now
+        level = 1 if (self.silent or self.rejected) else 0
+        self._pub_status.publish(wire.encode_status(f"dmsmd/mapper_{self.robot_id}", self.get_clock().now().to_msg(),
+                                                    self.status_values(), level, f"step {self.state.step}"))
+
+
+def load_mapping(path: str) -> MappingScenario:
+    if not path:
+        raise ConfigurationError("parameter scenario is required (a mapping scenario YAML file)")
+    if not Path(path).exists():
+        raise ConfigurationError(f"parameter scenario: file {path!r} does not exist")
+    try:
+        return load_mapping_scenario(path)
+    except ScenarioError as exc:
+        raise ConfigurationError(f"scenario {path!r}: {exc}") from None
+
+
+def _validate(p: dict[str, Any], sc: MappingScenario) -> None:
+    i = p["robot_id"]
+    if i is None or i < 0:
+        raise ConfigurationError("parameter robot_id is required (0..n-1)")
+    if i >= sc.n_robots:
+        raise ConfigurationError(f"parameter robot_id {i} is out of range: the scenario has robots "
+                                 f"0..{sc.n_robots - 1}")
+    if p["mode"] not in MODES:
+        raise ConfigurationError(f"parameter mode {p['mode']!r} is unknown; choose sync or async")
+    try:
+        topics.check_namespace(p["namespace"])
+    except ValueError as exc:
+        raise ConfigurationError(f"parameter namespace: {exc}") from None
+
+
+def robot_id_from_args(argv: list[str]) -> int | None:
+    """``robot_id:=N`` from ``--ros-args -p`` (to name the node ``mapper_N``)."""
+    for k, a in enumerate(argv):
+        if a in ("-p", "--param") and k + 1 < len(argv) and argv[k + 1].startswith("robot_id:="):
+            try:
+                return int(argv[k + 1].split(":=", 1)[1])
+            except ValueError:
+                return None
+    return None
+
+
+def main(args: list[str] | None = None) -> int:
+    from .runner import run_node
+
+    argv = sys.argv if args is None else args
+    rid = robot_id_from_args(argv)
+    name = f"mapper_{rid}" if rid is not None and rid >= 0 else "dmsmd_mapper"
+    return run_node(lambda: MapperNode(node_name=name), args, exit_attr="finished")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,214 @@
+"""The ``mapping_world`` executable: drives every robot along its trajectory and publishes its scans and poses.
+
+Scan ``s`` of robot ``i`` is its training scan ``s mod K`` (lap after lap of the trajectory;
+:mod:`dmsmd_ros.mapping.stream`), published as ``sensor_msgs/LaserScan`` (frame
+``robot_<i>/laser``) with the ``geometry_msgs/PoseStamped`` of the same stamp (frame ``map``),
+the pose first.  Stamps are the world's start time plus ``s * scan_period``.  The scans are a
+pure function of (scenario, seed, robot, s): a restarted world serves the same stream.
+
+* ``sync``: from each mapper's status (``scans`` it has turned into points), the world publishes
+  that robot's scans up to ``scans + lookahead``, and sends them again from ``scans`` when the
+  mapper reports that it waits for points for ``resend_after`` seconds (lost messages, a
+  restarted world or mapper);
+* ``async``: a timer at ``rate`` Hz publishes the next scan of every robot.
+
+Latched: the true floor plan as ``nav_msgs/OccupancyGrid`` on ``<ns>/world/floor_plan`` and each
+robot's verification points on ``<ns>/robot_<i>/verification`` (msg_schemas/map_verification.md),
+so that a listener (the recorder, the report) can score every map.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from functools import partial
+
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import OccupancyGrid
+from rclpy.node import Node
+from sensor_msgs.msg import LaserScan
+
+from ..mapping.metrics import floor_plan_values, grid_centers
+from ..mapping.scenario import MappingScenario
+from ..mapping.stream import RobotScans, ScanFields, robot_scans, stream_points, verification_points, yaw_to_quaternion
+from . import map_wire, qos, topics, wire
+from .agent_node import MODES, ConfigurationError
+from .graph import subscriber_matched
+from .mapper_node import load_mapping
+from .params import BOOL, DBL, INT, STR, ParameterTable, declare_all
+from .params import describe as _desc
+from .tap import PublisherTap, tapped
+from .ticker import Ticker, periodic
+
+MAPPING_WORLD_PARAMETERS: ParameterTable = {
+    "scenario": ("", _desc("mapping scenario YAML file (required)", STR)),
+    "seed": (-1, _desc("data seed: range noise of the scans (-1: the scenario's data.seed)", INT,
+                       int_range=(-1, 2**31 - 1))),
+    "mode": ("sync", _desc("sync (serve each mapper's scans ahead of it) | async (timer at rate)", STR)),
+    "rate": (10.0, _desc("async: scans per second and robot", DBL, float_range=(0.01, 10000.0))),
+    "scan_period": (0.1, _desc("seconds between the stamps of a robot's consecutive scans", DBL,
+                               float_range=(1e-6, 3600.0))),
+    "lookahead": (20, _desc("sync: serve this many scans ahead of what each mapper has used", INT,
+                            int_range=(1, 100000))),
+    "resend_after": (1.0, _desc("sync: resend a mapper's scans when it waits for points this many seconds", DBL,
+                                float_range=(0.01, 3600.0))),
+    "laps": (0, _desc("drive each trajectory this many times (0: no limit)", INT, int_range=(0, 2**31 - 1))),
+    "map_resolution": (0.2, _desc("cell size of the floor-plan OccupancyGrid in metres", DBL,
+                                  float_range=(0.01, 100.0))),
+    "qos_depth": (200, _desc("history depth of the scan and pose publishers", INT, int_range=(1, 100000))),
+    "namespace": (topics.DEFAULT_NAMESPACE, _desc("topic namespace", STR)),
+    "publish_truth": (True, _desc("publish the floor plan and the verification points (latched)", BOOL)),
+}
+
+
+class MappingWorldNode(Node):
+    def __init__(
+        self,
+        *,
+        node_name: str = "mapping_world",
+        scenario: MappingScenario | None = None,
+        parameter_overrides: list[rclpy.parameter.Parameter] | None = None,
+        context: rclpy.context.Context | None = None,
+        ticker: Ticker | None = None,
+        tap: PublisherTap | None = None,
+        scans: list[RobotScans] | None = None,
+    ) -> None:
+        super().__init__(node_name, context=context, parameter_overrides=parameter_overrides)
+        self.params = p = declare_all(self, MAPPING_WORLD_PARAMETERS)
+        if p["mode"] not in MODES:
+            raise ConfigurationError(f"parameter mode {p['mode']!r} is unknown; choose sync or async")
+        try:
+            topics.check_namespace(p["namespace"])
+        except ValueError as exc:
+            raise ConfigurationError(f"parameter namespace: {exc}") from None
+        self.scenario = sc = scenario if scenario is not None else load_mapping(p["scenario"])
+        self.ns = p["namespace"]
+        self.seed = sc.data.seed if int(p["seed"]) < 0 else int(p["seed"])
+        n = sc.n_robots
+        self.scans = scans if scans is not None else [robot_scans(sc, self.seed, i) for i in range(n)]
+        self.fields = ScanFields.of(sc.lidar)
+        self.period_ns = round(float(p["scan_period"]) * 1e9)
+        self.base_ns = time.time_ns()
+        self.laps = int(p["laps"])
+        self.lookahead = int(p["lookahead"])
+        data_qos = qos.data_profile(int(p["qos_depth"]))
+        self._pub_scan = [tapped(self.create_publisher(LaserScan, topics.robot_scan(self.ns, i), data_qos), tap)
+                          for i in range(n)]
+        self._pub_pose = [tapped(self.create_publisher(PoseStamped, topics.robot_pose(self.ns, i), data_qos), tap)
+                          for i in range(n)]
+        self._pub_status = tapped(self.create_publisher(wire.DiagnosticArray, topics.world_status(self.ns),
+                                                        qos.report_profile()), tap)
+        self._sent = [0] * n  # next scan sequence number to publish to each robot
+        self._reported: list[tuple[int, int, float]] = [(-1, -1, 0.0)] * n  # (step, scans, since)
+        self._matched: set[int] = set()
+        self.published = 0
+        if p["publish_truth"]:
+            self._publish_truth(tap, float(p["map_resolution"]))
+        if p["mode"] == "sync":
+            for i in range(n):
+                self.create_subscription(wire.DiagnosticArray, topics.robot_status(self.ns, i),
+                                         partial(self._on_status, i), qos.report_profile())
+        else:
+            self._next = 0
+            periodic(self, ticker, 1.0 / float(p["rate"]), self._tick)
+        periodic(self, ticker, 1.0, self._heartbeat)
+        self.get_logger().info(f"mapping world: {n} robots, scans per lap {[len(s) for s in self.scans]}, "
+                               f"seed {self.seed}, {p['mode']}")
+
+    def _publish_truth(self, tap: PublisherTap | None, resolution: float) -> None:
+        sc = self.scenario
+        stamp = self.get_clock().now().to_msg()
+        xs, ys = grid_centers(sc.layout.floor, resolution)
+        self._pub_floor = tapped(self.create_publisher(OccupancyGrid, topics.floor_plan(self.ns),
+                                                       qos.latched_profile()), tap)
+        self._pub_floor.publish(map_wire.encode_grid(floor_plan_values(sc.layout.floor, xs, ys, resolution),
+                                                     resolution, stamp))
+        self._pub_verification = []
+        for i, scans in enumerate(self.scans):
+            pub = tapped(self.create_publisher(wire.Float64MultiArray, topics.robot_verification(self.ns, i),
+                                               qos.latched_profile()), tap)
+            size = len(stream_points(sc, scans))
+            pub.publish(map_wire.encode_verification(i, verification_points(sc, self.seed, i, size)))
+            self._pub_verification.append(pub)
+
+    def stamp_of(self, s: int):
+        from builtin_interfaces.msg import Time
+
+        ns = self.base_ns + s * self.period_ns
+        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+    def publish_scan(self, robot: int, s: int) -> bool:
+        """Publish scan ``s`` of ``robot`` (its pose first); False past the last lap."""
+        scans = self.scans[robot]
+        if self.laps and s >= self.laps * len(scans):
+            return False
+        k = s % len(scans)
+        x, y, yaw = (float(v) for v in scans.poses[k])
+        stamp = self.stamp_of(s)
+        self._pub_pose[robot].publish(map_wire.encode_pose(x, y, yaw_to_quaternion(yaw), stamp))
+        self._pub_scan[robot].publish(map_wire.encode_scan(self.fields, scans.ranges[k], stamp,
+                                                           f"robot_{robot}/laser"))
+        self.published += 1
+        return True
+
+    def _ready(self, robot: int) -> bool:
+        if robot in self._matched:
+            return True
+        if all(subscriber_matched(self, pub, f"mapper_{robot}")
+               for pub in (self._pub_scan[robot], self._pub_pose[robot])):
+            self._matched.add(robot)
+            return True
+        return False
+
+    def _on_status(self, robot: int, msg: wire.DiagnosticArray) -> None:
+        try:
+            self._serve(robot, msg)
+        except Exception as exc:  # nothing may escape a callback
+            self.get_logger().error(f"status of robot {robot} not handled: {type(exc).__name__}: {exc}", once=True)
+
+    def _serve(self, robot: int, msg: wire.DiagnosticArray) -> None:
+        try:
+            values = wire.decode_status(msg)
+            step, used = int(values["step"]), int(values["scans"])
+            waiting = values.get("waiting_for", "")
+        except (wire.WireError, KeyError, ValueError):
+            self.get_logger().warning(f"unreadable status from robot {robot}", once=True)
+            return
+        if step < 0 or used < 0 or not self._ready(robot):
+            return
+        now = time.monotonic()
+        last_step, last_used, since = self._reported[robot]
+        if (step, used) != (last_step, last_used):
+            self._reported[robot] = (step, used, now)
+        if used < last_used or used > self._sent[robot]:
+            self._sent[robot] = used  # the mapper restarted, or the world did: serve from where it is
+        elif waiting == "points" and (step, used) == (last_step, last_used) and now - since >= float(
+                self.params["resend_after"]):
+            self._reported[robot] = (step, used, now)
+            self._sent[robot] = used  # lost scans: send them again (the mapper drops what it has)
+        top = used + self.lookahead
+        while self._sent[robot] < top and self.publish_scan(robot, self._sent[robot]):
+            self._sent[robot] += 1
+
+    def _tick(self) -> None:
+        s = self._next
+        for i in range(self.scenario.n_robots):
+            self.publish_scan(i, s)
+        self._next += 1
+
+    def _heartbeat(self) -> None:
+        self._pub_status.publish(wire.encode_status(
+            "dmsmd/mapping_world", self.get_clock().now().to_msg(),
+            {"published": self.published, "robots": self.scenario.n_robots, "seed": self.seed,
+             "mode": self.params["mode"], "scans_sent": ",".join(str(s) for s in self._sent)}))
+
+
+def main(args: list[str] | None = None) -> int:
+    from .runner import run_node
+
+    return run_node(lambda: MappingWorldNode(), args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
