@@ -29,6 +29,10 @@ def default_out(path: Path) -> Path:
 
 def main(args: list[str] | None = None) -> int:
     ns = build_parser().parse_args(args)
+    from .mapping import is_mapping
+
+    if is_mapping(ns.recording):
+        return _mapping_report(ns)
     try:
         rec = read_recording(ns.recording)
     except ReportError as exc:
@@ -57,6 +61,31 @@ def main(args: list[str] | None = None) -> int:
     if not ns.quiet:
         print(f"report of {rec.path} ({rec.messages} messages, step {ser.last_step}) in {out}/:")
         for f in [*figures, *written]:
+            print(f"  {f.name}")
+    return 0 if rec.complete else 1
+
+
+def _mapping_report(ns: argparse.Namespace) -> int:
+    """The report of a mapping recording (:mod:`.mapping`)."""
+    from . import mapping
+
+    try:
+        rec = mapping.read_mapping(ns.recording)
+    except ReportError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    out = ns.out if ns.out is not None else default_out(ns.recording)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        written = mapping.write(rec, out)
+    except OSError as exc:
+        print(f"error: cannot write the report to {out}: {exc.strerror}", file=sys.stderr)
+        return 2
+    if not rec.complete:
+        print(f"warning: {rec.path} is incomplete: {rec.problem or 'it has no footer'}", file=sys.stderr)
+    if not ns.quiet:
+        print(f"mapping report of {rec.path} ({rec.messages} messages) in {out}/:")
+        for f in written:
             print(f"  {f.name}")
     return 0 if rec.complete else 1
 

@@ -59,6 +59,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from .. import __version__
 from ..core.scenario import Scenario, ScenarioError, dump_scenario, load_scenario
+from ..mapping.scenario import MappingScenario, dump_mapping_scenario, load_mapping_scenario
 from . import bag_metadata, cdr_read, markers, schemas, topics
 from .agent_node import BOOL, DBL, INT, STR, _desc
 from .mcap_file import COMPRESSIONS, FileStats, McapFile, RecordingError, check_compression, describe_os_error
@@ -217,7 +218,27 @@ class _Recorded:
 
 
 _ESTIMATE, _STATUS, _TRUTH = 1, 2, 3
-_KINDS = {"estimate": _ESTIMATE, "status": _STATUS, "ground_truth": _TRUTH}
+_KINDS = {"estimate": _ESTIMATE, "status": _STATUS, "robot_status": _STATUS, "ground_truth": _TRUTH}
+#: topics recorded only once their receiver subscribes (RecorderNode._has_other_subscriber)
+_TO_RECEIVER = ("marginal", "measurements", "map_marginal", "scan", "pose")
+
+
+def _count(sc: Scenario | MappingScenario) -> int:
+    """Agents (robots) of a scenario."""
+    return sc.n_robots if isinstance(sc, MappingScenario) else sc.n
+
+
+def load_any_scenario(path: str) -> Scenario | MappingScenario:
+    """A localization scenario, or a mapping scenario (a file with the key ``dmsmd_mapping``)."""
+    from ..core import yamlio
+
+    try:
+        data = yamlio.load_file(Path(path), f"scenario file {path!r}")
+    except yamlio.YamlError as exc:
+        raise ScenarioError(str(exc)) from None
+    if isinstance(data, dict) and "dmsmd_mapping" in data:
+        return load_mapping_scenario(path)
+    return load_scenario(path)
 
 
 def _never_called(_: bytes) -> None:  # the reader node is not spun: messages are taken by _drain
@@ -269,7 +290,7 @@ class RecorderNode(Node):
             raise RecorderError(f"parameter compression {p['compression']!r}: use one of {', '.join(COMPRESSIONS)}")
         if scenario is None and p["scenario"]:
             try:
-                scenario = load_scenario(p["scenario"])
+                scenario = load_any_scenario(p["scenario"])
             except ScenarioError as exc:
                 raise RecorderError(f"parameter scenario: {exc}") from None
         self.scenario = scenario
@@ -343,18 +364,21 @@ class RecorderNode(Node):
     # ---- records -------------------------------------------------------------
     def _write_header_records(self) -> None:
         sc = self.scenario
+        mapping = isinstance(sc, MappingScenario)
         info = {
             "format": RECORDING_FORMAT,
+            "kind": "mapping" if mapping else "localization",
             "namespace": self.ns,
             "source": self.source,
             "dmsmd_ros_version": __version__,
             "started_ns": str(self.started_ns),
             "host": socket.gethostname(),
             "scenario_name": sc.name if sc is not None else "",
-            "agents": str(sc.n) if sc is not None else "",
+            "agents": str(_count(sc)) if sc is not None else "",
         }
         if sc is not None:
-            self.file.add_attachment("scenario.yaml", "application/yaml", dump_scenario(sc).encode("utf-8"))
+            text = dump_mapping_scenario(sc) if mapping else dump_scenario(sc)
+            self.file.add_attachment("scenario.yaml", "application/yaml", text.encode("utf-8"))
         self.file.add_metadata("dmsmd", info)
 
     def _channel(self, topic: str, type_name: str, qos: list[dict[str, Any]], type_hash: str) -> int:
@@ -398,9 +422,9 @@ class RecorderNode(Node):
             infos = self.get_publishers_info_by_topic(name)
             if not infos:
                 continue  # only subscribers so far: wait for a publisher's QoS offer
-            if role.role in ("marginal", "measurements") and not self._has_other_subscriber(name):
+            if role.role in _TO_RECEIVER and not self._has_other_subscriber(name):
                 continue  # see _has_other_subscriber
-            if role.role == "marginal" and self.defer_marginals and role.agent not in self._started:
+            if role.role in ("marginal", "map_marginal") and self.defer_marginals and role.agent not in self._started:
                 continue  # see _has_other_subscriber
             self._subscribe(name, role, expected, infos)
             added += 1
@@ -567,6 +591,13 @@ class RecorderNode(Node):
         sc = self.scenario
         if sc is None:
             return 0
+        if isinstance(sc, MappingScenario):
+            names = [topics.floor_plan(self.ns)]
+            for i in range(sc.n_robots):
+                names += [topics.robot_scan(self.ns, i), topics.robot_pose(self.ns, i), topics.robot_status(self.ns, i),
+                          topics.robot_verification(self.ns, i)]
+                names += [topics.map_marginal(self.ns, i, j) for j in sc.layout.neighbors[i]]
+            return sum(1 for n in names if n not in self._subs and n not in self._tapped_names)
         names = [topics.ground_truth(self.ns)]
         for i in range(sc.n):
             names += [topics.measurements(self.ns, i), topics.estimate(self.ns, i), topics.status(self.ns, i)]
@@ -598,10 +629,12 @@ class RecorderNode(Node):
             except RecorderError as exc:
                 self.get_logger().error(str(exc), once=True)
         if self.params["exit_when_done"] and self.scenario is not None:
+            mapping = isinstance(self.scenario, MappingScenario)
             for i in self._started - self._finished:  # an agent that exited without a last status
-                if self.count_publishers(topics.estimate(self.ns, i)) == 0:
+                alive = topics.robot_status(self.ns, i) if mapping else topics.estimate(self.ns, i)
+                if self.count_publishers(alive) == 0:
                     self._finished.add(i)
-            if len(self._finished) >= self.scenario.n:
+            if len(self._finished) >= _count(self.scenario):
                 self._done_at = self._done_at or time.monotonic()
                 if time.monotonic() - self._done_at >= 1.0:  # let the last messages arrive
                     self.done = True
@@ -613,7 +646,7 @@ class RecorderNode(Node):
                 self._truth = cdr_read.pose_array(self._truth_raw)[1][:, :2]
             except cdr_read.CdrReadError:
                 self._truth_raw = None
-        if self._truth is None and self.scenario is not None:
+        if self._truth is None and isinstance(self.scenario, Scenario):
             return self.scenario.positions
         return self._truth
 

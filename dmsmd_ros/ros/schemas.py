@@ -40,6 +40,14 @@ ROLE_TYPES: dict[str, str] = {
     "world_status": "diagnostic_msgs/msg/DiagnosticArray",
     "ground_truth": "geometry_msgs/msg/PoseArray",
     "markers": "visualization_msgs/msg/MarkerArray",
+    # the mapping robots (mapper, mapping_world)
+    "map_marginal": "std_msgs/msg/Float64MultiArray",
+    "scan": "sensor_msgs/msg/LaserScan",
+    "pose": "geometry_msgs/msg/PoseStamped",
+    "map": "nav_msgs/msg/OccupancyGrid",
+    "robot_status": "diagnostic_msgs/msg/DiagnosticArray",
+    "verification": "std_msgs/msg/Float64MultiArray",
+    "floor_plan": "nav_msgs/msg/OccupancyGrid",
 }
 RECORDED_TYPES: tuple[str, ...] = tuple(sorted(set(ROLE_TYPES.values())))
 

@@ -1,0 +1,308 @@
+"""The report of a mapping recording (``simulate --mapping ... --record``, or the ``recorder`` of mappers):
+every robot's map over time and at the end beside the true floor plan, and L1 curves — from the file alone.
+
+A recording is a mapping one when its ``dmsmd`` metadata says ``kind: mapping`` (or it holds
+``<ns>/robot_<i>/map`` topics).  Read without ROS: the OccupancyGrids with
+:func:`occupancy_grid` (a CDR reader of ``nav_msgs/OccupancyGrid``), the verification points with
+:func:`dmsmd_ros.ros.map_wire.decode_verification`.
+
+**L1 of a map** at time t: the mean ``|y - p|`` over the robot's verification points (recorded by the
+world), with ``p`` the value of the cell under each point divided by 100, and 0.5 in unknown cells
+(-1) and off the grid — what a user of the published map sees, quantized to the grid; the model's own
+L1 (``simulate``'s table) uses the prediction at the points themselves.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..core.scenario import ScenarioError
+from ..mapping.lidar import LabelledPoints
+from ..mapping.scenario import MappingScenario, mapping_scenario_from_yaml
+from ..ros import cdr_read, map_wire, topics
+from ..ros.cdr_read import CdrReadError, Reader
+from ..ros.wire import WireError
+from .recording import MCAP_MAGIC, ReportError, _describe_stop
+
+_ROBOT_TOPIC = re.compile(r"^(/.+)/robot_\d+/(?:map|scan|pose|status|verification|to_\d+)$")
+
+
+@dataclass(frozen=True)
+class Grid:
+    log_ns: int
+    resolution: float
+    origin: tuple[float, float]
+    values: np.ndarray  # (height, width) int8
+
+
+def occupancy_grid(buf: bytes) -> Grid:
+    """``nav_msgs/OccupancyGrid`` from CDR bytes (header, info, data)."""
+    r = Reader(buf)
+    r.stamp()
+    r.string()
+    r.stamp()  # map_load_time
+    r.align(4)
+    r._need(12)
+    resolution, width, height = np.frombuffer(buf, dtype="<f4", count=1, offset=r.pos)[0], *np.frombuffer(
+        buf, dtype="<u4", count=2, offset=r.pos + 4)
+    r.pos += 12
+    pose = r.f64(7)
+    n = r.count(1)
+    if n != int(width) * int(height):
+        raise CdrReadError(f"grid of {width} x {height} cells with {n} values")
+    r._need(n)
+    values = np.frombuffer(buf, dtype=np.int8, count=n, offset=r.pos).reshape(int(height), int(width)).copy()
+    return Grid(0, float(resolution), (float(pose[0]), float(pose[1])), values)
+
+
+@dataclass
+class MapRecording:
+    path: Path
+    complete: bool = False
+    problem: str = ""
+    namespace: str = ""
+    info: dict[str, str] = field(default_factory=dict)
+    scenario: MappingScenario | None = None
+    scenario_problem: str = ""
+    messages: int = 0
+    counts: dict[str, int] = field(default_factory=lambda: defaultdict(int))
+    maps: dict[int, list[Grid]] = field(default_factory=lambda: defaultdict(list))
+    verification: dict[int, LabelledPoints] = field(default_factory=dict)
+    floor: Grid | None = None
+    status: dict[int, dict[str, str]] = field(default_factory=dict)
+    marginal_bytes: dict[int, int] = field(default_factory=lambda: defaultdict(int))
+    undecodable: int = 0
+
+
+def is_mapping(path: Path) -> bool:
+    """Whether the recording's ``dmsmd`` metadata (or its first topics) say mapping; False on any doubt."""
+    from mcap.records import Channel, Metadata
+    from mcap.stream_reader import StreamReader
+
+    f = _file(path)
+    try:
+        with open(f, "rb") as stream:
+            if stream.read(8) != MCAP_MAGIC:
+                return False
+            stream.seek(0)
+            for r in StreamReader(stream, validate_crcs=False).records:
+                if isinstance(r, Metadata) and r.name == "dmsmd":
+                    return r.metadata.get("kind") == "mapping"
+                if isinstance(r, Channel) and _ROBOT_TOPIC.match(r.topic):
+                    return True
+    except Exception:
+        return False
+    return False
+
+
+def _file(path: Path) -> Path:
+    if path.is_dir():
+        found = sorted(path.glob("*.mcap"))
+        return found[0] if found else path
+    return path
+
+
+def read_mapping(path: Path) -> MapRecording:
+    from mcap.records import Attachment, Channel, Footer, Message, Metadata
+    from mcap.stream_reader import StreamReader
+
+    f = _file(path)
+    rec = MapRecording(f)
+    channels: dict[int, tuple[str, topics.TopicRole | None]] = {}
+    attachments: dict[str, bytes] = {}
+    try:
+        stream = open(f, "rb")
+    except OSError as exc:
+        raise ReportError(f"cannot read {f}: {exc.strerror}") from None
+    with stream:
+        try:
+            for r in StreamReader(stream, validate_crcs=True).records:
+                if isinstance(r, Message):
+                    ch = channels.get(r.channel_id)
+                    if ch is not None and ch[1] is not None:
+                        _message(rec, ch[1], r.log_time, r.data)
+                elif isinstance(r, Channel):
+                    if not rec.namespace:
+                        m = _ROBOT_TOPIC.match(r.topic)
+                        rec.namespace = m.group(1) if m else rec.namespace
+                    channels[r.id] = (r.topic, topics.parse(rec.namespace, r.topic) if rec.namespace else None)
+                elif isinstance(r, Attachment):
+                    attachments[r.name] = r.data
+                elif isinstance(r, Metadata) and r.name == "dmsmd":
+                    rec.info = dict(r.metadata)
+                    rec.namespace = rec.info.get("namespace", rec.namespace)
+                elif isinstance(r, Footer):
+                    rec.complete = True
+        except Exception as exc:  # untrusted bytes: any failure ends the scan, with a reason
+            rec.problem = _describe_stop(exc)
+    if "scenario.yaml" in attachments:
+        try:
+            rec.scenario = mapping_scenario_from_yaml(attachments["scenario.yaml"], "the stored scenario.yaml")
+        except (ScenarioError, TypeError, AttributeError) as exc:
+            rec.scenario_problem = f"the stored scenario is invalid: {exc}"
+    else:
+        rec.scenario_problem = "no scenario stored in the recording"
+    if not rec.maps:
+        raise ReportError(f"{f}: no robot maps (<ns>/robot_<i>/map) readable"
+                          + (f" ({rec.problem})" if rec.problem else ""))
+    return rec
+
+
+def _message(rec: MapRecording, role: topics.TopicRole, log_ns: int, data: bytes) -> None:
+    rec.messages += 1
+    rec.counts[role.role] += 1
+    try:
+        if role.role == "map":
+            g = occupancy_grid(data)
+            rec.maps[role.agent].append(Grid(log_ns, g.resolution, g.origin, g.values))  # type: ignore[index]
+        elif role.role == "floor_plan":
+            rec.floor = occupancy_grid(data)
+        elif role.role == "verification":
+            robot, pts = map_wire.decode_verification(data)
+            rec.verification[robot] = pts
+        elif role.role == "robot_status":
+            _, st = cdr_read.diagnostic_array(data)
+            if st:
+                rec.status[role.agent] = dict(st[0].values)  # type: ignore[index]
+        elif role.role == "map_marginal":
+            rec.marginal_bytes[role.agent] += len(data)  # type: ignore[index]
+    except (CdrReadError, WireError, ValueError):
+        rec.undecodable += 1
+
+
+def map_l1(grid: Grid, points: LabelledPoints) -> float:
+    """L1 of a map at the verification points (module docstring)."""
+    v = grid.values
+    ix = np.floor((points.xy[:, 0] - grid.origin[0]) / grid.resolution).astype(np.int64)
+    iy = np.floor((points.xy[:, 1] - grid.origin[1]) / grid.resolution).astype(np.int64)
+    inside = (ix >= 0) & (iy >= 0) & (ix < v.shape[1]) & (iy < v.shape[0])
+    p = np.full(len(points), 0.5)
+    cell = v[iy[inside], ix[inside]].astype(float)
+    p[inside] = np.where(cell < 0, 0.5, cell / 100.0)
+    return float(np.mean(np.abs(points.label - p))) if len(points) else float("nan")
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _show(ax, grid: Grid, title: str) -> None:
+    v = grid.values.astype(float)
+    img = np.where(v < 0, np.nan, 1.0 - v / 100.0)  # free white, occupied black, unknown grey
+    h, w = v.shape
+    x0, y0 = grid.origin
+    ax.set_facecolor("#b0b0b0")
+    ax.imshow(img, origin="lower", cmap="gray", vmin=0, vmax=1, interpolation="nearest",
+              extent=(x0, x0 + w * grid.resolution, y0, y0 + h * grid.resolution))
+    ax.set_title(title, fontsize=8)
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def figures(rec: MapRecording, out: Path, title: str) -> list[Path]:
+    plt = _plt()
+    robots = sorted(rec.maps)
+    t0 = min(g.log_ns for r in robots for g in rec.maps[r])
+    written = []
+    # at the end, beside the truth
+    cols = len(robots) + (rec.floor is not None)
+    fig, axes = plt.subplots(1, cols, figsize=(3.2 * cols, 2.8), squeeze=False)
+    k = 0
+    if rec.floor is not None:
+        _show(axes[0, 0], rec.floor, "true floor plan")
+        k = 1
+    for r in robots:
+        g = rec.maps[r][-1]
+        _show(axes[0, k], g, f"robot {r} at {(g.log_ns - t0) / 1e9:.1f} s")
+        k += 1
+    fig.suptitle(f"{title}: final maps (grey: unknown)", fontsize=10)
+    fig.tight_layout()
+    written.append(_save(plt, fig, out / "maps_final.png"))
+    # over time: up to 5 snapshots per robot
+    snaps = 5
+    fig, axes = plt.subplots(len(robots), snaps, figsize=(2.6 * snaps, 2.3 * len(robots)), squeeze=False)
+    for row, r in enumerate(robots):
+        seq = rec.maps[r]
+        pick = np.unique(np.linspace(0, len(seq) - 1, snaps).round().astype(int))
+        for c in range(snaps):
+            ax = axes[row, c]
+            if c < len(pick):
+                g = seq[pick[c]]
+                _show(ax, g, f"robot {r}, {(g.log_ns - t0) / 1e9:.1f} s")
+            else:
+                ax.axis("off")
+    fig.suptitle(f"{title}: maps over time", fontsize=10)
+    fig.tight_layout()
+    written.append(_save(plt, fig, out / "maps_over_time.png"))
+    # L1 curves
+    if rec.verification:
+        fig, ax = plt.subplots(figsize=(6, 3.5))
+        for r in robots:
+            if r in rec.verification:
+                seq = rec.maps[r]
+                ax.plot([(g.log_ns - t0) / 1e9 for g in seq], [map_l1(g, rec.verification[r]) for g in seq],
+                        label=f"robot {r}")
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("L1 of the map at the verification points")
+        ax.set_title(title, fontsize=10)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        written.append(_save(plt, fig, out / "map_l1.png"))
+    return written
+
+
+def _save(plt, fig, path: Path) -> Path:
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def summary_values(rec: MapRecording) -> dict[str, object]:
+    robots = sorted(rec.maps)
+    final_l1 = {r: map_l1(rec.maps[r][-1], rec.verification[r]) for r in robots if r in rec.verification}
+    steps = {r: int(rec.status[r].get("step", -1)) for r in rec.status}
+    last = max(steps.values(), default=0)
+    return {
+        "file": str(rec.path), "complete": rec.complete, "problem": rec.problem, "kind": "mapping",
+        "scenario": rec.scenario.name if rec.scenario is not None else None, "scenario_problem": rec.scenario_problem,
+        "robots": len(robots), "namespace": rec.namespace, "messages": rec.messages,
+        "messages_by_role": dict(sorted(rec.counts.items())), "maps_per_robot": {r: len(rec.maps[r]) for r in robots},
+        "final_map_l1": final_l1, "mean_final_map_l1": float(np.mean(list(final_l1.values()))) if final_l1 else None,
+        "last_step": last,
+        "bytes_per_robot_step": {r: rec.marginal_bytes[r] / max(steps.get(r, 0), 1) for r in robots},
+        "undecodable_messages": rec.undecodable,
+    }
+
+
+def write(rec: MapRecording, out: Path) -> list[Path]:
+    title = rec.scenario.name if rec.scenario is not None else rec.namespace
+    figs = figures(rec, out, title)
+    v = summary_values(rec)
+    lines = [f"# dmsmd mapping report: {rec.path.name}", "", "| | |", "|---|---|",
+             f"| file | `{rec.path}` ({'complete' if rec.complete else 'incomplete: ' + (rec.problem or 'no footer')}) |",
+             f"| scenario | {v['scenario'] or '—'} ({v['robots']} robots) |",
+             f"| steps (last status) | {v['last_step']} |",
+             f"| messages | {rec.messages} |",
+             f"| mean L1 of the final maps | {v['mean_final_map_l1']} |", "",
+             "| robot | maps | final map L1 | bytes/step |", "|---|---|---|---|"]
+    for r in sorted(rec.maps):
+        l1 = v["final_map_l1"].get(r)  # type: ignore[union-attr]
+        lines.append(f"| {r} | {len(rec.maps[r])} | {'—' if l1 is None else f'{l1:.4f}'} | "
+                     f"{v['bytes_per_robot_step'][r]:.0f} |")  # type: ignore[index]
+    lines += ["", "Figures:", ""] + [f"- ![{f.stem}]({f.name})" for f in figs]
+    md = out / "summary.md"
+    md.write_text("\n".join(lines) + "\n")
+    js = out / "summary.json"
+    js.write_text(json.dumps(v, indent=2, sort_keys=True, default=str) + "\n")
+    return [*figs, md, js]
