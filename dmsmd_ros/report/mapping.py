@@ -289,8 +289,9 @@ def write(rec: MapRecording, out: Path) -> list[Path]:
     title = rec.scenario.name if rec.scenario is not None else rec.namespace
     figs = figures(rec, out, title)
     v = summary_values(rec)
+    state = "complete" if rec.complete else "incomplete: " + (rec.problem or "no footer")
     lines = [f"# dmsmd mapping report: {rec.path.name}", "", "| | |", "|---|---|",
-             f"| file | `{rec.path}` ({'complete' if rec.complete else 'incomplete: ' + (rec.problem or 'no footer')}) |",
+             f"| file | `{rec.path}` ({state}) |",
              f"| scenario | {v['scenario'] or '—'} ({v['robots']} robots) |",
              f"| steps (last status) | {v['last_step']} |",
              f"| messages | {rec.messages} |",
