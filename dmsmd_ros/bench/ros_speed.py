@@ -46,6 +46,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--executor", choices=("events", "single"), default=None,
                    help="DMSMD_EXECUTOR for the driver (default: the driver's own choice, EventsExecutor)")
     p.add_argument("--no-record", action="store_true", help="skip the recording variant")
+    p.add_argument("--mapping-cases", nargs="*", default=None, metavar="FILE:STEPS",
+                   help="mapping cases, mapping scenario and steps (default scenarios/office7.yaml:500; "
+                        "none: --mapping-cases with no value)")
     p.add_argument("--run-timeout", type=float, default=None,
                    help="seconds after which one run (its own process) is killed and counted as failed "
                         "(default 60 + agents x steps / 100)")
@@ -196,6 +199,10 @@ def run(ns: argparse.Namespace, out: Path, prov: dict[str, Any], log: Callable[[
         log(f"recording column skipped: {why}")
     with tempfile.TemporaryDirectory(prefix="dmsmd_bench_") as tmp:
         cases = [run_case(c, ns, factory is not None, Path(tmp), log) for c in ns.cases]
+    from . import ros_mapping
+
+    specs = ros_mapping.MAPPING_CASES if ns.mapping_cases is None else ns.mapping_cases
+    mapping = [ros_mapping.run_case(spec, ns.repeats, log) for spec in specs]
     prov = finish(prov, time.perf_counter() - started)
     rows = [{"case": c["case"], "n": c["n"], "variant": k, "median": v["median"], "best": v["best"]}
             for c in cases for k, v in c["steps_per_second"].items()]
@@ -206,12 +213,13 @@ def run(ns: argparse.Namespace, out: Path, prov: dict[str, Any], log: Callable[[
                             "ROS_DOMAIN_ID": os.environ.get("ROS_DOMAIN_ID"),
                             "RMW_IMPLEMENTATION": os.environ.get("RMW_IMPLEMENTATION"),
                             "DMSMD_EXECUTOR": ns.executor or os.environ.get("DMSMD_EXECUTOR")},
-            "cases": cases}
+            "cases": cases, "mapping_cases": mapping}
     return [
         output.write_json(out / "ros.json", prov, data),
         output.write_csv(out / "ros.csv", prov, rows, ("case", "n", "variant", "median", "best")),
         output.write_markdown(out / "ros.md", "ROS 2 single-process driver, synchronous mode", prov,
-                              _body(cases, ns, factory is not None, why)),
+                              _body(cases, ns, factory is not None, why)
+                              + ("\n\n" + "\n".join(ros_mapping.body(mapping)) if mapping else "")),
     ]
 
 

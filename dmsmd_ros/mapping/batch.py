@@ -5,6 +5,7 @@ Examples::
     python -m dmsmd_ros.batch --mapping scenarios/office7.yaml
     python -m dmsmd_ros.batch --mapping scenarios/office7.yaml --algorithm isolated --steps 20000 --seed 3
     python -m dmsmd_ros.batch --mapping scenarios/office_small.yaml --algorithm full_covariance --steps 5000
+    python -m dmsmd_ros.batch --mapping scenarios/office_small.yaml --stream --steps 2000   # what ROS computes
 
 Generates the scenario's data (seeded), runs the algorithm, prints per-robot scores and
 writes a self-describing results file (:mod:`dmsmd_ros.mapping.results`).
@@ -46,6 +47,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-every", type=int, default=None, help="steps between scores and kept estimates")
     p.add_argument("--path", choices=("auto", "robots", "vectorized"), default="auto",
                    help="per-robot step functions or the vectorized engine (default auto)")
+    p.add_argument("--stream", action="store_true",
+                   help="the ROS robots' stream: scans in trajectory order, no subsampling or gap discs "
+                        "(dmsmd_ros.mapping.stream; a sync ROS run computes exactly this)")
     p.add_argument("--out", type=Path, default=None,
                    help="results file (default results/<scenario>_<algorithm>_seed<S>.npz)")
     return p
@@ -78,7 +82,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     seed = sc.data.seed if args.seed is None else args.seed
-    out = args.out or Path("results") / f"{sc.name}_{args.algorithm}_seed{seed}.npz"
+    tag = "_stream" if args.stream else ""
+    out = args.out or Path("results") / f"{sc.name}{tag}_{args.algorithm}_seed{seed}.npz"
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         with open(out.with_name(out.name + ".probe"), "wb"):
@@ -87,7 +92,12 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         print(f"error: cannot write {out}: {exc.strerror}", file=sys.stderr)
         return 2
-    data = mdata.generate(sc, seed)
+    if args.stream:
+        from .stream import streamed_data
+
+        data = streamed_data(sc, seed)
+    else:
+        data = mdata.generate(sc, seed)
     try:
         run = engine.simulate(data, args.algorithm, args.steps, options=opts, path=args.path,
                               eval_every=args.eval_every, keep_estimates=True)
@@ -107,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     held = sum(len(h) for h in sc.layout.holdings)
     print(f"{sc.name}: {len(data.robots)} robots holding {held:,} weights of a "
           f"{sc.layout.features.n_weights:,}-weight map, {run.steps} steps of B = {run.contexts[0].batch_size}, "
-          f"{args.algorithm} ({run.path}), data seed {seed}")
+          f"{args.algorithm} ({run.path}), data seed {seed}" + (", the ROS stream" if args.stream else ""))
     print(cli.format_table(rows, COLUMNS))
     print(f"mean L1 {summary['mean_l1']:.4f}, NLL {summary['mean_nll']:.4f}; "
           f"featurization {run.featurize_seconds:.1f} s, steps {run.step_seconds:.1f} s")

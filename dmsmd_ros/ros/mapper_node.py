@@ -115,6 +115,11 @@ class PointQueue:
             self.dropped += len(old) - self._offset
             self._offset = 0
 
+    @property
+    def untouched(self) -> int:
+        """Parts (scans) none of whose points has been taken yet."""
+        return len(self._parts) - (1 if self._offset else 0)
+
     def take(self, n: int) -> LabelledPoints:
         n = min(n, self.size)
         xy, lab = [], []
@@ -552,6 +557,7 @@ class MapperNode(Node):
             "mode": self.mode,
             "finished": self.finished,
             "scans": self.scans,
+            "scans_used": self.scans - self.queue.untouched,
             "points_queued": self.queue.size,
             "waiting_for": waiting,
             "messages_sent": self.messages_sent,

@@ -6,10 +6,10 @@ Scan ``s`` of robot ``i`` is its training scan ``s mod K`` (lap after lap of the
 the pose first.  Stamps are the world's start time plus ``s * scan_period``.  The scans are a
 pure function of (scenario, seed, robot, s): a restarted world serves the same stream.
 
-* ``sync``: from each mapper's status (``scans`` it has turned into points), the world publishes
-  that robot's scans up to ``scans + lookahead``, and sends them again from ``scans`` when the
-  mapper reports that it waits for points for ``resend_after`` seconds (lost messages, a
-  restarted world or mapper);
+* ``sync``: from each mapper's status (``scans`` it has turned into points, ``scans_used`` of
+  which it has begun to step with), the world publishes that robot's scans up to
+  ``scans_used + lookahead``, and sends them again from ``scans`` when the mapper reports that it
+  waits for points for ``resend_after`` seconds (lost messages, a restarted world or mapper);
 * ``async``: a timer at ``rate`` Hz publishes the next scan of every robot.
 
 Latched: the true floor plan as ``nav_msgs/OccupancyGrid`` on ``<ns>/world/floor_plan`` and each
@@ -171,6 +171,7 @@ class MappingWorldNode(Node):
         try:
             values = wire.decode_status(msg)
             step, used = int(values["step"]), int(values["scans"])
+            begun = int(values.get("scans_used", used))
             waiting = values.get("waiting_for", "")
         except (wire.WireError, KeyError, ValueError):
             self.get_logger().warning(f"unreadable status from robot {robot}", once=True)
@@ -183,11 +184,12 @@ class MappingWorldNode(Node):
             self._reported[robot] = (step, used, now)
         if used < last_used or used > self._sent[robot]:
             self._sent[robot] = used  # the mapper restarted, or the world did: serve from where it is
+            self._reported[robot] = (step, used, now)
         elif waiting == "points" and (step, used) == (last_step, last_used) and now - since >= float(
                 self.params["resend_after"]):
             self._reported[robot] = (step, used, now)
             self._sent[robot] = used  # lost scans: send them again (the mapper drops what it has)
-        top = used + self.lookahead
+        top = begun + self.lookahead
         while self._sent[robot] < top and self.publish_scan(robot, self._sent[robot]):
             self._sent[robot] += 1
 
