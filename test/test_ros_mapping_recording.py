@@ -34,7 +34,7 @@ def recorded(tmp_path_factory):
 
 
 def test_every_mapping_message_is_recorded_and_decodes_in_two_readers(recorded):
-    sc, path, ns, res, published, factory = recorded
+    sc, path, _ns, res, published, factory = recorded
     assert factory.error is None and res.steps == 60
     n = sc.n_robots
     kinds = {t.rsplit("/", 1)[1] for t in published}
@@ -68,7 +68,7 @@ def test_report_of_a_mapping_recording(recorded, tmp_path):
     from dmsmd_ros.report.__main__ import main
     from dmsmd_ros.report.mapping import map_l1, read_mapping
 
-    sc, path, ns, res, published, _ = recorded
+    sc, path, ns, _res, published, _ = recorded
     out = tmp_path / "report"
     assert main([str(path), "--out", str(out), "--quiet"]) == 0
     for name in ("maps_final.png", "maps_over_time.png", "map_l1.png", "summary.md", "summary.json"):
