@@ -23,10 +23,10 @@ SCENARIO = REPO / "scenarios" / "office_small.yaml"
 def start_mapping(ns, steps, env, log_dir, mapper_args=(), world_args=()):
     sc = load_mapping_scenario(SCENARIO)
     mappers = [launch([executable("mapper", env), "--ros-args", "-p", f"robot_id:={i}", "-p", f"scenario:={SCENARIO}",
-                       "-p", f"steps:={steps}", "-p", f"namespace:={ns}", *mapper_args], env, log_dir, f"mapper_{i}")
+                       "-p", f"steps:={steps}", "-r", f"__ns:={ns}", *mapper_args], env, log_dir, f"mapper_{i}")
                for i in range(sc.n_robots)]
     world = launch([executable("mapping_world", env), "--ros-args", "-p", f"scenario:={SCENARIO}",
-                    "-p", f"namespace:={ns}", *world_args], env, log_dir, "mapping_world")
+                    "-r", f"__ns:={ns}", *world_args], env, log_dir, "mapping_world")
     return sc, world, mappers
 
 

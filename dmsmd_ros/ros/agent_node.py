@@ -17,9 +17,24 @@ Modes:
 * ``async`` — a timer at ``rate`` Hz steps with the newest message of each
   neighbour younger than ``max_age`` seconds and the newest unused measurements.
 
+The pooling algorithms (``full``, ``marginal``) run the phases of a step
+(:mod:`dmsmd_ros.core.algorithms.base`, "Rounds and readings"): in sync mode each of the
+``rounds`` pooling rounds waits for the neighbours' messages keyed ``(step, round)`` (timeouts
+and silences per round) and ``combine`` pools them; ``adapt`` then applies the measurements of
+the step.  The estimate is published (and handed to ``on_step``) where the configured reading
+is: after ``adapt`` (``updated``) or after the last round (``pooled``; the run then ends with
+the rounds of the last step, whose messages it uses).  The options come from the scenario's
+``estimation`` block, overridden by the parameters ``estimate``, ``likelihood_scale``,
+``rounds`` and ``split_prior``.
+
 Everything received is decoded by :mod:`dmsmd_ros.ros.wire`; a rejection is
 counted per reason (status topic, ``rejected.<reason>``) and logged once per
 reason and sender.
+
+The node is ``<namespace>/agent_<agent_id>`` (namespace ``/dmsmd`` unless remapped with
+``-r __ns:=``); its topics are relative names under it (:mod:`.topics`).  The executable takes
+the node name from the ``agent_id`` its ROS arguments give it (:mod:`.rosargs`), so a
+parameters file alone starts the right node.
 """
 
 from __future__ import annotations
@@ -29,7 +44,6 @@ import time
 from collections import Counter, defaultdict
 from collections.abc import Callable
 from functools import partial
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -37,15 +51,19 @@ import rclpy
 from rclpy.node import Node
 
 from ..core.algorithms import ALGORITHMS, AgentContext, Message
+from ..core.algorithms.base import at_reading as at_reading_point
 from ..core.algorithms.base import check_supported
-from ..core.gaussian import NotPositiveDefiniteError, is_healthy, marginal_moments
+from ..core.gaussian import InfoGaussian, NotPositiveDefiniteError, is_healthy, marginal_moments
 from ..core.measurements import Measurement
+from ..core.pooling import MAX_ROUNDS, PoolingOptionsError
+from ..core.pooling import from_mapping as pooling_from_mapping
 from ..core.scenario import Scenario, ScenarioError, load_scenario
 from . import qos, topics, wire
 from .faults import ReceiveFaults
 from .graph import subscriber_matched
-from .params import BOOL, DBL, INT, STR, ParameterTable, declare_all
+from .params import BOOL, DBL, INT, STR, ParameterTable, ReplacedParameterError, declare_all
 from .params import describe as _desc
+from .scenario_files import ScenarioNotFound, resolve
 from .tap import PublisherTap, listened, tapped
 from .ticker import Ticker, periodic
 
@@ -58,8 +76,9 @@ class ConfigurationError(ValueError):
 
 #: name -> (default, descriptor); declared up front by every agent node
 AGENT_PARAMETERS: ParameterTable = {
-    "agent_id": (-1, _desc("this agent's id, 0..n-1 (required)", INT)),
-    "scenario": ("", _desc("scenario YAML file (required); the agent reads only its own row", STR)),
+    "agent_id": (-1, _desc("this agent's id, 0..n-1; the node is named agent_<agent_id>", INT, required=True)),
+    "scenario": ("", _desc("scenario: the name of an installed one (ring8) or a YAML file; every agent and the "
+                           "world need the same", STR, required=True)),
     "algorithm": ("marginal", _desc("marginal | full | gabp | gabp_online | cbp", STR)),
     "mode": ("sync", _desc("sync (rounds keyed by step) | async (timer at rate)", STR)),
     "rate": (20.0, _desc("async: steps per second; sync: watchdog rate", DBL, float_range=(0.01, 10000.0))),
@@ -78,7 +97,6 @@ AGENT_PARAMETERS: ParameterTable = {
     "qos_depth": (200, _desc("history depth of marginal and measurement subscriptions", INT,
                              int_range=(1, 100000))),
     "qos_reliability": ("reliable", _desc("reliable | best_effort (marginals)", STR)),
-    "namespace": (topics.DEFAULT_NAMESPACE, _desc("topic namespace", STR)),
     "status_every": (10, _desc("publish the status every this many steps (and when waiting)", INT,
                                int_range=(1, 1000000))),
     "estimate_every": (1, _desc("publish the estimate every this many steps", INT, int_range=(1, 1000000))),
@@ -92,16 +110,28 @@ AGENT_PARAMETERS: ParameterTable = {
     "max_delay": (0.0, _desc("fault injection: delay received marginals by up to this many seconds", DBL,
                              float_range=(0.0, 60.0))),
     "fault_seed": (0, _desc("seed of the fault injection", INT, int_range=(0, 2**31 - 1))),
+    # the options of the pooling algorithms full and marginal (core/pooling.py); empty / 0: the scenario's
+    "estimate": ("", _desc("full, marginal: pooled (after pooling) | updated (after the likelihood, the paper); "
+                           "empty: the scenario's estimation block", STR)),
+    "likelihood_scale": ("", _desc("full, marginal: likelihoods count c times: 1 (the paper), n or a number; "
+                                   "empty: the scenario's", STR, dynamic=True)),
+    "rounds": (0, _desc("full, marginal: pooling rounds (messages to each neighbour) per step; 0: the scenario's",
+                        INT, int_range=(0, MAX_ROUNDS))),
+    "split_prior": ("", _desc("full, marginal: true | false, share each prior among its holders (consensus on "
+                              "measurements); empty: the scenario's", STR, dynamic=True)),
 }
 
 
 class AgentNode(Node):
-    """One agent of the network.  ``scenario`` may be passed directly by the in-process driver."""
+    """One agent of the network, the node ``<namespace>/agent_<agent_id>`` (``node_name`` None: from
+    the ``agent_id`` of ``parameter_overrides``).  ``scenario`` may be passed directly by the
+    in-process driver."""
 
     def __init__(
         self,
         *,
-        node_name: str = "dmsmd_agent",
+        node_name: str | None = None,
+        namespace: str = topics.DEFAULT_NAMESPACE,
         scenario: Scenario | None = None,
         parameter_overrides: list[rclpy.parameter.Parameter] | None = None,
         context: rclpy.context.Context | None = None,
@@ -112,11 +142,22 @@ class AgentNode(Node):
     ) -> None:
         # lightweight (the in-process driver): no parameter services and no /rosout publisher,
         # which makes creating hundreds of nodes fast and keeps DDS discovery small
-        super().__init__(node_name, context=context, parameter_overrides=parameter_overrides,
+        if node_name is None:
+            given = [o.value for o in parameter_overrides or [] if o.name == "agent_id"]
+            node_name = f"agent_{given[-1]}" if given and isinstance(given[-1], int) and given[-1] >= 0 else "agent"
+        super().__init__(node_name, namespace=namespace, context=context, parameter_overrides=parameter_overrides,
                          start_parameter_services=not lightweight, enable_rosout=not lightweight)
-        self.params = p = declare_all(self, AGENT_PARAMETERS)
+        try:
+            self.params = p = declare_all(self, AGENT_PARAMETERS)
+        except ReplacedParameterError as exc:
+            raise ConfigurationError(str(exc)) from None
         self.scenario = scenario if scenario is not None else _load(p["scenario"])
         _validate(p, self.scenario)
+        self.scenario = _with_pooling_parameters(p, self.scenario)
+        if self.get_name() != f"agent_{p['agent_id']}":
+            raise ConfigurationError(f"this node is {self.get_fully_qualified_name()} but has agent_id "
+                                     f"{p['agent_id']}: an agent's node is agent_<agent_id> (its neighbours find it "
+                                     "by that name)")
         if p["step_size"]:
             from ..core.cli import parse_step_size
 
@@ -134,17 +175,25 @@ class AgentNode(Node):
         self.alg = ALGORITHMS[p["algorithm"]]
         self.algorithm = p["algorithm"]
         self.mode = p["mode"]
-        self.ns = p["namespace"]
+        # the pooling algorithms run the phases of a step (module docstring); the others whole steps
+        self.phased = hasattr(self.alg, "combine")
+        self.rounds = self.ctx.pooling.rounds if self.phased else 1
+        self.pooled = self.phased and self.ctx.pooling.estimate == "pooled"
+        if self.rounds > 1 and self.mode != "sync":
+            raise ConfigurationError(f"rounds = {self.rounds} needs mode sync (async mode pools once per step)")
+        self.ns = self.get_namespace()  # the topics are relative names under it
         self.on_step = on_step
         self.counters: Counter[str] = Counter()
         self.rejected: Counter[str] = Counter()
         self._logged: set[tuple[str, int | str]] = set()
         self.bytes_sent = 0
         self.messages_sent = 0
+        self.messages_received = 0  # neighbour messages accepted
         self.finished = False
         self.first_step_at: float | None = None  # when the first step completed (rates after start-up)
         self.on_finish: Callable[[], None] | None = None
         self.step_times: list[float] = []
+        self._step_phase_time = 0.0  # the phases of the current step so far (pooling algorithms)
 
         # expectations per neighbour
         bp = self.algorithm in ("gabp", "gabp_online", "cbp")
@@ -160,7 +209,7 @@ class AgentNode(Node):
             else:
                 ids = (i,)
             self._expect[j] = wire.Expect(self.algorithm, j, i, self.ctx.d, self.scenario.n, ids, semidefinite=bp,
-                                          growth=growth)
+                                          growth=growth, rounds=self.rounds)
         self._max_bytes = {j: e.max_bytes for j, e in self._expect.items()}
         edge = self.scenario.edge_index
         self._meas_expect = wire.MeasurementExpect(
@@ -170,29 +219,36 @@ class AgentNode(Node):
         data_qos = qos.data_profile(int(p["qos_depth"]), p["qos_reliability"])
         meas_qos = qos.data_profile(int(p["qos_depth"]))
         # tap: the driver's recording (tap.py) gets what these publish
+        rel = topics.RELATIVE  # relative names: the topics live under the node's namespace
         self._pub_to = {
-            j: tapped(self.create_publisher(wire.Float64MultiArray, topics.marginal(self.ns, i, j), data_qos), tap)
+            j: tapped(self.create_publisher(wire.Float64MultiArray, topics.marginal(rel, i, j), data_qos), tap)
             for j in self.ctx.neighbors
         }
-        self._pub_estimate = tapped(self.create_publisher(wire.PoseWithCovarianceStamped, topics.estimate(self.ns, i),
+        self._pub_estimate = tapped(self.create_publisher(wire.PoseWithCovarianceStamped, topics.estimate(rel, i),
                                                           qos.report_profile()), tap)
-        self._pub_status = tapped(self.create_publisher(wire.DiagnosticArray, topics.status(self.ns, i),
+        self._pub_status = tapped(self.create_publisher(wire.DiagnosticArray, topics.status(rel, i),
                                                         qos.report_profile()), tap)
         for j in self.ctx.neighbors:
-            self.create_subscription(wire.Float64MultiArray, topics.marginal(self.ns, j, i),
+            self.create_subscription(wire.Float64MultiArray, topics.marginal(rel, j, i),
                                      partial(self._on_marginal_raw, j), data_qos, raw=True)
-        self.create_subscription(wire.Float64MultiArray, topics.measurements(self.ns, i), self._on_measurements,
+        self.create_subscription(wire.Float64MultiArray, topics.measurements(rel, i), self._on_measurements,
                                  meas_qos, raw=True)
 
         # state
         self.state, outbox = self.alg.init(self.ctx)
-        self._inbox: dict[int, dict[int, Message]] = defaultdict(dict)  # step -> sender -> message
+        #: the state at the latest reading (what the estimate topic publishes); None before the first
+        self.reading = None if self.pooled else self.state
+        self._inbox: dict[tuple[int, int], dict[int, Message]] = defaultdict(dict)  # (step, round) -> sender -> msg
         self._meas: dict[int, list[Measurement]] = {}
         self._latest: dict[int, tuple[float, Message]] = {}  # async: sender -> (received, message)
         self._latest_meas: tuple[int, list[Measurement]] | None = None
         self._heard: dict[int, float] = {}
         self._listening: set[int] = set()  # neighbours whose own subscription to my messages has matched
         self._misses: Counter[int] = Counter()
+        # late messages: sender -> the highest step of its messages accepted or counted late, and the first
+        # step taken without it since its last accepted message
+        self._latest_from: dict[int, tuple[int, int]] = {}
+        self._missed_from: dict[int, tuple[int, int]] = {}
         self.silent: set[int] = set()
         self._ahead: dict[int, Message] = {}  # sender -> latest valid message two or more steps ahead
         self._step_started = time.monotonic()
@@ -253,26 +309,42 @@ class AgentNode(Node):
             return
         if self.mode == "async":
             self._heard_from(sender)
+            self.messages_received += 1
             self._latest[sender] = (time.monotonic(), m)
             return
         t = self.state.step
+        key = (m.step, m.round)
         last = int(self.params["steps"])
-        if m.step < t:
-            self.reject("stale", sender, f"message for step {m.step}, agent is at step {t}")
+        if key < self._key():
+            if self._is_late(sender, key):
+                # the neighbour's next message, for a step (round) taken without it (after `timeout`, or while
+                # it was silent): genuine traffic that came too late (the neighbour was itself waiting), not
+                # a rejection.  A silent neighbour is then alive and only behind: wait for it again, or
+                # this agent runs ahead of it and every message of it arrives late.
+                self._latest_from[sender] = key
+                self.counters["late"] += 1
+                if sender in self.silent:
+                    self._end_silence(sender)
+                return
+            self.reject("stale", sender, f"message for {_step_text(key, self.rounds)}, agent is at "
+                        f"{_step_text(self._key(), self.rounds)}")
             return
         if m.step >= t + int(self.params["max_future"]) or (last and m.step > last):
             self.reject("future", sender, f"message for step {m.step}, agent is at step {t}"
                         + (f" of {last}" if last else ""))
             return
-        if sender in self._inbox.get(m.step, ()):
-            self.reject("duplicate", sender, f"second message for step {m.step}")
+        if sender in self._inbox.get(key, ()):
+            self.reject("duplicate", sender, f"second message for {_step_text(key, self.rounds)}")
             return
         # accepted: only now may it end a silence or count as evidence that I am behind
         self._heard_from(sender)
-        if last and m.step == last:
+        self.messages_received += 1
+        self._latest_from[sender] = max(key, self._latest_from.get(sender, (-1, 0)))
+        self._missed_from.pop(sender, None)
+        if last and m.step == last and not self.pooled:
             self.counters["after_last_step"] += 1  # a neighbour's final message: no step of mine uses it
             return
-        self._inbox[m.step][sender] = m
+        self._inbox[key][sender] = m
         if m.step >= t + 2:
             self._ahead[sender] = m  # the latest accepted message of each neighbour that is ahead of me
         self._advance()
@@ -281,9 +353,12 @@ class AgentNode(Node):
         """An accepted message from ``sender``: it is alive (its silence, if any, ends)."""
         self._heard[sender] = time.monotonic()
         if sender in self.silent:
-            self.silent.discard(sender)
-            self._misses[sender] = 0
-            self.get_logger().info(f"neighbour {sender} is back", throttle_duration_sec=10.0)
+            self._end_silence(sender)
+
+    def _end_silence(self, sender: int) -> None:
+        self.silent.discard(sender)
+        self._misses[sender] = 0
+        self.get_logger().info(f"neighbour {sender} is back", throttle_duration_sec=10.0)
 
     def _on_measurements(self, msg: bytes) -> None:
         try:
@@ -310,9 +385,13 @@ class AgentNode(Node):
             self.counters["measurements_stale"] += 1
             return
         last = int(self.params["steps"])
-        if batch.step >= t + int(self.params["max_future"]) or (last and batch.step >= last):
+        if batch.step >= t + int(self.params["max_future"]):
             self.reject("future", "world", f"measurements for step {batch.step}, agent is at step {t}"
                         + (f" of {last}" if last else ""))
+            return
+        if last and batch.step >= last:
+            # a world that does not know this agent's `steps` serves beyond them: no step of mine uses it
+            self.counters["measurements_after_last_step"] += 1
             return
         if batch.step in self._meas:
             self.counters["measurements_repeated"] += 1
@@ -321,18 +400,33 @@ class AgentNode(Node):
         self._advance()
 
     # ---- synchronous rounds --------------------------------------------------
-    def _waiting_for(self, t: int) -> list[int]:
-        have = self._inbox.get(t, {})
+    def _key(self) -> tuple[int, int]:
+        """``(step, round)`` of the messages the agent uses next (after the last round: ``(step, rounds)``)."""
+        return self.state.step, getattr(self.state, "round", 0)
+
+    def _adapting(self) -> bool:
+        """Every pooling round of the step is done: the measurements are next."""
+        return self.phased and self.state.round == self.rounds
+
+    def _waiting_for(self) -> list[int]:
+        if self._adapting():
+            return []
+        have = self._inbox.get(self._key(), {})
         return [j for j in self.ctx.neighbors if j not in have and j not in self.silent]
 
     def _advance(self, *, timed_out: bool = False) -> None:
-        """Take every step whose inputs are complete (or whose wait has timed out)."""
+        """Take every phase (or step) whose inputs are complete (or whose wait has timed out)."""
         while self.started and not self.finished:
             t = self.state.step
-            if t not in self._meas:
+            if self._adapting():
+                if t not in self._meas:
+                    return
+                self._do_adapt(self._meas.pop(t))
+                continue
+            if not self.phased and t not in self._meas:
                 self._ready_since = None
                 return
-            missing = self._waiting_for(t)
+            missing = self._waiting_for()
             if missing:
                 now = time.monotonic()
                 if self._ready_since is None:
@@ -347,11 +441,30 @@ class AgentNode(Node):
                         self.get_logger().warning(f"neighbour {j} is silent; continuing without it",
                                                   throttle_duration_sec=10.0)
                 timed_out = False
-            inbox = self._inbox.pop(t, {})
+            inbox = self._inbox.pop(self._key(), {})
             for j in inbox:
                 self._misses[j] = 0
-            self._do_step(inbox, self._meas.pop(t))
+            if len(inbox) < len(self.ctx.neighbors):
+                self._note_steps_without(self._key(), inbox)
+            if self.phased:
+                self._do_combine(inbox)
+            else:
+                self._do_step(inbox, self._meas.pop(t))
             self._ready_since = None
+
+    def _note_steps_without(self, key: tuple[int, int], inbox: dict[int, Message]) -> None:
+        """The step (round) ``key`` is taken without the neighbours missing from ``inbox`` (timed out,
+        or silent)."""
+        for j in self.ctx.neighbors:
+            if j not in inbox:
+                self._missed_from.setdefault(j, key)
+
+    def _is_late(self, sender: int, key: tuple[int, int]) -> bool:
+        """A message for a past ``(step, round)`` is late (not stale) when it is the sender's next one
+        (its messages come in order) and that step was taken without it; a copy of one already seen,
+        or of a step that had the sender's message, is stale."""
+        since = self._missed_from.get(sender)
+        return since is not None and since <= key and key > self._latest_from.get(sender, (-1, 0))
 
     def _start_if_ready(self) -> bool:
         """Publish the step-0 messages once neighbours listen (DDS discovery takes a moment)."""
@@ -367,13 +480,14 @@ class AgentNode(Node):
         self.started = True
         self._publish_outbox(self._initial_outbox)
         self._initial_outbox = []
-        self._publish_estimate()
+        if self.reading is not None:
+            self._publish_estimate()
         self._publish_status(force=True)
         return True
 
     def _neighbours_listening(self) -> bool:
-        """Every neighbour's own node (``agent_<j>``) has matched my publisher to it (a stray
-        subscriber on the topic does not count: see :mod:`.graph`)."""
+        """Every neighbour's own node (``agent_<j>`` of my namespace) has matched my publisher to it
+        (a stray subscriber on the topic does not count: see :mod:`.graph`)."""
         for j, pub in self._pub_to.items():
             if j not in self._listening and subscriber_matched(self, pub, f"agent_{j}"):
                 self._listening.add(j)
@@ -393,12 +507,11 @@ class AgentNode(Node):
         try:
             if not self._start_if_ready() or self.mode != "sync" or self.finished:
                 return
-            t = self.state.step
-            self._maybe_catch_up(t)
-            missing = self._waiting_for(t)
+            self._maybe_catch_up(self.state.step)
+            missing = self._waiting_for()
             if self._ready_since is not None and missing and time.monotonic() >= self._give_up_at(missing):
                 self._advance(timed_out=True)
-            elif t in self._meas and not self._waiting_for(t):
+            elif not missing and (self.phased or self.state.step in self._meas):
                 self._advance()
             self._publish_status()
         except Exception as exc:
@@ -410,7 +523,7 @@ class AgentNode(Node):
         neighbour not silent has sent a valid message for a later step and those steps agree
         (within 2), continue from the earliest of them, keeping my belief.  A forged message on
         one neighbour's topic cannot trigger this while the genuine messages keep coming."""
-        if not self._ahead or self._inbox.get(t):
+        if not self._ahead or self._inbox.get(self._key()):
             return
         if time.monotonic() - self._step_started < float(self.params["timeout"]):
             return
@@ -422,16 +535,21 @@ class AgentNode(Node):
         last = int(self.params["steps"])
         if target < t + 2 or max(steps) - target > 2 or (last and target >= last):
             return
-        self.state, outbox = self.alg.restart_at(self.ctx, self.state, target)
+        # the earliest (step, round) among the neighbours' latest messages
+        key = min((self._ahead[j].step, self._ahead[j].round) for j in active)
+        if self.phased:
+            self.state, outbox = self.alg.restart_at(self.ctx, self.state, *key)
+        else:
+            self.state, outbox = self.alg.restart_at(self.ctx, self.state, target)
         self.counters["catch_ups"] += 1
         self.get_logger().warning(f"neighbours are at step {target}, I was at {t}: catching up")
-        for step in [x for x in self._inbox if x < target]:
-            del self._inbox[step]
+        for k in [x for x in self._inbox if x < key]:
+            del self._inbox[k]
         for step in [x for x in self._meas if x < target]:
             del self._meas[step]
         for j, m in self._ahead.items():
-            if m.step >= target and j not in self._inbox[m.step]:
-                self._inbox[m.step][j] = m
+            if (m.step, m.round) >= key and j not in self._inbox[(m.step, m.round)]:
+                self._inbox[(m.step, m.round)][j] = m
         self._ahead.clear()
         self._ready_since = None
         self._step_started = time.monotonic()
@@ -463,45 +581,88 @@ class AgentNode(Node):
 
     # ---- the step ------------------------------------------------------------
     def _do_step(self, inbox: dict[int, Message], meas: list[Measurement]) -> None:
+        """One whole step (the BP family; async mode); the pooling algorithms: combine, then adapt."""
+        if self.phased:
+            self._do_combine(inbox)
+            if not self.finished:
+                self._do_adapt(meas)
+            return
         started = time.perf_counter()
+        state, outbox = self._guarded(lambda: self.alg.step(self.ctx, self.state, inbox, meas),
+                                      lambda: self.alg.step(self.ctx, self.state, {}, []))
+        self._after_phase(state, outbox, started)
+
+    def _do_combine(self, inbox: dict[int, Message]) -> None:
+        started = time.perf_counter()
+        state, outbox = self._guarded(lambda: self.alg.combine(self.ctx, self.state, inbox),
+                                      lambda: self.alg.combine(self.ctx, self.state, {}))
+        self._after_phase(state, outbox, started)
+
+    def _do_adapt(self, meas: list[Measurement]) -> None:
+        started = time.perf_counter()
+        state, outbox = self._guarded(lambda: self.alg.adapt(self.ctx, self.state, meas),
+                                      lambda: self.alg.adapt(self.ctx, self.state, []))
+        self._after_phase(state, outbox, started)
+
+    def _guarded(self, run: Callable[[], tuple[Any, list[Message]]],
+                 without_inputs: Callable[[], tuple[Any, list[Message]]]) -> tuple[Any, list[Message]]:
         try:
-            state, outbox = self.alg.step(self.ctx, self.state, inbox, meas)
+            state, outbox = run()
             if not is_healthy(self.alg.estimate(self.ctx, state)):
                 raise NotPositiveDefiniteError("the new belief is not finite and positive definite")
         except (ValueError, NotPositiveDefiniteError, np.linalg.LinAlgError, FloatingPointError) as exc:
             # validated inputs should never get here; keep the belief and go on without them
             self.reject("step_failed", "step", f"{type(exc).__name__}: {exc}")
-            state, outbox = self.alg.step(self.ctx, self.state, {}, [])
+            state, outbox = without_inputs()
+        return state, outbox
+
+    def _after_phase(self, state: Any, outbox: list[Message], started: float) -> None:
+        new_step = state.step != self.state.step
         self.state = state
         self._step_started = time.monotonic()
-        self._ahead = {j: m for j, m in self._ahead.items() if m.step >= state.step + 2}
-        if self.first_step_at is None:
-            self.first_step_at = time.monotonic()
-        self.step_times.append(time.perf_counter() - started)
         self._publish_outbox(outbox)
-        if state.step % int(self.params["estimate_every"]) == 0 and listened(self._pub_estimate):
-            self._publish_estimate()  # computed only when someone listens (recorder, viewer, ros2 topic echo)
+        if new_step:
+            self._ahead = {j: m for j, m in self._ahead.items() if m.step >= state.step + 2}
+            if self.first_step_at is None:
+                self.first_step_at = time.monotonic()
+        if self.phased:
+            self._step_phase_time += time.perf_counter() - started
+            if new_step:
+                self.step_times.append(self._step_phase_time)
+                self._step_phase_time = 0.0
+        else:
+            self.step_times.append(time.perf_counter() - started)
+        at_reading = at_reading_point(self.ctx, state)
+        if at_reading:
+            self.reading = state
+            if state.step % int(self.params["estimate_every"]) == 0 and listened(self._pub_estimate):
+                self._publish_estimate()  # computed only when someone listens (recorder, viewer, ros2 topic echo)
         steps = int(self.params["steps"])
-        if steps and state.step >= steps:
+        if steps and state.step >= steps and (at_reading or not self.pooled):
             self.finished = True
             self._publish_status(force=True)
             if self.on_finish is not None:
                 self.on_finish()
-        elif state.step % int(self.params["status_every"]) == 0:
+        elif new_step and state.step % int(self.params["status_every"]) == 0:
             self._publish_status(force=True)
-        if self.on_step is not None:
+        if at_reading and self.on_step is not None:
             self.on_step(self)
 
     # ---- publishing ----------------------------------------------------------
     def _publish_outbox(self, outbox: list[Message]) -> None:
         for m in outbox:
-            raw = wire.encode_message(m, self.algorithm)
+            raw = wire.encode_message(m, self.algorithm, self.rounds)
             self._pub_to[m.receiver].publish(raw)
             self.messages_sent += 1
             self.bytes_sent += len(raw)
 
+    def estimate(self) -> InfoGaussian:
+        """The Gaussian at the latest reading (the configured ``estimate``; before the first
+        pooled reading, the belief)."""
+        return self.alg.estimate(self.ctx, self.reading if self.reading is not None else self.state)
+
     def own_estimate(self) -> tuple[np.ndarray, np.ndarray]:
-        return marginal_moments(self.alg.estimate(self.ctx, self.state), self.agent_id)
+        return marginal_moments(self.estimate(), self.agent_id)
 
     def _publish_estimate(self) -> None:
         mu, cov = self.own_estimate()
@@ -533,6 +694,18 @@ class AgentNode(Node):
             v[f"rejected.{k}"] = c
         return v
 
+    def end_summary(self) -> str:
+        """The executable's last log line: what this agent did."""
+        steps = int(self.params["steps"])
+        rejected = sum(self.rejected.values())
+        reasons = ", ".join(f"{k} {c}" for k, c in sorted(self.rejected.items()))
+        c = self.counters
+        return (f"agent {self.agent_id}: step {self.state.step}" + (f" of {steps}" if steps else "")
+                + f", {self.messages_sent} messages sent ({self.bytes_sent:,} bytes), {self.messages_received} "
+                f"received, {rejected} rejected" + (f" ({reasons})" if reasons else "")
+                + f", {c['timeouts']} timeouts, {c['late']} late, {c['catch_ups']} catch-ups"
+                + (f", silent neighbours {sorted(self.silent)}" if self.silent else ""))
+
     def _publish_status(self, force: bool = False) -> None:
         now = time.monotonic()
         if not force and now - self._last_status < 0.25:
@@ -549,7 +722,9 @@ def information_growth(scenario: Scenario) -> wire.InformationGrowth | None:
     scenario every agent reads: the largest prior information, and per step the largest step
     size times the sum over all measurements of the network of the information one measurement
     can add (its model's ``information_bound``: ``2 lambda_max(W)`` for relative positions and
-    ranges).  None (not checked) where a model has no useful bound (bearings: ``1/rho^2``)."""
+    ranges).  None (not checked) where a model has no useful bound (bearings: ``1/rho^2``).  The
+    pooling algorithms apply ``l^(c alpha_t)`` and the split prior gives an anchor c times its prior: both
+    bounds are times the likelihood scale c when it exceeds 1."""
     exact = scenario.gvi.hessian != "gauss_newton"
     per_step = 0.0
     w = scenario.noise_information
@@ -562,18 +737,44 @@ def information_growth(scenario: Scenario) -> wire.InformationGrowth | None:
                 return None
             per_step += count * bound
     prior = max(scenario.prior.information, scenario.prior.anchor_information)
-    return wire.InformationGrowth(prior, scenario.step_size.max_alpha * per_step)
+    c = max(1.0, scenario.pooling.scale(scenario.n))
+    return wire.InformationGrowth(c * prior, c * scenario.step_size.max_alpha * per_step)
 
 
-def _load(path: str) -> Scenario:
-    if not path:
-        raise ConfigurationError("parameter scenario is required (a scenario YAML file)")
-    if not Path(path).exists():
-        raise ConfigurationError(f"parameter scenario: file {path!r} does not exist")
+def _with_pooling_parameters(p: dict[str, Any], scenario: Scenario) -> Scenario:
+    """The scenario with the pooling options the parameters override (empty / 0: the scenario's)."""
+    changes = {k: p[k] for k in ("estimate", "likelihood_scale", "split_prior") if p[k] != ""}
+    if p["rounds"]:
+        changes["rounds"] = int(p["rounds"])
+    if isinstance(changes.get("likelihood_scale"), bool):  # YAML 1.1, which ROS parameters use, reads n as false
+        raise ConfigurationError("parameter likelihood_scale must be 1, n or a positive number; a bare n reads as "
+                                 "the boolean false in ROS parameters: quote it, -p \"likelihood_scale:='n'\"")
+    if not changes:
+        return scenario
+    try:
+        pooling = pooling_from_mapping(changes, "", scenario.pooling)
+    except PoolingOptionsError as exc:
+        raise ConfigurationError(f"parameter {exc}") from None
+    return scenario.with_options(pooling=pooling)
+
+
+def _step_text(key: tuple[int, int], rounds: int) -> str:
+    return f"step {key[0]}" if rounds == 1 else f"step {key[0]} round {key[1]}"
+
+
+def _load(value: str) -> Scenario:
+    """The scenario of parameter ``scenario``: a file, or the name of an installed one."""
+    if not value:
+        raise ConfigurationError("parameter scenario is required (an installed scenario's name, such as ring8, "
+                                 "or a scenario YAML file)")
+    try:
+        path = resolve(value)
+    except ScenarioNotFound as exc:
+        raise ConfigurationError(f"parameter scenario: {exc}") from None
     try:
         return load_scenario(path)
     except ScenarioError as exc:
-        raise ConfigurationError(f"scenario {path!r}: {exc}") from None
+        raise ConfigurationError(f"scenario {str(path)!r}: {exc}") from None
 
 
 def _validate(p: dict[str, Any], scenario: Scenario) -> None:
@@ -592,31 +793,58 @@ def _validate(p: dict[str, Any], scenario: Scenario) -> None:
         raise ConfigurationError(f"parameter mode {p['mode']!r} is unknown; choose sync or async")
     if p["qos_reliability"] not in qos.RELIABILITY:
         raise ConfigurationError(f"parameter qos_reliability {p['qos_reliability']!r}: use reliable or best_effort")
+
+
+USAGE = [
+    "ros2 run dmsmd_ros agent --ros-args -p agent_id:=N -p scenario:=NAME|FILE [-p NAME:=VALUE ...]",
+    "ros2 run dmsmd_ros agent --ros-args --params-file FILE [-r __ns:=/NAMESPACE]",
+]
+ABOUT = """One agent of a dmsmd network (consensus on marginal densities): it exchanges marginals with its
+neighbours' agents and takes its measurements from the world node. The node is
+<namespace>/agent_<agent_id>, namespace /dmsmd unless remapped (-r __ns:=/x, or a launch file's
+namespace); its topics are relative names under it: agent_<i>/to_<j>, agent_<i>/measurements,
+agent_<i>/estimate, agent_<i>/status."""
+NOTES = """A parameters file from `ros2 param dump /dmsmd/agent_3`, or a /** file with agent_id in it, names
+the node (agent_3) by itself; -p agent_id:=N picks one agent of a file that holds several. Integers are
+accepted for double parameters (-p rate:=5).
+
+Without ros2cli (ROS 2 from PyPI) the executable is install/dmsmd_ros/lib/dmsmd_ros/agent. Exit status:
+0 when done (steps reached, with exit_when_done) or stopped by SIGINT or SIGTERM, 2 on bad
+parameters. It ends with one log line: steps, messages, rejections, timeouts."""
+EXAMPLES = [
+    "ros2 run dmsmd_ros agent --ros-args -p agent_id:=3 -p scenario:=ring8 -p steps:=200",
+    "ros2 param dump /dmsmd/agent_3 > a3.yaml && ros2 run dmsmd_ros agent --ros-args --params-file a3.yaml",
+]
+
+
+def help_text() -> str:
+    from .params import help_text as render
+
+    return render(usage=USAGE, about=ABOUT, table=AGENT_PARAMETERS, notes=NOTES, examples=EXAMPLES)
+
+
+def node_name_from_args(argv: list[str]) -> str:
+    """The node's name, ``agent_<agent_id>``, from the ROS arguments (:mod:`.rosargs`)."""
+    from .rosargs import AmbiguousAgent, agent_node_name
+
     try:
-        topics.check_namespace(p["namespace"])
-    except ValueError as exc:
-        raise ConfigurationError(f"parameter namespace: {exc}") from None
-
-
-def agent_id_from_args(argv: list[str]) -> int | None:
-    """``agent_id:=N`` from ``--ros-args -p`` (to name the node ``agent_N``)."""
-    for k, a in enumerate(argv):
-        if a in ("-p", "--param") and k + 1 < len(argv) and argv[k + 1].startswith("agent_id:="):
-            try:
-                return int(argv[k + 1].split(":=", 1)[1])
-            except ValueError:
-                return None
-    return None
+        return agent_node_name(argv, topics.DEFAULT_NAMESPACE)
+    except AmbiguousAgent as exc:
+        raise ConfigurationError(str(exc)) from None
 
 
 def main(args: list[str] | None = None) -> int:
+    from .rosargs import wants_help
     from .runner import run_node
 
     argv = sys.argv if args is None else args
-    aid = agent_id_from_args(argv)
-    name = f"agent_{aid}" if aid is not None and aid >= 0 else "dmsmd_agent"
-    return run_node(lambda: AgentNode(node_name=name), args, exit_attr="finished")
+    if wants_help(argv):
+        print(help_text(), end="")
+        return 0
+    return run_node(lambda: AgentNode(node_name=node_name_from_args(argv)), args, exit_attr="finished")
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from dmsmd_ros.ros import stop as _stop
+
+    sys.exit(_stop.run(main))

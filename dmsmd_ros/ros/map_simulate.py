@@ -28,6 +28,7 @@ from ..mapping import engine
 from ..mapping.data import MappingData
 from ..mapping.scenario import MappingScenario
 from ..mapping.stream import streamed_data
+from . import stop
 from .mapper_node import ALGORITHM, MapperNode
 from .mapping_world_node import MappingWorldNode
 from .runner import make_executor
@@ -109,7 +110,7 @@ def run_mapping(
     seed = scenario.data.seed if seed is None else int(seed)
     n = scenario.n_robots
     context = rclpy.Context()
-    rclpy.init(context=context, args=args)
+    rclpy.init(context=context, args=args, **stop.rclpy_init_options())
     history: list[list[DiagGaussian]] | None = [[] for _ in range(n)] if collect_history else None
     nodes: list[Any] = []
     executor = None
@@ -122,11 +123,11 @@ def run_mapping(
         created = time.monotonic()
         ticker = Ticker()
         tap = PublisherTap() if getattr(recorder_factory, "use_tap", False) else None
-        world = MappingWorldNode(scenario=scenario, context=context, ticker=ticker, tap=tap, parameter_overrides=[
-            Parameter("seed", value=seed), Parameter("mode", value=mode), Parameter("namespace", value=namespace),
+        world = MappingWorldNode(scenario=scenario, namespace=namespace, context=context, ticker=ticker, tap=tap,
+                                 parameter_overrides=[Parameter("seed", value=seed), Parameter("mode", value=mode),
             *[Parameter(k, value=v) for k, v in (world_parameters or {}).items()]])
         nodes.append(world)
-        params = {"steps": steps, "mode": mode, "namespace": namespace, "exit_when_done": False,
+        params = {"steps": steps, "mode": mode, "exit_when_done": False,
                   "timeout": driver_timeout(n), "map_rate": 0.0, **(mapper_parameters or {})}
         ctxs = map_algorithms.contexts(scenario, ALGORITHM)
 
@@ -135,7 +136,8 @@ def run_mapping(
 
         for i in range(n):
             overrides = [Parameter("robot_id", value=i)] + [Parameter(k, value=v) for k, v in params.items()]
-            m = MapperNode(node_name=f"mapper_{i}", scenario=scenario, context=context, parameter_overrides=overrides,
+            m = MapperNode(node_name=f"mapper_{i}", namespace=namespace, scenario=scenario, context=context,
+                           parameter_overrides=overrides,
                            on_step=on_step if collect_history else None, lightweight=True, ticker=ticker, tap=tap,
                            contexts=ctxs)
             if history is not None:
@@ -152,7 +154,7 @@ def run_mapping(
             executor.add_node(nd)
         startup = time.monotonic() - created
         watch = _Watch(mappers, steps, stall_timeout, progress, Future())
-        driver = Node("dmsmd_map_driver", context=context)
+        driver = Node("dmsmd_map_driver", namespace=namespace, context=context)
         nodes.append(driver)
         ticker.add(0.1, watch.tick)
         driver.create_timer(min(0.01, ticker.min_period), ticker.tick)
@@ -161,7 +163,7 @@ def run_mapping(
         executor.add_node(driver)
         watch.arm()
         try:
-            while not watch.future.done() and context.ok():
+            while not watch.future.done() and context.ok() and not stop.STOP.requested:
                 executor.spin_once(timeout_sec=0.05)
         finally:
             faulthandler.cancel_dump_traceback_later()
@@ -282,8 +284,8 @@ def main_mapping(ns: Any, ros_args: list[str]) -> int:
         if recorder_factory.error:
             print(f"error: {recorder_factory.error}", file=sys.stderr)
     if res.interrupted:
-        print("interrupted", file=sys.stderr)
-        return 130
+        print(f"stopped after {res.steps} of {steps} steps", file=sys.stderr)
+        return stop.EXIT_STOPPED
     if recorder_factory is not None and recorder_factory.error:
         return 1
     if not all(np.all(np.isfinite(g.mean)) for g in res.final):

@@ -82,7 +82,6 @@ MAPPER_PARAMETERS: ParameterTable = {
     "map_resolution": (0.2, _desc("OccupancyGrid cell size in metres", DBL, float_range=(0.01, 100.0))),
     "qos_depth": (200, _desc("history depth of the marginal, scan and pose subscriptions", INT,
                              int_range=(1, 100000))),
-    "namespace": (topics.DEFAULT_NAMESPACE, _desc("topic namespace", STR)),
     "status_every": (10, _desc("publish the status every this many steps (and while waiting)", INT,
                                int_range=(1, 1000000))),
     "start_timeout": (10.0, _desc("seconds to wait for neighbours' subscriptions before the first marginals", DBL,
@@ -147,6 +146,7 @@ class MapperNode(Node):
         self,
         *,
         node_name: str = "dmsmd_mapper",
+        namespace: str = topics.DEFAULT_NAMESPACE,
         scenario: MappingScenario | None = None,
         parameter_overrides: list[rclpy.parameter.Parameter] | None = None,
         context: rclpy.context.Context | None = None,
@@ -156,7 +156,7 @@ class MapperNode(Node):
         tap: PublisherTap | None = None,
         contexts: list[RobotContext] | None = None,
     ) -> None:
-        super().__init__(node_name, context=context, parameter_overrides=parameter_overrides,
+        super().__init__(node_name, namespace=namespace, context=context, parameter_overrides=parameter_overrides,
                          start_parameter_services=not lightweight, enable_rosout=not lightweight)
         self.params = p = declare_all(self, MAPPER_PARAMETERS)
         self.scenario = sc = scenario if scenario is not None else load_mapping(p["scenario"])
@@ -166,7 +166,8 @@ class MapperNode(Node):
         self.ctx = ctx = ctxs[i]
         self.alg = marginal_alg
         self.mode = p["mode"]
-        self.ns = p["namespace"]
+        self.ns = self.get_namespace()  # the topics are relative names under it
+        rel = topics.RELATIVE
         self.on_step = on_step
         self.on_finish: Callable[[], None] | None = None
         self.counters: Counter[str] = Counter()
@@ -185,17 +186,17 @@ class MapperNode(Node):
         self._max_bytes = {j: e.max_bytes for j, e in self._expect.items()}
 
         data_qos = qos.data_profile(int(p["qos_depth"]))
-        self._pub_to = {j: tapped(self.create_publisher(wire.Float64MultiArray, topics.map_marginal(self.ns, i, j),
+        self._pub_to = {j: tapped(self.create_publisher(wire.Float64MultiArray, topics.map_marginal(rel, i, j),
                                                         data_qos), tap) for j in ctx.neighbors}
-        self._pub_map = tapped(self.create_publisher(OccupancyGrid, topics.robot_map(self.ns, i),
+        self._pub_map = tapped(self.create_publisher(OccupancyGrid, topics.robot_map(rel, i),
                                                      qos.latched_profile()), tap)
-        self._pub_status = tapped(self.create_publisher(wire.DiagnosticArray, topics.robot_status(self.ns, i),
+        self._pub_status = tapped(self.create_publisher(wire.DiagnosticArray, topics.robot_status(rel, i),
                                                         qos.report_profile()), tap)
         for j in ctx.neighbors:
-            self.create_subscription(wire.Float64MultiArray, topics.map_marginal(self.ns, j, i),
+            self.create_subscription(wire.Float64MultiArray, topics.map_marginal(rel, j, i),
                                      partial(self._on_marginal_raw, j), data_qos, raw=True)
-        self.create_subscription(LaserScan, topics.robot_scan(self.ns, i), self._on_scan, data_qos)
-        self.create_subscription(PoseStamped, topics.robot_pose(self.ns, i), self._on_pose, data_qos)
+        self.create_subscription(LaserScan, topics.robot_scan(rel, i), self._on_scan, data_qos)
+        self.create_subscription(PoseStamped, topics.robot_pose(rel, i), self._on_pose, data_qos)
 
         # state
         self.state, outbox = self.alg.init(ctx)
@@ -604,10 +605,6 @@ def _validate(p: dict[str, Any], sc: MappingScenario) -> None:
                                  f"0..{sc.n_robots - 1}")
     if p["mode"] not in MODES:
         raise ConfigurationError(f"parameter mode {p['mode']!r} is unknown; choose sync or async")
-    try:
-        topics.check_namespace(p["namespace"])
-    except ValueError as exc:
-        raise ConfigurationError(f"parameter namespace: {exc}") from None
 
 
 def robot_id_from_args(argv: list[str]) -> int | None:

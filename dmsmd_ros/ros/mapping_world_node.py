@@ -57,7 +57,6 @@ MAPPING_WORLD_PARAMETERS: ParameterTable = {
     "map_resolution": (0.2, _desc("cell size of the floor-plan OccupancyGrid in metres", DBL,
                                   float_range=(0.01, 100.0))),
     "qos_depth": (200, _desc("history depth of the scan and pose publishers", INT, int_range=(1, 100000))),
-    "namespace": (topics.DEFAULT_NAMESPACE, _desc("topic namespace", STR)),
     "publish_truth": (True, _desc("publish the floor plan and the verification points (latched)", BOOL)),
 }
 
@@ -67,6 +66,7 @@ class MappingWorldNode(Node):
         self,
         *,
         node_name: str = "mapping_world",
+        namespace: str = topics.DEFAULT_NAMESPACE,
         scenario: MappingScenario | None = None,
         parameter_overrides: list[rclpy.parameter.Parameter] | None = None,
         context: rclpy.context.Context | None = None,
@@ -74,16 +74,13 @@ class MappingWorldNode(Node):
         tap: PublisherTap | None = None,
         scans: list[RobotScans] | None = None,
     ) -> None:
-        super().__init__(node_name, context=context, parameter_overrides=parameter_overrides)
+        super().__init__(node_name, namespace=namespace, context=context, parameter_overrides=parameter_overrides)
         self.params = p = declare_all(self, MAPPING_WORLD_PARAMETERS)
         if p["mode"] not in MODES:
             raise ConfigurationError(f"parameter mode {p['mode']!r} is unknown; choose sync or async")
-        try:
-            topics.check_namespace(p["namespace"])
-        except ValueError as exc:
-            raise ConfigurationError(f"parameter namespace: {exc}") from None
         self.scenario = sc = scenario if scenario is not None else load_mapping(p["scenario"])
-        self.ns = p["namespace"]
+        self.ns = self.get_namespace()  # the topics are relative names under it
+        rel = topics.RELATIVE
         self.seed = sc.data.seed if int(p["seed"]) < 0 else int(p["seed"])
         n = sc.n_robots
         self.scans = scans if scans is not None else [robot_scans(sc, self.seed, i) for i in range(n)]
@@ -93,11 +90,11 @@ class MappingWorldNode(Node):
         self.laps = int(p["laps"])
         self.lookahead = int(p["lookahead"])
         data_qos = qos.data_profile(int(p["qos_depth"]))
-        self._pub_scan = [tapped(self.create_publisher(LaserScan, topics.robot_scan(self.ns, i), data_qos), tap)
+        self._pub_scan = [tapped(self.create_publisher(LaserScan, topics.robot_scan(rel, i), data_qos), tap)
                           for i in range(n)]
-        self._pub_pose = [tapped(self.create_publisher(PoseStamped, topics.robot_pose(self.ns, i), data_qos), tap)
+        self._pub_pose = [tapped(self.create_publisher(PoseStamped, topics.robot_pose(rel, i), data_qos), tap)
                           for i in range(n)]
-        self._pub_status = tapped(self.create_publisher(wire.DiagnosticArray, topics.world_status(self.ns),
+        self._pub_status = tapped(self.create_publisher(wire.DiagnosticArray, topics.world_status(rel),
                                                         qos.report_profile()), tap)
         self._sent = [0] * n  # next scan sequence number to publish to each robot
         self._reported: list[tuple[int, int, float]] = [(-1, -1, 0.0)] * n  # (step, scans, since)
@@ -107,7 +104,7 @@ class MappingWorldNode(Node):
             self._publish_truth(tap, float(p["map_resolution"]))
         if p["mode"] == "sync":
             for i in range(n):
-                self.create_subscription(wire.DiagnosticArray, topics.robot_status(self.ns, i),
+                self.create_subscription(wire.DiagnosticArray, topics.robot_status(rel, i),
                                          partial(self._on_status, i), qos.report_profile())
         else:
             self._next = 0
@@ -118,15 +115,16 @@ class MappingWorldNode(Node):
 
     def _publish_truth(self, tap: PublisherTap | None, resolution: float) -> None:
         sc = self.scenario
+        rel = topics.RELATIVE
         stamp = self.get_clock().now().to_msg()
         xs, ys = grid_centers(sc.layout.floor, resolution)
-        self._pub_floor = tapped(self.create_publisher(OccupancyGrid, topics.floor_plan(self.ns),
+        self._pub_floor = tapped(self.create_publisher(OccupancyGrid, topics.floor_plan(rel),
                                                        qos.latched_profile()), tap)
         self._pub_floor.publish(map_wire.encode_grid(floor_plan_values(sc.layout.floor, xs, ys, resolution),
                                                      resolution, stamp))
         self._pub_verification = []
         for i, scans in enumerate(self.scans):
-            pub = tapped(self.create_publisher(wire.Float64MultiArray, topics.robot_verification(self.ns, i),
+            pub = tapped(self.create_publisher(wire.Float64MultiArray, topics.robot_verification(rel, i),
                                                qos.latched_profile()), tap)
             size = len(stream_points(sc, scans))
             pub.publish(map_wire.encode_verification(i, verification_points(sc, self.seed, i, size)))
