@@ -93,6 +93,11 @@ BLOCKS: dict[str, Run | Skip | Within] = {
     "python -m dmsmd_ros.batch --mapping scenarios/office7.yaml                          # marginal DGVI, 100k steps":
         Skip("long: runs of 100k and 20k steps on the 7-robot office and the benchmark of every mapping method; "
              "test_mapping_bench.py runs the batch and the benchmark on a tiny scenario"),
+    "ros2 run dmsmd_ros simulate --mapping scenarios/office_small.yaml --steps 500         # 4 robots, one process":
+        Run(before=SOURCE_SCENARIOS, check="test -s runs/office_small_report/maps_final.png\n"
+            "test -f results/office_small_stream_marginal_seed0.npz"),
+    "ros2 run dmsmd_ros mapping_world --ros-args -p scenario:=scenarios/office_small.yaml &": Run(
+        before=SOURCE_SCENARIOS),
     "export ROS_DOMAIN_ID=17": Skip(
         "moves to another DDS domain with subnet-wide discovery, and its agent waits for a network spread over "
         "several hosts: test_ros_hosts.py runs that case (two network namespaces)"),
