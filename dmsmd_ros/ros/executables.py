@@ -25,6 +25,14 @@ def world(args: list[str] | None = None) -> int:
     return _run("world_node", args)
 
 
+def mapper(args: list[str] | None = None) -> int:
+    return _run("mapper_node", args)
+
+
+def mapping_world(args: list[str] | None = None) -> int:
+    return _run("mapping_world_node", args)
+
+
 def recorder(args: list[str] | None = None) -> int:
     return _run("recorder", args)
 
