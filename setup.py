@@ -28,6 +28,8 @@ setup(
         "console_scripts": [
             "agent = dmsmd_ros.ros.executables:agent",
             "world = dmsmd_ros.ros.executables:world",
+            "mapper = dmsmd_ros.ros.executables:mapper",
+            "mapping_world = dmsmd_ros.ros.executables:mapping_world",
             "simulate = dmsmd_ros.ros.executables:simulate",
             "batch = dmsmd_ros.batch:main",
             "recorder = dmsmd_ros.ros.executables:recorder",

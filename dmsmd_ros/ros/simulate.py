@@ -14,6 +14,7 @@ Examples::
     simulate                                   # the paper's 8-agent ring, 500 steps
     simulate --agents 50 --graph geometric --noise 2 --steps 500 --algorithm marginal --seed 1
     simulate --scenario ring8 --record runs/ring.mcap
+    simulate --mapping scenarios/office_small.yaml --steps 2000   # the mapping robots (map_simulate.py)
 """
 
 from __future__ import annotations
@@ -72,6 +73,7 @@ class DriverResult:
     history: list[list[InfoGaussian]] | None = None  # history[i][t]: agent i's estimate of step t (as the batch's)
     status: list[dict[str, Any]] = field(default_factory=list)
     interrupted: bool = False
+    sent: list[InfoGaussian] = field(default_factory=list)  # the beliefs whose marginals each agent sent last
 
 
 class Stalled(RuntimeError):
@@ -275,9 +277,10 @@ def run_simulation(
     span = (ended - first_step_at) if first_step_at else float("nan")
     rate = (done_steps - 1) / span if first_step_at and span > 0 and done_steps > 1 else float("nan")
     final = [a.estimate() for a in agents]
+    sent = [a.alg.estimate(a.ctx, a.sent_state) for a in agents]
     own = [a.own_estimate() for a in agents]
     return DriverResult(
-        scenario=scenario, algorithm=algorithm, steps=done_steps, seed=seed, mode=mode, final=final,
+        scenario=scenario, algorithm=algorithm, steps=done_steps, seed=seed, mode=mode, final=final, sent=sent,
         own_means=np.array([o[0] for o in own]) if own else np.zeros((0, 2)),
         own_covs=np.array([o[1] for o in own]) if own else np.zeros((0, 2, 2)),
         steps_per_second=rate, startup_seconds=startup,
@@ -306,7 +309,9 @@ def summary_row(res: DriverResult) -> dict[str, Any]:
     sc = res.scenario
     central = batch_simulate(sc, "centralized", res.steps, res.seed, record="none")
     c_mu = mean(central.final[0])
-    cg = core_metrics.consensus_gap_of(res.final, sc.edges)[0]
+    # the consensus gap of the marginals last exchanged (what a recording of the wire shows; with the
+    # pooled reading the estimates are the pooled Gaussians, one phase later)
+    cg = core_metrics.consensus_gap_of(res.sent or res.final, sc.edges)[0]
     map_error = None
     if not sc.linear:  # the best achievable with these measurements (for relative positions: the central column)
         from ..core.map_estimate import batch_map
@@ -365,8 +370,14 @@ def build_parser() -> argparse.ArgumentParser:
     cli.add_scenario_arguments(p)
     cli.add_algorithm_arguments(p, allow_centralized=False)
     cli.add_pooling_arguments(p)
-    p.add_argument("--steps", type=int, default=500, help="number of steps (default %(default)s)")
-    p.add_argument("--seed", type=int, default=0, help="measurement (and graph) seed (default %(default)s)")
+    p.add_argument("--steps", type=int, default=None,
+                   help="number of steps (default 500; --mapping: the scenario's estimation.steps)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="measurement (and graph) seed (default 0; --mapping: the scenario's data.seed)")
+    p.add_argument("--mapping", type=Path, default=None, metavar="FILE",
+                   help="run the mapping robots of this mapping scenario (mapping_world and one mapper per robot)")
+    p.add_argument("--map-rate", type=float, default=1.0,
+                   help="--mapping with --record: OccupancyGrid publications per second and robot (default 1)")
     p.add_argument("--mode", choices=("sync", "async"), default="sync", help="agent mode (default sync)")
     p.add_argument("--rate", type=float, default=None, help="async: agent and world steps per second")
     p.add_argument("--namespace", default="/dmsmd",
@@ -388,9 +399,16 @@ def main(args: list[str] | None = None) -> int:
     else:
         ros_args = []
     ns = build_parser().parse_args(argv)
+    ns.steps_given, ns.seed_given = ns.steps is not None, ns.seed is not None
+    ns.steps = 500 if ns.steps is None else ns.steps
+    ns.seed = 0 if ns.seed is None else ns.seed
     if ns.steps < 1:
         print("error: --steps must be at least 1", file=sys.stderr)
         return 2
+    if ns.mapping is not None:
+        from .map_simulate import main_mapping
+
+        return main_mapping(ns, ros_args)
     try:
         topics.check_namespace(ns.namespace)
         if ns.scenario:
