@@ -117,7 +117,10 @@ def test_sync_ros_run_equals_batch_with_nonlinear_measurements(algorithm, source
     sc = load_scenario(REPO / source) if source.endswith(".yaml") else nonlinear_scenario(source)
     assert not sc.linear
     steps = 20
-    ros = run_simulation(sc, algorithm, steps, seed=3, collect_history=True, namespace=unique_namespace("nl"))
+    # timeout 60 s: one round of 20 full-state GVI agents in one process takes seconds on a loaded machine,
+    # and a timeout (a step without a neighbour) would break the equality
+    ros = run_simulation(sc, algorithm, steps, seed=3, collect_history=True, namespace=unique_namespace("nl"),
+                         agent_parameters={"timeout": 60.0})
     batch = simulate(sc, algorithm, steps, seed=3, path="agents")
     assert ros.steps == steps and ros.timeouts == 0 and ros.rejected == 0
     for i in range(sc.n):
