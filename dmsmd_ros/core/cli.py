@@ -18,9 +18,10 @@ from .pooling import from_mapping as pooling_from_mapping
 from .scenario import Prior, Scenario, ScenarioError, load_scenario, make_scenario
 from .step_size import StepSize
 
-#: the exit code of an offline tool (batch, report, bench) that was interrupted: its output is not
-#: (completely) written, so not 0 as for the ROS executables, which a signal stops as they should stop
-EXIT_INTERRUPTED = 130
+#: the exit code of an offline tool (batch, report, bench) stopped by SIGINT or SIGTERM: the same as
+#: every executable of the package stopped so (``dmsmd_ros.ros.stop.EXIT_STOPPED``, as rclcpp nodes and
+#: ``ros2 bag record``); the one line it prints says that its output is not written
+EXIT_INTERRUPTED = 0
 
 
 def run_interruptible(main: Callable[[list[str] | None], int], argv: list[str] | None = None) -> int:
@@ -31,7 +32,7 @@ def run_interruptible(main: Callable[[list[str] | None], int], argv: list[str] |
     try:
         return main(argv)
     except KeyboardInterrupt:
-        print("interrupted: what was not finished is not written", file=sys.stderr)
+        print("interrupted: stopped by a signal; what was not finished is not written", file=sys.stderr)
         return EXIT_INTERRUPTED
 
 
