@@ -290,3 +290,94 @@ def test_hundred_thousand_range_steps_stay_positive_definite():
                 np.linalg.cholesky(g.info)  # positive definite, or this raises
     own = np.array([mean(eng.belief(i))[eng.belief(i).var_ids.index(i)] for i in range(sc.n)])
     assert np.linalg.norm(own - sc.positions, axis=1).mean() < 0.05
+
+
+# ---- the initialization: distributed multilateration (core/initialization.py) --------------------
+
+def _geo8(prior_mean: str = "auto", sigma: float = 0.1):
+    """The benchmark's geo8-range-corners3: 8 agents on a random geometric graph, the agents nearest
+    three corners as anchors; from one common prior mean every distributed run folds there."""
+    return make_scenario("geometric", 8, seed=1, mean_degree=5.0, anchors=[4, 3, 0],
+                         measurement={"model": "range", "sigma": sigma}, prior=Prior(mean=prior_mean),
+                         gvi=GviOptions(iterations=3), step_size=StepSize("ramp", 1.0, 50))
+
+
+def test_the_default_prior_mean_is_chosen_from_the_measurements():
+    from dmsmd_ros.core.scenario import default_prior_mean
+
+    assert default_prior_mean(["relative"]) == "zero"
+    assert default_prior_mean(["bearing"]) == "centroid"
+    assert default_prior_mean(["range"]) == "multilateration"
+    assert default_prior_mean(["bearing", "range_bearing"]) == "multilateration"
+    sc = _geo8()
+    assert sc.prior.mean == "auto" and sc.prior.kind(sc.models) == "multilateration"
+    assert "mean" not in sc.prior.to_dict()
+    again = scenario_from_dict({**sc.to_dict(), "prior": {"mean": "multilateration"}})
+    assert again.prior.mean == "multilateration"
+    with pytest.raises(ScenarioError, match=r"prior\.mean must be one of"):
+        scenario_from_dict({**sc.to_dict(), "prior": {"mean": "trilateration"}})
+    linear = make_scenario("geometric", 8, seed=1)
+    assert linear.prior.kind(linear.models) == "zero"
+
+
+def test_multilateration_uses_only_local_information_and_lands_near_the_truth():
+    from dmsmd_ros.core import initialization
+
+    sc = _geo8()
+    z = meas.generate(sc, 0, 5)
+    init = initialization.multilateration(sc, z)
+    free = [i for i in range(sc.n) if i not in sc.anchors]
+    assert np.linalg.norm(init.positions[free] - sc.positions[free], axis=1).max() < 0.5
+    np.testing.assert_array_equal(init.positions[list(sc.anchors)], sc.anchor_positions)
+    assert init.dv_rounds <= sc.n and np.all(init.spread[free] > 0)
+    # DV-distance: every agent reaches every anchor; an anchor is at distance 0, 0 hops from itself
+    dist, hops, _ = initialization.dv_distance(sc, initialization.edge_ranges(sc, z[0]))
+    assert np.all(np.isfinite(dist)) and np.all(hops[list(sc.anchors), np.arange(3)] == 0)
+
+
+def test_the_multilateration_start_prevents_the_fold_of_a_common_start():
+    """geo8: from the anchors' centroid marginal DMSMD folds (error > 1 m, the MAP's is < 0.01 m);
+    from the distributed multilateration it does not."""
+    z = meas.generate(_geo8("centroid"), 0, 60)
+    folded = simulate(_geo8("centroid"), "marginal", 60, record="none", measurements=z)
+    fixed = simulate(_geo8("multilateration"), "marginal", 60, record="none", measurements=z)
+    free = [i for i in range(8) if i not in (4, 3, 0)]
+    truth = _geo8().positions
+
+    def err(res):
+        own = np.array([mean(res.final[i])[res.final[i].var_ids.index(i)] for i in range(8)])
+        return np.linalg.norm(own[free] - truth[free], axis=1).mean()
+
+    best = batch_map(_geo8("multilateration"), z)
+    map_err = np.linalg.norm(best.positions[free] - truth[free], axis=1).mean()
+    assert map_err < 0.02
+    assert err(folded) > 1.0
+    assert err(fixed) < 2.0 * map_err
+
+
+def test_vectorized_equals_per_agent_with_the_multilateration_prior():
+    sc = _geo8()
+    for algorithm in ("marginal", "full"):
+        a = simulate(sc, algorithm, 15, seed=2, path="agents", record="none")
+        b = simulate(sc, algorithm, 15, seed=2, path="vectorized", record="none")
+        for ga, gb in zip(a.final, b.final, strict=True):
+            np.testing.assert_allclose(gb.info, ga.info, rtol=0, atol=1e-12 * np.abs(ga.info).max())
+            np.testing.assert_allclose(gb.eta, ga.eta, rtol=0, atol=1e-12 * np.abs(ga.eta).max())
+
+
+def test_multilateration_needs_ranges_and_an_unresolved_prior_is_a_clear_error():
+    from dmsmd_ros.core import initialization
+    from dmsmd_ros.core.algorithms.base import AgentContext, prior_over
+
+    bearing = make_scenario("geometric", 8, seed=1, mean_degree=5.0, anchors=[4, 3, 0],
+                            measurement={"model": "bearing", "sigma": 0.05}, prior=Prior(mean="multilateration"))
+    with pytest.raises(ScenarioError, match="needs range measurements"):
+        simulate(bearing, "marginal", 3)
+    sc = _geo8()
+    with pytest.raises(ScenarioError, match="computed from the first measurements"):
+        prior_over(AgentContext.from_scenario(sc, 1), sc.variables[1])
+    resolved = initialization.resolve(sc, meas.generate(sc, 0, 5))
+    g = prior_over(AgentContext.from_scenario(resolved, 1), resolved.variables[1])
+    assert np.all(np.isfinite(g.info)) and np.all(np.diag(g.info) > 0)
+    # with no measurement yet (a run of 0 steps): the anchors' centroid, weak
+    assert simulate(sc, "marginal", 0, record="none").final

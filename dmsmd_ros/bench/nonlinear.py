@@ -7,12 +7,14 @@ case is marked well-posed or not by :mod:`dmsmd_ros.core.rigidity`.  On every ru
 same measurements: centralized GVI (the reference), full-state DSMD, marginal DMSMD, and
 DMSMD with the update linearized at the mean (the EKF-style alternative); the batch MAP started
 from the truth.  An ablation varies one GVI option at a time on two cases (cubature rule,
-Hessian form, iterations, step sizes, prior mean).  The last table: agent-steps/s of marginal
+Hessian form, iterations, tempered start, prior mean and initialization).  ``--jobs``: cells in
+parallel processes.  The last table: agent-steps/s of marginal
 range localization at n = 1000 (vectorized engine).
 
 Figures per cell: error at T and averaged over the run, gap to centralized GVI, ratio to the
-MAP's error, NEES with its chi^2 interval, the fraction of folded runs (error > 10x the MAP's),
-the error after the first step and after five (and over sigma), time per agent-step.
+MAP's error, NEES with its chi^2 interval, the error of the initialization (the prior mean),
+the fraction of folded runs (error > 10x the MAP's), the error after the first step and after
+five (and over sigma), time per agent-step.
 """
 
 from __future__ import annotations
@@ -26,8 +28,8 @@ from typing import Any
 
 import numpy as np
 
+from ..core import initialization, metrics, rigidity, yamlio
 from ..core import measurements as meas
-from ..core import metrics, rigidity, yamlio
 from ..core.gvi import GviOptions
 from ..core.map_estimate import batch_map
 from ..core.scenario import Prior, Scenario, make_scenario, scenario_from_dict
@@ -38,7 +40,9 @@ from . import provenance, stats
 #: the options every nonlinear run uses unless the ablation changes one (README, "Nonlinear measurements")
 DEFAULT_GVI = GviOptions(rule="spherical_radial", hessian="gauss_newton", iterations=3)
 DEFAULT_STEP = StepSize("ramp", 1.0, 50)
-DEFAULT_PRIOR_MEAN = "centroid"
+#: "auto": chosen from the measurements (scenario.default_prior_mean): multilateration where edges
+#: measure ranges (core/initialization.py), the anchors' centroid for bearings
+DEFAULT_PRIOR_MEAN = "auto"
 FOLD_FACTOR = 10.0
 
 
@@ -73,22 +77,40 @@ MAIN = (
     ("marginal", "marginal", {}),
     ("marginal_linearized", "marginal", {"gvi": replace(DEFAULT_GVI, rule="linearized")}),
 )
-ABLATION_CASES = ("uwb20-range", "geo20-bearing-corners4")
+ABLATION_CASES = ("uwb20-range", "geo20-range-corners4")
+#: the initialization with the weak prior information at its estimate (its spread not used)
+WEAK_INIT = {"spread": False}
 ABLATION = (
     ("default", {}),
-    ("rule gauss_hermite3", {"gvi": replace(DEFAULT_GVI, rule="gauss_hermite3")}),
-    ("rule gauss_hermite5", {"gvi": replace(DEFAULT_GVI, rule="gauss_hermite5")}),
-    ("rule unscented", {"gvi": replace(DEFAULT_GVI, rule="unscented")}),
     ("rule linearized", {"gvi": replace(DEFAULT_GVI, rule="linearized")}),
     ("hessian exact_psd", {"gvi": replace(DEFAULT_GVI, hessian="exact_psd")}),
     ("iterations 1", {"gvi": replace(DEFAULT_GVI, iterations=1)}),
-    ("iterations 5", {"gvi": replace(DEFAULT_GVI, iterations=5)}),
-    ("step constant", {"step_size": StepSize()}),
-    ("step ramp 200", {"step_size": StepSize("ramp", 1.0, 200)}),
-    ("prior mean zero", {"prior_mean": "zero"}),
+    ("iterations 10", {"gvi": replace(DEFAULT_GVI, iterations=10)}),
+    ("tempered start: step ramp 200", {"step_size": StepSize("ramp", 1.0, 200)}),
+    ("prior mean centroid (the previous default)", {"prior_mean": "centroid"}),
+    ("prior mean centroid, iterations 10, ramp 200",
+     {"prior_mean": "centroid", "gvi": replace(DEFAULT_GVI, iterations=10), "step_size": StepSize("ramp", 1.0, 200)}),
+    ("multilateration, weak prior information", {"prior_mean": "multilateration", "init": WEAK_INIT}),
+    ("centroid, linearized rule", {"prior_mean": "centroid", "gvi": replace(DEFAULT_GVI, rule="linearized")}),
     ("paper's explicit step (iterations 1, constant step, mean zero)",
      {"gvi": replace(DEFAULT_GVI, iterations=1), "step_size": StepSize(), "prior_mean": "zero"}),
 )
+
+
+INIT_NOTE = (
+    "Every free agent used to start at one common prior mean (the anchors' centroid) with the weak prior "
+    "information 0.01 (standard deviation 10 m). On the random geometric layouts (about 32 m across, 8 m edges) "
+    "the expectations of the first GVI steps are then taken over sigma points some 20 m from the mean: they "
+    "do not describe ranges of 8 m, and the network folds. Started at the truth with that weak prior it folds "
+    "as well (geo8, σ 0.1: error ≈ 1000x the MAP's), while the batch MAP from the truth and centralized GVI from "
+    "a good start do not: the start and its width, not the estimator, fold the runs. The default prior mean is "
+    "now chosen from the measurements (`prior.mean: auto`): where edges measure ranges, a distributed "
+    "multilateration (core/initialization.py: DV-distance to the anchors over the neighbours' messages, "
+    "multilateration, then damped Jacobi Gauss-Newton refinement on each agent's own ranges, all from the first "
+    "5 steps) gives each variable a mean, with information 1/s² from its own residuals (s at least a tenth of the "
+    "median range); bearing-only networks keep the centroid. 'init error': the mean error of that start over the "
+    "free agents. The ablation compares it with the centroid, the weak prior at the same start, iterations, the "
+    "tempered start and the linearized rule.")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -99,6 +121,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-ablation", action="store_true")
     p.add_argument("--throughput-agents", type=int, default=1000)
     p.add_argument("--throughput-steps", type=int, default=30)
+    p.add_argument("--jobs", type=int, default=1, help="cells run in this many processes (results identical)")
 
 
 def anchor_ids(kind: str, positions: np.ndarray, seed: int = 0) -> list[int]:
@@ -162,14 +185,18 @@ def run_cell(case: Case, sigma: float, seeds: int, steps: int, algs, log, **chan
     runs: dict[str, list[dict[str, Any]]] = {lab: [] for lab, _, _ in algs}
     map_errors = []
     curves: dict[str, list[np.ndarray]] = {lab: [] for lab, _, _ in algs}
+    init_errors = []
     for seed in range(seeds):
         z = meas.generate(sc, seed, steps)
-        best = batch_map(sc, z)
+        s_seed = initialization.resolve(sc, z, **changes.get("init", {}))  # once per seed, as simulate would
+        if s_seed.prior.points is not None:
+            init_errors.append(float(np.linalg.norm(s_seed.prior.points[free] - sc.positions[free], axis=1).mean()))
+        best = batch_map(s_seed, z)
         map_err = float(np.linalg.norm(best.positions[free] - sc.positions[free], axis=1).mean())
         map_errors.append(map_err)
         central_own = None
         for lab, alg, opts in algs:
-            s = sc.with_options(**opts) if opts else sc
+            s = s_seed.with_options(**opts) if opts else s_seed
             r, mu = run_one(s, alg, z, central_own, map_err, sigma)
             if alg == "centralized":
                 central_own = mu
@@ -178,7 +205,8 @@ def run_cell(case: Case, sigma: float, seeds: int, steps: int, algs, log, **chan
                 curves[lab].append(metrics.error(mu[:, free], sc.positions[free]))
     cell = {"case": case.name, "model": case.model, "n": case.n, "anchors": list(sc.anchors), "sigma": sigma,
             "well_posed": well.ok, "identifiable": well.identifiable, "globally_rigid": well.globally_rigid,
-            "map_error_mean": float(np.mean(map_errors)), "algorithms": {}}
+            "map_error_mean": float(np.mean(map_errors)),
+            "init_error_mean": float(np.mean(init_errors)) if init_errors else None, "algorithms": {}}
     for lab, all_runs in runs.items():
         rs = [r for r in all_runs if not r["failed"]]
         agg: dict[str, Any] = {"failed_fraction": 1 - len(rs) / len(all_runs),
@@ -206,8 +234,9 @@ def throughput(n: int, steps: int) -> dict[str, float]:
 
     case = Case("geo-range", "geometric", n, "range", "corners4", (0.1,))
     sc = build(case, 0.1)
-    eng = MarginalEngine(sc)
     zs = [meas.generate_step(sc, 0, t) for t in range(steps)]
+    sc = initialization.resolve(sc, np.stack(zs))
+    eng = MarginalEngine(sc)
     eng.step(zs[0], sc.alpha(0))
     started = time.perf_counter()
     for t in range(1, steps):
@@ -223,17 +252,16 @@ def run(ns: argparse.Namespace, out: Path, prov: dict[str, Any], log: Callable[[
 
     started = time.perf_counter()
     cases = [c for c in CASES if c.name in ns.cases]
-    cells = [run_cell(c, s, ns.seeds, ns.steps, MAIN, log) for c in cases for s in c.sigmas]
-    ablation = []
+    jobs: list[tuple[Any, ...]] = [(c, s, ns.seeds, ns.steps, MAIN, None, {}) for c in cases for s in c.sigmas]
+    n_main = len(jobs)
     if not ns.no_ablation:
+        algs = (("centralized", "centralized", {}), ("marginal", "marginal", {}))
         for name in ABLATION_CASES:
             case = next(c for c in CASES if c.name == name)
-            sigma = case.sigmas[0]
-            for label, changes in ABLATION:
-                algs = (("centralized", "centralized", {}), ("marginal", "marginal", {}))
-                cell = run_cell(case, sigma, ns.ablation_seeds, ns.steps, algs, log, **changes)
-                cell["variant"] = label
-                ablation.append(cell)
+            jobs += [(case, case.sigmas[0], ns.ablation_seeds, ns.steps, algs, label, changes)
+                     for label, changes in ABLATION]
+    done = _run_jobs(jobs, ns.jobs, log)
+    cells, ablation = done[:n_main], done[n_main:]
     tp = throughput(ns.throughput_agents, ns.throughput_steps)
     log(f"throughput {tp}")
     prov = finish(prov, time.perf_counter() - started)
@@ -252,6 +280,28 @@ def run(ns: argparse.Namespace, out: Path, prov: dict[str, Any], log: Callable[[
     files.append(output.write_markdown(out / "nonlinear.md", "Nonlinear measurements: ranges and bearings by GVI",
                                        prov, _body(data, cells, ablation)))
     return files
+
+
+def _job(job: tuple[Any, ...]) -> dict[str, Any]:
+    case, sigma, seeds, steps, algs, label, changes = job
+    cell = run_cell(case, sigma, seeds, steps, algs, lambda m: print(m, flush=True), **changes)
+    if label is not None:
+        cell["variant"] = label
+    return cell
+
+
+def _run_jobs(jobs: list[tuple[Any, ...]], workers: int, log: Callable[[str], None]) -> list[dict[str, Any]]:
+    """Every cell, in ``workers`` processes (the largest first); the results in the order of ``jobs``."""
+    if workers <= 1:
+        return [_job(j) for j in jobs]
+    from concurrent.futures import ProcessPoolExecutor
+
+    order = sorted(range(len(jobs)), key=lambda k: -jobs[k][0].n * jobs[k][2] * len(jobs[k][4]))
+    with ProcessPoolExecutor(workers) as pool:
+        futures = {k: pool.submit(_job, jobs[k]) for k in order}
+        out = [futures[k].result() for k in range(len(jobs))]
+    log(f"{len(jobs)} cells in {workers} processes")
+    return out
 
 
 def vars_of(g: GviOptions) -> dict[str, Any]:
@@ -308,13 +358,16 @@ def _body(data: dict[str, Any], cells: list[dict[str, Any]], ablation: list[dict
              f"'folded': error at T > {FOLD_FACTOR:g}x the batch MAP's (started from the truth). Ratios to the MAP are "
              "medians over seeds (the max in the CSV).", "", "## Goals", "",
              table(["goal", "measured", "met"], [[g["goal"], g["measured"], "yes" if g["met"] else "no"]
-                                                  for g in data["goals"]]), "", "## Every cell", ""]
-    head = ["case", "σ", "well-posed", "MAP error", "algorithm", "error T", "mean error", "gap to central", "/ MAP",
+                                                  for g in data["goals"]]), "", "## Initialization", "", INIT_NOTE,
+             "", "## Every cell", ""]
+    head = ["case", "σ", "well-posed", "MAP error", "init error", "algorithm", "error T", "mean error",
+            "gap to central", "/ MAP",
             "folded", "NEES (class)", "error t=1", "t=1 / σ", "µs/agent-step"]
     rows = []
     for c in cells:
         for lab, a in c["algorithms"].items():
-            rows.append([c["case"], num(c["sigma"]), "yes" if c["well_posed"] else "no", num(c["map_error_mean"]), lab,
+            rows.append([c["case"], num(c["sigma"]), "yes" if c["well_posed"] else "no", num(c["map_error_mean"]),
+                         num(c.get("init_error_mean")), lab,
                          num(a["final_error"]), num(a["mean_error"]), num(a.get("gap")), num(a["ratio_to_map_median"]),
                          f"{a['folded_fraction']:.0%}", f"{num(a['nees'])} ({a['nees_class']})", num(a["error_1"]),
                          num(a["error_1"] / c["sigma"]), num(a["us_per_agent_step"])])
@@ -326,10 +379,12 @@ def _body(data: dict[str, Any], cells: list[dict[str, Any]], ablation: list[dict
         for c in ablation:
             for lab in ("centralized", "marginal"):
                 a = c["algorithms"][lab]
-                rows.append([c["case"], c["variant"], lab, num(a["final_error"]), num(a["ratio_to_map_median"]),
+                rows.append([c["case"], c["variant"], num(c.get("init_error_mean")), lab, num(a["final_error"]),
+                             num(a["ratio_to_map_median"]),
                              f"{a['folded_fraction']:.0%}", f"{num(a['nees'])} ({a['nees_class']})",
                              num(a["error_1"])])
-        lines.append(table(["case", "variant", "algorithm", "error T", "/ MAP", "folded", "NEES (class)", "error t=1"],
+        lines.append(table(["case", "variant", "init error", "algorithm", "error T", "/ MAP", "folded",
+                            "NEES (class)", "error t=1"],
                            rows))
     tp = data["throughput"]
     lines += ["", "## Throughput", "",

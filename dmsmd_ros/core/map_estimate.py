@@ -69,6 +69,9 @@ def batch_map(scenario: Scenario, z: np.ndarray, *, x0: np.ndarray | None = None
               tol: float = 1e-14) -> MapEstimate:
     """The MAP positions given the measurements ``z`` (``(T, E, M)``), started from ``x0``
     (default: the true positions)."""
+    from .initialization import resolve
+
+    scenario = resolve(scenario, z)  # the same prior as the runs (a multilateration prior mean from z)
     n, d = scenario.n, scenario.d
     e = scenario.directed_edges
     prior = centralized.prior(scenario)

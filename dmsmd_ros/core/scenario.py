@@ -40,7 +40,19 @@ class ScenarioError(ValueError):
     """An invalid scenario; the message names the key or property at fault."""
 
 
-PRIOR_MEANS = ("zero", "centroid")
+PRIOR_MEANS = ("auto", "zero", "centroid", "multilateration")
+
+
+def default_prior_mean(models: Sequence[str]) -> str:
+    """The prior mean chosen from the measurements (``prior.mean: auto``, the default): ``zero``
+    for relative positions (closed form, indifferent to the start), ``centroid`` for bearing-only
+    networks, ``multilateration`` (:mod:`.initialization`) wherever an edge measures a range."""
+    names = set(models)
+    if names <= {"relative"}:
+        return "zero"
+    if names <= {"bearing"}:
+        return "centroid"
+    return "multilateration"
 
 
 @dataclass(frozen=True)
@@ -49,26 +61,43 @@ class Prior:
     strong ``anchor_information * I`` at the known position for an anchor's own
     variable, held by the anchor agent (DESIGN.md §3, "Prior").
 
-    ``mean``: ``"zero"`` (the origin, the default), ``"centroid"`` (the anchors' centroid,
-    which every agent knows) or a point."""
+    ``mean``: ``"auto"`` (the default: chosen from the measurement models by
+    :func:`default_prior_mean`), ``"zero"`` (the origin), ``"centroid"`` (the anchors' centroid,
+    which every agent knows), ``"multilateration"`` (a distributed initialization from the first
+    measurements, :mod:`dmsmd_ros.core.initialization`) or a point.
+
+    ``points`` ``(n, d)`` and ``point_information`` ``(n,)``: a measurement-derived mean resolved
+    per variable (:func:`dmsmd_ros.core.initialization.resolve`; never written to YAML)."""
 
     information: float = 1e-2
     anchor_information: float = 1e6
-    mean: str | tuple[float, ...] = "zero"
+    mean: str | tuple[float, ...] = "auto"
+    points: np.ndarray | None = field(default=None, compare=False, repr=False)
+    point_information: np.ndarray | None = field(default=None, compare=False, repr=False)
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {"information": self.information, "anchor_information": self.anchor_information}
-        if self.mean != "zero":
+        if self.mean != "auto":
             out["mean"] = self.mean if isinstance(self.mean, str) else list(self.mean)
         return out
 
-    def mean_point(self, anchor_positions: np.ndarray) -> np.ndarray:
-        """The prior mean of a non-anchor variable."""
+    def kind(self, models: Sequence[str]) -> str:
+        """``zero``, ``centroid``, ``multilateration`` or ``point`` (``auto`` resolved from ``models``)."""
+        if not isinstance(self.mean, str):
+            return "point"
+        return default_prior_mean(models) if self.mean == "auto" else self.mean
+
+    def mean_point(self, anchor_positions: np.ndarray, kind: str | None = None) -> np.ndarray:
+        """The prior mean of a non-anchor variable (one point for all; not for ``multilateration``)."""
         d = anchor_positions.shape[1]
-        if self.mean == "zero":
+        kind = kind or (self.mean if isinstance(self.mean, str) else "point")
+        if kind in ("zero", "auto"):
             return np.zeros(d)
-        if self.mean == "centroid":
+        if kind == "centroid":
             return anchor_positions.mean(axis=0)
+        if kind == "multilateration":
+            raise ScenarioError("prior.mean 'multilateration' is computed from the first measurements "
+                                "(dmsmd_ros.core.initialization.resolve); this path has not resolved it")
         if len(self.mean) != d:
             raise ScenarioError(f"prior.mean must have {d} coordinates, got {list(self.mean)}")
         return np.asarray(self.mean, dtype=float)
@@ -76,12 +105,13 @@ class Prior:
     def __post_init__(self) -> None:
         if isinstance(self.mean, str):
             if self.mean not in PRIOR_MEANS:
-                raise ScenarioError(f"prior.mean must be 'zero', 'centroid' or a point, got {self.mean!r}")
+                raise ScenarioError(f"prior.mean must be one of {', '.join(PRIOR_MEANS)} or a point, got {self.mean!r}")
         else:
             m = tuple(self.mean)
             if not m or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x)
                             or abs(x) > limits.MAX_COORDINATE for x in m):
-                raise ScenarioError(f"prior.mean must be 'zero', 'centroid' or a point within the limits, got {m!r}")
+                raise ScenarioError(f"prior.mean must be one of {', '.join(PRIOR_MEANS)} or a point within the limits, "
+                                  f"got {m!r}")
             object.__setattr__(self, "mean", tuple(float(x) for x in m))
         for key, bounds in (("information", limits.PRIOR_INFORMATION),
                             ("anchor_information", limits.ANCHOR_INFORMATION)):
@@ -709,7 +739,7 @@ def _prior_mean(value: Any) -> str | tuple[float, ...]:
         return value
     if isinstance(value, list) and value:
         return tuple(_number(v, "prior.mean[]") for v in value)
-    raise ScenarioError(f"prior.mean must be 'zero', 'centroid' or a point [x, y], got {value!r}")
+    raise ScenarioError(f"prior.mean must be one of {', '.join(PRIOR_MEANS)} or a point [x, y], got {value!r}")
 
 
 def _edge_key(key: Any, index: Mapping[tuple[int, int], int], where: str) -> int:

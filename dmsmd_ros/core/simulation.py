@@ -129,6 +129,9 @@ def simulate(
     z = meas.generate(scenario, seed, steps) if measurements is None else np.asarray(measurements, dtype=float)
     if z.shape != (steps, len(scenario.directed_edges), scenario.z_width):
         raise ValueError(f"measurements must have shape {(steps, len(scenario.directed_edges), scenario.z_width)}")
+    from .initialization import resolve
+
+    scenario = resolve(scenario, z)  # a measurement-derived prior mean (multilateration), else unchanged
     if algorithm == "centralized":
         return _simulate_centralized(scenario, steps, seed, z, options, record)
     check_supported(get(algorithm), scenario)

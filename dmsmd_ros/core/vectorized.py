@@ -302,16 +302,25 @@ class PairGviBatch:
         d = scenario.d
         self.scenario, self.d = scenario, d
         dims = np.array([len(x) * d for x in var_ids])
-        # agents grouped by belief size: flat indices of their matrices and vectors
-        self.by_dim: list[tuple[np.ndarray, np.ndarray]] = []
+        e = scenario.directed_edges
+        pos = [{v: k for k, v in enumerate(x)} for x in var_ids]
+        # the covariance columns each belief needs: its own and its measured neighbours' variables
+        needed = [sorted({c for v in (i, *scenario.neighbors[i]) if v in pos[i]
+                          for c in range(pos[i][v] * d, pos[i][v] * d + d)}) for i in range(len(var_ids))]
+        # agents grouped by belief size: flat indices of their matrices and vectors, and of the
+        # needed columns when they are fewer than all (full-state beliefs: a solve, not an inverse)
+        self.by_dim: list[tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]] = []
         for dim in sorted(set(dims.tolist())):
             members = np.flatnonzero(dims == dim)
             info_idx = info_off[members, None] + np.arange(dim * dim)[None, :]
             eta_idx = eta_off[members, None] + np.arange(dim)[None, :]
-            self.by_dim.append((info_idx.reshape(len(members), dim, dim), eta_idx))
+            width = max(len(needed[i]) for i in members)
+            cols = cols_idx = None
+            if width < dim:  # pad each agent's columns to one width by repeating its first
+                cols = np.array([needed[i] + [needed[i][0]] * (width - len(needed[i])) for i in members])
+                cols_idx = info_off[members, None, None] + np.arange(dim)[None, :, None] * dim + cols[:, None, :]
+            self.by_dim.append((info_idx.reshape(len(members), dim, dim), eta_idx, cols, cols_idx))
         # every measurement: the flat indices of its pair in the observer's belief
-        e = scenario.directed_edges
-        pos = [{v: k for k, v in enumerate(x)} for x in var_ids]
         self.groups = []
         for model, ks in scenario.model_groups:
             obs, tgt = e[ks, 0], e[ks, 1]
@@ -323,10 +332,20 @@ class PairGviBatch:
             self.groups.append((model, ks, m, eta_pair, info_pair, scenario.noise_information[ks, :m, :m]))
 
     def moments(self, info: np.ndarray, eta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Every belief's mean and covariance, laid out like ``eta`` and ``info``."""
+        """Every belief's mean and covariance, laid out like ``eta`` and ``info`` (for a belief that
+        needs only some covariance columns, only those are filled)."""
         mu = np.empty_like(eta)
         cov = np.empty_like(info)
-        for info_idx, eta_idx in self.by_dim:
+        for info_idx, eta_idx, cols, cols_idx in self.by_dim:
+            if cols is not None:  # one batched solve for the mean and the needed columns of the inverse
+                m, dim = eta_idx.shape
+                rhs = np.zeros((m, dim, 1 + cols.shape[1]))
+                rhs[:, :, 0] = eta[eta_idx]
+                rhs[np.arange(m)[:, None], cols, 1 + np.arange(cols.shape[1])[None, :]] = 1.0
+                sol = np.linalg.solve(info[info_idx], rhs)
+                mu[eta_idx] = sol[:, :, 0]
+                cov[cols_idx] = sol[:, :, 1:]
+                continue
             chol = np.linalg.cholesky(info[info_idx])
             inv = np.linalg.inv(chol)
             sigma = np.swapaxes(inv, -1, -2) @ inv  # (L L^T)^-1 = L^-T L^-1, batched BLAS

@@ -147,6 +147,9 @@ def centralized_reference(rec: Recording, last_step: int) -> tuple[np.ndarray, n
         notes.insert(0, f"the recording holds every measurement of steps 0..{T - 1} only; the centralized "
                      f"reference stops at step {T}")
     note = "; ".join(notes)
+    from ..core.initialization import resolve
+
+    sc = resolve(sc, z[:T])  # a measurement-derived prior mean, as the run had it
     p = centralized.prior(sc)
     info, eta = p.info.copy(), p.eta.copy()
     n, d = sc.n, sc.d

@@ -70,6 +70,7 @@ class AgentContext:
     step_size: StepSize
     options: Mapping[str, Any] = field(default_factory=dict)
     gvi: GviOptions = field(default_factory=GviOptions)  # how nonlinear likelihoods are applied
+    prior_kind: str = ""  # the prior mean with 'auto' resolved from the scenario's models ('' : as prior.mean)
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, agent: int, **options: Any) -> AgentContext:
@@ -89,6 +90,7 @@ class AgentContext:
             step_size=scenario.step_size,
             options=dict(options),
             gvi=scenario.gvi,
+            prior_kind=scenario.prior.kind(scenario.models),
         )
 
     def alpha(self, t: int) -> float:
@@ -119,18 +121,25 @@ def pooling_weights(agent_id: int, weights: Mapping[int, float], received: Seque
 def prior_over(ctx: AgentContext, var_ids: Sequence[int], *, owner_only: bool = True) -> InfoGaussian:
     """The agent's prior over ``var_ids`` (DESIGN.md §3, "Prior").
 
-    Weak ``information * I`` at the prior mean (the origin by default) for every variable;
+    Weak ``information * I`` at the prior mean (``prior.mean``; with a resolved initialization,
+    ``point_information[v] * I`` at ``points[v]``, :mod:`..initialization`) for every variable;
     for an anchor variable a strong ``anchor_information * I`` at its known position — held
     by the anchor agent itself (``owner_only``), or by everyone (the centralized oracle).
     """
     d = ctx.d
     k = len(var_ids)
-    diag = np.full(k * d, ctx.prior.information)
-    if ctx.prior.mean == "zero":
-        eta = np.zeros(k * d)
+    prior = ctx.prior
+    if prior.points is not None:  # a resolved initialization (multilateration): one mean per variable
+        diag = np.repeat(np.asarray(prior.point_information, dtype=float)[list(var_ids)], d)
+        eta = diag * np.asarray(prior.points, dtype=float)[list(var_ids)].ravel()
     else:
-        anchor_positions = np.array([ctx.anchors[a] for a in sorted(ctx.anchors)])
-        eta = np.tile(ctx.prior.information * ctx.prior.mean_point(anchor_positions), k)
+        diag = np.full(k * d, prior.information)
+        kind = ctx.prior_kind or prior.kind(("relative",))
+        if kind == "zero":
+            eta = np.zeros(k * d)
+        else:
+            anchor_positions = np.array([ctx.anchors[a] for a in sorted(ctx.anchors)])
+            eta = np.tile(prior.information * prior.mean_point(anchor_positions, kind), k)
     for pos, v in enumerate(var_ids):
         if v in ctx.anchors and (not owner_only or v == ctx.agent_id):
             sl = slice(pos * d, pos * d + d)

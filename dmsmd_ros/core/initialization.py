@@ -1,0 +1,264 @@
+"""Distributed multilateration: the prior mean a user would expect for range networks.
+
+``prior: {mean: multilateration}`` places every free variable's prior at a position that the
+agents compute *before* the first GVI step, by message passing on the communication graph, from
+what each agent could know (DESIGN.md §3 "Prior", §8):
+
+* its **own** range measurements of its neighbours over the first ``steps`` steps, averaged
+  (``range`` and ``range_bearing`` edges; ``relative`` edges give ``||z||``; bearing-only edges
+  take part in the refinement only);
+* the **anchors' positions**, which every agent already holds (:class:`AgentContext.anchors`);
+* **neighbours' messages**: (1) *DV-distance* (Niculescu and Nath 2003): every agent keeps the
+  shortest measured path length to each anchor, ``D_ia = min_j D_ja + r_ij`` with ``D_aa = 0``,
+  exchanged with its neighbours until nothing changes (at most the diameter, ``|A|`` floats per
+  message); each agent multilaterates its position from ``(p_a, D_ia)`` (linear least squares,
+  then Gauss-Newton on ``sum_a (||x - p_a|| - D_ia)^2 / h_ia``, ``h`` the hop count);
+  (2) *refinement*: ``rounds`` damped, step-limited Jacobi Gauss-Newton steps, agent i moving only its own
+  position against its neighbours' current estimates (``d`` floats per message) with all its own
+  measurements (every model), anchors fixed.  Finally agent i's prior over ``X_i`` uses each
+  neighbour's last estimate (one more message).  Full-state agents, whose ``X_i`` holds every
+  position, need every agent's estimate: a flood of ``n d`` floats over the diameter.
+
+An anchor variable keeps the weak ``prior.information`` (at its known position) for every agent
+but its owner, whose strong anchor prior is unchanged.  The result also carries a **spread** per
+agent: ``s_i`` = the refinement's whitened residual RMS of agent i's own measurements, times
+``SPREAD_FACTOR`` and the range noise, floored at ``SPREAD_FLOOR`` times the median measured
+range.  The resolved prior puts information ``1 / s_i^2`` (never less than ``prior.information``)
+at the estimate: the expectations of the first GVI steps (paper eq. (gvi), DESIGN.md §8) are then
+taken over the region the initialization leaves open, not over a prior tens of metres wide, where
+they are meaningless for ranges of a few metres (benchmarks/nonlinear.md, "Initialization").  The
+measurements of the first ``steps`` steps are thereby used twice, with at most ``1/s^2`` of
+information: far below the ``sum_t alpha_t W`` that the run accumulates.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .scenario import Scenario, ScenarioError
+
+#: steps whose measurements the initialization averages
+STEPS = 5
+#: refinement rounds (messages of ``d`` floats each)
+ROUNDS = 300
+#: the longest refinement step, in median measured ranges
+MAX_STEP = 0.25
+#: the spread: residual RMS times this factor, floored at SPREAD_FLOOR x the median range
+SPREAD_FACTOR = 3.0
+SPREAD_FLOOR = 0.1
+
+
+@dataclass(frozen=True)
+class Initialization:
+    positions: np.ndarray  # (n, d): agent i's estimate of its own position (anchors: known)
+    spread: np.ndarray  # (n,): s_i, the standard deviation its prior carries (anchors: 0)
+    dv_rounds: int  # DV-distance rounds until nothing changed
+    rounds: int  # refinement rounds
+
+
+def has_ranges(scenario: Scenario) -> bool:
+    """Some edge measures a distance (``range``, ``range_bearing`` or ``relative``)."""
+    return any(m != "bearing" for m in scenario.models)
+
+
+def mean_measurements(scenario: Scenario, z: np.ndarray) -> np.ndarray:
+    """Each edge's measurement averaged over the steps of ``z`` ``(T, E, M)`` (angles as offsets
+    from the first step, wrapped)."""
+    out = z.mean(axis=0)
+    for model, ks in scenario.model_groups:
+        m = model.z_dim(scenario.d)
+        zz = z[:, ks, :m]
+        out[ks, :m] = zz[0] + model.residual(zz, zz[0][None]).mean(axis=0)
+    return out
+
+
+def edge_ranges(scenario: Scenario, z_bar: np.ndarray) -> np.ndarray:
+    """The distance each directed edge measured (NaN for a bearing-only edge)."""
+    r = np.full(len(scenario.directed_edges), np.nan)
+    for model, ks in scenario.model_groups:
+        if model.name in ("range", "range_bearing"):
+            r[ks] = np.abs(z_bar[ks, 0])
+        elif model.name == "relative":
+            r[ks] = np.linalg.norm(z_bar[ks, : scenario.d], axis=1)
+    return r
+
+
+def dv_distance(scenario: Scenario, ranges: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """``(D (n, A), hops (n, A), rounds)``: every agent's shortest measured path to each anchor,
+    by synchronous rounds in which agent i reads only its neighbours' vectors and its own ranges."""
+    n, anchors = scenario.n, list(scenario.anchors)
+    e = scenario.directed_edges
+    ok = np.isfinite(ranges)
+    obs, tgt, r = e[ok, 0], e[ok, 1], ranges[ok]
+    dist = np.full((n, len(anchors)), np.inf)
+    hops = np.zeros((n, len(anchors)))
+    dist[anchors, np.arange(len(anchors))] = 0.0
+    for rounds in range(1, n + 1):
+        cand = dist[tgt] + r[:, None]  # agent obs's candidate via neighbour tgt
+        new = dist.copy()
+        np.minimum.at(new, obs, cand)
+        better = new < dist
+        if not better.any():
+            return dist, hops, rounds
+        # the hop count of the improving neighbour (ties: any of them)
+        for k in np.flatnonzero(better.any(axis=1)):
+            for a in np.flatnonzero(better[k]):
+                via = (obs == k) & np.isclose(cand[:, a], new[k, a], rtol=0, atol=1e-12)
+                hops[k, a] = hops[tgt[np.flatnonzero(via)[0]], a] + 1
+        dist = new
+    return dist, hops, n
+
+
+def multilaterate(anchor_positions: np.ndarray, dist: np.ndarray, weights: np.ndarray,
+                  iterations: int = 10) -> np.ndarray | None:
+    """``argmin_x sum_a w_a (||x - p_a|| - D_a)^2`` over the finite ``D_a``: the linearized
+    (differenced) equations ``2 (p_a - p_r)^T x = D_r^2 - D_a^2 + ||p_a||^2 - ||p_r||^2`` for a start,
+    then Gauss-Newton steps that do not increase the cost, and the result kept inside the disc that
+    the triangle inequality allows (:func:`bound`).  ``None`` when fewer than ``d + 1`` anchors span
+    the plane."""
+    ok = np.isfinite(dist)
+    p, dd, w = anchor_positions[ok], dist[ok], weights[ok]
+    d = anchor_positions.shape[1]
+    if len(p) < d + 1:
+        return None
+    r = int(np.argmax(w))
+    a = 2.0 * (p - p[r])
+    b = dd[r] ** 2 - dd**2 + (p**2).sum(axis=1) - (p[r] ** 2).sum()
+    sw = np.sqrt(w)[:, None]
+    sol, _, rank, _ = np.linalg.lstsq(sw * a, sw[:, 0] * b, rcond=None)
+    if rank < d or not np.all(np.isfinite(sol)):
+        return None
+    centre, radius = bound(anchor_positions, dist)
+    x = _into_disc(sol, centre, radius)
+
+    def cost(y: np.ndarray) -> float:
+        return float(np.sum(w * (np.linalg.norm(y - p, axis=1) - dd) ** 2))
+
+    for _ in range(iterations):
+        delta = x - p
+        norm = np.maximum(np.linalg.norm(delta, axis=1), 1e-9)
+        jac = delta / norm[:, None]
+        step, *_ = np.linalg.lstsq(sw * jac, sw[:, 0] * (dd - norm), rcond=None)
+        trial = _into_disc(x + step, centre, radius)
+        if not cost(trial) < cost(x):
+            break
+        x = trial
+    return x
+
+
+def bound(anchor_positions: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, float]:
+    """``(c, R)``: ``||x - c|| <= min_a (D_a + ||p_a - c||)`` with ``c`` the anchors' centroid — the
+    triangle inequality, since a measured path is no shorter than the distance it spans (up to noise)."""
+    c = anchor_positions.mean(axis=0)
+    ok = np.isfinite(dist)
+    if not ok.any():
+        return c, np.inf
+    return c, float(np.min(dist[ok] + np.linalg.norm(anchor_positions[ok] - c, axis=1)))
+
+
+def _into_disc(x: np.ndarray, centre: np.ndarray, radius: float | np.ndarray) -> np.ndarray:
+    """``x`` (``(d,)`` or ``(n, d)``) projected onto the disc(s) of ``radius`` about ``centre``."""
+    off = x - centre
+    norm = np.linalg.norm(off, axis=-1, keepdims=True)
+    scale = np.minimum(1.0, np.asarray(radius)[..., None] / np.maximum(norm, 1e-300))
+    return centre + off * scale
+
+
+def refine(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, rounds: int, radius: np.ndarray | None = None,
+           damping: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """``rounds`` synchronous Jacobi steps: every free agent i takes a damped Levenberg-Marquardt
+    Gauss-Newton step on ``sum_j ||S_ij (z_ij - h(x_i, x_j))||^2`` over its own measurements, its
+    neighbours' positions held at their last messages; a step is at most ``MAX_STEP`` x the median
+    measured range, and agent i stays inside its disc ``radius[i]`` about the anchors' centroid
+    (:func:`bound`).  Returns the positions and each agent's whitened residual RMS."""
+    n, d = scenario.n, scenario.d
+    e = scenario.directed_edges
+    free = np.ones(n, dtype=bool)
+    free[list(scenario.anchors)] = False
+    w = scenario.noise_information
+    centre = scenario.anchor_positions.mean(axis=0)
+    ranges = edge_ranges(scenario, z_bar)
+    max_step = MAX_STEP * float(np.nanmedian(ranges)) if np.isfinite(ranges).any() else np.inf
+    rms = np.zeros(n)
+    for it in range(rounds + 1):
+        grad = np.zeros((n, d))
+        hess = np.zeros((n, d, d))
+        sq = np.zeros(n)
+        cnt = np.zeros(n)
+        for model, ks in scenario.model_groups:
+            m = model.z_dim(d)
+            xi, xj = x[e[ks, 0]], x[e[ks, 1]]
+            res = model.residual(z_bar[ks, :m], model.predict(xi, xj))  # (K, m)
+            jac = model.jacobian(xi, xj)[..., :d]  # d h / d x_i, (K, m, d)
+            wk = w[ks, :m, :m]
+            wr = np.einsum("kab,kb->ka", wk, res)
+            np.add.at(grad, e[ks, 0], np.einsum("kad,ka->kd", jac, wr))
+            np.add.at(hess, e[ks, 0], np.einsum("kad,kab,kbe->kde", jac, wk, jac))
+            np.add.at(sq, e[ks, 0], np.einsum("ka,ka->k", res, wr))
+            np.add.at(cnt, e[ks, 0], m)
+        rms = np.sqrt(sq / np.maximum(cnt, 1))
+        if it == rounds:
+            break
+        lm = hess + (1e-9 + 1e-2 * np.trace(hess, axis1=1, axis2=2))[:, None, None] * np.eye(d)
+        step = damping * np.linalg.solve(lm[free], grad[free][..., None])[..., 0]
+        norm = np.linalg.norm(step, axis=1, keepdims=True)
+        step *= np.minimum(1.0, max_step / np.maximum(norm, 1e-300))
+        x = x.copy()
+        x[free] += step  # Gauss-Newton on r = z - h: delta = (J^T W J)^-1 J^T W r
+        if radius is not None:
+            x[free] = _into_disc(x[free], centre, radius[free])
+    return x, rms
+
+
+def multilateration(scenario: Scenario, z: np.ndarray, steps: int = STEPS, rounds: int = ROUNDS) -> Initialization:
+    """The distributed initialization of the module docstring from the first ``steps`` steps of ``z``."""
+    if not has_ranges(scenario):
+        raise ScenarioError("prior.mean: multilateration needs range measurements (bearing-only scenarios: "
+                            "use 'centroid')")
+    z = np.asarray(z, dtype=float)[: max(1, steps)]
+    if not len(z):
+        raise ValueError("multilateration needs the measurements of at least one step")
+    z_bar = mean_measurements(scenario, z)
+    ranges = edge_ranges(scenario, z_bar)
+    dist, hops, dv_rounds = dv_distance(scenario, ranges)
+    pa = scenario.anchor_positions
+    centroid = pa.mean(axis=0)
+    x = scenario.positions.copy()  # anchors keep their known positions; free agents are overwritten
+    radius = np.full(scenario.n, np.inf)
+    for i in range(scenario.n):
+        if i in scenario.anchors:
+            continue
+        est = multilaterate(pa, dist[i], 1.0 / np.maximum(hops[i], 1.0) ** 2)
+        x[i] = centroid if est is None else est
+        radius[i] = bound(pa, dist[i])[1]
+    x, rms = refine(scenario, z_bar, x, rounds, radius)
+    sig = float(np.sqrt(np.median(np.asarray(scenario.noise_cov)[np.isfinite(ranges), 0, 0])))
+    floor = SPREAD_FLOOR * float(np.nanmedian(ranges))
+    spread = np.maximum(SPREAD_FACTOR * rms * sig, floor)
+    spread[list(scenario.anchors)] = 0.0
+    return Initialization(x, spread, dv_rounds, rounds)
+
+
+def resolve(scenario: Scenario, z: np.ndarray, spread: bool = True) -> Scenario:
+    """The scenario with a measurement-derived prior mean (``multilateration``) replaced by its
+    per-variable means and information ``max(prior.information, 1/s_i^2)`` (``spread=False``:
+    ``prior.information``, the ablation of the benchmark); any other scenario unchanged."""
+    prior = scenario.prior
+    if prior.kind(scenario.models) != "multilateration" or prior.points is not None:
+        return scenario
+    if not len(z):  # no measurement yet: the anchors' centroid, weak
+        pts = np.broadcast_to(scenario.anchor_positions.mean(axis=0), scenario.positions.shape).copy()
+        pts[list(scenario.anchors)] = scenario.anchor_positions
+        return scenario.with_options(prior=replace(prior, points=pts,
+                                                   point_information=np.full(scenario.n, prior.information)))
+    init = multilateration(scenario, z)
+    info = np.full(scenario.n, prior.information)
+    if spread:
+        info = np.maximum(info, 1.0 / np.maximum(init.spread, 1e-12) ** 2)
+    info[list(scenario.anchors)] = prior.information  # weak for the agents that do not own an anchor, as before
+    return scenario.with_options(prior=replace(prior, points=init.positions, point_information=info))
+
+
+__all__ = ["Initialization", "multilateration", "resolve"]
