@@ -30,7 +30,8 @@ def add_scenario_arguments(p: argparse.ArgumentParser, *, default_agents: int = 
                    help="noise standard deviation of range / bearing measurements; 'SR,SB' for range_bearing")
     g.add_argument("--anchors", default=None, metavar="I,J,...", help="anchor agents (default 0; range needs 3)")
     g.add_argument("--prior-mean", default=None, metavar="MEAN",
-                   help="prior mean of the non-anchor positions: zero, centroid (of the anchors) or X,Y")
+                   help="prior mean of the non-anchor positions: auto (from the measurement models, the "
+                        "default), zero, centroid (of the anchors), multilateration or X,Y")
     g.add_argument("--mean-degree", type=float, default=6.0, help="target mean degree for --graph geometric")
     g.add_argument("--graph-seed", type=int, default=None, help="seed of the random graph (default: --seed)")
     g.add_argument("--prior-information", type=float, default=None, help="lambda0 of the weak prior")
@@ -83,12 +84,12 @@ def _gvi_from_args(args: argparse.Namespace, base: GviOptions) -> GviOptions:
 
 
 def _prior_mean(spec: str) -> str | tuple[float, ...]:
-    if spec in ("zero", "centroid"):
+    if spec in ("auto", "zero", "centroid", "multilateration"):
         return spec
     try:
         return tuple(float(x) for x in spec.split(","))
     except ValueError:
-        raise ScenarioError(f"--prior-mean {spec!r}: use zero, centroid or X,Y") from None
+        raise ScenarioError(f"--prior-mean {spec!r}: use auto, zero, centroid, multilateration or X,Y") from None
 
 
 def _measurement(args: argparse.Namespace) -> dict[str, Any] | None:
