@@ -11,6 +11,8 @@ Subcommands (``--help`` on each for its options; defaults are the committed runs
     ros             steps/s of the single-process ROS driver (8, 50, 200 agents)
     robustness      hostile input: the plausibility bound on genuine traffic, what oversized messages cost
     all             all of the above, one after the other
+
+Example: ``bench communication`` (``bench accuracy --help`` for one subcommand's options).
 """
 
 from __future__ import annotations
@@ -80,6 +82,12 @@ def run_one(name: str, ns: argparse.Namespace, argv: list[str], parent: list[str
 
 
 def main(argv: list[str] | None = None) -> int:
+    from ..core.cli import run_interruptible
+
+    return run_interruptible(_main, argv)
+
+
+def _main(argv: list[str] | None) -> int:
     args = sys.argv[1:] if argv is None else list(argv)
     ns = build_parser().parse_args(args)
     if ns.command != "all":
