@@ -168,6 +168,9 @@ def centralized_reference(rec: Recording, last_step: int, z_notes: tuple[np.ndar
         notes.insert(0, f"the recording holds every measurement of steps 0..{T - 1} only; the centralized "
                      f"reference stops at step {T}")
     note = "; ".join(notes)
+    from ..core.initialization import resolve
+
+    sc = resolve(sc, z[:T])  # a measurement-derived prior mean, as the run had it
     n, d = sc.n, sc.d
     means = np.zeros((T + 1, n, d))
     state = centralized.init(sc)

@@ -106,6 +106,7 @@ class AgentContext:
     gvi: GviOptions = field(default_factory=GviOptions)  # how nonlinear likelihoods are applied
     pooling: PoolingOptions = field(default_factory=PoolingOptions)  # reading, scale, rounds (full, marginal)
     holders: Mapping[int, int] = field(default_factory=dict)
+    prior_kind: str = ""  # the prior mean with 'auto' resolved from the scenario's models ('' : as prior.mean)
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, agent: int, **options: Any) -> AgentContext:
@@ -127,6 +128,7 @@ class AgentContext:
             gvi=scenario.gvi,
             pooling=scenario.pooling,
             holders={v: scenario.holders[v] for v in scenario.variables[agent]},
+            prior_kind=scenario.prior.kind(scenario.models),
         )
 
     def alpha(self, t: int) -> float:
@@ -158,25 +160,33 @@ def pooling_weights(agent_id: int, weights: Mapping[int, float], received: Seque
     return {k: v / total for k, v in w.items()}
 
 
-def _weak_prior_eta(ctx: AgentContext) -> np.ndarray:
-    """``lambda0 * prior mean`` of a non-anchor variable."""
-    if ctx.prior.mean == "zero":
-        return np.zeros(ctx.d)
+def _weak_prior(ctx: AgentContext, var_ids: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+    """The weak prior of ``var_ids`` before the anchors' strong one: the information diagonal and
+    ``eta`` (``(k d,)`` each) — ``information`` at the prior mean, or with a resolved initialization
+    ``point_information[v]`` at ``points[v]`` (:mod:`..initialization`)."""
+    d, k = ctx.d, len(var_ids)
+    prior = ctx.prior
+    if prior.points is not None:  # a resolved initialization (multilateration): one mean per variable
+        diag = np.repeat(np.asarray(prior.point_information, dtype=float)[list(var_ids)], d)
+        return diag, diag * np.asarray(prior.points, dtype=float)[list(var_ids)].ravel()
+    diag = np.full(k * d, prior.information)
+    kind = ctx.prior_kind or prior.kind(("relative",))
+    if kind == "zero":
+        return diag, np.zeros(k * d)
     anchor_positions = np.array([ctx.anchors[a] for a in sorted(ctx.anchors)])
-    return ctx.prior.information * ctx.prior.mean_point(anchor_positions)
+    return diag, np.tile(prior.information * prior.mean_point(anchor_positions, kind), k)
 
 
 def prior_over(ctx: AgentContext, var_ids: Sequence[int], *, owner_only: bool = True) -> InfoGaussian:
     """The agent's prior over ``var_ids`` (DESIGN.md §3, "Prior").
 
-    Weak ``information * I`` at the prior mean (the origin by default) for every variable;
+    Weak ``information * I`` at the prior mean (``prior.mean``; with a resolved initialization,
+    ``point_information[v] * I`` at ``points[v]``, :mod:`..initialization`) for every variable;
     for an anchor variable a strong ``anchor_information * I`` at its known position — held
     by the anchor agent itself (``owner_only``), or by everyone (the centralized oracle).
     """
     d = ctx.d
-    k = len(var_ids)
-    diag = np.full(k * d, ctx.prior.information)
-    eta = np.tile(_weak_prior_eta(ctx), k)
+    diag, eta = _weak_prior(ctx, var_ids)
     for pos, v in enumerate(var_ids):
         if v in ctx.anchors and (not owner_only or v == ctx.agent_id):
             sl = slice(pos * d, pos * d + d)
@@ -247,14 +257,13 @@ def split_prior(ctx: AgentContext, prior: InfoGaussian, holders: Mapping[int, in
     c = ctx.pooling.scale(ctx.n_agents)
     d = prior.d
     info, eta = prior.info.copy(), prior.eta.copy()
-    lam0 = ctx.prior.information
-    weak_eta = _weak_prior_eta(ctx)
     for k, v in enumerate(prior.var_ids):
         sl = slice(k * d, k * d + d)
         h = holders[v]
         if v in ctx.anchors and v == ctx.agent_id:
             rest = (h - 1) / h
-            info[sl, sl] = c * (prior.info[sl, sl] - rest * lam0 * np.eye(d))
+            weak_info, weak_eta = _weak_prior(ctx, (v,))
+            info[sl, sl] = c * (prior.info[sl, sl] - rest * np.diag(weak_info))
             eta[sl] = c * (prior.eta[sl] - rest * weak_eta)
         else:
             info[sl, sl] *= c / h
