@@ -36,7 +36,10 @@ def test_mapper_processes_match_the_batch_run(tmp_path):
     env = sourced_env()
     sc = load_mapping_scenario(SCENARIO)
     listener = MapListener(sc, ns)
-    sc, world, mappers = start_mapping(ns, steps, env, tmp_path, mapper_args=["-p", "map_rate:=0.0"])
+    # timeout 10 s: eight processes starting on a loaded machine make chains of waits at step 0, and any
+    # timeout (a step without a neighbour) breaks the equality
+    sc, world, mappers = start_mapping(ns, steps, env, tmp_path, mapper_args=["-p", "map_rate:=0.0",
+                                                                              "-p", "timeout:=10.0"])
     n = sc.n_robots
     try:
         assert listener.spin_until(lambda: listener.finished(n) and len(listener.maps) == n, 180), \
