@@ -71,6 +71,22 @@ def _ros_args(params: dict) -> list[str]:
 OPTIONS = {"defaults": {}, "CM, 2 rounds": {"likelihood_scale": "n", "split_prior": True, "rounds": 2}}
 
 
+def _run_to_the_end(listener, world, agents) -> None:
+    """Wait until all 8 agents report finished and exit 0; then stop every process and the listener."""
+    try:
+        done = listener.spin_until(
+            lambda: len(listener.status) == 8 and all(s.get("finished") == "True" for s in listener.status.values()),
+            timeout=120,
+        )
+        listener.spin_for(0.5)
+        assert done, {i: s.get("step") for i, s in listener.status.items()}
+        codes = [a.wait(timeout=30) for a in agents]
+        assert codes == [0] * 8, [a.log_path.read_text()[-2000:] for a in agents]
+    finally:
+        stop([world, *agents])
+        listener.close()
+
+
 @pytest.mark.parametrize("label", list(OPTIONS))
 def test_eight_agent_processes_match_the_single_process_run(tmp_path, label):
     sc = make_scenario("ring", 8, noise=2.0)
@@ -85,18 +101,7 @@ def test_eight_agent_processes_match_the_single_process_run(tmp_path, label):
     world, agents = start_network(path, 8, ns, steps, seed, env,
                                   agent_args=[*_ros_args(OPTIONS[label]), "-p", "timeout:=10.0"],
                                   before_world=lambda: listener.spin_until(listener.all_matched, 120))
-    try:
-        done = listener.spin_until(
-            lambda: len(listener.status) == 8 and all(s.get("finished") == "True" for s in listener.status.values()),
-            timeout=120,
-        )
-        listener.spin_for(0.5)
-        assert done, {i: s.get("step") for i, s in listener.status.items()}
-        codes = [a.wait(timeout=30) for a in agents]
-        assert codes == [0] * 8, [a.log_path.read_text()[-2000:] for a in agents]
-    finally:
-        stop([world, *agents])
-        listener.close()
+    _run_to_the_end(listener, world, agents)
     counters = {i: (s["rejected_total"], s.get("timeouts", "0")) for i, s in listener.status.items()}
     assert all(c == ("0", "0") for c in counters.values()), counters
     single = run_simulation(sc, "marginal", steps, seed, namespace=unique_namespace("single"),
@@ -124,18 +129,7 @@ def test_nonlinear_agent_processes_match_the_batch_run(tmp_path, model):
     listener = Listener(8, ns)
     world, agents = start_network(path, 8, ns, steps, seed, env,
                                   before_world=lambda: listener.spin_until(listener.all_matched, 120))
-    try:
-        done = listener.spin_until(
-            lambda: len(listener.status) == 8 and all(s.get("finished") == "True" for s in listener.status.values()),
-            timeout=120,
-        )
-        listener.spin_for(0.5)
-        assert done, {i: s.get("step") for i, s in listener.status.items()}
-        codes = [a.wait(timeout=30) for a in agents]
-        assert codes == [0] * 8, [a.log_path.read_text()[-2000:] for a in agents]
-    finally:
-        stop([world, *agents])
-        listener.close()
+    _run_to_the_end(listener, world, agents)
     assert all(s["rejected_total"] == "0" for s in listener.status.values())
     mu, cov = own_estimates(simulate(sc, "marginal", steps, seed, record="own"))
     for i in range(8):
