@@ -43,6 +43,10 @@ class MapListener:
     def _on_marginal(self, key: tuple[int, int], raw: bytes) -> None:
         self.marginals[key] = raw
 
+    def all_matched(self) -> bool:
+        """Every subscription has matched a publisher (every robot is up and seen)."""
+        return all(sub.get_publisher_count() > 0 for sub in self.node.subscriptions)
+
     def step(self, i: int) -> int:
         return int(self.status.get(i, {}).get("step", -1))
 

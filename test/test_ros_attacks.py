@@ -1,7 +1,7 @@
 """Attacks on one agent node, each driven through the node's own callbacks or the ROS graph.
 
 * a measurement within every layout check but with a covariance the estimator cannot use;
-* forged far-future marginals while the real neighbours are silent (the catch-up);
+* marginals far in the future (kept only as evidence for a catch-up);
 * a stray subscriber on a neighbour's topic before the network starts (the start-up guard);
 * replayed stale messages of a dead neighbour (its silence);
 * oversized messages;
@@ -78,16 +78,23 @@ def test_a_measurement_covariance_outside_the_limits_is_rejected_and_changes_not
     node.destroy_node()
 
 
-def test_forged_far_future_marginals_are_no_evidence_for_a_catch_up(context):
+def test_far_ahead_marginals_are_not_pooled_only_kept_as_catch_up_evidence(context):
     node = _agent(context, max_future=1000)
     node.started = True
-    for j in node.ctx.neighbors:
-        node._on_marginal_raw(j, _marginal(node, j, 5000))
-    assert node.rejected["future"] == 2 and not node._ahead
-    node.silent.update(node.ctx.neighbors)  # both real neighbours stopped long ago ...
-    node._step_started -= 60.0  # ... and nothing came for a minute
+    j0, j1 = node.ctx.neighbors
+    for step in range(5000, 5100):  # a neighbour far ahead: one message of it is kept, not a hundred
+        node._on_marginal_raw(j0, _marginal(node, j0, step))
+    assert not node.rejected and node.counters["far_ahead"] == 100 and not node._inbox
+    assert node._ahead[j0].step == 5099
+    # one neighbour far ahead is no evidence while the other one is not ahead
+    node._step_started -= 60.0
     node._maybe_catch_up(node.state.step)
     assert node.state.step == 0 and node.counters["catch_ups"] == 0
+    # every neighbour far ahead, in agreement (restarted after the team ran on): the agent joins them
+    node._on_marginal_raw(j1, _marginal(node, j1, 5098))
+    node._maybe_catch_up(node.state.step)
+    assert node.state.step == 5098 and node.counters["catch_ups"] == 1
+    assert set(node._inbox[(5098, 0)]) == {j1} and set(node._inbox[(5099, 0)]) == {j0}
     node.destroy_node()
 
 

@@ -20,11 +20,17 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 SCENARIO = REPO / "scenarios" / "office_small.yaml"
 
 
-def start_mapping(ns, steps, env, log_dir, mapper_args=(), world_args=()):
+def start_mapping(ns, steps, env, log_dir, mapper_args=(), world_args=(), listener=None):
+    """The mappers, then (once ``listener`` has matched every mapper's topics and had a status from each, so
+    that each mapper has matched the listener too: nothing it checks is missed) the world."""
     sc = load_mapping_scenario(SCENARIO)
     mappers = [launch([executable("mapper", env), "--ros-args", "-p", f"robot_id:={i}", "-p", f"scenario:={SCENARIO}",
                        "-p", f"steps:={steps}", "-r", f"__ns:={ns}", *mapper_args], env, log_dir, f"mapper_{i}")
                for i in range(sc.n_robots)]
+    if listener is not None and not listener.spin_until(
+            lambda: listener.all_matched() and len(listener.status) == sc.n_robots, 60):
+        stop(mappers)
+        raise AssertionError("the listener did not see every mapper's topics within 60 s")
     world = launch([executable("mapping_world", env), "--ros-args", "-p", f"scenario:={SCENARIO}",
                     "-r", f"__ns:={ns}", *world_args], env, log_dir, "mapping_world")
     return sc, world, mappers
@@ -39,11 +45,12 @@ def test_mapper_processes_match_the_batch_run(tmp_path):
     # timeout 10 s: eight processes starting on a loaded machine make chains of waits at step 0, and any
     # timeout (a step without a neighbour) breaks the equality
     sc, world, mappers = start_mapping(ns, steps, env, tmp_path, mapper_args=["-p", "map_rate:=0.0",
-                                                                              "-p", "timeout:=10.0"])
+                                                                              "-p", "timeout:=10.0"],
+                                       listener=listener)
     n = sc.n_robots
     try:
         assert listener.spin_until(lambda: listener.finished(n) and len(listener.maps) == n, 180), \
-            {i: s.get("step") for i, s in listener.status.items()}
+            ({i: s.get("step") for i, s in listener.status.items()}, sorted(listener.maps))
         listener.spin_for(0.5)
         codes = [m.wait(timeout=30) for m in mappers]
         assert codes == [0] * n, [m.log_path.read_text()[-2000:] for m in mappers]
@@ -71,8 +78,6 @@ def test_mapper_processes_match_the_batch_run(tmp_path):
         assert np.any(want == -1) and np.any(want >= 0)
 
 
-@pytest.mark.xfail(strict=False, reason="known intermittent defect (about 1 run in 4): the restarted mapper "
-                   "sometimes does not catch up within 120 s; under investigation, the mapping ROS work is still open")
 def test_killed_mapper_is_dropped_then_rejoins_after_restart(tmp_path):
     ns = unique_namespace("mapkill")
     env = sourced_env()

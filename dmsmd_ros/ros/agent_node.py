@@ -92,7 +92,9 @@ AGENT_PARAMETERS: ParameterTable = {
                            DBL, float_range=(0.0, 3600.0))),
     "reuse_messages": (False, _desc("async: pool a neighbour's latest message again when no newer one came "
                                     "(else each message is pooled once)", BOOL)),
-    "max_future": (1000, _desc("sync: messages this many steps ahead or more are rejected", INT,
+    "max_future": (1000, _desc("sync: marginals this many steps ahead or more are not pooled (only the latest "
+                               "of each neighbour is kept, as evidence for a catch-up); measurements that "
+                               "far ahead are rejected", INT,
                                int_range=(2, 2**31 - 1))),
     "qos_depth": (200, _desc("history depth of marginal and measurement subscriptions", INT,
                              int_range=(1, 100000))),
@@ -335,9 +337,19 @@ class AgentNode(Node):
             self.reject("stale", sender, f"message for {_step_text(key, self.rounds)}, agent is at "
                         f"{_step_text(self._key(), self.rounds)}")
             return
-        if m.step >= t + int(self.params["max_future"]) or (last and m.step > last):
-            self.reject("future", sender, f"message for step {m.step}, agent is at step {t}"
-                        + (f" of {last}" if last else ""))
+        if last and m.step > last:
+            self.reject("future", sender, f"message for step {m.step}, agent is at step {t} of {last}")
+            return
+        if m.step >= t + int(self.params["max_future"]):
+            # far ahead (I was restarted, or stopped, while my neighbours went on): not kept for pooling,
+            # so the inbox stays within max_future steps; only as this neighbour's latest evidence that
+            # I am behind (a catch-up needs every active neighbour ahead, in agreement)
+            self.counters["far_ahead"] += 1
+            self._heard_from(sender)
+            self.messages_received += 1
+            self._latest_from[sender] = max(key, self._latest_from.get(sender, (-1, 0)))
+            self._missed_from.pop(sender, None)
+            self._ahead[sender] = m
             return
         if sender in self._inbox.get(key, ()):
             self.reject("duplicate", sender, f"second message for {_step_text(key, self.rounds)}")
@@ -442,6 +454,8 @@ class AgentNode(Node):
                     self._ready_since = now
                 if not (timed_out or now >= self._give_up_at(missing)):
                     return
+                if self._maybe_catch_up(t):  # the neighbours went on without me: join them, not step alone
+                    return
                 for j in missing:
                     self._misses[j] += 1
                     self.counters["timeouts"] += 1
@@ -526,24 +540,24 @@ class AgentNode(Node):
         except Exception as exc:
             self.reject("internal", "watchdog", f"{type(exc).__name__}: {exc}")
 
-    def _maybe_catch_up(self, t: int) -> None:
+    def _maybe_catch_up(self, t: int) -> bool:
         """Join my neighbours when they are all two or more steps ahead (I was restarted, or they
         gave up on me): after waiting ``timeout`` at step t with no message for t, if every
         neighbour not silent has sent a valid message for a later step and those steps agree
         (within 2), continue from the earliest of them, keeping my belief.  A forged message on
         one neighbour's topic cannot trigger this while the genuine messages keep coming."""
         if not self._ahead or self._inbox.get(self._key()):
-            return
+            return False
         if time.monotonic() - self._step_started < float(self.params["timeout"]):
-            return
+            return False
         active = [j for j in self.ctx.neighbors if j not in self.silent]
         if not active or any(j not in self._ahead for j in active):
-            return
+            return False
         steps = [self._ahead[j].step for j in active]
         target = min(steps)
         last = int(self.params["steps"])
         if target < t + 2 or max(steps) - target > 2 or (last and target >= last):
-            return
+            return False
         # the earliest (step, round) among the neighbours' latest messages
         key = min((self._ahead[j].step, self._ahead[j].round) for j in active)
         if self.phased:
@@ -565,6 +579,7 @@ class AgentNode(Node):
         self._publish_outbox(outbox)
         self._publish_status(force=True)
         self._advance()
+        return True
 
     # ---- asynchronous timer --------------------------------------------------
     def _async_tick(self) -> None:

@@ -70,7 +70,8 @@ MAPPER_PARAMETERS: ParameterTable = {
                                int_range=(1, 1000000))),
     "max_age": (2.0, _desc("async: neighbour marginals older than this many seconds are not pooled", DBL,
                            float_range=(0.0, 3600.0))),
-    "max_future": (1000, _desc("sync: marginals this many steps ahead or more are rejected", INT,
+    "max_future": (1000, _desc("sync: marginals this many steps ahead or more are not pooled (only the latest "
+                               "of each neighbour is kept, as evidence for a catch-up)", INT,
                                int_range=(2, 2**31 - 1))),
     "pose_tolerance": (0.001, _desc("a scan pairs with a pose whose stamp is at most this many seconds away", DBL,
                                     float_range=(0.0, 10.0))),
@@ -335,9 +336,15 @@ class MapperNode(Node):
         if m.step < t:
             self.reject("stale", sender, f"marginal for step {m.step}, robot is at step {t}")
             return
-        if m.step >= t + int(self.params["max_future"]) or (last and m.step > last):
-            self.reject("future", sender, f"marginal for step {m.step}, robot is at step {t}"
-                        + (f" of {last}" if last else ""))
+        if last and m.step > last:
+            self.reject("future", sender, f"marginal for step {m.step}, robot is at step {t} of {last}")
+            return
+        if m.step >= t + int(self.params["max_future"]):
+            # far ahead (restarted while the team went on): not kept for pooling, only as this
+            # neighbour's latest evidence for a catch-up (as the localization agents do)
+            self.counters["far_ahead"] += 1
+            self._heard_from(sender)
+            self._ahead[sender] = m
             return
         if sender in self._inbox.get(m.step, ()):
             self.reject("duplicate", sender, f"second marginal for step {m.step}")
@@ -376,6 +383,8 @@ class MapperNode(Node):
                 if self._ready_since is None:
                     self._ready_since = now
                 if not (timed_out or now >= self._give_up_at(missing)):
+                    return
+                if self._maybe_catch_up(t):  # the neighbours went on without me: join them, not step alone
                     return
                 for j in missing:
                     self._misses[j] += 1
@@ -436,21 +445,21 @@ class MapperNode(Node):
         except Exception as exc:  # nothing may escape a callback
             self.reject("internal", "watchdog", f"{type(exc).__name__}: {exc}")
 
-    def _maybe_catch_up(self, t: int) -> None:
+    def _maybe_catch_up(self, t: int) -> bool:
         """Join the neighbours when every active one is two or more steps ahead (as the localization
         agents do: :meth:`dmsmd_ros.ros.agent_node.AgentNode._maybe_catch_up`), keeping the belief."""
         if not self._ahead or self._inbox.get(t):
-            return
+            return False
         if time.monotonic() - self._step_started < float(self.params["timeout"]):
-            return
+            return False
         active = [j for j in self.ctx.neighbors if j not in self.silent]
         if not active or any(j not in self._ahead for j in active):
-            return
+            return False
         steps = [self._ahead[j].step for j in active]
         target = min(steps)
         last = int(self.params["steps"])
         if target < t + 2 or max(steps) - target > 2 or (last and target >= last):
-            return
+            return False
         self.state, outbox = self.alg.restart_at(self.ctx, self.state, target)
         self.counters["catch_ups"] += 1
         self.get_logger().warning(f"neighbours are at step {target}, I was at {t}: catching up")
@@ -465,6 +474,7 @@ class MapperNode(Node):
         self._publish_outbox(outbox)
         self._publish_status(force=True)
         self._advance()
+        return True
 
     # ---- asynchronous timer --------------------------------------------------
     def _async_tick(self) -> None:
@@ -506,7 +516,7 @@ class MapperNode(Node):
         if steps and state.step >= steps:
             self.finished = True
             self._publish_status(force=True)
-            self.publish_map()
+            self.publish_map(always=True)
             if self.on_finish is not None:
                 self.on_finish()
         elif state.step % int(self.params["status_every"]) == 0:
@@ -532,8 +542,11 @@ class MapperNode(Node):
             self._grid = GridModel(self.ctx.featurizer, xs, ys, self.ctx.xi)
         return self._grid.values(self.estimate(), self.scenario.estimation.unknown_mass)
 
-    def publish_map(self) -> None:
-        if not listened(self._pub_map):
+    def publish_map(self, always: bool = False) -> None:
+        """Publish the current map if anyone listens; ``always`` for the final map, which the latched
+        topic then hands to subscribers that match later (during the exit linger, or while the node
+        stays up with ``exit_when_done:=false``)."""
+        if not always and not listened(self._pub_map):
             return
         values = self.map_values()
         self._pub_map.publish(map_wire.encode_grid(values, float(self.params["map_resolution"]),
