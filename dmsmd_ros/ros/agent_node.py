@@ -343,7 +343,7 @@ class AgentNode(Node):
         if m.step >= t + int(self.params["max_future"]):
             # far ahead (I was restarted, or stopped, while my neighbours went on): not kept for pooling,
             # so the inbox stays within max_future steps; only as this neighbour's latest evidence that
-            # I am behind (a catch-up needs every active neighbour ahead, in agreement)
+            # I am behind (a catch-up needs every active neighbour ahead)
             self.counters["far_ahead"] += 1
             self._heard_from(sender)
             self.messages_received += 1
@@ -543,9 +543,12 @@ class AgentNode(Node):
     def _maybe_catch_up(self, t: int) -> bool:
         """Join my neighbours when they are all two or more steps ahead (I was restarted, or they
         gave up on me): after waiting ``timeout`` at step t with no message for t, if every
-        neighbour not silent has sent a valid message for a later step and those steps agree
-        (within 2), continue from the earliest of them, keeping my belief.  A forged message on
-        one neighbour's topic cannot trigger this while the genuine messages keep coming."""
+        neighbour not silent has sent a valid message for step t + 2 or later, continue from the
+        earliest of those steps, keeping my belief.  A forged message on one neighbour's topic
+        cannot trigger this while the genuine messages keep coming, nor take me past the earliest
+        genuine step.  (The latest messages of neighbours in lockstep can be several steps apart
+        when they arrive: a fast team, a loaded machine; the earliest is the safe target.)
+        Returns whether I caught up."""
         if not self._ahead or self._inbox.get(self._key()):
             return False
         if time.monotonic() - self._step_started < float(self.params["timeout"]):
@@ -556,7 +559,7 @@ class AgentNode(Node):
         steps = [self._ahead[j].step for j in active]
         target = min(steps)
         last = int(self.params["steps"])
-        if target < t + 2 or max(steps) - target > 2 or (last and target >= last):
+        if target < t + 2 or (last and target >= last):
             return False
         # the earliest (step, round) among the neighbours' latest messages
         key = min((self._ahead[j].step, self._ahead[j].round) for j in active)

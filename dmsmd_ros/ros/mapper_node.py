@@ -447,7 +447,8 @@ class MapperNode(Node):
 
     def _maybe_catch_up(self, t: int) -> bool:
         """Join the neighbours when every active one is two or more steps ahead (as the localization
-        agents do: :meth:`dmsmd_ros.ros.agent_node.AgentNode._maybe_catch_up`), keeping the belief."""
+        agents do: :meth:`dmsmd_ros.ros.agent_node.AgentNode._maybe_catch_up`), keeping the belief;
+        returns whether it caught up."""
         if not self._ahead or self._inbox.get(t):
             return False
         if time.monotonic() - self._step_started < float(self.params["timeout"]):
@@ -458,7 +459,7 @@ class MapperNode(Node):
         steps = [self._ahead[j].step for j in active]
         target = min(steps)
         last = int(self.params["steps"])
-        if target < t + 2 or max(steps) - target > 2 or (last and target >= last):
+        if target < t + 2 or (last and target >= last):
             return False
         self.state, outbox = self.alg.restart_at(self.ctx, self.state, target)
         self.counters["catch_ups"] += 1
