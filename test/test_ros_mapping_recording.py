@@ -38,13 +38,47 @@ def test_every_mapping_message_is_recorded_and_decodes_in_two_readers(recorded):
     assert factory.error is None and res.steps == 60
     n = sc.n_robots
     kinds = {t.rsplit("/", 1)[1] for t in published}
-    assert {"scan", "pose", "map", "status", "verification", "floor_plan"} <= kinds
+    assert {"scan", "scan_points", "pose", "map", "status", "verification", "floor_plan"} <= kinds
     marginals = [t for t in published if "/to_" in t]
     assert len(marginals) == 2 * len(sc.layout.edges)
     assert all(len(published[t]) == res.steps + 1 for t in marginals)
     assert sum(1 for t in published if t.endswith("/map")) == n
     for reader in ("mcap_ros2", "rosbags"):
         assert mismatches(path, published, reader) == [], reader
+
+
+def test_the_scan_points_are_each_scans_returns_in_the_map_frame(recorded):
+    """Computed here from the LaserScan and PoseStamped fields alone: p = (x, y) + r (cos, sin)(yaw + angle)."""
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import LaserScan, PointCloud2
+
+    from dmsmd_ros.ros import map_wire
+
+    sc, _path, ns, _res, published, _ = recorded
+    checked = 0
+    for i in range(sc.n_robots):
+        def stamp(m):
+            return (m.header.stamp.sec, m.header.stamp.nanosec)
+
+        scans = {stamp(m): m for m in (deserialize_message(r, LaserScan) for r, _ in published[f"{ns}/robot_{i}/scan"])}
+        poses = {stamp(m): m for m in (deserialize_message(r, PoseStamped) for r, _ in published[f"{ns}/robot_{i}/pose"])}
+        clouds = [deserialize_message(r, PointCloud2) for r, _ in published[f"{ns}/robot_{i}/scan_points"]]
+        assert len(clouds) == len(scans) > 0
+        for cloud in clouds:
+            assert cloud.header.frame_id == "map"
+            scan, pose = scans[stamp(cloud)], poses[stamp(cloud)]
+            q = pose.pose.orientation
+            yaw = np.arctan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y ** 2 + q.z ** 2))
+            r = np.asarray(scan.ranges, dtype=float)
+            angles = scan.angle_min + scan.angle_increment * np.arange(len(r))
+            hit = np.isfinite(r) & (r >= scan.range_min) & (r <= scan.range_max)
+            want = np.column_stack([pose.pose.position.x + r[hit] * np.cos(yaw + angles[hit]),
+                                    pose.pose.position.y + r[hit] * np.sin(yaw + angles[hit])])
+            got = map_wire.decode_scan_points(cloud)
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-4)  # float32 in the cloud
+            checked += 1
+    assert checked >= sc.n_robots
 
 
 def test_the_mapping_scenario_is_attached(recorded):

@@ -10,7 +10,8 @@ counters) and nothing is applied before every check has passed.
   straight to CDR bytes (:mod:`.cdr`);
 * scans are ``sensor_msgs/LaserScan`` and poses ``geometry_msgs/PoseStamped`` (frame ``map``),
   the inputs a real robot publishes;
-* the maps are ``nav_msgs/OccupancyGrid`` (frame ``map``, values 0..100, -1 unknown).
+* the maps are ``nav_msgs/OccupancyGrid`` (frame ``map``, values 0..100, -1 unknown);
+* each scan's returns, in the map frame, are a ``sensor_msgs/PointCloud2`` (for viewers: no TF needed).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
-from sensor_msgs.msg import LaserScan
+from sensor_msgs.msg import LaserScan, PointCloud2, PointField
 from std_msgs.msg import Float64MultiArray
 
 from ..core import limits
@@ -242,6 +243,41 @@ def encode_pose(x: float, y: float, quaternion: tuple[float, float, float, float
     o = msg.pose.orientation
     o.x, o.y, o.z, o.w = (float(v) for v in quaternion)
     return msg
+
+
+#: the fields of a scan-points cloud: x, y, z float32 (12 bytes a point)
+SCAN_POINT_FIELDS = ("x", "y", "z")
+
+
+def encode_scan_points(points: LabelledPoints, stamp) -> PointCloud2:
+    """The occupied points of one scan (its beams' returns, as :meth:`Scan.points` labels them) in the
+    map frame, z = 0: what Foxglove and RViz draw over the floor plan without a TF tree."""
+    hits = points.xy[points.label == 1]
+    cloud = np.zeros((len(hits), 3), dtype="<f4")
+    cloud[:, :2] = hits
+    msg = PointCloud2()
+    msg.header.stamp = stamp
+    msg.header.frame_id = MAP_FRAME
+    msg.height, msg.width = 1, len(hits)
+    msg.fields = [PointField(name=f, offset=4 * k, datatype=PointField.FLOAT32, count=1)
+                  for k, f in enumerate(SCAN_POINT_FIELDS)]
+    msg.is_bigendian = False
+    msg.point_step = 12
+    msg.row_step = 12 * len(hits)
+    msg.is_dense = True
+    msg.data = array.array("B", cloud.tobytes())
+    return msg
+
+
+def decode_scan_points(msg: PointCloud2) -> np.ndarray:
+    """``(P, 2)`` float64 map-frame points of a cloud from :func:`encode_scan_points`."""
+    names = tuple(f.name for f in msg.fields)
+    if names != SCAN_POINT_FIELDS or msg.point_step != 12 or msg.is_bigendian:
+        raise WireError("malformed", f"a cloud of fields {names}, point step {msg.point_step}")
+    data = np.frombuffer(bytes(msg.data), dtype="<f4")
+    if data.size != 3 * msg.width * msg.height:
+        raise WireError("malformed", f"{data.size} floats for {msg.width * msg.height} points")
+    return data.reshape(-1, 3)[:, :2].astype(float)
 
 
 # ---------------------------------------------------------------------------

@@ -3,7 +3,9 @@
 Scan ``s`` of robot ``i`` is its training scan ``s mod K`` (lap after lap of the trajectory;
 :mod:`dmsmd_ros.mapping.stream`), published as ``sensor_msgs/LaserScan`` (frame
 ``robot_<i>/laser``) with the ``geometry_msgs/PoseStamped`` of the same stamp (frame ``map``),
-the pose first.  Stamps are the world's start time plus ``s * scan_period``.  The scans are a
+the pose first, and (while anyone subscribes) the scan's returns in the map frame as
+``sensor_msgs/PointCloud2`` on ``robot_<i>/scan_points``, which viewers draw without TF.  Stamps
+are the world's start time plus ``s * scan_period``.  The scans are a
 pure function of (scenario, seed, robot, s): a restarted world serves the same stream.
 
 * ``sync``: from each mapper's status (``scans`` it has turned into points, ``scans_used`` of
@@ -27,7 +29,7 @@ import rclpy
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
 from rclpy.node import Node
-from sensor_msgs.msg import LaserScan
+from sensor_msgs.msg import LaserScan, PointCloud2
 
 from ..mapping.metrics import floor_plan_values, grid_centers
 from ..mapping.scenario import MappingScenario
@@ -38,7 +40,7 @@ from .graph import subscriber_matched
 from .mapper_node import load_mapping
 from .params import BOOL, DBL, INT, STR, ParameterTable, declare_all
 from .params import describe as _desc
-from .tap import PublisherTap, tapped
+from .tap import PublisherTap, listened, tapped
 from .ticker import Ticker, periodic
 
 MAPPING_WORLD_PARAMETERS: ParameterTable = {
@@ -58,6 +60,8 @@ MAPPING_WORLD_PARAMETERS: ParameterTable = {
                                   float_range=(0.01, 100.0))),
     "qos_depth": (200, _desc("history depth of the scan and pose publishers", INT, int_range=(1, 100000))),
     "publish_truth": (True, _desc("publish the floor plan and the verification points (latched)", BOOL)),
+    "publish_scan_points": (True, _desc("publish each scan's returns as a PointCloud2 in the map frame (for viewers; "
+                                        "only while someone subscribes)", BOOL)),
 }
 
 
@@ -94,6 +98,8 @@ class MappingWorldNode(Node):
                           for i in range(n)]
         self._pub_pose = [tapped(self.create_publisher(PoseStamped, topics.robot_pose(rel, i), data_qos), tap)
                           for i in range(n)]
+        self._pub_points = [tapped(self.create_publisher(PointCloud2, topics.robot_scan_points(rel, i), data_qos),
+                                   tap) for i in range(n)] if p["publish_scan_points"] else []
         self._pub_status = tapped(self.create_publisher(wire.DiagnosticArray, topics.world_status(rel),
                                                         qos.report_profile()), tap)
         self._sent = [0] * n  # next scan sequence number to publish to each robot
@@ -147,6 +153,9 @@ class MappingWorldNode(Node):
         self._pub_pose[robot].publish(map_wire.encode_pose(x, y, yaw_to_quaternion(yaw), stamp))
         self._pub_scan[robot].publish(map_wire.encode_scan(self.fields, scans.ranges[k], stamp,
                                                            f"robot_{robot}/laser"))
+        if self._pub_points and listened(self._pub_points[robot]):
+            points = self.fields.points(scans.ranges[k].astype(float), x, y, yaw)
+            self._pub_points[robot].publish(map_wire.encode_scan_points(points, stamp))
         self.published += 1
         return True
 

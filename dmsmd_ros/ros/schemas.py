@@ -43,6 +43,7 @@ ROLE_TYPES: dict[str, str] = {
     # the mapping robots (mapper, mapping_world)
     "map_marginal": "std_msgs/msg/Float64MultiArray",
     "scan": "sensor_msgs/msg/LaserScan",
+    "scan_points": "sensor_msgs/msg/PointCloud2",
     "pose": "geometry_msgs/msg/PoseStamped",
     "map": "nav_msgs/msg/OccupancyGrid",
     "robot_status": "diagnostic_msgs/msg/DiagnosticArray",

@@ -14,6 +14,7 @@ namespace (``/dmsmd`` unless remapped with ``--ros-args -r __ns:=/x``, or set by
 The mapping robots (``mapper``, ``mapping_world``; README, "Distributed mapping with ROS")::
 
     robot_<i>/scan          sensor_msgs/LaserScan               world (or the robot) -> mapper i
+    robot_<i>/scan_points   sensor_msgs/PointCloud2             world: the scan's returns (frame map), for viewers
     robot_<i>/pose          geometry_msgs/PoseStamped           world (or the robot) -> mapper i, frame map
     robot_<i>/to_<j>        std_msgs/Float64MultiArray          i's diagonal marginal to neighbour j
     robot_<i>/map           nav_msgs/OccupancyGrid              i's map (frame map)
@@ -81,6 +82,10 @@ def robot_scan(ns: str, robot: int) -> str:
     return _join(ns, f"robot_{robot}/scan")
 
 
+def robot_scan_points(ns: str, robot: int) -> str:
+    return _join(ns, f"robot_{robot}/scan_points")
+
+
 def robot_pose(ns: str, robot: int) -> str:
     return _join(ns, f"robot_{robot}/pose")
 
@@ -108,14 +113,16 @@ def floor_plan(ns: str) -> str:
 @dataclass(frozen=True)
 class TopicRole:
     role: str  # marginal | measurements | estimate | status | ground_truth | world_status | markers
-    #            mapping: map_marginal | scan | pose | map | robot_status | verification | floor_plan
+    #            mapping: map_marginal | scan | scan_points | pose | map | robot_status | verification
+    #            | floor_plan
     agent: int | None = None
     receiver: int | None = None
 
 
 _AGENT_RE = re.compile(r"^/agent_(\d+)/(to_(\d+)|measurements|estimate|status)$")
-_ROBOT_RE = re.compile(r"^/robot_(\d+)/(to_(\d+)|scan|pose|map|status|verification)$")
-_ROBOT_ROLES = {"scan": "scan", "pose": "pose", "map": "map", "status": "robot_status", "verification": "verification"}
+_ROBOT_RE = re.compile(r"^/robot_(\d+)/(to_(\d+)|scan|scan_points|pose|map|status|verification)$")
+_ROBOT_ROLES = {"scan": "scan", "scan_points": "scan_points", "pose": "pose", "map": "map", "status": "robot_status",
+                "verification": "verification"}
 
 
 def parse(ns: str, topic: str) -> TopicRole | None:
