@@ -57,17 +57,19 @@ def test_the_scan_points_are_each_scans_returns_in_the_map_frame(recorded):
 
     sc, _path, ns, _res, published, _ = recorded
     checked = 0
-    for i in range(sc.n_robots):
-        def stamp(m):
-            return (m.header.stamp.sec, m.header.stamp.nanosec)
+    def by_stamp(topic, typ):
+        msgs = [deserialize_message(r, typ) for r, _ in published[topic]]
+        return {(m.header.stamp.sec, m.header.stamp.nanosec): m for m in msgs}
 
-        scans = {stamp(m): m for m in (deserialize_message(r, LaserScan) for r, _ in published[f"{ns}/robot_{i}/scan"])}
-        poses = {stamp(m): m for m in (deserialize_message(r, PoseStamped) for r, _ in published[f"{ns}/robot_{i}/pose"])}
-        clouds = [deserialize_message(r, PointCloud2) for r, _ in published[f"{ns}/robot_{i}/scan_points"]]
+    for i in range(sc.n_robots):
+        scans = by_stamp(f"{ns}/robot_{i}/scan", LaserScan)
+        poses = by_stamp(f"{ns}/robot_{i}/pose", PoseStamped)
+        clouds = list(by_stamp(f"{ns}/robot_{i}/scan_points", PointCloud2).values())
         assert len(clouds) == len(scans) > 0
         for cloud in clouds:
             assert cloud.header.frame_id == "map"
-            scan, pose = scans[stamp(cloud)], poses[stamp(cloud)]
+            key = (cloud.header.stamp.sec, cloud.header.stamp.nanosec)
+            scan, pose = scans[key], poses[key]
             q = pose.pose.orientation
             yaw = np.arctan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y ** 2 + q.z ** 2))
             r = np.asarray(scan.ranges, dtype=float)
