@@ -214,3 +214,41 @@ def test_fuzzed_mapper_inputs_leave_every_map_bit_identical_and_are_counted():
     assert all(res.status[i]["rejected_total"] == 0 for i in range(sc.n_robots) if i != target)
     assert res.timeouts == 0
     assert_history_equal(res.history, batch_snapshots(sc, steps), 0.0)
+
+
+def test_the_fast_and_full_checks_of_a_map_marginal_agree():
+    """decode_map_marginal takes a few vectorized checks when every field is as expected: on every
+    fuzzed case the fast path declines (the full checks name the failure), and on valid marginals
+    both paths give the same marginal, read-only."""
+    from dmsmd_ros.ros.wire import WireError
+
+    sc = office_small()
+    lay = sc.layout
+    i, j = lay.edges[0]
+    shared = lay.shared(i, j)
+    from dmsmd_ros.mapping import algorithms
+
+    ctx = algorithms.contexts(sc, "marginal")[j]
+    growth = map_wire.InformationBound.of(ctx, float(sc.n_robots), sc.features.gamma1)
+    expect = map_wire.MapExpect(i, j, shared, growth)
+    rng = np.random.default_rng(3)
+    for step in (0, 7, 12345):
+        g = DiagGaussian(shared, rng.normal(size=len(shared)), rng.uniform(0.5, 2.0, len(shared)))
+        raw = map_wire.encode_map_marginal(MapMessage(i, j, step, g))
+        fast = map_wire._decode_map_expected(raw, expect)
+        assert fast is not None
+        full = map_wire.decode_map_marginal(raw, map_wire.MapExpect(i, j, shared, growth))
+        assert (fast.sender, fast.receiver, fast.step) == (full.sender, full.receiver, full.step) == (i, j, step)
+        for a, b in ((fast.marginal.ids, full.marginal.ids), (fast.marginal.mean, full.marginal.mean),
+                     (fast.marginal.info, full.marginal.info)):
+            assert a.tobytes() == b.tobytes() and not a.flags.writeable
+    for reason, raw in marginal_cases(i, j, shared):
+        if reason in ("oversized", "future"):
+            continue  # checked by the node (size before decoding; the step against its own)
+        try:
+            assert map_wire._decode_map_expected(raw, expect) is None, reason
+        except WireError as exc:  # bytes that are no Float64MultiArray at all: the same error either way
+            assert exc.reason == reason == "malformed"
+        with pytest.raises(WireError) as err:
+            map_wire.decode_map_marginal(raw, expect)
+        assert err.value.reason == reason

@@ -63,6 +63,17 @@ class DiagGaussian:
         object.__setattr__(self, "mean", _frozen(mean))
         object.__setattr__(self, "info", _frozen(info))
 
+    @classmethod
+    def trusted(cls, ids: np.ndarray, mean: np.ndarray, info: np.ndarray) -> DiagGaussian:
+        """Without the checks and copies of the constructor, for arrays that already are what it makes:
+        ``ids`` int64, strictly increasing, read-only; ``mean`` and ``info`` float64 vectors of its
+        length that no one else holds (they are frozen here)."""
+        g = object.__new__(cls)
+        object.__setattr__(g, "ids", ids)
+        object.__setattr__(g, "mean", _frozen(mean))
+        object.__setattr__(g, "info", _frozen(info))
+        return g
+
     def __len__(self) -> int:
         return len(self.ids)
 

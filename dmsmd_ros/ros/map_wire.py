@@ -32,7 +32,7 @@ from ..mapping.algorithms.base import MapMessage, RobotContext
 from ..mapping.lidar import LabelledPoints
 from ..mapping.stream import ScanFields, quaternion_yaw
 from . import cdr
-from .wire import MAX_STEP, Raw, WireError, _check_values, _int_or_fail, _sections
+from .wire import MAX_STEP, Raw, WireError, _check_values, _fields, _int_or_fail, _sections
 
 MAP_VERSION = 1
 MAP_MARGINAL_SECTIONS = ("header", "ids", "mean", "information")
@@ -105,13 +105,64 @@ class MapExpect:
     ids: np.ndarray  # S_ij, sorted global ids
     growth: InformationBound | None = None
 
+    def __post_init__(self) -> None:
+        ids = np.array(self.ids, dtype=np.int64)  # its own read-only copy: decoded marginals share it
+        if ids.ndim != 1 or (len(ids) > 1 and np.any(np.diff(ids) <= 0)):
+            raise ValueError("MapExpect: ids must be a strictly increasing vector")
+        ids.setflags(write=False)
+        object.__setattr__(self, "ids", ids)
+
     @property
     def max_bytes(self) -> int:
         return map_marginal_size(len(self.ids))
 
 
+def _map_layout(expect: MapExpect) -> tuple[tuple[tuple[str, int, int], ...], int, list[float]]:
+    """The dims, total length and header-plus-ids template (0 in the step slot) of the marginals that
+    ``expect`` accepts; kept on it."""
+    lay = expect.__dict__.get("_layout")
+    if lay is None:
+        k = len(expect.ids)
+        dims = (("header", 5, 5), ("ids", k, k), ("mean", k, k), ("information", k, k))
+        template = [float(x) for x in (MAP_VERSION, expect.sender, expect.receiver, 0, k, *expect.ids)]
+        lay = (dims, 5 + 3 * k, template)
+        expect.__dict__["_layout"] = lay  # frozen dataclass: a cache beside its fields
+    return lay
+
+
+def _decode_map_expected(msg: Raw, expect: MapExpect) -> MapMessage | None:
+    """The common case in a few vectorized checks: layout, header and ids exactly as ``expect`` says,
+    every value finite and within the magnitude limit, a valid step, the information within its
+    limits and the plausibility bound — what every check of the full path accepts.  None when
+    anything differs (the full path then names the failure)."""
+    dims, total, template = _map_layout(expect)
+    f = _fields(msg)
+    data = f.data
+    if f.dims != dims or f.data_offset != 0 or len(data) != total:
+        return None
+    if not float(np.abs(data).max()) <= limits.MAX_MAGNITUDE:  # NaN compares false
+        return None
+    k = len(expect.ids)
+    head = data[: 5 + k].tolist()
+    step = head[3]
+    head[3] = 0.0
+    if head != template or not (0 <= step < MAX_STEP and step == int(step)):
+        return None
+    info = data[5 + 2 * k:]
+    lo, hi = limits.INFORMATION_EIGENVALUE
+    if k:
+        bottom, top = float(info.min()), float(info.max())
+        if not (bottom >= lo and top <= hi) or (expect.growth is not None and top > expect.growth.bound(int(step))):
+            return None
+    return MapMessage(expect.sender, expect.receiver, int(step),
+                      DiagGaussian.trusted(expect.ids, data[5 + k: 5 + 2 * k].copy(), info.copy()))
+
+
 def decode_map_marginal(msg: Raw, expect: MapExpect) -> MapMessage:
     """Validate and decode; raises :class:`~.wire.WireError` naming the first failed check."""
+    fast = _decode_map_expected(msg, expect)
+    if fast is not None:
+        return fast
     data, (header, ids, mean, info), _ = _sections(msg, MAP_MARGINAL_SECTIONS)
     if len(header) != len(MAP_MARGINAL_HEADER):
         raise WireError("malformed", f"header must have {len(MAP_MARGINAL_HEADER)} numbers, got {len(header)}")

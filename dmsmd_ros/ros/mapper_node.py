@@ -159,6 +159,7 @@ class MapperNode(Node):
     ) -> None:
         super().__init__(node_name, namespace=namespace, context=context, parameter_overrides=parameter_overrides,
                          start_parameter_services=not lightweight, enable_rosout=not lightweight)
+        self.lightweight = lightweight
         self.params = p = declare_all(self, MAPPER_PARAMETERS)
         self.scenario = sc = scenario if scenario is not None else load_mapping(p["scenario"])
         _validate(p, sc)
@@ -517,7 +518,10 @@ class MapperNode(Node):
         if steps and state.step >= steps:
             self.finished = True
             self._publish_status(force=True)
-            self.publish_map(always=True)
+            # an executable publishes its final map in any case (latched, for a subscriber that matches
+            # during the exit linger); in the driver only when someone listens (the recording's tap): the
+            # map of every robot costs a grid featurization, which the driver's run would wait for
+            self.publish_map(always=not self.lightweight)
             if self.on_finish is not None:
                 self.on_finish()
         elif state.step % int(self.params["status_every"]) == 0:
