@@ -220,6 +220,7 @@ def test_the_fast_and_full_checks_of_a_map_marginal_agree():
     """decode_map_marginal takes a few vectorized checks when every field is as expected: on every
     fuzzed case the fast path declines (the full checks name the failure), and on valid marginals
     both paths give the same marginal, read-only."""
+    from dmsmd_ros.core.diagonal import problem
     from dmsmd_ros.ros.wire import WireError
 
     sc = office_small()
@@ -242,6 +243,8 @@ def test_the_fast_and_full_checks_of_a_map_marginal_agree():
         for a, b in ((fast.marginal.ids, full.marginal.ids), (fast.marginal.mean, full.marginal.mean),
                      (fast.marginal.info, full.marginal.info)):
             assert a.tobytes() == b.tobytes() and not a.flags.writeable
+        # the step's own check (diagonal.problem) is not repeated on it, and would have passed
+        assert problem(fast.marginal) is None and problem(full.marginal) is None
     for reason, raw in marginal_cases(i, j, shared):
         if reason in ("oversized", "future"):
             continue  # checked by the node (size before decoding; the step against its own)

@@ -64,14 +64,18 @@ class DiagGaussian:
         object.__setattr__(self, "info", _frozen(info))
 
     @classmethod
-    def trusted(cls, ids: np.ndarray, mean: np.ndarray, info: np.ndarray) -> DiagGaussian:
+    def trusted(cls, ids: np.ndarray, mean: np.ndarray, info: np.ndarray, *, acceptable: bool = False
+                ) -> DiagGaussian:
         """Without the checks and copies of the constructor, for arrays that already are what it makes:
         ``ids`` int64, strictly increasing, read-only; ``mean`` and ``info`` float64 vectors of its
-        length that no one else holds (they are frozen here)."""
+        length that no one else holds (they are frozen here).  ``acceptable``: the caller has checked
+        everything :func:`problem` checks (a wire decoder), which then does not check it again."""
         g = object.__new__(cls)
         object.__setattr__(g, "ids", ids)
         object.__setattr__(g, "mean", _frozen(mean))
         object.__setattr__(g, "info", _frozen(info))
+        if acceptable:
+            object.__setattr__(g, "_acceptable", True)
         return g
 
     def __len__(self) -> int:
@@ -98,7 +102,10 @@ class DiagGaussian:
 def problem(g: DiagGaussian) -> str | None:
     """Why ``g`` is not an acceptable (received) diagonal Gaussian, or None: finite, ids
     non-negative, information in :data:`~.limits.INFORMATION_EIGENVALUE`, magnitudes at most
-    :data:`~.limits.MAX_MAGNITUDE`."""
+    :data:`~.limits.MAX_MAGNITUDE`.  Immediate for a Gaussian a decoder made with
+    ``DiagGaussian.trusted(..., acceptable=True)``, having checked the same."""
+    if g.__dict__.get("_acceptable"):
+        return None
     if len(g.ids) and g.ids[0] < 0:
         return "ids must be non-negative"
     if not (np.all(np.isfinite(g.mean)) and np.all(np.isfinite(g.info))):

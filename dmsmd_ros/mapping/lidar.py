@@ -58,6 +58,17 @@ class LabelledPoints:
         object.__setattr__(self, "xy", xy)
         object.__setattr__(self, "label", lab)
 
+    @classmethod
+    def trusted(cls, xy: np.ndarray, label: np.ndarray) -> LabelledPoints:
+        """Without the checks, for parts of points that passed them (slices and concatenations of
+        validated points: float64 ``(P, 2)`` and ``(P,)``); frozen here."""
+        pts = object.__new__(cls)
+        xy.setflags(write=False)
+        label.setflags(write=False)
+        object.__setattr__(pts, "xy", xy)
+        object.__setattr__(pts, "label", label)
+        return pts
+
     def __len__(self) -> int:
         return len(self.label)
 

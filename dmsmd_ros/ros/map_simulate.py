@@ -10,6 +10,7 @@ same numbers of the batch simulator on the same stream (:func:`dmsmd_ros.mapping
 from __future__ import annotations
 
 import faulthandler
+import gc
 import sys
 import time
 from dataclasses import dataclass, field
@@ -32,7 +33,7 @@ from . import stop
 from .mapper_node import ALGORITHM, MapperNode
 from .mapping_world_node import MappingWorldNode
 from .runner import make_executor
-from .simulate import Stalled, _progress, driver_timeout
+from .simulate import DRIVER_WATCHDOG_RATE, Stalled, _Watch, driver_timeout
 from .tap import PublisherTap
 from .ticker import Ticker
 
@@ -53,39 +54,6 @@ class MapDriverResult:
     status: list[dict[str, Any]] = field(default_factory=list)
     maps: list[np.ndarray] = field(default_factory=list)  # every robot's final OccupancyGrid values
     interrupted: bool = False
-
-
-class _Watch:
-    def __init__(self, mappers: list[MapperNode], steps: int, stall_timeout: float, progress: bool,
-                 future: Future) -> None:
-        self.mappers, self.steps, self.stall_timeout, self.progress = mappers, steps, stall_timeout, progress
-        self.future = future
-        self.last_min = -1
-        self.last_progress = time.monotonic()
-        self.stalled = ""
-
-    def check(self) -> None:
-        if not self.future.done() and all(m.finished for m in self.mappers):
-            self.future.set_result(True)
-
-    def arm(self) -> None:
-        faulthandler.dump_traceback_later(self.stall_timeout + 30.0, exit=True)
-
-    def tick(self) -> None:
-        self.arm()
-        now = time.monotonic()
-        lo = min(m.state.step for m in self.mappers)
-        if lo != self.last_min:
-            self.last_min, self.last_progress = lo, now
-        elif now - self.last_progress > self.stall_timeout and not self.future.done():
-            self.stalled = f"no progress for {self.stall_timeout:.0f} s at step {lo}"
-            self.future.set_result(False)
-        if self.progress:
-            firsts = [m.first_step_at for m in self.mappers if m.first_step_at is not None]
-            el = now - min(firsts) if firsts else 0.0
-            sys.stderr.write(_progress(lo, self.steps, lo / el if el > 0 else 0.0))
-            sys.stderr.flush()
-        self.check()
 
 
 def run_mapping(
@@ -119,6 +87,7 @@ def run_mapping(
     mappers: list[MapperNode] = []
     startup = 0.0
     first_step_at: float | None = None
+    frozen = False
     try:
         created = time.monotonic()
         ticker = Ticker()
@@ -129,6 +98,8 @@ def run_mapping(
         nodes.append(world)
         params = {"steps": steps, "mode": mode, "exit_when_done": False,
                   "timeout": driver_timeout(n), "map_rate": 0.0, **(mapper_parameters or {})}
+        if mode == "sync" and "rate" not in params:  # the watchdog's rate: every node is local, the timeout
+            params["rate"] = DRIVER_WATCHDOG_RATE  # long (agent_node.watchdog_period)
         ctxs = map_algorithms.contexts(scenario, ALGORITHM)
 
         def on_step(node: MapperNode) -> None:
@@ -153,6 +124,11 @@ def run_mapping(
         for nd in nodes:
             executor.add_node(nd)
         startup = time.monotonic() - created
+        # the nodes, the scenario and the features live for the whole run: out of the collector's way
+        # (as in simulate.run_simulation); undone in the finally below
+        gc.collect()
+        gc.freeze()
+        frozen = True
         watch = _Watch(mappers, steps, stall_timeout, progress, Future())
         driver = Node("dmsmd_map_driver", namespace=namespace, context=context)
         nodes.append(driver)
@@ -185,6 +161,8 @@ def run_mapping(
         for nd in nodes:
             nd.destroy_node()
         rclpy.try_shutdown(context=context)
+        if frozen:
+            gc.unfreeze()
     firsts = [m.first_step_at for m in mappers if m.first_step_at is not None]
     first_step_at = min(firsts) if firsts else None
     done = min((m.state.step for m in mappers), default=0)

@@ -154,8 +154,11 @@ def _decode_map_expected(msg: Raw, expect: MapExpect) -> MapMessage | None:
         bottom, top = float(info.min()), float(info.max())
         if not (bottom >= lo and top <= hi) or (expect.growth is not None and top > expect.growth.bound(int(step))):
             return None
+    if k and expect.ids[0] < 0:
+        return None
+    # every check of diagonal.problem passed here: finite, |values| <= MAX_MAGNITUDE, information in limits
     return MapMessage(expect.sender, expect.receiver, int(step),
-                      DiagGaussian.trusted(expect.ids, data[5 + k: 5 + 2 * k].copy(), info.copy()))
+                      DiagGaussian.trusted(expect.ids, data[5 + k: 5 + 2 * k].copy(), info.copy(), acceptable=True))
 
 
 def decode_map_marginal(msg: Raw, expect: MapExpect) -> MapMessage:

@@ -50,7 +50,7 @@ from ..mapping.metrics import GridModel, grid_centers
 from ..mapping.scenario import MappingScenario, load_mapping_scenario
 from ..mapping.stream import ScanFields
 from . import map_wire, qos, topics, wire
-from .agent_node import MODES, ConfigurationError
+from .agent_node import MODES, ConfigurationError, watchdog_period
 from .graph import subscriber_matched
 from .params import BOOL, DBL, INT, STR, ParameterTable, declare_all
 from .params import describe as _desc
@@ -62,7 +62,8 @@ MAPPER_PARAMETERS: ParameterTable = {
     "robot_id": (-1, _desc("this robot's id, 0..n-1 (required)", INT)),
     "scenario": ("", _desc("mapping scenario YAML file (required): features, holdings, sensor, options", STR)),
     "mode": ("sync", _desc("sync (rounds keyed by step) | async (timer at rate)", STR)),
-    "rate": (20.0, _desc("async: steps per second; sync: watchdog rate", DBL, float_range=(0.01, 10000.0))),
+    "rate": (20.0, _desc("async: steps per second; sync: watchdog rate (or every timeout / 40, at least 20 ms, "
+                         "if that is sooner)", DBL, float_range=(0.01, 10000.0))),
     "steps": (0, _desc("stop after this many steps (0: run until shut down)", INT, int_range=(0, 2**31 - 1))),
     "timeout": (2.0, _desc("sync: seconds to wait for a neighbour's marginal before stepping without it", DBL,
                            float_range=(0.0, 3600.0))),
@@ -137,7 +138,9 @@ class PointQueue:
         self.size -= n
         if not xy:
             return LabelledPoints(np.zeros((0, 2)), np.zeros(0))
-        return LabelledPoints(np.concatenate(xy), np.concatenate(lab))
+        if len(xy) == 1:  # within one scan's points: views of validated, read-only arrays
+            return LabelledPoints.trusted(xy[0], lab[0])
+        return LabelledPoints.trusted(np.concatenate(xy), np.concatenate(lab))
 
 
 class MapperNode(Node):
@@ -225,7 +228,8 @@ class MapperNode(Node):
         period = 1.0 / float(p["rate"])
         if self.mode == "async":
             periodic(self, ticker, period, self._async_tick)
-        periodic(self, ticker, min(0.02, period) if self.mode == "sync" else 0.05, self._watchdog)
+        periodic(self, ticker, watchdog_period(float(p["rate"]), float(p["timeout"])) if self.mode == "sync" else 0.05,
+                 self._watchdog)
         if float(p["map_rate"]) > 0:
             periodic(self, ticker, 1.0 / float(p["map_rate"]), self._publish_map_tick)
         hello = (f"mapper {i}/{sc.n_robots}: {self.mode}, neighbours {list(ctx.neighbors)}, holds {len(ctx.ids)} of "
