@@ -194,9 +194,12 @@ def test_world_restart_agents_wait_then_continue(tmp_path):
     save_scenario(sc, path)
     ns = unique_namespace("world")
     env = sourced_env()
-    steps = 150
+    steps = 400  # the world is killed mid-run: a run of 150 steps was seen to end in 4 s
     listener = Listener(8, ns)
-    world, agents = start_network(path, 8, ns, steps, 3, env, world_args=["-p", "lookahead:=15"])
+    # the world starts once the listener hears every agent: it must see the run from its first step
+    world, agents = start_network(
+        path, 8, ns, steps, 3, env, world_args=["-p", "lookahead:=15"],
+        before_world=lambda: listener.spin_until(lambda: listener.all_matched() and len(listener.status) == 8, 120))
     procs = [world, *agents]
     try:
         assert listener.spin_until(lambda: all(_step(listener, i) >= 30 for i in range(8)), 120)
