@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import faulthandler
 import os
 import sys
+import threading
 import time
 from collections.abc import Callable
 
@@ -45,6 +47,39 @@ def init(args: list[str] | None, context: rclpy.context.Context | None = None) -
         text = " ".join(str(exc).split())
         return f"the ROS arguments were not accepted: {text}"
     return None
+
+
+#: seconds the teardown of the node, executor and DDS participant may take before the process
+#: leaves anyway (with its exit code), and before it dumps every thread's stack and exits with 1
+TEARDOWN_GRACE = 10.0
+TEARDOWN_LAST_RESORT = 20.0
+
+
+class _TeardownGuard:
+    """The process leaves even if tearing down DDS hangs (seen with rclpy 7.1 / Fast DDS, about once
+    in a few hundred exits, when many peers leave at once): after ``TEARDOWN_GRACE`` s a thread
+    writes one line and calls ``os._exit`` with the code the process would have returned; should
+    that thread not get to run (the GIL held in C++), faulthandler dumps every thread's stack and
+    exits with 1 after ``TEARDOWN_LAST_RESORT`` s.  Cancelled once the teardown is over."""
+
+    def __init__(self, code: int) -> None:
+        self._timer = threading.Timer(TEARDOWN_GRACE, self._leave, args=(code,))
+        self._timer.daemon = True
+        self._timer.start()
+        faulthandler.dump_traceback_later(TEARDOWN_LAST_RESORT, exit=True)
+
+    @staticmethod
+    def _leave(code: int) -> None:
+        try:
+            sys.stderr.write(f"warning: the DDS teardown did not finish within {TEARDOWN_GRACE:g} s; leaving\n")
+            sys.stderr.flush()
+            sys.stdout.flush()
+        finally:
+            os._exit(code)
+
+    def cancel(self) -> None:
+        self._timer.cancel()
+        faulthandler.cancel_dump_traceback_later()
 
 
 def stop_reason(done: bool) -> str:
@@ -96,7 +131,11 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, *, exit
                 node.get_logger().info(f"{summary()}; {stop_reason(done)}")
             except Exception:  # the line is a courtesy; the shutdown must go on
                 pass
-        executor.shutdown(timeout_sec=1.0)
-        node.destroy_node()
-        rclpy.try_shutdown()
+        guard = _TeardownGuard(stop.EXIT_STOPPED if stopper.requested else 0)
+        try:
+            executor.shutdown(timeout_sec=1.0)
+            node.destroy_node()
+            rclpy.try_shutdown()
+        finally:
+            guard.cancel()
     return stop.EXIT_STOPPED if stopper.requested else 0
