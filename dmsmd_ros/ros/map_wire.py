@@ -32,7 +32,7 @@ from ..mapping.algorithms.base import MapMessage, RobotContext
 from ..mapping.lidar import LabelledPoints
 from ..mapping.stream import ScanFields, quaternion_yaw
 from . import cdr
-from .wire import MAX_STEP, Raw, WireError, _check_values, _fields, _int_or_fail, _sections
+from .wire import MAX_STEP, Raw, WireError, _check_values, _expected_head, _int_or_fail, _sections
 
 MAP_VERSION = 1
 MAP_MARGINAL_SECTIONS = ("header", "ids", "mean", "information")
@@ -107,8 +107,8 @@ class MapExpect:
 
     def __post_init__(self) -> None:
         ids = np.array(self.ids, dtype=np.int64)  # its own read-only copy: decoded marginals share it
-        if ids.ndim != 1 or (len(ids) > 1 and np.any(np.diff(ids) <= 0)):
-            raise ValueError("MapExpect: ids must be a strictly increasing vector")
+        if ids.ndim != 1 or (len(ids) and ids[0] < 0) or (len(ids) > 1 and np.any(np.diff(ids) <= 0)):
+            raise ValueError("MapExpect: ids must be a strictly increasing vector of non-negative ids")
         ids.setflags(write=False)
         object.__setattr__(self, "ids", ids)
 
@@ -135,28 +135,21 @@ def _decode_map_expected(msg: Raw, expect: MapExpect) -> MapMessage | None:
     every value finite and within the magnitude limit, a valid step, the information within its
     limits and the plausibility bound — what every check of the full path accepts.  None when
     anything differs (the full path then names the failure)."""
-    dims, total, template = _map_layout(expect)
-    f = _fields(msg)
-    data = f.data
-    if f.dims != dims or f.data_offset != 0 or len(data) != total:
+    got = _expected_head(msg, *_map_layout(expect), (3,))
+    if got is None:
         return None
-    if not float(np.abs(data).max()) <= limits.MAX_MAGNITUDE:  # NaN compares false
+    data, (step,) = got
+    if not (0 <= step < MAX_STEP and step == int(step)):
         return None
     k = len(expect.ids)
-    head = data[: 5 + k].tolist()
-    step = head[3]
-    head[3] = 0.0
-    if head != template or not (0 <= step < MAX_STEP and step == int(step)):
-        return None
     info = data[5 + 2 * k:]
     lo, hi = limits.INFORMATION_EIGENVALUE
     if k:
         bottom, top = float(info.min()), float(info.max())
         if not (bottom >= lo and top <= hi) or (expect.growth is not None and top > expect.growth.bound(int(step))):
             return None
-    if k and expect.ids[0] < 0:
-        return None
-    # every check of diagonal.problem passed here: finite, |values| <= MAX_MAGNITUDE, information in limits
+    # every check of diagonal.problem passed here: finite, |values| <= MAX_MAGNITUDE, information in
+    # limits (and the ids, non-negative, are those of expect)
     return MapMessage(expect.sender, expect.receiver, int(step),
                       DiagGaussian.trusted(expect.ids, data[5 + k: 5 + 2 * k].copy(), info.copy(), acceptable=True))
 

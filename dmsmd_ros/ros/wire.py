@@ -242,6 +242,27 @@ def _layout(expect: Expect) -> _Layout | None:
     return lay
 
 
+def _expected_head(msg: Raw, dims: tuple[tuple[str, int, int], ...], total: int, template: list[float],
+                   slots: tuple[int, ...]) -> tuple[np.ndarray, list[float]] | None:
+    """The first checks of every fast path: the layout exactly ``dims`` (``total`` numbers), every
+    value finite and within the magnitude limit, and the first ``len(template)`` numbers equal to
+    ``template`` but in ``slots`` (step, round), whose values are returned with the data.  None when
+    anything differs."""
+    f = _fields(msg)
+    data = f.data
+    if f.dims != dims or f.data_offset != 0 or len(data) != total:
+        return None
+    if not float(np.abs(data).max()) <= MAX_MAGNITUDE:  # NaN compares false
+        return None
+    head = data[: len(template)].tolist()
+    values = [head[k] for k in slots]
+    for k in slots:
+        head[k] = 0.0
+    if head != template:
+        return None
+    return data, values
+
+
 def _decode_expected(msg: Raw, expect: Expect) -> Message | None:
     """The common case in a few vectorized checks: layout, sizes, header and variable ids exactly as
     ``expect`` says, every value finite and within the magnitude limit, step (and round) valid — what
@@ -250,18 +271,13 @@ def _decode_expected(msg: Raw, expect: Expect) -> Message | None:
     lay = _layout(expect)
     if lay is None:
         return None
-    f = _fields(msg)
-    data = f.data
-    if f.dims != lay.dims or f.data_offset != 0 or len(data) != lay.total:
+    got = _expected_head(msg, lay.dims, lay.total, lay.template, lay.slots)
+    if got is None:
         return None
-    if not float(np.abs(data).max()) <= MAX_MAGNITUDE:  # NaN compares false
-        return None
-    head = data[: lay.head].tolist()
-    step = head[4]
-    rnd = head[5] if len(lay.slots) == 2 else 0.0
-    for k in lay.slots:
-        head[k] = 0.0
-    if head != lay.template or not (0 <= step < MAX_STEP and step == int(step)):
+    data, slots = got
+    step = slots[0]
+    rnd = slots[1] if len(slots) == 2 else 0.0
+    if not (0 <= step < MAX_STEP and step == int(step)):
         return None
     if not (0 <= rnd < expect.rounds and rnd == int(rnd)):
         return None
