@@ -8,6 +8,8 @@ MAP of relative positions.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -381,3 +383,76 @@ def test_multilateration_needs_ranges_and_an_unresolved_prior_is_a_clear_error()
     assert np.all(np.isfinite(g.info)) and np.all(np.diag(g.info) > 0)
     # with no measurement yet (a run of 0 steps): the anchors' centroid, weak
     assert simulate(sc, "marginal", 0, record="none").final
+
+
+def _triangle_site(edges: list[list[int]]):
+    """Three anchors (0, 1, 2) on a 10 m site and free agents 3 and 4, ranges with sigma 0.1."""
+    return scenario_from_dict({
+        "dmsmd_scenario": 1, "name": "reflections", "agents": 5, "dimension": 2, "edges": edges,
+        "positions": [[0.0, 0.0], [10.0, 0.0], [5.0, 9.0], [5.0, 3.0], [7.0, 5.0]], "anchors": [0, 1, 2],
+        "measurement": {"model": "range", "sigma": 0.1}})
+
+
+def _exact(sc) -> np.ndarray:
+    """Noise-free averaged measurements of ``sc`` (its true ranges)."""
+    e = sc.directed_edges
+    z = np.zeros((len(e), sc.z_width))
+    z[:, 0] = np.linalg.norm(sc.positions[e[:, 1]] - sc.positions[e[:, 0]], axis=1)
+    return z
+
+
+def test_an_agent_mirrored_across_two_neighbours_is_reflected_back():
+    """Agent 3 sits mirrored across the line through anchors 0 and 1 (its ranges to 0 and 1 fit
+    exactly); its range to agent 4 decides, and the reflection search moves it back in one round.
+    With all six ranges exact, nothing is left as a rival."""
+    from dmsmd_ros.core import initialization
+
+    sc = _triangle_site([[0, 3], [1, 3], [3, 4], [0, 4], [1, 4], [2, 4]])
+    z_bar = _exact(sc)
+    x = sc.positions.copy()
+    x[3] = initialization.reflect(x[3], x[0], x[1])  # (5, -3)
+    back, rival = initialization.reflection_search(sc, z_bar, x, steps=5)
+    np.testing.assert_allclose(back, sc.positions, atol=1e-6)
+    np.testing.assert_array_equal(rival, 0.0)
+
+
+def test_a_reflection_the_data_cannot_decide_is_a_rival_that_the_spread_covers():
+    """Agent 3 measures only anchors 0 and 1: its mirror image across their line fits as well.  The
+    search reports the rival (the distance between the two, 6 m); the prior's spread is at least that;
+    and the initialization used every step it may (doubling from STEPS up to MAX_STEPS) trying to
+    decide."""
+    from dmsmd_ros.core import initialization
+
+    sc = _triangle_site([[0, 3], [1, 3], [0, 4], [1, 4], [2, 4]])
+    x, rival = initialization.reflection_search(sc, _exact(sc), sc.positions.copy(), steps=5)
+    np.testing.assert_allclose(x, sc.positions, atol=1e-9)
+    assert rival[3] == pytest.approx(6.0, abs=1e-9) and rival[4] == 0.0
+    z = meas.generate(sc, 0, 100)
+    init = initialization.multilateration(sc, z)
+    assert init.rivals == 1 and init.steps == initialization.MAX_STEPS
+    assert init.spread[3] >= 6.0 - 0.5 and init.spread[4] < 2.0
+    assert initialization.multilateration(sc, z[:12]).steps == 12  # never more steps than there are
+    decided = _triangle_site([[0, 3], [1, 3], [3, 4], [0, 4], [1, 4], [2, 4]])
+    init = initialization.multilateration(decided, meas.generate(decided, 0, 100))
+    assert init.rivals == 0 and init.steps == initialization.STEPS
+
+
+def test_the_uwb_network_starts_unfolded(monkeypatch):
+    """scenarios/uwb20.yaml, sigma 0.1, seed 0: without the reflection search the refinement ends with
+    agents 4 and 11 mirrored together, about 4.5 m from the truth (the batch MAP started there stays
+    folded: a pair of agents that gradient steps cannot bring back); with it every free agent starts
+    within 1 m."""
+    from dmsmd_ros.core import initialization
+    from dmsmd_ros.core.yamlio import load_file
+
+    data = load_file(Path(__file__).resolve().parents[1] / "scenarios" / "uwb20.yaml")
+    sc = scenario_from_dict({**data, "prior": {**data["prior"], "mean": "multilateration"}})
+    z = meas.generate(sc, 0, 5)
+    free = [i for i in range(sc.n) if i not in sc.anchors]
+    init = initialization.multilateration(sc, z)
+    assert np.linalg.norm(init.positions[free] - sc.positions[free], axis=1).max() < 1.0
+    monkeypatch.setattr(initialization, "reflection_search", lambda sc, z_bar, x, steps, radius=None:
+                        (x, np.zeros(sc.n)))
+    folded = initialization.multilateration(sc, z)
+    err = np.linalg.norm(folded.positions - sc.positions, axis=1)
+    assert err[4] > 3.0 and err[11] > 3.0

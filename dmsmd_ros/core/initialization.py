@@ -15,7 +15,12 @@ what each agent could know (DESIGN.md §3 "Prior", §8):
   then Gauss-Newton on ``sum_a (||x - p_a|| - D_ia)^2 / h_ia``, ``h`` the hop count);
   (2) *refinement*: ``rounds`` damped, step-limited Jacobi Gauss-Newton steps, agent i moving only its own
   position against its neighbours' current estimates (``d`` floats per message) with all its own
-  measurements (every model), anchors fixed.  Finally agent i's prior over ``X_i`` uses each
+  measurements (every model), anchors fixed; (3) *reflections* (:func:`reflection_search`): gradient
+  steps cannot undo a flip, an agent (or an agent and a neighbour) mirrored across the line through
+  two of the agent's neighbours, so every agent tries those reflections on the measurements of the
+  agents they move (a two-hop exchange) and takes a decisive one; a reflection the data cannot rule
+  out is a *rival*, and while one remains the refinement and the search run again on twice as many
+  steps (``STEPS`` up to ``MAX_STEPS``).  Finally agent i's prior over ``X_i`` uses each
   neighbour's last estimate (one more message).  Full-state agents, whose ``X_i`` holds every
   position, need every agent's estimate: a flood of ``n d`` floats over the diameter.
 
@@ -23,11 +28,12 @@ An anchor variable keeps the weak ``prior.information`` (at its known position) 
 but its owner, whose strong anchor prior is unchanged.  The result also carries a **spread** per
 agent: ``s_i`` = the refinement's whitened residual RMS of agent i's own measurements, times
 ``SPREAD_FACTOR`` and the range noise, floored at ``SPREAD_FLOOR`` times the median measured
-range.  The resolved prior puts information ``1 / s_i^2`` (never less than ``prior.information``)
+range, and never less than the distance to a rival reflection.  The resolved prior puts
+information ``1 / s_i^2`` (never less than ``prior.information``)
 at the estimate: the expectations of the first GVI steps (paper eq. (gvi), DESIGN.md §8) are then
 taken over the region the initialization leaves open, not over a prior tens of metres wide, where
 they are meaningless for ranges of a few metres (benchmarks/nonlinear.md, "Initialization").  The
-measurements of the first ``steps`` steps are thereby used twice, with at most ``1/s^2`` of
+measurements of the first ``steps`` steps (5 to 40) are thereby used twice, with at most ``1/s^2`` of
 information: far below the ``sum_t alpha_t W`` that the run accumulates.
 """
 
@@ -39,8 +45,10 @@ import numpy as np
 
 from .scenario import Scenario, ScenarioError
 
-#: steps whose measurements the initialization averages
+#: steps whose measurements the initialization averages at first ...
 STEPS = 5
+#: ... and at most, doubling while a reflection stays a rival (:func:`multilateration`)
+MAX_STEPS = 40
 #: refinement rounds (messages of ``d`` floats each)
 ROUNDS = 300
 #: the longest refinement step, in median measured ranges
@@ -48,6 +56,15 @@ MAX_STEP = 0.25
 #: the spread: residual RMS times this factor, floored at SPREAD_FLOOR x the median range
 SPREAD_FACTOR = 3.0
 SPREAD_FLOOR = 0.1
+#: a reflection is taken when it lowers ``steps x cost`` (chi^2 units: twice the log-likelihood of the
+#: averaged measurements) by more than DECISIVE; one not taken that raises it by less than RIVAL is a
+#: rival (:func:`reflection_search`).  Between the two the data has not decided: the steps double.
+DECISIVE = 25.0
+RIVAL = 9.0
+#: refinement rounds after each round of reflections (and after each doubling of the steps)
+MOVE_ROUNDS = 100
+#: rounds of reflections at most
+REFLECTION_ROUNDS = 10
 
 
 @dataclass(frozen=True)
@@ -56,6 +73,8 @@ class Initialization:
     spread: np.ndarray  # (n,): s_i, the standard deviation its prior carries (anchors: 0)
     dv_rounds: int  # DV-distance rounds until nothing changed
     rounds: int  # refinement rounds
+    steps: int  # the steps whose measurements it used
+    rivals: int  # agents left with a rival reflection (their spread covers it)
 
 
 def has_ranges(scenario: Scenario) -> bool:
@@ -212,15 +231,143 @@ def refine(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, rounds: int, ra
     return x, rms
 
 
-def multilateration(scenario: Scenario, z: np.ndarray, steps: int = STEPS, rounds: int = ROUNDS) -> Initialization:
-    """The distributed initialization of the module docstring from the first ``steps`` steps of ``z``."""
+def edge_costs(scenario: Scenario, z_bar: np.ndarray, xi: np.ndarray, xj: np.ndarray,
+               ks: np.ndarray, group_of: np.ndarray | None = None) -> np.ndarray:
+    """``||z_k ⊖ h(x_i, x_j)||^2_{W_k}`` for the directed edges ``ks`` with their endpoints at ``xi``,
+    ``xj`` (``(..., K, d)`` each): the whitened squared residuals of one step's noise.  ``group_of``:
+    each directed edge's index in ``scenario.model_groups`` (:func:`_group_of`), if already at hand."""
+    out = np.zeros(np.broadcast_shapes(xi.shape, xj.shape)[:-1])
+    w = scenario.noise_information
+    g = (_group_of(scenario) if group_of is None else group_of)[ks]
+    for index, (model, _group) in enumerate(scenario.model_groups):
+        sel = np.flatnonzero(g == index)
+        if not len(sel):
+            continue
+        m = model.z_dim(scenario.d)
+        k = ks[sel]
+        res = model.residual(z_bar[k, :m], model.predict(xi[..., sel, :], xj[..., sel, :]))
+        out[..., sel] = np.einsum("...ka,kab,...kb->...k", res, w[k, :m, :m], res)
+    return out
+
+
+def _group_of(scenario: Scenario) -> np.ndarray:
+    out = np.zeros(len(scenario.directed_edges), dtype=int)
+    for index, (_model, group) in enumerate(scenario.model_groups):
+        out[group] = index
+    return out
+
+
+def reflect(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``p`` (``(..., d)``) mirrored across the line through ``a`` and ``b`` (2-D)."""
+    u = (b - a) / np.linalg.norm(b - a, axis=-1, keepdims=True)
+    q = p - a
+    return a + 2.0 * np.sum(q * u, axis=-1, keepdims=True) * u - q
+
+
+def _reflections(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, i: int, nbrs: list[list[int]],
+                 incident: list[np.ndarray], free: np.ndarray, group_of: np.ndarray):
+    """Every candidate of agent ``i``: the set ``S`` (``i`` alone, or ``i`` with one free neighbour)
+    mirrored across the line through two other neighbours of ``i``.  Yields ``(S, positions (P, |S|, d),
+    cost change (P,))``, the change on the measurements of the agents in ``S`` and of their neighbours
+    towards them."""
+    e = scenario.directed_edges
+    for S in [(i,)] + [(i, j) for j in nbrs[i] if free[j]]:
+        others = [k for k in nbrs[i] if k not in S]
+        if len(others) < 2:
+            continue
+        kk, ll = np.array(others)[np.array(np.triu_indices(len(others), 1))]
+        apart = np.linalg.norm(x[kk] - x[ll], axis=1) > 1e-9
+        kk, ll = kk[apart], ll[apart]
+        if not len(kk):
+            continue
+        pairs = kk
+        moved = reflect(x[list(S)][None], x[kk][:, None], x[ll][:, None])  # (P, |S|, d)
+        ks = np.unique(np.concatenate([incident[s] for s in S]))
+        ends = e[ks]  # (K, 2)
+        y_i = np.broadcast_to(x[ends[:, 0]], (len(pairs), len(ks), scenario.d)).copy()
+        y_j = y_i.copy()
+        y_j[:] = x[ends[:, 1]]
+        for slot, s in enumerate(S):
+            y_i[:, ends[:, 0] == s] = moved[:, slot][:, None]
+            y_j[:, ends[:, 1] == s] = moved[:, slot][:, None]
+        before = edge_costs(scenario, z_bar, x[ends[:, 0]], x[ends[:, 1]], ks, group_of).sum()
+        yield S, moved, edge_costs(scenario, z_bar, y_i, y_j, ks, group_of).sum(axis=1) - before
+
+
+def reflection_search(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, steps: int,
+                      radius: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Flip ambiguities left by :func:`refine`: gradient steps cannot bring back an agent and a
+    neighbour that sit mirrored together across the line through two of the agent's neighbours (nor,
+    near such a line, one agent alone).  Every free agent tries those reflections
+    (:func:`_reflections`, a two-hop exchange) on the averaged measurements of the first ``steps``
+    steps.  In a round, each agent's best reflection is taken if it lowers ``steps x cost`` by more
+    than ``DECISIVE`` and no larger improvement touches the same agents or their neighbours; then
+    ``MOVE_ROUNDS`` refinement rounds; after the first round only agents within two hops of a move try
+    again; at most ``REFLECTION_ROUNDS`` rounds.  Returns the positions and, per agent, the *rival*
+    distance: the largest displacement of a reflection that the data cannot tell from the result
+    (not taken, ``steps x`` cost change below ``RIVAL``), 0 where there is none.  The prior's spread covers
+    a rival (:func:`multilateration`), so that the run's later measurements decide between the two."""
+    n = scenario.n
+    e = scenario.directed_edges
+    free = np.ones(n, dtype=bool)
+    free[list(scenario.anchors)] = False
+    if scenario.d != 2 or not free.any():
+        return x, np.zeros(n)
+    nbrs = [sorted(set(e[e[:, 0] == i, 1].tolist()) | set(e[e[:, 1] == i, 0].tolist())) for i in range(n)]
+    incident = [np.flatnonzero((e[:, 0] == i) | (e[:, 1] == i)) for i in range(n)]
+    group_of = _group_of(scenario)
+    rivals: dict[int, dict[int, float]] = {}  # evaluating agent -> {agent: largest rival shift}
+    todo = set(np.flatnonzero(free).tolist())
+    for _ in range(REFLECTION_ROUNDS):
+        best: list[tuple[float, tuple[int, ...], np.ndarray]] = []
+        for i in sorted(todo):
+            top: tuple[float, tuple[int, ...], np.ndarray] | None = None
+            mine: dict[int, float] = {}
+            for S, moved, change in _reflections(scenario, z_bar, x, i, nbrs, incident, free, group_of):
+                change = steps * change
+                close = change < RIVAL
+                if close.any():
+                    for slot, s in enumerate(S):
+                        shift = float(np.linalg.norm(moved[close, slot] - x[s], axis=1).max())
+                        mine[s] = max(mine.get(s, 0.0), shift)
+                p = int(np.argmin(change))
+                if change[p] < -DECISIVE and (top is None or change[p] < top[0]):
+                    top = (float(change[p]), S, moved[p])
+            rivals[i] = mine
+            if top is not None:
+                best.append(top)
+        if not best:
+            break
+        x = x.copy()
+        taken: set[int] = set()
+        for _change, S, moved in sorted(best, key=lambda b: b[0]):
+            region = set(S).union(*(nbrs[s] for s in S))
+            if region & taken:
+                continue
+            taken |= region
+            x[list(S)] = moved
+        x, _ = refine(scenario, z_bar, x, MOVE_ROUNDS, radius)
+        todo = {k for j in taken for k in nbrs[j] if free[k]} | {j for j in taken if free[j]}
+    rival = np.zeros(n)
+    for mine in rivals.values():
+        for s, shift in mine.items():
+            rival[s] = max(rival[s], shift)
+    return x, rival
+
+
+def multilateration(scenario: Scenario, z: np.ndarray, steps: int = STEPS, rounds: int = ROUNDS,
+                    max_steps: int = MAX_STEPS, reflections: bool = True) -> Initialization:
+    """The distributed initialization of the module docstring from the first ``steps`` steps of ``z``;
+    while a rival remains (:func:`reflection_search`), the refinement and the search again on twice as
+    many steps, up to ``max_steps`` (and the steps ``z`` holds)."""
     if not has_ranges(scenario):
         raise ScenarioError("prior.mean: multilateration needs range measurements (bearing-only scenarios: "
                             "use 'centroid')")
-    z = np.asarray(z, dtype=float)[: max(1, steps)]
+    z = np.asarray(z, dtype=float)
     if not len(z):
         raise ValueError("multilateration needs the measurements of at least one step")
-    z_bar = mean_measurements(scenario, z)
+    steps = max(1, min(steps, len(z)))
+    z_bar = mean_measurements(scenario, z[:steps])
     ranges = edge_ranges(scenario, z_bar)
     dist, hops, dv_rounds = dv_distance(scenario, ranges)
     pa = scenario.anchor_positions
@@ -233,18 +380,30 @@ def multilateration(scenario: Scenario, z: np.ndarray, steps: int = STEPS, round
         est = multilaterate(pa, dist[i], 1.0 / np.maximum(hops[i], 1.0) ** 2)
         x[i] = centroid if est is None else est
         radius[i] = bound(pa, dist[i])[1]
-    x, rms = refine(scenario, z_bar, x, rounds, radius)
+    total = rounds
+    x, _ = refine(scenario, z_bar, x, rounds, radius)
+    rival = np.zeros(scenario.n)
+    while reflections:
+        x, rival = reflection_search(scenario, z_bar, x, steps, radius)
+        if not rival.any() or steps >= min(max_steps, len(z)):
+            break
+        steps = min(2 * steps, max_steps, len(z))
+        z_bar = mean_measurements(scenario, z[:steps])
+        x, _ = refine(scenario, z_bar, x, MOVE_ROUNDS, radius)
+        total += MOVE_ROUNDS
+    _, rms = refine(scenario, z_bar, x, 0)
     sig = float(np.sqrt(np.median(np.asarray(scenario.noise_cov)[np.isfinite(ranges), 0, 0])))
     floor = SPREAD_FLOOR * float(np.nanmedian(ranges))
-    spread = np.maximum(SPREAD_FACTOR * rms * sig, floor)
+    spread = np.maximum(np.maximum(SPREAD_FACTOR * rms * sig, floor), rival)
     spread[list(scenario.anchors)] = 0.0
-    return Initialization(x, spread, dv_rounds, rounds)
+    return Initialization(x, spread, dv_rounds, total, steps, int(np.count_nonzero(rival)))
 
 
-def resolve(scenario: Scenario, z: np.ndarray, spread: bool = True) -> Scenario:
+def resolve(scenario: Scenario, z: np.ndarray, spread: bool = True, reflections: bool = True) -> Scenario:
     """The scenario with a measurement-derived prior mean (``multilateration``) replaced by its
     per-variable means and information ``max(prior.information, 1/s_i^2)`` (``spread=False``:
-    ``prior.information``, the ablation of the benchmark); any other scenario unchanged."""
+    ``prior.information``; ``reflections=False``: without :func:`reflection_search`; both ablations
+    of the benchmark); any other scenario unchanged."""
     prior = scenario.prior
     if prior.kind(scenario.models) != "multilateration" or prior.points is not None:
         return scenario
@@ -253,7 +412,7 @@ def resolve(scenario: Scenario, z: np.ndarray, spread: bool = True) -> Scenario:
         pts[list(scenario.anchors)] = scenario.anchor_positions
         return scenario.with_options(prior=replace(prior, points=pts,
                                                    point_information=np.full(scenario.n, prior.information)))
-    init = multilateration(scenario, z)
+    init = multilateration(scenario, z, reflections=reflections)
     info = np.full(scenario.n, prior.information)
     if spread:
         info = np.maximum(info, 1.0 / np.maximum(init.spread, 1e-12) ** 2)
