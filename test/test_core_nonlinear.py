@@ -308,7 +308,7 @@ def test_the_default_prior_mean_is_chosen_from_the_measurements():
     from dmsmd_ros.core.scenario import default_prior_mean
 
     assert default_prior_mean(["relative"]) == "zero"
-    assert default_prior_mean(["bearing"]) == "centroid"
+    assert default_prior_mean(["bearing"]) == "multilateration"  # by triangulation
     assert default_prior_mean(["range"]) == "multilateration"
     assert default_prior_mean(["bearing", "range_bearing"]) == "multilateration"
     sc = _geo8()
@@ -367,14 +367,30 @@ def test_vectorized_equals_per_agent_with_the_multilateration_prior():
             np.testing.assert_allclose(gb.eta, ga.eta, rtol=0, atol=1e-12 * np.abs(ga.eta).max())
 
 
-def test_multilateration_needs_ranges_and_an_unresolved_prior_is_a_clear_error():
+def test_a_bearing_only_network_starts_from_the_triangulation():
+    """Without ranges the start is the linear triangulation (n_ij^T (x_j - x_i) = 0, damped Jacobi
+    rounds from the anchors' centroid): on geo20 with bearings of sigma 0.01 every free agent starts
+    within 1 m (the centroid is metres away), with a spread covering its error."""
+    from dmsmd_ros.core import initialization
+
+    base = make_scenario("geometric", 20, seed=1, mean_degree=5.0)
+    from dmsmd_ros.bench.nonlinear import anchor_ids
+
+    sc = make_scenario("geometric", 20, seed=1, mean_degree=5.0, anchors=anchor_ids("corners4", base.positions),
+                       measurement={"model": "bearing", "sigma": 0.01}, prior=Prior(mean="multilateration"))
+    init = initialization.multilateration(sc, meas.generate(sc, 0, 5))
+    free = [i for i in range(sc.n) if i not in sc.anchors]
+    err = np.linalg.norm(init.positions[free] - sc.positions[free], axis=1)
+    centroid = np.linalg.norm(sc.anchor_positions.mean(axis=0) - sc.positions[free], axis=1)
+    assert err.max() < 1.0 and centroid.mean() > 5.0
+    assert np.all(init.spread[free] > err) and init.rivals == 0
+    np.testing.assert_array_equal(init.positions[list(sc.anchors)], sc.anchor_positions)
+
+
+def test_an_unresolved_prior_is_a_clear_error():
     from dmsmd_ros.core import initialization
     from dmsmd_ros.core.algorithms.base import AgentContext, prior_over
 
-    bearing = make_scenario("geometric", 8, seed=1, mean_degree=5.0, anchors=[4, 3, 0],
-                            measurement={"model": "bearing", "sigma": 0.05}, prior=Prior(mean="multilateration"))
-    with pytest.raises(ScenarioError, match="needs range measurements"):
-        simulate(bearing, "marginal", 3)
     sc = _geo8()
     with pytest.raises(ScenarioError, match="computed from the first measurements"):
         prior_over(AgentContext.from_scenario(sc, 1), sc.variables[1])

@@ -43,7 +43,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .scenario import Scenario, ScenarioError
+from .scenario import Scenario
 
 #: steps whose measurements the initialization averages at first ...
 STEPS = 5
@@ -355,18 +355,55 @@ def reflection_search(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, step
     return x, rival
 
 
+def triangulate(scenario: Scenario, z_bar: np.ndarray, rounds: int, damping: float = 0.5) -> np.ndarray:
+    """A bearing-only start: the bearing ``b_ij`` of ``x_j - x_i`` is the linear equation
+    ``n_ij^T (x_j - x_i) = 0`` with ``n_ij = (-sin b_ij, cos b_ij)``.  ``rounds`` damped Jacobi
+    rounds: every free agent i solves its own equations for ``x_i``, its neighbours at their last
+    messages (``d`` floats each), from the anchors' centroid; a little Levenberg-Marquardt damping
+    towards its last position keeps an agent with one bearing where it is along that bearing."""
+    n, d = scenario.n, scenario.d
+    e = scenario.directed_edges
+    free = np.ones(n, dtype=bool)
+    free[list(scenario.anchors)] = False
+    x = scenario.positions.copy()
+    x[free] = scenario.anchor_positions.mean(axis=0)
+    obs, tgt, nn = [], [], []
+    for model, ks in scenario.model_groups:
+        if model.name not in ("bearing",):
+            continue
+        b = z_bar[ks, 0]
+        obs.append(e[ks, 0])
+        tgt.append(e[ks, 1])
+        nn.append(np.stack([-np.sin(b), np.cos(b)], axis=1))
+    if not obs:
+        return x
+    obs_a, tgt_a, nrm = np.concatenate(obs), np.concatenate(tgt), np.concatenate(nn)
+    outer = nrm[:, :, None] * nrm[:, None, :]  # (K, d, d)
+    a = np.zeros((n, d, d))
+    np.add.at(a, obs_a, outer)
+    scale = 1e-3 * np.maximum(np.trace(a, axis1=1, axis2=2), 1e-12)
+    a += scale[:, None, None] * np.eye(d)
+    for _ in range(rounds):
+        b = np.zeros((n, d))
+        np.add.at(b, obs_a, np.einsum("kab,kb->ka", outer, x[tgt_a]))
+        b += scale[:, None] * x
+        new = np.linalg.solve(a[free], b[free][..., None])[..., 0]
+        x = x.copy()
+        x[free] = (1.0 - damping) * x[free] + damping * new
+    return x
+
+
 def multilateration(scenario: Scenario, z: np.ndarray, steps: int = STEPS, rounds: int = ROUNDS,
                     max_steps: int = MAX_STEPS, reflections: bool = True) -> Initialization:
     """The distributed initialization of the module docstring from the first ``steps`` steps of ``z``;
     while a rival remains (:func:`reflection_search`), the refinement and the search again on twice as
     many steps, up to ``max_steps`` (and the steps ``z`` holds)."""
-    if not has_ranges(scenario):
-        raise ScenarioError("prior.mean: multilateration needs range measurements (bearing-only scenarios: "
-                            "use 'centroid')")
     z = np.asarray(z, dtype=float)
     if not len(z):
         raise ValueError("multilateration needs the measurements of at least one step")
     steps = max(1, min(steps, len(z)))
+    if not has_ranges(scenario):
+        return _triangulation(scenario, z[:steps], rounds)
     z_bar = mean_measurements(scenario, z[:steps])
     ranges = edge_ranges(scenario, z_bar)
     dist, hops, dv_rounds = dv_distance(scenario, ranges)
@@ -397,6 +434,20 @@ def multilateration(scenario: Scenario, z: np.ndarray, steps: int = STEPS, round
     spread = np.maximum(np.maximum(SPREAD_FACTOR * rms * sig, floor), rival)
     spread[list(scenario.anchors)] = 0.0
     return Initialization(x, spread, dv_rounds, total, steps, int(np.count_nonzero(rival)))
+
+
+def _triangulation(scenario: Scenario, z: np.ndarray, rounds: int) -> Initialization:
+    """The start of a network without ranges: :func:`triangulate` on the averaged bearings, with the
+    spread ``SPREAD_FACTOR`` x the bearing noise x the median edge length of the result (what one
+    bearing leaves open across it), floored at ``SPREAD_FLOOR`` x that length."""
+    z_bar = mean_measurements(scenario, z)
+    x = triangulate(scenario, z_bar, rounds)
+    e = scenario.directed_edges
+    length = float(np.median(np.linalg.norm(x[e[:, 1]] - x[e[:, 0]], axis=1)))
+    sig = float(np.sqrt(np.median(np.asarray(scenario.noise_cov)[:, 0, 0])))
+    spread = np.full(scenario.n, max(SPREAD_FACTOR * sig * length, SPREAD_FLOOR * length))
+    spread[list(scenario.anchors)] = 0.0
+    return Initialization(x, spread, 0, rounds, len(z), 0)
 
 
 def resolve(scenario: Scenario, z: np.ndarray, spread: bool = True, reflections: bool = True) -> Scenario:

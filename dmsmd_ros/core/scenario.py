@@ -46,13 +46,12 @@ PRIOR_MEANS = ("auto", "zero", "centroid", "multilateration")
 
 def default_prior_mean(models: Sequence[str]) -> str:
     """The prior mean chosen from the measurements (``prior.mean: auto``, the default): ``zero``
-    for relative positions (closed form, indifferent to the start), ``centroid`` for bearing-only
-    networks, ``multilateration`` (:mod:`.initialization`) wherever an edge measures a range."""
+    for relative positions (closed form, indifferent to the start), else ``multilateration``
+    (:mod:`.initialization`: from the ranges where edges measure them, by triangulation for
+    bearing-only networks)."""
     names = set(models)
     if names <= {"relative"}:
         return "zero"
-    if names <= {"bearing"}:
-        return "centroid"
     return "multilateration"
 
 
