@@ -37,7 +37,8 @@ def files(tmp_path_factory):
     text = uwb.read_text()
     nonlinear = {}
     for key, old, new in [("lidar", "model: range", "model: lidar"), ("sigma0", "sigma: 0.1}", "sigma: 0}"),
-                          ("one_anchor", "anchors: [0, 1, 2, 3]", "anchors: [0]")]:
+                          ("one_anchor", "anchors: [0, 1, 2, 3]", "anchors: [0]"),
+                          ("auto_start", "mean: centroid}", "mean: auto}")]:
         nonlinear[key] = d / f"{key}.yaml"
         assert old in text
         nonlinear[key].write_text(text.replace(old, new))
@@ -77,11 +78,28 @@ CASES = [
     ("agent", ["-p", "agent_id:=5", "-p", "scenario:={lidar}"], "unknown measurement model 'lidar'"),
     ("world", ["-p", "scenario:={sigma0}"], "measurement.sigma must be a positive number"),
     ("agent", ["-p", "agent_id:=5", "-p", "scenario:={one_anchor}"], "3 non-collinear anchors are needed"),
+    ("agent", ["-p", "agent_id:=5", "-p", "scenario:={auto_start}"], "which the ROS nodes do not run yet"),
 ]
 
 SIMULATE_CASES = [("junk", "not UTF-8"), ("billion", "agents must lie in 2..10,000"), ("bomb", "aliases"),
                   ("tiny", "noise.default"), ("lidar", "unknown measurement model"),
-                  ("one_anchor", "3 non-collinear anchors")]
+                  ("one_anchor", "3 non-collinear anchors"), ("auto_start", "--prior-mean centroid")]
+
+
+def test_simulate_refuses_the_measurement_derived_start_before_the_run():
+    """Bearings with the default prior mean (auto: the triangulation start, which the nodes do not run):
+    one line, exit 2, before any node starts; with --prior-mean centroid the same network runs."""
+    env = sourced_env()
+    base = [executable("simulate", env), "--agents", "8", "--graph", "circulant:1,2", "--model", "bearing",
+            "--sigma", "0.05", "--anchors", "0,3,5", "--steps", "3", "--no-progress"]
+    out = subprocess.run(base, env=env, capture_output=True, text=True, timeout=120, cwd="/")
+    assert out.returncode == 2, (out.returncode, out.stderr)
+    err = [line for line in out.stderr.splitlines() if line.strip()]
+    assert len(err) == 1 and "'auto' resolves to it" in err[0] and "--prior-mean centroid" in err[0], out.stderr
+    assert "world" not in out.stdout + out.stderr
+    ok = subprocess.run([*base, "--prior-mean", "centroid"], env=env, capture_output=True, text=True, timeout=300,
+                        cwd="/")
+    assert ok.returncode == 0, ok.stderr[-2000:]
 
 
 def test_simulate_refuses_a_bp_algorithm_on_nonlinear_measurements(files):

@@ -168,6 +168,10 @@ class AgentNode(Node):
             raise ConfigurationError(str(exc)) from None
         self.scenario = scenario if scenario is not None else _load(p["scenario"])
         _validate(p, self.scenario)
+        try:
+            check_prior_resolvable(self.scenario)
+        except ScenarioError as exc:
+            raise ConfigurationError(f"scenario: {exc}") from None
         self.scenario = _with_pooling_parameters(p, self.scenario)
         if self.get_name() != f"agent_{p['agent_id']}":
             raise ConfigurationError(f"this node is {self.get_fully_qualified_name()} but has agent_id "
@@ -805,6 +809,20 @@ def _with_pooling_parameters(p: dict[str, Any], scenario: Scenario) -> Scenario:
 
 def _step_text(key: tuple[int, int], rounds: int) -> str:
     return f"step {key[0]}" if rounds == 1 else f"step {key[0]} round {key[1]}"
+
+
+def check_prior_resolvable(scenario: Scenario) -> None:
+    """The nodes take the prior as the scenario gives it.  The start computed from the first
+    measurements (``prior.mean: multilateration``, what ``auto`` means for ranges and bearings,
+    :mod:`dmsmd_ros.core.initialization`) is a message phase of its own that the nodes do not run
+    yet: refuse it before the run, with what to write instead."""
+    prior = scenario.prior
+    if prior.points is None and prior.kind(scenario.models) == "multilateration":
+        how = "'auto' resolves to it for range and bearing measurements" if prior.mean == "auto" else "as given"
+        raise ScenarioError(
+            f"prior.mean is 'multilateration' ({how}): the start computed from the first measurements, which the "
+            "ROS nodes do not run yet (the batch simulator does). Set the scenario's prior.mean to centroid, zero "
+            "or [x, y] (simulate: --prior-mean centroid)")
 
 
 def _load(value: str) -> Scenario:

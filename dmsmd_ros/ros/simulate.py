@@ -47,7 +47,7 @@ from ..core.gaussian import InfoGaussian, mean
 from ..core.scenario import Scenario, ScenarioError
 from ..core.simulation import simulate as batch_simulate
 from . import stop, topics
-from .agent_node import AgentNode, ConfigurationError
+from .agent_node import AgentNode, ConfigurationError, check_prior_resolvable
 from .runner import make_executor
 from .scenario_files import ScenarioNotFound, resolve
 from .tap import PublisherTap
@@ -414,6 +414,7 @@ def main(args: list[str] | None = None) -> int:
         if ns.scenario:
             ns.scenario = str(resolve(ns.scenario))
         scenario = cli.scenario_from_args(ns)
+        check_prior_resolvable(scenario)
     except (ScenarioError, ScenarioNotFound, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
