@@ -264,8 +264,9 @@ def reflect(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a + 2.0 * np.sum(q * u, axis=-1, keepdims=True) * u - q
 
 
-def _reflections(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, i: int, nbrs: list[list[int]],
-                 incident: list[np.ndarray], free: np.ndarray, group_of: np.ndarray):
+def _reflections(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, i: int,
+                 nbrs: tuple[tuple[int, ...], ...], incident: list[np.ndarray], free: np.ndarray,
+                 group_of: np.ndarray):
     """Every candidate of agent ``i``: the set ``S`` (``i`` alone, or ``i`` with one free neighbour)
     mirrored across the line through two other neighbours of ``i``.  Yields ``(S, positions (P, |S|, d),
     cost change (P,))``, the change on the measurements of the agents in ``S`` and of their neighbours
@@ -280,13 +281,11 @@ def _reflections(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, i: int, n
         kk, ll = kk[apart], ll[apart]
         if not len(kk):
             continue
-        pairs = kk
         moved = reflect(x[list(S)][None], x[kk][:, None], x[ll][:, None])  # (P, |S|, d)
         ks = np.unique(np.concatenate([incident[s] for s in S]))
         ends = e[ks]  # (K, 2)
-        y_i = np.broadcast_to(x[ends[:, 0]], (len(pairs), len(ks), scenario.d)).copy()
-        y_j = y_i.copy()
-        y_j[:] = x[ends[:, 1]]
+        y_i = np.repeat(x[ends[:, 0]][None], len(kk), axis=0)  # (P, K, d): the endpoints, S moved below
+        y_j = np.repeat(x[ends[:, 1]][None], len(kk), axis=0)
         for slot, s in enumerate(S):
             y_i[:, ends[:, 0] == s] = moved[:, slot][:, None]
             y_j[:, ends[:, 1] == s] = moved[:, slot][:, None]
@@ -308,13 +307,13 @@ def reflection_search(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, step
     (not taken, ``steps x`` cost change below ``RIVAL``), 0 where there is none.  The prior's spread covers
     a rival (:func:`multilateration`), so that the run's later measurements decide between the two."""
     n = scenario.n
-    e = scenario.directed_edges
     free = np.ones(n, dtype=bool)
     free[list(scenario.anchors)] = False
     if scenario.d != 2 or not free.any():
         return x, np.zeros(n)
-    nbrs = [sorted(set(e[e[:, 0] == i, 1].tolist()) | set(e[e[:, 1] == i, 0].tolist())) for i in range(n)]
-    incident = [np.flatnonzero((e[:, 0] == i) | (e[:, 1] == i)) for i in range(n)]
+    nbrs = scenario.neighbors
+    index = scenario.edge_index
+    incident = [np.sort([index[pair] for j in nbrs[i] for pair in ((i, j), (j, i))]) for i in range(n)]
     group_of = _group_of(scenario)
     rivals: dict[int, dict[int, float]] = {}  # evaluating agent -> {agent: largest rival shift}
     todo = set(np.flatnonzero(free).tolist())
@@ -369,7 +368,7 @@ def triangulate(scenario: Scenario, z_bar: np.ndarray, rounds: int, damping: flo
     x[free] = scenario.anchor_positions.mean(axis=0)
     obs, tgt, nn = [], [], []
     for model, ks in scenario.model_groups:
-        if model.name not in ("bearing",):
+        if model.name != "bearing":
             continue
         b = z_bar[ks, 0]
         obs.append(e[ks, 0])
