@@ -139,8 +139,6 @@ def _decode_map_expected(msg: Raw, expect: MapExpect) -> MapMessage | None:
     if got is None:
         return None
     data, (step,) = got
-    if not (0 <= step < MAX_STEP and step == int(step)):
-        return None
     k = len(expect.ids)
     info = data[5 + 2 * k:]
     lo, hi = limits.INFORMATION_EIGENVALUE

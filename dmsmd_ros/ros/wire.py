@@ -245,9 +245,9 @@ def _layout(expect: Expect) -> _Layout | None:
 def _expected_head(msg: Raw, dims: tuple[tuple[str, int, int], ...], total: int, template: list[float],
                    slots: tuple[int, ...]) -> tuple[np.ndarray, list[float]] | None:
     """The first checks of every fast path: the layout exactly ``dims`` (``total`` numbers), every
-    value finite and within the magnitude limit, and the first ``len(template)`` numbers equal to
-    ``template`` but in ``slots`` (step, round), whose values are returned with the data.  None when
-    anything differs."""
+    value finite and within the magnitude limit, the first ``len(template)`` numbers equal to
+    ``template`` but in ``slots`` (the step first, then the round), whose values are returned with
+    the data, and the step a valid one.  None when anything differs."""
     f = _fields(msg)
     data = f.data
     if f.dims != dims or f.data_offset != 0 or len(data) != total:
@@ -258,7 +258,7 @@ def _expected_head(msg: Raw, dims: tuple[tuple[str, int, int], ...], total: int,
     values = [head[k] for k in slots]
     for k in slots:
         head[k] = 0.0
-    if head != template:
+    if head != template or not (0 <= values[0] < MAX_STEP and values[0] == int(values[0])):
         return None
     return data, values
 
@@ -277,8 +277,6 @@ def _decode_expected(msg: Raw, expect: Expect) -> Message | None:
     data, slots = got
     step = slots[0]
     rnd = slots[1] if len(slots) == 2 else 0.0
-    if not (0 <= step < MAX_STEP and step == int(step)):
-        return None
     if not (0 <= rnd < expect.rounds and rnd == int(rnd)):
         return None
     kd = lay.kd
