@@ -177,5 +177,58 @@ def rewrite_with_schema(src: Path, dst: Path, type_name: str, schema_text: str) 
         w.finish()
 
 
+def rewrite_messages(src: Path, dst: Path, change) -> None:
+    """A copy of ``src`` (schemas, channels, attachments, metadata) with each message's data replaced by
+    ``change(topic, data, index)`` (``index``: the message's number on its topic), a forged file."""
+    from collections import Counter
+
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    with open(src, "rb") as f, open(dst, "wb") as out:
+        reader = make_reader(f)
+        w = Writer(out)
+        header = reader.get_header()
+        w.start(profile=header.profile, library=header.library)
+        summary = reader.get_summary()
+        schema_ids = {sid: w.register_schema(s.name, s.encoding, s.data) for sid, s in summary.schemas.items()}
+        channel_ids = {cid: w.register_channel(c.topic, c.message_encoding, schema_ids[c.schema_id], c.metadata)
+                       for cid, c in summary.channels.items()}
+        seen: Counter[str] = Counter()
+        for _, channel, message in reader.iter_messages(log_time_order=True):
+            data = change(channel.topic, message.data, seen[channel.topic])
+            seen[channel.topic] += 1
+            w.add_message(channel_ids[channel.id], message.log_time, data, message.publish_time)
+        for a in reader.iter_attachments():
+            w.add_attachment(a.create_time, a.log_time, a.name, a.media_type, a.data)
+        for m in reader.iter_metadata():
+            w.add_metadata(m.name, m.metadata)
+        w.finish()
+
+
+NO_ROS = """
+import sys
+ROS = ("rclpy", "rosidl", "rpyutils", "rmw", "rcl", "ament_index_python", "builtin_interfaces", "type_description")
+
+class NoRos:  # ROS as if not installed: the report must not need it
+    def find_spec(self, name, path=None, target=None):
+        top = name.split(".")[0]
+        if top in ROS or top.startswith("rosidl") or top.endswith("_msgs") or top.endswith("_interfaces"):
+            raise ImportError(f"no ROS here: {name}")
+
+sys.meta_path.insert(0, NoRos())
+from dmsmd_ros.report.__main__ import main
+code = main(sys.argv[1:])
+assert not [m for m in sys.modules if m.split(".")[0] == "rclpy" or m.endswith("_msgs")]
+sys.exit(code)
+"""
+
+
+def report_without_ros(args: list[str]) -> subprocess.CompletedProcess:
+    """The report executable in a process where no ROS package can be imported."""
+    return subprocess.run([sys.executable, "-c", NO_ROS, *args], capture_output=True, text=True, timeout=300,
+                          cwd=Path(__file__).resolve().parents[1])
+
+
 def run(args: list[str], **kw) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, *args], capture_output=True, text=True, cwd=REPO, **kw)

@@ -8,6 +8,7 @@ MAP of relative positions.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -472,3 +473,57 @@ def test_the_uwb_network_starts_unfolded(monkeypatch):
     folded = initialization.multilateration(sc, z)
     err = np.linalg.norm(folded.positions - sc.positions, axis=1)
     assert err[4] > 3.0 and err[11] > 3.0
+
+
+# ---- a measurement stream given to simulate() is checked like the wire checks a message ----------
+
+def _mixed20(bearing_model: dict | None = None):
+    from dmsmd_ros.core.yamlio import load_file
+
+    data = load_file(Path(__file__).resolve().parents[1] / "scenarios" / "mixed20.yaml")
+    if bearing_model is not None:
+        m = data["measurement"]
+        data = {**data, "measurement": {**m, "edges": {k: bearing_model for k in m["edges"]}}}
+    return scenario_from_dict(data)
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda z, kr, kb: z.__setitem__((2, kr, 0), -0.5), r"step 2, edge \d+->\d+: a range must be non-negative"),
+    (lambda z, kr, kb: z.__setitem__((1, kb, 0), 4.0), r"step 1, edge \d+->\d+: a bearing must lie in"),
+    (lambda z, kr, kb: z.__setitem__((0, kb, 0), np.nan), r"step 0, edge \d+->\d+: NaN, infinity"),
+    (lambda z, kr, kb: z.__setitem__((2, kr, 0), 3e6), r"step 2, edge \d+->\d+: NaN, infinity or a magnitude"),
+])
+def test_simulate_rejects_a_given_stream_that_no_world_could_send(change, message):
+    sc = _mixed20()
+    z = meas.generate(sc, 0, 3)
+    assert meas.stream_problem(sc, z) is None
+    kr, kb = sc.models.index("range"), sc.models.index("bearing")
+    change(z, kr, kb)
+    with pytest.raises(ValueError, match=message):
+        simulate(sc, "marginal", 3, measurements=z)
+    assert re.search(message, meas.stream_problem(sc, z))
+
+
+def test_a_narrower_model_leaves_zeros_in_the_wider_rows():
+    sc = _mixed20({"model": "range_bearing", "sigma_range": 0.1, "sigma_bearing": 0.02})
+    assert sc.z_width == 2
+    z = meas.generate(sc, 0, 2)
+    assert meas.stream_problem(sc, z) is None
+    k = sc.models.index("range")
+    z[1, k, 1] = 0.3
+    assert re.search(r"step 1, edge .*: components beyond the model's 1 must be 0", meas.stream_problem(sc, z))
+    z[1, k, 1] = 0.0
+    kb = sc.models.index("range_bearing")
+    z[0, kb, 1] = -3.5
+    assert "a bearing must lie in" in meas.stream_problem(sc, z)
+    assert meas.stream_problem(sc, z[:, :-1]).startswith("shape")
+
+
+@pytest.mark.parametrize("name", ["relative", "range", "bearing", "range_bearing"])
+def test_the_vectorized_z_check_agrees_with_the_per_row_check(name):
+    model = likelihoods.get(name)
+    m = model.z_dim(2)
+    rows = np.random.default_rng(4).uniform(-5, 5, (400, m))
+    rows[:4, -1] = [np.pi, -np.pi, 0.0, np.nextafter(np.pi, 4)]
+    rows[4:8, 0] = [0.0, -0.0, -1e-300, np.pi]
+    assert model.z_valid(rows).tolist() == [model.z_problem(r) is None for r in rows]

@@ -56,6 +56,19 @@ def test_report_matches_the_run_and_writes_every_figure(recorded, tmp_path):
 
 
 @pytest.mark.ros
+def test_the_report_needs_no_ros(recorded, tmp_path):
+    """Where no ROS package can be imported the report writes the same summary (the agents' checks of
+    the recorded measurements run on the bytes, without message classes)."""
+    from recutil import report_without_ros
+
+    _, path, _ = recorded
+    assert report_main([str(path), "--out", str(tmp_path / "with"), "--quiet"]) == 0
+    p = report_without_ros([str(path), "--out", str(tmp_path / "without"), "--quiet"])
+    assert p.returncode == 0, p.stderr
+    assert (tmp_path / "without" / "summary.json").read_text() == (tmp_path / "with" / "summary.json").read_text()
+
+
+@pytest.mark.ros
 def test_centralized_reference_is_the_exact_posterior_of_the_recorded_measurements(recorded):
     sc, path, _ = recorded
     rec = read_recording(path)
@@ -95,6 +108,52 @@ def test_a_range_run_is_reported_with_centralized_gvi_and_the_batch_map(tmp_path
     v = json.loads((out / "summary.json").read_text())
     assert v["map_final_error"] == pytest.approx(expected, rel=1e-9)
     assert "batch MAP" in (out / "summary.md").read_text()
+
+
+@pytest.mark.ros
+def test_recorded_measurements_that_an_agent_would_reject_are_left_out(tmp_path):
+    """A forged recording: a negative range, a NaN and a measurement of a non-neighbour, each in one
+    recorded measurement message. The report passes every recorded message through the agents' own
+    check, counts the three by reason, treats them as missing (regenerated from the world's seed) and
+    gives the centralized reference of the genuine measurements."""
+    from dataclasses import replace
+
+    from recutil import rewrite_messages
+    from test_ros_sync import nonlinear_scenario
+
+    from dmsmd_ros.ros import topics, wire
+
+    sc = nonlinear_scenario("range")
+    steps, seed = 12, 2
+    path, forged = tmp_path / "range8.mcap", tmp_path / "forged.mcap"
+    ns = unique_namespace("repforge")
+    _, _, factory = record_run(path, sc, ns, steps=steps, seed=seed)
+    assert factory.error is None
+    stranger = next(j for j in range(sc.n) if j != 0 and j not in sc.neighbors[0])
+
+    def forge(topic: str, data: bytes, index: int) -> bytes:
+        if topic != topics.measurements(ns, 0) or index not in (3, 5, 7):
+            return data
+        expect = wire.MeasurementExpect(0, {j: "range" for j in sc.neighbors[0]}, sc.d, sc.z_width)
+        batch = wire.decode_measurements(data, expect)
+        first = batch.rows[0]
+        bad = {3: replace(first, z=np.array([-1.5])), 5: replace(first, z=np.array([np.nan])),
+               7: replace(first, target=stranger)}[index]
+        return wire.encode_measurements(0, batch.step, (bad, *batch.rows[1:]), sc.d, sc.z_width)
+
+    rewrite_messages(path, forged, forge)
+    genuine, rec = read_recording(path), read_recording(forged)
+    ts, means, note = analysis.centralized_reference(rec, steps)
+    ts0, means0, note0 = analysis.centralized_reference(genuine, steps)
+    assert len(ts) == len(ts0) == steps + 1 and note0 == ""
+    np.testing.assert_allclose(means, means0, rtol=0, atol=1e-12)
+    assert dict(genuine.rejected_measurements) == {}
+    assert dict(rec.rejected_measurements) == {"measurement_limits": 1, "non_finite": 1, "not_neighbor": 1}
+    assert "3 recorded measurement messages fail the agents' checks" in note and "not_neighbor: 1" in note
+    out = tmp_path / "out"
+    assert report_main([str(forged), "--out", str(out), "--quiet"]) == 0
+    v = json.loads((out / "summary.json").read_text())
+    assert v["rejected_measurements"] == {"measurement_limits": 1, "non_finite": 1, "not_neighbor": 1}
 
 
 @pytest.mark.ros

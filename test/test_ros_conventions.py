@@ -489,3 +489,33 @@ def test_the_recorder_leaves_when_the_world_has_left_after_the_run(context, tmp_
     executor.shutdown(timeout_sec=1.0)
     rec.destroy_node()
     assert stats.complete
+
+
+def test_a_late_subscriber_gets_the_world_heartbeat_with_its_seed(context):
+    """The world's heartbeat is latched and goes out when the world starts: a recorder that subscribes
+    after it (here: the world never spins, so its once-a-second timer never fires) still gets the seed
+    that the report regenerates missing measurements from."""
+    from rclpy.node import Node
+
+    from dmsmd_ros.ros import qos, wire
+    from dmsmd_ros.ros.runner import make_executor
+    from dmsmd_ros.ros.world_node import WorldNode
+
+    ns = unique_namespace("beat")
+    world = WorldNode(scenario=make_scenario("ring", 8), namespace=ns, context=context,
+                      parameter_overrides=[Parameter("seed", value=41)])
+    late = Node("late", namespace=ns, context=context, start_parameter_services=False, enable_rosout=False)
+    got: list[dict[str, str]] = []
+    late.create_subscription(wire.DiagnosticArray, topics.world_status(topics.RELATIVE),
+                             lambda m: got.append(wire.decode_status(m)), qos.heartbeat_profile())
+    executor = make_executor(context, default="single")
+    executor.add_node(late)
+    end = time.monotonic() + 20
+    while not got and time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.05)
+    offered = [i.qos_profile.durability for i in late.get_publishers_info_by_topic(topics.world_status(ns))]
+    executor.shutdown(timeout_sec=1.0)
+    late.destroy_node()
+    world.destroy_node()
+    assert got and got[0]["seed"] == "41" and got[0]["published"] == "0", got
+    assert offered == [rclpy.qos.DurabilityPolicy.TRANSIENT_LOCAL]

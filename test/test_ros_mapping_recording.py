@@ -123,6 +123,18 @@ def test_report_of_a_mapping_recording(recorded, tmp_path):
         assert 0.0 < l1 < 0.5  # better than the uninformed map (0.5 everywhere)
 
 
+def test_the_mapping_report_needs_no_ros(recorded, tmp_path):
+    from recutil import report_without_ros
+
+    from dmsmd_ros.report.__main__ import main
+
+    path = recorded[1]
+    assert main([str(path), "--out", str(tmp_path / "with"), "--quiet"]) == 0
+    p = report_without_ros([str(path), "--out", str(tmp_path / "without"), "--quiet"])
+    assert p.returncode == 0, p.stderr
+    assert (tmp_path / "without" / "summary.json").read_text() == (tmp_path / "with" / "summary.json").read_text()
+
+
 def test_map_l1_against_an_exact_answer():
     from dmsmd_ros.mapping.lidar import LabelledPoints
     from dmsmd_ros.report.mapping import Grid, map_l1

@@ -219,7 +219,8 @@ def test_world_restart_agents_wait_then_continue(tmp_path):
             120)
         listener.spin_for(0.5)
         assert done, {i: _step(listener, i) for i in range(8)}
-        assert [a.wait(timeout=30) for a in agents] == [0] * 8
+        codes = [a.wait(timeout=30) for a in agents]
+        assert codes == [0] * 8, {i: a.log_path.read_text()[-2000:] for i, a in enumerate(agents) if codes[i]}
         errs = _errors(listener, sc, range(8))
         assert max(errs.values()) < 0.5, errs
     finally:

@@ -723,7 +723,8 @@ def test_recorder_executable_records_a_multi_process_run(tmp_path):
     # measurements, the first marginals: see RecorderNode._has_other_subscriber) but has the rest, and the
     # centralized reference is still there (missing measurements regenerated from the recorded seed)
     assert values["messages_by_role"]["estimate"] >= 8 * (steps // 2)
-    assert values["central_final_error"] is not None and not any("stops at" in n for n in values["notes"])
+    assert values["central_final_error"] is not None and not any("stops at" in n for n in values["notes"]), \
+        values["notes"]
     for i, j in sc.edges:
         for topic in (f"{ns}/agent_{i}/to_{j}", f"{ns}/agent_{j}/to_{i}"):
             got = [int(m.data[4]) for m in decoded[topic]]

@@ -15,11 +15,14 @@ PROGRAM = textwrap.dedent("""
     import sys, time
     from dmsmd_ros.ros import runner
     runner.TEARDOWN_GRACE = 0.5
+    runner.TEARDOWN_LAST_RESORT = 1.0
     guard = runner._TeardownGuard(int(sys.argv[1]))
     if sys.argv[2] == "cancel":
         guard.cancel()
-        time.sleep(1.5)
+        time.sleep(2.0)
         sys.exit(3)
+    if sys.argv[2] == "gil":
+        pow(3, 10 ** 9)  # a teardown that hangs in C with the GIL held: no Python thread runs
     time.sleep(30)  # a teardown that hangs
 """)
 
@@ -32,6 +35,25 @@ def test_a_hanging_teardown_ends_with_the_exit_code_after_the_grace(code):
     assert p.returncode == code
     assert time.monotonic() - started < 15
     assert "the DDS teardown did not finish within 0.5 s" in p.stderr
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the native exit timer is Linux only")
+@pytest.mark.parametrize("code", [0, 130])
+def test_a_teardown_that_holds_the_gil_still_ends_with_the_exit_code(code):
+    started = time.monotonic()
+    p = subprocess.run([sys.executable, "-c", PROGRAM, str(code), "gil"], capture_output=True, text=True,
+                       timeout=20)
+    assert p.returncode == code, p.stderr
+    assert time.monotonic() - started < 15
+    assert "Timeout (0:00:01)!" in p.stderr  # faulthandler's stacks, then the native exit
+    assert "did not finish" not in p.stderr  # the Python thread never got to run
+
+
+def test_a_native_exit_timer_can_be_disarmed():
+    program = ("import sys, time; from dmsmd_ros.ros import exit_timer\n"
+               "t = exit_timer.arm(0.3, 7); assert t is not None; t.cancel(); t.cancel(); time.sleep(1); sys.exit(3)")
+    p = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True, timeout=20)
+    assert p.returncode == 3, p.stderr
 
 
 def test_a_finished_teardown_cancels_the_guard():

@@ -42,6 +42,9 @@ MAX_STEP_SIZE = 100.0
 
 #: largest magnitude of any number in a received message
 MAX_MAGNITUDE = 1e15
+#: largest |z| component of a measurement (a relative position or a range: two coordinates within
+#: the limits, plus noise)
+MAX_MEASUREMENT = 2 * MAX_COORDINATE + 1e5
 #: eigenvalues of a received information matrix (a marginal or a full estimate) ...
 INFORMATION_EIGENVALUE = (1e-9, 1e15)
 #: ... and its condition number

@@ -21,6 +21,7 @@ import numpy as np
 from .gaussian import InfoGaussian
 from .likelihoods import MODELS
 from .likelihoods.relative import relative_jacobian
+from .limits import MAX_MEASUREMENT
 from .scenario import Scenario
 from .stacked import STACKED_LIKELIHOOD_MAX_DIM, linear_update
 
@@ -69,6 +70,34 @@ def generate(scenario: Scenario, seed: int, steps: int) -> np.ndarray:
     if steps == 0:
         return np.zeros((0, len(scenario.directed_edges), scenario.z_width))
     return np.stack([generate_step(scenario, seed, t) for t in range(steps)])
+
+
+def _edge(row: np.ndarray) -> str:
+    return f"{int(row[0])}->{int(row[1])}"
+
+
+def stream_problem(scenario: Scenario, z: np.ndarray) -> str | None:
+    """Why ``z`` cannot be a measurement stream of ``scenario`` (None when it can): the shape
+    ``(T, E, M)``, finite values of at most ``limits.MAX_MEASUREMENT`` (the wire's bound), each
+    edge's model's own check (:meth:`PairModel.z_valid`: ranges >= 0, bearings in (-pi, pi]) and
+    zeros beyond a narrower model's components."""
+    e = scenario.directed_edges
+    if z.ndim != 3 or z.shape[1:] != (len(e), scenario.z_width):
+        return f"shape (T, {len(e)}, {scenario.z_width}) expected, got {z.shape}"
+    if z.size and not float(np.max(np.abs(z))) <= MAX_MEASUREMENT:  # NaN compares false
+        t, k = np.argwhere(~(np.abs(z) <= MAX_MEASUREMENT).all(axis=2))[0]
+        return f"step {t}, edge {_edge(e[k])}: NaN, infinity or a magnitude above {MAX_MEASUREMENT:g}"
+    for model, ks in scenario.model_groups:
+        m = model.z_dim(scenario.d)
+        if np.any(z[:, ks, m:]):
+            t, r = np.argwhere(np.any(z[:, ks, m:], axis=2))[0]
+            return f"step {t}, edge {_edge(e[ks[r]])}: components beyond the model's {m} must be 0"
+        rows = z[:, ks, :m].reshape(-1, m)
+        bad = np.flatnonzero(~model.z_valid(rows))
+        if bad.size:
+            t, r = divmod(int(bad[0]), len(ks))
+            return f"step {t}, edge {_edge(e[ks[r]])}: {model.z_problem(rows[bad[0]])}"
+    return None
 
 
 def for_agent(scenario: Scenario, z_step: np.ndarray, agent: int, t: int) -> list[Measurement]:

@@ -122,7 +122,9 @@ def simulate(
     """Run ``algorithm`` for ``steps`` synchronous steps; deterministic for ``seed``.
 
     ``measurements`` (``(T, E, d)``) replaces the generated stream (e.g. to run
-    several algorithms on the same data, which the seed already guarantees).
+    several algorithms on the same data, which the seed already guarantees); it is checked as the
+    wire checks a world's message (:func:`.measurements.stream_problem`), a ``ValueError`` naming
+    the first step and edge that fails.
     ``path``: ``"agents"``, ``"vectorized"`` or ``"auto"`` (vectorized where available).
     """
     if steps < 0:
@@ -131,6 +133,9 @@ def simulate(
     z = meas.generate(scenario, seed, steps) if measurements is None else np.asarray(measurements, dtype=float)
     if z.shape != (steps, len(scenario.directed_edges), scenario.z_width):
         raise ValueError(f"measurements must have shape {(steps, len(scenario.directed_edges), scenario.z_width)}")
+    problem = meas.stream_problem(scenario, z) if measurements is not None else None
+    if problem is not None:
+        raise ValueError(f"measurements: {problem}")
     from .initialization import resolve
 
     scenario = resolve(scenario, z)  # a measurement-derived prior mean (multilateration), else unchanged

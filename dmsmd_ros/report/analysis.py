@@ -152,6 +152,10 @@ def _measurement_steps(rec: Recording, last_step: int) -> tuple[np.ndarray, list
                      f"from the world's seed {seed}; every recorded measurement equals its regenerated value")
     if noise_mismatch:
         notes.append(f"{noise_mismatch} recorded noise covariances differ from the scenario's")
+    if rec.rejected_measurements:
+        by_reason = ", ".join(f"{r}: {n}" for r, n in sorted(rec.rejected_measurements.items()))
+        notes.append(f"{sum(rec.rejected_measurements.values())} recorded measurement messages fail the agents' "
+                     f"checks ({by_reason}) and are treated as missing")
     return (np.stack(zs) if zs else np.zeros((0, len(sc.directed_edges), m_width))), notes
 
 
@@ -254,6 +258,7 @@ def summary_values(rec: Recording, ser: Series) -> dict[str, object]:
         "messages": rec.messages,
         "messages_by_role": dict(sorted(rec.counts.items())),
         "undecodable_messages": rec.bad_messages,
+        "rejected_measurements": dict(sorted(rec.rejected_measurements.items())),
         "duration_s": ((rec.last_ns - rec.first_ns) / 1e9) if rec.first_ns is not None else 0.0,
         "last_step": ser.last_step,
         "step_mapping": ser.step_mapping,

@@ -65,6 +65,8 @@ class Recording:
     marginal_count: dict[int, int] = field(default_factory=lambda: defaultdict(int))  # step -> messages
     consensus: dict[int, float] = field(default_factory=dict)  # step -> max mean gap over edges
     measurements: dict[int, dict[int, np.ndarray]] = field(default_factory=lambda: defaultdict(dict))
+    #: recorded measurement messages that fail the agents' own checks, by reason (left out)
+    rejected_measurements: dict[str, int] = field(default_factory=lambda: defaultdict(int))
     world_status: dict[str, str] = field(default_factory=dict)  # the world's latest heartbeat
     markers: int = 0
     bad_messages: int = 0
@@ -72,6 +74,7 @@ class Recording:
     last_ns: int | None = None
     _pending: dict[tuple[int, int, int], tuple[tuple[int, ...], np.ndarray, np.ndarray]] = field(
         default_factory=dict, repr=False)
+    _measurement_data: list[tuple[int, bytes]] = field(default_factory=list, repr=False)  # checked after the scan
 
     @property
     def agents(self) -> list[int]:
@@ -161,6 +164,7 @@ def read_recording(path: str | Path) -> Recording:
             rec.scenario_problem = f"the stored scenario is invalid: {exc}"
     else:
         rec.scenario_problem = "no scenario stored in the recording"
+    _check_measurements(rec)
     if not rec.topics:
         what = f"{len(channels)} channels" if channels else "no channels"
         if rec.problem and not channels:
@@ -220,7 +224,7 @@ def _message(rec: Recording, topic: str, role_name: str, log_ns: int, data: byte
             if st and "step" in st[0].values:
                 rec.status[role.agent].append((h.stamp_ns, int(st[0].values["step"]), st[0].values))  # type: ignore
         elif role_name == "measurements":
-            _measurements(rec, role.agent, data)  # type: ignore[arg-type]
+            rec._measurement_data.append((role.agent, bytes(data)))  # type: ignore[arg-type]
         elif role_name == "world_status":
             _, st = cdr_read.diagnostic_array(data)
             if st:
@@ -284,9 +288,38 @@ def _mean_gap(a: tuple, b: tuple) -> float | None:
     return float(np.max(np.abs(ma - mb)))
 
 
+def _check_measurements(rec: Recording) -> None:
+    """Every recorded measurement message through the agents' own check
+    (:func:`dmsmd_ros.ros.wire.decode_measurements` against the stored scenario): what an agent
+    rejects (NaN, a negative range, a bearing outside (-pi, pi], a target that is not a neighbour,
+    another model than the scenario's, ...) is counted by reason and left out, so the report treats
+    it as missing.  Without a scenario of the estimation kind nothing can be checked: none is used."""
+    data, rec._measurement_data = rec._measurement_data, []
+    sc = rec.scenario
+    if not isinstance(sc, Scenario):
+        return
+    from ..ros import wire
+
+    edge = sc.edge_index
+    expects: dict[int, wire.MeasurementExpect] = {}
+    for observer, raw in data:
+        if not 0 <= observer < sc.n:
+            rec.rejected_measurements["not_in_scenario"] += 1
+            continue
+        expect = expects.get(observer)
+        if expect is None:
+            models = {j: sc.models[edge[(observer, j)]] for j in sc.neighbors[observer]}
+            expect = expects[observer] = wire.MeasurementExpect(observer, models, sc.d, sc.z_width)
+        try:
+            wire.decode_measurements(raw, expect)
+            _measurements(rec, observer, raw)
+        except ValueError as exc:  # WireError, with its reason
+            rec.rejected_measurements[getattr(exc, "reason", "malformed")] += 1
+
+
 def _measurements(rec: Recording, observer: int, data: bytes) -> None:
     """Rows ``target, model code, z (M), R (M x M)`` of the measurement layout version 2
-    (msg_schemas/measurements.md); another version or a row width that does not match is an error."""
+    (msg_schemas/measurements.md) of a message that passed :func:`_check_measurements`."""
     header, rows, _ = _sections(data, 3)
     if len(header) != 6 or int(header[0]) != 2:
         raise ValueError("measurement message of an unknown layout (version 2 expected)")

@@ -21,10 +21,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped
-from nav_msgs.msg import OccupancyGrid
-from sensor_msgs.msg import LaserScan, PointCloud2, PointField
-from std_msgs.msg import Float64MultiArray
 
 from ..core import limits
 from ..core.diagonal import DiagGaussian
@@ -32,6 +28,7 @@ from ..mapping.algorithms.base import MapMessage, RobotContext
 from ..mapping.lidar import LabelledPoints
 from ..mapping.stream import ScanFields, quaternion_yaw
 from . import cdr
+from .msg_types import Float64MultiArray, LaserScan, OccupancyGrid, PointCloud2, PointField, PoseStamped
 from .wire import MAX_STEP, Raw, WireError, _check_values, _expected_head, _int_or_fail, _sections
 
 MAP_VERSION = 1

@@ -101,7 +101,7 @@ class MappingWorldNode(Node):
         self._pub_points = [tapped(self.create_publisher(PointCloud2, topics.robot_scan_points(rel, i), data_qos),
                                    tap) for i in range(n)] if p["publish_scan_points"] else []
         self._pub_status = tapped(self.create_publisher(wire.DiagnosticArray, topics.world_status(rel),
-                                                        qos.report_profile()), tap)
+                                                        qos.heartbeat_profile()), tap)
         self._sent = [0] * n  # next scan sequence number to publish to each robot
         self._reported: list[tuple[int, int, float]] = [(-1, -1, 0.0)] * n  # (step, scans, since)
         self._matched: set[int] = set()
@@ -116,6 +116,7 @@ class MappingWorldNode(Node):
             self._next = 0
             periodic(self, ticker, 1.0 / float(p["rate"]), self._tick)
         periodic(self, ticker, 1.0, self._heartbeat)
+        self._heartbeat()  # at once (latched): a run shorter than a second still tells its seed
         self.get_logger().info(f"mapping world: {n} robots, scans per lap {[len(s) for s in self.scans]}, "
                                f"seed {self.seed}, {p['mode']}")
 

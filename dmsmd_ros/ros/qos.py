@@ -28,6 +28,13 @@ def report_profile() -> QoSProfile:
                       durability=DurabilityPolicy.VOLATILE)
 
 
+def heartbeat_profile() -> QoSProfile:
+    """The world's heartbeat: the latest one is kept for late joiners (a recorder that subscribes
+    after the world's first heartbeat still learns the seed the measurements came from)."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
 def latched_profile() -> QoSProfile:
     """Ground truth: the last message is kept for late joiners."""
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,

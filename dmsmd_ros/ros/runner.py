@@ -18,7 +18,7 @@ from rclpy.exceptions import (
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
-from . import stop
+from . import exit_timer, stop
 
 START_ERRORS = (InvalidParameterTypeException, InvalidParameterValueException, ParameterException, ValueError)
 
@@ -50,23 +50,29 @@ def init(args: list[str] | None, context: rclpy.context.Context | None = None) -
 
 
 #: seconds the teardown of the node, executor and DDS participant may take before the process
-#: leaves anyway (with its exit code), and before it dumps every thread's stack and exits with 1
+#: leaves anyway with its exit code (one warning line); after ``TEARDOWN_LAST_RESORT`` s, should no
+#: Python thread get to run (the GIL held in C++), every thread's stack is dumped and a native
+#: thread leaves with the exit code (:mod:`.exit_timer`; exit code 1 where that is not available)
 TEARDOWN_GRACE = 10.0
-TEARDOWN_LAST_RESORT = 20.0
+TEARDOWN_LAST_RESORT = 12.0
+#: after the stack dump, so that it is complete before the native exit
+NATIVE_EXIT_AFTER_DUMP = 0.5
 
 
 class _TeardownGuard:
-    """The process leaves even if tearing down DDS hangs (seen with rclpy 7.1 / Fast DDS, about once
-    in a few hundred exits, when many peers leave at once): after ``TEARDOWN_GRACE`` s a thread
-    writes one line and calls ``os._exit`` with the code the process would have returned; should
-    that thread not get to run (the GIL held in C++), faulthandler dumps every thread's stack and
-    exits with 1 after ``TEARDOWN_LAST_RESORT`` s.  Cancelled once the teardown is over."""
+    """The process leaves even if tearing down DDS hangs (rclpy 7.1 / Fast DDS: seen in
+    ``destroy_node``, more often after a peer was killed): after ``TEARDOWN_GRACE`` s a Python
+    thread writes one line and calls ``os._exit`` with the code the process would have returned.
+    Should that thread not get to run (the GIL held in C++), faulthandler dumps every thread's stack
+    after ``TEARDOWN_LAST_RESORT`` s and a native timer calls ``_exit`` with the same code just
+    after.  Cancelled once the teardown is over."""
 
     def __init__(self, code: int) -> None:
         self._timer = threading.Timer(TEARDOWN_GRACE, self._leave, args=(code,))
         self._timer.daemon = True
         self._timer.start()
-        faulthandler.dump_traceback_later(TEARDOWN_LAST_RESORT, exit=True)
+        self._native = exit_timer.arm(TEARDOWN_LAST_RESORT + NATIVE_EXIT_AFTER_DUMP, code)
+        faulthandler.dump_traceback_later(TEARDOWN_LAST_RESORT, exit=self._native is None)
 
     @staticmethod
     def _leave(code: int) -> None:
@@ -80,6 +86,8 @@ class _TeardownGuard:
     def cancel(self) -> None:
         self._timer.cancel()
         faulthandler.cancel_dump_traceback_later()
+        if self._native is not None:
+            self._native.cancel()
 
 
 def stop_reason(done: bool) -> str:

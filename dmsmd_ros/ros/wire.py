@@ -18,10 +18,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Pose, PoseArray, PoseWithCovarianceStamped
 from scipy.linalg.lapack import dsyevd
-from std_msgs.msg import Float64MultiArray
 
 from ..core import likelihoods, limits
 from ..core.algorithms import Message
@@ -29,6 +26,15 @@ from ..core.gaussian import InfoGaussian
 from ..core.likelihoods.base import PairModel
 from ..core.measurements import Measurement
 from . import cdr
+from .msg_types import (
+    DiagnosticArray,
+    DiagnosticStatus,
+    Float64MultiArray,
+    KeyValue,
+    Pose,
+    PoseArray,
+    PoseWithCovarianceStamped,
+)
 
 VERSION = 1
 #: the marginal layout with a pooling round (``rounds`` > 1, msg_schemas/marginal.md): the header gains ``round``
@@ -44,9 +50,8 @@ MEASUREMENT_HEADER = ("version", "observer", "step", "d", "n_rows", "z_width")
 MEASUREMENT_VERSION = 2
 #: largest magnitude accepted in any field (information of 1e15 is far beyond any real run)
 MAX_MAGNITUDE = limits.MAX_MAGNITUDE
-#: largest |z| component of a measurement (a relative position or a range: two coordinates within the
-#: limits, plus noise)
-MAX_RELATIVE = 2 * limits.MAX_COORDINATE + 1e5
+#: largest |z| component of a measurement
+MAX_RELATIVE = limits.MAX_MEASUREMENT
 MAX_STEP = 2**53
 
 

@@ -108,7 +108,7 @@ class WorldNode(Node):
         self._started_at: float | None = None  # the first status heard starts the start_timeout clock
         self._released = False  # sync: step 0 goes out once every agent is up (or start_timeout)
         self._pub_status = tapped(self.create_publisher(wire.DiagnosticArray, topics.world_status(rel),
-                                                        qos.report_profile()), tap)
+                                                        qos.heartbeat_profile()), tap)
         if p["publish_truth"]:
             self._pub_truth = tapped(self.create_publisher(wire.PoseArray, topics.ground_truth(rel),
                                                            qos.latched_profile()), tap)
@@ -121,6 +121,7 @@ class WorldNode(Node):
         if p["mode"] == "async":
             periodic(self, ticker, 1.0 / float(p["rate"]), self._tick)
         periodic(self, ticker, 1.0, self._heartbeat)
+        self._heartbeat()  # at once (latched): a run shorter than a second still tells its seed
         self.get_logger().info(f"world: {sc.n} agents, {len(sc.edges)} edges, seed {self.seed}, {p['mode']}")
 
     def measurements_of(self, t: int) -> np.ndarray:
@@ -216,6 +217,8 @@ class WorldNode(Node):
             self.done = min(self.reached) >= self.steps
         elif self.steps:
             self.done = self._next_step >= self.steps
+        if self.done:
+            self._heartbeat()  # the final count of published messages
         if self.done and self.params["exit_when_done"]:
             self.get_logger().info("the run is over: leaving")
 

@@ -124,6 +124,10 @@ class PairModel:
         """Why a received ``z`` cannot be a measurement of this model (None when it can)."""
         return None
 
+    def z_valid(self, z: np.ndarray) -> np.ndarray:
+        """``z_problem(row) is None`` for every row of ``z`` (``(N, m)``), vectorized."""
+        return np.ones(len(z), dtype=bool)
+
     # ---- scenario files -------------------------------------------------------------------
     #: the keys of this model's noise parameters in a scenario file
     parameter_keys: tuple[str, ...] = ()

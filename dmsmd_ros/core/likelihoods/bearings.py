@@ -53,8 +53,11 @@ class BearingModel(PairModel):
 
     def z_problem(self, z: np.ndarray) -> str | None:
         if not -np.pi < z[0] <= np.pi:
-            return f"a bearing must lie in (-pi, pi], got {z[0]!r}"
+            return f"a bearing must lie in (-pi, pi], got {float(z[0])!r}"
         return None
+
+    def z_valid(self, z: np.ndarray) -> np.ndarray:
+        return (-np.pi < z[:, 0]) & (z[:, 0] <= np.pi)
 
     def noise_from_yaml(self, spec: Mapping[str, Any], d: int, key: str) -> np.ndarray:
         return np.array([[sigma_from_yaml(spec.get("sigma"), f"{key}.sigma") ** 2]])

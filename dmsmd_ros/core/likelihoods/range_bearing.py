@@ -42,6 +42,9 @@ class RangeBearingModel(PairModel):
     def z_problem(self, z: np.ndarray) -> str | None:
         return RANGE.z_problem(z[:1]) or BEARING.z_problem(z[1:])
 
+    def z_valid(self, z: np.ndarray) -> np.ndarray:
+        return RANGE.z_valid(z[:, :1]) & BEARING.z_valid(z[:, 1:])
+
     def noise_from_yaml(self, spec: Mapping[str, Any], d: int, key: str) -> np.ndarray:
         s_r = sigma_from_yaml(spec.get("sigma_range"), f"{key}.sigma_range")
         s_b = sigma_from_yaml(spec.get("sigma_bearing"), f"{key}.sigma_bearing")

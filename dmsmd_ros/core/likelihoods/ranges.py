@@ -71,8 +71,11 @@ class RangeModel(PairModel):
 
     def z_problem(self, z: np.ndarray) -> str | None:
         if z[0] < 0:
-            return f"a range must be non-negative, got {z[0]!r}"
+            return f"a range must be non-negative, got {float(z[0])!r}"
         return None
+
+    def z_valid(self, z: np.ndarray) -> np.ndarray:
+        return z[:, 0] >= 0
 
     def noise_from_yaml(self, spec: Mapping[str, Any], d: int, key: str) -> np.ndarray:
         return np.array([[sigma_from_yaml(spec.get("sigma"), f"{key}.sigma") ** 2]])
