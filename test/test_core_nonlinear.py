@@ -468,7 +468,7 @@ def test_the_uwb_network_starts_unfolded(monkeypatch):
     free = [i for i in range(sc.n) if i not in sc.anchors]
     init = initialization.multilateration(sc, z)
     assert np.linalg.norm(init.positions[free] - sc.positions[free], axis=1).max() < 1.0
-    monkeypatch.setattr(initialization, "reflection_search", lambda sc, z_bar, x, steps, radius=None:
+    monkeypatch.setattr(initialization, "reflection_search", lambda sc, z_bar, x, steps, *rest:
                         (x, np.zeros(sc.n)))
     folded = initialization.multilateration(sc, z)
     err = np.linalg.norm(folded.positions - sc.positions, axis=1)
@@ -527,3 +527,37 @@ def test_the_vectorized_z_check_agrees_with_the_per_row_check(name):
     rows[:4, -1] = [np.pi, -np.pi, 0.0, np.nextafter(np.pi, 4)]
     rows[4:8, 0] = [0.0, -0.0, -1e-300, np.pi]
     assert model.z_valid(rows).tolist() == [model.z_problem(r) is None for r in rows]
+
+
+def test_the_joint_refinement_reaches_the_least_squares_optimum_where_the_refinement_stops_short():
+    """geo20-range-random4 at sigma = 1, seed 8: the refinement (each agent against its neighbours held
+    still) stops with a cluster of agents 1-5 m off, 1.6 m from the least-squares optimum of the
+    averaged ranges; the joint Gauss-Newton steps, solved by block-Jacobi rounds, reach that optimum
+    (scipy's Levenberg-Marquardt on every free position at once) to 1e-6."""
+    from scipy.optimize import least_squares
+
+    from dmsmd_ros.bench.nonlinear import CASES, build
+    from dmsmd_ros.core import initialization as init
+
+    sc = build(next(c for c in CASES if c.name == "geo20-range-random4"), 1.0)
+    z_bar = init.mean_measurements(sc, meas.generate(sc, 8, 40))
+    e = sc.directed_edges
+    free = np.array([i not in sc.anchors for i in range(sc.n)])
+    dist, hops, _ = init.dv_distance(sc, init.edge_ranges(sc, z_bar))
+    x = sc.positions.copy()
+    for i in np.flatnonzero(free):
+        x[i] = init.multilaterate(sc.anchor_positions, dist[i], 1.0 / np.maximum(hops[i], 1.0) ** 2)
+    x, _ = init.refine(sc, z_bar, x, init.ROUNDS)
+
+    def residuals(v: np.ndarray) -> np.ndarray:
+        y = x.copy()
+        y[free] = v.reshape(-1, 2)
+        model = likelihoods.get("range")
+        res = model.residual(z_bar, model.predict(y[e[:, 0]], y[e[:, 1]]))[:, 0]
+        return np.sqrt(sc.noise_information[:, 0, 0]) * res
+
+    sol = least_squares(residuals, x[free].ravel(), method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    optimum = x.copy()
+    optimum[free] = sol.x.reshape(-1, 2)
+    assert np.abs(x - optimum).max() > 1.0
+    np.testing.assert_allclose(init.joint_refine(sc, z_bar, x, steps=40), optimum, rtol=0, atol=1e-6)

@@ -85,6 +85,8 @@ ABLATION_CASES = ("uwb20-range", "geo20-range-corners4")
 WEAK_INIT = {"spread": False}
 #: the initialization without its reflection search (core/initialization.reflection_search)
 NO_REFLECTIONS = {"reflections": False}
+#: the initialization without its joint Gauss-Newton steps (core/initialization.joint_refine)
+NO_JOINT = {"joint": False}
 ABLATION = (
     ("default", {}),
     ("rule linearized", {"gvi": replace(DEFAULT_GVI, rule="linearized")}),
@@ -97,6 +99,7 @@ ABLATION = (
      {"prior_mean": "centroid", "gvi": replace(DEFAULT_GVI, iterations=10), "step_size": StepSize("ramp", 1.0, 200)}),
     ("multilateration, weak prior information", {"prior_mean": "multilateration", "init": WEAK_INIT}),
     ("multilateration without the reflection search", {"prior_mean": "multilateration", "init": NO_REFLECTIONS}),
+    ("multilateration without the joint steps", {"prior_mean": "multilateration", "init": NO_JOINT}),
     ("centroid, linearized rule", {"prior_mean": "centroid", "gvi": replace(DEFAULT_GVI, rule="linearized")}),
     ("paper's explicit step (iterations 1, constant step, mean zero)",
      {"gvi": replace(DEFAULT_GVI, iterations=1), "step_size": StepSize(), "prior_mean": "zero"}),
@@ -112,7 +115,9 @@ INIT_NOTE = (
     "a good start do not: the start and its width, not the estimator, fold the runs. The default prior mean is "
     "now chosen from the measurements (`prior.mean: auto`): where edges measure ranges, a distributed "
     "multilateration (core/initialization.py: DV-distance to the anchors over the neighbours' messages, "
-    "multilateration, then damped Jacobi Gauss-Newton refinement on each agent's own ranges, and a search over "
+    "multilateration, then damped Jacobi Gauss-Newton refinement on each agent's own ranges, joint Gauss-Newton "
+    "steps of the whole network solved by block-Jacobi rounds, which move a deformed cluster of agents together, "
+    "and a search over "
     "the flips that gradient steps cannot undo: an agent, or an agent and a neighbour, mirrored across the line "
     "through two of its neighbours; from the first 5 steps, doubled up to 40 while the data cannot rule a flip "
     "out) gives each variable a mean, with information 1/s² from its own residuals (s at least a tenth of the "
@@ -121,7 +126,8 @@ INIT_NOTE = (
     "anchors' centroid). "
     "'init error': the mean error of that start over the "
     "free agents. The ablation compares it with the centroid, the weak prior at the same start, the start without "
-    "the flip search, iterations, the tempered start and the linearized rule. 'marginal_measurements': marginal "
+    "the flip search, the start without the joint steps, iterations, the tempered start and the linearized rule. "
+    "'marginal_measurements': marginal "
     "DMSMD with consensus on measurements (pooled reading, likelihood scale n, split prior).")
 
 

@@ -15,11 +15,15 @@ what each agent could know (DESIGN.md §3 "Prior", §8):
   then Gauss-Newton on ``sum_a (||x - p_a|| - D_ia)^2 / h_ia``, ``h`` the hop count);
   (2) *refinement*: ``rounds`` damped, step-limited Jacobi Gauss-Newton steps, agent i moving only its own
   position against its neighbours' current estimates (``d`` floats per message) with all its own
-  measurements (every model), anchors fixed; (3) *reflections* (:func:`reflection_search`): gradient
+  measurements (every model), anchors fixed; then (2b) *joint steps* (:func:`joint_refine`):
+  ``JOINT_STEPS`` Gauss-Newton steps of the whole network's cost, each solved by ``JOINT_ROUNDS``
+  damped block-Jacobi rounds (``d`` floats per message), which move together a cluster of agents
+  that the refinement leaves deformed (no single agent can improve it alone); (3) *reflections*
+  (:func:`reflection_search`): gradient
   steps cannot undo a flip, an agent (or an agent and a neighbour) mirrored across the line through
   two of the agent's neighbours, so every agent tries those reflections on the measurements of the
   agents they move (a two-hop exchange) and takes a decisive one; a reflection the data cannot rule
-  out is a *rival*, and while one remains the refinement and the search run again on twice as many
+  out is a *rival*, and while one remains the joint steps and the search run again on twice as many
   steps (``STEPS`` up to ``MAX_STEPS``).  Finally agent i's prior over ``X_i`` uses each
   neighbour's last estimate (one more message).  Full-state agents, whose ``X_i`` holds every
   position, need every agent's estimate: a flood of ``n d`` floats over the diameter.
@@ -39,6 +43,7 @@ information: far below the ``sum_t alpha_t W`` that the run accumulates.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -65,6 +70,12 @@ RIVAL = 9.0
 MOVE_ROUNDS = 100
 #: rounds of reflections at most
 REFLECTION_ROUNDS = 10
+#: joint Gauss-Newton steps after the refinement (:func:`joint_refine`) ...
+JOINT_STEPS = 20
+#: ... each solved by this many damped block-Jacobi rounds
+JOINT_ROUNDS = 50
+#: the messages of one :func:`joint_refine`: per step, positions, couplings, then the rounds
+JOINT_MESSAGES = JOINT_STEPS * (JOINT_ROUNDS + 2)
 
 
 @dataclass(frozen=True)
@@ -231,6 +242,83 @@ def refine(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, rounds: int, ra
     return x, rms
 
 
+def joint_refine(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, steps: int = JOINT_STEPS,
+                 rounds: int = JOINT_ROUNDS, radius: np.ndarray | None = None,
+                 damping: float = 0.5) -> np.ndarray:
+    """``steps`` Gauss-Newton steps on the whole network's cost ``sum_k ||z_k ⊖ h(x_i, x_j)||^2_{W_k}``
+    at once.  :func:`refine` moves each agent against its neighbours held still, so it stops where no
+    single agent can improve; a cluster of agents that must move together to come back stays
+    deformed (at sigma = 1 on a 20-agent network, 8 agents 2-6 m off).  Here every directed edge k =
+    (a, b) adds ``J_a^T W J_a``, ``J_b^T W J_b`` to the diagonal blocks of a and b, ``J_a^T W J_b`` to
+    the coupling of the pair, and ``J^T W r`` to the gradients (``J = dh/dx``, ``r = z ⊖ h``); the
+    system ``(H + lambda diag) delta = g`` (the Levenberg-Marquardt damping of :func:`refine`) is
+    solved by ``rounds`` damped block-Jacobi rounds, in which agent i sets ``delta_i = D_i^-1 (g_i -
+    sum_j H_ij delta_j)`` from its neighbours' last ``delta_j``.  Each step: one exchange of
+    positions, one of the couplings of the neighbours' own measurements, then the rounds (``d``
+    floats each).  A step is at most ``MAX_STEP`` x the median measured range per agent and stays
+    inside the disc ``radius`` (:func:`bound`), as in :func:`refine`."""
+    n, d = scenario.n, scenario.d
+    e = scenario.directed_edges
+    free = np.ones(n, dtype=bool)
+    free[list(scenario.anchors)] = False
+    if not free.any() or steps <= 0:
+        return x
+    w = scenario.noise_information
+    centre = scenario.anchor_positions.mean(axis=0)
+    ranges = edge_ranges(scenario, z_bar)
+    max_step = MAX_STEP * float(np.nanmedian(ranges)) if np.isfinite(ranges).any() else np.inf
+    for _ in range(steps):
+        diag = np.zeros((n, d, d))
+        grad = np.zeros((n, d))
+        rows, cols, blocks = [], [], []
+        for model, ks in scenario.model_groups:
+            m = model.z_dim(d)
+            a, b = e[ks, 0], e[ks, 1]
+            res = model.residual(z_bar[ks, :m], model.predict(x[a], x[b]))  # (K, m)
+            jac = model.jacobian(x[a], x[b])  # (K, m, 2d)
+            ja, jb = jac[..., :d], jac[..., d:]
+            wk = w[ks, :m, :m]
+            wa, wb = np.einsum("kab,kbd->kad", wk, ja), np.einsum("kab,kbd->kad", wk, jb)
+            wr = np.einsum("kab,kb->ka", wk, res)
+            np.add.at(diag, a, np.einsum("kad,kae->kde", ja, wa))
+            np.add.at(diag, b, np.einsum("kad,kae->kde", jb, wb))
+            np.add.at(grad, a, np.einsum("kad,ka->kd", ja, wr))
+            np.add.at(grad, b, np.einsum("kad,ka->kd", jb, wr))
+            coupling = np.einsum("kad,kae->kde", ja, wb)  # H_ab; H_ba is its transpose
+            rows += [a, b]
+            cols += [b, a]
+            blocks += [coupling, coupling.transpose(0, 2, 1)]
+        row, col, blk = np.concatenate(rows), np.concatenate(cols), np.concatenate(blocks)
+        keep = free[row] & free[col]  # an anchor's delta is 0: its coupling drops out
+        row, col, blk = row[keep], col[keep], blk[keep]
+        lm = diag[free] + (1e-9 + 1e-2 * np.trace(diag[free], axis1=1, axis2=2))[:, None, None] * np.eye(d)
+        inverse = np.linalg.inv(lm)
+        delta = np.zeros((n, d))
+        for _round in range(rounds):
+            rhs = grad.copy()
+            np.add.at(rhs, row, -np.einsum("kde,ke->kd", blk, delta[col]))
+            new = np.zeros((n, d))
+            new[free] = np.einsum("kde,ke->kd", inverse, rhs[free])
+            delta = (1.0 - damping) * delta + damping * new
+        norm = np.linalg.norm(delta, axis=1, keepdims=True)
+        delta *= np.minimum(1.0, max_step / np.maximum(norm, 1e-300))
+        x = x.copy()
+        x[free] += delta[free]
+        if radius is not None:
+            x[free] = _into_disc(x[free], centre, radius[free])
+    return x
+
+
+def _joint_or_refine(joint: bool) -> Callable[[Scenario, np.ndarray, np.ndarray, np.ndarray | None], np.ndarray]:
+    """What follows the first refinement, a move of the reflection search and a doubling of the steps:
+    :func:`joint_refine` (``joint``), or ``MOVE_ROUNDS`` rounds of :func:`refine` (the previous start).
+    Refinement rounds from a good configuration can raise the network's cost (every agent moves at
+    once against neighbours that move too): they are not used after the first."""
+    if joint:
+        return lambda sc, z_bar, x, radius: joint_refine(sc, z_bar, x, radius=radius)
+    return lambda sc, z_bar, x, radius: refine(sc, z_bar, x, MOVE_ROUNDS, radius)[0]
+
+
 def edge_costs(scenario: Scenario, z_bar: np.ndarray, xi: np.ndarray, xj: np.ndarray,
                ks: np.ndarray, group_of: np.ndarray | None = None) -> np.ndarray:
     """``||z_k ⊖ h(x_i, x_j)||^2_{W_k}`` for the directed edges ``ks`` with their endpoints at ``xi``,
@@ -294,14 +382,15 @@ def _reflections(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, i: int,
 
 
 def reflection_search(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, steps: int,
-                      radius: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                      radius: np.ndarray | None = None,
+                      polish: Callable[..., np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Flip ambiguities left by :func:`refine`: gradient steps cannot bring back an agent and a
     neighbour that sit mirrored together across the line through two of the agent's neighbours (nor,
     near such a line, one agent alone).  Every free agent tries those reflections
     (:func:`_reflections`, a two-hop exchange) on the averaged measurements of the first ``steps``
     steps.  In a round, each agent's best reflection is taken if it lowers ``steps x cost`` by more
     than ``DECISIVE`` and no larger improvement touches the same agents or their neighbours; then
-    ``MOVE_ROUNDS`` refinement rounds; after the first round only agents within two hops of a move try
+    ``polish`` (default :func:`joint_refine`); after the first round only agents within two hops of a move try
     again; at most ``REFLECTION_ROUNDS`` rounds.  Returns the positions and, per agent, the *rival*
     distance: the largest displacement of a reflection that the data cannot tell from the result
     (not taken, ``steps x`` cost change below ``RIVAL``), 0 where there is none.  The prior's spread covers
@@ -345,7 +434,7 @@ def reflection_search(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, step
                 continue
             taken |= region
             x[list(S)] = moved
-        x, _ = refine(scenario, z_bar, x, MOVE_ROUNDS, radius)
+        x = (polish or _joint_or_refine(True))(scenario, z_bar, x, radius)
         todo = {k for j in taken for k in nbrs[j] if free[k]} | {j for j in taken if free[j]}
     rival = np.zeros(n)
     for mine in rivals.values():
@@ -393,10 +482,11 @@ def triangulate(scenario: Scenario, z_bar: np.ndarray, rounds: int, damping: flo
 
 
 def multilateration(scenario: Scenario, z: np.ndarray, steps: int = STEPS, rounds: int = ROUNDS,
-                    max_steps: int = MAX_STEPS, reflections: bool = True) -> Initialization:
+                    max_steps: int = MAX_STEPS, reflections: bool = True, joint: bool = True) -> Initialization:
     """The distributed initialization of the module docstring from the first ``steps`` steps of ``z``;
-    while a rival remains (:func:`reflection_search`), the refinement and the search again on twice as
-    many steps, up to ``max_steps`` (and the steps ``z`` holds)."""
+    while a rival remains (:func:`reflection_search`), the joint refinement and the search again on
+    twice as many steps, up to ``max_steps`` (and the steps ``z`` holds).  ``joint=False``: the
+    previous start, :func:`refine` rounds wherever :func:`joint_refine` runs now (an ablation)."""
     z = np.asarray(z, dtype=float)
     if not len(z):
         raise ValueError("multilateration needs the measurements of at least one step")
@@ -416,17 +506,20 @@ def multilateration(scenario: Scenario, z: np.ndarray, steps: int = STEPS, round
         est = multilaterate(pa, dist[i], 1.0 / np.maximum(hops[i], 1.0) ** 2)
         x[i] = centroid if est is None else est
         radius[i] = bound(pa, dist[i])[1]
-    total = rounds
     x, _ = refine(scenario, z_bar, x, rounds, radius)
+    polish = _joint_or_refine(joint)
+    if joint:
+        x = joint_refine(scenario, z_bar, x, radius=radius)
+    total = rounds + (JOINT_MESSAGES if joint else 0)
     rival = np.zeros(scenario.n)
     while reflections:
-        x, rival = reflection_search(scenario, z_bar, x, steps, radius)
+        x, rival = reflection_search(scenario, z_bar, x, steps, radius, polish)
         if not rival.any() or steps >= min(max_steps, len(z)):
             break
         steps = min(2 * steps, max_steps, len(z))
         z_bar = mean_measurements(scenario, z[:steps])
-        x, _ = refine(scenario, z_bar, x, MOVE_ROUNDS, radius)
-        total += MOVE_ROUNDS
+        x = polish(scenario, z_bar, x, radius)
+        total += JOINT_MESSAGES if joint else MOVE_ROUNDS
     _, rms = refine(scenario, z_bar, x, 0)
     sig = float(np.sqrt(np.median(np.asarray(scenario.noise_cov)[np.isfinite(ranges), 0, 0])))
     floor = SPREAD_FLOOR * float(np.nanmedian(ranges))
@@ -449,11 +542,12 @@ def _triangulation(scenario: Scenario, z: np.ndarray, rounds: int) -> Initializa
     return Initialization(x, spread, 0, rounds, len(z), 0)
 
 
-def resolve(scenario: Scenario, z: np.ndarray, spread: bool = True, reflections: bool = True) -> Scenario:
+def resolve(scenario: Scenario, z: np.ndarray, spread: bool = True, reflections: bool = True,
+            joint: bool = True) -> Scenario:
     """The scenario with a measurement-derived prior mean (``multilateration``) replaced by its
     per-variable means and information ``max(prior.information, 1/s_i^2)`` (``spread=False``:
-    ``prior.information``; ``reflections=False``: without :func:`reflection_search`; both ablations
-    of the benchmark); any other scenario unchanged."""
+    ``prior.information``; ``reflections=False``: without :func:`reflection_search`; ``joint=False``:
+    without :func:`joint_refine`; ablations of the benchmark); any other scenario unchanged."""
     prior = scenario.prior
     if prior.kind(scenario.models) != "multilateration" or prior.points is not None:
         return scenario
@@ -462,7 +556,7 @@ def resolve(scenario: Scenario, z: np.ndarray, spread: bool = True, reflections:
         pts[list(scenario.anchors)] = scenario.anchor_positions
         return scenario.with_options(prior=replace(prior, points=pts,
                                                    point_information=np.full(scenario.n, prior.information)))
-    init = multilateration(scenario, z, reflections=reflections)
+    init = multilateration(scenario, z, reflections=reflections, joint=joint)
     info = np.full(scenario.n, prior.information)
     if spread:
         info = np.maximum(info, 1.0 / np.maximum(init.spread, 1e-12) ** 2)
