@@ -561,3 +561,22 @@ def test_the_joint_refinement_reaches_the_least_squares_optimum_where_the_refine
     optimum[free] = sol.x.reshape(-1, 2)
     assert np.abs(x - optimum).max() > 1.0
     np.testing.assert_allclose(init.joint_refine(sc, z_bar, x, steps=40), optimum, rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("name", ["range", "range_bearing"])
+def test_generated_ranges_are_never_negative(name):
+    """Two agents 0.05 m apart with sigma 0.5: about half the raw draws are below 0. The world sends
+    what the agents accept (a range >= 0), so a draw below 0 is reported as 0."""
+    model = likelihoods.get(name)
+    m = model.z_dim(2)
+    xi, xj = np.zeros((4000, 2)), np.tile([0.05, 0.0], (4000, 1))
+    w = np.random.default_rng(2).standard_normal((4000, m))
+    z = model.sample(xi, xj, np.broadcast_to(0.5 * np.eye(m), (4000, m, m)), w)
+    assert (z[:, 0] == 0).mean() > 0.4 and model.z_valid(z).all()
+    keep = z[:, 0] > 0
+    np.testing.assert_allclose(z[keep, 0], 0.05 + 0.5 * w[keep, 0], rtol=0, atol=1e-15)
+
+
+def test_every_generated_stream_passes_the_stream_check():
+    sc = _mixed20({"model": "range_bearing", "sigma_range": 2.0, "sigma_bearing": 0.5})
+    assert meas.stream_problem(sc, meas.generate(sc, 3, 50)) is None

@@ -39,6 +39,12 @@ class RangeBearingModel(PairModel):
     def second_derivatives(self, xi: np.ndarray, xj: np.ndarray) -> np.ndarray:
         return np.concatenate([RANGE.second_derivatives(xi, xj), BEARING.second_derivatives(xi, xj)], axis=-3)
 
+    def sample(self, xi: np.ndarray, xj: np.ndarray, noise_chol: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """The range floored at 0, as :meth:`.ranges.RangeModel.sample`."""
+        z = super().sample(xi, xj, noise_chol, w)
+        z[..., 0] = np.maximum(z[..., 0], 0.0)
+        return z
+
     def z_problem(self, z: np.ndarray) -> str | None:
         return RANGE.z_problem(z[:1]) or BEARING.z_problem(z[1:])
 

@@ -69,6 +69,12 @@ class RangeModel(PairModel):
         ``z >= 0``; the pair ``[-I, I]`` doubles it."""
         return 2.0 * float(w[0, 0])
 
+    def sample(self, xi: np.ndarray, xj: np.ndarray, noise_chol: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """A range draw floored at 0: a radio reports no negative distance, and the agents reject one
+        (:meth:`z_problem`).  The likelihood stays the model's Gaussian, misspecified only for pairs
+        within a few sigma of each other."""
+        return np.maximum(super().sample(xi, xj, noise_chol, w), 0.0)
+
     def z_problem(self, z: np.ndarray) -> str | None:
         if z[0] < 0:
             return f"a range must be non-negative, got {float(z[0])!r}"
