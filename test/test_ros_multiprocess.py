@@ -154,7 +154,9 @@ def test_killed_agent_is_dropped_then_rejoins_after_restart(tmp_path, rounds):
     save_scenario(sc, path)
     ns = unique_namespace("kill")
     env = sourced_env()
-    args = ["-p", "timeout:=1.0", "-p", "silence_after:=3", "-p", "status_every:=5", "-p", f"rounds:={rounds}"]
+    # estimates every 5th step: the test's listener shares 2 cores with 9 processes at full speed
+    args = ["-p", "timeout:=1.0", "-p", "silence_after:=3", "-p", "status_every:=5", "-p", "estimate_every:=5",
+            "-p", f"rounds:={rounds}"]
     listener = Listener(8, ns)
     world, agents = start_network(path, 8, ns, 0, 3, env, agent_args=args)
     procs = [world, *agents]
@@ -168,7 +170,8 @@ def test_killed_agent_is_dropped_then_rejoins_after_restart(tmp_path, rounds):
         # the neighbours notice the silence, drop agent 3 and keep going
         assert listener.spin_until(
             lambda: all("3" in listener.status.get(j, {}).get("silent_neighbors", "").split(",") for j in (2, 4))
-            and min(_step(listener, i) for i in others) >= killed_at + 60, 120)
+            and min(_step(listener, i) for i in others) >= killed_at + 60, 120), (
+            killed_at, {i: (_step(listener, i), listener.status.get(i, {}).get("silent_neighbors")) for i in others})
         errs = _errors(listener, sc, others)
         assert all(np.isfinite(e) for e in errs.values())
         assert np.mean(list(errs.values())) < err_at_kill  # still improving without agent 3
