@@ -691,7 +691,10 @@ def test_recorder_executable_records_a_multi_process_run(tmp_path):
                 any(s.node_name == "recorder_reader" for s in probe.node.get_subscriptions_info_by_topic(
                     topics.status(ns, i))) for i in range(8)), 120)
 
-    world, agents = start_network(scenario_file, 8, ns, steps, seed, env, before_world=recorder_sees_every_agent)
+    # the world stays up after the run (a 30-step run ends within a second of its start): the recorder is
+    # sure to see its latched heartbeat, whose seed the report regenerates the missed first measurements from
+    world, agents = start_network(scenario_file, 8, ns, steps, seed, env, before_world=recorder_sees_every_agent,
+                                  world_args=["-p", "exit_when_done:=false"])
     try:
         _, rec_err = rec.communicate(timeout=150)
         rec_err = "".join(seen) + rec_err
