@@ -155,31 +155,10 @@ def mismatches(path: Path, published: dict[str, list[tuple[bytes, Any]]], reader
     return problems
 
 
-def rewrite_with_schema(src: Path, dst: Path, type_name: str, schema_text: str) -> None:
-    """A copy of ``src`` whose schema of ``type_name`` is replaced (a deliberately wrong file)."""
-    from mcap.reader import make_reader
-    from mcap.writer import Writer
-
-    with open(src, "rb") as f, open(dst, "wb") as out:
-        reader = make_reader(f)
-        w = Writer(out)
-        header = reader.get_header()
-        w.start(profile=header.profile, library=header.library)
-        summary = reader.get_summary()
-        schema_ids = {}
-        for sid, s in summary.schemas.items():
-            data = schema_text.encode() if s.name == type_name else s.data
-            schema_ids[sid] = w.register_schema(s.name, s.encoding, data)
-        channel_ids = {cid: w.register_channel(c.topic, c.message_encoding, schema_ids[c.schema_id], c.metadata)
-                       for cid, c in summary.channels.items()}
-        for _, channel, message in reader.iter_messages(log_time_order=False):
-            w.add_message(channel_ids[channel.id], message.log_time, message.data, message.publish_time)
-        w.finish()
-
-
-def rewrite_messages(src: Path, dst: Path, change) -> None:
-    """A copy of ``src`` (schemas, channels, attachments, metadata) with each message's data replaced by
-    ``change(topic, data, index)`` (``index``: the message's number on its topic), a forged file."""
+def _rewrite(src: Path, dst: Path, schema_data, message_data, *, log_time_order: bool, extras: bool) -> None:
+    """A copy of ``src`` with each schema's data ``schema_data(schema)`` and each message's data
+    ``message_data(topic, data, index)`` (``index``: the message's number on its topic); attachments and
+    metadata copied with ``extras``."""
     from collections import Counter
 
     from mcap.reader import make_reader
@@ -191,19 +170,32 @@ def rewrite_messages(src: Path, dst: Path, change) -> None:
         header = reader.get_header()
         w.start(profile=header.profile, library=header.library)
         summary = reader.get_summary()
-        schema_ids = {sid: w.register_schema(s.name, s.encoding, s.data) for sid, s in summary.schemas.items()}
+        schema_ids = {sid: w.register_schema(s.name, s.encoding, schema_data(s)) for sid, s in summary.schemas.items()}
         channel_ids = {cid: w.register_channel(c.topic, c.message_encoding, schema_ids[c.schema_id], c.metadata)
                        for cid, c in summary.channels.items()}
         seen: Counter[str] = Counter()
-        for _, channel, message in reader.iter_messages(log_time_order=True):
-            data = change(channel.topic, message.data, seen[channel.topic])
+        for _, channel, message in reader.iter_messages(log_time_order=log_time_order):
+            data = message_data(channel.topic, message.data, seen[channel.topic])
             seen[channel.topic] += 1
             w.add_message(channel_ids[channel.id], message.log_time, data, message.publish_time)
-        for a in reader.iter_attachments():
-            w.add_attachment(a.create_time, a.log_time, a.name, a.media_type, a.data)
-        for m in reader.iter_metadata():
-            w.add_metadata(m.name, m.metadata)
+        if extras:
+            for a in reader.iter_attachments():
+                w.add_attachment(a.create_time, a.log_time, a.name, a.media_type, a.data)
+            for m in reader.iter_metadata():
+                w.add_metadata(m.name, m.metadata)
         w.finish()
+
+
+def rewrite_with_schema(src: Path, dst: Path, type_name: str, schema_text: str) -> None:
+    """A copy of ``src`` whose schema of ``type_name`` is replaced (a deliberately wrong file)."""
+    _rewrite(src, dst, lambda s: schema_text.encode() if s.name == type_name else s.data,
+             lambda topic, data, index: data, log_time_order=False, extras=False)
+
+
+def rewrite_messages(src: Path, dst: Path, change) -> None:
+    """A copy of ``src`` (schemas, channels, attachments, metadata) with each message's data replaced by
+    ``change(topic, data, index)`` (``index``: the message's number on its topic), a forged file."""
+    _rewrite(src, dst, lambda s: s.data, change, log_time_order=True, extras=True)
 
 
 NO_ROS = """

@@ -300,7 +300,6 @@ def _check_measurements(rec: Recording) -> None:
         return
     from ..ros import wire
 
-    edge = sc.edge_index
     expects: dict[int, wire.MeasurementExpect] = {}
     for observer, raw in data:
         if not 0 <= observer < sc.n:
@@ -308,8 +307,7 @@ def _check_measurements(rec: Recording) -> None:
             continue
         expect = expects.get(observer)
         if expect is None:
-            models = {j: sc.models[edge[(observer, j)]] for j in sc.neighbors[observer]}
-            expect = expects[observer] = wire.MeasurementExpect(observer, models, sc.d, sc.z_width)
+            expect = expects[observer] = wire.MeasurementExpect.of(sc, observer)
         try:
             wire.decode_measurements(raw, expect)
             _measurements(rec, observer, raw)

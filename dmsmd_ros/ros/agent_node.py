@@ -230,9 +230,7 @@ class AgentNode(Node):
             self._expect[j] = wire.Expect(self.algorithm, j, i, self.ctx.d, self.scenario.n, ids, semidefinite=bp,
                                           growth=growth, rounds=self.rounds)
         self._max_bytes = {j: e.max_bytes for j, e in self._expect.items()}
-        edge = self.scenario.edge_index
-        self._meas_expect = wire.MeasurementExpect(
-            i, {j: self.scenario.models[edge[(i, j)]] for j in self.ctx.neighbors}, self.ctx.d, self.scenario.z_width)
+        self._meas_expect = wire.MeasurementExpect.of(self.scenario, i)
         self._max_measurement_bytes = self._meas_expect.max_bytes
 
         data_qos = qos.data_profile(int(p["qos_depth"]), p["qos_reliability"])

@@ -429,6 +429,13 @@ class MeasurementExpect:
     d: int
     z_width: int
 
+    @classmethod
+    def of(cls, scenario: Any, observer: int) -> MeasurementExpect:
+        """Agent ``observer``'s expectation in ``scenario`` (a :class:`~dmsmd_ros.core.scenario.Scenario`)."""
+        edge = scenario.edge_index
+        return cls(observer, {j: scenario.models[edge[(observer, j)]] for j in scenario.neighbors[observer]},
+                   scenario.d, scenario.z_width)
+
     @property
     def max_bytes(self) -> int:
         """The largest valid message: one row per neighbour."""
