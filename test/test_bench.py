@@ -164,3 +164,43 @@ def test_claims_on_synthetic_cells() -> None:
                 cells[(g, b, a)] = Cell(g, b, a, final, final, gap, np.full(3, 2.0), curve, (1.0, 3.0))
     v = {c["claim"][:20]: c["verdict"] for c in claims.check(cells, cfg)}
     assert list(v.values()) == ["holds", "holds", "fails", "partly", "holds"], v
+
+
+def test_nonlinear_tiny(tmp_path: Path) -> None:
+    assert main(["nonlinear", "--out", str(tmp_path), "--quiet", "--cases", "geo8-range-corners3", "--seeds", "1",
+                 "--steps", "20", "--no-ablation", "--throughput-agents", "30", "--throughput-steps", "3"]) == 0
+    _outputs(tmp_path, "nonlinear")
+    data = _json(tmp_path / "nonlinear.json")
+    assert [c["sigma"] for c in data["cells"]] == [0.1, 0.5, 1.0]
+    for c in data["cells"]:
+        assert c["well_posed"] and c["map_error_mean"] > 0 and c["init_error_mean"] > 0
+        for a in c["algorithms"].values():
+            assert math.isfinite(a["final_error"]) and a["us_per_agent_step"] > 0
+    assert data["throughput"]["agents"] == 30 and data["throughput"]["agent_steps_per_second"] > 0
+    assert len(_csv(tmp_path / "nonlinear.csv")) == 15
+
+
+def _cell(ratio: dict[str, float], folded: dict[str, float], well_posed: bool = True) -> dict:
+    algs = {lab: {"ratio_to_map_median": ratio[lab], "folded_fraction": folded[lab], "nees_class": "honest"}
+            for lab in ratio}
+    algs["centralized"] = {"ratio_to_map_median": 1.0, "folded_fraction": 0.0, "nees_class": "honest"}
+    return {"well_posed": well_posed, "algorithms": algs}
+
+
+def test_nonlinear_goals_are_met_by_the_default_pooling_alone() -> None:
+    """A goal that only the consensus-on-measurements variant meets is not met: that row is for
+    comparison (met None), and the default's rows decide."""
+    from dmsmd_ros.bench.nonlinear import goals
+
+    cells = [_cell({"marginal": 1.05, "marginal_measurements": 1.02}, {"marginal": 0.1, "marginal_measurements": 0.0}),
+             _cell({"marginal": 1.14, "marginal_measurements": 1.08}, {"marginal": 0.0, "marginal_measurements": 0.0}),
+             _cell({"marginal": 50.0, "marginal_measurements": 50.0}, {"marginal": 1.0, "marginal_measurements": 1.0},
+                   well_posed=False)]
+    got = goals(cells, {"agent_steps_per_second": 12_000.0})
+    assert [g["met"] for g in got] == [False, False, None, None, True, True]
+    assert "worst cell 1.14x, 1 of 2 cells within" in got[0]["measured"]
+    assert "1 of 2 well-posed cells have folded runs" in got[1]["measured"]
+    assert "for comparison" in got[2]["goal"] and "worst cell 1.08x" in got[2]["measured"]
+    better = [_cell({"marginal": 1.05, "marginal_measurements": 1.3}, {"marginal": 0.0, "marginal_measurements": 0.2})]
+    assert [g["met"] for g in goals(better, {"agent_steps_per_second": 9_000.0})] == [True, True, None, None, True,
+                                                                                        False]

@@ -370,8 +370,9 @@ def test_vectorized_equals_per_agent_with_the_multilateration_prior():
 
 def test_a_bearing_only_network_starts_from_the_triangulation():
     """Without ranges the start is the linear triangulation (n_ij^T (x_j - x_i) = 0, damped Jacobi
-    rounds from the anchors' centroid): on geo20 with bearings of sigma 0.01 every free agent starts
-    within 1 m (the centroid is metres away), with a spread covering its error."""
+    rounds from the anchors' centroid), then joint Gauss-Newton steps on the bearings: on geo20 with
+    bearings of sigma 0.01 every free agent starts within 1 m (the centroid is metres away), with a
+    spread covering its error."""
     from dmsmd_ros.core import initialization
 
     base = make_scenario("geometric", 20, seed=1, mean_degree=5.0)
@@ -561,6 +562,48 @@ def test_the_joint_refinement_reaches_the_least_squares_optimum_where_the_refine
     optimum[free] = sol.x.reshape(-1, 2)
     assert np.abs(x - optimum).max() > 1.0
     np.testing.assert_allclose(init.joint_refine(sc, z_bar, x, steps=40), optimum, rtol=0, atol=1e-6)
+
+
+def test_the_bearing_start_reaches_the_least_squares_optimum_of_the_bearings():
+    """geo20-bearing-corners4 at sigma = 0.1, seed 0: the triangulation weighs every bearing's linear
+    equation alike and ends 1.8 m from the least-squares optimum of the averaged bearings (scipy's
+    Levenberg-Marquardt); the joint Gauss-Newton steps on the bearings reach it (1e-6 in 160 steps).
+    On uwb20 at sigma = 0.1, seed 7 (the seed that folded from the triangulation), the default start
+    (20 joint steps) is as good as that optimum on average, where the triangulation is 2 m off."""
+    from scipy.optimize import least_squares
+
+    from dmsmd_ros.bench.nonlinear import CASES, build
+    from dmsmd_ros.core import initialization as init
+
+    model = likelihoods.get("bearing")
+    for name, seed in (("geo20-bearing-corners4", 0), ("uwb20-bearing", 7)):
+        sc = build(next(c for c in CASES if c.name == name), 0.1)
+        z = meas.generate(sc, seed, init.STEPS)
+        z_bar = init.mean_measurements(sc, z)
+        e = sc.directed_edges
+        free = np.array([i not in sc.anchors for i in range(sc.n)])
+        tri = init.triangulate(sc, z_bar, init.ROUNDS)
+
+        def residuals(v: np.ndarray, sc=sc, z_bar=z_bar, e=e, free=free, tri=tri) -> np.ndarray:
+            y = tri.copy()
+            y[free] = v.reshape(-1, 2)
+            res = model.residual(z_bar, model.predict(y[e[:, 0]], y[e[:, 1]]))[:, 0]
+            return np.sqrt(sc.noise_information[:, 0, 0]) * res
+
+        sol = least_squares(residuals, tri[free].ravel(), method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+        optimum = tri.copy()
+        optimum[free] = sol.x.reshape(-1, 2)
+
+        def error(x: np.ndarray, sc=sc, free=free) -> float:
+            return float(np.linalg.norm(x[free] - sc.positions[free], axis=1).mean())
+
+        if seed == 0:
+            assert np.abs(tri - optimum).max() > 1.0
+            np.testing.assert_allclose(init.joint_refine(sc, z_bar, tri, steps=160), optimum, rtol=0, atol=1e-6)
+        else:
+            start = init.multilateration(sc, z).positions
+            assert error(tri) > 5 * error(optimum) and error(start) < 1.1 * error(optimum)
+            assert np.abs(init.multilateration(sc, z, joint=False).positions - tri).max() == 0
 
 
 @pytest.mark.parametrize("name", ["range", "range_bearing"])

@@ -80,7 +80,12 @@ MAIN = (
 )
 #: the marginal DMSMD variants the goals are reported for (label: what the README calls it)
 GOAL_VARIANTS = {"marginal": "default pooling", "marginal_measurements": "consensus on measurements"}
+#: the variant whose figures meet the goals or not: the default options
+DEFAULT_VARIANT = "marginal"
 ABLATION_CASES = ("uwb20-range", "geo20-range-corners4")
+#: the bearing start with and without its joint steps, on the bearing cell that folded from the
+#: triangulation alone (case, noise level)
+BEARING_ABLATION_CASE = ("uwb20-bearing", 0.1)
 #: the initialization with the weak prior information at its estimate (its spread not used)
 WEAK_INIT = {"spread": False}
 #: the initialization without its reflection search (core/initialization.reflection_search)
@@ -104,6 +109,10 @@ ABLATION = (
     ("paper's explicit step (iterations 1, constant step, mean zero)",
      {"gvi": replace(DEFAULT_GVI, iterations=1), "step_size": StepSize(), "prior_mean": "zero"}),
 )
+BEARING_ABLATION = (
+    ("default", {}),
+    ("triangulation without the joint steps", {"prior_mean": "multilateration", "init": NO_JOINT}),
+)
 
 
 INIT_NOTE = (
@@ -123,10 +132,13 @@ INIT_NOTE = (
     "out) gives each variable a mean, with information 1/s² from its own residuals (s at least a tenth of the "
     "median range, and at least the distance to a flip not ruled out); bearing-only networks start from the "
     "linear triangulation (each bearing a linear equation in the two positions, damped Jacobi rounds from the "
-    "anchors' centroid). "
+    "anchors' centroid), then the same joint Gauss-Newton steps on the bearings themselves: the triangulation "
+    "weighs every bearing's equation alike, so a long edge, whose bearing fixes its far end least, counts as "
+    "much as a short one (the ablation shows the triangulation alone). "
     "'init error': the mean error of that start over the "
     "free agents. The ablation compares it with the centroid, the weak prior at the same start, the start without "
-    "the flip search, the start without the joint steps, iterations, the tempered start and the linearized rule. "
+    "the flip search, the start without the joint steps (for ranges and for bearings), iterations, the tempered "
+    "start and the linearized rule. "
     "'marginal_measurements': marginal "
     "DMSMD with consensus on measurements (pooled reading, likelihood scale n, split prior).")
 
@@ -278,6 +290,9 @@ def run(ns: argparse.Namespace, out: Path, prov: dict[str, Any], log: Callable[[
             case = next(c for c in CASES if c.name == name)
             jobs += [(case, case.sigmas[0], ns.ablation_seeds, ns.steps, algs, label, changes)
                      for label, changes in ABLATION]
+        name, sigma = BEARING_ABLATION_CASE
+        case = next(c for c in CASES if c.name == name)
+        jobs += [(case, sigma, ns.seeds, ns.steps, algs, label, changes) for label, changes in BEARING_ABLATION]
     done = _run_jobs(jobs, ns.jobs, log)
     cells, ablation = done[:n_main], done[n_main:]
     tp = throughput(ns.throughput_agents, ns.throughput_steps)
@@ -332,8 +347,9 @@ def _plain_cells(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def goals(cells: list[dict[str, Any]], tp: dict[str, float]) -> list[dict[str, Any]]:
-    """The issue's goals on the well-posed cells; the marginal ones for each of GOAL_VARIANTS (met when one
-    variant meets it in every cell)."""
+    """The issue's goals on the well-posed cells.  The marginal DMSMD goals are met or not by the
+    default (``marginal``: the paper's pooling, what a user gets); each other variant of
+    GOAL_VARIANTS gets a row of its own for comparison, which meets nothing (``met`` None)."""
     well = [c for c in cells if c["well_posed"]]
     variants = [lab for lab in GOAL_VARIANTS if all(lab in c["algorithms"] for c in well)]
     worst = {lab: max((c["algorithms"][lab]["ratio_to_map_median"] for c in well), default=float("nan"))
@@ -341,15 +357,22 @@ def goals(cells: list[dict[str, Any]], tp: dict[str, float]) -> list[dict[str, A
     folds = {lab: sum(c["algorithms"][lab]["folded_fraction"] > 0 for c in well) for lab in variants}
     within = {lab: sum(c["algorithms"][lab]["ratio_to_map_median"] <= 1.10 for c in well) for lab in variants}
     honest = [c for c in well if c["algorithms"]["centralized"]["nees_class"] == "honest"]
+    out: list[dict[str, Any]] = []
+    for lab in variants:
+        default = lab == DEFAULT_VARIANT
+        suffix = "" if default else f" — {GOAL_VARIANTS[lab]}, for comparison"
+        out += [
+            {"goal": "marginal DMSMD error at T <= 1.10x the batch MAP's in every well-posed cell (median over seeds)"
+                     + suffix,
+             "measured": f"{GOAL_VARIANTS[lab]}: worst cell {worst[lab]:.2f}x, "
+                         f"{within[lab]} of {len(well)} cells within",
+             "met": worst[lab] <= 1.10 if default else None},
+            {"goal": "no folded marginal run in a well-posed cell (the MAP from the truth never folds)" + suffix,
+             "measured": f"{GOAL_VARIANTS[lab]}: {folds[lab]} of {len(well)} well-posed cells have folded runs",
+             "met": folds[lab] == 0 if default else None},
+        ]
     return [
-        {"goal": "marginal DMSMD error at T <= 1.10x the batch MAP's in every well-posed cell (median over seeds)",
-         "measured": "; ".join(f"{GOAL_VARIANTS[lab]}: worst cell {worst[lab]:.2f}x, {within[lab]} of {len(well)} "
-                               "cells within" for lab in variants),
-         "met": any(worst[lab] <= 1.10 for lab in variants)},
-        {"goal": "no folded marginal run in a well-posed cell (the MAP from the truth never folds)",
-         "measured": "; ".join(f"{GOAL_VARIANTS[lab]}: {folds[lab]} of {len(well)} well-posed cells have folded runs"
-                               for lab in variants),
-         "met": any(folds[lab] == 0 for lab in variants)},
+        *out,
         {"goal": "centralized GVI's NEES honest (inside its chi^2 interval)",
          "measured": f"{len(honest)} of {len(well)} well-posed cells", "met": len(honest) == len(well)},
         {"goal": ">= 10,000 agent-steps/s, marginal range localization at n = 1000 (2 cores)",
@@ -375,6 +398,10 @@ def _figure(path: Path, cells: list[dict[str, Any]], prov: dict[str, Any]) -> Pa
     return save(fig, path, prov)
 
 
+def _met(met: bool | None) -> str:
+    return "—" if met is None else "yes" if met else "no"
+
+
 def _body(data: dict[str, Any], cells: list[dict[str, Any]], ablation: list[dict[str, Any]]) -> str:
     from .output import num, table
 
@@ -384,7 +411,7 @@ def _body(data: dict[str, Any], cells: list[dict[str, Any]], ablation: list[dict
              f"{cfg['seeds']} seeds, T = {cfg['steps']}. Errors are over the free (non-anchor) agents; "
              f"'folded': error at T > {FOLD_FACTOR:g}x the batch MAP's (started from the truth). Ratios to the MAP are "
              "medians over seeds (the max in the CSV).", "", "## Goals", "",
-             table(["goal", "measured", "met"], [[g["goal"], g["measured"], "yes" if g["met"] else "no"]
+             table(["goal", "measured", "met"], [[g["goal"], g["measured"], _met(g["met"])]
                                                   for g in data["goals"]]), "", "## Initialization", "", INIT_NOTE,
              "", "## Every cell", ""]
     head = ["case", "σ", "well-posed", "MAP error", "init error", "algorithm", "error T", "mean error",
@@ -401,16 +428,19 @@ def _body(data: dict[str, Any], cells: list[dict[str, Any]], ablation: list[dict
     lines.append(table(head, rows))
     if ablation:
         lines += ["", "## One option at a time", "",
-                  "On " + " and ".join(ABLATION_CASES) + f" (first noise level, {ablation[0]['sigma']}...):", ""]
+                  "On " + " and ".join(ABLATION_CASES) + " at their first noise level, and the bearing start on "
+                  f"{BEARING_ABLATION_CASE[0]} at σ {BEARING_ABLATION_CASE[1]:g} (the cell that folded from the "
+                  f"triangulation alone; {{seeds}} seeds there):".format(seeds=data["config"]["seeds"]), ""]
         rows = []
         for c in ablation:
             for lab in ("centralized", "marginal"):
                 a = c["algorithms"][lab]
-                rows.append([c["case"], c["variant"], num(c.get("init_error_mean")), lab, num(a["final_error"]),
+                rows.append([c["case"], num(c["sigma"]), c["variant"], num(c.get("init_error_mean")), lab,
+                             num(a["final_error"]),
                              num(a["ratio_to_map_median"]),
                              f"{a['folded_fraction']:.0%}", f"{num(a['nees'])} ({a['nees_class']})",
                              num(a["error_1"])])
-        lines.append(table(["case", "variant", "init error", "algorithm", "error T", "/ MAP", "folded",
+        lines.append(table(["case", "σ", "variant", "init error", "algorithm", "error T", "/ MAP", "folded",
                             "NEES (class)", "error t=1"],
                            rows))
     tp = data["throughput"]

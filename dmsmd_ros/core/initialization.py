@@ -244,7 +244,7 @@ def refine(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, rounds: int, ra
 
 def joint_refine(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, steps: int = JOINT_STEPS,
                  rounds: int = JOINT_ROUNDS, radius: np.ndarray | None = None,
-                 damping: float = 0.5) -> np.ndarray:
+                 damping: float = 0.5, max_step: float | None = None) -> np.ndarray:
     """``steps`` Gauss-Newton steps on the whole network's cost ``sum_k ||z_k ⊖ h(x_i, x_j)||^2_{W_k}``
     at once.  :func:`refine` moves each agent against its neighbours held still, so it stops where no
     single agent can improve; a cluster of agents that must move together to come back stays
@@ -255,8 +255,9 @@ def joint_refine(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, steps: in
     solved by ``rounds`` damped block-Jacobi rounds, in which agent i sets ``delta_i = D_i^-1 (g_i -
     sum_j H_ij delta_j)`` from its neighbours' last ``delta_j``.  Each step: one exchange of
     positions, one of the couplings of the neighbours' own measurements, then the rounds (``d``
-    floats each).  A step is at most ``MAX_STEP`` x the median measured range per agent and stays
-    inside the disc ``radius`` (:func:`bound`), as in :func:`refine`."""
+    floats each).  A step is at most ``MAX_STEP`` x the median measured range per agent (or
+    ``max_step``: a bearing-only network measures no range) and stays inside the disc ``radius``
+    (:func:`bound`), as in :func:`refine`."""
     n, d = scenario.n, scenario.d
     e = scenario.directed_edges
     free = np.ones(n, dtype=bool)
@@ -265,8 +266,9 @@ def joint_refine(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, steps: in
         return x
     w = scenario.noise_information
     centre = scenario.anchor_positions.mean(axis=0)
-    ranges = edge_ranges(scenario, z_bar)
-    max_step = MAX_STEP * float(np.nanmedian(ranges)) if np.isfinite(ranges).any() else np.inf
+    if max_step is None:
+        ranges = edge_ranges(scenario, z_bar)
+        max_step = MAX_STEP * float(np.nanmedian(ranges)) if np.isfinite(ranges).any() else np.inf
     for _ in range(steps):
         diag = np.zeros((n, d, d))
         grad = np.zeros((n, d))
@@ -492,7 +494,7 @@ def multilateration(scenario: Scenario, z: np.ndarray, steps: int = STEPS, round
         raise ValueError("multilateration needs the measurements of at least one step")
     steps = max(1, min(steps, len(z)))
     if not has_ranges(scenario):
-        return _triangulation(scenario, z[:steps], rounds)
+        return _triangulation(scenario, z[:steps], rounds, joint)
     z_bar = mean_measurements(scenario, z[:steps])
     ranges = edge_ranges(scenario, z_bar)
     dist, hops, dv_rounds = dv_distance(scenario, ranges)
@@ -528,18 +530,25 @@ def multilateration(scenario: Scenario, z: np.ndarray, steps: int = STEPS, round
     return Initialization(x, spread, dv_rounds, total, steps, int(np.count_nonzero(rival)))
 
 
-def _triangulation(scenario: Scenario, z: np.ndarray, rounds: int) -> Initialization:
-    """The start of a network without ranges: :func:`triangulate` on the averaged bearings, with the
-    spread ``SPREAD_FACTOR`` x the bearing noise x the median edge length of the result (what one
-    bearing leaves open across it), floored at ``SPREAD_FLOOR`` x that length."""
+def _triangulation(scenario: Scenario, z: np.ndarray, rounds: int, joint: bool = True) -> Initialization:
+    """The start of a network without ranges: :func:`triangulate` on the averaged bearings, then
+    (``joint``) :func:`joint_refine` on the bearings themselves.  The triangulation weighs every
+    bearing's linear equation alike, so a long edge, whose bearing fixes its far end least, counts
+    as much as a short one; the joint steps minimize the bearings' own cost (weights ``1 / rho^2``
+    through the Jacobian) and reach its least-squares optimum.  The spread is ``SPREAD_FACTOR`` x the
+    bearing noise x the median edge length of the result (what one bearing leaves open across it),
+    floored at ``SPREAD_FLOOR`` x that length."""
     z_bar = mean_measurements(scenario, z)
     x = triangulate(scenario, z_bar, rounds)
     e = scenario.directed_edges
+    if joint:
+        length = float(np.median(np.linalg.norm(x[e[:, 1]] - x[e[:, 0]], axis=1)))
+        x = joint_refine(scenario, z_bar, x, max_step=MAX_STEP * length)
     length = float(np.median(np.linalg.norm(x[e[:, 1]] - x[e[:, 0]], axis=1)))
     sig = float(np.sqrt(np.median(np.asarray(scenario.noise_cov)[:, 0, 0])))
     spread = np.full(scenario.n, max(SPREAD_FACTOR * sig * length, SPREAD_FLOOR * length))
     spread[list(scenario.anchors)] = 0.0
-    return Initialization(x, spread, 0, rounds, len(z), 0)
+    return Initialization(x, spread, 0, rounds + (JOINT_MESSAGES if joint else 0), len(z), 0)
 
 
 def resolve(scenario: Scenario, z: np.ndarray, spread: bool = True, reflections: bool = True,
