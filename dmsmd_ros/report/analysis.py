@@ -22,7 +22,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core import likelihoods
 from ..core.algorithms import centralized
 from .recording import Recording
 
@@ -106,7 +105,6 @@ def _measurement_steps(rec: Recording, last_step: int) -> tuple[np.ndarray, list
     assert sc is not None
     e_index = sc.edge_index
     m_width = sc.z_width
-    codes = np.array([likelihoods.get(name).code for name in sc.models])
     notes: list[str] = []
     seed = rec.world_status.get("seed")
     regenerate = None
@@ -120,15 +118,13 @@ def _measurement_steps(rec: Recording, last_step: int) -> tuple[np.ndarray, list
     for t in range(last_step):
         got = rec.measurements.get(t, {})
         z = np.full((len(sc.directed_edges), m_width), np.nan)
-        for observer, rows in got.items():
-            if rows.shape[1] != 2 + m_width + m_width * m_width:
-                continue  # not this scenario's layout: treated as missing
-            for row in rows:
-                k = e_index.get((observer, int(row[0])))
-                if k is None or int(row[1]) != codes[k]:
-                    continue
-                z[k] = row[2 : 2 + m_width]
-                if not np.allclose(row[2 + m_width :].reshape(m_width, m_width), sc.noise_cov[k], rtol=1e-12, atol=0):
+        for observer, rows in got.items():  # checked as the agents check them: neighbours, the edges' models
+            for m in rows:
+                k = e_index[(observer, m.target)]
+                q = len(m.z)
+                z[k] = 0.0
+                z[k, :q] = m.z
+                if not np.allclose(m.noise_cov, sc.noise_cov[k, :q, :q], rtol=1e-12, atol=0):
                     noise_mismatch += 1
         missing = np.isnan(z).any(axis=1)
         if missing.any() or regenerate is not None:

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from ..core.measurements import Measurement
 from ..core.scenario import Scenario, ScenarioError, scenario_from_yaml
 from ..ros import cdr, cdr_read, topics
 from ..ros.schemas import ROLE_TYPES
@@ -64,7 +65,8 @@ class Recording:
     marginal_bytes: dict[int, int] = field(default_factory=lambda: defaultdict(int))  # step -> bytes
     marginal_count: dict[int, int] = field(default_factory=lambda: defaultdict(int))  # step -> messages
     consensus: dict[int, float] = field(default_factory=dict)  # step -> max mean gap over edges
-    measurements: dict[int, dict[int, np.ndarray]] = field(default_factory=lambda: defaultdict(dict))
+    #: step -> observer -> the rows of its measurement message, as the agents decode them (checked)
+    measurements: dict[int, dict[int, tuple[Measurement, ...]]] = field(default_factory=lambda: defaultdict(dict))
     #: recorded measurement messages that fail the agents' own checks, by reason (left out)
     rejected_measurements: dict[str, int] = field(default_factory=lambda: defaultdict(int))
     world_status: dict[str, str] = field(default_factory=dict)  # the world's latest heartbeat
@@ -309,20 +311,8 @@ def _check_measurements(rec: Recording) -> None:
         if expect is None:
             expect = expects[observer] = wire.MeasurementExpect.of(sc, observer)
         try:
-            wire.decode_measurements(raw, expect)
-            _measurements(rec, observer, raw)
+            batch = wire.decode_measurements(raw, expect)
         except ValueError as exc:  # WireError, with its reason
             rec.rejected_measurements[getattr(exc, "reason", "malformed")] += 1
-
-
-def _measurements(rec: Recording, observer: int, data: bytes) -> None:
-    """Rows ``target, model code, z (M), R (M x M)`` of the measurement layout version 2
-    (msg_schemas/measurements.md) of a message that passed :func:`_check_measurements`."""
-    header, rows, _ = _sections(data, 3)
-    if len(header) != 6 or int(header[0]) != 2:
-        raise ValueError("measurement message of an unknown layout (version 2 expected)")
-    step, n_rows, width = int(header[2]), int(header[4]), int(header[5])
-    row = 2 + width + width * width
-    if n_rows < 0 or width < 1 or n_rows * row != len(rows):
-        raise ValueError("measurement rows do not match their header")
-    rec.measurements[step][observer] = rows.reshape(n_rows, row).copy() if n_rows else np.zeros((0, row))
+            continue
+        rec.measurements[batch.step][observer] = batch.rows
