@@ -204,3 +204,19 @@ def test_nonlinear_goals_are_met_by_the_default_pooling_alone() -> None:
     better = [_cell({"marginal": 1.05, "marginal_measurements": 1.3}, {"marginal": 0.0, "marginal_measurements": 0.2})]
     assert [g["met"] for g in goals(better, {"agent_steps_per_second": 9_000.0})] == [True, True, None, None, True,
                                                                                         False]
+
+
+def test_nonlinear_bearing_ablation_reuses_its_main_cell(tmp_path: Path) -> None:
+    """The bearing-start ablation's default is the main table's cell of the same case and noise (same
+    seeds, steps and options): taken from it, not run twice; the variant without the joint steps
+    follows it."""
+    assert main(["nonlinear", "--out", str(tmp_path), "--quiet", "--cases", "uwb20-bearing", "--seeds", "1",
+                 "--steps", "20", "--ablation-seeds", "1", "--throughput-agents", "30", "--throughput-steps", "3"]) == 0
+    data = _json(tmp_path / "nonlinear.json")
+    bearing = [c for c in data["ablation"] if c["case"] == "uwb20-bearing"]
+    assert [c["variant"] for c in bearing] == ["default", "triangulation without the joint steps"]
+    cell = next(c for c in data["cells"] if c["case"] == "uwb20-bearing" and c["sigma"] == 0.1)
+    assert sorted(bearing[0]["algorithms"]) == ["centralized", "marginal"]
+    for lab in ("centralized", "marginal"):
+        assert bearing[0]["algorithms"][lab] == cell["algorithms"][lab]
+    assert bearing[1]["init_error_mean"] > bearing[0]["init_error_mean"]

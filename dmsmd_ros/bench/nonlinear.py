@@ -284,6 +284,7 @@ def run(ns: argparse.Namespace, out: Path, prov: dict[str, Any], log: Callable[[
     cases = [c for c in CASES if c.name in ns.cases]
     jobs: list[tuple[Any, ...]] = [(c, s, ns.seeds, ns.steps, MAIN, None, {}) for c in cases for s in c.sigmas]
     n_main = len(jobs)
+    reuse_at: int | None = None  # where the bearing ablation's default goes, when it is a main cell
     if not ns.no_ablation:
         algs = (("centralized", "centralized", {}), ("marginal", "marginal", {}))
         for name in ABLATION_CASES:
@@ -292,9 +293,17 @@ def run(ns: argparse.Namespace, out: Path, prov: dict[str, Any], log: Callable[[
                      for label, changes in ABLATION]
         name, sigma = BEARING_ABLATION_CASE
         case = next(c for c in CASES if c.name == name)
-        jobs += [(case, sigma, ns.seeds, ns.steps, algs, label, changes) for label, changes in BEARING_ABLATION]
+        # its default is a cell of the main table (same seeds, steps and options) when that table has it
+        main_cell = next((k for k, j in enumerate(jobs[:n_main]) if j[0] is case and j[1] == sigma), None)
+        reuse_at = len(jobs) - n_main if main_cell is not None else None
+        jobs += [(case, sigma, ns.seeds, ns.steps, algs, label, changes) for label, changes in BEARING_ABLATION
+                 if not (label == "default" and main_cell is not None)]
     done = _run_jobs(jobs, ns.jobs, log)
     cells, ablation = done[:n_main], done[n_main:]
+    if reuse_at is not None:
+        cell = cells[main_cell]
+        ablation.insert(reuse_at, {**cell, "variant": "default",
+                                   "algorithms": {lab: cell["algorithms"][lab] for lab, _, _ in algs}})
     tp = throughput(ns.throughput_agents, ns.throughput_steps)
     log(f"throughput {tp}")
     prov = finish(prov, time.perf_counter() - started)

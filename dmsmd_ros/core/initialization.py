@@ -535,16 +535,19 @@ def _triangulation(scenario: Scenario, z: np.ndarray, rounds: int, joint: bool =
     (``joint``) :func:`joint_refine` on the bearings themselves.  The triangulation weighs every
     bearing's linear equation alike, so a long edge, whose bearing fixes its far end least, counts
     as much as a short one; the joint steps minimize the bearings' own cost (weights ``1 / rho^2``
-    through the Jacobian) and reach its least-squares optimum.  The spread is ``SPREAD_FACTOR`` x the
-    bearing noise x the median edge length of the result (what one bearing leaves open across it),
-    floored at ``SPREAD_FLOOR`` x that length."""
+    through the Jacobian), towards its least-squares optimum (which they reach, run long enough).
+    The spread is ``SPREAD_FACTOR`` x the bearing noise x the median edge length of the result (what
+    one bearing leaves open across it), floored at ``SPREAD_FLOOR`` x that length."""
     z_bar = mean_measurements(scenario, z)
     x = triangulate(scenario, z_bar, rounds)
     e = scenario.directed_edges
+
+    def median_length(y: np.ndarray) -> float:
+        return float(np.median(np.linalg.norm(y[e[:, 1]] - y[e[:, 0]], axis=1)))
+
     if joint:
-        length = float(np.median(np.linalg.norm(x[e[:, 1]] - x[e[:, 0]], axis=1)))
-        x = joint_refine(scenario, z_bar, x, max_step=MAX_STEP * length)
-    length = float(np.median(np.linalg.norm(x[e[:, 1]] - x[e[:, 0]], axis=1)))
+        x = joint_refine(scenario, z_bar, x, max_step=MAX_STEP * median_length(x))
+    length = median_length(x)
     sig = float(np.sqrt(np.median(np.asarray(scenario.noise_cov)[:, 0, 0])))
     spread = np.full(scenario.n, max(SPREAD_FACTOR * sig * length, SPREAD_FLOOR * length))
     spread[list(scenario.anchors)] = 0.0
