@@ -601,7 +601,8 @@ class RecorderNode(Node):
                           topics.robot_verification(self.ns, i)]
                 names += [topics.map_marginal(self.ns, i, j) for j in sc.layout.neighbors[i]]
             return sum(1 for n in names if n not in self._subs and n not in self._tapped_names)
-        names = [topics.ground_truth(self.ns)]
+        # the world's latched heartbeat carries the seed the report regenerates missed measurements from
+        names = [topics.ground_truth(self.ns), topics.world_status(self.ns)]
         for i in range(sc.n):
             names += [topics.measurements(self.ns, i), topics.estimate(self.ns, i), topics.status(self.ns, i)]
             names += [topics.marginal(self.ns, i, j) for j in sc.neighbors[i]]
