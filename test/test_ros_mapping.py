@@ -255,3 +255,53 @@ def test_the_fast_and_full_checks_of_a_map_marginal_agree():
         with pytest.raises(WireError) as err:
             map_wire.decode_map_marginal(raw, expect)
         assert err.value.reason == reason
+
+
+def test_a_neighbours_marginal_after_the_wait_for_it_is_late_not_stale():
+    """Robot 1 takes steps 0 and 1 without a neighbour (a timeout, then it is silent: silence_after 1);
+    that neighbour's marginals of those steps arrive afterwards (it was itself waiting): they are late,
+    not rejected, and the first ends its silence; a copy is stale; on time again, it is pooled.  Counted
+    stale, the neighbour was never heard again, and the robot ahead ran on alone."""
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from dmsmd_ros.mapping.lidar import LabelledPoints
+    from dmsmd_ros.ros.mapper_node import MapperNode
+
+    sc = office_small()
+    me = 1
+    others = sc.layout.neighbors[me]
+    late, rest = others[0], others[1:]
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = MapperNode(scenario=sc, context=context, lightweight=True, namespace=unique_namespace("maplate"),
+                      parameter_overrides=[Parameter("robot_id", value=me), Parameter("timeout", value=60.0),
+                                           Parameter("silence_after", value=1)])
+    try:
+        node.started = True
+        rng = np.random.default_rng(0)
+        node.queue.append(LabelledPoints(rng.uniform(0, 10, (40, 2)), rng.integers(0, 2, 40)))
+
+        def marginal(sender: int, step: int) -> bytes:
+            shared = sc.layout.shared(sender, me)
+            k = len(shared)
+            return map_wire.encode_map_marginal(MapMessage(sender, me, step, DiagGaussian(shared, np.zeros(k),
+                                                                                          np.full(k, 0.5))))
+
+        for t in (0, 1):
+            for j in rest:
+                node._on_marginal_raw(j, marginal(j, t))
+            if t == 0:
+                node._advance(timed_out=True)  # the wait for `late` is over (step 1: it is silent)
+        assert node.state.step == 2 and node.counters["timeouts"] == 1 and node.silent == {late}
+        node._on_marginal_raw(late, marginal(late, 0))
+        assert node.counters["late"] == 1 and not node.rejected and not node.silent  # waited for again
+        node._on_marginal_raw(late, marginal(late, 0))  # a copy
+        assert node.rejected["stale"] == 1
+        node._on_marginal_raw(late, marginal(late, 1))
+        assert node.counters["late"] == 2 and node.rejected["stale"] == 1
+        node._on_marginal_raw(late, marginal(late, 2))  # on time again: pooled at step 2
+        assert late in node._inbox[2] and node.counters["late"] == 2
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)

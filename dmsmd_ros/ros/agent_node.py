@@ -61,6 +61,7 @@ from ..core.scenario import Scenario, ScenarioError, load_scenario
 from . import qos, topics, wire
 from .faults import ReceiveFaults
 from .graph import subscriber_matched
+from .lateness import LateMessages
 from .params import BOOL, DBL, INT, STR, ParameterTable, ReplacedParameterError, declare_all
 from .params import describe as _desc
 from .scenario_files import ScenarioNotFound, resolve
@@ -268,10 +269,7 @@ class AgentNode(Node):
         self._heard: dict[int, float] = {}
         self._listening: set[int] = set()  # neighbours whose own subscription to my messages has matched
         self._misses: Counter[int] = Counter()
-        # late messages: sender -> the highest step of its messages accepted or counted late, and the first
-        # step taken without it since its last accepted message
-        self._latest_from: dict[int, tuple[int, int]] = {}
-        self._missed_from: dict[int, tuple[int, int]] = {}
+        self._late = LateMessages()  # which message for a passed step is late, not stale (:mod:`.lateness`)
         self.silent: set[int] = set()
         self._ahead: dict[int, Message] = {}  # sender -> latest valid message two or more steps ahead
         self._step_started = time.monotonic()
@@ -339,12 +337,12 @@ class AgentNode(Node):
         key = (m.step, m.round)
         last = int(self.params["steps"])
         if key < self._key():
-            if self._is_late(sender, key):
+            if self._late.is_late(sender, key):
                 # the neighbour's next message, for a step (round) taken without it (after `timeout`, or while
                 # it was silent): genuine traffic that came too late (the neighbour was itself waiting), not
                 # a rejection.  A silent neighbour is then alive and only behind: wait for it again, or
                 # this agent runs ahead of it and every message of it arrives late.
-                self._latest_from[sender] = key
+                self._late.late(sender, key)
                 self.counters["late"] += 1
                 if sender in self.silent:
                     self._end_silence(sender)
@@ -362,8 +360,7 @@ class AgentNode(Node):
             self.counters["far_ahead"] += 1
             self._heard_from(sender)
             self.messages_received += 1
-            self._latest_from[sender] = max(key, self._latest_from.get(sender, (-1, 0)))
-            self._missed_from.pop(sender, None)
+            self._late.accepted(sender, key)
             self._ahead[sender] = m
             return
         if sender in self._inbox.get(key, ()):
@@ -372,8 +369,7 @@ class AgentNode(Node):
         # accepted: only now may it end a silence or count as evidence that I am behind
         self._heard_from(sender)
         self.messages_received += 1
-        self._latest_from[sender] = max(key, self._latest_from.get(sender, (-1, 0)))
-        self._missed_from.pop(sender, None)
+        self._late.accepted(sender, key)
         if last and m.step == last and not self.pooled:
             self.counters["after_last_step"] += 1  # a neighbour's final message: no step of mine uses it
             return
@@ -483,26 +479,12 @@ class AgentNode(Node):
             for j in inbox:
                 self._misses[j] = 0
             if len(inbox) < len(self.ctx.neighbors):
-                self._note_steps_without(self._key(), inbox)
+                self._late.taken_without(self._key(), self.ctx.neighbors, inbox)
             if self.phased:
                 self._do_combine(inbox)
             else:
                 self._do_step(inbox, self._meas.pop(t))
             self._ready_since = None
-
-    def _note_steps_without(self, key: tuple[int, int], inbox: dict[int, Message]) -> None:
-        """The step (round) ``key`` is taken without the neighbours missing from ``inbox`` (timed out,
-        or silent)."""
-        for j in self.ctx.neighbors:
-            if j not in inbox:
-                self._missed_from.setdefault(j, key)
-
-    def _is_late(self, sender: int, key: tuple[int, int]) -> bool:
-        """A message for a past ``(step, round)`` is late (not stale) when it is the sender's next one
-        (its messages come in order) and that step was taken without it; a copy of one already seen,
-        or of a step that had the sender's message, is stale."""
-        since = self._missed_from.get(sender)
-        return since is not None and since <= key and key > self._latest_from.get(sender, (-1, 0))
 
     def _start_if_ready(self) -> bool:
         """Publish the step-0 messages once neighbours listen (DDS discovery takes a moment)."""

@@ -52,6 +52,7 @@ from ..mapping.stream import ScanFields
 from . import map_wire, qos, topics, wire
 from .agent_node import MODES, ConfigurationError, watchdog_period
 from .graph import subscriber_matched
+from .lateness import LateMessages
 from .params import BOOL, DBL, INT, STR, ParameterTable, declare_all
 from .params import describe as _desc
 from .tap import PublisherTap, listened, tapped
@@ -215,6 +216,7 @@ class MapperNode(Node):
         self._heard: dict[int, float] = {}
         self._listening: set[int] = set()
         self._misses: Counter[int] = Counter()
+        self._late = LateMessages()  # which marginal for a passed step is late, not stale (:mod:`.lateness`)
         self.silent: set[int] = set()
         self._ahead: dict[int, MapMessage] = {}
         self._step_started = time.monotonic()
@@ -338,7 +340,17 @@ class MapperNode(Node):
             return
         t = self.state.step
         last = int(self.params["steps"])
+        key = (m.step, 0)
         if m.step < t:
+            if self._late.is_late(sender, key):
+                # the neighbour's next marginal, for a step taken without it: genuine traffic that came too
+                # late (it was itself waiting).  A silent neighbour is then alive and only behind: wait for
+                # it again, or this robot runs ahead of it and every marginal of it arrives late.
+                self._late.late(sender, key)
+                self.counters["late"] += 1
+                if sender in self.silent:
+                    self._end_silence(sender)
+                return
             self.reject("stale", sender, f"marginal for step {m.step}, robot is at step {t}")
             return
         if last and m.step > last:
@@ -349,12 +361,14 @@ class MapperNode(Node):
             # neighbour's latest evidence for a catch-up (as the localization agents do)
             self.counters["far_ahead"] += 1
             self._heard_from(sender)
+            self._late.accepted(sender, key)
             self._ahead[sender] = m
             return
         if sender in self._inbox.get(m.step, ()):
             self.reject("duplicate", sender, f"second marginal for step {m.step}")
             return
         self._heard_from(sender)
+        self._late.accepted(sender, key)
         if last and m.step == last:
             self.counters["after_last_step"] += 1
             return
@@ -364,11 +378,15 @@ class MapperNode(Node):
         self._advance()
 
     def _heard_from(self, sender: int) -> None:
+        """An accepted marginal from ``sender``: it is alive (its silence, if any, ends)."""
         self._heard[sender] = time.monotonic()
         if sender in self.silent:
-            self.silent.discard(sender)
-            self._misses[sender] = 0
-            self.get_logger().info(f"neighbour {sender} is back", throttle_duration_sec=10.0)
+            self._end_silence(sender)
+
+    def _end_silence(self, sender: int) -> None:
+        self.silent.discard(sender)
+        self._misses[sender] = 0
+        self.get_logger().info(f"neighbour {sender} is back", throttle_duration_sec=10.0)
 
     # ---- synchronous rounds --------------------------------------------------
     def _waiting_for(self, t: int) -> list[int]:
@@ -402,6 +420,8 @@ class MapperNode(Node):
             inbox = self._inbox.pop(t, {})
             for j in inbox:
                 self._misses[j] = 0
+            if len(inbox) < len(self.ctx.neighbors):
+                self._late.taken_without((t, 0), self.ctx.neighbors, inbox)
             self._do_step(inbox, self.queue.take(self.batch))
             self._ready_since = None
 
