@@ -177,7 +177,7 @@ def test_nonlinear_tiny(tmp_path: Path) -> None:
         for a in c["algorithms"].values():
             assert math.isfinite(a["final_error"]) and a["us_per_agent_step"] > 0
     assert data["throughput"]["agents"] == 30 and data["throughput"]["agent_steps_per_second"] > 0
-    assert len(_csv(tmp_path / "nonlinear.csv")) == 15
+    assert len(_csv(tmp_path / "nonlinear.csv")) == 18
 
 
 def _cell(ratio: dict[str, float], folded: dict[str, float], well_posed: bool = True) -> dict:
@@ -220,3 +220,20 @@ def test_nonlinear_bearing_ablation_reuses_its_main_cell(tmp_path: Path) -> None
     for lab in ("centralized", "marginal"):
         assert bearing[0]["algorithms"][lab] == cell["algorithms"][lab]
     assert bearing[1]["init_error_mean"] > bearing[0]["init_error_mean"]
+
+
+def test_nonlinear_cells_are_the_same_in_parallel_workers(tmp_path: Path) -> None:
+    """--jobs 2 runs the cells in spawned workers with single-threaded BLAS (bench/workers.py): every
+    figure but the timings is the one of the serial run."""
+    runs = {}
+    for jobs in (1, 2):
+        out = tmp_path / f"jobs{jobs}"
+        assert main(["nonlinear", "--out", str(out), "--quiet", "--cases", "geo8-range-corners3", "--seeds", "1",
+                     "--steps", "15", "--no-ablation", "--throughput-agents", "30", "--throughput-steps", "2",
+                     "--jobs", str(jobs)]) == 0
+        runs[jobs] = _json(out / "nonlinear.json")["cells"]
+    for a, b in zip(runs[1], runs[2], strict=True):
+        for lab in a["algorithms"]:
+            x = {k: v for k, v in a["algorithms"][lab].items() if k != "us_per_agent_step"}
+            y = {k: v for k, v in b["algorithms"][lab].items() if k != "us_per_agent_step"}
+            assert x == y, lab
