@@ -87,7 +87,7 @@ def test_far_ahead_marginals_are_not_pooled_only_kept_as_catch_up_evidence(conte
     assert not node.rejected and node.counters["far_ahead"] == 100 and not node._inbox
     assert node._ahead[j0].step == 5099
     # one neighbour far ahead is no evidence while the other one is not ahead
-    node._step_started -= 60.0
+    node.waits.step_started -= 60.0
     node._maybe_catch_up(node.state.step)
     assert node.state.step == 0 and node.counters["catch_ups"] == 0
     # every neighbour far ahead, in agreement (restarted after the team ran on): the agent joins them
@@ -111,7 +111,7 @@ def test_a_catch_up_never_goes_past_the_last_step(context, estimate):
         assert node.counters["after_last_step"] == 2 and not node._ahead
     else:  # the pooled estimate of the last step pools it: kept, but no catch-up to the end either
         assert node.counters["after_last_step"] == 0 and len(node._inbox[(100, 0)]) == 2
-    node._step_started -= 60.0
+    node.waits.step_started -= 60.0
     node._maybe_catch_up(node.state.step)
     assert node.state.step == 0 and node.counters["catch_ups"] == 0
     node.destroy_node()
@@ -125,7 +125,7 @@ def test_replayed_stale_messages_do_not_end_a_silence(context):
     node.silent.add(j)
     for _ in range(5):
         node._on_marginal_raw(j, _marginal(node, j, 4))  # the dead neighbour's last message, replayed
-    assert node.rejected["stale"] == 5 and j in node.silent and j not in node._heard
+    assert node.rejected["stale"] == 5 and j in node.silent and j not in node.waits.heard
     node._on_marginal_raw(j, _marginal(node, j, 10))  # a message that is accepted ends it
     assert j not in node.silent
     node.destroy_node()

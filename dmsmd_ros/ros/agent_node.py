@@ -61,7 +61,7 @@ from ..core.scenario import Scenario, ScenarioError, load_scenario
 from . import qos, topics, wire
 from .faults import ReceiveFaults
 from .graph import subscriber_matched
-from .lateness import LateMessages
+from .neighbour_waits import NeighbourWaits
 from .params import BOOL, DBL, INT, STR, ParameterTable, ReplacedParameterError, declare_all
 from .params import describe as _desc
 from .scenario_files import ScenarioNotFound, resolve
@@ -266,14 +266,14 @@ class AgentNode(Node):
         self._meas: dict[int, list[Measurement]] = {}
         self._latest: dict[int, tuple[float, Message]] = {}  # async: sender -> (received, message)
         self._latest_meas: tuple[int, list[Measurement]] | None = None
-        self._heard: dict[int, float] = {}
         self._listening: set[int] = set()  # neighbours whose own subscription to my messages has matched
-        self._misses: Counter[int] = Counter()
-        self._late = LateMessages()  # which message for a passed step is late, not stale (:mod:`.lateness`)
-        self.silent: set[int] = set()
+        # timeouts, silences, late messages and catch-ups, as the mapping robots have them (:mod:`.neighbour_waits`)
+        self.waits = NeighbourWaits(
+            self.ctx.neighbors, self.params, self.counters,
+            warn=lambda m: self.get_logger().warning(m, throttle_duration_sec=10.0),
+            info=lambda m: self.get_logger().info(m, throttle_duration_sec=10.0))
+        self.silent = self.waits.silent
         self._ahead: dict[int, Message] = {}  # sender -> latest valid message two or more steps ahead
-        self._step_started = time.monotonic()
-        self._ready_since: float | None = None
         self._last_status = 0.0
         self.faults = ReceiveFaults(float(p["drop_probability"]), float(p["max_delay"]), int(p["fault_seed"]))
 
@@ -329,7 +329,7 @@ class AgentNode(Node):
             self.reject(exc.reason, sender, exc.detail)
             return
         if self.mode == "async":
-            self._heard_from(sender)
+            self.waits.heard_from(sender)
             self.messages_received += 1
             self._latest[sender] = (time.monotonic(), m)
             return
@@ -337,15 +337,7 @@ class AgentNode(Node):
         key = (m.step, m.round)
         last = int(self.params["steps"])
         if key < self._key():
-            if self._late.is_late(sender, key):
-                # the neighbour's next message, for a step (round) taken without it (after `timeout`, or while
-                # it was silent): genuine traffic that came too late (the neighbour was itself waiting), not
-                # a rejection.  A silent neighbour is then alive and only behind: wait for it again, or
-                # this agent runs ahead of it and every message of it arrives late.
-                self._late.late(sender, key)
-                self.counters["late"] += 1
-                if sender in self.silent:
-                    self._end_silence(sender)
+            if self.waits.past(sender, key):  # late, not stale: counted, and waited for again
                 return
             self.reject("stale", sender, f"message for {_step_text(key, self.rounds)}, agent is at "
                         f"{_step_text(self._key(), self.rounds)}")
@@ -358,18 +350,16 @@ class AgentNode(Node):
             # so the inbox stays within max_future steps; only as this neighbour's latest evidence that
             # I am behind (a catch-up needs every active neighbour ahead)
             self.counters["far_ahead"] += 1
-            self._heard_from(sender)
+            self.waits.accepted(sender, key)
             self.messages_received += 1
-            self._late.accepted(sender, key)
             self._ahead[sender] = m
             return
         if sender in self._inbox.get(key, ()):
             self.reject("duplicate", sender, f"second message for {_step_text(key, self.rounds)}")
             return
         # accepted: only now may it end a silence or count as evidence that I am behind
-        self._heard_from(sender)
+        self.waits.accepted(sender, key)
         self.messages_received += 1
-        self._late.accepted(sender, key)
         if last and m.step == last and not self.pooled:
             self.counters["after_last_step"] += 1  # a neighbour's final message: no step of mine uses it
             return
@@ -377,17 +367,6 @@ class AgentNode(Node):
         if m.step >= t + 2:
             self._ahead[sender] = m  # the latest accepted message of each neighbour that is ahead of me
         self._advance()
-
-    def _heard_from(self, sender: int) -> None:
-        """An accepted message from ``sender``: it is alive (its silence, if any, ends)."""
-        self._heard[sender] = time.monotonic()
-        if sender in self.silent:
-            self._end_silence(sender)
-
-    def _end_silence(self, sender: int) -> None:
-        self.silent.discard(sender)
-        self._misses[sender] = 0
-        self.get_logger().info(f"neighbour {sender} is back", throttle_duration_sec=10.0)
 
     def _on_measurements(self, msg: bytes) -> None:
         try:
@@ -440,8 +419,7 @@ class AgentNode(Node):
     def _waiting_for(self) -> list[int]:
         if self._adapting():
             return []
-        have = self._inbox.get(self._key(), {})
-        return [j for j in self.ctx.neighbors if j not in have and j not in self.silent]
+        return self.waits.waiting_for(self._inbox.get(self._key(), {}))
 
     def _advance(self, *, timed_out: bool = False) -> None:
         """Take every phase (or step) whose inputs are complete (or whose wait has timed out).
@@ -456,35 +434,24 @@ class AgentNode(Node):
                 self._do_adapt(self._meas.pop(t))
                 continue
             if not self.phased and t not in self._meas:
-                self._ready_since = None
+                self.waits.ready_since = None
                 return
             missing = self._waiting_for()
             if missing:
-                now = time.monotonic()
-                if self._ready_since is None:
-                    self._ready_since = now
-                if not (timed_out or now >= self._give_up_at(missing)):
+                if not self.waits.over(missing, self._created, timed_out):
                     return
                 if self._maybe_catch_up(t):  # the neighbours went on without me: join them, not step alone
                     return
-                for j in missing:
-                    self._misses[j] += 1
-                    self.counters["timeouts"] += 1
-                    if self._misses[j] >= int(self.params["silence_after"]) and j not in self.silent:
-                        self.silent.add(j)
-                        self.get_logger().warning(f"neighbour {j} is silent; continuing without it",
-                                                  throttle_duration_sec=10.0)
+                self.waits.time_out(missing)
                 timed_out_key = None
-            inbox = self._inbox.pop(self._key(), {})
-            for j in inbox:
-                self._misses[j] = 0
-            if len(inbox) < len(self.ctx.neighbors):
-                self._late.taken_without(self._key(), self.ctx.neighbors, inbox)
+            key = self._key()
+            inbox = self._inbox.pop(key, {})
+            self.waits.took(key, inbox)
             if self.phased:
                 self._do_combine(inbox)
             else:
                 self._do_step(inbox, self._meas.pop(t))
-            self._ready_since = None
+            self.waits.ready_since = None
 
     def _start_if_ready(self) -> bool:
         """Publish the step-0 messages once neighbours listen (DDS discovery takes a moment)."""
@@ -513,23 +480,13 @@ class AgentNode(Node):
                 self._listening.add(j)
         return len(self._listening) == len(self._pub_to)
 
-    def _give_up_at(self, missing: list[int]) -> float:
-        """When to stop waiting for ``missing``: ``timeout`` after the agent became ready — but a
-        neighbour never heard from may still be starting, so it gets ``start_timeout`` from the
-        agent's own start."""
-        assert self._ready_since is not None
-        deadline = self._ready_since + float(self.params["timeout"])
-        if any(j not in self._heard for j in missing):
-            deadline = max(deadline, (self._created or 0.0) + float(self.params["start_timeout"]))
-        return deadline
-
     def _watchdog(self) -> None:
         try:
             if not self._start_if_ready() or self.mode != "sync" or self.finished:
                 return
             self._maybe_catch_up(self.state.step)
             missing = self._waiting_for()
-            if self._ready_since is not None and missing and time.monotonic() >= self._give_up_at(missing):
+            if self.waits.overdue(missing, self._created):
                 self._advance(timed_out=True)
             elif not missing and (self.phased or self.state.step in self._meas):
                 self._advance()
@@ -546,18 +503,12 @@ class AgentNode(Node):
         genuine step.  (The latest messages of neighbours in lockstep can be several steps apart
         when they arrive: a fast team, a loaded machine; the earliest is the safe target.)
         Returns whether I caught up."""
-        if not self._ahead or self._inbox.get(self._key()):
+        if self._inbox.get(self._key()):
             return False
-        if time.monotonic() - self._step_started < float(self.params["timeout"]):
+        active = self.waits.catch_up_to(t, self._ahead, int(self.params["steps"]))
+        if active is None:
             return False
-        active = [j for j in self.ctx.neighbors if j not in self.silent]
-        if not active or any(j not in self._ahead for j in active):
-            return False
-        steps = [self._ahead[j].step for j in active]
-        target = min(steps)
-        last = int(self.params["steps"])
-        if target < t + 2 or (last and target >= last):
-            return False
+        target = min(self._ahead[j].step for j in active)
         # the earliest (step, round) among the neighbours' latest messages
         key = min((self._ahead[j].step, self._ahead[j].round) for j in active)
         if self.phased:
@@ -574,8 +525,7 @@ class AgentNode(Node):
             if (m.step, m.round) >= key and j not in self._inbox[(m.step, m.round)]:
                 self._inbox[(m.step, m.round)][j] = m
         self._ahead.clear()
-        self._ready_since = None
-        self._step_started = time.monotonic()
+        self.waits.caught_up()
         self._publish_outbox(outbox)
         self._publish_status(force=True)
         self._advance()
@@ -643,7 +593,7 @@ class AgentNode(Node):
     def _after_phase(self, state: Any, outbox: list[Message], started: float) -> None:
         new_step = state.step != self.state.step
         self.state = state
-        self._step_started = time.monotonic()
+        self.waits.step_started = time.monotonic()
         self._publish_outbox(outbox)
         if outbox:
             self.sent_state = state

@@ -52,7 +52,7 @@ from ..mapping.stream import ScanFields
 from . import map_wire, qos, topics, wire
 from .agent_node import MODES, ConfigurationError, watchdog_period
 from .graph import subscriber_matched
-from .lateness import LateMessages
+from .neighbour_waits import NeighbourWaits
 from .params import BOOL, DBL, INT, STR, ParameterTable, declare_all
 from .params import describe as _desc
 from .tap import PublisherTap, listened, tapped
@@ -213,14 +213,14 @@ class MapperNode(Node):
         self._pending: dict[int, tuple[float, map_wire.Scan]] = {}  # stamp -> (received, scan)
         self._inbox: dict[int, dict[int, MapMessage]] = defaultdict(dict)
         self._latest: dict[int, tuple[float, MapMessage]] = {}
-        self._heard: dict[int, float] = {}
         self._listening: set[int] = set()
-        self._misses: Counter[int] = Counter()
-        self._late = LateMessages()  # which marginal for a passed step is late, not stale (:mod:`.lateness`)
-        self.silent: set[int] = set()
+        # timeouts, silences, late marginals and catch-ups, as the localization agents have them
+        self.waits = NeighbourWaits(
+            ctx.neighbors, self.params, self.counters,
+            warn=lambda m: self.get_logger().warning(m, throttle_duration_sec=10.0),
+            info=lambda m: self.get_logger().info(m, throttle_duration_sec=10.0))
+        self.silent = self.waits.silent
         self._ahead: dict[int, MapMessage] = {}
-        self._step_started = time.monotonic()
-        self._ready_since: float | None = None
         self._last_status = 0.0
         self.started = False
         self._initial_outbox = outbox
@@ -335,21 +335,14 @@ class MapperNode(Node):
             self.reject(exc.reason, sender, exc.detail)
             return
         if self.mode == "async":
-            self._heard_from(sender)
+            self.waits.heard_from(sender)
             self._latest[sender] = (time.monotonic(), m)
             return
         t = self.state.step
         last = int(self.params["steps"])
         key = (m.step, 0)
         if m.step < t:
-            if self._late.is_late(sender, key):
-                # the neighbour's next marginal, for a step taken without it: genuine traffic that came too
-                # late (it was itself waiting).  A silent neighbour is then alive and only behind: wait for
-                # it again, or this robot runs ahead of it and every marginal of it arrives late.
-                self._late.late(sender, key)
-                self.counters["late"] += 1
-                if sender in self.silent:
-                    self._end_silence(sender)
+            if self.waits.past(sender, key):  # late, not stale: counted, and waited for again
                 return
             self.reject("stale", sender, f"marginal for step {m.step}, robot is at step {t}")
             return
@@ -360,15 +353,13 @@ class MapperNode(Node):
             # far ahead (restarted while the team went on): not kept for pooling, only as this
             # neighbour's latest evidence for a catch-up (as the localization agents do)
             self.counters["far_ahead"] += 1
-            self._heard_from(sender)
-            self._late.accepted(sender, key)
+            self.waits.accepted(sender, key)
             self._ahead[sender] = m
             return
         if sender in self._inbox.get(m.step, ()):
             self.reject("duplicate", sender, f"second marginal for step {m.step}")
             return
-        self._heard_from(sender)
-        self._late.accepted(sender, key)
+        self.waits.accepted(sender, key)
         if last and m.step == last:
             self.counters["after_last_step"] += 1
             return
@@ -377,60 +368,29 @@ class MapperNode(Node):
             self._ahead[sender] = m
         self._advance()
 
-    def _heard_from(self, sender: int) -> None:
-        """An accepted marginal from ``sender``: it is alive (its silence, if any, ends)."""
-        self._heard[sender] = time.monotonic()
-        if sender in self.silent:
-            self._end_silence(sender)
-
-    def _end_silence(self, sender: int) -> None:
-        self.silent.discard(sender)
-        self._misses[sender] = 0
-        self.get_logger().info(f"neighbour {sender} is back", throttle_duration_sec=10.0)
-
     # ---- synchronous rounds --------------------------------------------------
     def _waiting_for(self, t: int) -> list[int]:
-        have = self._inbox.get(t, {})
-        return [j for j in self.ctx.neighbors if j not in have and j not in self.silent]
+        return self.waits.waiting_for(self._inbox.get(t, {}))
 
     def _advance(self, *, timed_out: bool = False) -> None:
         """Take every step whose inputs are complete (or whose wait has timed out)."""
         while self.started and not self.finished:
             t = self.state.step
             if self.queue.size < self.batch:
-                self._ready_since = None
+                self.waits.ready_since = None
                 return
             missing = self._waiting_for(t)
             if missing:
-                now = time.monotonic()
-                if self._ready_since is None:
-                    self._ready_since = now
-                if not (timed_out or now >= self._give_up_at(missing)):
+                if not self.waits.over(missing, self._created, timed_out):
                     return
                 if self._maybe_catch_up(t):  # the neighbours went on without me: join them, not step alone
                     return
-                for j in missing:
-                    self._misses[j] += 1
-                    self.counters["timeouts"] += 1
-                    if self._misses[j] >= int(self.params["silence_after"]) and j not in self.silent:
-                        self.silent.add(j)
-                        self.get_logger().warning(f"neighbour {j} is silent; continuing without it",
-                                                  throttle_duration_sec=10.0)
+                self.waits.time_out(missing)
                 timed_out = False
             inbox = self._inbox.pop(t, {})
-            for j in inbox:
-                self._misses[j] = 0
-            if len(inbox) < len(self.ctx.neighbors):
-                self._late.taken_without((t, 0), self.ctx.neighbors, inbox)
+            self.waits.took((t, 0), inbox)
             self._do_step(inbox, self.queue.take(self.batch))
-            self._ready_since = None
-
-    def _give_up_at(self, missing: list[int]) -> float:
-        assert self._ready_since is not None
-        deadline = self._ready_since + float(self.params["timeout"])
-        if any(j not in self._heard for j in missing):
-            deadline = max(deadline, (self._created or 0.0) + float(self.params["start_timeout"]))
-        return deadline
+            self.waits.ready_since = None
 
     def _start_if_ready(self) -> bool:
         if self.started:
@@ -462,7 +422,7 @@ class MapperNode(Node):
                 t = self.state.step
                 self._maybe_catch_up(t)
                 missing = self._waiting_for(t)
-                if self._ready_since is not None and missing and time.monotonic() >= self._give_up_at(missing):
+                if self.waits.overdue(missing, self._created):
                     self._advance(timed_out=True)
                 elif self.queue.size >= self.batch and not missing:
                     self._advance()
@@ -474,18 +434,12 @@ class MapperNode(Node):
         """Join the neighbours when every active one is two or more steps ahead (as the localization
         agents do: :meth:`dmsmd_ros.ros.agent_node.AgentNode._maybe_catch_up`), keeping the belief;
         returns whether it caught up."""
-        if not self._ahead or self._inbox.get(t):
+        if self._inbox.get(t):
             return False
-        if time.monotonic() - self._step_started < float(self.params["timeout"]):
+        active = self.waits.catch_up_to(t, self._ahead, int(self.params["steps"]))
+        if active is None:
             return False
-        active = [j for j in self.ctx.neighbors if j not in self.silent]
-        if not active or any(j not in self._ahead for j in active):
-            return False
-        steps = [self._ahead[j].step for j in active]
-        target = min(steps)
-        last = int(self.params["steps"])
-        if target < t + 2 or (last and target >= last):
-            return False
+        target = min(self._ahead[j].step for j in active)
         self.state, outbox = self.alg.restart_at(self.ctx, self.state, target)
         self.counters["catch_ups"] += 1
         self.get_logger().warning(f"neighbours are at step {target}, I was at {t}: catching up")
@@ -495,8 +449,7 @@ class MapperNode(Node):
             if m.step >= target and j not in self._inbox[m.step]:
                 self._inbox[m.step][j] = m
         self._ahead.clear()
-        self._ready_since = None
-        self._step_started = time.monotonic()
+        self.waits.caught_up()
         self._publish_outbox(outbox)
         self._publish_status(force=True)
         self._advance()
@@ -532,7 +485,7 @@ class MapperNode(Node):
             self.reject("step_failed", "step", f"{type(exc).__name__}: {exc}")
             state, outbox = self.alg.restart_at(self.ctx, self.state, self.state.step + 1)
         self.state = state
-        self._step_started = time.monotonic()
+        self.waits.step_started = time.monotonic()
         self._ahead = {j: m for j, m in self._ahead.items() if m.step >= state.step + 2}
         if self.first_step_at is None:
             self.first_step_at = time.monotonic()
