@@ -9,8 +9,6 @@ same numbers of the batch simulator on the same stream (:func:`dmsmd_ros.mapping
 
 from __future__ import annotations
 
-import faulthandler
-import gc
 import sys
 import time
 from dataclasses import dataclass, field
@@ -18,9 +16,7 @@ from typing import Any
 
 import numpy as np
 import rclpy
-from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.task import Future
 
 from ..core import cli
 from ..core.diagonal import DiagGaussian
@@ -32,8 +28,7 @@ from ..mapping.stream import streamed_data
 from . import stop
 from .mapper_node import ALGORITHM, MapperNode
 from .mapping_world_node import MappingWorldNode
-from .runner import make_executor
-from .simulate import DRIVER_WATCHDOG_RATE, Stalled, _Watch, driver_timeout
+from .simulate import DRIVER_WATCHDOG_RATE, DriverLoop, Stalled, driver_timeout
 from .tap import PublisherTap
 from .ticker import Ticker
 
@@ -81,13 +76,10 @@ def run_mapping(
     rclpy.init(context=context, args=args, **stop.rclpy_init_options())
     history: list[list[DiagGaussian]] | None = [[] for _ in range(n)] if collect_history else None
     nodes: list[Any] = []
-    executor = None
-    recorder = None
+    loop = DriverLoop()
     interrupted = False
     mappers: list[MapperNode] = []
-    startup = 0.0
     first_step_at: float | None = None
-    frozen = False
     try:
         created = time.monotonic()
         ticker = Ticker()
@@ -115,38 +107,9 @@ def run_mapping(
                 history[i].append(m.estimate())
             mappers.append(m)
         nodes.extend(mappers)
-        if recorder_factory is not None:
-            recorder = recorder_factory(*((context, scenario) if tap is None else (context, scenario, tap)))
-            nodes.append(recorder)
-        for factory in extra_nodes or []:
-            nodes.append(factory(context, scenario, ticker))
-        executor = make_executor(context)
-        for nd in nodes:
-            executor.add_node(nd)
-        startup = time.monotonic() - created
-        # the nodes, the scenario and the features live for the whole run: out of the collector's way
-        # (as in simulate.run_simulation); undone in the finally below
-        gc.collect()
-        gc.freeze()
-        frozen = True
-        watch = _Watch(mappers, steps, stall_timeout, progress, Future())
-        driver = Node("dmsmd_map_driver", namespace=namespace, context=context)
-        nodes.append(driver)
-        ticker.add(0.1, watch.tick)
-        driver.create_timer(min(0.01, ticker.min_period), ticker.tick)
-        for m in mappers:
-            m.on_finish = watch.check
-        executor.add_node(driver)
-        watch.arm()
-        try:
-            while not watch.future.done() and context.ok() and not stop.STOP.requested:
-                executor.spin_once(timeout_sec=0.05)
-        finally:
-            faulthandler.cancel_dump_traceback_later()
-        if not watch.future.done():
-            raise KeyboardInterrupt
-        if watch.stalled:
-            raise Stalled(watch.stalled)
+        loop.run(context, scenario, nodes, mappers, namespace=namespace, driver_name="dmsmd_map_driver", steps=steps,
+                 stall_timeout=stall_timeout, progress=progress, ticker=ticker, tap=tap,
+                 recorder_factory=recorder_factory, extra_nodes=extra_nodes, created=created)
         ended = time.monotonic()
     except KeyboardInterrupt:
         interrupted = True
@@ -154,15 +117,8 @@ def run_mapping(
     finally:
         if progress:
             sys.stderr.write("\n")
-        if recorder is not None:
-            recorder.close()
-        if executor is not None:
-            executor.shutdown(timeout_sec=1.0)
-        for nd in nodes:
-            nd.destroy_node()
-        rclpy.try_shutdown(context=context)
-        if frozen:
-            gc.unfreeze()
+        loop.close(context, nodes)
+    startup = loop.startup
     firsts = [m.first_step_at for m in mappers if m.first_step_at is not None]
     first_step_at = min(firsts) if firsts else None
     done = min((m.state.step for m in mappers), default=0)

@@ -139,6 +139,75 @@ def _progress(done: int, total: int, rate: float, width: int = 30, tty: bool = T
     return f"\r[{bar}] {done}/{total} steps  {rate:7.1f} steps/s"
 
 
+class DriverLoop:
+    """What both single-process drivers (this one and :mod:`.map_simulate`) do once their nodes
+    exist: the recorder and the extra nodes join them, one executor spins them all from this thread
+    (with the garbage collector's generations frozen: the nodes, the scenario and the plans live for
+    the whole run, and its full passes would walk them again and again), a driver node carries the
+    ticker and the watch, and the loop ends when every participant has finished, on a stall, or on a
+    stop request.  :meth:`close` undoes it all, in the order the drivers need."""
+
+    def __init__(self) -> None:
+        self.executor: Any = None
+        self.recorder: Any = None
+        self.frozen = False
+        self.startup = 0.0
+
+    def run(self, context: rclpy.Context, scenario: Any, nodes: list[Any], participants: list[Any], *,
+            namespace: str, driver_name: str, steps: int, stall_timeout: float, progress: bool, ticker: Ticker,
+            tap: PublisherTap | None, recorder_factory: Any, extra_nodes: list[Any] | None,
+            created: float) -> _Watch:
+        """Spin ``nodes`` (appended to: recorder, extra nodes, the driver) until every participant has
+        finished; ``startup`` is the time from ``created`` until spinning began.  Raises
+        KeyboardInterrupt when stopped (SIGINT / SIGTERM, or the context shut down) and
+        :class:`Stalled` when no participant made progress for ``stall_timeout``."""
+        if recorder_factory is not None:
+            self.recorder = recorder_factory(*((context, scenario) if tap is None else (context, scenario, tap)))
+            nodes.append(self.recorder)
+        for factory in extra_nodes or []:
+            nodes.append(factory(context, scenario, ticker))
+        self.executor = make_executor(context)
+        for nd in nodes:
+            self.executor.add_node(nd)
+        self.startup = time.monotonic() - created
+        gc.collect()
+        gc.freeze()
+        self.frozen = True
+        watch = _Watch(participants, steps, stall_timeout, progress, Future())
+        driver = Node(driver_name, namespace=namespace, context=context)
+        nodes.append(driver)
+        ticker.add(0.1, watch.tick)
+        driver.create_timer(min(0.01, ticker.min_period), ticker.tick)
+        for p in participants:
+            p.on_finish = watch.check
+        self.executor.add_node(driver)
+        # spin_once in a loop: rclpy 7.1's EventsExecutor.spin_until_future_complete was seen
+        # never running a callback (a livelock in C++); its spin_once does not have that problem
+        watch.arm()
+        try:
+            while not watch.future.done() and context.ok() and not stop.STOP.requested:
+                self.executor.spin_once(timeout_sec=0.05)
+        finally:
+            faulthandler.cancel_dump_traceback_later()
+        if not watch.future.done():
+            raise KeyboardInterrupt  # stopped (SIGINT / SIGTERM), or the context was shut down
+        if watch.stalled:
+            raise Stalled(watch.stalled)
+        return watch
+
+    def close(self, context: rclpy.Context, nodes: list[Any]) -> None:
+        """Close the recorder, shut the executor down, destroy ``nodes`` and the context, unfreeze."""
+        if self.recorder is not None:
+            self.recorder.close()
+        if self.executor is not None:
+            self.executor.shutdown(timeout_sec=1.0)
+        for nd in nodes:
+            nd.destroy_node()
+        rclpy.try_shutdown(context=context)
+        if self.frozen:
+            gc.unfreeze()
+
+
 def run_simulation(
     scenario: Scenario,
     algorithm: str = "marginal",
@@ -179,10 +248,8 @@ def run_simulation(
     rclpy.init(context=context, args=args, **stop.rclpy_init_options())
     history: list[list[InfoGaussian]] | None = [[] for _ in range(scenario.n)] if collect_history else None
     nodes: list[Any] = []
-    executor = None
-    recorder = None
+    loop = DriverLoop()
     interrupted = False
-    frozen = False
     try:
         created = time.monotonic()
         ticker = Ticker()  # one ROS timer for every node's periodic work (see ticker.py)
@@ -218,40 +285,9 @@ def run_simulation(
                 history[i].append(a.estimate())
             agents.append(a)
         nodes.extend(agents)
-        if recorder_factory is not None:
-            recorder = recorder_factory(*((context, scenario) if tap is None else (context, scenario, tap)))
-            nodes.append(recorder)
-        for factory in extra_nodes or []:
-            nodes.append(factory(context, scenario, ticker))
-        executor = make_executor(context)
-        for nd in nodes:
-            executor.add_node(nd)
-        startup = time.monotonic() - created
-        # the nodes, the scenario and the plans live for the whole run: out of the collector's way
-        # (its full passes would walk them again and again); undone in the finally below
-        gc.collect()
-        gc.freeze()
-        frozen = True
-        watch = _Watch(agents, steps, stall_timeout, progress, Future())
-        driver = Node("driver", namespace=namespace, context=context)
-        nodes.append(driver)
-        ticker.add(0.1, watch.tick)
-        driver.create_timer(min(0.01, ticker.min_period), ticker.tick)
-        for a in agents:
-            a.on_finish = watch.check
-        executor.add_node(driver)
-        # spin_once in a loop: rclpy 7.1's EventsExecutor.spin_until_future_complete was seen
-        # never running a callback (a livelock in C++); its spin_once does not have that problem
-        watch.arm()
-        try:
-            while not watch.future.done() and context.ok() and not stop.STOP.requested:
-                executor.spin_once(timeout_sec=0.05)
-        finally:
-            faulthandler.cancel_dump_traceback_later()
-        if not watch.future.done():
-            raise KeyboardInterrupt  # stopped (SIGINT / SIGTERM), or the context was shut down
-        if watch.stalled:
-            raise Stalled(watch.stalled)
+        loop.run(context, scenario, nodes, agents, namespace=namespace, driver_name="driver", steps=steps,
+                 stall_timeout=stall_timeout, progress=progress, ticker=ticker, tap=tap,
+                 recorder_factory=recorder_factory, extra_nodes=extra_nodes, created=created)
         firsts = [a.first_step_at for a in agents if a.first_step_at is not None]
         first_step_at = min(firsts) if firsts else None
         ended = time.monotonic()
@@ -259,20 +295,12 @@ def run_simulation(
         interrupted = True
         ended = time.monotonic()
         first_step_at = locals().get("first_step_at")
-        startup = locals().get("startup", 0.0)
         agents = locals().get("agents", [])
     finally:
         if progress and sys.stderr.isatty():
             sys.stderr.write("\n")
-        if recorder is not None:
-            recorder.close()
-        if executor is not None:
-            executor.shutdown(timeout_sec=1.0)
-        for nd in nodes:
-            nd.destroy_node()
-        rclpy.try_shutdown(context=context)
-        if frozen:
-            gc.unfreeze()
+        loop.close(context, nodes)
+    startup = loop.startup
     done_steps = min((a.state.step for a in agents), default=0)
     span = (ended - first_step_at) if first_step_at else float("nan")
     rate = (done_steps - 1) / span if first_step_at and span > 0 and done_steps > 1 else float("nan")
