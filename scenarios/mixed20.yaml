@@ -106,6 +106,9 @@ measurement:
     3->10: {model: bearing, sigma: 0.02}
     3->17: {model: bearing, sigma: 0.02}
 prior: {information: 0.01, anchor_information: 1000000.0, mean: centroid}
-step_size: {kind: ramp, a: 1.0, t0: 50.0}
+# recommended for ranges and bearings (README, "Nonlinear measurements"): each likelihood counts 3 times,
+# ramped in over 100 steps
+step_size: {kind: ramp, a: 1.0, t0: 100.0}
+estimation: {likelihood_scale: 3}
 gvi: {rule: spherical_radial, hessian: gauss_newton, iterations: 3}
 weights: metropolis

@@ -42,7 +42,7 @@ from . import provenance, stats
 #: the options every nonlinear run uses unless the ablation changes one (README, "Nonlinear measurements")
 DEFAULT_GVI = GviOptions(rule="spherical_radial", hessian="gauss_newton", iterations=3)
 #: each likelihood counts 3 times (SCALE_NOTE), ramped in over 100 steps: the exponent c alpha_t
-#: rises to 1 by t = 33 (the paper-scale ramp over 50 steps reached it at t = 50), and on to 3
+#: reaches 1 after 33 steps (the paper-scale ramp over 50 steps after 50), and 3 after 100
 DEFAULT_POOLING = replace(pooling.DEFAULT, likelihood_scale=3.0)
 DEFAULT_STEP = StepSize("ramp", 1.0, 100)
 #: the paper's likelihood scale with the ramp it used here before (for comparison: marginal_c1)
@@ -152,20 +152,25 @@ INIT_NOTE = (
     "'marginal_measurements': marginal "
     "DMSMD with consensus on measurements (pooled reading, likelihood scale n, split prior).")
 SCALE_NOTE = (
-    "Every run of full-state DSMD and marginal DMSMD counts each likelihood 3 times (`estimation: "
-    "{likelihood_scale: 3}`), ramped in over 100 steps (`step_size: {kind: ramp, a: 1, t0: 100}`): the "
-    "likelihood's exponent c alpha_t reaches 1 at t = 33, then 3 at t = 100. Pooling averages, so with the "
-    "paper's c = 1 an agent's belief is several times wider than the centralized posterior (its NEES 0.2-0.3 "
-    "where 2 is honest), and the GVI expectations are taken over that width: over a wide Gaussian a range's "
-    "expected gradient pulls an edge short, a bias that grows with the width, faster than the noise. "
-    "'marginal_c1' is marginal DMSMD with c = 1 and a ramp over 50 steps (the options of the previous run of "
-    "this benchmark), for comparison. The ramp matters: c = 3 over 50 steps triples the first steps' exponent, "
-    "and from the anchors' centroid (the start the ROS nodes use) uwb20 at σ 0.1 then folds (about 250x the "
-    "MAP's error at T = 500, seeds 0-2, `python -m dmsmd_ros.batch --scenario scenarios/uwb20.yaml "
-    "--likelihood-scale 3`), where c = 1, and c = 3 over 100 steps (seeds 0-4), do not. Chosen from three "
-    "ramps (50, 100, 150 steps) on the 18 well-posed cells; worst cell 1.09x, 1.08x and 1.10x the MAP. The "
-    "package's own default stays c = 1 (the paper's): a linear likelihood's update is exact at any width, and "
-    "these are the options the README recommends for ranges and bearings.")
+    "Full-state DSMD, marginal DMSMD ('marginal') and its linearized variant count each likelihood 3 times "
+    "(`estimation: {likelihood_scale: 3}`), ramped in over 100 steps (`step_size: {kind: ramp, a: 1, t0: 100}`, "
+    "also the step size of centralized GVI and of consensus on measurements, whose scale is n): the likelihood's "
+    "exponent c alpha_t reaches 1 after 33 steps and 3 after 100. Pooling averages, so with the paper's c = 1 an "
+    "agent's belief is several times wider than the centralized posterior (marginal DMSMD's NEES 0.16-0.45 in the "
+    "previous run of this benchmark, where 2 is honest), and the GVI expectations are taken over that width: over "
+    "a wide Gaussian a range's expected gradient pulls an edge short, a bias that grows with the width, faster "
+    "than the noise. 'marginal_c1' is marginal DMSMD with c = 1 and a ramp over 50 steps (the options of that "
+    "previous run), for comparison; its gap to central is to centralized GVI over the 100-step ramp, and its ratio "
+    "to the same batch MAP as every row of its cell: the MAP weighs step t by the default alpha_t "
+    "(core/map_estimate.py), whose 100-step ramp gives the first steps less weight than the 50-step one. The ramp "
+    "matters: c = 3 over 50 steps triples the first steps' exponent, and from the anchors' centroid (the start the "
+    "ROS nodes use) uwb20 at σ 0.1 then folds (about 250x the MAP's error at T = 500, seeds 0-2: `python -m "
+    "dmsmd_ros.batch --scenario scenarios/uwb20.yaml --steps 500 --seed 0 --likelihood-scale 3 --step-size "
+    "ramp:1,50`), where c = 1 over 50 steps and c = 3 over 100 steps (seeds 0-4) do not. The ramp was chosen from "
+    "50, 100 and 150 steps on the 18 well-posed cells (marginal DMSMD, 10 seeds, T = 500; worst cell 1.09x, 1.08x "
+    "and 1.10x the MAP of the 50-step ramp). The ablation rows say where they differ (the paper's explicit step: "
+    "c = 1, constant step). The package's own default stays c = 1 (the paper's): a linear likelihood's update is "
+    "exact at any width, and these are the options the README recommends for ranges and bearings.")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
