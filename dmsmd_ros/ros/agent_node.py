@@ -268,10 +268,7 @@ class AgentNode(Node):
         self._latest_meas: tuple[int, list[Measurement]] | None = None
         self._listening: set[int] = set()  # neighbours whose own subscription to my messages has matched
         # timeouts, silences, late messages and catch-ups, as the mapping robots have them (:mod:`.neighbour_waits`)
-        self.waits = NeighbourWaits(
-            self.ctx.neighbors, self.params, self.counters,
-            warn=lambda m: self.get_logger().warning(m, throttle_duration_sec=10.0),
-            info=lambda m: self.get_logger().info(m, throttle_duration_sec=10.0))
+        self.waits = NeighbourWaits(self.ctx.neighbors, self.params, self.counters, self.get_logger())
         self.silent = self.waits.silent
         self._ahead: dict[int, Message] = {}  # sender -> latest valid message two or more steps ahead
         self._last_status = 0.0
@@ -505,10 +502,10 @@ class AgentNode(Node):
         Returns whether I caught up."""
         if self._inbox.get(self._key()):
             return False
-        active = self.waits.catch_up_to(t, self._ahead, int(self.params["steps"]))
-        if active is None:
+        joined = self.waits.catch_up_to(t, self._ahead, int(self.params["steps"]))
+        if joined is None:
             return False
-        target = min(self._ahead[j].step for j in active)
+        target, active = joined
         # the earliest (step, round) among the neighbours' latest messages
         key = min((self._ahead[j].step, self._ahead[j].round) for j in active)
         if self.phased:

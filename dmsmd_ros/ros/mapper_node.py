@@ -215,10 +215,7 @@ class MapperNode(Node):
         self._latest: dict[int, tuple[float, MapMessage]] = {}
         self._listening: set[int] = set()
         # timeouts, silences, late marginals and catch-ups, as the localization agents have them
-        self.waits = NeighbourWaits(
-            ctx.neighbors, self.params, self.counters,
-            warn=lambda m: self.get_logger().warning(m, throttle_duration_sec=10.0),
-            info=lambda m: self.get_logger().info(m, throttle_duration_sec=10.0))
+        self.waits = NeighbourWaits(ctx.neighbors, self.params, self.counters, self.get_logger())
         self.silent = self.waits.silent
         self._ahead: dict[int, MapMessage] = {}
         self._last_status = 0.0
@@ -436,10 +433,10 @@ class MapperNode(Node):
         returns whether it caught up."""
         if self._inbox.get(t):
             return False
-        active = self.waits.catch_up_to(t, self._ahead, int(self.params["steps"]))
-        if active is None:
+        joined = self.waits.catch_up_to(t, self._ahead, int(self.params["steps"]))
+        if joined is None:
             return False
-        target = min(self._ahead[j].step for j in active)
+        target, _ = joined
         self.state, outbox = self.alg.restart_at(self.ctx, self.state, target)
         self.counters["catch_ups"] += 1
         self.get_logger().warning(f"neighbours are at step {target}, I was at {t}: catching up")

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from .lateness import Key, LateMessages
@@ -27,15 +27,15 @@ from .lateness import Key, LateMessages
 
 class NeighbourWaits:
     """The waiting state of one node: ``params`` is the node's live parameter mapping (``timeout``,
-    ``silence_after``, ``start_timeout``), ``counters`` its status counters, ``warn`` / ``info``
-    its throttled log lines."""
+    ``silence_after``, ``start_timeout``), ``counters`` its status counters, ``logger`` its rclpy
+    logger (silences and returns are logged at most every 10 s)."""
 
     def __init__(self, neighbors: Sequence[int], params: Mapping[str, Any], counters: Counter[str],
-                 warn: Callable[[str], None], info: Callable[[str], None]) -> None:
+                 logger: Any) -> None:
         self.neighbors = tuple(neighbors)
         self.params = params
         self.counters = counters
-        self._warn, self._info = warn, info
+        self.logger = logger
         self.silent: set[int] = set()
         self.misses: Counter[int] = Counter()
         self.heard: dict[int, float] = {}  # neighbour -> when its last accepted message came
@@ -58,7 +58,7 @@ class NeighbourWaits:
     def end_silence(self, sender: int) -> None:
         self.silent.discard(sender)
         self.misses[sender] = 0
-        self._info(f"neighbour {sender} is back")
+        self.logger.info(f"neighbour {sender} is back", throttle_duration_sec=10.0)
 
     def past(self, sender: int, key: Key) -> bool:
         """A message for a passed ``key``: True when it is late (counted, and the sender, if silent,
@@ -106,7 +106,7 @@ class NeighbourWaits:
             self.counters["timeouts"] += 1
             if self.misses[j] >= int(self.params["silence_after"]) and j not in self.silent:
                 self.silent.add(j)
-                self._warn(f"neighbour {j} is silent; continuing without it")
+                self.logger.warning(f"neighbour {j} is silent; continuing without it", throttle_duration_sec=10.0)
 
     def took(self, key: Key, inbox: Mapping[int, object]) -> None:
         """The step (round) ``key`` is taken with the messages of ``inbox``."""
@@ -116,10 +116,11 @@ class NeighbourWaits:
             self.late.taken_without(key, self.neighbors, inbox)
 
     # ---- catching up -----------------------------------------------------------
-    def catch_up_to(self, t: int, ahead: Mapping[int, Any], last: int) -> list[int] | None:
-        """The active neighbours to join, when every one has a message (``ahead[j].step``) for step
-        ``t + 2`` or later and ``timeout`` has passed since the node entered step ``t`` (and their
-        earliest step is before the run's ``last``, when it has one); else None.  A forged message on
+    def catch_up_to(self, t: int, ahead: Mapping[int, Any], last: int) -> tuple[int, list[int]] | None:
+        """``(target, active)``: the earliest step among the active neighbours' messages ahead, and
+        those neighbours, when every one has a message (``ahead[j].step``) for step ``t + 2`` or later
+        and ``timeout`` has passed since the node entered step ``t`` (and the target is before the
+        run's ``last``, when it has one); else None.  A forged message on
         one neighbour's topic cannot trigger this while the genuine messages keep coming."""
         if not ahead or time.monotonic() - self.step_started < float(self.params["timeout"]):
             return None
@@ -129,7 +130,7 @@ class NeighbourWaits:
         target = min(ahead[j].step for j in active)
         if target < t + 2 or (last and target >= last):
             return None
-        return active
+        return target, active
 
     def caught_up(self) -> None:
         self.ready_since = None

@@ -156,7 +156,7 @@ class DriverLoop:
     def run(self, context: rclpy.Context, scenario: Any, nodes: list[Any], participants: list[Any], *,
             namespace: str, driver_name: str, steps: int, stall_timeout: float, progress: bool, ticker: Ticker,
             tap: PublisherTap | None, recorder_factory: Any, extra_nodes: list[Any] | None,
-            created: float) -> _Watch:
+            created: float) -> None:
         """Spin ``nodes`` (appended to: recorder, extra nodes, the driver) until every participant has
         finished; ``startup`` is the time from ``created`` until spinning began.  Raises
         KeyboardInterrupt when stopped (SIGINT / SIGTERM, or the context shut down) and
@@ -193,7 +193,6 @@ class DriverLoop:
             raise KeyboardInterrupt  # stopped (SIGINT / SIGTERM), or the context was shut down
         if watch.stalled:
             raise Stalled(watch.stalled)
-        return watch
 
     def close(self, context: rclpy.Context, nodes: list[Any]) -> None:
         """Close the recorder, shut the executor down, destroy ``nodes`` and the context, unfreeze."""
