@@ -289,3 +289,55 @@ def test_a_sender_with_another_number_of_rounds_is_a_version_mismatch():
     with pytest.raises(WireError) as exc:
         wire.decode_message(wire.encode_message(m, "marginal", rounds=2), EXPECT)
     assert exc.value.reason == "version"
+
+
+def _with_padding_byte(raw: bytes, dims: tuple, count: int) -> bytes:
+    """The same message with its zero padding before the data made nonzero (CDR ignores padding)."""
+    prefix = cdr.data_prefix(dims, count)
+    assert prefix.endswith(b"\x00\x00\x00\x00")  # this layout pads the data to 8 bytes
+    return raw[: len(prefix) - 1] + b"\x07" + raw[len(prefix):]
+
+
+def test_the_byte_comparison_path_decodes_what_the_parse_decodes():
+    """A message whose bytes before the data are exactly the encoder's is read without a parse; the
+    same message with nonzero padding (another encoder) is parsed, and decodes the same."""
+    m = _message()
+    raw = wire.encode_message(m, "marginal")
+    f = cdr.decode(raw)
+    assert cdr.data_if_prefixed(raw, f.dims, len(f.data)) is not None
+    other = _with_padding_byte(raw, f.dims, len(f.data))
+    assert cdr.data_if_prefixed(other, f.dims, len(f.data)) is None
+    a, b = wire.decode_message(raw, EXPECT), wire.decode_message(other, EXPECT)
+    assert (a.step, a.gaussian.var_ids) == (b.step, b.gaussian.var_ids)
+    np.testing.assert_array_equal(a.gaussian.info, b.gaussian.info)
+    np.testing.assert_array_equal(a.gaussian.eta, b.gaussian.eta)
+    assert cdr.data_if_prefixed(raw + b"\x00" * 8, f.dims, len(f.data)) is None  # one number too many
+
+
+def test_nearly_symmetric_information_is_accepted_symmetrized_and_exactly_symmetric_as_sent():
+    m = _message()
+    info = m.gaussian.info.copy()
+    info[0, 1] += 1e-12 * np.abs(info).max()  # within the tolerance, not bit-equal to its mirror
+    g = InfoGaussian(m.gaussian.var_ids, info, m.gaussian.eta, 2)
+    back = wire.decode_message(wire.encode_message(Message(2, 3, 4, g), "marginal"), EXPECT)
+    np.testing.assert_array_equal(back.gaussian.info, back.gaussian.info.T)
+    assert back.gaussian.info[0, 1] == 0.5 * (info[0, 1] + info[1, 0])
+    exact = wire.decode_message(wire.encode_message(m, "marginal"), EXPECT)
+    np.testing.assert_array_equal(exact.gaussian.info, m.gaussian.info)
+
+
+@pytest.mark.parametrize("bad, reason", [(np.nan, "non_finite"), (np.inf, "non_finite"),
+                                         (2 * wire.MAX_RELATIVE, "measurement_limits")])
+def test_a_bad_measurement_after_accepted_ones_is_rejected(bad, reason):
+    """Once the rows of an edge are known, only the measurements are checked on the fast path: a
+    NaN, an infinity or a value above the limit there still takes the full checks and is rejected."""
+    expect = wire.MeasurementExpect(3, {2: "relative", 4: "relative"}, 2, 2)
+    rows = [Measurement(3, 2, 5, np.array([1.0, -2.0]), np.eye(2)), Measurement(3, 4, 5, np.zeros(2), 2 * np.eye(2))]
+    for step in (5, 6):  # the second decode takes the fast path
+        batch = wire.decode_measurements(wire.encode_measurements(3, step, rows, 2), expect)
+        assert batch.step == step and [r.target for r in batch.rows] == [2, 4]
+    assert expect.__dict__.get("_known")
+    hostile = [rows[0], Measurement(3, 4, 7, np.array([0.0, bad]), 2 * np.eye(2))]
+    with pytest.raises(WireError) as err:
+        wire.decode_measurements(wire.encode_measurements(3, 7, hostile, 2), expect)
+    assert err.value.reason == reason

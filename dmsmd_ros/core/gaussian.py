@@ -17,6 +17,7 @@ No ROS import here (and nowhere in ``dmsmd_ros.core``).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -70,7 +71,11 @@ class InfoGaussian:
         """The same object without the shape checks of ``__post_init__``: for the step functions'
         own results, whose shapes follow from validated inputs (:mod:`.stacked`)."""
         g = object.__new__(cls)
-        g.__dict__.update(var_ids=var_ids, info=info, eta=eta, d=d)  # what the frozen __init__ stores
+        f = g.__dict__  # what the frozen __init__ stores
+        f["var_ids"] = var_ids
+        f["info"] = info
+        f["eta"] = eta
+        f["d"] = d
         return g
 
     @property
@@ -126,10 +131,15 @@ def check_information(info: np.ndarray, *, what: str = "information matrix") -> 
 
 def is_healthy(g: InfoGaussian) -> bool:
     """A belief the estimator can go on from: finite, and an information matrix that
-    Cholesky accepts (symmetry is kept by construction: every update symmetrizes)."""
-    if not (np.isfinite(g.eta).all() and np.isfinite(g.info).all()):
+    Cholesky accepts (symmetry is kept by construction: every update symmetrizes).  Finite is
+    read off two sums (a NaN or an infinity makes its sum one; so would an overflow past 1e308,
+    which no belief within the package's limits comes near: ``limits.MAX_MAGNITUDE``)."""
+    if not (math.isfinite(_sum(g.eta)) and math.isfinite(_sum(g.info, axis=None))):
         return False
     return dpotrf(g.info, lower=1, clean=0)[1] == 0
+
+
+_sum = np.add.reduce  # the ufunc itself: ndarray.sum goes through a Python wrapper
 
 
 def cholesky(info: np.ndarray) -> np.ndarray:

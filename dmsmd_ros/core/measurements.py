@@ -29,7 +29,7 @@ __all__ = ["Measurement", "for_agent", "generate", "generate_step", "likelihood_
            "relative_jacobian", "stacked_pair_information"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class Measurement:
     """Agent ``observer``'s measurement ``z`` of ``target`` at step ``step`` (noise covariance,
     measurement model by name)."""
@@ -40,6 +40,16 @@ class Measurement:
     z: np.ndarray
     noise_cov: np.ndarray
     model: str = "relative"
+
+    def __init__(self, observer: int, target: int, step: int, z: np.ndarray, noise_cov: np.ndarray,
+                 model: str = "relative") -> None:
+        d = self.__dict__  # frozen; written as Message is (algorithms/base.py)
+        d["observer"] = observer
+        d["target"] = target
+        d["step"] = step
+        d["z"] = z
+        d["noise_cov"] = noise_cov
+        d["model"] = model
 
 
 def generate_step(scenario: Scenario, seed: int, t: int) -> np.ndarray:
@@ -102,11 +112,8 @@ def stream_problem(scenario: Scenario, z: np.ndarray) -> str | None:
 
 def for_agent(scenario: Scenario, z_step: np.ndarray, agent: int, t: int) -> list[Measurement]:
     """Agent ``agent``'s measurements out of one step's ``(E, M)`` array."""
-    e = scenario.directed_edges
-    lo, hi = np.searchsorted(e[:, 0], [agent, agent + 1])  # edges are sorted by observer
-    names, dims = scenario.edge_models, scenario.edge_z_dims
-    return [Measurement(agent, int(e[k, 1]), t, z_step[k, : dims[k]], scenario.edge_noise(k), names[k])
-            for k in range(lo, hi)]
+    return [Measurement(agent, target, t, z_step[k, :m], cov, name)
+            for k, target, m, cov, name in scenario.measured_by[agent]]
 
 
 def likelihood_update(

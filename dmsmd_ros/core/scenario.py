@@ -293,6 +293,17 @@ class Scenario:
         return [(model, np.flatnonzero(names == name)) for name, model in likelihoods.MODELS.items()
                 if np.any(names == name)]
 
+    @cached_property
+    def measured_by(self) -> tuple[tuple[tuple[int, int, int, np.ndarray, str], ...], ...]:
+        """Per agent, its directed edges as ``(k, target, m_k, R_k, model)`` in edge order (``R_k`` as
+        :meth:`edge_noise` gives it): what one step of its measurements is made of."""
+        e = self.directed_edges
+        dims = self.edge_z_dims.tolist()
+        rows: list[list[tuple[int, int, int, np.ndarray, str]]] = [[] for _ in range(self.n)]
+        for k, (i, j) in enumerate(e.tolist()):
+            rows[i].append((k, j, dims[k], self.edge_noise(k), self.models[k]))
+        return tuple(tuple(r) for r in rows)
+
     def edge_noise(self, k: int) -> np.ndarray:
         """``R`` of directed edge ``k`` (``m_k x m_k``, a view)."""
         m = self.edge_z_dims[k]

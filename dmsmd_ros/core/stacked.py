@@ -63,6 +63,7 @@ class MarginalPlan:
     all_targets: np.ndarray  # every neighbour's, concatenated
     weights: np.ndarray  # the flat layout's pooling weights A_ij with every neighbour present
     counts: np.ndarray  # numbers per neighbour in the flat layout
+    parts: tuple[tuple[int, tuple[int, ...], int, slice, slice], ...]  # (j, S_ij, size, its Lambda, its eta)
 
 
 class Marginals(dict):
@@ -120,7 +121,9 @@ def _build_plan(ctx: Any) -> MarginalPlan:
 
     plan = MarginalPlan(var_ids, d, dim, nb, shared, tuple(len(s) * d for s in shared), tuple(offsets), gather,
                         r_mask, cat(out, np.int32), cat(out_t, np.int32), tuple(targets), cat(targets, np.intp),
-                        cat(weights, float), np.diff(offsets))
+                        cat(weights, float), np.diff(offsets),
+                        tuple((j, sv, len(sv) * d, slice(o, o + (len(sv) * d) ** 2), slice(o + (len(sv) * d) ** 2, e))
+                              for j, sv, o, e in zip(nb, shared, offsets, offsets[1:])))
     for a in (gather, r_mask, plan.out, plan.out_t, *targets, plan.all_targets, plan.weights, plan.counts):
         a.setflags(write=False)
     return plan
@@ -137,10 +140,12 @@ def _cholesky_stack(a: np.ndarray) -> np.ndarray:
         f = _CHOLESKY_LO(a, signature="d->d")
     except RuntimeWarning:  # a failure, with warnings turned into errors
         raise NotPositiveDefiniteError("information matrix is not positive definite") from None
-    if np.isnan(f[:, 0, 0]).any():  # a failed factorization is all NaN (numpy warns "invalid value")
+    if _any(np.isnan(f[:, 0, 0])):  # a failed factorization is all NaN (numpy warns "invalid value")
         raise NotPositiveDefiniteError("information matrix is not positive definite")
     return f
 
+
+_any = np.logical_or.reduce  # the ufunc itself: ndarray.any goes through a Python wrapper
 
 try:
     from numpy.linalg import _umath_linalg
@@ -168,10 +173,9 @@ def all_marginals(plan: MarginalPlan, belief: InfoGaussian) -> Marginals:
     flat = 0.5 * (q[plan.out] + q[plan.out_t])  # eta entries: 0.5 (x + x) = x exactly
     flat.setflags(write=False)
     d = plan.d
-    o = plan.offsets
-    for k, (j, s, n) in enumerate(zip(plan.neighbors, plan.shared, plan.sizes, strict=True)):
-        e = o[k] + n * n
-        out[j] = InfoGaussian.trusted(s, flat[o[k] : e].reshape(n, n), flat[e : e + n], d)
+    trusted = InfoGaussian.trusted
+    for j, s, n, info, eta in plan.parts:
+        out[j] = trusted(s, flat[info].reshape(n, n), flat[eta], d)
     out.flat = flat
     return out
 

@@ -57,10 +57,31 @@ def _layout_prefix(dims: tuple[tuple[str, int, int], ...], data_offset: int) -> 
     return bytes(buf)
 
 
+@lru_cache(maxsize=4096)
+def data_prefix(dims: tuple[tuple[str, int, int], ...], count: int) -> bytes:
+    """Every byte before the data of the message :func:`encode` writes for layout ``dims``,
+    ``data_offset`` 0 and ``count`` numbers (its padding zero): a message that starts with these
+    bytes and is ``len(prefix) + 8 count`` long has exactly that layout (:func:`data_if_prefixed`)."""
+    prefix = _layout_prefix(dims, 0)
+    pos = len(prefix) + 4
+    return prefix + _U32.pack(count) + b"\x00" * ((-(pos - 4)) % 8)
+
+
+def data_if_prefixed(raw: bytes, dims: tuple[tuple[str, int, int], ...], count: int) -> np.ndarray | None:
+    """The ``count`` numbers of ``raw`` when its bytes before them are exactly :func:`data_prefix`
+    (a byte comparison instead of a parse); None otherwise (the caller parses it)."""
+    prefix = data_prefix(dims, count)
+    if len(raw) != len(prefix) + 8 * count or not raw.startswith(prefix):
+        return None
+    return np.frombuffer(raw, dtype="<f8", count=count, offset=len(prefix))
+
+
 def encode(dims: list[tuple[str, int, int]] | tuple[tuple[str, int, int], ...], data: np.ndarray,
            data_offset: int = 0) -> bytes:
-    prefix = _layout_prefix(tuple(dims), data_offset)
     arr = np.ascontiguousarray(data, dtype="<f8")
+    if data_offset == 0:
+        return data_prefix(tuple(dims), arr.size) + arr.tobytes()
+    prefix = _layout_prefix(tuple(dims), data_offset)
     pos = len(prefix) + 4
     pad = (-(pos - 4)) % 8
     return b"".join((prefix, _U32.pack(arr.size), b"\x00" * pad, arr.tobytes()))

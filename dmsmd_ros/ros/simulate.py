@@ -37,7 +37,6 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.task import Future
 
 from ..core import cli
 from ..core import metrics as core_metrics
@@ -82,16 +81,18 @@ class Stalled(RuntimeError):
 
 #: seconds between two progress lines when stderr is not a terminal (a log file, a pipe)
 PROGRESS_LINE_EVERY = 5.0
+#: seconds between two looks of the spin loop at the context and the stop request
+STOP_CHECK_PERIOD = 0.005
 
 
 class _Watch:
     """Progress bar, stall detection and the end of the run (a timer and the agents' last step)."""
 
-    def __init__(self, agents: list[AgentNode], steps: int, stall_timeout: float, progress: bool, future: Future):
+    def __init__(self, agents: list[AgentNode], steps: int, stall_timeout: float, progress: bool):
         self.agents, self.steps, self.stall_timeout, self.progress = agents, steps, stall_timeout, progress
         self.tty = progress and sys.stderr.isatty()  # a bar redrawn with \r; else a line now and then
         self.last_line = time.monotonic()
-        self.future = future
+        self.over = False  # every participant finished, or the run stalled (then ``stalled`` says why)
         self.first_step_at: float | None = None
         self.last_min = 0
         self.last_progress = time.monotonic()
@@ -99,8 +100,8 @@ class _Watch:
         self.armed_at = 0.0
 
     def check(self) -> None:
-        if not self.future.done() and all(a.finished for a in self.agents):
-            self.future.set_result(True)
+        if not self.over and all(a.finished for a in self.agents):
+            self.over = True
 
     def arm(self) -> None:
         """Last resort against a livelock inside the executor (no Python callback runs any more):
@@ -119,9 +120,9 @@ class _Watch:
             self.first_step_at = min(firsts) if firsts else None
         if lo != self.last_min:
             self.last_min, self.last_progress = lo, now
-        elif now - self.last_progress > self.stall_timeout and not self.future.done():
+        elif now - self.last_progress > self.stall_timeout and not self.over:
             self.stalled = f"no progress for {self.stall_timeout:.0f} s at step {lo}"
-            self.future.set_result(False)
+            self.over = True
         if self.progress and (self.tty or now - self.last_line >= PROGRESS_LINE_EVERY):
             self.last_line = now
             el = now - (self.first_step_at or now)
@@ -173,7 +174,7 @@ class DriverLoop:
         gc.collect()
         gc.freeze()
         self.frozen = True
-        watch = _Watch(participants, steps, stall_timeout, progress, Future())
+        watch = _Watch(participants, steps, stall_timeout, progress)
         driver = Node(driver_name, namespace=namespace, context=context)
         nodes.append(driver)
         ticker.add(0.1, watch.tick)
@@ -182,14 +183,25 @@ class DriverLoop:
             p.on_finish = watch.check
         self.executor.add_node(driver)
         # spin_once in a loop: rclpy 7.1's EventsExecutor.spin_until_future_complete was seen
-        # never running a callback (a livelock in C++); its spin_once does not have that problem
+        # never running a callback (a livelock in C++); its spin_once does not have that problem.
+        # Context.ok() takes a lock: the context and the stop request are looked at every few ms,
+        # not after every callback
         watch.arm()
+        spin_once = self.executor.spin_once
+        look_at = 0.0
+        stopped = False
         try:
-            while not watch.future.done() and context.ok() and not stop.STOP.requested:
-                self.executor.spin_once(timeout_sec=0.05)
+            while not watch.over:
+                spin_once(timeout_sec=0.05)
+                now = time.monotonic()
+                if now >= look_at:
+                    if not context.ok() or stop.STOP.requested:
+                        stopped = True
+                        break
+                    look_at = now + STOP_CHECK_PERIOD
         finally:
             faulthandler.cancel_dump_traceback_later()
-        if not watch.future.done():
+        if stopped and not watch.over:
             raise KeyboardInterrupt  # stopped (SIGINT / SIGTERM), or the context was shut down
         if watch.stalled:
             raise Stalled(watch.stalled)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -126,13 +127,20 @@ def encode_message(m: Message, algorithm: str, rounds: int = 1) -> bytes:
     else:
         header = (VERSION, ALGORITHM_CODES[algorithm], m.sender, m.receiver, m.step, g.d, k)
     h = len(header)
-    data = np.empty(h + k + kd + kd * kd)
+    data = np.empty(h + k + kd + kd * kd, dtype="<f8")
     data[:h] = header
     data[h : h + k] = g.var_ids
     data[h + k : h + k + kd] = g.eta
     data[h + k + kd :] = g.info.ravel()
-    dims = [("header", h, h), ("var_ids", k, k), ("eta", kd, kd), ("information", kd * kd, kd * kd)]
-    return cdr.encode(dims, data)
+    return _marginal_prefix(h, k, kd) + data.tobytes()
+
+
+@lru_cache(maxsize=4096)
+def _marginal_prefix(h: int, k: int, kd: int) -> bytes:
+    """The bytes before the data of a marginal with a header of ``h`` numbers, ``k`` variables and
+    ``kd`` scalars (:func:`.cdr.data_prefix` of its layout)."""
+    dims = (("header", h, h), ("var_ids", k, k), ("eta", kd, kd), ("information", kd * kd, kd * kd))
+    return cdr.data_prefix(dims, h + k + kd + kd * kd)
 
 
 def marginal_size(n_vars: int, d: int, rounds: int = 1) -> int:
@@ -190,19 +198,30 @@ def _int_or_fail(x: float, what: str, lo: int, hi: int) -> int:
     return int(x)
 
 
+#: the ufunc itself (``ndarray.max`` goes through Python wrappers that cost as much as
+#: the work on a marginal's few numbers)
+_max = np.maximum.reduce
+
+
 def _check_information(lam: np.ndarray, expect: Expect, step: int) -> np.ndarray:
     """Symmetric, positive definite (semidefinite for BP messages), within the documented
     limits (``limits.INFORMATION_EIGENVALUE``, ``INFORMATION_CONDITION``) and below the
-    plausibility bound of ``expect.growth`` at ``step``; one symmetric eigenvalue solve."""
-    scale = max(1.0, float(np.abs(lam).max()))
-    if float(np.abs(lam - lam.T).max()) > 1e-9 * scale:
-        raise WireError("asymmetric", "information matrix is not symmetric")
-    lam = 0.5 * (lam + lam.T)
+    plausibility bound of ``expect.growth`` at ``step``; one symmetric eigenvalue solve.  ``lam``
+    must be finite (the callers check every value first).  A matrix exactly symmetric (what every
+    sender of this package sends: its marginals are symmetrized) is returned as it is; one within
+    the tolerance is returned symmetrized."""
+    scale = 0.0  # max(1, max |lam_ij|), computed only where a check needs it
+    if lam.tobytes() != lam.T.tobytes():  # the same bytes: exactly symmetric
+        scale = max(1.0, float(_max(np.abs(lam), axis=None)))
+        if float(_max(np.abs(lam - lam.T), axis=None)) > 1e-9 * scale:
+            raise WireError("asymmetric", "information matrix is not symmetric")
+        lam = 0.5 * (lam + lam.T)
     eig, _, err = dsyevd(lam, compute_v=0, lower=1)
     if err != 0:  # pragma: no cover - LAPACK failure on a finite symmetric matrix
         raise WireError("indefinite", "information matrix: eigenvalues did not converge")
     lo, hi = float(eig[0]), float(eig[-1])
     if expect.semidefinite:
+        scale = scale or max(1.0, float(_max(np.abs(lam), axis=None)))
         if lo < -1e-9 * scale:
             raise WireError("indefinite", "information matrix has a negative eigenvalue")
     elif lo <= 0:
@@ -253,11 +272,13 @@ def _expected_head(msg: Raw, dims: tuple[tuple[str, int, int], ...], total: int,
     value finite and within the magnitude limit, the first ``len(template)`` numbers equal to
     ``template`` but in ``slots`` (the step first, then the round), whose values are returned with
     the data, and the step a valid one.  None when anything differs."""
-    f = _fields(msg)
-    data = f.data
-    if f.dims != dims or f.data_offset != 0 or len(data) != total:
-        return None
-    if not float(np.abs(data).max()) <= MAX_MAGNITUDE:  # NaN compares false
+    data = cdr.data_if_prefixed(msg, dims, total) if isinstance(msg, bytes) else None
+    if data is None:
+        f = _fields(msg)
+        data = f.data
+        if f.dims != dims or f.data_offset != 0 or len(data) != total:
+            return None
+    if not float(_max(np.abs(data), axis=None)) <= MAX_MAGNITUDE:  # NaN compares false
         return None
     head = data[: len(template)].tolist()
     values = [head[k] for k in slots]
@@ -453,6 +474,9 @@ class MeasurementBatch:
 
 def decode_measurements(msg: Raw, expect: MeasurementExpect) -> MeasurementBatch:
     """Validate and decode one step's measurements; raises :class:`WireError` naming the first failed check."""
+    fast = _decode_expected_measurements(msg, expect)
+    if fast is not None:
+        return fast
     d, width, observer = expect.d, expect.z_width, expect.observer
     row = measurement_width(width)
     data, (header, body, _), f = _sections(msg, MEASUREMENT_SECTIONS)
@@ -484,6 +508,25 @@ def decode_measurements(msg: Raw, expect: MeasurementExpect) -> MeasurementBatch
     return MeasurementBatch(observer, step, tuple(rows))
 
 
+def _decode_expected_measurements(msg: Raw, expect: MeasurementExpect) -> MeasurementBatch | None:
+    """The common case in a few vectorized checks: one row per neighbour, the layout and the header
+    exactly as ``expect`` says (the step a valid one), the rows' targets, models and covariances
+    those of a message accepted before (:func:`_known_rows`), every value finite and within its
+    limit — what every check of the full path accepts.  None when anything differs (the full path
+    then names the failure)."""
+    k, width = len(expect.models), expect.z_width
+    row = measurement_width(width)
+    dims = (("header", 6, 6), ("rows", k * row, k * row), ("fields", 0, row))
+    template = [float(MEASUREMENT_VERSION), float(expect.observer), 0.0, float(expect.d), float(k), float(width)]
+    got = _expected_head(msg, dims, 6 + k * row, template, (2,))
+    if got is None:
+        return None
+    data, (step,) = got
+    step = int(step)
+    rows = _known_rows(data[6:].reshape(k, row), width, expect, expect.observer, step)
+    return None if rows is None else MeasurementBatch(expect.observer, step, rows)
+
+
 @dataclass(frozen=True)
 class _KnownRows:
     """Rows whose targets, model codes and noise covariances passed every check before."""
@@ -493,6 +536,7 @@ class _KnownRows:
     dims: tuple[int, ...]  # components of each row's model
     covs: tuple[np.ndarray, ...]  # read-only, validated
     padding: np.ndarray  # (rows, width) True where z must be zero
+    padded: bool  # padding has a True
     z_checks: tuple[tuple[int, Any], ...]  # (row, model) of the models with their own z check
 
 
@@ -512,9 +556,11 @@ def _known_rows(table: np.ndarray, width: int, expect: MeasurementExpect, observ
     if known is None:
         return None
     z = table[:, 2 : 2 + width]
-    if z[known.padding].any() or (len(z) and float(np.abs(z).max()) > MAX_RELATIVE):
+    if known.padded and z[known.padding].any():
         return None
-    if any(model.z_problem(z[r, : known.dims[r]]) is not None for r, model in known.z_checks):
+    if len(z) and not float(_max(np.abs(z), axis=None)) <= MAX_RELATIVE:  # NaN compares false
+        return None
+    if known.z_checks and any(model.z_problem(z[r, : known.dims[r]]) is not None for r, model in known.z_checks):
         return None
     z = z.copy()
     z.setflags(write=False)
@@ -533,7 +579,8 @@ def _remember_rows(table: np.ndarray, width: int, expect: MeasurementExpect, row
     models = [likelihoods.get(m.model) for m in rows]
     z_checks = tuple((r, mdl) for r, mdl in enumerate(models) if type(mdl).z_problem is not PairModel.z_problem)
     cache[_rows_key(table, width)] = _KnownRows(tuple(m.target for m in rows), tuple(m.model for m in rows), dims,
-                                                tuple(m.noise_cov for m in rows), padding, z_checks)
+                                                tuple(m.noise_cov for m in rows), padding, bool(padding.any()),
+                                                z_checks)
 
 
 def _checked_rows(table: np.ndarray, width: int, expect: MeasurementExpect, observer: int,

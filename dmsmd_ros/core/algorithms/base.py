@@ -65,7 +65,7 @@ class StepInputError(ValueError):
     """A step was given inputs that do not fit the agent (wrong step, sender, variables...)."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class Message:
     """One Gaussian from ``sender`` to ``receiver`` for step ``step``, pooling round ``round``."""
 
@@ -74,6 +74,16 @@ class Message:
     step: int
     gaussian: InfoGaussian
     round: int = 0
+
+    def __init__(self, sender: int, receiver: int, step: int, gaussian: InfoGaussian, round: int = 0) -> None:
+        # frozen; the fields written straight into __dict__ (the generated __init__ calls
+        # object.__setattr__ once per field: twice the cost, for an object made per message)
+        d = self.__dict__
+        d["sender"] = sender
+        d["receiver"] = receiver
+        d["step"] = step
+        d["gaussian"] = gaussian
+        d["round"] = round
 
     @property
     def floats(self) -> int:

@@ -101,12 +101,19 @@ from .base import (
 )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class MarginalState:
     step: int
     belief: InfoGaussian  # p_i over X_i (v_i after a pooling round)
     sent: Mapping[int, InfoGaussian]  # my marginals on S_ij at this (step, round) (= the messages sent)
     round: int = 0  # pooling rounds done in this step
+
+    def __init__(self, step: int, belief: InfoGaussian, sent: Mapping[int, InfoGaussian], round: int = 0) -> None:
+        d = self.__dict__  # frozen; written as Message is (algorithms/base.py)
+        d["step"] = step
+        d["belief"] = belief
+        d["sent"] = sent
+        d["round"] = round
 
 
 def generate_messages(ctx: AgentContext, step: int, belief: InfoGaussian) -> dict[int, InfoGaussian]:
