@@ -47,6 +47,7 @@ CASES = ("ring:8:500", "geometric:50:200", "geometric:200:100")
 TARGETS = {8: 500.0, 200: 15.0}  # steps/s of the package (issue 3)
 #: the package's steps/s over the lean transport's that the speed work aims at, on every case
 LEAN_RATIO_TARGET = 0.5
+STARTUP_TARGET = 2.5  # s, 200 agents
 PROFILE_CASES = ("ring:8:500", "geometric:200:100")
 PROFILE_TOP = 45
 
@@ -363,23 +364,37 @@ def _where_time_goes(cases: list[dict]) -> list[str]:
 
 
 def _targets(cases: list[dict]) -> list[str]:
+    """Each target with its verdict and the floor this run measured for it: the steps/s the floors
+    allow (lean transport + world + step functions, paid one after the other), the package / lean
+    ratio those floors allow, and the lean transport's own start-up."""
     from .output import num
 
-    lines = ["Targets (reported, never asserted; medians of this run):", ""]
+    lines = ["Targets (reported, never asserted; medians of this run), each with the floor this run measured for it:",
+             ""]
     for c in cases:
         s = c["steps_per_second"]
+        lean, world = s["lean transport"]["median"], s["lean transport + world"]["median"]
+        floor = _added(world, s["core step functions"]["median"])
         if c.get("target"):
+            reach = ("out of reach of the floors" if floor < c["target"] else "within the floors")
             lines.append(f"- {c['graph']} n={c['n']}: package {num(s['ROS']['median'])} steps/s, "
-                         f"{_target(c['target'], s['ROS']['median'])}")
+                         f"{_target(c['target'], s['ROS']['median'])}; the floors allow {num(floor)} steps/s "
+                         f"({reach})")
         ratio = c.get("ratio_ros_over_lean", float("nan"))
         verdict = "not measured" if ratio != ratio else ("met" if ratio >= LEAN_RATIO_TARGET else "NOT met")
+        best = floor / lean if lean > 0 else float("nan")
+        reach = "out of reach of the floors" if best < LEAN_RATIO_TARGET else "within the floors"
         lines.append(f"- {c['graph']} n={c['n']}: package / lean transport {num(ratio)} (≥ {LEAN_RATIO_TARGET:g}: "
-                     f"{verdict})")
+                     f"{verdict}); with nothing but the floors it would be {num(best)} ({reach})")
         if c["n"] == 200:
             ros_runs = [r for r in c["runs"] if r["kind"] == "ros" and "error" not in r]
+            lean_runs = [r for r in c["runs"] if r["kind"] == "lean" and "error" not in r]
             st = median([r["startup_seconds"] for r in ros_runs])
-            lines.append(f"- {c['graph']} n=200: start-up {num(st)} s (≤ 2.5 s: "
-                         f"{'not measured' if st != st else ('met' if st <= 2.5 else 'NOT met')})")
+            lean_st = median([r["startup_seconds"] for r in lean_runs])
+            reach = "out of reach of the floor" if lean_st > STARTUP_TARGET else "within the floor"
+            lines.append(f"- {c['graph']} n=200: start-up {num(st)} s (≤ {STARTUP_TARGET:g} s: "
+                         f"{'not measured' if st != st else ('met' if st <= STARTUP_TARGET else 'NOT met')}); "
+                         f"the lean transport's nodes take {num(lean_st)} s to start ({reach})")
     return [*lines, ""]
 
 
@@ -447,7 +462,7 @@ def _body(cases: list[dict], ns: argparse.Namespace, recorded: bool, why: str, p
                   "the world and the agents publish from a tap on their publishers (`dmsmd_ros/ros/tap.py`). "
                   "*+ recording over DDS* records the same run through DDS subscriptions, as the `recorder` "
                   "executable records a multi-process run. Both make the agents compute and publish their "
-                  "estimates, which they skip while nobody listens. Issue 4's target (≤ 20% slower) reads "
+                  "estimates, which they skip while nobody listens. The recording's target (≤ 20% slower) reads "
                   "*recording / no recording*.", ""]
     else:
         lines += [f"Recording: **skipped** — {why}.", ""]

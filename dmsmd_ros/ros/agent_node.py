@@ -65,7 +65,7 @@ from .neighbour_waits import NeighbourWaits
 from .params import BOOL, DBL, INT, STR, ParameterTable, ReplacedParameterError, declare_all
 from .params import describe as _desc
 from .scenario_files import ScenarioNotFound, resolve
-from .tap import PublisherTap, listened, tapped
+from .tap import Listened, PublisherTap, tapped
 from .ticker import Ticker, periodic
 
 MODES = ("sync", "async")
@@ -244,6 +244,7 @@ class AgentNode(Node):
         }
         self._pub_estimate = tapped(self.create_publisher(wire.PoseWithCovarianceStamped, topics.estimate(rel, i),
                                                           qos.report_profile()), tap)
+        self._estimate_listened = Listened(self._pub_estimate)
         self._pub_status = tapped(self.create_publisher(wire.DiagnosticArray, topics.status(rel, i),
                                                         qos.report_profile()), tap)
         for j in self.ctx.neighbors:
@@ -610,7 +611,7 @@ class AgentNode(Node):
             self.reading = state
             if state.step % int(self.params["estimate_every"]) == 0:
                 self.estimate_step = state.step
-                if listened(self._pub_estimate):
+                if self._estimate_listened():
                     self._publish_estimate()  # computed only when someone listens (recorder, viewer, topic echo)
         steps = int(self.params["steps"])
         if steps and state.step >= steps and (at_reading or not self.pooled):
@@ -684,7 +685,8 @@ class AgentNode(Node):
 
     def _publish_status(self, force: bool = False) -> None:
         now = time.monotonic()
-        if not force and now - self._last_status < 0.25:
+        beat = wire.HEARTBEAT_PERIOD  # the heartbeat, only while waiting (stepping: every status_every steps)
+        if not force and (now - self._last_status < beat or now - self.waits.step_started < beat):
             return
         self._last_status = now
         level = 1 if (self.silent or self.rejected) else 0

@@ -569,7 +569,8 @@ class MapperNode(Node):
 
     def _publish_status(self, force: bool = False) -> None:
         now = time.monotonic()
-        if not force and now - self._last_status < 0.25:
+        beat = wire.HEARTBEAT_PERIOD  # the heartbeat, only while waiting (stepping: every status_every steps)
+        if not force and (now - self._last_status < beat or now - self.waits.step_started < beat):
             return
         self._last_status = now
         level = 1 if (self.silent or self.rejected) else 0

@@ -702,6 +702,11 @@ def decode_truth(msg: PoseArray) -> np.ndarray:
     return np.array([[p.position.x, p.position.y] for p in msg.poses])
 
 
+#: seconds between two status messages of an agent or a mapping robot while it waits (stepping, it
+#: publishes one every ``status_every`` steps; msg_schemas/status.md)
+HEARTBEAT_PERIOD = 0.25
+
+
 def encode_status(name: str, stamp, values: dict[str, object], level: int = 0, message: str = "") -> DiagnosticArray:
     msg = DiagnosticArray()
     msg.header.stamp = stamp
