@@ -117,7 +117,7 @@ class Listened:
 
     __slots__ = ("_until", "_value", "period", "pub")
 
-    def __init__(self, pub: Publisher | TappedPublisher, period: float = 0.1) -> None:
+    def __init__(self, pub: Publisher | TappedPublisher, period: float = 0.5) -> None:
         self.pub = pub
         self.period = period
         self._value = False
