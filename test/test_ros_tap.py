@@ -168,3 +168,62 @@ def test_a_publisher_tapped_after_the_recorder_started_is_recorded(tmp_path):
     with open(tmp_path / "late.mcap", "rb") as f:
         got = sorted(ch.topic for _, ch, _ in make_reader(f).iter_messages())
     assert got == sorted([topics.marginal(ns, 0, 1), topics.marginal(ns, 1, 0)])
+
+
+def test_listened_asks_the_graph_at_most_once_per_period(monkeypatch):
+    """A subscriber that comes or goes is seen at the first call after the period, not before."""
+    from std_msgs.msg import Float64MultiArray
+
+    from dmsmd_ros.ros import tap as tap_module
+    from dmsmd_ros.ros.tap import Listened
+
+    now = [100.0]
+    monkeypatch.setattr(tap_module.time, "monotonic", lambda: now[0])
+    pub = FakePublisher("/x", Float64MultiArray)
+    asked = Listened(pub, period=0.5)
+    assert asked() is False
+    pub.subscribers = 1
+    now[0] += 0.4
+    assert asked() is False  # within the period: the answer of the last look
+    now[0] += 0.2
+    assert asked() is True
+    pub.subscribers = 0
+    now[0] += 0.6
+    assert asked() is False
+
+
+def test_an_agent_beats_its_status_only_while_it_waits():
+    """Stepping, an agent's status goes out every status_every steps; the 0.25 s heartbeat only
+    once it has waited that long without a step (msg_schemas/status.md)."""
+    import time
+
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from dmsmd_ros.core.scenario import make_scenario
+    from dmsmd_ros.ros import wire
+    from dmsmd_ros.ros.agent_node import AgentNode
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = AgentNode(scenario=make_scenario("line", 2), context=context, lightweight=True,
+                         parameter_overrides=[Parameter("agent_id", value=0)])
+        sent: list[object] = []
+        node._pub_status.publish = sent.append  # type: ignore[method-assign]
+        now = time.monotonic()
+        node._last_status = now - 10.0  # the last status long ago
+        node.waits.step_started = now  # a step just now: stepping
+        node._publish_status()
+        assert sent == []
+        node._publish_status(force=True)  # every status_every steps, at the start and the end
+        assert len(sent) == 1
+        node._last_status = now - 10.0
+        node.waits.step_started = now - 2 * wire.HEARTBEAT_PERIOD  # waiting
+        node._publish_status()
+        assert len(sent) == 2
+        node._publish_status()  # the next beat only after the period
+        assert len(sent) == 2
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
