@@ -192,9 +192,10 @@ def test_listened_asks_the_graph_at_most_once_per_period(monkeypatch):
     assert asked() is False
 
 
-def test_an_agent_beats_its_status_only_while_it_waits():
-    """Stepping, an agent's status goes out every status_every steps; the 0.25 s heartbeat only
-    once it has waited that long without a step (msg_schemas/status.md)."""
+def test_an_agent_beats_its_status_every_quarter_second_while_it_waits_else_every_second():
+    """Beside the status of every status_every steps, an agent's unforced status goes out every
+    0.25 s once it has taken no step or round for 0.25 s, and at least once a second while it steps
+    (msg_schemas/status.md)."""
     import time
 
     import rclpy
@@ -212,18 +213,23 @@ def test_an_agent_beats_its_status_only_while_it_waits():
         sent: list[object] = []
         node._pub_status.publish = sent.append  # type: ignore[method-assign]
         now = time.monotonic()
-        node._last_status = now - 10.0  # the last status long ago
+        between = 0.5 * (wire.HEARTBEAT_PERIOD + wire.STEPPING_HEARTBEAT_PERIOD)
+        node._last_status = now - between  # longer ago than the waiting beat, not the stepping one
         node.waits.step_started = now  # a step just now: stepping
         node._publish_status()
         assert sent == []
         node._publish_status(force=True)  # every status_every steps, at the start and the end
         assert len(sent) == 1
-        node._last_status = now - 10.0
+        node._last_status = now - between
         node.waits.step_started = now - 2 * wire.HEARTBEAT_PERIOD  # waiting
         node._publish_status()
         assert len(sent) == 2
         node._publish_status()  # the next beat only after the period
         assert len(sent) == 2
+        node._last_status = now - 2 * wire.STEPPING_HEARTBEAT_PERIOD
+        node.waits.step_started = time.monotonic()  # stepping, the last status over a second ago
+        node._publish_status()
+        assert len(sent) == 3
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)

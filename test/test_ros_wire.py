@@ -341,3 +341,16 @@ def test_a_bad_measurement_after_accepted_ones_is_rejected(bad, reason):
     with pytest.raises(WireError) as err:
         wire.decode_measurements(wire.encode_measurements(3, 7, hostile, 2), expect)
     assert err.value.reason == reason
+
+
+def test_a_decoded_message_shares_no_memory_with_a_message_object_of_the_caller():
+    """From bytes the information is a read-only view of them; from a Float64MultiArray object
+    (which the caller may change afterwards) a copy."""
+    raw = wire.encode_message(_message(), "marginal")
+    from_bytes = wire.decode_message(raw, EXPECT).gaussian.info
+    assert not from_bytes.flags.writeable
+    obj = wire.to_message(raw)
+    got = wire.decode_message(obj, EXPECT).gaussian
+    before = got.info.copy()
+    obj.data[len(obj.data) - 1] += 1.0  # the caller changes its message afterwards
+    np.testing.assert_array_equal(got.info, before)

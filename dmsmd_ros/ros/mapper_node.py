@@ -569,8 +569,7 @@ class MapperNode(Node):
 
     def _publish_status(self, force: bool = False) -> None:
         now = time.monotonic()
-        beat = wire.HEARTBEAT_PERIOD  # the heartbeat, only while waiting (stepping: every status_every steps)
-        if not force and (now - self._last_status < beat or now - self.waits.step_started < beat):
+        if not force and now - self._last_status < wire.heartbeat_period(now - self.waits.step_started):
             return
         self._last_status = now
         level = 1 if (self.silent or self.rejected) else 0

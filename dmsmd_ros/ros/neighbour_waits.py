@@ -41,7 +41,7 @@ class NeighbourWaits:
         self.heard: dict[int, float] = {}  # neighbour -> when its last accepted message came
         self.late = LateMessages()
         self.ready_since: float | None = None  # when the node became ready for the step it waits in
-        self.step_started = time.monotonic()  # when the node entered its current step
+        self.step_started = time.monotonic()  # when the node took its last step or pooling round
 
     # ---- what came -------------------------------------------------------------
     def heard_from(self, sender: int) -> None:

@@ -208,14 +208,17 @@ def _check_information(lam: np.ndarray, expect: Expect, step: int) -> np.ndarray
     limits (``limits.INFORMATION_EIGENVALUE``, ``INFORMATION_CONDITION``) and below the
     plausibility bound of ``expect.growth`` at ``step``; one symmetric eigenvalue solve.  ``lam``
     must be finite (the callers check every value first).  A matrix exactly symmetric (what every
-    sender of this package sends: its marginals are symmetrized) is returned as it is; one within
-    the tolerance is returned symmetrized."""
+    sender of this package sends: its marginals are symmetrized) is returned as it is when it is
+    read-only (a view of received bytes), else copied; one within the tolerance is returned
+    symmetrized."""
     scale = 0.0  # max(1, max |lam_ij|), computed only where a check needs it
     if lam.tobytes() != lam.T.tobytes():  # the same bytes: exactly symmetric
         scale = max(1.0, float(_max(np.abs(lam), axis=None)))
         if float(_max(np.abs(lam - lam.T), axis=None)) > 1e-9 * scale:
             raise WireError("asymmetric", "information matrix is not symmetric")
         lam = 0.5 * (lam + lam.T)
+    elif lam.flags.writeable:  # a view of a message object the caller still holds: not shared with it
+        lam = lam.copy()
     eig, _, err = dsyevd(lam, compute_v=0, lower=1)
     if err != 0:  # pragma: no cover - LAPACK failure on a finite symmetric matrix
         raise WireError("indefinite", "information matrix: eigenvalues did not converge")
@@ -702,9 +705,18 @@ def decode_truth(msg: PoseArray) -> np.ndarray:
     return np.array([[p.position.x, p.position.y] for p in msg.poses])
 
 
-#: seconds between two status messages of an agent or a mapping robot while it waits (stepping, it
-#: publishes one every ``status_every`` steps; msg_schemas/status.md)
+#: seconds between two status messages of an agent or a mapping robot while it waits: no step or
+#: pooling round taken for that long (msg_schemas/status.md)
 HEARTBEAT_PERIOD = 0.25
+#: ... and while it steps, beside the status of every ``status_every`` steps (the world serves from
+#: the reported step: with a ``status_every`` above its ``lookahead``, this keeps the steps coming)
+STEPPING_HEARTBEAT_PERIOD = 1.0
+
+
+def heartbeat_period(idle: float) -> float:
+    """Seconds between two unforced status messages of a node whose last step or round was ``idle``
+    seconds ago."""
+    return HEARTBEAT_PERIOD if idle >= HEARTBEAT_PERIOD else STEPPING_HEARTBEAT_PERIOD
 
 
 def encode_status(name: str, stamp, values: dict[str, object], level: int = 0, message: str = "") -> DiagnosticArray:
