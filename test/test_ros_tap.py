@@ -170,28 +170,6 @@ def test_a_publisher_tapped_after_the_recorder_started_is_recorded(tmp_path):
     assert got == sorted([topics.marginal(ns, 0, 1), topics.marginal(ns, 1, 0)])
 
 
-def test_listened_asks_the_graph_at_most_once_per_period(monkeypatch):
-    """A subscriber that comes or goes is seen at the first call after the period, not before."""
-    from std_msgs.msg import Float64MultiArray
-
-    from dmsmd_ros.ros import tap as tap_module
-    from dmsmd_ros.ros.tap import Listened
-
-    now = [100.0]
-    monkeypatch.setattr(tap_module.time, "monotonic", lambda: now[0])
-    pub = FakePublisher("/x", Float64MultiArray)
-    asked = Listened(pub, period=0.5)
-    assert asked() is False
-    pub.subscribers = 1
-    now[0] += 0.4
-    assert asked() is False  # within the period: the answer of the last look
-    now[0] += 0.2
-    assert asked() is True
-    pub.subscribers = 0
-    now[0] += 0.6
-    assert asked() is False
-
-
 def test_an_agent_beats_its_status_every_quarter_second_while_it_waits_else_every_second():
     """Beside the status of every status_every steps, an agent's unforced status goes out every
     0.25 s once it has taken no step or round for 0.25 s, and at least once a second while it steps

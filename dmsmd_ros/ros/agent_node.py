@@ -65,7 +65,7 @@ from .neighbour_waits import NeighbourWaits
 from .params import BOOL, DBL, INT, STR, ParameterTable, ReplacedParameterError, declare_all
 from .params import describe as _desc
 from .scenario_files import ScenarioNotFound, resolve
-from .tap import Listened, PublisherTap, tapped
+from .tap import PublisherTap, listened, tapped
 from .ticker import Ticker, periodic
 
 MODES = ("sync", "async")
@@ -244,7 +244,6 @@ class AgentNode(Node):
         }
         self._pub_estimate = tapped(self.create_publisher(wire.PoseWithCovarianceStamped, topics.estimate(rel, i),
                                                           qos.report_profile()), tap)
-        self._estimate_listened = Listened(self._pub_estimate)
         self._pub_status = tapped(self.create_publisher(wire.DiagnosticArray, topics.status(rel, i),
                                                         qos.report_profile()), tap)
         for j in self.ctx.neighbors:
@@ -611,7 +610,7 @@ class AgentNode(Node):
             self.reading = state
             if state.step % int(self.params["estimate_every"]) == 0:
                 self.estimate_step = state.step
-                if self._estimate_listened():
+                if listened(self._pub_estimate):
                     self._publish_estimate()  # computed only when someone listens (recorder, viewer, topic echo)
         steps = int(self.params["steps"])
         if steps and state.step >= steps and (at_reading or not self.pooled):

@@ -108,24 +108,3 @@ def listened(pub: Publisher | TappedPublisher) -> bool:
     if type(pub) is TappedPublisher and pub.tap.open:
         return True
     return pub.get_subscription_count() > 0
-
-
-class Listened:
-    """:func:`listened` of one publisher, asked of the ROS graph at most every ``period`` seconds
-    (the question costs microseconds, a whole step of a small network a few hundred): a subscriber
-    that comes or goes is noticed within ``period``."""
-
-    __slots__ = ("_until", "_value", "period", "pub")
-
-    def __init__(self, pub: Publisher | TappedPublisher, period: float = 0.5) -> None:
-        self.pub = pub
-        self.period = period
-        self._value = False
-        self._until = 0.0
-
-    def __call__(self) -> bool:
-        now = time.monotonic()
-        if now >= self._until:
-            self._value = listened(self.pub)
-            self._until = now + self.period
-        return self._value
