@@ -132,23 +132,26 @@ def encode_message(m: Message, algorithm: str, rounds: int = 1) -> bytes:
     data[h : h + k] = g.var_ids
     data[h + k : h + k + kd] = g.eta
     data[h + k + kd :] = g.info.ravel()
-    return _marginal_prefix(h, k, kd) + data.tobytes()
+    return _marginal_prefix(h, k, kd) + data.tobytes()  # what cdr.encode writes, without hashing the layout
 
 
 @lru_cache(maxsize=4096)
 def _marginal_prefix(h: int, k: int, kd: int) -> bytes:
-    """The bytes before the data of a marginal with a header of ``h`` numbers, ``k`` variables and
-    ``kd`` scalars (:func:`.cdr.data_prefix` of its layout)."""
-    dims = (("header", h, h), ("var_ids", k, k), ("eta", kd, kd), ("information", kd * kd, kd * kd))
-    return cdr.data_prefix(dims, h + k + kd + kd * kd)
+    return cdr.data_prefix(marginal_dims(h, k, kd), h + k + kd + kd * kd)
+
+
+@lru_cache(maxsize=4096)
+def marginal_dims(h: int, k: int, kd: int) -> tuple[tuple[str, int, int], ...]:
+    """``layout.dim`` of a marginal with a header of ``h`` numbers, ``k`` variables and ``kd`` scalars
+    (msg_schemas/marginal.md)."""
+    return (("header", h, h), ("var_ids", k, k), ("eta", kd, kd), ("information", kd * kd, kd * kd))
 
 
 def marginal_size(n_vars: int, d: int, rounds: int = 1) -> int:
     """Bytes of the marginal layout with ``n_vars`` variables of dimension ``d`` (the CDR length)."""
     kd = n_vars * d
     h = len(MARGINAL_HEADER_ROUNDS if rounds > 1 else MARGINAL_HEADER)
-    dims = (("header", h, h), ("var_ids", n_vars, n_vars), ("eta", kd, kd), ("information", kd * kd, kd * kd))
-    return len(cdr.encode(dims, np.zeros(h + n_vars + kd + kd * kd)))
+    return len(cdr.encode(marginal_dims(h, n_vars, kd), np.zeros(h + n_vars + kd + kd * kd)))
 
 
 @dataclass(frozen=True)
@@ -260,7 +263,7 @@ def _layout(expect: Expect) -> _Layout | None:
             k = len(expect.var_ids)
             kd = k * expect.d
             h = len(MARGINAL_HEADER_ROUNDS if expect.rounds > 1 else MARGINAL_HEADER)
-            dims = (("header", h, h), ("var_ids", k, k), ("eta", kd, kd), ("information", kd * kd, kd * kd))
+            dims = marginal_dims(h, k, kd)
             top = [expect.version, ALGORITHM_CODES[expect.algorithm], expect.sender, expect.receiver, 0]
             top += [0, expect.d, k] if expect.rounds > 1 else [expect.d, k]
             lay = _Layout(dims, h + k + kd + kd * kd, h + k, kd, [float(x) for x in (*top, *expect.var_ids)],
@@ -439,8 +442,12 @@ def encode_measurement_arrays(observer: int, step: int, targets: np.ndarray, cod
     body[:, 1] = codes
     body[:, 2 : 2 + width] = z
     body[:, 2 + width :] = noise_cov.reshape(k, width * width)
-    dims = [("header", 6, 6), ("rows", k * row, k * row), ("fields", 0, row)]
-    return cdr.encode(dims, data)
+    return cdr.encode(measurement_dims(k, row), data)
+
+
+def measurement_dims(k: int, row: int) -> tuple[tuple[str, int, int], ...]:
+    """``layout.dim`` of a measurement message of ``k`` rows of ``row`` numbers (msg_schemas/measurements.md)."""
+    return (("header", 6, 6), ("rows", k * row, k * row), ("fields", 0, row))
 
 
 @dataclass(frozen=True)
@@ -517,16 +524,20 @@ def _decode_expected_measurements(msg: Raw, expect: MeasurementExpect) -> Measur
     those of a message accepted before (:func:`_known_rows`), every value finite and within its
     limit — what every check of the full path accepts.  None when anything differs (the full path
     then names the failure)."""
-    k, width = len(expect.models), expect.z_width
-    row = measurement_width(width)
-    dims = (("header", 6, 6), ("rows", k * row, k * row), ("fields", 0, row))
-    template = [float(MEASUREMENT_VERSION), float(expect.observer), 0.0, float(expect.d), float(k), float(width)]
-    got = _expected_head(msg, dims, 6 + k * row, template, (2,))
+    lay = expect.__dict__.get("_layout")
+    if lay is None:
+        k, width = len(expect.models), expect.z_width
+        row = measurement_width(width)
+        template = [float(MEASUREMENT_VERSION), float(expect.observer), 0.0, float(expect.d), float(k), float(width)]
+        lay = (measurement_dims(k, row), 6 + k * row, template, (k, row))
+        expect.__dict__["_layout"] = lay  # frozen dataclass: a cache beside its fields
+    dims, total, template, shape = lay
+    got = _expected_head(msg, dims, total, template, (2,))
     if got is None:
         return None
     data, (step,) = got
     step = int(step)
-    rows = _known_rows(data[6:].reshape(k, row), width, expect, expect.observer, step)
+    rows = _known_rows(data[6:].reshape(shape), expect.z_width, expect, expect.observer, step)
     return None if rows is None else MeasurementBatch(expect.observer, step, rows)
 
 
