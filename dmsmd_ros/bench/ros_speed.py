@@ -12,12 +12,16 @@ fresh process:
   agent and round from a world node (the floor of all the package's data traffic);
 * *core step functions* — the batch simulator's per-agent path on the same scenario and seed
   (the step functions the nodes call, without ROS, no estimates recorded);
+* *minimal node* — the lean transport whose nodes also decode and validate every message as the
+  agents do, run the step functions and encode what they send, with the world's real
+  measurements (``run_lean(compute=True)``): the floor of any validating node in this process,
+  with the caches a working process has; no lateness, timeouts, catch-up or status;
 * optionally the package with MCAP recording (from the publishers' tap, and over DDS).
 
-Reported: median and best steps/s, and the per-repeat ratios package / lean transport and
+Reported: median and best steps/s, and the per-repeat ratios package / lean transport,
 package / (lean transport + step functions) — the floor rate ``1 / (1/lean + 1/core)`` when the
-two costs add.  The load average is recorded at every run.  ``--profile`` adds a cProfile of one
-package run per case, top entries by own time, written beside the figures
+two costs add — and package / minimal node.  The load average is recorded at every run.
+``--profile`` adds a cProfile of one package run per case, top entries by own time, written beside the figures
 (``ros_profile_<graph><n>.txt``).  Each run uses its own topic namespace, so other ROS processes
 on the host cannot mix in.  The final estimates of the ROS run are compared with the core's (sync
 mode must reproduce them).  rclpy is imported only when this subcommand runs.
@@ -89,8 +93,8 @@ def parse_case(spec: str) -> tuple[str, int, int]:
 
 def _child(kind: str, spec: str, cfg: dict[str, Any], conn: Any) -> None:
     """One run in a fresh process: ``kind`` is ``core`` (the step functions), ``lean`` / ``lean+world`` (the
-    lean transport), ``ros``, ``ros+rec`` (recording from the publishers' tap, the driver's default),
-    ``ros+rec-dds`` (recording over DDS subscriptions, as the ``recorder`` executable does) or
+    lean transport), ``minimal`` (the minimal node), ``ros``, ``ros+rec`` (recording from the publishers' tap,
+    the driver's default), ``ros+rec-dds`` (recording over DDS subscriptions, as the ``recorder`` executable does) or
     ``ros-profile`` (a package run under cProfile); sends a dict back."""
     try:
         os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -103,6 +107,14 @@ def _child(kind: str, spec: str, cfg: dict[str, Any], conn: Any) -> None:
             r = simulate(sc, cfg["algorithm"], steps, cfg["seed"], path="agents", record="none")
             final = np.array([marginal_moments(g, i)[0] for i, g in enumerate(r.final)])
             conn.send({"steps_per_second": steps / r.wall_time, "final": final.tolist(), "load_average": load})
+            return
+        if kind == "minimal":  # steps + 1 rounds: the estimates after `steps` steps, as the core's
+            from ..ros.lean_transport import run_lean
+
+            lr = run_lean(sc, steps + 1, namespace=cfg["namespace"], compute=True, seed=cfg["seed"])
+            conn.send({"steps_per_second": lr.rounds_per_second, "startup_seconds": lr.startup_seconds,
+                       "bytes_per_agent_step": lr.bytes_per_agent_round, "messages": lr.messages,
+                       "rejected": lr.rejected, "final": lr.final_means.tolist(), "load_average": load})
             return
         if kind.startswith("lean"):
             from ..ros.lean_transport import run_lean
@@ -210,6 +222,8 @@ def run_case(spec: str, ns: argparse.Namespace, recorder: bool, tmp: Path, log: 
 
     variants = {"core step functions": variant("core"), "lean transport": variant("lean"),
                 "lean transport + world": variant("lean+world"), "ROS": variant("ros")}
+    if ns.algorithm == "marginal" and sc.pooling.rounds == 1:  # what the minimal node runs
+        variants["minimal node"] = variant("minimal")
     if recorder:
         variants["ROS + recording"] = variant("ros+rec")
         variants["ROS + recording over DDS"] = variant("ros+rec-dds")
@@ -230,6 +244,8 @@ def run_case(spec: str, ns: argparse.Namespace, recorder: bool, tmp: Path, log: 
             _added(a, b) for a, b in zip(res["lean transport"], res["core step functions"], strict=True)])),
         "ratio_ros_over_lean_world_plus_core": median(paired_ratios(res["ROS"], [
             _added(a, b) for a, b in zip(res["lean transport + world"], res["core step functions"], strict=True)])),
+        "ratio_ros_over_minimal": (median(paired_ratios(res["ROS"], res["minimal node"]))
+                                   if "minimal node" in res else float("nan")),
         "load_averages": [r.get("load_average") for r in runs],
         "runs": runs,
         "failed_runs": sum(1 for r in runs if "error" in r),
@@ -335,9 +351,10 @@ def _where_time_goes(cases: list[dict]) -> list[str]:
 
     lines = ["Where the time goes (µs per agent-step, from the medians above: 10^6 / (steps/s × n)). The lean "
              "transport is the floor of the messaging (rclpy publish, DDS, executor dispatch of the same messages), "
-             "the world's measurement messages add to it (lean + world), the step functions are the core's share; "
-             "the rest is what the package's nodes add on top (encoding, decoding and validating, the sync "
-             "bookkeeping, the status messages, the Python objects of each message):", ""]
+             "the world's measurement messages add to it (lean + world), the step functions are the core's share "
+             "(measured alone, in a process doing nothing else); the rest is what the package's nodes add on top. "
+             "The minimal node splits that rest: what any validating node pays (decoding and validating, encoding, "
+             "and the same work costing more between messages than alone), and the package's own protocol:", ""]
     for c in cases:
         s, n = c["steps_per_second"], c["n"]
         ros, core = s["ROS"]["median"], s["core step functions"]["median"]
@@ -348,6 +365,13 @@ def _where_time_goes(cases: list[dict]) -> list[str]:
         line = (f"- {c['graph']} n={n}: package {num(t_ros)} = lean transport {num(t_lean)} + the world's messages "
                 f"{num(t_world - t_lean)} + step functions {num(t_core)} + the nodes' own work "
                 f"{num(t_ros - t_world - t_core)}")
+        minimal = s.get("minimal node", {}).get("median", float("nan"))
+        if minimal > 0:
+            t_min = 1e6 / (minimal * n)
+            line += (f", of which the minimal node's validating and encoding, and everything costing more in a "
+                     f"working process than alone, {num(t_min - t_world - t_core)}, and the package's protocol "
+                     f"on top of the minimal node (sync bookkeeping, lateness, status, fault handling) "
+                     f"{num(t_ros - t_min)}")
         rec = s.get("ROS + recording", {}).get("median", float("nan"))
         dds = s.get("ROS + recording over DDS", {}).get("median", float("nan"))
         if rec > 0:
@@ -358,6 +382,9 @@ def _where_time_goes(cases: list[dict]) -> list[str]:
         if target and _added(world, core) < target:
             line += (f". The target of {target:g} steps/s is above the floors added up in this run "
                      f"(lean + world + step functions: {num(_added(world, core))} steps/s)")
+        elif target and minimal > 0 and minimal < target:
+            line += (f". The target of {target:g} steps/s is above the minimal node's rate in this run "
+                     f"({num(minimal)} steps/s)")
         lines.append(line + ".")
     lines += [""]
     return lines
@@ -375,17 +402,26 @@ def _targets(cases: list[dict]) -> list[str]:
         s = c["steps_per_second"]
         lean, world = s["lean transport"]["median"], s["lean transport + world"]["median"]
         floor = _added(world, s["core step functions"]["median"])
+        minimal = s.get("minimal node", {}).get("median", float("nan"))
         if c.get("target"):
             reach = ("out of reach of the floors" if floor < c["target"] else "within the floors")
-            lines.append(f"- {c['graph']} n={c['n']}: package {num(s['ROS']['median'])} steps/s, "
-                         f"{_target(c['target'], s['ROS']['median'])}; the floors allow {num(floor)} steps/s "
-                         f"({reach})")
+            line = (f"- {c['graph']} n={c['n']}: package {num(s['ROS']['median'])} steps/s, "
+                    f"{_target(c['target'], s['ROS']['median'])}; the floors allow {num(floor)} steps/s ({reach})")
+            if minimal > 0:
+                line += (f"; the minimal node runs at {num(minimal)} steps/s "
+                         f"({'out of reach' if minimal < c['target'] else 'within reach'} of the minimal node)")
+            lines.append(line)
         ratio = c.get("ratio_ros_over_lean", float("nan"))
         verdict = "not measured" if ratio != ratio else ("met" if ratio >= LEAN_RATIO_TARGET else "NOT met")
         best = floor / lean if lean > 0 else float("nan")
         reach = "out of reach of the floors" if best < LEAN_RATIO_TARGET else "within the floors"
-        lines.append(f"- {c['graph']} n={c['n']}: package / lean transport {num(ratio)} (≥ {LEAN_RATIO_TARGET:g}: "
-                     f"{verdict}); with nothing but the floors it would be {num(best)} ({reach})")
+        line = (f"- {c['graph']} n={c['n']}: package / lean transport {num(ratio)} (≥ {LEAN_RATIO_TARGET:g}: "
+                f"{verdict}); with nothing but the floors it would be {num(best)} ({reach})")
+        if minimal > 0 and lean > 0:
+            m_ratio = minimal / lean
+            line += (f"; the minimal node's is {num(m_ratio)} "
+                     f"({'out of reach' if m_ratio < LEAN_RATIO_TARGET else 'within reach'} of the minimal node)")
+        lines.append(line)
         if c["n"] == 200:
             ros_runs = [r for r in c["runs"] if r["kind"] == "ros" and "error" not in r]
             lean_runs = [r for r in c["runs"] if r["kind"] == "lean" and "error" not in r]
@@ -413,14 +449,17 @@ def _body(cases: list[dict], ns: argparse.Namespace, recorded: bool, why: str, p
         lean_startup = median([r["startup_seconds"] for r in lean_runs])
         all_ros = [r for r in c["runs"] if r["kind"].startswith("ros") and "error" not in r]
         diff = max((r.get("max_abs_diff_to_core", float("nan")) for r in all_ros), default=float("nan"))
+        minimal_runs = [r for r in c["runs"] if r["kind"] == "minimal" and "error" not in r]
+        diff_min = max((r.get("max_abs_diff_to_core", float("nan")) for r in minimal_runs), default=float("nan"))
         rows.append([
             f"{c['graph']} n={c['n']} ({c['edges']} edges), {c['steps']} steps",
             mb(s["ROS"]), mb(s["lean transport"]), mb(s["lean transport + world"]), mb(s["core step functions"]),
+            mb(s.get("minimal node")),
             num(c["ratio_ros_over_lean"]), num(c["ratio_ros_over_lean_plus_core"]),
-            num(c["ratio_ros_over_lean_world_plus_core"]),
+            num(c["ratio_ros_over_lean_world_plus_core"]), num(c.get("ratio_ros_over_minimal", float("nan"))),
             f"{num(startup)} / {num(lean_startup)}",
             num(median([r["bytes_per_agent_step"] for r in ros_runs])),
-            num(diff),
+            f"{num(diff)} / {num(diff_min)}",
             str(c["failed_runs"]),
             f"{sum(r.get('timeouts') or 0 for r in all_ros)} / {sum(r.get('rejected') or 0 for r in all_ros)}",
         ])
@@ -444,12 +483,17 @@ def _body(cases: list[dict], ns: argparse.Namespace, recorded: bool, why: str, p
         "- *lean + world*: the same plus one measurement message of the package's size per agent and round.",
         "- *core step functions*: the batch simulator's per-agent path (`simulate(path='agents', record='none')`), "
         "the functions the nodes call, without ROS.",
+        "- *minimal node*: the lean transport + world whose nodes also decode and validate every message as the "
+        "agents do, run the step functions, check the belief and encode what they send; the world sends the real "
+        "measurements (`run_lean(compute=True)`). Nothing else: no lateness, timeouts, catch-up, status or "
+        "estimates. Its final estimates are compared with the core's like the package's.",
         "- *package / (lean + core)*: the package over the rate of the two floors paid one after the other, "
         "`1 / (1/lean + 1/core)`; 1 would mean the nodes add nothing to transport and arithmetic.",
         "",
         table(["case", "package steps/s median / best", "lean transport", "lean + world", "core step functions",
-               "package / lean", "package / (lean + core)", "package / (lean + world + core)",
-               "start-up s package / lean", "bytes/agent/step", "max abs diff package vs core, final means",
+               "minimal node", "package / lean", "package / (lean + core)", "package / (lean + world + core)",
+               "package / minimal node", "start-up s package / lean", "bytes/agent/step",
+               "max abs diff vs core, final means: package / minimal node",
                "failed runs", "timeouts / rejected (all runs)"], rows),
         "",
         *_targets(cases),

@@ -215,21 +215,7 @@ class AgentNode(Node):
         self.step_times: list[float] = []
         self._step_phase_time = 0.0  # the phases of the current step so far (pooling algorithms)
 
-        # expectations per neighbour
-        bp = self.algorithm in ("gabp", "gabp_online", "cbp")
-        growth = information_growth(self.scenario)
-        self._expect: dict[int, wire.Expect] = {}
-        for j in self.ctx.neighbors:
-            if self.algorithm == "marginal":
-                ids: tuple[int, ...] | None = self.ctx.shared[j]
-            elif self.algorithm == "full":
-                ids = tuple(range(self.scenario.n))
-            elif self.algorithm == "gabp":
-                ids = (j, i)
-            else:
-                ids = (i,)
-            self._expect[j] = wire.Expect(self.algorithm, j, i, self.ctx.d, self.scenario.n, ids, semidefinite=bp,
-                                          growth=growth, rounds=self.rounds)
+        self._expect = marginal_expectations(self.scenario, self.ctx, self.algorithm, self.rounds)
         self._max_bytes = {j: e.max_bytes for j, e in self._expect.items()}
         self._meas_expect = wire.MeasurementExpect.of(self.scenario, i)
         self._max_measurement_bytes = self._meas_expect.max_bytes
@@ -691,6 +677,27 @@ class AgentNode(Node):
         msg = wire.encode_status(f"dmsmd/agent_{self.agent_id}", self.get_clock().now().to_msg(),
                                  self.status_values(), level, f"step {self.state.step}")
         self._pub_status.publish(msg)
+
+
+def marginal_expectations(scenario: Scenario, ctx: AgentContext, algorithm: str,
+                          rounds: int) -> dict[int, wire.Expect]:
+    """What agent ``ctx.agent_id`` accepts from each neighbour (:class:`.wire.Expect`): the variables
+    its algorithm sends on that edge, the plausibility bound of the scenario, the pooling rounds."""
+    i = ctx.agent_id
+    bp = algorithm in ("gabp", "gabp_online", "cbp")
+    growth = information_growth(scenario)
+    out: dict[int, wire.Expect] = {}
+    for j in ctx.neighbors:
+        if algorithm == "marginal":
+            ids: tuple[int, ...] | None = ctx.shared[j]
+        elif algorithm == "full":
+            ids = tuple(range(scenario.n))
+        elif algorithm == "gabp":
+            ids = (j, i)
+        else:
+            ids = (i,)
+        out[j] = wire.Expect(algorithm, j, i, ctx.d, scenario.n, ids, semidefinite=bp, growth=growth, rounds=rounds)
+    return out
 
 
 def information_growth(scenario: Scenario) -> wire.InformationGrowth | None:

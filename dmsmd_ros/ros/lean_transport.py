@@ -16,12 +16,22 @@ graph, the same message type and sizes, the same executor and QoS as the single-
 Optionally (``measurements=True``) a world node sends every agent one measurement message of the
 package's size per round, and the round also waits for it — the world's share of the traffic.
 No decoding, validation or estimation: the rate is what rclpy and DDS cost for this traffic.
+
+With ``compute=True`` (the *minimal node*; implies ``measurements``) every node also does what any
+correct agent must do with that traffic, and nothing more: it decodes and validates every message
+as the agents do (:func:`.wire.decode_message`, :func:`.wire.decode_measurements`), runs the step
+functions (``combine``, then ``adapt``, of :mod:`dmsmd_ros.core.algorithms.marginal`), checks the new
+belief (:func:`dmsmd_ros.core.gaussian.is_healthy`) and encodes what it sends
+(:func:`.wire.encode_message`); the world sends the real measurements (the world node's encoding).
+No lateness, timeouts, catch-up, status or estimates: the rate is the floor of a validating node
+in this process, caches and all; its final beliefs are the batch simulator's.
 """
 
 from __future__ import annotations
 
 import os
 import time
+from collections import defaultdict
 from dataclasses import dataclass
 from functools import partial
 
@@ -31,12 +41,15 @@ import numpy as np
 import rclpy
 from rclpy.node import Node
 
-from ..core.algorithms import Message
-from ..core.gaussian import InfoGaussian
+from ..core import measurements as meas
+from ..core.algorithms import AgentContext, Message, marginal
+from ..core.gaussian import InfoGaussian, NotPositiveDefiniteError, is_healthy, marginal_moments
+from ..core.measurements import Measurement
 from ..core.scenario import Scenario
 from . import qos, topics, wire
-from .agent_node import AGENT_PARAMETERS, LIGHTWEIGHT_OVERRIDE
+from .agent_node import AGENT_PARAMETERS, LIGHTWEIGHT_OVERRIDE, marginal_expectations
 from .runner import make_executor
+from .world_node import model_codes, step_measurements
 
 #: the agents' default history depth (parameter qos_depth)
 DEPTH = int(AGENT_PARAMETERS["qos_depth"][0])
@@ -49,6 +62,8 @@ class LeanResult:
     startup_seconds: float
     messages: int  # messages published in all
     bytes_per_agent_round: float
+    final_means: np.ndarray | None = None  # the minimal node: each agent's own position after the last step
+    rejected: int = 0  # messages the minimal node rejected (none in a run of the package's own traffic)
 
 
 def marginal_bytes(scenario: Scenario, i: int, j: int, algorithm: str = "marginal") -> bytes:
@@ -87,6 +102,9 @@ class _LeanAgent(Node):
             pub.publish(raw)
             self.run.messages += 1
             self.run.bytes += len(raw)
+        self._round_done()
+
+    def _round_done(self) -> None:
         self.round += 1
         if self.round == 2 and self.run.first_step_at is None:  # the first step done (the driver's start)
             self.run.first_step_at = time.monotonic()
@@ -101,6 +119,61 @@ class _LeanAgent(Node):
                 self.done = True
                 self.run.finished += 1
                 return
+            self.publish_round()
+
+
+class _MinimalAgent(_LeanAgent):
+    """The lean agent that decodes, validates, steps and encodes (module docstring, ``compute``)."""
+
+    def __init__(self, scenario: Scenario, i: int, namespace: str, context: rclpy.context.Context, rounds: int,
+                 run: _Run) -> None:
+        super().__init__(scenario, i, namespace, context, rounds, True, run)
+        self.ctx = AgentContext.from_scenario(scenario, i)
+        self.expect = marginal_expectations(scenario, self.ctx, "marginal", 1)
+        self.meas_expect = wire.MeasurementExpect.of(scenario, i)
+        self.pub_to = {j: pub for j, (pub, _) in zip(self.neighbors, self.pubs, strict=True)}
+        self.state, self.outbox = marginal.init(self.ctx)
+        self.inbox: defaultdict[int, dict[int, Message]] = defaultdict(dict)  # step -> sender -> message
+        self.meas: dict[int, list[Measurement]] = {}
+        self.rejected = 0
+        self.final: InfoGaussian | None = None  # the estimate after the last step
+
+    def publish_round(self) -> None:
+        for m in self.outbox:
+            raw = wire.encode_message(m, "marginal")
+            self.pub_to[m.receiver].publish(raw)
+            self.run.messages += 1
+            self.run.bytes += len(raw)
+        self._round_done()
+
+    def _on(self, j: int, msg: bytes) -> None:
+        try:
+            if j < 0:
+                batch = wire.decode_measurements(msg, self.meas_expect)
+                self.meas[batch.step] = list(batch.rows)
+            else:
+                m = wire.decode_message(msg, self.expect[j])
+                self.inbox[m.step][j] = m
+        except wire.WireError:
+            self.rejected += 1
+            return
+        # step t = round - 1 needs every neighbour's message of step t and the step's measurements
+        while not self.done and len(self.inbox.get(self.round - 1, ())) == len(self.neighbors) \
+                and self.round - 1 in self.meas:
+            t = self.round - 1
+            if self.round >= self.rounds:  # the estimate, as the agents read it (pooled: after one more pooling)
+                last = self.state
+                if self.ctx.pooling.estimate == "pooled":
+                    last, _ = marginal.combine(self.ctx, last, self.inbox.pop(t))
+                self.final = marginal.estimate(self.ctx, last)
+                self.done = True
+                self.run.finished += 1
+                return
+            state, _ = marginal.combine(self.ctx, self.state, self.inbox.pop(t))
+            state, self.outbox = marginal.adapt(self.ctx, state, self.meas.pop(t))
+            if not is_healthy(state.belief):
+                raise NotPositiveDefiniteError(f"lean agent {self.i}: belief not healthy at step {t}")
+            self.state = state
             self.publish_round()
 
 
@@ -119,31 +192,47 @@ LOOKAHEAD = 50
 
 
 class _LeanWorld(Node):
-    """One measurement message of the package's size per agent and round, ``LOOKAHEAD`` rounds ahead."""
+    """One measurement message of the package's size per agent and round, ``LOOKAHEAD`` rounds ahead:
+    zeros, or with ``seed`` the scenario's measurements of that step as the world node sends them."""
 
-    def __init__(self, scenario: Scenario, namespace: str, context: rclpy.context.Context, rounds: int) -> None:
+    def __init__(self, scenario: Scenario, namespace: str, context: rclpy.context.Context, rounds: int,
+                 seed: int | None = None) -> None:
         super().__init__("world", namespace=namespace, context=context, start_parameter_services=False,
                          enable_rosout=False, parameter_overrides=[LIGHTWEIGHT_OVERRIDE])
-        self.rounds = rounds
+        self.rounds, self.scenario, self.seed = rounds, scenario, seed
         e = scenario.directed_edges
+        self.rows = [np.searchsorted(e[:, 0], [i, i + 1]) for i in range(scenario.n)]
+        self.codes = model_codes(scenario)
+        self.z: dict[int, np.ndarray] = {}
         self.pubs = []
         for i in range(scenario.n):
-            lo, hi = np.searchsorted(e[:, 0], [i, i + 1])
-            k = int(hi - lo)
+            k = int(self.rows[i][1] - self.rows[i][0])
             raw = wire.encode_measurement_arrays(i, 0, np.zeros(k), np.zeros(k), np.zeros((k, scenario.z_width)),
                                                  np.zeros((k, scenario.z_width, scenario.z_width)), scenario.d)
             self.pubs.append((self.create_publisher(wire.Float64MultiArray, topics.measurements("", i),
                                                     qos.data_profile(DEPTH)), raw))
 
     def serve(self, i: int, r: int) -> None:
-        if r < self.rounds:
-            pub, raw = self.pubs[i]
-            pub.publish(raw)
+        if r >= self.rounds:
+            return
+        pub, raw = self.pubs[i]
+        if self.seed is not None:
+            z = self.z.get(r)
+            if z is None:
+                z = self.z[r] = meas.generate_step(self.scenario, self.seed, r)
+                self.z.pop(r - 2 * LOOKAHEAD, None)
+            raw = step_measurements(self.scenario, self.rows[i], self.codes, i, r, z)
+        pub.publish(raw)
 
 
 def run_lean(scenario: Scenario, rounds: int, *, namespace: str = "/lean", measurements: bool = False,
-             algorithm: str = "marginal", match_timeout: float = 60.0, run_timeout: float = 600.0) -> LeanResult:
-    """``rounds`` rounds of the lean transport on ``scenario``'s graph in this process (module docstring)."""
+             algorithm: str = "marginal", compute: bool = False, seed: int = 0, match_timeout: float = 60.0,
+             run_timeout: float = 600.0) -> LeanResult:
+    """``rounds`` rounds of the lean transport on ``scenario``'s graph in this process (module docstring);
+    ``compute``: the minimal node (algorithm ``marginal``, one pooling round, the measurements of ``seed``)."""
+    if compute and (algorithm != "marginal" or scenario.pooling.rounds != 1):
+        raise ValueError("the minimal node runs the marginal algorithm with one pooling round")
+    measurements = measurements or compute
     context = rclpy.Context()
     rclpy.init(context=context)
     run = _Run(algorithm)
@@ -151,9 +240,11 @@ def run_lean(scenario: Scenario, rounds: int, *, namespace: str = "/lean", measu
     executor = None
     try:
         created = time.monotonic()
-        agents = [_LeanAgent(scenario, i, namespace, context, rounds, measurements, run) for i in range(scenario.n)]
+        agents = [_MinimalAgent(scenario, i, namespace, context, rounds, run) if compute
+                  else _LeanAgent(scenario, i, namespace, context, rounds, measurements, run)
+                  for i in range(scenario.n)]
         nodes.extend(agents)
-        world = _LeanWorld(scenario, namespace, context, rounds) if measurements else None
+        world = _LeanWorld(scenario, namespace, context, rounds, seed if compute else None) if measurements else None
         if world is not None:
             nodes.append(world)
         executor = make_executor(context)
@@ -182,7 +273,11 @@ def run_lean(scenario: Scenario, rounds: int, *, namespace: str = "/lean", measu
         ended = time.monotonic()
         span = ended - run.first_step_at if run.first_step_at is not None else float("nan")
         rate = (rounds - 1) / span if span > 0 and rounds > 1 else float("nan")
-        return LeanResult(rounds, rate, startup, run.messages, run.bytes / (scenario.n * rounds))
+        final = None
+        if compute:
+            final = np.array([marginal_moments(a.final, a.i)[0] for a in agents])
+        return LeanResult(rounds, rate, startup, run.messages, run.bytes / (scenario.n * rounds), final,
+                          sum(getattr(a, "rejected", 0) for a in agents))
     finally:
         if executor is not None:
             executor.shutdown(timeout_sec=1.0)

@@ -91,7 +91,7 @@ class WorldNode(Node):
         self.lookahead = int(p["lookahead"])
         e = sc.directed_edges
         self._rows = [np.searchsorted(e[:, 0], [i, i + 1]) for i in range(sc.n)]
-        self._codes = np.array([likelihoods.get(name).code for name in sc.models], dtype=float)
+        self._codes = model_codes(sc)
         self._cache: OrderedDict[int, np.ndarray] = OrderedDict()
         data_qos = qos.data_profile(int(p["qos_depth"]))
         # tap: the driver's recording (tap.py) gets what these publish
@@ -134,12 +134,8 @@ class WorldNode(Node):
         return z
 
     def publish_step(self, agent: int, t: int) -> None:
-        sc = self.scenario
-        z = self.measurements_of(t)
-        lo, hi = self._rows[agent]
-        self._pub[agent].publish(wire.encode_measurement_arrays(agent, t, sc.directed_edges[lo:hi, 1],
-                                                                self._codes[lo:hi], z[lo:hi], sc.noise_cov[lo:hi],
-                                                                sc.d))
+        self._pub[agent].publish(step_measurements(self.scenario, self._rows[agent], self._codes, agent, t,
+                                                   self.measurements_of(t)))
         self.published += 1
 
     def _on_status(self, agent: int, msg: wire.DiagnosticArray) -> None:
@@ -272,6 +268,20 @@ def help_text() -> str:
     return render(usage=USAGE, about=ABOUT, table=WORLD_PARAMETERS, notes=NOTES, examples=EXAMPLES)
 
 
+def model_codes(scenario: Scenario) -> np.ndarray:
+    """The wire code of each directed edge's likelihood model (msg_schemas/measurements.md)."""
+    return np.array([likelihoods.get(name).code for name in scenario.models], dtype=float)
+
+
+def step_measurements(scenario: Scenario, rows: np.ndarray, codes: np.ndarray, agent: int, t: int,
+                      z: np.ndarray) -> bytes:
+    """The measurement message of ``agent`` at step ``t``: its directed edges ``rows`` (``lo, hi``) of
+    the step's measurements ``z`` (``meas.generate_step``), ``codes`` from :func:`model_codes`."""
+    lo, hi = rows
+    return wire.encode_measurement_arrays(agent, t, scenario.directed_edges[lo:hi, 1], codes[lo:hi], z[lo:hi],
+                                          scenario.noise_cov[lo:hi], scenario.d)
+
+
 def main(args: list[str] | None = None) -> int:
     from .rosargs import wants_help
     from .runner import run_node
@@ -286,3 +296,4 @@ if __name__ == "__main__":
     from dmsmd_ros.ros import stop as _stop
 
     sys.exit(_stop.run(main))
+
