@@ -146,7 +146,6 @@ def pool(ctx: AgentContext, state: MarginalState, inbox: Mapping[int, Message]) 
     operation (:func:`dmsmd_ros.core.stacked.merge_and_pool`).
     """
     received = [j for j in ctx.neighbors if j in inbox]
-    weights = ctx.pooling_weights(received)
     shared = ctx.shared
     for j in received:
         if inbox[j].gaussian.var_ids != shared[j]:
@@ -161,9 +160,13 @@ def pool(ctx: AgentContext, state: MarginalState, inbox: Mapping[int, Message]) 
             sent = [sent[j] for j in received]
             if any(g.var_ids != shared[j] for g, j in zip(sent, received, strict=True)):
                 raise StepInputError(f"agent {ctx.agent_id}: the state's own marginals are not over S_ij")
-        every = len(received) == len(plan.neighbors)  # then the weights are the row of A unchanged
+        if len(received) == len(plan.neighbors):  # the weights: the plan's row of A unchanged
+            return stacked.merge_and_pool(plan, state.belief, received, [inbox[j].gaussian for j in received], sent,
+                                          None)
+        weights = ctx.pooling_weights(received)
         return stacked.merge_and_pool(plan, state.belief, received, [inbox[j].gaussian for j in received], sent,
-                                      None if every else [weights[j] for j in received])
+                                      [weights[j] for j in received])
+    weights = ctx.pooling_weights(received)
     merges = [(inbox[j].gaussian, state.sent[j]) for j in received]
     return merge_and_pool(state.belief, merges, weights[ctx.agent_id], [weights[j] for j in received])
 
