@@ -56,7 +56,7 @@ def _case(n: int, ros: float, lean: float, world: float, core: float, minimal: f
     rates = {"ROS": ros, "lean transport": lean, "lean transport + world": world, "core step functions": core,
              "minimal node": minimal}
     return {"graph": "ring", "n": n, "target": ros_speed.TARGETS.get(n), "ratio_ros_over_lean": ros / lean,
-            "steps_per_second": {k: {"median": v, "best": v} for k, v in rates.items()}, "runs": []}
+            "ratio_minimal_over_lean": minimal / lean, "steps_per_second": {k: {"median": v, "best": v} for k, v in rates.items()}, "runs": []}
 
 
 def test_speed_report_reads_targets_against_the_minimal_node():
@@ -70,6 +70,11 @@ def test_speed_report_reads_targets_against_the_minimal_node():
     split = "\n".join(ros_speed._where_time_goes([_case(8, 250.0, 3000.0, 2000.0, 1000.0, 400.0)]))
     # per agent-step: package 500 µs, minimal node 312.5, lean + world 62.5, step functions 125
     assert "package 500 = lean transport 41.7 + the world's messages 20.8 + step functions 125" in split
-    assert "validating and encoding, and everything costing more in a working process than alone, 125" in split
+    assert "(and its world's real measurements), and everything costing more in a working process than alone, " \
+           "125" in split
     assert "the package's protocol on top of the minimal node (sync bookkeeping, lateness, status, fault " \
            "handling) 188" in split
+    # a minimal node no faster than the package (run-to-run spread): no split, not a negative share
+    slow = "\n".join(ros_speed._where_time_goes([_case(8, 250.0, 3000.0, 2000.0, 1000.0, 240.0)]))
+    assert "the minimal node was not faster than the package in this run (240 steps/s): no split" in slow
+    assert "protocol on top" not in slow

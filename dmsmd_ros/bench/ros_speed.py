@@ -246,6 +246,8 @@ def run_case(spec: str, ns: argparse.Namespace, recorder: bool, tmp: Path, log: 
             _added(a, b) for a, b in zip(res["lean transport + world"], res["core step functions"], strict=True)])),
         "ratio_ros_over_minimal": (median(paired_ratios(res["ROS"], res["minimal node"]))
                                    if "minimal node" in res else float("nan")),
+        "ratio_minimal_over_lean": (median(paired_ratios(res["minimal node"], res["lean transport"]))
+                                    if "minimal node" in res else float("nan")),
         "load_averages": [r.get("load_average") for r in runs],
         "runs": runs,
         "failed_runs": sum(1 for r in runs if "error" in r),
@@ -366,12 +368,15 @@ def _where_time_goes(cases: list[dict]) -> list[str]:
                 f"{num(t_world - t_lean)} + step functions {num(t_core)} + the nodes' own work "
                 f"{num(t_ros - t_world - t_core)}")
         minimal = s.get("minimal node", {}).get("median", float("nan"))
-        if minimal > 0:
+        if minimal > ros:
             t_min = 1e6 / (minimal * n)
-            line += (f", of which the minimal node's validating and encoding, and everything costing more in a "
-                     f"working process than alone, {num(t_min - t_world - t_core)}, and the package's protocol "
-                     f"on top of the minimal node (sync bookkeeping, lateness, status, fault handling) "
-                     f"{num(t_ros - t_min)}")
+            line += (f", of which the minimal node's validating and encoding (and its world's real measurements), "
+                     f"and everything costing more in a working process than alone, {num(t_min - t_world - t_core)}, "
+                     f"and the package's protocol on top of the minimal node (sync bookkeeping, lateness, status, "
+                     f"fault handling) {num(t_ros - t_min)}")
+        elif minimal > 0:
+            line += (f"; the minimal node was not faster than the package in this run ({num(minimal)} steps/s): "
+                     "no split of that work")
         rec = s.get("ROS + recording", {}).get("median", float("nan"))
         dds = s.get("ROS + recording over DDS", {}).get("median", float("nan"))
         if rec > 0:
@@ -417,8 +422,8 @@ def _targets(cases: list[dict]) -> list[str]:
         reach = "out of reach of the floors" if best < LEAN_RATIO_TARGET else "within the floors"
         line = (f"- {c['graph']} n={c['n']}: package / lean transport {num(ratio)} (≥ {LEAN_RATIO_TARGET:g}: "
                 f"{verdict}); with nothing but the floors it would be {num(best)} ({reach})")
-        if minimal > 0 and lean > 0:
-            m_ratio = minimal / lean
+        m_ratio = c.get("ratio_minimal_over_lean", float("nan"))
+        if m_ratio == m_ratio:
             line += (f"; the minimal node's is {num(m_ratio)} "
                      f"({'out of reach' if m_ratio < LEAN_RATIO_TARGET else 'within reach'} of the minimal node)")
         lines.append(line)

@@ -5,7 +5,8 @@ graph, the same message type and sizes, the same executor and QoS as the single-
 (:mod:`.simulate`), with nodes that only receive and republish.
 
 * one rclpy node per agent in one context, created as the driver creates its agents (no
-  parameter services, no ``/rosout``), spun by :func:`.runner.make_executor` from the main thread;
+  parameter services, no ``/rosout``), spun by :func:`.runner.make_executor` from the main thread,
+  with the garbage collector's generations frozen once the nodes exist (as the driver does);
 * node i publishes, on ``agent_<i>/to_<j>`` (:mod:`.topics`, QoS :func:`.qos.data_profile` with the
   agents' default depth), a ``std_msgs/Float64MultiArray`` with exactly the layout and byte size of
   the package's marginal from i to j (:func:`.wire.encode_message` of a message over ``S_ij``), as
@@ -21,7 +22,7 @@ With ``compute=True`` (the *minimal node*; implies ``measurements``) every node 
 correct agent must do with that traffic, and nothing more: it decodes and validates every message
 as the agents do (:func:`.wire.decode_message`, :func:`.wire.decode_measurements`), runs the step
 functions (``combine``, then ``adapt``, of :mod:`dmsmd_ros.core.algorithms.marginal`), checks the new
-belief (:func:`dmsmd_ros.core.gaussian.is_healthy`) and encodes what it sends
+belief (:func:`dmsmd_ros.core.gaussian.is_healthy`, after every phase) and encodes what it sends
 (:func:`.wire.encode_message`); the world sends the real measurements (the world node's encoding).
 No lateness, timeouts, catch-up, status or estimates: the rate is the floor of a validating node
 in this process, caches and all; its final beliefs are the batch simulator's.
@@ -29,11 +30,13 @@ in this process, caches and all; its final beliefs are the batch simulator's.
 
 from __future__ import annotations
 
+import gc
 import os
 import time
 from collections import defaultdict
 from dataclasses import dataclass
 from functools import partial
+from typing import Any
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
@@ -58,7 +61,7 @@ DEPTH = int(AGENT_PARAMETERS["qos_depth"][0])
 @dataclass
 class LeanResult:
     rounds: int
-    rounds_per_second: float  # rounds after the first, per second of wall time (as the driver's steps/s)
+    rounds_per_second: float  # rounds (the minimal node: steps) after the first, per second, as the driver's steps/s
     startup_seconds: float
     messages: int  # messages published in all
     bytes_per_agent_round: float
@@ -131,6 +134,7 @@ class _MinimalAgent(_LeanAgent):
         self.ctx = AgentContext.from_scenario(scenario, i)
         self.expect = marginal_expectations(scenario, self.ctx, "marginal", 1)
         self.meas_expect = wire.MeasurementExpect.of(scenario, i)
+        self.max_bytes = {k: e.max_bytes for k, e in self.expect.items()} | {-1: self.meas_expect.max_bytes}
         self.pub_to = {j: pub for j, (pub, _) in zip(self.neighbors, self.pubs, strict=True)}
         self.state, self.outbox = marginal.init(self.ctx)
         self.inbox: defaultdict[int, dict[int, Message]] = defaultdict(dict)  # step -> sender -> message
@@ -147,6 +151,9 @@ class _MinimalAgent(_LeanAgent):
         self._round_done()
 
     def _on(self, j: int, msg: bytes) -> None:
+        if len(msg) > self.max_bytes[j]:  # as the agents: an oversized message is rejected unread
+            self.rejected += 1
+            return
         try:
             if j < 0:
                 batch = wire.decode_measurements(msg, self.meas_expect)
@@ -164,17 +171,21 @@ class _MinimalAgent(_LeanAgent):
             if self.round >= self.rounds:  # the estimate, as the agents read it (pooled: after one more pooling)
                 last = self.state
                 if self.ctx.pooling.estimate == "pooled":
-                    last, _ = marginal.combine(self.ctx, last, self.inbox.pop(t))
+                    last = self._checked(marginal.combine(self.ctx, last, self.inbox.pop(t))[0], t)
                 self.final = marginal.estimate(self.ctx, last)
                 self.done = True
                 self.run.finished += 1
                 return
-            state, _ = marginal.combine(self.ctx, self.state, self.inbox.pop(t))
+            state = self._checked(marginal.combine(self.ctx, self.state, self.inbox.pop(t))[0], t)
             state, self.outbox = marginal.adapt(self.ctx, state, self.meas.pop(t))
-            if not is_healthy(state.belief):
-                raise NotPositiveDefiniteError(f"lean agent {self.i}: belief not healthy at step {t}")
-            self.state = state
+            self.state = self._checked(state, t)
             self.publish_round()
+
+    def _checked(self, state: Any, t: int) -> Any:
+        """The belief check the agents make after every phase (``AgentNode._guarded``)."""
+        if not is_healthy(marginal.estimate(self.ctx, state)):
+            raise NotPositiveDefiniteError(f"lean agent {self.i}: belief not healthy at step {t}")
+        return state
 
 
 class _Run:
@@ -238,6 +249,7 @@ def run_lean(scenario: Scenario, rounds: int, *, namespace: str = "/lean", measu
     run = _Run(algorithm)
     nodes: list[Node] = []
     executor = None
+    frozen = False
     try:
         created = time.monotonic()
         agents = [_MinimalAgent(scenario, i, namespace, context, rounds, run) if compute
@@ -251,6 +263,9 @@ def run_lean(scenario: Scenario, rounds: int, *, namespace: str = "/lean", measu
         for nd in nodes:
             executor.add_node(nd)
         startup = time.monotonic() - created
+        gc.collect()  # as the driver (simulate.DriverLoop): the long-lived objects out of the collector's way
+        gc.freeze()
+        frozen = True
         # every publisher matched before the first message (as the agents wait for their neighbours)
         deadline = time.monotonic() + match_timeout
         pubs = [p for a in agents for p, _ in a.pubs] + ([p for p, _ in world.pubs] if world is not None else [])
@@ -272,7 +287,10 @@ def run_lean(scenario: Scenario, rounds: int, *, namespace: str = "/lean", measu
                 raise RuntimeError(f"lean transport: not done after {run_timeout:g} s")
         ended = time.monotonic()
         span = ended - run.first_step_at if run.first_step_at is not None else float("nan")
-        rate = (rounds - 1) / span if span > 0 and rounds > 1 else float("nan")
+        # after the first step: rounds - 1 rounds; the minimal node steps rounds - 1 times in all
+        # (then pools once more), the driver's steps/s: (steps - 1) / span
+        done = rounds - 2 if compute else rounds - 1
+        rate = done / span if span > 0 and done > 0 else float("nan")
         final = None
         if compute:
             final = np.array([marginal_moments(a.final, a.i)[0] for a in agents])
@@ -284,3 +302,5 @@ def run_lean(scenario: Scenario, rounds: int, *, namespace: str = "/lean", measu
         for nd in nodes:
             nd.destroy_node()
         rclpy.try_shutdown(context=context)
+        if frozen:
+            gc.unfreeze()
