@@ -56,7 +56,8 @@ def _case(n: int, ros: float, lean: float, world: float, core: float, minimal: f
     rates = {"ROS": ros, "lean transport": lean, "lean transport + world": world, "core step functions": core,
              "minimal node": minimal}
     return {"graph": "ring", "n": n, "target": ros_speed.TARGETS.get(n), "ratio_ros_over_lean": ros / lean,
-            "ratio_minimal_over_lean": minimal / lean, "steps_per_second": {k: {"median": v, "best": v} for k, v in rates.items()}, "runs": []}
+            "ratio_minimal_over_lean": minimal / lean, "runs": [],
+            "steps_per_second": {k: {"median": v, "best": v} for k, v in rates.items()}}
 
 
 def test_speed_report_reads_targets_against_the_minimal_node():
