@@ -108,22 +108,18 @@ def _child(kind: str, spec: str, cfg: dict[str, Any], conn: Any) -> None:
             final = np.array([marginal_moments(g, i)[0] for i, g in enumerate(r.final)])
             conn.send({"steps_per_second": steps / r.wall_time, "final": final.tolist(), "load_average": load})
             return
-        if kind == "minimal":  # steps + 1 rounds: the estimates after `steps` steps, as the core's
+        if kind.startswith("lean") or kind == "minimal":
             from ..ros.lean_transport import run_lean
 
-            lr = run_lean(sc, steps + 1, namespace=cfg["namespace"], compute=True, seed=cfg["seed"])
-            conn.send({"steps_per_second": lr.rounds_per_second, "startup_seconds": lr.startup_seconds,
-                       "bytes_per_agent_step": lr.bytes_per_agent_round, "messages": lr.messages,
-                       "rejected": lr.rejected, "final": lr.final_means.tolist(), "load_average": load})
-            return
-        if kind.startswith("lean"):
-            from ..ros.lean_transport import run_lean
-
-            lr = run_lean(sc, steps, namespace=cfg["namespace"], measurements=kind == "lean+world",
-                          algorithm=cfg["algorithm"])
-            conn.send({"steps_per_second": lr.rounds_per_second, "startup_seconds": lr.startup_seconds,
-                       "bytes_per_agent_step": lr.bytes_per_agent_round, "messages": lr.messages,
-                       "load_average": load})
+            compute = kind == "minimal"  # steps + 1 rounds: the estimates after `steps` steps, as the core's
+            lr = run_lean(sc, steps + 1 if compute else steps, namespace=cfg["namespace"],
+                          measurements=kind == "lean+world", algorithm=cfg["algorithm"], compute=compute,
+                          seed=cfg["seed"])
+            out = {"steps_per_second": lr.rounds_per_second, "startup_seconds": lr.startup_seconds,
+                   "bytes_per_agent_step": lr.bytes_per_agent_round, "messages": lr.messages, "load_average": load}
+            if compute:
+                out.update(rejected=lr.rejected, final=lr.final_means.tolist())
+            conn.send(out)
             return
         from ..ros.simulate import run_simulation
 

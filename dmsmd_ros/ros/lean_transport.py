@@ -44,7 +44,6 @@ import numpy as np
 import rclpy
 from rclpy.node import Node
 
-from ..core import measurements as meas
 from ..core.algorithms import AgentContext, Message, marginal
 from ..core.gaussian import InfoGaussian, NotPositiveDefiniteError, is_healthy, marginal_moments
 from ..core.measurements import Measurement
@@ -52,7 +51,7 @@ from ..core.scenario import Scenario
 from . import qos, topics, wire
 from .agent_node import AGENT_PARAMETERS, LIGHTWEIGHT_OVERRIDE, marginal_expectations
 from .runner import make_executor
-from .world_node import model_codes, step_measurements
+from .world_node import StepMeasurements
 
 #: the agents' default history depth (parameter qos_depth)
 DEPTH = int(AGENT_PARAMETERS["qos_depth"][0])
@@ -100,14 +99,15 @@ class _LeanAgent(Node):
         self.round = 0  # messages of rounds 0..round-1 published
         self.done = False
 
+    def outgoing(self) -> list[tuple[Any, bytes]]:
+        """This round's messages: (publisher, bytes) per neighbour."""
+        return self.pubs
+
     def publish_round(self) -> None:
-        for pub, raw in self.pubs:
+        for pub, raw in self.outgoing():
             pub.publish(raw)
             self.run.messages += 1
             self.run.bytes += len(raw)
-        self._round_done()
-
-    def _round_done(self) -> None:
         self.round += 1
         if self.round == 2 and self.run.first_step_at is None:  # the first step done (the driver's start)
             self.run.first_step_at = time.monotonic()
@@ -142,13 +142,8 @@ class _MinimalAgent(_LeanAgent):
         self.rejected = 0
         self.final: InfoGaussian | None = None  # the estimate after the last step
 
-    def publish_round(self) -> None:
-        for m in self.outbox:
-            raw = wire.encode_message(m, "marginal")
-            self.pub_to[m.receiver].publish(raw)
-            self.run.messages += 1
-            self.run.bytes += len(raw)
-        self._round_done()
+    def outgoing(self) -> list[tuple[Any, bytes]]:
+        return [(self.pub_to[m.receiver], wire.encode_message(m, "marginal")) for m in self.outbox]
 
     def _on(self, j: int, msg: bytes) -> None:
         if len(msg) > self.max_bytes[j]:  # as the agents: an oversized message is rejected unread
@@ -210,14 +205,11 @@ class _LeanWorld(Node):
                  seed: int | None = None) -> None:
         super().__init__("world", namespace=namespace, context=context, start_parameter_services=False,
                          enable_rosout=False, parameter_overrides=[LIGHTWEIGHT_OVERRIDE])
-        self.rounds, self.scenario, self.seed = rounds, scenario, seed
-        e = scenario.directed_edges
-        self.rows = [np.searchsorted(e[:, 0], [i, i + 1]) for i in range(scenario.n)]
-        self.codes = model_codes(scenario)
-        self.z: dict[int, np.ndarray] = {}
+        self.rounds, self.real = rounds, seed is not None
+        self.messages = StepMeasurements(scenario, seed or 0, 2 * LOOKAHEAD)
         self.pubs = []
         for i in range(scenario.n):
-            k = int(self.rows[i][1] - self.rows[i][0])
+            k = int(self.messages.rows[i][1] - self.messages.rows[i][0])
             raw = wire.encode_measurement_arrays(i, 0, np.zeros(k), np.zeros(k), np.zeros((k, scenario.z_width)),
                                                  np.zeros((k, scenario.z_width, scenario.z_width)), scenario.d)
             self.pubs.append((self.create_publisher(wire.Float64MultiArray, topics.measurements("", i),
@@ -227,13 +219,7 @@ class _LeanWorld(Node):
         if r >= self.rounds:
             return
         pub, raw = self.pubs[i]
-        if self.seed is not None:
-            z = self.z.get(r)
-            if z is None:
-                z = self.z[r] = meas.generate_step(self.scenario, self.seed, r)
-                self.z.pop(r - 2 * LOOKAHEAD, None)
-            raw = step_measurements(self.scenario, self.rows[i], self.codes, i, r, z)
-        pub.publish(raw)
+        pub.publish(self.messages.message(i, r) if self.real else raw)
 
 
 def run_lean(scenario: Scenario, rounds: int, *, namespace: str = "/lean", measurements: bool = False,
@@ -295,7 +281,7 @@ def run_lean(scenario: Scenario, rounds: int, *, namespace: str = "/lean", measu
         if compute:
             final = np.array([marginal_moments(a.final, a.i)[0] for a in agents])
         return LeanResult(rounds, rate, startup, run.messages, run.bytes / (scenario.n * rounds), final,
-                          sum(getattr(a, "rejected", 0) for a in agents))
+                          sum(a.rejected for a in agents) if compute else 0)
     finally:
         if executor is not None:
             executor.shutdown(timeout_sec=1.0)

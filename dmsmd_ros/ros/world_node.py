@@ -89,10 +89,7 @@ class WorldNode(Node):
         self.seed = int(p["seed"])
         self.steps = int(p["steps"])
         self.lookahead = int(p["lookahead"])
-        e = sc.directed_edges
-        self._rows = [np.searchsorted(e[:, 0], [i, i + 1]) for i in range(sc.n)]
-        self._codes = model_codes(sc)
-        self._cache: OrderedDict[int, np.ndarray] = OrderedDict()
+        self._messages = StepMeasurements(sc, self.seed, 4 * self.lookahead + 8)
         data_qos = qos.data_profile(int(p["qos_depth"]))
         # tap: the driver's recording (tap.py) gets what these publish
         self._pub = [tapped(self.create_publisher(wire.Float64MultiArray, topics.measurements(rel, i), data_qos),
@@ -124,18 +121,8 @@ class WorldNode(Node):
         self._heartbeat()  # at once (latched): a run shorter than a second still tells its seed
         self.get_logger().info(f"world: {sc.n} agents, {len(sc.edges)} edges, seed {self.seed}, {p['mode']}")
 
-    def measurements_of(self, t: int) -> np.ndarray:
-        z = self._cache.get(t)
-        if z is None:
-            z = meas.generate_step(self.scenario, self.seed, t)
-            self._cache[t] = z
-            if len(self._cache) > 4 * self.lookahead + 8:
-                self._cache.popitem(last=False)
-        return z
-
     def publish_step(self, agent: int, t: int) -> None:
-        self._pub[agent].publish(step_measurements(self.scenario, self._rows[agent], self._codes, agent, t,
-                                                   self.measurements_of(t)))
+        self._pub[agent].publish(self._messages.message(agent, t))
         self.published += 1
 
     def _on_status(self, agent: int, msg: wire.DiagnosticArray) -> None:
@@ -268,18 +255,32 @@ def help_text() -> str:
     return render(usage=USAGE, about=ABOUT, table=WORLD_PARAMETERS, notes=NOTES, examples=EXAMPLES)
 
 
-def model_codes(scenario: Scenario) -> np.ndarray:
-    """The wire code of each directed edge's likelihood model (msg_schemas/measurements.md)."""
-    return np.array([likelihoods.get(name).code for name in scenario.models], dtype=float)
+class StepMeasurements:
+    """Each agent's measurement message of a step (msg_schemas/measurements.md): its directed edges'
+    rows of the step's measurements ``meas.generate_step(scenario, seed, t)``, each step drawn once for
+    every agent and the latest ``keep`` steps kept."""
 
+    def __init__(self, scenario: Scenario, seed: int, keep: int) -> None:
+        self.scenario, self.seed, self.keep = scenario, seed, keep
+        e = scenario.directed_edges
+        self.rows = [np.searchsorted(e[:, 0], [i, i + 1]) for i in range(scenario.n)]  # agent -> (lo, hi)
+        self.codes = np.array([likelihoods.get(name).code for name in scenario.models], dtype=float)
+        self._steps: OrderedDict[int, np.ndarray] = OrderedDict()
 
-def step_measurements(scenario: Scenario, rows: np.ndarray, codes: np.ndarray, agent: int, t: int,
-                      z: np.ndarray) -> bytes:
-    """The measurement message of ``agent`` at step ``t``: its directed edges ``rows`` (``lo, hi``) of
-    the step's measurements ``z`` (``meas.generate_step``), ``codes`` from :func:`model_codes`."""
-    lo, hi = rows
-    return wire.encode_measurement_arrays(agent, t, scenario.directed_edges[lo:hi, 1], codes[lo:hi], z[lo:hi],
-                                          scenario.noise_cov[lo:hi], scenario.d)
+    def of_step(self, t: int) -> np.ndarray:
+        """Every measurement of step ``t``, ``(E, M)``."""
+        z = self._steps.get(t)
+        if z is None:
+            z = self._steps[t] = meas.generate_step(self.scenario, self.seed, t)
+            if len(self._steps) > self.keep:
+                self._steps.popitem(last=False)
+        return z
+
+    def message(self, agent: int, t: int) -> bytes:
+        sc = self.scenario
+        lo, hi = self.rows[agent]
+        return wire.encode_measurement_arrays(agent, t, sc.directed_edges[lo:hi, 1], self.codes[lo:hi],
+                                              self.of_step(t)[lo:hi], sc.noise_cov[lo:hi], sc.d)
 
 
 def main(args: list[str] | None = None) -> int:
