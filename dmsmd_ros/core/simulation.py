@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -23,76 +22,11 @@ import numpy as np
 from . import measurements as meas
 from .algorithms import ALGORITHMS, AgentContext, Message, centralized, get
 from .algorithms.base import check_supported
-from .gaussian import InfoGaussian, mean
+from .gaussian import InfoGaussian
 from .scenario import Scenario
+from .trace import RECORD_MODES, SimulationResult, Trace, TraceRecorder
 
-RECORD_MODES = ("full", "own", "none")
-
-
-@dataclass
-class Trace:
-    """What the estimators believed after each step ``t = 0..T`` (``t = 0``: the prior).
-
-    For estimator ``k`` (agent k; the single centralized estimator is ``k = 0``)
-    over ``var_ids[k]``: ``means[k]`` is ``(T+1, len(var_ids[k]), d)`` and — with
-    ``record="full"`` — ``infos[k]`` is ``(T+1, D, D)``.  With ``record="own"``,
-    ``own_means`` ``(T+1, n, d)`` and ``own_covs`` ``(T+1, n, d, d)`` hold each
-    agent's estimate of its own position only.
-    """
-
-    var_ids: list[tuple[int, ...]]
-    means: list[np.ndarray] | None = None
-    infos: list[np.ndarray] | None = None
-    own_means: np.ndarray | None = None
-    own_covs: np.ndarray | None = None
-
-
-@dataclass
-class SimulationResult:
-    scenario: Scenario
-    algorithm: str
-    steps: int
-    seed: int
-    options: dict[str, Any]
-    measurements: np.ndarray  # (T, E, d), aligned with scenario.directed_edges
-    trace: Trace
-    floats_sent: np.ndarray  # (T, n) floats each agent sent at each step
-    stored_floats: np.ndarray  # (n,) at the end
-    wall_time: float
-    path: str
-    final: list[InfoGaussian] = field(default_factory=list)  # last belief of every estimator
-
-    @property
-    def n_estimators(self) -> int:
-        return len(self.trace.var_ids)
-
-
-class _Recorder:
-    def __init__(self, mode: str, var_ids: list[tuple[int, ...]], steps: int, d: int, owner: list[int]) -> None:
-        if mode not in RECORD_MODES:
-            raise ValueError(f"record must be one of {RECORD_MODES}, got {mode!r}")
-        self.mode, self.var_ids, self.d, self.owner = mode, var_ids, d, owner
-        self.trace = Trace(var_ids=var_ids)
-        if mode == "full":
-            self.trace.means = [np.zeros((steps + 1, len(v), d)) for v in var_ids]
-            self.trace.infos = [np.zeros((steps + 1, len(v) * d, len(v) * d)) for v in var_ids]
-        elif mode == "own":
-            n = len(owner)
-            self.trace.own_means = np.zeros((steps + 1, n, d))
-            self.trace.own_covs = np.zeros((steps + 1, n, d, d))
-
-    def put(self, t: int, beliefs: list[InfoGaussian]) -> None:
-        if self.mode == "full":
-            for k, g in enumerate(beliefs):
-                self.trace.means[k][t] = mean(g)
-                self.trace.infos[k][t] = g.info
-        elif self.mode == "own":
-            from .gaussian import marginal_moments
-
-            for i, k in enumerate(self.owner):
-                mu, cov = marginal_moments(beliefs[k], i)
-                self.trace.own_means[t, i] = mu
-                self.trace.own_covs[t, i] = cov
+__all__ = ["RECORD_MODES", "SimulationResult", "Trace", "agent_contexts", "route", "simulate"]
 
 
 def agent_contexts(scenario: Scenario, options: Mapping[str, Any] | None = None) -> list[AgentContext]:
@@ -169,7 +103,7 @@ def _simulate_agents(
     phased = hasattr(alg, "combine")  # the pooling algorithms: rounds and readings (algorithms/base.py)
     rounds = scenario.pooling.rounds if phased else 1
     pooled = phased and scenario.pooling.estimate == "pooled"
-    rec = _Recorder(record, [alg.estimate(c, s).var_ids for c, s in zip(ctxs, states, strict=True)], steps,
+    rec = TraceRecorder(record, [alg.estimate(c, s).var_ids for c, s in zip(ctxs, states, strict=True)], steps,
                     scenario.d, list(range(n)))
 
     def estimates() -> list[InfoGaussian]:
@@ -217,7 +151,7 @@ def _simulate_centralized(
 ) -> SimulationResult:
     started = time.perf_counter()
     state = centralized.init(scenario)
-    rec = _Recorder(record, [state.belief.var_ids], steps, scenario.d, [0] * scenario.n)
+    rec = TraceRecorder(record, [state.belief.var_ids], steps, scenario.d, [0] * scenario.n)
     rec.put(0, [state.belief])
     for t in range(steps):
         state = centralized.step(scenario, state, z[t])

@@ -488,7 +488,7 @@ def simulate(
     options: dict[str, Any], record: str,
 ):
     """The vectorized counterpart of :func:`dmsmd_ros.core.simulation.simulate`."""
-    from .simulation import SimulationResult, _Recorder
+    from .trace import SimulationResult, TraceRecorder
 
     if options:
         raise ValueError(f"the vectorized path takes no options, got {sorted(options)}")
@@ -496,7 +496,7 @@ def simulate(
     eng = make_engine(scenario, algorithm)
     n = scenario.n
     pooled = scenario.pooling.estimate == "pooled"
-    rec = _Recorder(record, eng.var_ids, steps, scenario.d, list(range(n)))
+    rec = TraceRecorder(record, eng.var_ids, steps, scenario.d, list(range(n)))
 
     def put(t: int) -> None:
         if record != "none":
