@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from .accuracy import (
+from .accuracy_grid import (
     ALGORITHMS,
     CAUSAL_LABELS,
     CAUSAL_ROUNDS,

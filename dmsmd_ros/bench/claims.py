@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .accuracy import Cell, Cells, Config
+from .accuracy_grid import Cell, Cells, Config
 from .output import num
 from .stats import paired
 

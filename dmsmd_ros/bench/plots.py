@@ -17,7 +17,7 @@ import numpy as np
 from .provenance import one_line
 
 if TYPE_CHECKING:
-    from .accuracy import Cells, Config
+    from .accuracy_grid import Cells, Config
 
 STYLE = {
     "centralized": {"color": "black", "ls": "--", "marker": ""},
@@ -53,7 +53,7 @@ def save(fig: plt.Figure, path: Path, prov: Mapping[str, Any]) -> Path:
 
 def accuracy_figure(path: Path, cells: Cells, cfg: Config, prov: Mapping[str, Any]) -> Path:
     """Fig. 2 style: one panel per graph, error vs b; top row at T, bottom row averaged over 1..T."""
-    from .accuracy import ALGORITHMS
+    from .accuracy_grid import ALGORITHMS
 
     ng = len(cfg.graphs)
     fig, axes = plt.subplots(2, ng, figsize=(3.1 * ng, 6.4), squeeze=False, sharey="row")
@@ -147,7 +147,7 @@ def pareto_figure(path: Path, cells: Cells, cfg: Config, prov: Mapping[str, Any]
     """Gap at T (% of the centralized error, mean over the noise levels) against payload bytes per agent
     per step: one panel per graph, one curve per method (more rounds continue a method's curve); the
     causal floor drawn at the bytes of k marginal exchanges."""
-    from .accuracy import CAUSAL_LABELS, CAUSAL_ROUNDS, VARIANTS
+    from .accuracy_grid import CAUSAL_LABELS, CAUSAL_ROUNDS, VARIANTS
     from .accuracy_report import rel_gap
 
     methods: dict[str, list[str]] = {"marginal (paper)": ["marginal"], "full (paper)": ["full"], "GaBP": ["gabp"]}
