@@ -45,7 +45,7 @@ import yaml
 
 from ..core import limits, yamlio
 from ..core.likelihoods.bernoulli_sigmoid import XI_CHOICES, resolve_xi
-from ..core.scenario import ScenarioError, _check_keys, _int, check_marginal_consensus
+from ..core.scenario_checks import ScenarioError, check_keys, check_marginal_consensus, integer
 from ..core.step_size import StepSize
 from ..core.weights import WeightsError, check_doubly_stochastic, metropolis_hastings, sinkhorn
 from .features import FeatureError, FeatureSet, Kernel, grid_points, select_by_threshold
@@ -71,7 +71,7 @@ def _num(value: Any, key: str, lo: float = -math.inf, hi: float = math.inf, *, o
 
 
 def _count(value: Any, key: str, lo: int, hi: int) -> int:
-    v = _int(value, key)
+    v = integer(value, key)
     if not lo <= v <= hi:
         raise ScenarioError(f"{key} must lie in {lo}..{hi:,}, got {v}")
     return v
@@ -470,7 +470,7 @@ def _section(data: Mapping[str, Any], key: str, allowed: set[str]) -> dict[str, 
     sec = data.get(key, {})
     if sec is None:
         sec = {}
-    _check_keys(sec, allowed, key)
+    check_keys(sec, allowed, key)
     return dict(sec)
 
 
@@ -487,7 +487,7 @@ def _plain_numbers(sec: dict[str, Any], where: str, ints: set[str], strings: set
     for k, v in sec.items():
         key = f"{where}.{k}"
         if k in ints:
-            out[k] = _int(v, key)
+            out[k] = integer(v, key)
         elif k in strings:
             if not isinstance(v, str):
                 raise ScenarioError(f"{key} must be a string, got {v!r:.60}")
@@ -501,7 +501,7 @@ def mapping_scenario_from_dict(data: Any) -> MappingScenario:
     """Build and validate a mapping scenario from the YAML schema (module docstring)."""
     if data is None:
         raise ScenarioError("mapping scenario is empty")
-    _check_keys(data, _TOP, "")
+    check_keys(data, _TOP, "")
     version = data.get("dmsmd_mapping", FORMAT_VERSION)
     if version != FORMAT_VERSION:
         raise ScenarioError(f"dmsmd_mapping: unsupported format version {version!r} (this is {FORMAT_VERSION})")
@@ -577,12 +577,12 @@ def mapping_scenario_from_dict(data: Any) -> MappingScenario:
             raise ScenarioError(f"estimation.xi must be one of {', '.join(XI_CHOICES)} or a number, got {xi!r}")
         ekw["xi"] = xi if isinstance(xi, str) else _num(xi, "estimation.xi", 0.0, 2.0, open_lo=True)
     if prior is not None:
-        _check_keys(prior, _PRIOR, "estimation.prior")
+        check_keys(prior, _PRIOR, "estimation.prior")
         if "information" in prior:
             ekw["prior_information"] = _num(prior["information"], "estimation.prior.information",
                                             *limits.WEIGHT_PRIOR_INFORMATION)
     if step is not None:
-        _check_keys(step, _STEP, "estimation.step_size")
+        check_keys(step, _STEP, "estimation.step_size")
         try:
             ekw["step_size"] = StepSize(**{k: (v if k == "kind" else _num(v, f"estimation.step_size.{k}"))
                                            for k, v in step.items()})
