@@ -17,7 +17,7 @@ from functools import partial
 import numpy as np
 from rclpy.node import Node
 
-from dmsmd_ros.ros import cdr, qos, topics, wire
+from dmsmd_ros.ros.interfaces import cdr, qos, topics, wire
 
 MARGINAL_KINDS = (
     "truncated", "extended", "bad_labels", "wrong_section_sizes", "nan", "inf", "asymmetric",

@@ -10,8 +10,8 @@ import rclpy
 from nav_msgs.msg import OccupancyGrid
 
 from dmsmd_ros.mapping.scenario import MappingScenario
-from dmsmd_ros.ros import map_wire, qos, topics, wire
-from dmsmd_ros.ros.runner import make_executor
+from dmsmd_ros.ros.conventions.runner import make_executor
+from dmsmd_ros.ros.interfaces import map_wire, qos, topics, wire
 
 
 class MapListener:

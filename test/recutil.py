@@ -44,8 +44,8 @@ def publish_spy():
 
 def record_run(path: Path, scenario, ns: str, steps: int, seed: int, algorithm: str = "marginal", **params):
     """A single-process run recorded to ``path``: (DriverResult, published messages by topic)."""
-    from dmsmd_ros.ros.recorder import recorder_factory_for
-    from dmsmd_ros.ros.simulate import run_simulation
+    from dmsmd_ros.ros.localization.driver import run_simulation
+    from dmsmd_ros.ros.recording.driver_recording import recorder_factory_for
 
     factory = recorder_factory_for(path, ns, **params)
     with publish_spy() as seen:

@@ -8,8 +8,8 @@ from functools import partial
 import numpy as np
 import rclpy
 
-from dmsmd_ros.ros import qos, topics, wire
-from dmsmd_ros.ros.runner import make_executor
+from dmsmd_ros.ros.conventions.runner import make_executor
+from dmsmd_ros.ros.interfaces import qos, topics, wire
 
 
 class Listener:

@@ -11,7 +11,7 @@ import yaml
 from rcl_interfaces.srv import GetParameters, ListParameters
 from rclpy.parameter import parameter_value_to_python
 
-from dmsmd_ros.ros.runner import make_executor
+from dmsmd_ros.ros.conventions.runner import make_executor
 
 SYSTEM_TOPICS = ("/rosout", "/parameter_events")
 

@@ -35,7 +35,7 @@ def recorded(tmp_path_factory):
 
 @pytest.mark.ros
 def test_report_matches_the_run_and_writes_every_figure(recorded, tmp_path):
-    from dmsmd_ros.ros.simulate import summary_row
+    from dmsmd_ros.ros.localization.driver import summary_row
 
     sc, path, res = recorded
     out = tmp_path / "out"
@@ -121,7 +121,7 @@ def test_recorded_measurements_that_an_agent_would_reject_are_left_out(tmp_path)
     from recutil import rewrite_messages
     from test_ros_sync import nonlinear_scenario
 
-    from dmsmd_ros.ros import topics, wire
+    from dmsmd_ros.ros.interfaces import topics, wire
 
     sc = nonlinear_scenario("range")
     steps, seed = 12, 2

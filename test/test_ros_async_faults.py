@@ -16,7 +16,7 @@ from rosutil import unique_namespace
 
 from dmsmd_ros.core.gaussian import marginal_moments
 from dmsmd_ros.core.scenario import make_scenario
-from dmsmd_ros.ros.simulate import run_simulation
+from dmsmd_ros.ros.localization.driver import run_simulation
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

@@ -26,9 +26,9 @@ from dmsmd_ros.core.algorithms import Message
 from dmsmd_ros.core.gaussian import InfoGaussian, marginalize
 from dmsmd_ros.core.measurements import Measurement
 from dmsmd_ros.core.scenario import make_scenario
-from dmsmd_ros.ros import qos, topics, wire
-from dmsmd_ros.ros.agent_node import AgentNode
-from dmsmd_ros.ros.runner import make_executor
+from dmsmd_ros.ros.conventions.runner import make_executor
+from dmsmd_ros.ros.interfaces import qos, topics, wire
+from dmsmd_ros.ros.localization.agent_node import AgentNode
 
 pytestmark = pytest.mark.ros
 

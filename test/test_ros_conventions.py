@@ -28,13 +28,15 @@ from ros_probe import Probe
 from rosutil import executable, sourced_env, unique_namespace
 
 from dmsmd_ros.core.scenario import make_scenario, save_scenario
-from dmsmd_ros.ros import rosargs, topics
-from dmsmd_ros.ros.agent_node import AGENT_PARAMETERS, AgentNode
-from dmsmd_ros.ros.params import TYPE_NAMES, _show
-from dmsmd_ros.ros.recorder import RECORDER_PARAMETERS
-from dmsmd_ros.ros.scenario_files import ScenarioNotFound, installed_names, resolve
-from dmsmd_ros.ros.simulate import _progress
-from dmsmd_ros.ros.world_node import WORLD_PARAMETERS
+from dmsmd_ros.ros.conventions import rosargs
+from dmsmd_ros.ros.conventions.params import TYPE_NAMES, _show
+from dmsmd_ros.ros.conventions.scenario_files import ScenarioNotFound, installed_names, resolve
+from dmsmd_ros.ros.interfaces import topics
+from dmsmd_ros.ros.localization.agent_node import AgentNode
+from dmsmd_ros.ros.localization.configuration import AGENT_PARAMETERS
+from dmsmd_ros.ros.localization.world_node import WORLD_PARAMETERS
+from dmsmd_ros.ros.network.driver_loop import _progress
+from dmsmd_ros.ros.recording.recorder import RECORDER_PARAMETERS
 
 pytestmark = pytest.mark.ros
 
@@ -185,7 +187,8 @@ def test_installed_scenarios_are_found_by_name():
     share_of = "from ament_index_python import get_package_share_directory as g; print(g('dmsmd_ros'))"
     share = subprocess.run([sys.executable, "-c", share_of], env=env, capture_output=True, text=True, check=True,
                            cwd="/").stdout.strip()
-    code = "from dmsmd_ros.ros.scenario_files import resolve; print(resolve('ring8')); print(resolve('ring8.yaml'))"
+    code = ("from dmsmd_ros.ros.conventions.scenario_files import resolve; "
+            "print(resolve('ring8')); print(resolve('ring8.yaml'))")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True, cwd="/")
     assert out.stdout.split() == [f"{share}/scenarios/ring8.yaml"] * 2
     assert "ring8" in installed_names()
@@ -459,9 +462,10 @@ def test_the_recorder_leaves_when_the_world_has_left_after_the_run(context, tmp_
     once the world, which leaves after the run, is gone and every agent it saw has finished."""
     from rclpy.node import Node
 
-    from dmsmd_ros.ros import qos, wire
-    from dmsmd_ros.ros.recorder import RecorderNode, resolve_output
-    from dmsmd_ros.ros.runner import make_executor
+    from dmsmd_ros.ros.conventions.runner import make_executor
+    from dmsmd_ros.ros.interfaces import qos, wire
+    from dmsmd_ros.ros.recording.output import resolve_output
+    from dmsmd_ros.ros.recording.recorder import RecorderNode
 
     ns = unique_namespace("recdone")
     rec = RecorderNode(scenario=make_scenario("ring", 8), output=resolve_output(tmp_path / "r.mcap"), namespace=ns,
@@ -497,9 +501,9 @@ def test_a_late_subscriber_gets_the_world_heartbeat_with_its_seed(context):
     that the report regenerates missing measurements from."""
     from rclpy.node import Node
 
-    from dmsmd_ros.ros import qos, wire
-    from dmsmd_ros.ros.runner import make_executor
-    from dmsmd_ros.ros.world_node import WorldNode
+    from dmsmd_ros.ros.conventions.runner import make_executor
+    from dmsmd_ros.ros.interfaces import qos, wire
+    from dmsmd_ros.ros.localization.world_node import WorldNode
 
     ns = unique_namespace("beat")
     world = WorldNode(scenario=make_scenario("ring", 8), namespace=ns, context=context,

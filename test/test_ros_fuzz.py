@@ -11,7 +11,7 @@ from fuzzer import Fuzzer
 from rosutil import unique_namespace
 
 from dmsmd_ros.core.scenario import make_scenario
-from dmsmd_ros.ros.simulate import run_simulation
+from dmsmd_ros.ros.localization.driver import run_simulation
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

@@ -20,7 +20,7 @@ import pytest
 from rosutil import executable, sourced_env, unique_namespace
 
 from dmsmd_ros.core.scenario import make_scenario, save_scenario
-from dmsmd_ros.ros.simulate import run_simulation
+from dmsmd_ros.ros.localization.driver import run_simulation
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

@@ -1,4 +1,4 @@
-"""The benchmark's floors (dmsmd_ros/ros/lean_transport.py): the lean transport sends the package's
+"""The benchmark's floors (dmsmd_ros/bench/lean_transport.py): the lean transport sends the package's
 traffic, and the minimal node, which validates and steps, ends with the batch simulator's estimates;
 the speed report reads every target against the minimal node."""
 
@@ -9,12 +9,12 @@ import pytest
 from rosutil import unique_namespace
 
 from dmsmd_ros.bench import ros_speed
+from dmsmd_ros.bench.lean_transport import run_lean
 from dmsmd_ros.core.gaussian import marginal_moments
 from dmsmd_ros.core.pooling import PoolingOptions
 from dmsmd_ros.core.scenario import make_scenario
 from dmsmd_ros.core.simulation import simulate
-from dmsmd_ros.ros import wire
-from dmsmd_ros.ros.lean_transport import run_lean
+from dmsmd_ros.ros.interfaces import wire
 
 pytestmark = pytest.mark.ros
 

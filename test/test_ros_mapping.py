@@ -16,8 +16,8 @@ from dmsmd_ros.mapping import engine
 from dmsmd_ros.mapping.algorithms import MapMessage
 from dmsmd_ros.mapping.scenario import load_mapping_scenario
 from dmsmd_ros.mapping.stream import ScanFields, robot_scans, streamed_data, yaw_to_quaternion
-from dmsmd_ros.ros import cdr, map_wire, topics
-from dmsmd_ros.ros.map_simulate import run_mapping
+from dmsmd_ros.ros.interfaces import cdr, map_wire, topics
+from dmsmd_ros.ros.mapping.driver import run_mapping
 
 pytestmark = pytest.mark.ros
 
@@ -157,7 +157,7 @@ class Fuzzer:
         from geometry_msgs.msg import PoseStamped
         from sensor_msgs.msg import LaserScan
 
-        from dmsmd_ros.ros import qos, wire
+        from dmsmd_ros.ros.interfaces import qos, wire
 
         node = rclpy.create_node("fuzzer", context=context)
         depth = qos.data_profile(200)
@@ -221,7 +221,7 @@ def test_the_fast_and_full_checks_of_a_map_marginal_agree():
     fuzzed case the fast path declines (the full checks name the failure), and on valid marginals
     both paths give the same marginal, read-only."""
     from dmsmd_ros.core.diagonal import problem
-    from dmsmd_ros.ros.wire import WireError
+    from dmsmd_ros.ros.interfaces.wire import WireError
 
     sc = office_small()
     lay = sc.layout
@@ -266,7 +266,7 @@ def test_a_neighbours_marginal_after_the_wait_for_it_is_late_not_stale():
     from rclpy.parameter import Parameter
 
     from dmsmd_ros.mapping.lidar import LabelledPoints
-    from dmsmd_ros.ros.mapper_node import MapperNode
+    from dmsmd_ros.ros.mapping.mapper_node import MapperNode
 
     sc = office_small()
     me = 1

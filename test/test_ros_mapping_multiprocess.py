@@ -13,7 +13,7 @@ from dmsmd_ros.mapping import algorithms, engine
 from dmsmd_ros.mapping.metrics import GridModel, grid_centers
 from dmsmd_ros.mapping.scenario import load_mapping_scenario
 from dmsmd_ros.mapping.stream import streamed_data
-from dmsmd_ros.ros import map_wire
+from dmsmd_ros.ros.interfaces import map_wire
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

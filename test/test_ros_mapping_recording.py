@@ -12,8 +12,8 @@ from rosutil import unique_namespace
 from test_ros_mapping import office_small
 
 from dmsmd_ros.mapping.metrics import floor_plan_values, grid_centers
-from dmsmd_ros.ros.map_simulate import run_mapping
-from dmsmd_ros.ros.recorder import recorder_factory_for
+from dmsmd_ros.ros.mapping.driver import run_mapping
+from dmsmd_ros.ros.recording.driver_recording import recorder_factory_for
 
 pytestmark = pytest.mark.ros
 
@@ -53,7 +53,7 @@ def test_the_scan_points_are_each_scans_returns_in_the_map_frame(recorded):
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import LaserScan, PointCloud2
 
-    from dmsmd_ros.ros import map_wire
+    from dmsmd_ros.ros.interfaces import map_wire
 
     sc, _path, ns, _res, published, _ = recorded
     checked = 0

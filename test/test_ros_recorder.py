@@ -24,7 +24,8 @@ from recutil import REPO, compare, decoded_by_rosbags, mismatches, record_run, r
 from rosutil import unique_namespace
 
 from dmsmd_ros.core.scenario import dump_scenario, make_scenario, save_scenario
-from dmsmd_ros.ros import bag_metadata, markers, schemas, topics
+from dmsmd_ros.ros.interfaces import topics
+from dmsmd_ros.ros.recording import bag_metadata, markers, schemas
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -136,7 +137,7 @@ def test_cdr_readers_match_rclpy():
     from builtin_interfaces.msg import Time
     from rclpy.serialization import serialize_message
 
-    from dmsmd_ros.ros import cdr_read, wire
+    from dmsmd_ros.ros.interfaces import cdr_read, wire
 
     stamp = Time(sec=12, nanosec=345)
     cov = np.array([[0.5, 0.1], [0.1, 0.25]])
@@ -163,7 +164,7 @@ def test_estimate_bytes_deserialize_in_rclpy(frame_id):
     from geometry_msgs.msg import PoseWithCovarianceStamped
     from rclpy.serialization import deserialize_message
 
-    from dmsmd_ros.ros import wire
+    from dmsmd_ros.ros.interfaces import wire
 
     cov = np.array([[0.5, 0.1], [0.1, 0.25]])
     m = deserialize_message(wire.encode_estimate(np.array([1.5, -2.0]), cov, 7 * 10**9 + 11, frame_id),
@@ -303,7 +304,7 @@ def test_file_follows_the_ros2_profile(recorded):
 
 @pytest.mark.ros
 def test_recording_does_not_change_the_estimates(recorded):
-    from dmsmd_ros.ros.simulate import run_simulation
+    from dmsmd_ros.ros.localization.driver import run_simulation
 
     sc, _, _, res, _, _ = recorded
     plain = run_simulation(sc, "marginal", res.steps, 3, namespace=unique_namespace("plain"))
@@ -410,8 +411,8 @@ def test_recorder_executable_stops_on_bad_parameters(tmp_path, args, message):
 
 
 def test_one_writer_per_file(tmp_path):
-    from dmsmd_ros.ros.mcap_file import McapFile, RecordingError
-    from dmsmd_ros.ros.recorder import RecorderError, resolve_output
+    from dmsmd_ros.ros.recording.mcap_file import McapFile, RecordingError
+    from dmsmd_ros.ros.recording.output import RecorderError, resolve_output
 
     path = tmp_path / "one.mcap"
     first = McapFile(path)
@@ -438,7 +439,8 @@ def _tmpfs(where: Path, options: str) -> Iterator[Path]:
 
 @pytest.mark.ros
 def test_read_only_file_system_is_a_clear_error(tmp_path):
-    from dmsmd_ros.ros.recorder import RecorderError, recorder_factory_for
+    from dmsmd_ros.ros.recording.driver_recording import recorder_factory_for
+    from dmsmd_ros.ros.recording.output import RecorderError
 
     with _tmpfs(tmp_path / "ro", "size=64k,ro") as mnt, pytest.raises(RecorderError, match=r"[Rr]ead-only file system"):
         recorder_factory_for(mnt / "run.mcap", "/x")
@@ -534,7 +536,7 @@ def _linear_scan(path: Path) -> tuple[list, bool, str]:
 
 
 def _steps_contiguous(msgs: list) -> dict[str, list[int]]:
-    from dmsmd_ros.ros import cdr
+    from dmsmd_ros.ros.interfaces import cdr
 
     steps: dict[str, list[int]] = {}
     for topic, _, data in msgs:
@@ -607,7 +609,7 @@ def test_full_disk_stops_the_recording_cleanly(tmp_path):
 
 
 # ---------------------------------------------------------------------------
-# the writer process (dmsmd_ros.ros.mcap_process)
+# the writer process (dmsmd_ros.ros.recording.mcap_process)
 
 
 def _messages_in(path: Path) -> int:
@@ -619,7 +621,7 @@ def test_writer_process_finishes_the_file_of_a_program_that_never_closes_it(tmp_
     path = tmp_path / "noclose.mcap"
     code = (
         "import sys\n"
-        "from dmsmd_ros.ros.mcap_process import McapFileProcess\n"
+        "from dmsmd_ros.ros.recording.mcap_process import McapFileProcess\n"
         f"f = McapFileProcess({str(path)!r})\n"
         "k = f.add_channel('/t', 'std_msgs/msg/Float64MultiArray', 'float64[] data', [], '', '')\n"
         "f.put_many([(k, i, i, b'x' * 40) for i in range(1, 501)])\n"
@@ -632,7 +634,7 @@ def test_writer_process_finishes_the_file_of_a_program_that_never_closes_it(tmp_
 
 
 def test_a_dead_writer_process_is_one_clear_error_and_keeps_the_complete_chunks(tmp_path):
-    from dmsmd_ros.ros.mcap_process import McapFileProcess
+    from dmsmd_ros.ros.recording.mcap_process import McapFileProcess
 
     path = tmp_path / "dead.mcap"
     f = McapFileProcess(path, chunk_size=4096, flush_interval=0.01)
@@ -661,7 +663,7 @@ def test_recorder_executable_records_a_multi_process_run(tmp_path):
     from rosutil import executable, sourced_env
     from test_ros_multiprocess import start_network, stop
 
-    from dmsmd_ros.ros.simulate import run_simulation
+    from dmsmd_ros.ros.localization.driver import run_simulation
 
     sc = make_scenario("ring", 8, noise=2.0)
     scenario_file = tmp_path / "ring8.yaml"

@@ -214,7 +214,7 @@ def test_an_offline_tool_is_interrupted_with_one_line(tmp_path, sig):
     p.wait_until_handling()
     time.sleep(1.0)
     p.proc.send_signal(sig)
-    from dmsmd_ros.ros.stop import EXIT_STOPPED
+    from dmsmd_ros.ros.conventions.stop import EXIT_STOPPED
 
     assert p.proc.wait(timeout=60) == EXIT_STOPPED == 0  # the code of every executable stopped by a signal
     text = p.text()

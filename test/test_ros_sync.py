@@ -14,7 +14,7 @@ from dmsmd_ros.core.pooling import CONSENSUS_ON_MEASUREMENTS, PAPER, PoolingOpti
 from dmsmd_ros.core.pooling import from_mapping as pooling_options
 from dmsmd_ros.core.scenario import make_scenario
 from dmsmd_ros.core.simulation import simulate
-from dmsmd_ros.ros.simulate import run_simulation
+from dmsmd_ros.ros.localization.driver import run_simulation
 
 pytestmark = pytest.mark.ros
 

@@ -1,4 +1,4 @@
-"""The driver's recording tap (dmsmd_ros/ros/tap.py): what is published is queued byte for byte,
+"""The driver's recording tap (dmsmd_ros/ros/recording/tap.py): what is published is queued byte for byte,
 in order; a closed tap queues nothing; estimates count the tap as a listener."""
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ def test_tapped_messages_are_queued_in_order_as_cdr_bytes():
     from rclpy.serialization import deserialize_message
     from std_msgs.msg import Float64MultiArray
 
-    from dmsmd_ros.ros.tap import PublisherTap
+    from dmsmd_ros.ros.recording.tap import PublisherTap
 
     tap = PublisherTap()
     a = FakePublisher("/n/agent_0/to_1", Float64MultiArray)
@@ -58,7 +58,7 @@ def test_tapped_messages_are_queued_in_order_as_cdr_bytes():
 def test_a_closed_tap_queues_nothing_and_stops_counting_as_a_listener():
     from geometry_msgs.msg import PoseWithCovarianceStamped
 
-    from dmsmd_ros.ros.tap import PublisherTap, listened, tapped
+    from dmsmd_ros.ros.recording.tap import PublisherTap, listened, tapped
 
     tap = PublisherTap()
     pub = FakePublisher("/n/agent_0/estimate", PoseWithCovarianceStamped)
@@ -83,9 +83,9 @@ def test_a_foreign_publisher_on_a_tapped_topic_is_reported(tmp_path):
     from rosutil import unique_namespace
 
     from dmsmd_ros.core.scenario import make_scenario
-    from dmsmd_ros.ros import qos, topics
-    from dmsmd_ros.ros.recorder import recorder_factory_for
-    from dmsmd_ros.ros.simulate import run_simulation
+    from dmsmd_ros.ros.interfaces import qos, topics
+    from dmsmd_ros.ros.localization.driver import run_simulation
+    from dmsmd_ros.ros.recording.driver_recording import recorder_factory_for
 
     ns = unique_namespace("foreign")
     factory = recorder_factory_for(tmp_path / "f.mcap", ns, discovery_period=0.01)
@@ -114,7 +114,7 @@ def test_estimates_are_stamped_with_the_nodes_clock(sim_time):
     from rclpy.parameter import Parameter
 
     from dmsmd_ros.core.scenario import make_scenario
-    from dmsmd_ros.ros.agent_node import AgentNode
+    from dmsmd_ros.ros.localization.agent_node import AgentNode
 
     context = rclpy.Context()
     rclpy.init(context=context)
@@ -142,9 +142,10 @@ def test_a_publisher_tapped_after_the_recorder_started_is_recorded(tmp_path):
     from rosutil import unique_namespace
     from std_msgs.msg import Float64MultiArray
 
-    from dmsmd_ros.ros import qos, topics
-    from dmsmd_ros.ros.recorder import RecorderNode, resolve_output
-    from dmsmd_ros.ros.tap import PublisherTap
+    from dmsmd_ros.ros.interfaces import qos, topics
+    from dmsmd_ros.ros.recording.output import resolve_output
+    from dmsmd_ros.ros.recording.recorder import RecorderNode
+    from dmsmd_ros.ros.recording.tap import PublisherTap
 
     ns = unique_namespace("late")
     context = rclpy.Context()
@@ -180,8 +181,8 @@ def test_an_agent_beats_its_status_every_quarter_second_while_it_waits_else_ever
     from rclpy.parameter import Parameter
 
     from dmsmd_ros.core.scenario import make_scenario
-    from dmsmd_ros.ros import wire
-    from dmsmd_ros.ros.agent_node import AgentNode
+    from dmsmd_ros.ros.interfaces import wire
+    from dmsmd_ros.ros.localization.agent_node import AgentNode
 
     context = rclpy.Context()
     rclpy.init(context=context)

@@ -1,4 +1,4 @@
-"""The executables leave even if the DDS teardown hangs (dmsmd_ros.ros.runner._TeardownGuard)."""
+"""The executables leave even if the DDS teardown hangs (dmsmd_ros.ros.conventions.runner._TeardownGuard)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ pytestmark = pytest.mark.ros
 
 PROGRAM = textwrap.dedent("""
     import sys, time
-    from dmsmd_ros.ros import runner
+    from dmsmd_ros.ros.conventions import runner
     runner.TEARDOWN_GRACE = 0.5
     runner.TEARDOWN_LAST_RESORT = 1.0
     guard = runner._TeardownGuard(int(sys.argv[1]))
@@ -50,7 +50,7 @@ def test_a_teardown_that_holds_the_gil_still_ends_with_the_exit_code(code):
 
 
 def test_a_native_exit_timer_can_be_disarmed():
-    program = ("import sys, time; from dmsmd_ros.ros import exit_timer\n"
+    program = ("import sys, time; from dmsmd_ros.ros.conventions import exit_timer\n"
                "t = exit_timer.arm(0.3, 7); assert t is not None; t.cancel(); t.cancel(); time.sleep(1); sys.exit(3)")
     p = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True, timeout=20)
     assert p.returncode == 3, p.stderr

@@ -9,8 +9,8 @@ from rclpy.serialization import deserialize_message, serialize_message
 from dmsmd_ros.core.algorithms import Message
 from dmsmd_ros.core.gaussian import InfoGaussian
 from dmsmd_ros.core.measurements import Measurement
-from dmsmd_ros.ros import cdr, topics, wire
-from dmsmd_ros.ros.wire import Expect, WireError
+from dmsmd_ros.ros.interfaces import cdr, topics, wire
+from dmsmd_ros.ros.interfaces.wire import Expect, WireError
 
 pytestmark = pytest.mark.ros
 

@@ -2,7 +2,7 @@
 
 For each graph and algorithm every agent is initialized and stepped once with the
 per-agent step functions (exactly what the ROS nodes run); its outbox for the next
-step is encoded with :func:`dmsmd_ros.ros.wire.encode_message` — the CDR bytes that
+step is encoded with :func:`dmsmd_ros.ros.interfaces.wire.encode_message` — the CDR bytes that
 go on the wire (``len`` = serialized size, equal to ``rclpy.serialization`` of the
 same ``Float64MultiArray``) — and summed.  Floats stored per agent are the
 algorithms' own ``stored_floats`` (symmetric information matrix + vector).
@@ -51,7 +51,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _encoder() -> Callable[[Any, str], bytes]:
-    from ..ros.wire import encode_message  # ROS message packages: imported only here
+    from ..ros.interfaces.wire import encode_message  # ROS message packages: imported only here
 
     return encode_message
 

@@ -2,7 +2,7 @@
 
 1. *Plausibility* (core, no ROS): every message every algorithm sends on the 8-agent graphs
    (four noise levels, three seeds, T steps) and on one long ring run, against the bound a
-   receiving agent applies (:class:`dmsmd_ros.ros.wire.InformationGrowth`): the largest
+   receiving agent applies (:class:`dmsmd_ros.ros.interfaces.wire.InformationGrowth`): the largest
    ratio of a genuine message's largest information eigenvalue to the bound (it must stay
    below 1: the check never fires on genuine traffic), and how far above the genuine
    information a forged message must be to be rejected, by step.
@@ -49,7 +49,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def growth_of(sc):
-    from ..ros.agent_node import information_growth
+    from ..ros.localization.expectations import information_growth
 
     return information_growth(sc)
 
@@ -111,7 +111,7 @@ def _rss_mb(pid: int) -> int:
 
 _INJECTOR = """
 import sys, time, numpy as np, rclpy
-from dmsmd_ros.ros import qos, topics, wire, cdr
+from dmsmd_ros.ros.interfaces import qos, topics, wire, cdr
 ns, floats, burst = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 rclpy.init(); n = rclpy.create_node('injector')
 pub = n.create_publisher(wire.Float64MultiArray, topics.marginal(ns, 2, 3), qos.data_profile(200))
@@ -134,7 +134,7 @@ print({k: v for k, v in last.items() if k.startswith('rejected.') or k in keep},
 
 
 def oversized(ns: argparse.Namespace, profile: bool, tmp: Path, log: Callable[[str], None]) -> dict[str, Any]:
-    from ..ros.topics import DEFAULT_NAMESPACE  # noqa: F401 - the ROS layer must import (wheels present)
+    from ..ros.interfaces.topics import DEFAULT_NAMESPACE  # noqa: F401 - the ROS layer must import (wheels present)
 
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -146,11 +146,11 @@ def oversized(ns: argparse.Namespace, profile: bool, tmp: Path, log: Callable[[s
     topic_ns = f"/robust{os.getpid()}_{int(profile)}"
     common = ["--ros-args", "-p", f"scenario:={scenario}", "-r", f"__ns:={topic_ns}", "-p", "steps:=100000"]
     mod = [sys.executable, "-m"]
-    procs = [subprocess.Popen([*mod, "dmsmd_ros.ros.world_node", *common], env=env, stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL)]
+    procs = [subprocess.Popen([*mod, "dmsmd_ros.ros.localization.world_node", *common], env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
     for i in range(8):
-        procs.append(subprocess.Popen([*mod, "dmsmd_ros.ros.agent_node", *common, "-p", f"agent_id:={i}"], env=env,
-                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        procs.append(subprocess.Popen([*mod, "dmsmd_ros.ros.localization.agent_node", *common, "-p", f"agent_id:={i}"],
+                                      env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
     target = procs[4]
     try:
         time.sleep(6.0)
@@ -185,7 +185,7 @@ def driver_speed(repeats: int, log: Callable[[str], None]) -> dict[str, list[flo
                 env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(PROFILE)
                 env["RMW_FASTRTPS_USE_QOS_FROM_XML"] = "1"
             code = ("from dmsmd_ros.core.scenario import make_scenario\n"
-                    "from dmsmd_ros.ros.simulate import run_simulation\n"
+                    "from dmsmd_ros.ros.localization.driver import run_simulation\n"
                     "r = run_simulation(make_scenario('ring', 8), 'marginal', 1500, 0)\n"
                     "print(r.steps_per_second)")
             res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)

@@ -2,7 +2,7 @@
 
 Case ``FILE:STEPS`` (default ``scenarios/office7.yaml:500``, the paper's 7-robot office): in
 interleaved repeats, each run in a fresh process, the ROS run
-(:func:`dmsmd_ros.ros.map_simulate.run_mapping`: mapping_world + one mapper node per robot; steps/s
+(:func:`dmsmd_ros.ros.mapping.driver.run_mapping`: mapping_world + one mapper node per robot; steps/s
 after start-up as the driver reports it) and, as the in-run baseline, the core's per-robot step
 functions on the same stream (:func:`dmsmd_ros.mapping.engine.simulate` with ``path="robots"``:
 what the nodes call, without ROS) and the vectorized engine.  Reported: median and best steps/s,
@@ -32,7 +32,7 @@ def _scenario_path(spec: str) -> tuple[Path, int]:
     path, steps = spec.rsplit(":", 1)
     p = Path(path)
     if not p.exists():
-        from ..ros.mapper_node import load_mapping  # noqa: F401 (the same error path as the executables)
+        from ..ros.mapping.mapper_node import load_mapping  # noqa: F401 (the same error path as the executables)
 
         here = Path(__file__).resolve().parents[2] / path
         p = here if here.exists() else p
@@ -49,7 +49,7 @@ def _child(kind: str, spec: str, conn: Any) -> None:
         path, steps = _scenario_path(spec)
         sc = load_mapping_scenario(path)
         if kind == "ros":
-            from ..ros.map_simulate import run_mapping
+            from ..ros.mapping.driver import run_mapping
 
             r = run_mapping(sc, steps, namespace=f"/bench_map_{os.getpid()}")
             conn.send({"kind": kind, "steps_per_second": r.steps_per_second, "startup_seconds": r.startup_seconds,

@@ -4,9 +4,9 @@ Cases (default): the paper's 8-agent ring for 500 steps, and random geometric gr
 (mean degree ≈ 6) with 50 and 200 agents.  Each case runs, in interleaved repeats, each run a
 fresh process:
 
-* *package* — :func:`dmsmd_ros.ros.simulate.run_simulation` (``mode="sync"``; steps/s after
+* *package* — :func:`dmsmd_ros.ros.localization.driver.run_simulation` (``mode="sync"``; steps/s after
   start-up as the driver reports it);
-* *lean transport* — :mod:`dmsmd_ros.ros.lean_transport`: the same graph, message type and sizes,
+* *lean transport* — :mod:`dmsmd_ros.bench.lean_transport`: the same graph, message type and sizes,
   executor and QoS, nodes that only receive and republish (the floor of the messaging);
 * *lean transport + world* — the same with one measurement message of the package's size per
   agent and round from a world node (the floor of all the package's data traffic);
@@ -80,9 +80,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def recorder_status() -> tuple[Any, str]:
     """``(recorder_factory_for, "")`` if the recorder module can be used, else ``(None, reason)``."""
     try:
-        from ..ros.recorder import recorder_factory_for
+        from ..ros.recording.driver_recording import recorder_factory_for
     except ImportError as exc:
-        return None, f"dmsmd_ros.ros.recorder is not available ({exc})"
+        return None, f"dmsmd_ros.ros.recording is not available ({exc})"
     return recorder_factory_for, ""
 
 
@@ -109,7 +109,7 @@ def _child(kind: str, spec: str, cfg: dict[str, Any], conn: Any) -> None:
             conn.send({"steps_per_second": steps / r.wall_time, "final": final.tolist(), "load_average": load})
             return
         if kind.startswith("lean") or kind == "minimal":
-            from ..ros.lean_transport import run_lean
+            from .lean_transport import run_lean
 
             compute = kind == "minimal"  # steps + 1 rounds: the estimates after `steps` steps, as the core's
             lr = run_lean(sc, steps + 1 if compute else steps, namespace=cfg["namespace"],
@@ -121,7 +121,7 @@ def _child(kind: str, spec: str, cfg: dict[str, Any], conn: Any) -> None:
                 out.update(rejected=lr.rejected, final=lr.final_means.tolist())
             conn.send(out)
             return
-        from ..ros.simulate import run_simulation
+        from ..ros.localization.driver import run_simulation
 
         if kind == "ros-profile":
             import cProfile
@@ -141,7 +141,7 @@ def _child(kind: str, spec: str, cfg: dict[str, Any], conn: Any) -> None:
         factory = None
         path = Path(cfg["tmp"]) / f"run_{os.getpid()}.mcap"
         if kind.startswith("ros+rec"):
-            from ..ros.recorder import recorder_factory_for
+            from ..ros.recording.driver_recording import recorder_factory_for
 
             factory = recorder_factory_for(path, cfg["namespace"], use_tap=kind == "ros+rec")
         res = run_simulation(sc, cfg["algorithm"], steps, cfg["seed"], mode="sync", namespace=cfg["namespace"],
@@ -480,7 +480,7 @@ def _body(cases: list[dict], ns: argparse.Namespace, recorded: bool, why: str, p
         "- *package*: `run_simulation(..., mode='sync')`, the driver's steps/s after start-up (first agent step to "
         "the end); start-up (creating the nodes) apart.",
         "- *lean transport*: the same graph, message type and sizes, executor and QoS, nodes that only receive and "
-        "republish (`dmsmd_ros/ros/lean_transport.py`): rounds/s, counted as the driver counts steps.",
+        "republish (`dmsmd_ros/bench/lean_transport.py`): rounds/s, counted as the driver counts steps.",
         "- *lean + world*: the same plus one measurement message of the package's size per agent and round.",
         "- *core step functions*: the batch simulator's per-agent path (`simulate(path='agents', record='none')`), "
         "the functions the nodes call, without ROS.",
@@ -504,7 +504,7 @@ def _body(cases: list[dict], ns: argparse.Namespace, recorded: bool, why: str, p
         lines += [table(["case", "package", "+ recording (tap)", "+ recording over DDS", "recording / no recording",
                          "over DDS / no recording"], rec_rows), "",
                   "*+ recording (tap)* is the driver's recording (`simulate --record`): the recorder takes what "
-                  "the world and the agents publish from a tap on their publishers (`dmsmd_ros/ros/tap.py`). "
+                  "the world and the agents publish from a tap on their publishers (`dmsmd_ros/ros/recording/tap.py`). "
                   "*+ recording over DDS* records the same run through DDS subscriptions, as the `recorder` "
                   "executable records a multi-process run. Both make the agents compute and publish their "
                   "estimates, which they skip while nobody listens. The recording's target (≤ 20% slower) reads "

@@ -4,7 +4,7 @@ every robot's map over time and at the end beside the true floor plan, and L1 cu
 A recording is a mapping one when its ``dmsmd`` metadata says ``kind: mapping`` (or it holds
 ``<ns>/robot_<i>/map`` topics).  Read without ROS: the OccupancyGrids with
 :func:`occupancy_grid` (a CDR reader of ``nav_msgs/OccupancyGrid``), the verification points with
-:func:`dmsmd_ros.ros.map_wire.decode_verification`.
+:func:`dmsmd_ros.ros.interfaces.map_wire.decode_verification`.
 
 **L1 of a map** at time t: the mean ``|y - p|`` over the robot's verification points (recorded by the
 world), with ``p`` the value of the cell under each point divided by 100, and 0.5 in unknown cells
@@ -25,9 +25,9 @@ import numpy as np
 from ..core.scenario import ScenarioError
 from ..mapping.lidar import LabelledPoints
 from ..mapping.scenario import MappingScenario, mapping_scenario_from_yaml
-from ..ros import cdr_read, map_wire, topics
-from ..ros.cdr_read import CdrReadError, Reader
-from ..ros.wire import WireError
+from ..ros.interfaces import cdr_read, map_wire, topics
+from ..ros.interfaces.cdr_read import CdrReadError, Reader
+from ..ros.interfaces.wire import WireError
 from .recording import MCAP_MAGIC, ReportError, _describe_stop
 
 _ROBOT_TOPIC = re.compile(r"^(/.+)/robot_\d+/(?:map|scan|pose|status|verification|to_\d+)$")

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..ros.markers import ellipse
+from ..ros.recording.markers import ellipse
 from .analysis import Series
 
 SIGMA = 2.0

@@ -3,7 +3,7 @@
 The file is scanned linearly (:class:`mcap.stream_reader.StreamReader`, chunk CRCs checked),
 so a file without summary or footer — a SIGKILL'd or disk-full recording — is read up to its
 last complete record; ``Recording.complete`` tells whether the footer was reached.  Messages
-are decoded while they stream (:mod:`dmsmd_ros.ros.cdr` and :mod:`dmsmd_ros.ros.cdr_read`) and
+are decoded while they stream (:mod:`dmsmd_ros.ros.interfaces.cdr` and :mod:`dmsmd_ros.ros.interfaces.cdr_read`) and
 only the numbers the report needs are kept, so a long run of a large network fits in memory.
 
 A file that is not MCAP, not of the ``ros2`` profile, or holds no dmsmd topics raises
@@ -22,8 +22,8 @@ import numpy as np
 
 from ..core.measurements import Measurement
 from ..core.scenario import Scenario, ScenarioError, scenario_from_yaml
-from ..ros import cdr, cdr_read, topics
-from ..ros.schemas import ROLE_TYPES
+from ..ros.interfaces import cdr, cdr_read, topics
+from ..ros.recording.schemas import ROLE_TYPES
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 #: marginal header (msg_schemas/marginal.md): version, algorithm, sender, receiver, step, d, k
@@ -292,7 +292,7 @@ def _mean_gap(a: tuple, b: tuple) -> float | None:
 
 def _check_measurements(rec: Recording) -> None:
     """Every recorded measurement message through the agents' own check
-    (:func:`dmsmd_ros.ros.wire.decode_measurements` against the stored scenario): what an agent
+    (:func:`dmsmd_ros.ros.interfaces.wire.decode_measurements` against the stored scenario): what an agent
     rejects (NaN, a negative range, a bearing outside (-pi, pi], a target that is not a neighbour,
     another model than the scenario's, ...) is counted by reason and left out, so the report treats
     it as missing.  Without a scenario of the estimation kind nothing can be checked: none is used."""
@@ -300,7 +300,7 @@ def _check_measurements(rec: Recording) -> None:
     sc = rec.scenario
     if not isinstance(sc, Scenario):
         return
-    from ..ros import wire
+    from ..ros.interfaces import wire
 
     expects: dict[int, wire.MeasurementExpect] = {}
     for observer, raw in data:

@@ -1,6 +1,6 @@
 """The console entry points of the ROS executables (``ros2 run dmsmd_ros <name>``).
 
-Each installs the SIGINT / SIGTERM handling of :mod:`.stop` first, before numpy, scipy and
+Each installs the SIGINT / SIGTERM handling of :mod:`.conventions.stop` first, before numpy, scipy and
 rclpy are imported (a second or more on a loaded machine), so that a signal at any moment of
 the start-up is a clean stop too, then runs the executable's ``main``.
 """
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import importlib
 
-from . import stop
+from .conventions import stop
 
 
 def _run(module: str, args: list[str] | None) -> int:
@@ -18,23 +18,23 @@ def _run(module: str, args: list[str] | None) -> int:
 
 
 def agent(args: list[str] | None = None) -> int:
-    return _run("agent_node", args)
+    return _run("localization.agent_node", args)
 
 
 def world(args: list[str] | None = None) -> int:
-    return _run("world_node", args)
+    return _run("localization.world_node", args)
 
 
 def mapper(args: list[str] | None = None) -> int:
-    return _run("mapper_node", args)
+    return _run("mapping.mapper_node", args)
 
 
 def mapping_world(args: list[str] | None = None) -> int:
-    return _run("mapping_world_node", args)
+    return _run("mapping.mapping_world_node", args)
 
 
 def recorder(args: list[str] | None = None) -> int:
-    return _run("recorder", args)
+    return _run("recording.recorder", args)
 
 
 def simulate(args: list[str] | None = None) -> int:

@@ -95,7 +95,7 @@ def key_matches(key: str, fqn: str) -> bool:
 
 
 def _yaml_value(text: str) -> Any:
-    from ..core.yamlio import YamlError, loads
+    from ...core.yamlio import YamlError, loads
 
     try:
         return loads(text, "a -p value")
@@ -106,7 +106,7 @@ def _yaml_value(text: str) -> Any:
 def _file_entries(path: str, out: RosArgs) -> None:
     """The node keys of a parameters file, in their order; nothing if it cannot be read here (rcl has
     read it already, so the node will report what it got)."""
-    from ..core.yamlio import YamlError, load_file
+    from ...core.yamlio import YamlError, load_file
 
     try:
         data = load_file(Path(path))

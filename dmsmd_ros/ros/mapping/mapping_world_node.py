@@ -31,17 +31,17 @@ from nav_msgs.msg import OccupancyGrid
 from rclpy.node import Node
 from sensor_msgs.msg import LaserScan, PointCloud2
 
-from ..mapping.metrics import floor_plan_values, grid_centers
-from ..mapping.scenario import MappingScenario
-from ..mapping.stream import RobotScans, ScanFields, robot_scans, stream_points, verification_points, yaw_to_quaternion
-from . import map_wire, qos, topics, wire
-from .agent_node import MODES, ConfigurationError
-from .graph import subscriber_matched
+from ...mapping.metrics import floor_plan_values, grid_centers
+from ...mapping.scenario import MappingScenario
+from ...mapping.stream import RobotScans, ScanFields, robot_scans, stream_points, verification_points, yaw_to_quaternion
+from ..conventions.params import BOOL, DBL, INT, STR, ConfigurationError, ParameterTable, declare_all
+from ..conventions.params import describe as _desc
+from ..interfaces import map_wire, qos, topics, wire
+from ..network.graph import subscriber_matched
+from ..network.modes import MODES
+from ..network.ticker import Ticker, periodic
+from ..recording.tap import PublisherTap, listened, tapped
 from .mapper_node import load_mapping
-from .params import BOOL, DBL, INT, STR, ParameterTable, declare_all
-from .params import describe as _desc
-from .tap import PublisherTap, listened, tapped
-from .ticker import Ticker, periodic
 
 MAPPING_WORLD_PARAMETERS: ParameterTable = {
     "scenario": ("", _desc("mapping scenario YAML file (required)", STR)),
@@ -215,7 +215,7 @@ class MappingWorldNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    from .runner import run_node
+    from ..conventions.runner import run_node
 
     return run_node(lambda: MappingWorldNode(), args)
 

@@ -15,7 +15,7 @@ waited for until it is heard again; a robot that finds every neighbour two or mo
 was restarted) continues at their step with its belief.  In ``async`` mode a timer at ``rate`` Hz
 steps with the newest marginal of each neighbour younger than ``max_age`` and up to ``B`` points.
 
-Every input is validated (:mod:`.map_wire`, msg_schemas/map_marginal.md and map_inputs.md); a
+Every input is validated (:mod:`..interfaces.map_wire`, msg_schemas/map_marginal.md and map_inputs.md); a
 rejection is counted per reason (status, ``rejected.<reason>``) and logged once per reason and
 sender; a step that fails keeps the state.  The map goes out as ``nav_msgs/OccupancyGrid`` at
 ``map_rate`` Hz: ``round(100 P(occupied))``, -1 where the robot's held kernel mass is below the
@@ -39,24 +39,24 @@ from nav_msgs.msg import OccupancyGrid
 from rclpy.node import Node
 from sensor_msgs.msg import LaserScan
 
-from ..core.algorithms.base import StepInputError
-from ..core.diagonal import DiagonalError
-from ..core.scenario import ScenarioError
-from ..mapping import algorithms as map_algorithms
-from ..mapping.algorithms import MapMessage, RobotContext
-from ..mapping.algorithms import marginal as marginal_alg
-from ..mapping.lidar import LabelledPoints, ScanError
-from ..mapping.metrics import GridModel, grid_centers
-from ..mapping.scenario import MappingScenario, load_mapping_scenario
-from ..mapping.stream import ScanFields
-from . import map_wire, qos, topics, wire
-from .agent_node import MODES, ConfigurationError, watchdog_period
-from .graph import subscriber_matched
-from .neighbour_waits import NeighbourWaits
-from .params import BOOL, DBL, INT, STR, ParameterTable, declare_all
-from .params import describe as _desc
-from .tap import PublisherTap, listened, tapped
-from .ticker import Ticker, periodic
+from ...core.algorithms.base import StepInputError
+from ...core.diagonal import DiagonalError
+from ...core.scenario import ScenarioError
+from ...mapping import algorithms as map_algorithms
+from ...mapping.algorithms import MapMessage, RobotContext
+from ...mapping.algorithms import marginal as marginal_alg
+from ...mapping.lidar import LabelledPoints, ScanError
+from ...mapping.metrics import GridModel, grid_centers
+from ...mapping.scenario import MappingScenario, load_mapping_scenario
+from ...mapping.stream import ScanFields
+from ..conventions.params import BOOL, DBL, INT, STR, ConfigurationError, ParameterTable, declare_all
+from ..conventions.params import describe as _desc
+from ..interfaces import map_wire, qos, topics, wire
+from ..network.graph import subscriber_matched
+from ..network.modes import MODES, watchdog_period
+from ..network.neighbour_waits import NeighbourWaits
+from ..network.ticker import Ticker, periodic
+from ..recording.tap import PublisherTap, listened, tapped
 
 #: name -> (default, descriptor); declared up front by every mapper node
 MAPPER_PARAMETERS: ParameterTable = {
@@ -429,7 +429,7 @@ class MapperNode(Node):
 
     def _maybe_catch_up(self, t: int) -> bool:
         """Join the neighbours when every active one is two or more steps ahead (as the localization
-        agents do: :meth:`dmsmd_ros.ros.agent_node.AgentNode._maybe_catch_up`), keeping the belief;
+        agents do: :meth:`dmsmd_ros.ros.localization.agent_node.AgentNode._maybe_catch_up`), keeping the belief;
         returns whether it caught up."""
         if self._inbox.get(t):
             return False
@@ -611,7 +611,7 @@ def robot_id_from_args(argv: list[str]) -> int | None:
 
 
 def main(args: list[str] | None = None) -> int:
-    from .runner import run_node
+    from ..conventions.runner import run_node
 
     argv = sys.argv if args is None else args
     rid = robot_id_from_args(argv)

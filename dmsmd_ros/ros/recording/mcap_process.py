@@ -1,8 +1,8 @@
-"""The MCAP file written by a child process: :class:`McapFileProcess`, same interface as :class:`.McapFile`.
+"""The MCAP file written by a child process: :class:`McapFileProcess`, same interface as :class:`.mcap_file.McapFile`.
 
 Writing MCAP records is Python work (about 6 µs a message in the ``mcap`` package) that, in a
 synchronous single-process run, the executor would otherwise wait for.  Here a spawned child
-process owns the :class:`.McapFile` (its writer thread, chunking, compression and every fault
+process owns the :class:`.mcap_file.McapFile` (its writer thread, chunking, compression and every fault
 rule of :mod:`.mcap_file`); the recording node sends it batches of already-serialized messages
 over a pipe and goes on while the second core writes them.
 
@@ -90,7 +90,7 @@ def _serve(conn: Any, path: str, options: dict[str, Any]) -> None:
 
 
 class McapFileProcess:
-    """Producer side of :class:`.McapFile`, with the file written by a child process."""
+    """Producer side of :class:`.mcap_file.McapFile`, with the file written by a child process."""
 
     def __init__(self, path: str | Path, *, final_metadata: FinalMetadata | None = None, **options: Any) -> None:
         check_compression(options.get("compression", "zstd"))
@@ -105,7 +105,7 @@ class McapFileProcess:
         # a plain child interpreter (not multiprocessing's spawn, which re-imports the caller's main
         # module) running this module, talking over one end of a socket pair
         mine, theirs = socket.socketpair()
-        package_root = str(Path(__file__).resolve().parents[2])
+        package_root = str(Path(__file__).resolve().parents[3])
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, env.get("PYTHONPATH", "")) if p)
         self._proc = subprocess.Popen(
@@ -236,5 +236,5 @@ class McapFileProcess:
         self._conn.close()
 
 
-if __name__ == "__main__":  # the child: python -m dmsmd_ros.ros.mcap_process FD PATH OPTIONS_JSON
+if __name__ == "__main__":  # the child: python -m dmsmd_ros.ros.recording.mcap_process FD PATH OPTIONS_JSON
     _serve(Connection(int(sys.argv[1])), sys.argv[2], json.loads(sys.argv[3]))

@@ -112,7 +112,7 @@ def build(truth: np.ndarray | None, estimates: Mapping[int, tuple[np.ndarray, np
 
 
 # ---------------------------------------------------------------------------
-# CDR of visualization_msgs/MarkerArray (XCDR1 little-endian, as cdr.py)
+# CDR of visualization_msgs/MarkerArray (XCDR1 little-endian, as interfaces/cdr.py)
 
 _ENCAPSULATION = b"\x00\x01\x00\x00"
 _IDENTITY = struct.pack("<4d", 0.0, 0.0, 0.0, 1.0)

@@ -1,7 +1,7 @@
 """Waiting for neighbours in synchronous rounds: timeouts, silences, late messages and catch-ups.
 
-One rule set for the localization agents (:mod:`.agent_node`) and the mapping robots
-(:mod:`.mapper_node`); the nodes keep what differs (rounds and measurements, point queues):
+One rule set for the localization agents (:mod:`..localization.agent_node`) and the mapping robots
+(:mod:`..mapping.mapper_node`); the nodes keep what differs (rounds and measurements, point queues):
 
 * a node *ready* for a step (round) waits for every neighbour that is not silent; the wait ends
   ``timeout`` seconds after it became ready, or, for a neighbour never heard from (it may still be

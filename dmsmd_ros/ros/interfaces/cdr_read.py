@@ -5,7 +5,7 @@ and neither should need ROS type support to do it.  Plain XCDR1 little-endian on
 Fast DDS and rclpy's serialization produce): alignment is relative to the byte after the
 4-byte encapsulation header, strings are a uint32 length (NUL included) and UTF-8 bytes,
 sequences a uint32 count.  Every length is checked against the bytes present; a malformed
-buffer raises :class:`CdrReadError`.  ``Float64MultiArray`` is in :mod:`dmsmd_ros.ros.cdr`.
+buffer raises :class:`CdrReadError`.  ``Float64MultiArray`` is in :mod:`dmsmd_ros.ros.interfaces.cdr`.
 """
 
 from __future__ import annotations

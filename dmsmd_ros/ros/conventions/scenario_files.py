@@ -29,7 +29,7 @@ def installed_dirs() -> list[Path]:
         dirs.append(Path(get_package_share_directory("dmsmd_ros")) / "scenarios")
     except Exception:  # not installed, or AMENT_PREFIX_PATH unset: only the source tree
         pass
-    source = Path(__file__).resolve().parents[2] / "scenarios"
+    source = Path(__file__).resolve().parents[3] / "scenarios"
     if source.is_dir() and source not in dirs:
         dirs.append(source)
     return [d for d in dirs if d.is_dir()]

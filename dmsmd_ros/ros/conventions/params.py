@@ -46,6 +46,10 @@ class ReplacedParameterError(ValueError):
     """A parameter of :data:`REPLACED` was given."""
 
 
+class ConfigurationError(ValueError):
+    """Bad parameters or scenario: the executable stops with this message."""
+
+
 def declare_all(node: Node, table: ParameterTable) -> dict[str, Any]:
     """Declare every parameter of ``table`` (name -> (default, descriptor)); return their values.
 

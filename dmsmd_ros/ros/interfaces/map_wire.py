@@ -22,11 +22,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core import limits
-from ..core.diagonal import DiagGaussian
-from ..mapping.algorithms.base import MapMessage, RobotContext
-from ..mapping.lidar import LabelledPoints
-from ..mapping.stream import ScanFields, quaternion_yaw
+from ...core import limits
+from ...core.diagonal import DiagGaussian
+from ...mapping.algorithms.base import MapMessage, RobotContext
+from ...mapping.lidar import LabelledPoints
+from ...mapping.stream import ScanFields, quaternion_yaw
 from . import cdr
 from .msg_types import Float64MultiArray, LaserScan, OccupancyGrid, PointCloud2, PointField, PoseStamped
 from .wire import MAX_STEP, Raw, WireError, _check_values, _expected_head, _int_or_fail, _sections

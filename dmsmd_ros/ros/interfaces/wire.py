@@ -21,11 +21,11 @@ from typing import Any
 import numpy as np
 from scipy.linalg.lapack import dsyevd
 
-from ..core import likelihoods, limits
-from ..core.algorithms import Message
-from ..core.gaussian import InfoGaussian
-from ..core.likelihoods.base import PairModel
-from ..core.measurements import Measurement
+from ...core import likelihoods, limits
+from ...core.algorithms import Message
+from ...core.gaussian import InfoGaussian
+from ...core.likelihoods.base import PairModel
+from ...core.measurements import Measurement
 from . import cdr
 from .msg_types import (
     DiagnosticArray,

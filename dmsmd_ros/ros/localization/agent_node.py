@@ -27,13 +27,13 @@ the rounds of the last step, whose messages it uses).  The options come from the
 ``estimation`` block, overridden by the parameters ``estimate``, ``likelihood_scale``,
 ``rounds`` and ``split_prior``.
 
-Everything received is decoded by :mod:`dmsmd_ros.ros.wire`; a rejection is
+Everything received is decoded by :mod:`dmsmd_ros.ros.interfaces.wire`; a rejection is
 counted per reason (status topic, ``rejected.<reason>``) and logged once per
 reason and sender.
 
 The node is ``<namespace>/agent_<agent_id>`` (namespace ``/dmsmd`` unless remapped with
-``-r __ns:=``); its topics are relative names under it (:mod:`.topics`).  The executable takes
-the node name from the ``agent_id`` its ROS arguments give it (:mod:`.rosargs`), so a
+``-r __ns:=``); its topics are relative names under it (:mod:`..interfaces.topics`).  The executable takes
+the node name from the ``agent_id`` its ROS arguments give it (:mod:`..conventions.rosargs`), so a
 parameters file alone starts the right node.
 """
 
@@ -50,90 +50,30 @@ import numpy as np
 import rclpy
 from rclpy.node import Node
 
-from ..core.algorithms import ALGORITHMS, AgentContext, Message
-from ..core.algorithms.base import at_reading as at_reading_point
-from ..core.algorithms.base import check_supported
-from ..core.gaussian import InfoGaussian, NotPositiveDefiniteError, is_healthy, marginal_moments
-from ..core.measurements import Measurement
-from ..core.pooling import MAX_ROUNDS, PoolingOptionsError
-from ..core.pooling import from_mapping as pooling_from_mapping
-from ..core.scenario import Scenario, ScenarioError, load_scenario
-from . import qos, topics, wire
+from ...core.algorithms import ALGORITHMS, AgentContext, Message
+from ...core.algorithms.base import at_reading as at_reading_point
+from ...core.gaussian import InfoGaussian, NotPositiveDefiniteError, is_healthy, marginal_moments
+from ...core.measurements import Measurement
+from ...core.scenario import Scenario, ScenarioError
+from ..conventions.params import ConfigurationError, ReplacedParameterError, declare_all
+from ..interfaces import qos, topics, wire
+from ..network.driver_loop import LIGHTWEIGHT_OVERRIDE
+from ..network.graph import subscriber_matched
+from ..network.modes import watchdog_period
+from ..network.neighbour_waits import NeighbourWaits
+from ..network.ticker import Ticker, periodic
+from ..recording.tap import PublisherTap, listened, tapped
+from .configuration import (
+    AGENT_PARAMETERS,
+    check_parameters,
+    check_prior_resolvable,
+    help_text,
+    load_scenario_parameter,
+    node_name_from_args,
+    with_pooling_parameters,
+)
+from .expectations import marginal_expectations
 from .faults import ReceiveFaults
-from .graph import subscriber_matched
-from .neighbour_waits import NeighbourWaits
-from .params import BOOL, DBL, INT, STR, ParameterTable, ReplacedParameterError, declare_all
-from .params import describe as _desc
-from .scenario_files import ScenarioNotFound, resolve
-from .tap import PublisherTap, listened, tapped
-from .ticker import Ticker, periodic
-
-MODES = ("sync", "async")
-
-
-class ConfigurationError(ValueError):
-    """Bad parameters or scenario: the executable stops with this message."""
-
-
-#: name -> (default, descriptor); declared up front by every agent node
-AGENT_PARAMETERS: ParameterTable = {
-    "agent_id": (-1, _desc("this agent's id, 0..n-1; the node is named agent_<agent_id>", INT, required=True)),
-    "scenario": ("", _desc("scenario: the name of an installed one (ring8) or a YAML file; every agent and the "
-                           "world need the same", STR, required=True)),
-    "algorithm": ("marginal", _desc("marginal | full | gabp | gabp_online | cbp", STR)),
-    "mode": ("sync", _desc("sync (rounds keyed by step) | async (timer at rate)", STR)),
-    "rate": (20.0, _desc("async: steps per second; sync: watchdog rate", DBL, float_range=(0.01, 10000.0))),
-    "steps": (0, _desc("stop after this many steps (0: run until shut down)", INT, int_range=(0, 2**31 - 1))),
-    "step_size": ("", _desc("override the scenario's step size: 'constant:A' or 'robbins_monro:A,T0,KAPPA'", STR)),
-    "timeout": (2.0, _desc("sync: seconds to wait for a neighbour's message before proceeding without it",
-                           DBL, float_range=(0.0, 3600.0))),
-    "silence_after": (3, _desc("sync: consecutive timeouts after which a neighbour is not waited for",
-                               INT, int_range=(1, 1000000))),
-    "max_age": (2.0, _desc("async: neighbour messages older than this many seconds are not pooled",
-                           DBL, float_range=(0.0, 3600.0))),
-    "reuse_messages": (False, _desc("async: pool a neighbour's latest message again when no newer one came "
-                                    "(else each message is pooled once)", BOOL)),
-    "max_future": (1000, _desc("sync: marginals this many steps ahead or more are not pooled (only the latest "
-                               "of each neighbour is kept, as evidence for a catch-up); measurements that "
-                               "far ahead are rejected", INT,
-                               int_range=(2, 2**31 - 1))),
-    "qos_depth": (200, _desc("history depth of marginal and measurement subscriptions", INT,
-                             int_range=(1, 100000))),
-    "qos_reliability": ("reliable", _desc("reliable | best_effort (marginals)", STR)),
-    "status_every": (10, _desc("publish the status every this many steps (and when waiting)", INT,
-                               int_range=(1, 1000000))),
-    "estimate_every": (1, _desc("publish the estimate every this many steps", INT, int_range=(1, 1000000))),
-    "damping": (0.0, _desc("gabp: message damping in [0, 1)", DBL, float_range=(0.0, 0.999))),
-    "cbp_alpha": (0.8, _desc("cbp: alpha in (0, 1]", DBL, float_range=(0.001, 1.0))),
-    "start_timeout": (10.0, _desc("seconds to wait for neighbours' subscriptions before the first messages",
-                                  DBL, float_range=(0.0, 3600.0))),
-    "exit_when_done": (True, _desc("leave the executable after `steps` steps", BOOL)),
-    "drop_probability": (0.0, _desc("fault injection: drop this fraction of received marginals", DBL,
-                                    float_range=(0.0, 1.0))),
-    "max_delay": (0.0, _desc("fault injection: delay received marginals by up to this many seconds", DBL,
-                             float_range=(0.0, 60.0))),
-    "fault_seed": (0, _desc("seed of the fault injection", INT, int_range=(0, 2**31 - 1))),
-    # the options of the pooling algorithms full and marginal (core/pooling.py); empty / 0: the scenario's
-    "estimate": ("", _desc("full, marginal: pooled (after pooling) | updated (after the likelihood, the paper); "
-                           "empty: the scenario's estimation block", STR)),
-    "likelihood_scale": ("", _desc("full, marginal: likelihoods count c times: 1 (the paper), n or a number; "
-                                   "empty: the scenario's", STR, dynamic=True)),
-    "rounds": (0, _desc("full, marginal: pooling rounds (messages to each neighbour) per step; 0: the scenario's",
-                        INT, int_range=(0, MAX_ROUNDS))),
-    "split_prior": ("", _desc("full, marginal: true | false, share each prior among its holders (consensus on "
-                              "measurements); empty: the scenario's", STR, dynamic=True)),
-}
-
-
-#: what a lightweight node (the in-process driver's) leaves out besides parameter services and /rosout
-LIGHTWEIGHT_OVERRIDE = rclpy.parameter.Parameter("start_type_description_service", value=False)
-
-
-def watchdog_period(rate: float, timeout: float) -> float:
-    """Sync mode: seconds between two watchdog runs (start, timeouts, catch-up, status heartbeat):
-    ``1 / rate`` or a 40th of the timeout, whichever is shorter, but not under 20 ms (a timeout is
-    noticed within 2.5% of it, or 20 ms).  The executables' defaults (rate 20, timeout 2 s): 50 ms."""
-    return min(1.0 / rate, max(0.02, timeout / 40.0))
 
 
 class AgentNode(Node):
@@ -167,19 +107,19 @@ class AgentNode(Node):
             self.params = p = declare_all(self, AGENT_PARAMETERS)
         except ReplacedParameterError as exc:
             raise ConfigurationError(str(exc)) from None
-        self.scenario = scenario if scenario is not None else _load(p["scenario"])
-        _validate(p, self.scenario)
+        self.scenario = scenario if scenario is not None else load_scenario_parameter(p["scenario"])
+        check_parameters(p, self.scenario)
         try:
             check_prior_resolvable(self.scenario)
         except ScenarioError as exc:
             raise ConfigurationError(f"scenario: {exc}") from None
-        self.scenario = _with_pooling_parameters(p, self.scenario)
+        self.scenario = with_pooling_parameters(p, self.scenario)
         if self.get_name() != f"agent_{p['agent_id']}":
             raise ConfigurationError(f"this node is {self.get_fully_qualified_name()} but has agent_id "
                                      f"{p['agent_id']}: an agent's node is agent_<agent_id> (its neighbours find it "
                                      "by that name)")
         if p["step_size"]:
-            from ..core.cli import parse_step_size
+            from ...core.cli import parse_step_size
 
             try:
                 self.scenario = self.scenario.with_step_size(parse_step_size(p["step_size"]))
@@ -222,7 +162,7 @@ class AgentNode(Node):
 
         data_qos = qos.data_profile(int(p["qos_depth"]), p["qos_reliability"])
         meas_qos = qos.data_profile(int(p["qos_depth"]))
-        # tap: the driver's recording (tap.py) gets what these publish
+        # tap: the driver's recording (recording/tap.py) gets what these publish
         rel = topics.RELATIVE  # relative names: the topics live under the node's namespace
         self._pub_to = {
             j: tapped(self.create_publisher(wire.Float64MultiArray, topics.marginal(rel, i, j), data_qos), tap)
@@ -253,7 +193,7 @@ class AgentNode(Node):
         self._latest: dict[int, tuple[float, Message]] = {}  # async: sender -> (received, message)
         self._latest_meas: tuple[int, list[Measurement]] | None = None
         self._listening: set[int] = set()  # neighbours whose own subscription to my messages has matched
-        # timeouts, silences, late messages and catch-ups, as the mapping robots have them (:mod:`.neighbour_waits`)
+        # timeouts, silences, late messages and catch-ups, as the mapping robots have them (network/neighbour_waits.py)
         self.waits = NeighbourWaits(self.ctx.neighbors, self.params, self.counters, self.get_logger())
         self.silent = self.waits.silent
         self._ahead: dict[int, Message] = {}  # sender -> latest valid message two or more steps ahead
@@ -457,7 +397,7 @@ class AgentNode(Node):
 
     def _neighbours_listening(self) -> bool:
         """Every neighbour's own node (``agent_<j>`` of my namespace) has matched my publisher to it
-        (a stray subscriber on the topic does not count: see :mod:`.graph`)."""
+        (a stray subscriber on the topic does not count: see :mod:`..network.graph`)."""
         for j, pub in self._pub_to.items():
             if j not in self._listening and subscriber_matched(self, pub, f"agent_{j}"):
                 self._listening.add(j)
@@ -679,160 +619,13 @@ class AgentNode(Node):
         self._pub_status.publish(msg)
 
 
-def marginal_expectations(scenario: Scenario, ctx: AgentContext, algorithm: str,
-                          rounds: int) -> dict[int, wire.Expect]:
-    """What agent ``ctx.agent_id`` accepts from each neighbour (:class:`.wire.Expect`): the variables
-    its algorithm sends on that edge, the plausibility bound of the scenario, the pooling rounds."""
-    i = ctx.agent_id
-    bp = algorithm in ("gabp", "gabp_online", "cbp")
-    growth = information_growth(scenario)
-    out: dict[int, wire.Expect] = {}
-    for j in ctx.neighbors:
-        if algorithm == "marginal":
-            ids: tuple[int, ...] | None = ctx.shared[j]
-        elif algorithm == "full":
-            ids = tuple(range(scenario.n))
-        elif algorithm == "gabp":
-            ids = (j, i)
-        else:
-            ids = (i,)
-        out[j] = wire.Expect(algorithm, j, i, ctx.d, scenario.n, ids, semidefinite=bp, growth=growth, rounds=rounds)
-    return out
-
-
-def information_growth(scenario: Scenario) -> wire.InformationGrowth | None:
-    """The plausibility bound of received information (:class:`.wire.InformationGrowth`) from the
-    scenario every agent reads: the largest prior information, and per step the largest step
-    size times the sum over all measurements of the network of the information one measurement
-    can add (its model's ``information_bound``: ``2 lambda_max(W)`` for relative positions and
-    ranges).  None (not checked) where a model has no useful bound (bearings: ``1/rho^2``).  The
-    pooling algorithms apply ``l^(c alpha_t)`` and the split prior gives an anchor c times its prior: both
-    bounds are times the likelihood scale c when it exceeds 1."""
-    exact = scenario.gvi.hessian != "gauss_newton"
-    per_step = 0.0
-    w = scenario.noise_information
-    for model, idx in scenario.model_groups:
-        m = model.z_dim(scenario.d)
-        distinct, counts = np.unique(w[idx, :m, :m].reshape(len(idx), m * m), axis=0, return_counts=True)
-        for wk, count in zip(distinct, counts.tolist(), strict=True):
-            bound = model.information_bound(wk.reshape(m, m), exact)
-            if bound is None:
-                return None
-            per_step += count * bound
-    prior = max(scenario.prior.information, scenario.prior.anchor_information)
-    c = max(1.0, scenario.pooling.scale(scenario.n))
-    return wire.InformationGrowth(c * prior, c * scenario.step_size.max_alpha * per_step)
-
-
-def _with_pooling_parameters(p: dict[str, Any], scenario: Scenario) -> Scenario:
-    """The scenario with the pooling options the parameters override (empty / 0: the scenario's)."""
-    changes = {k: p[k] for k in ("estimate", "likelihood_scale", "split_prior") if p[k] != ""}
-    if p["rounds"]:
-        changes["rounds"] = int(p["rounds"])
-    if isinstance(changes.get("likelihood_scale"), bool):  # YAML 1.1, which ROS parameters use, reads n as false
-        raise ConfigurationError("parameter likelihood_scale must be 1, n or a positive number; a bare n reads as "
-                                 "the boolean false in ROS parameters: quote it, -p \"likelihood_scale:='n'\"")
-    if not changes:
-        return scenario
-    try:
-        pooling = pooling_from_mapping(changes, "", scenario.pooling)
-    except PoolingOptionsError as exc:
-        raise ConfigurationError(f"parameter {exc}") from None
-    return scenario.with_options(pooling=pooling)
-
-
 def _step_text(key: tuple[int, int], rounds: int) -> str:
     return f"step {key[0]}" if rounds == 1 else f"step {key[0]} round {key[1]}"
 
 
-def check_prior_resolvable(scenario: Scenario) -> None:
-    """The nodes take the prior as the scenario gives it.  The start computed from the first
-    measurements (``prior.mean: multilateration``, what ``auto`` means for ranges and bearings,
-    :mod:`dmsmd_ros.core.initialization`) is a message phase of its own that the nodes do not run
-    yet: refuse it before the run, with what to write instead."""
-    prior = scenario.prior
-    if prior.points is None and prior.kind(scenario.models) == "multilateration":
-        how = "'auto' resolves to it for range and bearing measurements" if prior.mean == "auto" else "as given"
-        raise ScenarioError(
-            f"prior.mean is 'multilateration' ({how}): the start computed from the first measurements, which the "
-            "ROS nodes do not run yet (the batch simulator does). Set the scenario's prior.mean to centroid, zero "
-            "or [x, y] (simulate: --prior-mean centroid)")
-
-
-def _load(value: str) -> Scenario:
-    """The scenario of parameter ``scenario``: a file, or the name of an installed one."""
-    if not value:
-        raise ConfigurationError("parameter scenario is required (an installed scenario's name, such as ring8, "
-                                 "or a scenario YAML file)")
-    try:
-        path = resolve(value)
-    except ScenarioNotFound as exc:
-        raise ConfigurationError(f"parameter scenario: {exc}") from None
-    try:
-        return load_scenario(path)
-    except ScenarioError as exc:
-        raise ConfigurationError(f"scenario {str(path)!r}: {exc}") from None
-
-
-def _validate(p: dict[str, Any], scenario: Scenario) -> None:
-    i = p["agent_id"]
-    if i is None or i < 0:
-        raise ConfigurationError("parameter agent_id is required (0..n-1)")
-    if i >= scenario.n:
-        raise ConfigurationError(f"parameter agent_id {i} is out of range: the scenario has agents 0..{scenario.n - 1}")
-    if p["algorithm"] not in ALGORITHMS:
-        raise ConfigurationError(f"parameter algorithm {p['algorithm']!r} is unknown; choose {', '.join(ALGORITHMS)}")
-    try:
-        check_supported(ALGORITHMS[p["algorithm"]], scenario)
-    except ValueError as exc:
-        raise ConfigurationError(f"parameter algorithm: {exc}") from None
-    if p["mode"] not in MODES:
-        raise ConfigurationError(f"parameter mode {p['mode']!r} is unknown; choose sync or async")
-    if p["qos_reliability"] not in qos.RELIABILITY:
-        raise ConfigurationError(f"parameter qos_reliability {p['qos_reliability']!r}: use reliable or best_effort")
-
-
-USAGE = [
-    "ros2 run dmsmd_ros agent --ros-args -p agent_id:=N -p scenario:=NAME|FILE [-p NAME:=VALUE ...]",
-    "ros2 run dmsmd_ros agent --ros-args --params-file FILE [-r __ns:=/NAMESPACE]",
-]
-ABOUT = """One agent of a dmsmd network (consensus on marginal densities): it exchanges marginals with its
-neighbours' agents and takes its measurements from the world node. The node is
-<namespace>/agent_<agent_id>, namespace /dmsmd unless remapped (-r __ns:=/x, or a launch file's
-namespace); its topics are relative names under it: agent_<i>/to_<j>, agent_<i>/measurements,
-agent_<i>/estimate, agent_<i>/status."""
-NOTES = """A parameters file from `ros2 param dump /dmsmd/agent_3`, or a /** file with agent_id in it, names
-the node (agent_3) by itself; -p agent_id:=N picks one agent of a file that holds several. Integers are
-accepted for double parameters (-p rate:=5).
-
-Without ros2cli (ROS 2 from PyPI) the executable is install/dmsmd_ros/lib/dmsmd_ros/agent. Exit status:
-0 when done (steps reached, with exit_when_done) or stopped by SIGINT or SIGTERM, 2 on bad
-parameters. It ends with one log line: steps, messages, rejections, timeouts."""
-EXAMPLES = [
-    "ros2 run dmsmd_ros agent --ros-args -p agent_id:=3 -p scenario:=ring8 -p steps:=200",
-    "ros2 param dump /dmsmd/agent_3 > a3.yaml && ros2 run dmsmd_ros agent --ros-args --params-file a3.yaml",
-]
-
-
-def help_text() -> str:
-    from .params import help_text as render
-
-    return render(usage=USAGE, about=ABOUT, table=AGENT_PARAMETERS, notes=NOTES, examples=EXAMPLES)
-
-
-def node_name_from_args(argv: list[str]) -> str:
-    """The node's name, ``agent_<agent_id>``, from the ROS arguments (:mod:`.rosargs`)."""
-    from .rosargs import AmbiguousAgent, agent_node_name
-
-    try:
-        return agent_node_name(argv, topics.DEFAULT_NAMESPACE)
-    except AmbiguousAgent as exc:
-        raise ConfigurationError(str(exc)) from None
-
-
 def main(args: list[str] | None = None) -> int:
-    from .rosargs import wants_help
-    from .runner import run_node
+    from ..conventions.rosargs import wants_help
+    from ..conventions.runner import run_node
 
     argv = sys.argv if args is None else args
     if wants_help(argv):
@@ -842,6 +635,6 @@ def main(args: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    from dmsmd_ros.ros import stop as _stop
+    from dmsmd_ros.ros.conventions import stop as _stop
 
     sys.exit(_stop.run(main))

@@ -3,7 +3,7 @@
 In the single-process driver the recorder takes what the driver's own nodes publish from a
 tap on their publishers (:mod:`.tap`: no DDS reader, log time = publish time = the system clock
 at publishing).  Otherwise (the ``recorder`` executable, and any topic of the namespace that
-is not tapped) it finds the topics by name (:func:`dmsmd_ros.ros.topics.parse`),
+is not tapped) it finds the topics by name (:func:`dmsmd_ros.ros.interfaces.topics.parse`),
 polling the ROS graph, and subscribes to each with a raw subscription: marginals,
 measurements and estimates are CDR bytes already, so they go to the file without ever being
 decoded.  Like ``ros2 bag record`` it asks for the QoS the publishers offer (reliable when all
@@ -41,10 +41,8 @@ Example (start it before the network; ``ros2 run dmsmd_ros recorder`` on a ROS i
 
 from __future__ import annotations
 
-import fcntl
 import importlib
 import os
-import shutil
 import socket
 import sys
 import threading
@@ -60,19 +58,20 @@ import rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from .. import __version__
-from ..core.scenario import Scenario, ScenarioError, dump_scenario, load_scenario
-from ..mapping.scenario import MappingScenario, dump_mapping_scenario, load_mapping_scenario
-from . import bag_metadata, cdr_read, markers, schemas, topics
-from .agent_node import BOOL, DBL, INT, STR, _desc
-from .mcap_file import COMPRESSIONS, FileStats, McapFile, RecordingError, check_compression, describe_os_error
+from ... import __version__
+from ...core.scenario import Scenario, ScenarioError, dump_scenario, load_scenario
+from ...mapping.scenario import MappingScenario, dump_mapping_scenario, load_mapping_scenario
+from ..conventions.params import BOOL, DBL, INT, STR, ParameterTable, ReplacedParameterError, declare_all
+from ..conventions.params import describe as _desc
+from ..conventions.scenario_files import ScenarioNotFound, resolve
+from ..interfaces import cdr_read, topics
+from . import bag_metadata, markers, schemas
+from .mcap_file import COMPRESSIONS, FileStats, McapFile, RecordingError, describe_os_error
 from .mcap_process import McapFileProcess
-from .params import ParameterTable, ReplacedParameterError, declare_all
-from .scenario_files import ScenarioNotFound, resolve
+from .output import Output, RecorderError, default_output, resolve_output
 from .tap import PublisherTap
 
 RECORDING_FORMAT = "1"
-MIN_FREE_BYTES = 64 << 10
 
 RECORDER_PARAMETERS: ParameterTable = {
     "output": ("", _desc("MCAP file (name ends in .mcap) or rosbag2 bag directory (any other name); "
@@ -97,86 +96,6 @@ RECORDER_PARAMETERS: ParameterTable = {
     "exit_when_done": (False, _desc("stop once every agent of the scenario has reported finished (or exited), or "
                                     "once the world has left after the run; needs scenario", BOOL)),
 }
-
-
-class RecorderError(ValueError):
-    """The recording cannot start (unwritable path, bad parameter, missing library); the message says why.
-
-    A ValueError, so the driver reports it like any other bad argument (one line, exit code 2)."""
-
-
-# ---------------------------------------------------------------------------
-# where the recording goes
-
-
-@dataclass(frozen=True)
-class Output:
-    mcap: Path  # the MCAP file
-    bag_dir: Path | None  # the rosbag2 bag directory holding it, if any
-
-    def __str__(self) -> str:
-        return f"{self.bag_dir}/ (rosbag2 bag)" if self.bag_dir else str(self.mcap)
-
-
-def default_output() -> str:
-    return time.strftime("dmsmd_%Y%m%d_%H%M%S.mcap", time.gmtime())
-
-
-def _make_dir(d: Path) -> None:
-    try:
-        d.mkdir(parents=True, exist_ok=True)
-    except FileExistsError:
-        raise RecorderError(f"cannot create directory {str(d)!r}: a file of that name is in the way") from None
-    except OSError as exc:
-        raise RecorderError(f"cannot create directory {str(d)!r}: {describe_os_error(exc)}") from None
-
-
-def _probe(f: Path) -> None:
-    """Open ``f`` for writing without truncating it; remove it again if it did not exist."""
-    existed = f.exists()
-    if f.is_dir():
-        raise RecorderError(f"cannot write {str(f)!r}: it is a directory")
-    try:
-        with open(f, "ab") as handle:
-            try:
-                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                raise RecorderError(f"{str(f)!r} is being written by another recording") from None
-    except OSError as exc:
-        raise RecorderError(f"cannot write {str(f)!r}: {describe_os_error(exc)}") from None
-    if not existed:
-        try:
-            f.unlink()
-        except OSError:
-            pass
-    try:
-        free = shutil.disk_usage(f.parent).free
-    except OSError:
-        return
-    if free < MIN_FREE_BYTES:
-        raise RecorderError(f"cannot record to {str(f)!r}: only {free} bytes free on its file system")
-
-
-def resolve_output(path: str | os.PathLike[str]) -> Output:
-    """Check that the recording can be written (before a run starts); create missing directories.
-
-    ``*.mcap`` is a single file (an existing one is overwritten); any other path is a rosbag2
-    bag directory, which must not exist yet or be empty (rosbag2 does not overwrite bags).
-    """
-    p = Path(os.fspath(path)).expanduser()
-    if not str(p) or str(p) in (".", "/"):
-        raise RecorderError(f"not a recording path: {str(path)!r}")
-    if p.suffix == ".mcap":
-        _make_dir(p.parent)
-        _probe(p)
-        return Output(p, None)
-    if p.exists() and (not p.is_dir() or any(p.iterdir())):
-        raise RecorderError(f"bag directory {str(p)!r} already exists and is not empty; choose a new name "
-                            "(or a name ending in .mcap for a single file)")
-    _make_dir(p)
-    f = p / f"{p.name}_0.mcap"
-    _probe(f)
-    return Output(f, p)
 
 
 # ---------------------------------------------------------------------------
@@ -234,7 +153,7 @@ def _count(sc: Scenario | MappingScenario) -> int:
 
 def load_any_scenario(path: str) -> Scenario | MappingScenario:
     """A localization scenario, or a mapping scenario (a file with the key ``dmsmd_mapping``)."""
-    from ..core import yamlio
+    from ...core import yamlio
 
     try:
         data = yamlio.load_file(Path(path), f"scenario file {path!r}")
@@ -746,82 +665,6 @@ def summary_line(output: Output, stats: FileStats) -> str:
 
 
 # ---------------------------------------------------------------------------
-# the driver's hook
-
-
-class RecorderFactory:
-    """``factory(context, scenario, tap)`` -> the recording node of a single-process run (simulate).
-
-    ``use_tap`` (default): the driver wraps its nodes' publishers in a :class:`~.tap.PublisherTap`
-    and passes it here; otherwise (``tap`` None) the recorder subscribes over DDS as the
-    ``recorder`` executable does."""
-
-    def __init__(self, output: Output, namespace: str, compression: str = "zstd", use_tap: bool = True,
-                 **parameters: Any) -> None:
-        self.output = output
-        self.namespace = namespace
-        self.use_tap = use_tap
-        self.parameters = {"compression": compression, "output": str(output.mcap), **parameters}
-        self.recorder: RecorderNode | None = None
-
-    def __call__(self, context: rclpy.context.Context, scenario: Scenario,
-                 tap: PublisherTap | None = None) -> RecorderNode:
-        from rclpy.parameter import Parameter
-
-        self.recorder = RecorderNode(
-            scenario=scenario, output=self.output, source="simulate", context=context, lightweight=True,
-            namespace=self.namespace, tap=tap,
-            parameter_overrides=[Parameter(k, value=v) for k, v in self.parameters.items()],
-        )
-        # the driver creates the agents and the world first and spins only after this returns
-        try:
-            self.recorder.wait_until_matched()
-        except BaseException:
-            self.recorder.close()
-            raise
-        return self.recorder
-
-    @property
-    def error(self) -> str | None:
-        if self.recorder is None:
-            return None
-        st = self.recorder.stats
-        return st.error if st is not None else self.recorder.error
-
-    def summary(self) -> str:
-        """One line for the driver's output: where, how many messages, complete or not."""
-        if self.recorder is None or self.recorder.stats is None:
-            return f"{self.output} (nothing recorded)"
-        return summary_line(self.output, self.recorder.stats)
-
-
-def recorder_factory_for(path: str | os.PathLike[str], namespace: str = topics.DEFAULT_NAMESPACE,
-                         compression: str = "zstd", use_tap: bool = True, **parameters: Any) -> RecorderFactory:
-    """Check everything that can be checked before a run (path, namespace, libraries); raises
-    :class:`RecorderError` with a clear message otherwise."""
-    try:
-        topics.check_namespace(namespace)
-    except ValueError as exc:
-        raise RecorderError(f"namespace: {exc}") from None
-    try:
-        check_compression(compression)
-        from .mcap_file import _mcap
-
-        _mcap()
-    except RecordingError as exc:
-        raise RecorderError(str(exc)) from None
-    for t in schemas.RECORDED_TYPES:
-        try:
-            schemas.schema_text(t)
-        except schemas.SchemaNotFoundError as exc:
-            raise RecorderError(str(exc)) from None
-    unknown = set(parameters) - set(RECORDER_PARAMETERS)
-    if unknown:
-        raise RecorderError(f"unknown recorder parameters {sorted(unknown)}")
-    return RecorderFactory(resolve_output(path), namespace, compression, use_tap, **parameters)
-
-
-# ---------------------------------------------------------------------------
 # the executable
 
 
@@ -845,7 +688,7 @@ EXAMPLES = [
 
 
 def help_text() -> str:
-    from .params import help_text as render
+    from ..conventions.params import help_text as render
 
     return render(usage=USAGE, about=ABOUT, table=RECORDER_PARAMETERS, notes=NOTES, examples=EXAMPLES)
 
@@ -853,9 +696,9 @@ def help_text() -> str:
 def main(args: list[str] | None = None) -> int:
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-    from . import stop
-    from .rosargs import wants_help
-    from .runner import START_ERRORS, init, stop_reason
+    from ..conventions import stop
+    from ..conventions.rosargs import wants_help
+    from ..conventions.runner import START_ERRORS, init, stop_reason
 
     if wants_help(sys.argv if args is None else args):
         print(help_text(), end="")
@@ -892,6 +735,6 @@ def main(args: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    from dmsmd_ros.ros import stop as _stop
+    from dmsmd_ros.ros.conventions import stop as _stop
 
     sys.exit(_stop.run(main))

@@ -31,16 +31,26 @@ import numpy as np
 import rclpy
 from rclpy.node import Node
 
-from ..core import likelihoods
-from ..core import measurements as meas
-from ..core.scenario import Scenario
-from . import qos, topics, wire
-from .agent_node import MODES, ConfigurationError, _load
-from .graph import subscriber_matched
-from .params import BOOL, DBL, INT, STR, ParameterTable, ReplacedParameterError, declare_all
-from .params import describe as _desc
-from .tap import PublisherTap, tapped
-from .ticker import Ticker, periodic
+from ...core import likelihoods
+from ...core import measurements as meas
+from ...core.scenario import Scenario
+from ..conventions.params import (
+    BOOL,
+    DBL,
+    INT,
+    STR,
+    ConfigurationError,
+    ParameterTable,
+    ReplacedParameterError,
+    declare_all,
+)
+from ..conventions.params import describe as _desc
+from ..interfaces import qos, topics, wire
+from ..network.graph import subscriber_matched
+from ..network.modes import MODES
+from ..network.ticker import Ticker, periodic
+from ..recording.tap import PublisherTap, tapped
+from .configuration import load_scenario_parameter
 
 WORLD_PARAMETERS: ParameterTable = {
     "scenario": ("", _desc("scenario: the name of an installed one (ring8) or a YAML file; the agents need the same",
@@ -82,7 +92,7 @@ class WorldNode(Node):
             raise ConfigurationError(str(exc)) from None
         if p["mode"] not in MODES:
             raise ConfigurationError(f"parameter mode {p['mode']!r} is unknown; choose sync or async")
-        self.scenario = scenario if scenario is not None else _load(p["scenario"])
+        self.scenario = scenario if scenario is not None else load_scenario_parameter(p["scenario"])
         sc = self.scenario
         self.ns = self.get_namespace()  # the topics are relative names under it
         rel = topics.RELATIVE
@@ -91,7 +101,7 @@ class WorldNode(Node):
         self.lookahead = int(p["lookahead"])
         self._messages = StepMeasurements(sc, self.seed, 4 * self.lookahead + 8)
         data_qos = qos.data_profile(int(p["qos_depth"]))
-        # tap: the driver's recording (tap.py) gets what these publish
+        # tap: the driver's recording (recording/tap.py) gets what these publish
         self._pub = [tapped(self.create_publisher(wire.Float64MultiArray, topics.measurements(rel, i), data_qos),
                             tap) for i in range(sc.n)]
         self._sent_up_to = [-1] * sc.n  # highest step published to each agent
@@ -250,7 +260,7 @@ EXAMPLES = [
 
 
 def help_text() -> str:
-    from .params import help_text as render
+    from ..conventions.params import help_text as render
 
     return render(usage=USAGE, about=ABOUT, table=WORLD_PARAMETERS, notes=NOTES, examples=EXAMPLES)
 
@@ -284,8 +294,8 @@ class StepMeasurements:
 
 
 def main(args: list[str] | None = None) -> int:
-    from .rosargs import wants_help
-    from .runner import run_node
+    from ..conventions.rosargs import wants_help
+    from ..conventions.runner import run_node
 
     if wants_help(sys.argv if args is None else args):
         print(help_text(), end="")
@@ -294,7 +304,7 @@ def main(args: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    from dmsmd_ros.ros import stop as _stop
+    from dmsmd_ros.ros.conventions import stop as _stop
 
     sys.exit(_stop.run(main))
 

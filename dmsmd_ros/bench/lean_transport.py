@@ -2,15 +2,16 @@
 
 The floor the package's messaging is measured against (``python -m dmsmd_ros.bench ros``): the same
 graph, the same message type and sizes, the same executor and QoS as the single-process driver
-(:mod:`.simulate`), with nodes that only receive and republish.
+(:mod:`..ros.localization.driver`), with nodes that only receive and republish.
 
 * one rclpy node per agent in one context, created as the driver creates its agents (no
-  parameter services, no ``/rosout``), spun by :func:`.runner.make_executor` from the main thread,
-  with the garbage collector's generations frozen once the nodes exist (as the driver does);
-* node i publishes, on ``agent_<i>/to_<j>`` (:mod:`.topics`, QoS :func:`.qos.data_profile` with the
-  agents' default depth), a ``std_msgs/Float64MultiArray`` with exactly the layout and byte size of
-  the package's marginal from i to j (:func:`.wire.encode_message` of a message over ``S_ij``), as
-  serialized bytes (``raw`` subscriptions, as the agents receive);
+  parameter services, no ``/rosout``), spun by :func:`..ros.conventions.runner.make_executor` from the
+  main thread, with the garbage collector's generations frozen once the nodes exist (as the driver does);
+* node i publishes, on ``agent_<i>/to_<j>`` (:mod:`..ros.interfaces.topics`, QoS
+  :func:`..ros.interfaces.qos.data_profile` with the agents' default depth), a ``std_msgs/Float64MultiArray``
+  with exactly the layout and byte size of the package's marginal from i to j
+  (:func:`..ros.interfaces.wire.encode_message` of a message over ``S_ij``), as serialized bytes (``raw``
+  subscriptions, as the agents receive);
 * round r+1 goes out to every neighbour once the node holds every neighbour's message of round r
   (messages of a publisher arrive in order, so counting them is enough).
 
@@ -20,10 +21,10 @@ No decoding, validation or estimation: the rate is what rclpy and DDS cost for t
 
 With ``compute=True`` (the *minimal node*; implies ``measurements``) every node also does what any
 correct agent must do with that traffic, and nothing more: it decodes and validates every message
-as the agents do (:func:`.wire.decode_message`, :func:`.wire.decode_measurements`), runs the step
-functions (``combine``, then ``adapt``, of :mod:`dmsmd_ros.core.algorithms.marginal`), checks the new
-belief (:func:`dmsmd_ros.core.gaussian.is_healthy`, after every phase) and encodes what it sends
-(:func:`.wire.encode_message`); the world sends the real measurements (the world node's encoding).
+as the agents do (:func:`..ros.interfaces.wire.decode_message`, :func:`..ros.interfaces.wire.decode_measurements`),
+runs the step functions (``combine``, then ``adapt``, of :mod:`dmsmd_ros.core.algorithms.marginal`), checks
+the new belief (:func:`dmsmd_ros.core.gaussian.is_healthy`, after every phase) and encodes what it sends
+(:func:`..ros.interfaces.wire.encode_message`); the world sends the real measurements (the world node's encoding).
 No lateness, timeouts, catch-up, status or estimates: the rate is the floor of a validating node
 in this process, caches and all; its final beliefs are the batch simulator's.
 """
@@ -48,10 +49,12 @@ from ..core.algorithms import AgentContext, Message, marginal
 from ..core.gaussian import InfoGaussian, NotPositiveDefiniteError, is_healthy, marginal_moments
 from ..core.measurements import Measurement
 from ..core.scenario import Scenario
-from . import qos, topics, wire
-from .agent_node import AGENT_PARAMETERS, LIGHTWEIGHT_OVERRIDE, marginal_expectations
-from .runner import make_executor
-from .world_node import StepMeasurements
+from ..ros.conventions.runner import make_executor
+from ..ros.interfaces import qos, topics, wire
+from ..ros.localization.configuration import AGENT_PARAMETERS
+from ..ros.localization.expectations import marginal_expectations
+from ..ros.localization.world_node import StepMeasurements
+from ..ros.network.driver_loop import LIGHTWEIGHT_OVERRIDE
 
 #: the agents' default history depth (parameter qos_depth)
 DEPTH = int(AGENT_PARAMETERS["qos_depth"][0])

@@ -1,6 +1,6 @@
 """``simulate --mapping FILE``: the mapping world and every mapper node in one process.
 
-The driver of :mod:`.simulate` for the mapping robots: one rclpy context, the
+The driver of ``simulate --mapping`` (:mod:`..simulate`) for the mapping robots: one rclpy context, the
 :class:`~.mapping_world_node.MappingWorldNode` and one :class:`~.mapper_node.MapperNode` per
 robot, spun by one executor from the main thread, a progress bar, and a summary table — L1 of
 every robot's map on its verification points, bytes per robot per step, steps/s — beside the
@@ -9,28 +9,33 @@ same numbers of the batch simulator on the same stream (:func:`dmsmd_ros.mapping
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+# keep DDS discovery on this host unless the user chose otherwise (README, "Several hosts")
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
 import rclpy
 from rclpy.parameter import Parameter
 
-from ..core import cli
-from ..core.diagonal import DiagGaussian
-from ..mapping import algorithms as map_algorithms
-from ..mapping import engine
-from ..mapping.data import MappingData
-from ..mapping.scenario import MappingScenario
-from ..mapping.stream import streamed_data
-from . import stop
+from ...core import cli
+from ...core.diagonal import DiagGaussian
+from ...mapping import algorithms as map_algorithms
+from ...mapping import engine
+from ...mapping.data import MappingData
+from ...mapping.scenario import MappingScenario
+from ...mapping.stream import streamed_data
+from ..conventions import stop
+from ..network.driver_loop import DRIVER_WATCHDOG_RATE, DriverLoop, Stalled, driver_timeout
+from ..network.ticker import Ticker
+from ..recording.tap import PublisherTap
 from .mapper_node import ALGORITHM, MapperNode
 from .mapping_world_node import MappingWorldNode
-from .simulate import DRIVER_WATCHDOG_RATE, DriverLoop, Stalled, driver_timeout
-from .tap import PublisherTap
-from .ticker import Ticker
 
 
 @dataclass
@@ -69,7 +74,7 @@ def run_mapping(
 ) -> MapDriverResult:
     """Run the mapping scenario with ROS nodes in this process; return the final beliefs (and, with
     ``collect_history``, every belief of every step).  ``recorder_factory`` and ``extra_nodes`` as in
-    :func:`.simulate.run_simulation`."""
+    :func:`..localization.driver.run_simulation`."""
     seed = scenario.data.seed if seed is None else int(seed)
     n = scenario.n_robots
     context = rclpy.Context()
@@ -91,7 +96,7 @@ def run_mapping(
         params = {"steps": steps, "mode": mode, "exit_when_done": False,
                   "timeout": driver_timeout(n), "map_rate": 0.0, **(mapper_parameters or {})}
         if mode == "sync" and "rate" not in params:  # the watchdog's rate: every node is local, the timeout
-            params["rate"] = DRIVER_WATCHDOG_RATE  # long (agent_node.watchdog_period)
+            params["rate"] = DRIVER_WATCHDOG_RATE  # long (network.modes.watchdog_period)
         ctxs = map_algorithms.contexts(scenario, ALGORITHM)
 
         def on_step(node: MapperNode) -> None:
@@ -166,9 +171,9 @@ def summary_rows(res: MapDriverResult, data: MappingData | None = None) -> tuple
 
 
 def main_mapping(ns: Any, ros_args: list[str]) -> int:
-    """``simulate --mapping FILE`` (called by :func:`.simulate.main` with its parsed arguments)."""
-    from ..core.scenario import ScenarioError
-    from ..mapping.scenario import load_mapping_scenario
+    """``simulate --mapping FILE`` (called by :func:`..simulate.main` with its parsed arguments)."""
+    from ...core.scenario import ScenarioError
+    from ...mapping.scenario import load_mapping_scenario
 
     try:
         sc = load_mapping_scenario(ns.mapping)
@@ -178,7 +183,8 @@ def main_mapping(ns: Any, ros_args: list[str]) -> int:
     steps = ns.steps if ns.steps_given else sc.estimation.steps
     recorder_factory = None
     if ns.record is not None:
-        from .recorder import RecorderError, recorder_factory_for
+        from ..recording.driver_recording import recorder_factory_for
+        from ..recording.output import RecorderError
 
         try:
             recorder_factory = recorder_factory_for(ns.record, ns.namespace)
