@@ -13,6 +13,7 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
 
@@ -25,9 +26,9 @@ class CdrError(ValueError):
     """Bytes that are not a well-formed CDR Float64MultiArray."""
 
 
-@dataclass(frozen=True)
-class MultiArray:
-    """The fields of a Float64MultiArray: ``dims`` as (label, size, stride)."""
+class MultiArray(NamedTuple):
+    """The fields of a Float64MultiArray: ``dims`` as (label, size, stride).  (A named tuple: one is made
+    for every message received, and a tuple is the cheapest immutable record to make.)"""
 
     dims: tuple[tuple[str, int, int], ...]
     data_offset: int
@@ -67,13 +68,34 @@ def data_prefix(dims: tuple[tuple[str, int, int], ...], count: int) -> bytes:
     return prefix + _U32.pack(count) + b"\x00" * ((-(pos - 4)) % 8)
 
 
+@dataclass(frozen=True)
+class Layout:
+    """What a receiver expects on one subscription, as bytes: the message :func:`encode` writes for
+    layout ``dims`` and ``count`` numbers is :func:`data_prefix` (``prefix``) and the numbers, ``size``
+    bytes in all.  Made once per subscription (:func:`layout`), compared with every message (:func:`read`)."""
+
+    dims: tuple[tuple[str, int, int], ...]
+    count: int
+    prefix: bytes
+    size: int
+
+
+@lru_cache(maxsize=4096)
+def layout(dims: tuple[tuple[str, int, int], ...], count: int) -> Layout:
+    prefix = data_prefix(dims, count)
+    return Layout(dims, count, prefix, len(prefix) + 8 * count)
+
+
+def _expected_data(raw: bytes, lay: Layout) -> np.ndarray | None:
+    if len(raw) != lay.size or not raw.startswith(lay.prefix):
+        return None
+    return np.frombuffer(raw, dtype="<f8", count=lay.count, offset=len(lay.prefix))
+
+
 def data_if_prefixed(raw: bytes, dims: tuple[tuple[str, int, int], ...], count: int) -> np.ndarray | None:
     """The ``count`` numbers of ``raw`` when its bytes before them are exactly :func:`data_prefix`
     (a byte comparison instead of a parse); None otherwise (the caller parses it)."""
-    prefix = data_prefix(dims, count)
-    if len(raw) != len(prefix) + 8 * count or not raw.startswith(prefix):
-        return None
-    return np.frombuffer(raw, dtype="<f8", count=count, offset=len(prefix))
+    return _expected_data(raw, layout(dims, count))
 
 
 def encode(dims: list[tuple[str, int, int]] | tuple[tuple[str, int, int], ...], data: np.ndarray,
@@ -154,6 +176,17 @@ def decode_cached(raw: bytes) -> MultiArray:
             table.clear()
         table[prefix] = (f.dims, f.data_offset)
     return f
+
+
+def read(raw: bytes, expected: Layout | None = None) -> MultiArray:
+    """The fields of ``raw``: without a parse when its bytes are exactly those of the ``expected``
+    layout (a byte comparison of the prefix and the length), else parsed by :func:`decode_cached`.
+    Raises :class:`CdrError` for bytes that do not parse."""
+    if expected is not None:
+        data = _expected_data(raw, expected)
+        if data is not None:
+            return MultiArray(expected.dims, 0, data)
+    return decode_cached(raw)
 
 
 def from_message(msg) -> MultiArray:

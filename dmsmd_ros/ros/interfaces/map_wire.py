@@ -29,7 +29,7 @@ from ...mapping.lidar import LabelledPoints
 from ...mapping.stream import ScanFields, quaternion_yaw
 from . import cdr
 from .msg_types import Float64MultiArray, LaserScan, OccupancyGrid, PointCloud2, PointField, PoseStamped
-from .wire import MAX_STEP, Raw, WireError, _check_values, _expected_head, _int_or_fail, _sections
+from .wire import MAX_STEP, Raw, WireError, _check_values, _expected_head, _fields, _int_or_fail, _sections
 
 MAP_VERSION = 1
 MAP_MARGINAL_SECTIONS = ("header", "ids", "mean", "information")
@@ -114,15 +114,15 @@ class MapExpect:
         return map_marginal_size(len(self.ids))
 
 
-def _map_layout(expect: MapExpect) -> tuple[tuple[tuple[str, int, int], ...], int, list[float]]:
-    """The dims, total length and header-plus-ids template (0 in the step slot) of the marginals that
-    ``expect`` accepts; kept on it."""
+def _map_layout(expect: MapExpect) -> tuple[tuple[tuple[str, int, int], ...], int, list[float], cdr.Layout]:
+    """The dims, total length, header-plus-ids template (0 in the step slot) and bytes of the marginals
+    that ``expect`` accepts; kept on it."""
     lay = expect.__dict__.get("_layout")
     if lay is None:
         k = len(expect.ids)
         dims = (("header", 5, 5), ("ids", k, k), ("mean", k, k), ("information", k, k))
         template = [float(x) for x in (MAP_VERSION, expect.sender, expect.receiver, 0, k, *expect.ids)]
-        lay = (dims, 5 + 3 * k, template)
+        lay = (dims, 5 + 3 * k, template, cdr.layout(dims, 5 + 3 * k))
         expect.__dict__["_layout"] = lay  # frozen dataclass: a cache beside its fields
     return lay
 
@@ -132,7 +132,8 @@ def _decode_map_expected(msg: Raw, expect: MapExpect) -> MapMessage | None:
     every value finite and within the magnitude limit, a valid step, the information within its
     limits and the plausibility bound — what every check of the full path accepts.  None when
     anything differs (the full path then names the failure)."""
-    got = _expected_head(msg, *_map_layout(expect), (3,))
+    dims, total, template, expected = _map_layout(expect)
+    got = _expected_head(_fields(msg, expected), dims, total, template, (3,))
     if got is None:
         return None
     data, (step,) = got
@@ -151,10 +152,11 @@ def _decode_map_expected(msg: Raw, expect: MapExpect) -> MapMessage | None:
 
 def decode_map_marginal(msg: Raw, expect: MapExpect) -> MapMessage:
     """Validate and decode; raises :class:`~.wire.WireError` naming the first failed check."""
-    fast = _decode_map_expected(msg, expect)
+    f = _fields(msg, _map_layout(expect)[3])  # read once: the paths below share it
+    fast = _decode_map_expected(f, expect)
     if fast is not None:
         return fast
-    data, (header, ids, mean, info), _ = _sections(msg, MAP_MARGINAL_SECTIONS)
+    data, (header, ids, mean, info), _ = _sections(f, MAP_MARGINAL_SECTIONS)
     if len(header) != len(MAP_MARGINAL_HEADER):
         raise WireError("malformed", f"header must have {len(MAP_MARGINAL_HEADER)} numbers, got {len(header)}")
     _check_values(data)

@@ -8,7 +8,11 @@ message that fails any check raises :class:`WireError` with a short machine
 Float64MultiArray layouts carry their sections in ``layout.dim`` (label, size,
 ``stride == size``) and ``data_offset = 0``; integers travel as exact doubles.
 The hot-path messages (marginals, measurements) are encoded straight to CDR
-bytes (:mod:`.cdr`); decoders accept bytes or a message object.
+bytes (:mod:`.cdr`); decoders accept bytes or a message object.  A decoder reads the fields
+once (:func:`_fields`, the one call into :mod:`.cdr`, which knows the byte layout: a message
+exactly as expected is taken by a byte comparison, any other is parsed), then runs every check
+here on those fields: first the few of the expected case, then, if anything differs, all of them
+in order to name the first that fails.
 """
 
 from __future__ import annotations
@@ -66,15 +70,19 @@ class WireError(ValueError):
 Raw = bytes | Float64MultiArray | cdr.MultiArray
 
 
-def _fields(msg: Raw) -> cdr.MultiArray:
-    if isinstance(msg, cdr.MultiArray):
-        return msg
-    if isinstance(msg, (bytes, bytearray, memoryview)):
-        try:
-            return cdr.decode_cached(bytes(msg))
-        except cdr.CdrError as exc:
-            raise WireError("malformed", str(exc)) from None
-    return cdr.from_message(msg)
+def _fields(msg: Raw, expected: cdr.Layout | None = None) -> cdr.MultiArray:
+    """The fields of ``msg``: bytes through :func:`.cdr.read` (without a parse when they are exactly
+    those of the ``expected`` layout), a message object field by field."""
+    if type(msg) is not bytes:  # the subscriptions' raw messages are bytes: tested first
+        if isinstance(msg, cdr.MultiArray):
+            return msg
+        if not isinstance(msg, (bytes, bytearray, memoryview)):
+            return cdr.from_message(msg)
+        msg = bytes(msg)
+    try:
+        return cdr.read(msg, expected)
+    except cdr.CdrError as exc:
+        raise WireError("malformed", str(exc)) from None
 
 
 def _sections(msg: Raw, labels: Sequence[str]) -> tuple[np.ndarray, list[np.ndarray], cdr.MultiArray]:
@@ -248,6 +256,7 @@ class _Layout:
 
     dims: tuple[tuple[str, int, int], ...]
     total: int
+    expected: cdr.Layout  # its bytes (dims and total)
     head: int  # header + var_ids numbers
     kd: int
     template: list[float]  # header and var_ids, with 0 in the step (and round) slots
@@ -266,24 +275,22 @@ def _layout(expect: Expect) -> _Layout | None:
             dims = marginal_dims(h, k, kd)
             top = [expect.version, ALGORITHM_CODES[expect.algorithm], expect.sender, expect.receiver, 0]
             top += [0, expect.d, k] if expect.rounds > 1 else [expect.d, k]
-            lay = _Layout(dims, h + k + kd + kd * kd, h + k, kd, [float(x) for x in (*top, *expect.var_ids)],
+            total = h + k + kd + kd * kd
+            lay = _Layout(dims, total, cdr.layout(dims, total), h + k, kd, [float(x) for x in (*top, *expect.var_ids)],
                           (4, 5) if expect.rounds > 1 else (4,))
         expect.__dict__["_layout"] = lay  # frozen dataclass: a cache beside its fields
     return lay
 
 
-def _expected_head(msg: Raw, dims: tuple[tuple[str, int, int], ...], total: int, template: list[float],
+def _expected_head(f: cdr.MultiArray, dims: tuple[tuple[str, int, int], ...], total: int, template: list[float],
                    slots: tuple[int, ...]) -> tuple[np.ndarray, list[float]] | None:
-    """The first checks of every fast path: the layout exactly ``dims`` (``total`` numbers), every
-    value finite and within the magnitude limit, the first ``len(template)`` numbers equal to
-    ``template`` but in ``slots`` (the step first, then the round), whose values are returned with
-    the data, and the step a valid one.  None when anything differs."""
-    data = cdr.data_if_prefixed(msg, dims, total) if isinstance(msg, bytes) else None
-    if data is None:
-        f = _fields(msg)
-        data = f.data
-        if f.dims != dims or f.data_offset != 0 or len(data) != total:
-            return None
+    """The first checks of every fast path on the fields ``f``: the layout exactly ``dims`` (``total``
+    numbers), every value finite and within the magnitude limit, the first ``len(template)`` numbers
+    equal to ``template`` but in ``slots`` (the step first, then the round), whose values are returned
+    with the data, and the step a valid one.  None when anything differs."""
+    data = f.data
+    if (f.dims is not dims and f.dims != dims) or f.data_offset != 0 or len(data) != total:
+        return None
     if not float(_max(np.abs(data), axis=None)) <= MAX_MAGNITUDE:  # NaN compares false
         return None
     head = data[: len(template)].tolist()
@@ -295,15 +302,14 @@ def _expected_head(msg: Raw, dims: tuple[tuple[str, int, int], ...], total: int,
     return data, values
 
 
-def _decode_expected(msg: Raw, expect: Expect) -> Message | None:
+def _decode_expected(f: cdr.MultiArray, expect: Expect, lay: _Layout | None) -> Message | None:
     """The common case in a few vectorized checks: layout, sizes, header and variable ids exactly as
     ``expect`` says, every value finite and within the magnitude limit, step (and round) valid — what
     every check of the full path accepts; the information matrix then gets the same checks
     (:func:`_check_information`).  None when anything differs (the full path then names the failure)."""
-    lay = _layout(expect)
     if lay is None:
         return None
-    got = _expected_head(msg, lay.dims, lay.total, lay.template, lay.slots)
+    got = _expected_head(f, lay.dims, lay.total, lay.template, lay.slots)
     if got is None:
         return None
     data, slots = got
@@ -321,10 +327,12 @@ def _decode_expected(msg: Raw, expect: Expect) -> Message | None:
 
 def decode_message(msg: Raw, expect: Expect) -> Message:
     """Validate and decode; raises :class:`WireError` naming the first failed check."""
-    fast = _decode_expected(msg, expect)
+    lay = _layout(expect)
+    f = _fields(msg, None if lay is None else lay.expected)  # read once: the paths below share it
+    fast = _decode_expected(f, expect, lay)
     if fast is not None:
         return fast
-    data, (header, ids, eta, info), _ = _sections(msg, MARGINAL_SECTIONS)
+    data, (header, ids, eta, info), _ = _sections(f, MARGINAL_SECTIONS)
     size = len(MARGINAL_HEADER_ROUNDS if expect.rounds > 1 else MARGINAL_HEADER)
     if len(header) != size:
         other = {len(MARGINAL_HEADER): VERSION, len(MARGINAL_HEADER_ROUNDS): ROUNDS_VERSION}.get(len(header))
@@ -484,12 +492,14 @@ class MeasurementBatch:
 
 def decode_measurements(msg: Raw, expect: MeasurementExpect) -> MeasurementBatch:
     """Validate and decode one step's measurements; raises :class:`WireError` naming the first failed check."""
-    fast = _decode_expected_measurements(msg, expect)
+    lay = _measurement_layout(expect)
+    f = _fields(msg, lay[4])  # read once: the paths below share it
+    fast = _decode_expected_measurements(f, expect, lay)
     if fast is not None:
         return fast
     d, width, observer = expect.d, expect.z_width, expect.observer
     row = measurement_width(width)
-    data, (header, body, _), f = _sections(msg, MEASUREMENT_SECTIONS)
+    data, (header, body, _), f = _sections(f, MEASUREMENT_SECTIONS)
     if len(header) != len(MEASUREMENT_HEADER) or f.dims[2][1] != 0 or f.dims[2][2] != row:
         raise WireError("malformed", f"header of {len(MEASUREMENT_HEADER)} and rows of {row} numbers expected")
     if len(body) % row:
@@ -518,21 +528,31 @@ def decode_measurements(msg: Raw, expect: MeasurementExpect) -> MeasurementBatch
     return MeasurementBatch(observer, step, tuple(rows))
 
 
-def _decode_expected_measurements(msg: Raw, expect: MeasurementExpect) -> MeasurementBatch | None:
-    """The common case in a few vectorized checks: one row per neighbour, the layout and the header
-    exactly as ``expect`` says (the step a valid one), the rows' targets, models and covariances
-    those of a message accepted before (:func:`_known_rows`), every value finite and within its
-    limit — what every check of the full path accepts.  None when anything differs (the full path
-    then names the failure)."""
+def _measurement_layout(expect: MeasurementExpect) -> tuple[tuple[tuple[str, int, int], ...], int, list[float],
+                                                              tuple[int, int], cdr.Layout]:
+    """The dims, total length, header template (0 in the step slot), row shape and bytes of the messages
+    that ``expect`` accepts with one row per neighbour; kept on it."""
     lay = expect.__dict__.get("_layout")
     if lay is None:
         k, width = len(expect.models), expect.z_width
         row = measurement_width(width)
         template = [float(MEASUREMENT_VERSION), float(expect.observer), 0.0, float(expect.d), float(k), float(width)]
-        lay = (measurement_dims(k, row), 6 + k * row, template, (k, row))
+        dims = measurement_dims(k, row)
+        lay = (dims, 6 + k * row, template, (k, row), cdr.layout(dims, 6 + k * row))
         expect.__dict__["_layout"] = lay  # frozen dataclass: a cache beside its fields
-    dims, total, template, shape = lay
-    got = _expected_head(msg, dims, total, template, (2,))
+    return lay
+
+
+def _decode_expected_measurements(f: cdr.MultiArray, expect: MeasurementExpect,
+                                  lay: tuple[tuple[tuple[str, int, int], ...], int, list[float], tuple[int, int],
+                                             cdr.Layout]) -> MeasurementBatch | None:
+    """The common case in a few vectorized checks: one row per neighbour, the layout and the header
+    exactly as ``expect`` says (the step a valid one), the rows' targets, models and covariances
+    those of a message accepted before (:func:`_known_rows`), every value finite and within its
+    limit — what every check of the full path accepts.  None when anything differs (the full path
+    then names the failure)."""
+    dims, total, template, shape, _ = lay
+    got = _expected_head(f, dims, total, template, (2,))
     if got is None:
         return None
     data, (step,) = got
