@@ -1,4 +1,4 @@
-"""Communication and storage per agent, from the actual serialized wire messages (issue 5).
+"""Communication and storage per agent, from the actual serialized wire messages.
 
 For each graph and algorithm every agent is initialized and stepped once with the
 per-agent step functions (exactly what the ROS nodes run); its outbox for the next

@@ -1,4 +1,4 @@
-"""The paper's Fig. 1: the 8-agent ring, mean trajectories and error over time (issue 5).
+"""The paper's Fig. 1: the 8-agent ring, mean trajectories and error over time.
 
 All algorithms run on the same measurement stream (noise R = b I2, default b = 1 as
 in the paper's Omega_ij = I2); the centralized posterior is drawn as the reference.

@@ -389,9 +389,10 @@ def _plain_cells(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def goals(cells: list[dict[str, Any]], tp: dict[str, float]) -> list[dict[str, Any]]:
-    """The issue's goals on the well-posed cells.  The marginal DMSMD goals are met or not by the
-    default (``marginal``: the package's default options, what a user gets); each other variant of
-    GOAL_VARIANTS gets a row of its own for comparison, which meets nothing (``met`` None)."""
+    """The goals (error against the batch MAP, folded runs, NEES, throughput) on the well-posed cells.
+    The marginal DMSMD goals are met or not by the default (``marginal``: the package's default options,
+    what a user gets); each other variant of GOAL_VARIANTS gets a row of its own for comparison, which
+    meets nothing (``met`` None)."""
     well = [c for c in cells if c["well_posed"]]
     variants = [lab for lab in GOAL_VARIANTS if all(lab in c["algorithms"] for c in well)]
     worst = {lab: max((c["algorithms"][lab]["ratio_to_map_median"] for c in well), default=float("nan"))

@@ -6,7 +6,7 @@ interleaved repeats, each run in a fresh process, the ROS run
 after start-up as the driver reports it) and, as the in-run baseline, the core's per-robot step
 functions on the same stream (:func:`dmsmd_ros.mapping.engine.simulate` with ``path="robots"``:
 what the nodes call, without ROS) and the vectorized engine.  Reported: median and best steps/s,
-the per-repeat ratio core / ROS (issue 13's goal: the ROS run costs at most 2x the core's step
+the per-repeat ratio core / ROS (the goal: the ROS run costs at most 2x the core's step
 functions), bytes per robot per step, and the largest difference of the final means (sync mode
 reproduces the core).
 """

@@ -48,7 +48,7 @@ from .provenance import load_average
 from .timing import interleaved, median, paired_ratios
 
 CASES = ("ring:8:500", "geometric:50:200", "geometric:200:100")
-TARGETS = {8: 500.0, 200: 15.0}  # steps/s of the package (issue 3)
+TARGETS = {8: 500.0, 200: 15.0}  # steps/s of the package: the targets
 #: the package's steps/s over the lean transport's that the speed work aims at, on every case
 LEAN_RATIO_TARGET = 0.5
 STARTUP_TARGET = 2.5  # s, 200 agents

@@ -1,4 +1,4 @@
-"""Core scaling: wall time per step, agent-steps/s and memory peak vs n (issue 5, "Scaling").
+"""Core scaling: wall time per step, agent-steps/s and memory peak vs n.
 
 Random geometric graphs (mean degree ≈ 6, graph seed 0) with n = 8 … 1000; every
 algorithm on every path it has (:data:`.stepper.VARIANTS`).  For each n every
@@ -15,7 +15,7 @@ Memory peak: a separate, untimed pass (build + 2 steps) under ``tracemalloc``
 
 The reference workload of :mod:`.timing` is sampled after each n (its drift shows
 how steady the machine was).  One process; the vectorized DMSMD engine uses its
-default threads (2 for n >= 200).  :mod:`.throughput` adds the issue-2 figures
+default threads (2 for n >= 200).  :mod:`.throughput` adds the throughput figures
 (DMSMD at n = 1000 with 1 and 2 threads; DSMD's largest n in a minute).
 """
 

@@ -69,7 +69,7 @@ def body(rows: list[dict[str, Any]], data: dict[str, Any], ns: argparse.Namespac
     if tp:
         v = tp["variants"]
         parts += [
-            f"## Issue 2: DMSMD at n = {tp['n']} (random geometric, {tp['edges']} edges, mean degree "
+            f"## DMSMD at n = {tp['n']} (random geometric, {tp['edges']} edges, mean degree "
             f"{num(tp['mean_degree'])})",
             "",
             f"{tp['repeats']} interleaved repeats; agent-steps/s per repeat (steps of one call / its wall time).",
@@ -89,7 +89,7 @@ def body(rows: list[dict[str, Any]], data: dict[str, Any], ns: argparse.Namespac
     if dm:
         runs = [r for r in dm["runs"] if "seconds" in r]
         parts += [
-            "## Issue 2: DSMD, the largest n it can do in a minute",
+            "## DSMD, the largest n it can do in a minute",
             "",
             f"A size passes if building the vectorized DSMD engine and {dm['steps']} steps take ≤ "
             f"{dm['limit_seconds']:g} s (runs are cut at the limit).",

@@ -1,12 +1,12 @@
-"""The issue-2 speed figures: DMSMD agent-steps/s at n = 1000, DSMD's largest n in a minute.
+"""The throughput figures: DMSMD agent-steps/s at n = 1000, DSMD's largest n in a minute.
 
 *DMSMD at n = 1000* (random geometric, mean degree ≈ 6): the vectorized engine with
 ``threads=1`` and ``threads=2`` and the per-agent step functions, measured in
 interleaved repeats (rotating order, so machine drift hits all alike): each repeat
 times ``--throughput-steps`` steps of each engine (a few steps of the slow per-agent
 path).  Reported: best and median agent-steps/s, and the per-repeat ratios
-threads=2 / threads=1 and vectorized / per-agent (the in-run baselines).  Target of
-issue 2: ≥ 50,000 agent-steps/s on 2 cores.
+threads=2 / threads=1 and vectorized / per-agent (the in-run baselines).  Target:
+≥ 50,000 agent-steps/s on 2 cores.
 
 *DSMD in a minute*: the vectorized DSMD engine on random geometric graphs of
 growing n; a size "can be done in a minute" if building the engine and
@@ -32,7 +32,7 @@ DSMD_LADDER = (50, 100, 150, 200, 250, 300, 350, 400, 500, 600, 800, 1000)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("issue-2 figures")
+    g = p.add_argument_group("throughput figures")
     g.add_argument("--throughput-n", type=int, default=1000)
     g.add_argument("--throughput-steps", type=int, default=100, help="steps per repeat of each engine")
     g.add_argument("--throughput-agent-steps", type=int, default=3, help="steps per repeat of the per-agent path")

@@ -170,7 +170,8 @@ class InformationGrowth:
     the largest step size times the sum over every measurement of the network of the
     largest eigenvalue of its information ``H^T W H``).  A received information matrix
     above it cannot be genuine (rejected as ``implausible``); the factor 2 is a margin
-    (genuine traffic stays below half of the bound: ``benchmarks/plausibility.md``)."""
+    (genuine traffic stays below half of the bound: ``benchmarks/robustness.md``, "Plausibility bound on
+    genuine traffic")."""
 
     prior: float
     per_step: float
