@@ -178,14 +178,18 @@ def decode_cached(raw: bytes) -> MultiArray:
     return f
 
 
+#: ``MultiArray`` from a tuple of its fields without the named tuple's Python ``__new__`` (what its
+#: ``_make`` does): :func:`read` makes one for every message received
+_new_fields = tuple.__new__
+
+
 def read(raw: bytes, expected: Layout | None = None) -> MultiArray:
     """The fields of ``raw``: without a parse when its bytes are exactly those of the ``expected``
     layout (a byte comparison of the prefix and the length), else parsed by :func:`decode_cached`.
     Raises :class:`CdrError` for bytes that do not parse."""
-    if expected is not None:
-        data = _expected_data(raw, expected)
-        if data is not None:
-            return MultiArray(expected.dims, 0, data)
+    if expected is not None and len(raw) == expected.size and raw.startswith(expected.prefix):
+        data = np.frombuffer(raw, dtype="<f8", count=expected.count, offset=len(expected.prefix))
+        return _new_fields(MultiArray, (expected.dims, 0, data))
     return decode_cached(raw)
 
 
