@@ -29,8 +29,9 @@ def _walls(ax: plt.Axes, data: MappingData, color: str = "0.25", lw: float = 0.8
     floor = data.scenario.layout.floor
     for w in floor.walls:
         ax.plot([w[0], w[2]], [w[1], w[3]], color=color, lw=lw, solid_capstyle="butt")
-    ax.set_xlim(0, floor.width)
-    ax.set_ylim(0, floor.height)
+    x0, x1, y0, y1 = floor.extent
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
     ax.set_aspect("equal")
     ax.tick_params(labelsize=6)
 
@@ -149,7 +150,7 @@ def maps_figure(path: Path, data: MappingData, runs: Mapping[str, MapRun], prov:
     cols = 3
     rows = int(np.ceil((n + 4) / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.2 * rows), squeeze=False)
-    ext = (0, lay.floor.width, 0, lay.floor.height)
+    ext = lay.floor.extent
     cmap = plt.cm.gray_r.with_extremes(bad="#cfe3f7")
     panels: list[tuple[str, Any]] = [("true floor plan", None)]
     panels.append(("centralized", ("centralized", 0, False)))
@@ -231,7 +232,7 @@ def gaps_figure(path: Path, data: MappingData, runs: Mapping[str, MapRun], prov:
     xs, ys = metrics.grid_centers(lay.floor, resolution)
     gx, gy = np.meshgrid(xs, ys)
     mass = lay.features.index(lay.holdings[robot]).held_mass(np.column_stack([gx.ravel(), gy.ravel()]))
-    im = ax.imshow(mass.reshape(gx.shape), extent=(0, lay.floor.width, 0, lay.floor.height), origin="lower",
+    im = ax.imshow(mass.reshape(gx.shape), extent=lay.floor.extent, origin="lower",
                    cmap="magma", vmin=0, vmax=1)
     ax.contour(xs, ys, mass.reshape(gx.shape), levels=[data.scenario.estimation.unknown_mass], colors="cyan",
                linewidths=0.8)

@@ -119,3 +119,16 @@ MAX_BATCH = 100_000
 MAX_MAP_STEPS = 100_000_000
 #: prior information of every weight
 WEIGHT_PRIOR_INFORMATION = (1e-6, 1e6)
+
+# ---- recorded data files (dmsmd_ros.datasets): checked while a file is read, before anything is built
+#: bytes of a data file once decompressed (a gzip bomb stops here), and characters of one of its lines
+MAX_DATA_FILE_BYTES = 1 << 30
+MAX_DATA_LINE_CHARS = 1 << 20
+#: scans of one LiDAR log
+MAX_LOG_SCANS = 200_000
+#: the default largest distance (m) the sensor may move between two consecutive scans of a log; a
+#: larger jump is a broken pose (a scenario may set its own, up to MAX_FLOOR_SIZE)
+MAX_POSE_JUMP = 2.0
+#: a log's largest reading is its "no return" value when at least this share of the readings equal
+#: it exactly (a sensor's saturation code repeats; its farthest genuine returns do not)
+NO_RETURN_MIN_SHARE = 1e-3

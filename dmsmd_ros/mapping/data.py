@@ -135,8 +135,9 @@ def gap_centers(scenario: MappingScenario, training: list[LabelledPoints]) -> li
                 if np.any(covered) else np.zeros(len(centers)))
         with np.errstate(invalid="ignore", divide="ignore"):
             score = np.where(seen >= GAP_COVERAGE * own, own, -1.0)
-        on_floor = ((centers[:, 0] >= radius) & (centers[:, 0] <= lay.floor.width - radius)
-                    & (centers[:, 1] >= radius) & (centers[:, 1] <= lay.floor.height - radius))
+        x0, x1, y0, y1 = lay.floor.extent
+        on_floor = ((centers[:, 0] >= x0 + radius) & (centers[:, 0] <= x1 - radius)
+                    & (centers[:, 1] >= y0 + radius) & (centers[:, 1] <= y1 - radius))
         score[~on_floor] = -1.0
         for c in chosen:
             score[np.linalg.norm(centers - c, axis=1) < 2 * radius] = -1.0
@@ -149,8 +150,51 @@ def gap_centers(scenario: MappingScenario, training: list[LabelledPoints]) -> li
     return out
 
 
+def edge_set(scenario: MappingScenario, robot: int, seen_by: LabelledPoints, others: LabelledPoints,
+             gap_center: np.ndarray | None = None) -> LabelledPoints:
+    """The points of ``others`` (other robots' verification points) where robot ``robot``'s held kernel mass
+    is at least ``data.edge_min_mass`` and none of ``seen_by`` (its own training points) lies within
+    ``data.observed_radius`` (and outside its gap disc): places in its support it never saw."""
+    lay = scenario.layout
+    d = scenario.data
+    mass = lay.features.index(lay.holdings[robot]).held_mass(others.xy)
+    seen = cKDTree(seen_by.xy).query_ball_point(others.xy, d.observed_radius, return_length=True) > 0
+    edge = (np.nan_to_num(mass) >= max(d.edge_min_mass, 1e-300)) & ~seen
+    if gap_center is not None:
+        edge &= np.linalg.norm(others.xy - gap_center, axis=1) > d.gap_radius
+    return others.take(np.flatnonzero(edge))
+
+
+def _others(verif: list[LabelledPoints], robot: int) -> LabelledPoints:
+    return LabelledPoints.concatenate([v for j, v in enumerate(verif) if j != robot])
+
+
+def recorded_data(scenario: MappingScenario, seed: int | None = None, *, order: str | None = None) -> MappingData:
+    """Every robot's stream, verification and edge set of a scenario with a ``source`` (:mod:`.recorded`):
+    the points of its training scans in time order (``data.order: shuffled``: a seeded permutation of
+    them), the points of its held-out scans; no gap discs."""
+    rec = scenario.recording
+    if rec is None:
+        raise ValueError(f"scenario {scenario.name!r} has no data source")
+    seed = scenario.data.seed if seed is None else int(seed)
+    order = scenario.data.order if order is None else order
+    train = [rec.scan_points(rec.training_scans(i)) for i in range(rec.n_robots)]
+    verif = [rec.scan_points(rec.verification_scans(i)) for i in range(rec.n_robots)]
+    robots = []
+    for i in range(rec.n_robots):
+        stream = train[i]
+        if order == "shuffled":
+            stream = stream.take(np.random.default_rng([seed, i, 4]).permutation(len(stream)))
+        robots.append(RobotData(i, stream, verif[i], None, np.zeros(len(verif[i]), dtype=bool), 0,
+                                edge_set(scenario, i, train[i], _others(verif, i)), rec.poses[rec.training_scans(i)]))
+    return MappingData(scenario, seed, tuple(robots))
+
+
 def generate(scenario: MappingScenario, seed: int | None = None) -> MappingData:
-    """Every robot's stream, verification set, gap disc and edge set (module docstring)."""
+    """Every robot's stream, verification set, gap disc and edge set (module docstring; a scenario with a
+    ``source``: :func:`recorded_data`)."""
+    if scenario.recording is not None:
+        return recorded_data(scenario, seed)
     seed = scenario.data.seed if seed is None else int(seed)
     lay = scenario.layout
     n = lay.n_robots
@@ -164,8 +208,6 @@ def generate(scenario: MappingScenario, seed: int | None = None) -> MappingData:
         size = max(1, round(d.verification_fraction * len(raw_train[i])))
         verif.append(_subsample(vpts, size, np.random.default_rng([seed, i, 3])))
     centers = gap_centers(scenario, raw_train)
-    all_verif = LabelledPoints.concatenate(verif)
-    owner = np.concatenate([np.full(len(v), i) for i, v in enumerate(verif)])
     robots = []
     for i in range(n):
         train = raw_train[i]
@@ -181,13 +223,6 @@ def generate(scenario: MappingScenario, seed: int | None = None) -> MappingData:
         if d.order == "shuffled":
             stream = stream.take(np.random.default_rng([seed, i, 4]).permutation(len(stream)))
         # behind walls at the support edge: others' verification points in my support that I never saw
-        others = np.flatnonzero(owner != i)
-        cand = all_verif.take(others)
-        mass = lay.features.index(lay.holdings[i]).held_mass(cand.xy)
-        seen = cKDTree(train.xy).query_ball_point(cand.xy, d.observed_radius, return_length=True) > 0
-        edge = (np.nan_to_num(mass) >= max(d.edge_min_mass, 1e-300)) & ~seen
-        if c is not None:
-            edge &= np.linalg.norm(cand.xy - c, axis=1) > d.gap_radius
-        robots.append(RobotData(i, stream, verif[i], c, gap_mask, removed, cand.take(np.flatnonzero(edge)),
-                                poses[i]))
+        robots.append(RobotData(i, stream, verif[i], c, gap_mask, removed, edge_set(scenario, i, train,
+                                                                                    _others(verif, i), c), poses[i]))
     return MappingData(scenario, seed, tuple(robots))

@@ -259,18 +259,19 @@ def simulate(data: MappingData, algorithm: str, steps: int | None = None, *,
              options: Mapping[str, Any] | None = None, path: str = "auto", eval_every: int | None = None,
              holdings: str = "threshold", progress: Callable[[int], None] | None = None,
              keep_estimates: bool = False) -> MapRun:
-    """Run ``algorithm`` on ``data``; ``options`` override the scenario's estimation options
+    """Run ``algorithm`` on ``data`` for ``steps`` steps (default :meth:`~.scenario.MappingScenario.default_steps`);
+    ``options`` override the scenario's estimation options
     (``batch_size``, ``xi``, ``likelihood_scale``, ``prior_information``, ``step_size``).
     ``keep_estimates`` keeps every robot's estimate at every checkpoint (``MapRun.snapshots``)."""
     sc = data.scenario
-    steps = sc.estimation.steps if steps is None else int(steps)
+    options = dict(options or {})
+    ctxs = algorithms.contexts(sc, algorithm, holdings=holdings, **options)
+    steps = sc.default_steps(ctxs[0].batch_size) if steps is None else int(steps)
     if not 0 <= steps <= limits.MAX_MAP_STEPS:
         raise ValueError(f"steps must lie in 0..{limits.MAX_MAP_STEPS:,}, got {steps}")
     every = sc.estimation.eval_every if eval_every is None else int(eval_every)
     if every < 1:
         raise ValueError("eval_every must be positive")
-    options = dict(options or {})
-    ctxs = algorithms.contexts(sc, algorithm, holdings=holdings, **options)
     if path == "auto":
         path = "vectorized" if algorithm in VECTORIZED else "robots"
     if path not in ("robots", "vectorized"):

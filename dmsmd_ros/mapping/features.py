@@ -4,7 +4,8 @@ The weights of the map are indexed by **global feature id**: ids ``0 .. M-1`` ar
 kernels centred at the feature points ``x_s``, id ``M`` is the bias (the constant 1 of
 the paper's ``Phi_i(x) = [1, k_{i_1}(x), ..., k_{i_f}(x)]``, held by every robot).
 Robot i holds the kernels whose centres lie within ``threshold`` of its trajectory
-(:func:`select_by_threshold`) and the bias.
+(:func:`select_by_threshold`, ``features.hold: path``) or of its own labelled LiDAR points
+(:func:`select_by_points`, ``features.hold: observed``), and the bias.
 
 Featurization is sparse: a kernel below ``cutoff * gamma1`` (default 1e-6) is dropped,
 i.e. only centres within ``r_c = sqrt(ln(1/cutoff) / gamma2)`` of ``x`` count; ``cutoff = 0``
@@ -207,6 +208,25 @@ def grid_points(width: float, height: float, nx: int, ny: int) -> np.ndarray:
     return np.column_stack([gx.ravel(), gy.ravel()])
 
 
+def spaced_points(origin: tuple[float, float], width: float, height: float, spacing: float) -> np.ndarray:
+    """Feature points ``spacing`` apart at the centres of the cells of a grid over ``[x0, x0 + width] x
+    [y0, y0 + height]`` (as many whole cells as fit, at least one)."""
+    nx = max(1, int(width // spacing))
+    ny = max(1, int(height // spacing))
+    gx, gy = np.meshgrid(origin[0] + (np.arange(nx) + 0.5) * spacing, origin[1] + (np.arange(ny) + 0.5) * spacing)
+    return np.column_stack([gx.ravel(), gy.ravel()])
+
+
 def select_by_threshold(points: np.ndarray, waypoints: np.ndarray, threshold: float) -> np.ndarray:
     """Ids of the feature points within ``threshold`` of a trajectory (the paper's per-robot subsets)."""
     return np.flatnonzero(polyline_distance(points, waypoints) <= threshold).astype(np.int64)
+
+
+def select_by_points(points: np.ndarray, observed: np.ndarray, threshold: float, min_points: int = 1) -> np.ndarray:
+    """Ids of the feature points with at least ``min_points`` of the ``observed`` points ``(P, 2)`` (a
+    robot's labelled LiDAR points) within ``threshold``: the kernels where the robot observes."""
+    if not len(observed):
+        return np.zeros(0, dtype=np.int64)
+    near = cKDTree(np.asarray(observed, dtype=float)).query_ball_point(np.asarray(points, dtype=float), threshold,
+                                                                      return_length=True)
+    return np.flatnonzero(np.asarray(near) >= min_points).astype(np.int64)

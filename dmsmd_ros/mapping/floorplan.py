@@ -56,7 +56,8 @@ class Room:
 
 @dataclass(frozen=True, eq=False)
 class FloorPlan:
-    """A floor ``[0, width] x [0, height]`` with its walls ``(S, 4)``, rooms and corridor loop."""
+    """A floor ``[x0, x0 + width] x [y0, y0 + height]`` (``origin = (x0, y0)``, ``(0, 0)`` for the generated
+    floors) with its walls ``(S, 4)``, rooms and corridor loop."""
 
     width: float
     height: float
@@ -64,6 +65,7 @@ class FloorPlan:
     rooms: tuple[Room, ...] = ()
     corridor_loop: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (K, 2) corners, closed
     seed: int | None = None
+    origin: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         walls = np.array(self.walls, dtype=float).reshape(-1, 4)
@@ -75,9 +77,15 @@ class FloorPlan:
 
     def contains(self, xy: np.ndarray, margin: float = 0.0) -> np.ndarray:
         """Which points lie on the floor (within ``margin`` of its boundary rectangle)."""
-        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2) - np.asarray(self.origin)
         return ((xy[:, 0] >= -margin) & (xy[:, 0] <= self.width + margin)
                 & (xy[:, 1] >= -margin) & (xy[:, 1] <= self.height + margin))
+
+    @property
+    def extent(self) -> tuple[float, float, float, float]:
+        """``(x_min, x_max, y_min, y_max)`` (a plot's extent)."""
+        x0, y0 = self.origin
+        return x0, x0 + self.width, y0, y0 + self.height
 
 
 def walls_floor(width: float, height: float, walls: np.ndarray) -> FloorPlan:

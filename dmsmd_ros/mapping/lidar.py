@@ -91,7 +91,8 @@ class LidarConfig:
     ``[range_min, range_max]`` with Gaussian ``range_noise`` (standard deviation, m);
     per beam ``free_per_beam`` free points are drawn uniformly between ``range_min`` and
     ``free_margin`` before the hit; a beam without a return gives free points up to
-    ``range_max`` when ``no_return == "free"`` and nothing when ``"ignore"``.
+    ``range_max`` (or ``no_return_range`` when it is given and shorter) when ``no_return == "free"``
+    and nothing when ``"ignore"``.
     """
 
     beams: int = 180
@@ -102,6 +103,7 @@ class LidarConfig:
     free_per_beam: int = 1
     free_margin: float = 0.3
     no_return: str = "free"
+    no_return_range: float | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.beams, bool) or not isinstance(self.beams, int) or not 1 <= self.beams <= limits.MAX_BEAMS:
@@ -119,6 +121,7 @@ class LidarConfig:
             raise ScanError(f"lidar.free_margin must lie in [0, range_max), got {self.free_margin:g}")
         if self.no_return not in ("free", "ignore"):
             raise ScanError(f"lidar.no_return must be 'free' or 'ignore', got {self.no_return!r}")
+        _check_no_return_range(self.no_return_range, "lidar.no_return_range")
 
     @property
     def angle_min(self) -> float:
@@ -138,6 +141,14 @@ class LidarConfig:
     def points_per_scan(self) -> int:
         """At most this many labelled points per scan."""
         return self.beams * (1 + self.free_per_beam)
+
+
+def _check_no_return_range(value: float | None, key: str) -> None:
+    if value is None:
+        return
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) or not (
+            math.isfinite(value) and 0 < value <= limits.MAX_RANGE):
+        raise ScanError(f"{key} must be a number in (0, {limits.MAX_RANGE:g}], got {value!r}")
 
 
 def _cross(ax: np.ndarray, ay: np.ndarray, bx: np.ndarray, by: np.ndarray) -> np.ndarray:
@@ -209,6 +220,7 @@ def scan_to_points(
     free_per_beam: int = 1,
     free_margin: float = 0.3,
     no_return: str = "free",
+    no_return_range: float | None = None,
     rng: np.random.Generator | None = None,
 ) -> LabelledPoints:
     """Labelled points of one scan (LaserScan fields + sensor pose in the map frame).
@@ -216,8 +228,10 @@ def scan_to_points(
     A beam ``k`` at angle ``yaw + angle_min + k angle_increment`` with a valid range
     ``range_min <= r < range_max`` gives one occupied point at ``r`` and ``free_per_beam``
     free points at distances in ``[range_min, r - free_margin]``; a beam without a
-    return (``r >= range_max`` or ``+inf``) gives free points in ``[range_min, range_max]``
-    when ``no_return == "free"``; NaN, ``-inf`` and ``r < range_min`` beams are skipped.
+    return (``r >= range_max`` or ``+inf``) gives free points in ``[range_min, range_max]`` —
+    ``[range_min, min(range_max, no_return_range)]`` when ``no_return_range`` is given: a sensor's
+    "no echo" says nothing about the space beyond a cap — and no occupied point, when
+    ``no_return == "free"``; NaN, ``-inf`` and ``r < range_min`` beams are skipped.
     Free distances are uniform draws from ``rng``, or evenly spaced ``(k + 1/2) / F`` of
     the interval when ``rng`` is None (deterministic).  Occupied points come first
     (beam order), then the free points (beam-major).  Raises :class:`ScanError`.
@@ -241,13 +255,15 @@ def scan_to_points(
         raise ScanError(f"free_margin must lie in [0, range_max), got {free_margin!r}")
     if no_return not in ("free", "ignore"):
         raise ScanError(f"no_return must be 'free' or 'ignore', got {no_return!r}")
+    _check_no_return_range(no_return_range, "no_return_range")
+    free_end = range_max if no_return_range is None else min(range_max, float(no_return_range))
     ang = yaw + angle_min + angle_increment * np.arange(len(r))
     c, s = np.cos(ang), np.sin(ang)
     with np.errstate(invalid="ignore"):
         hit = (r >= range_min) & (r < range_max)
         missing = (r >= range_max) & (no_return == "free")  # NaN compares False: skipped
     occ_xy = np.stack([x + r[hit] * c[hit], y + r[hit] * s[hit]], axis=1)
-    end = np.where(hit, r - free_margin, range_max)
+    end = np.where(hit, r - free_margin, free_end)
     beams = np.flatnonzero((hit | missing) & (end > range_min))
     f = int(free_per_beam)
     if f and len(beams):
@@ -270,4 +286,47 @@ def scan_points(config: LidarConfig, ranges: np.ndarray, pose: np.ndarray,
     """:func:`scan_to_points` for a scan of the simulated sensor ``config``."""
     return scan_to_points(config.angle_min, config.angle_increment, config.range_min, config.range_max, ranges,
                           float(pose[0]), float(pose[1]), float(pose[2]), free_per_beam=config.free_per_beam,
-                          free_margin=config.free_margin, no_return=config.no_return, rng=rng)
+                          free_margin=config.free_margin, no_return=config.no_return,
+                          no_return_range=config.no_return_range, rng=rng)
+
+
+def f32(value: float) -> float:
+    """``value`` rounded to float32 (a LaserScan float field), as a Python float."""
+    return float(np.float32(value))
+
+
+@dataclass(frozen=True)
+class ScanFields:
+    """The LaserScan fields of a sensor (float32-rounded, as a LaserScan carries them) and how its
+    scans become points (:func:`scan_to_points`)."""
+
+    angle_min: float
+    angle_increment: float
+    angle_max: float
+    range_min: float
+    range_max: float
+    free_per_beam: int
+    free_margin: float
+    no_return: str
+    no_return_range: float | None = None
+
+    @classmethod
+    def of(cls, lidar: LidarConfig) -> ScanFields:
+        """The fields of the simulated sensor ``lidar``."""
+        return cls(f32(lidar.angle_min), f32(lidar.angle_increment),
+                   f32(lidar.angle_min + lidar.angle_increment * (lidar.beams - 1)),
+                   f32(lidar.range_min), f32(lidar.range_max), lidar.free_per_beam, lidar.free_margin,
+                   lidar.no_return, lidar.no_return_range)
+
+    def points(self, ranges: np.ndarray, x: float, y: float, yaw: float, angle_min: float | None = None,
+               angle_increment: float | None = None, range_min: float | None = None,
+               range_max: float | None = None) -> LabelledPoints:
+        """:func:`scan_to_points` of one scan (the scan's own fields where given, else the sensor's),
+        free points evenly spaced."""
+        return scan_to_points(
+            self.angle_min if angle_min is None else angle_min,
+            self.angle_increment if angle_increment is None else angle_increment,
+            self.range_min if range_min is None else range_min,
+            self.range_max if range_max is None else range_max,
+            ranges, x, y, yaw, free_per_beam=self.free_per_beam, free_margin=self.free_margin,
+            no_return=self.no_return, no_return_range=self.no_return_range, rng=None)

@@ -58,10 +58,12 @@ def scores(y: np.ndarray, m: np.ndarray, s2: np.ndarray, xi: float) -> dict[str,
 
 
 def grid_centers(floor: FloorPlan, resolution: float) -> tuple[np.ndarray, np.ndarray]:
-    """Cell centres ``xs`` ``(nx,)`` and ``ys`` ``(ny,)`` of a grid of ``resolution`` m over the floor."""
+    """Cell centres ``xs`` ``(nx,)`` and ``ys`` ``(ny,)`` of a grid of ``resolution`` m over the floor,
+    from its origin."""
     nx = max(1, int(np.ceil(floor.width / resolution)))
     ny = max(1, int(np.ceil(floor.height / resolution)))
-    return (np.arange(nx) + 0.5) * resolution, (np.arange(ny) + 0.5) * resolution
+    x0, y0 = floor.origin
+    return x0 + (np.arange(nx) + 0.5) * resolution, y0 + (np.arange(ny) + 0.5) * resolution
 
 
 def occupancy_grid(estimate: DiagGaussian | InfoGaussian, featurizer: FeatureIndex, xs: np.ndarray, ys: np.ndarray,

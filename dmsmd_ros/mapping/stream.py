@@ -26,68 +26,14 @@ as it does; there are no gap discs and no edge sets.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from .data import MappingData, RobotData, _subsample
-from .lidar import LabelledPoints, LidarConfig, noisy_ranges, scan_to_points, true_ranges
+from .data import MappingData, RobotData, _subsample, recorded_data
+from .lidar import LabelledPoints, ScanFields, f32, noisy_ranges, true_ranges
+from .poses import quaternion_yaw, sent_yaw, yaw_to_quaternion
 from .scenario import MappingScenario
-
-
-def f32(value: float) -> float:
-    """``value`` rounded to float32 (a LaserScan float field), as a Python float."""
-    return float(np.float32(value))
-
-
-def yaw_to_quaternion(yaw: float) -> tuple[float, float, float, float]:
-    """``(x, y, z, w)`` of a rotation by ``yaw`` about z."""
-    return 0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0)
-
-
-def quaternion_yaw(x: float, y: float, z: float, w: float) -> float:
-    """The yaw of a unit quaternion (rotation about z first: ``atan2(2 (w z + x y), 1 - 2 (y^2 + z^2))``)."""
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-def sent_yaw(yaw: float) -> float:
-    """The yaw a mapper reads back from the quaternion of ``yaw``."""
-    return quaternion_yaw(*yaw_to_quaternion(float(yaw)))
-
-
-@dataclass(frozen=True)
-class ScanFields:
-    """The LaserScan fields of the scenario's sensor (float32-rounded) and how a scan becomes points."""
-
-    angle_min: float
-    angle_increment: float
-    angle_max: float
-    range_min: float
-    range_max: float
-    free_per_beam: int
-    free_margin: float
-    no_return: str
-
-    @classmethod
-    def of(cls, lidar: LidarConfig) -> ScanFields:
-        return cls(f32(lidar.angle_min), f32(lidar.angle_increment),
-                   f32(lidar.angle_min + lidar.angle_increment * (lidar.beams - 1)),
-                   f32(lidar.range_min), f32(lidar.range_max), lidar.free_per_beam, lidar.free_margin,
-                   lidar.no_return)
-
-    def points(self, ranges: np.ndarray, x: float, y: float, yaw: float, angle_min: float | None = None,
-               angle_increment: float | None = None, range_min: float | None = None,
-               range_max: float | None = None) -> LabelledPoints:
-        """:func:`.lidar.scan_to_points` of one scan (the scan's own fields where given, else the sensor's),
-        free points evenly spaced."""
-        return scan_to_points(
-            self.angle_min if angle_min is None else angle_min,
-            self.angle_increment if angle_increment is None else angle_increment,
-            self.range_min if range_min is None else range_min,
-            self.range_max if range_max is None else range_max,
-            ranges, x, y, yaw, free_per_beam=self.free_per_beam, free_margin=self.free_margin,
-            no_return=self.no_return, rng=None)
 
 
 @dataclass(frozen=True, eq=False)
@@ -137,6 +83,8 @@ def verification_points(scenario: MappingScenario, seed: int, robot: int, traini
 
 def streamed_data(scenario: MappingScenario, seed: int | None = None) -> MappingData:
     """Every robot's stream (one lap) and verification set, as a :class:`~.data.MappingData` (module docstring)."""
+    if scenario.recording is not None:  # a recorded log: its scans in time order are the stream already
+        return recorded_data(scenario, seed, order="trajectory")
     seed = scenario.data.seed if seed is None else int(seed)
     robots = []
     empty = LabelledPoints(np.zeros((0, 2)), np.zeros(0))
