@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from dmsmd_ros.mapping.floorplan import FloorPlanError, office_floor
+from dmsmd_ros.mapping.floorplan import FloorPlanError, corridor_floor, office_floor
 from dmsmd_ros.mapping.lidar import (
     LabelledPoints,
     LidarConfig,
@@ -17,7 +17,7 @@ from dmsmd_ros.mapping.lidar import (
     simulate_scan,
     true_ranges,
 )
-from dmsmd_ros.mapping.trajectories import Trajectory, office_trajectories, polyline_distance
+from dmsmd_ros.mapping.trajectories import Trajectory, corridor_trajectories, office_trajectories, polyline_distance
 
 WALL = np.array([[2.0, -1.0, 2.0, 1.0]])  # x = 2, y in [-1, 1]
 BOX = np.array([[0, 0, 4, 0], [4, 0, 4, 4], [4, 4, 0, 4], [0, 4, 0, 0]], dtype=float)  # a 4 m square room
@@ -98,6 +98,14 @@ def test_scan_to_points_invalid_and_missing_returns():
     np.testing.assert_allclose(free[2:, 1], [0.2 + 0.25 * 4.8, 0.2 + 0.75 * 4.8], atol=1e-12)
     ignored = scan_to_points(ranges=ranges, free_per_beam=2, free_margin=0.5, no_return="ignore", **base)
     assert len(ignored) == 3
+    # a cap on the free points of a beam without a return (the hit's free points are not capped)
+    capped = scan_to_points(ranges=ranges, free_per_beam=2, free_margin=0.5, no_return_range=1.0, **base)
+    np.testing.assert_array_equal(capped.xy[capped.label == 0][:2], free[:2])
+    np.testing.assert_allclose(capped.xy[capped.label == 0][2:, 1], [0.2 + 0.25 * 0.8, 0.2 + 0.75 * 0.8], atol=1e-12)
+    long_cap = scan_to_points(ranges=ranges, free_per_beam=2, free_margin=0.5, no_return_range=50.0, **base)
+    np.testing.assert_array_equal(long_cap.xy, pts.xy)  # a cap beyond range_max changes nothing
+    with pytest.raises(ScanError, match="no_return_range"):
+        scan_to_points(ranges=ranges, no_return_range=-1.0, **base)
 
 
 @pytest.mark.parametrize("field, value", [("angle_increment", 0.0), ("x", math.nan), ("range_max", math.inf),
@@ -162,6 +170,45 @@ def test_trajectories_cover_the_floor_without_crossing_walls():
     poses = trajs[0].poses(0.5)
     step = np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1)
     assert np.all(step <= 0.5 + 1e-9) and len(poses) == math.ceil(trajs[0].length / 0.5)
+
+
+@pytest.mark.parametrize("corners, robots", [([[1, 6], [40, 6], [40, 35]], 10), ([[1, 6], [45, 6]], 5),
+                                             ([[30, 30], [5, 30], [5, 5], [30, 5]], 6)])
+def test_a_corridor_floor_and_its_trajectories(corners, robots):
+    floor = corridor_floor(46, 36, corners, seed=3)
+    again = corridor_floor(46, 36, corners, seed=3)
+    np.testing.assert_array_equal(floor.walls, again.walls)
+    assert np.all(floor.contains(floor.walls.reshape(-1, 2)))
+    for room in floor.rooms:
+        assert _segment_distance(np.array([room.door]), floor.walls)[0] >= room.door_width / 2 - 1e-9
+        inside = np.asarray(room.door) + 0.3 * np.asarray(room.inward)
+        x0, y0, x1, y1 = room.box
+        assert x0 < inside[0] < x1 and y0 < inside[1] < y1
+        assert x1 - x0 >= 3.0 - 1e-9 or y1 - y0 >= 3.0 - 1e-9
+    # the corridor is open along its centre line from end to end, and closed at both ends
+    path = np.asarray(corners, dtype=float)
+    legs = np.diff(path, axis=0)
+    hit = cast_rays(path[:-1], np.arctan2(legs[:, 1], legs[:, 0]), floor.walls)
+    assert np.all(hit >= np.linalg.norm(legs, axis=1) - 1e-9)
+    back = cast_rays(path[1:2], np.arctan2(-legs[0, 1], -legs[0, 0]), floor.walls)
+    assert back[0] == pytest.approx(np.linalg.norm(legs[0]))
+    trajs = corridor_trajectories(floor, robots)
+    assert len(trajs) == robots
+    visited = set()
+    for t in trajs:
+        w = t.waypoints
+        seg = np.diff(w, axis=0)
+        hit = cast_rays(w[:-1], np.arctan2(seg[:, 1], seg[:, 0]), floor.walls)
+        assert np.all(hit >= np.linalg.norm(seg, axis=1) - 1e-9), "a leg crosses a wall"
+        for k, room in enumerate(floor.rooms):
+            x0, y0, x1, y1 = room.box
+            if np.min(polyline_distance(room.center[None, :], w)) < min(x1 - x0, y1 - y0) / 2:
+                visited.add(k)
+    assert visited == set(range(len(floor.rooms)))  # every office is toured by some robot
+    with pytest.raises(FloorPlanError, match="parallel to an axis"):
+        corridor_floor(46, 36, [[1, 1], [10, 10]])
+    with pytest.raises(FloorPlanError, match="beyond the floor"):
+        corridor_floor(20, 36, corners)
 
 
 def test_polyline_distance_and_poses_of_a_hand_made_path():

@@ -6,6 +6,7 @@ Examples::
     python -m dmsmd_ros.batch --mapping scenarios/office7.yaml --algorithm isolated --steps 20000 --seed 3
     python -m dmsmd_ros.batch --mapping scenarios/office_small.yaml --algorithm full_covariance --steps 5000
     python -m dmsmd_ros.batch --mapping scenarios/office_small.yaml --stream --steps 2000   # what ROS computes
+    python -m dmsmd_ros.batch --mapping scenarios/intel7.yaml --data-dir DIR   # a recorded log (docs/real_data.md)
 
 Generates the scenario's data (seeded), runs the algorithm, prints per-robot scores and
 writes a self-describing results file (:mod:`dmsmd_ros.mapping.results`).
@@ -25,7 +26,7 @@ from . import data as mdata
 from . import engine
 from .algorithms import ALL_NAMES
 from .results import save_mapping_results
-from .scenario import LIKELIHOOD_SCALES, load_mapping_scenario
+from .scenario import DATA_DIR_ENV, LIKELIHOOD_SCALES, load_mapping_scenario
 
 COLUMNS = [
     ("robot", "robot", "d"), ("l1", "L1", ".4f"), ("nll", "NLL", ".4f"), ("accuracy", "accuracy", ".4f"),
@@ -37,6 +38,9 @@ COLUMNS = [
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m dmsmd_ros.batch", description=__doc__.split("\n\n")[0])
     p.add_argument("--mapping", type=Path, required=True, metavar="FILE", help="mapping scenario YAML file")
+    p.add_argument("--data-dir", type=Path, default=None, metavar="DIR",
+                   help="directory a relative source.path of the scenario is resolved against (default: "
+                        f"${DATA_DIR_ENV}, else the scenario's directory)")
     p.add_argument("--algorithm", default="marginal", choices=ALL_NAMES, help="estimator (default %(default)s)")
     p.add_argument("--steps", type=int, default=None, help="training steps (default: the scenario's)")
     p.add_argument("--seed", type=int, default=None, help="data seed (default: the scenario's)")
@@ -72,7 +76,7 @@ def _options(args: argparse.Namespace) -> dict:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        sc = load_mapping_scenario(args.mapping)
+        sc = load_mapping_scenario(args.mapping, args.data_dir)
         opts = _options(args)
         if opts:
             sc.with_estimation(**opts)  # validated like the file

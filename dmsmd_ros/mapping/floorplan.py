@@ -17,13 +17,16 @@ draws the room widths and the door positions::
 Walls are zero-thickness segments ``(x1, y1, x2, y2)``; a LiDAR beam hits them exactly
 (:mod:`.lidar`).  Every room knows its door, the door's inward normal and the point of
 the corridor loop in front of it, which is all :mod:`.trajectories` needs to plan
-collision-free paths without a planner.  A floor can also be given as explicit walls
-(:func:`walls_floor`), e.g. a hand-made test room.
+collision-free paths without a planner.  :func:`corridor_floor` lays offices along both sides of
+an open corridor of axis-aligned legs instead (a straight corridor, an L, a U), with an open hall at
+each corner.  A floor can also be given as explicit walls (:func:`walls_floor`), e.g. a hand-made
+test room.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from itertools import pairwise
 
 import numpy as np
 
@@ -66,14 +69,16 @@ class FloorPlan:
     corridor_loop: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (K, 2) corners, closed
     seed: int | None = None
     origin: tuple[float, float] = (0.0, 0.0)
+    corridor_path: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (K, 2) corners, open
 
     def __post_init__(self) -> None:
         walls = np.array(self.walls, dtype=float).reshape(-1, 4)
         walls.setflags(write=False)
         object.__setattr__(self, "walls", walls)
-        loop = np.array(self.corridor_loop, dtype=float).reshape(-1, 2)
-        loop.setflags(write=False)
-        object.__setattr__(self, "corridor_loop", loop)
+        for name in ("corridor_loop", "corridor_path"):
+            pts = np.array(getattr(self, name), dtype=float).reshape(-1, 2)
+            pts.setflags(write=False)
+            object.__setattr__(self, name, pts)
 
     def contains(self, xy: np.ndarray, margin: float = 0.0) -> np.ndarray:
         """Which points lie on the floor (within ``margin`` of its boundary rectangle)."""
@@ -219,3 +224,108 @@ def office_floor(
     walls += [[x0, y0, x0, y1], [x1, y0, x1, y1], [x0, ym, x1, ym]]
     loop = np.array([[leg_lo_x, leg_lo_y], [leg_hi_x, leg_lo_y], [leg_hi_x, leg_hi_y], [leg_lo_x, leg_hi_y]])
     return FloorPlan(float(width), float(height), np.array(walls, dtype=float), tuple(rooms), loop, seed)
+
+
+def _box_walls(box: tuple[float, float, float, float], door_side: int, door: tuple[float, float]) -> list[list[float]]:
+    """The four walls of ``box = (x0, y0, x1, y1)``, the side ``door_side`` (0: y = y0, 1: x = x1,
+    2: y = y1, 3: x = x0) with the opening ``door = (lo, hi)`` along it."""
+    x0, y0, x1, y1 = box
+    out: list[list[float]] = []
+    sides = [(1, y0, x0, x1), (0, x1, y0, y1), (1, y1, x0, x1), (0, x0, y0, y1)]
+    for k, (axis, coord, a, b) in enumerate(sides):
+        out += _line_with_gaps(axis, coord, a, b, [door] if k == door_side else [])
+    return out
+
+
+def corridor_floor(
+    width: float,
+    height: float,
+    corridor: np.ndarray,
+    seed: int = 0,
+    *,
+    office_depth: float = 4.0,
+    corridor_width: float = 2.0,
+    door_width: float = 1.0,
+    room_width: tuple[float, float] = (3.0, 4.5),
+) -> FloorPlan:
+    """Offices on both sides of an open corridor (module docstring).
+
+    ``corridor`` ``(K, 2)`` are the corners of the corridor's centre line, each leg parallel to an
+    axis.  Along a leg, offices ``office_depth`` deep (seeded widths in ``room_width``, a door of
+    ``door_width`` at a seeded place) line both sides; at an inner corner the legs' offices stop
+    ``corridor_width / 2 + office_depth`` short of it, leaving a square hall closed by walls on its
+    two outer sides; a wall closes each end of the corridor.  Raises :class:`FloorPlanError`.
+    """
+    pts = np.asarray(corridor, dtype=float).reshape(-1, 2)
+    d, c, dw = float(office_depth), float(corridor_width), float(door_width)
+    lo, hi = (float(v) for v in room_width)
+    if len(pts) < 2:
+        raise FloorPlanError("floor.corridor needs at least two corners")
+    legs = np.diff(pts, axis=0)
+    if np.any(np.all(np.abs(legs) > 1e-9, axis=1)) or np.any(np.all(np.abs(legs) <= 1e-9, axis=1)):
+        raise FloorPlanError("floor.corridor: every leg must be parallel to an axis and of positive length")
+    if not 0 < lo <= hi:
+        raise FloorPlanError(f"floor.room_width must be [min, max] with 0 < min <= max, got {room_width}")
+    if not 0 < dw <= lo - 0.6:
+        raise FloorPlanError(f"floor.door_width must lie in (0, narrowest room - 0.6], got {door_width}")
+    if c < 1.0 or d < 2.0:
+        raise FloorPlanError("floor.corridor_width must be at least 1 m and floor.office_depth at least 2 m")
+    h = c / 2 + d
+    rng = np.random.default_rng(seed)
+    walls: list[list[float]] = []
+    rooms: list[Room] = []
+    for k, (a, b) in enumerate(pairwise(pts)):
+        axis = 0 if abs(b[0] - a[0]) > 1e-9 else 1  # the leg runs along x (0) or y (1)
+        sign = 1.0 if b[axis] > a[axis] else -1.0
+        start = a[axis] + (sign * h if k > 0 else 0.0)
+        end = b[axis] - (sign * h if k < len(legs) - 1 else 0.0)
+        s0, s1 = min(start, end), max(start, end)
+        if s1 - s0 < lo:
+            raise FloorPlanError(f"floor.corridor: leg {k} leaves {s1 - s0:.2f} m for offices; at least "
+                                 f"{lo:g} m (room_width[0]) is needed")
+        across = a[1 - axis]
+        for side in (-1.0, 1.0):  # offices on both sides of the leg
+            cuts = _partition(rng, s0, s1, lo, hi)
+            near, far = across + side * c / 2, across + side * (c / 2 + d)
+            for m in range(len(cuts) - 1):
+                u0, u1 = float(cuts[m]), float(cuts[m + 1])
+                margin = 0.3
+                pos = float(rng.uniform(u0 + margin + dw / 2, u1 - margin - dw / 2))
+                lo_a, hi_a = min(near, far), max(near, far)
+                if axis == 0:
+                    box = (u0, lo_a, u1, hi_a)
+                    door = (pos, near)
+                    inward = (0.0, side)
+                    corridor_point = (pos, across)
+                    door_side = 0 if side > 0 else 2
+                else:
+                    box = (lo_a, u0, hi_a, u1)
+                    door = (near, pos)
+                    inward = (side, 0.0)
+                    corridor_point = (across, pos)
+                    door_side = 3 if side > 0 else 1
+                walls += _box_walls(box, door_side, (pos - dw / 2, pos + dw / 2))
+                rooms.append(Room(f"leg{k}-{'left' if side > 0 else 'right'}-{m}", "office", box, door, inward, dw,
+                                  corridor_point))
+    # the corridor's two ends, and the outer sides of every corner hall
+    for (p, q) in ((pts[0], pts[1]), (pts[-1], pts[-2])):
+        axis = 0 if abs(q[0] - p[0]) > 1e-9 else 1
+        if axis == 0:
+            walls.append([p[0], p[1] - c / 2, p[0], p[1] + c / 2])
+        else:
+            walls.append([p[0] - c / 2, p[1], p[0] + c / 2, p[1]])
+    for k in range(1, len(pts) - 1):
+        corner, before, after = pts[k], pts[k - 1], pts[k + 1]
+        x0, y0, x1, y1 = corner[0] - h, corner[1] - h, corner[0] + h, corner[1] + h
+        open_sides = set()
+        for other in (before, after):
+            dx, dy = other - corner
+            open_sides.add(1 if dx > 1e-9 else 3 if dx < -1e-9 else 2 if dy > 1e-9 else 0)
+        for side in {0, 1, 2, 3} - open_sides:
+            walls += _box_walls((x0, y0, x1, y1), -1, (0.0, 0.0))[side:side + 1]
+    plan = FloorPlan(float(width), float(height), np.array(walls, dtype=float), tuple(rooms), seed=seed,
+                     corridor_path=pts)
+    ends = plan.walls.reshape(-1, 2)
+    if not np.all(plan.contains(ends)):
+        raise FloorPlanError(f"floor.corridor: offices reach beyond the floor [0, {width:g}] x [0, {height:g}]")
+    return plan

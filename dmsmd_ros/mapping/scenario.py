@@ -9,6 +9,8 @@ is built from a file that fails.  The schema (README, "Distributed mapping")::
     floor: {kind: office, width: 32, height: 20, seed: 1, office_depth: 4, corridor_width: 2,
             door_width: 1, room_width: [3, 4.5], core_room_width: [3.5, 6]}
            # or {kind: walls, width: W, height: H, walls: [[x1, y1, x2, y2], ...]}
+           # or {kind: corridor, width: W, height: H, corridor: [[x, y], ...], seed, office_depth,
+           #     corridor_width, door_width, room_width}   offices along an open corridor
     robots: {count: 7, seed: 5, overlap: 2.0, room_margin: 0.7}
            # or {count: n, waypoints: [[[x, y], ...], ...]}   one polyline per robot
     lidar: {beams: 180, fov_deg: 360, range_min: 0.1, range_max: 8, range_noise: 0.02,
@@ -58,16 +60,17 @@ from .features import (
     select_by_threshold,
     spaced_points,
 )
-from .floorplan import FloorPlan, FloorPlanError, office_floor, walls_floor
+from .floorplan import FloorPlan, FloorPlanError, corridor_floor, office_floor, walls_floor
 from .lidar import LabelledPoints, LidarConfig, ScanError, ScanFields, scan_points, true_ranges
 from .recorded import Recording, make_recording
-from .trajectories import Trajectory, TrajectoryError, office_trajectories
+from .trajectories import Trajectory, TrajectoryError, corridor_trajectories, office_trajectories
 
 FORMAT_VERSION = 1
 LIKELIHOOD_SCALES = ("holders", "robots", "one")
 WEIGHT_METHODS = ("metropolis", "sinkhorn")
 ORDERS = ("shuffled", "trajectory")
 HOLDS = ("path", "observed")
+FLOOR_KINDS = ("office", "corridor", "walls")
 SOURCE_FORMATS = ("carmen",)
 #: the environment variable naming the directory a scenario's relative ``source.path`` is resolved against
 DATA_DIR_ENV = "DMSMD_DATA_DIR"
@@ -130,11 +133,16 @@ class FloorSpec:
     room_width: tuple[float, float] = (3.0, 4.5)
     core_room_width: tuple[float, float] = (3.5, 6.0)
     walls: tuple[tuple[float, float, float, float], ...] | None = None
+    corridor: np.ndarray | None = None
 
     def build(self) -> FloorPlan:
         if self.kind == "walls":
             return walls_floor(self.width, self.height, np.asarray(self.walls, dtype=float))
         try:
+            if self.kind == "corridor":
+                return corridor_floor(self.width, self.height, self.corridor, self.seed,
+                                      office_depth=self.office_depth, corridor_width=self.corridor_width,
+                                      door_width=self.door_width, room_width=self.room_width)
             return office_floor(self.width, self.height, self.seed, office_depth=self.office_depth,
                                 corridor_width=self.corridor_width, door_width=self.door_width,
                                 room_width=self.room_width, core_room_width=self.core_room_width)
@@ -155,6 +163,8 @@ class RobotSpec:
         if self.waypoints is not None:
             return tuple(Trajectory(k, w) for k, w in enumerate(self.waypoints))
         try:
+            if len(floor.corridor_path):
+                return corridor_trajectories(floor, self.count, overlap=self.overlap, room_margin=self.room_margin)
             return office_trajectories(floor, self.count, seed=self.seed, overlap=self.overlap,
                                        room_margin=self.room_margin)
         except TrajectoryError as exc:
@@ -515,6 +525,9 @@ class MappingScenario:
             floor: dict[str, Any] = {"kind": f.kind, "width": f.width, "height": f.height}
             if f.kind == "walls":
                 floor["walls"] = [list(w) for w in f.walls]
+            elif f.kind == "corridor":
+                floor.update(corridor=f.corridor.tolist(), seed=f.seed, office_depth=f.office_depth,
+                             corridor_width=f.corridor_width, door_width=f.door_width, room_width=list(f.room_width))
             else:
                 floor.update(seed=f.seed, office_depth=f.office_depth, corridor_width=f.corridor_width,
                              door_width=f.door_width, room_width=list(f.room_width),
@@ -560,8 +573,14 @@ class MappingScenario:
 def _validate(s: MappingScenario) -> None:
     """Types and bounds of every option (the YAML reader checked the shapes already)."""
     f = s.floor
-    if f.kind not in ("office", "walls"):
-        raise ScenarioError(f"floor.kind must be 'office' or 'walls', got {f.kind!r}")
+    if f.kind not in FLOOR_KINDS:
+        raise ScenarioError(f"floor.kind must be one of {', '.join(FLOOR_KINDS)}, got {f.kind!r}")
+    if f.kind == "corridor":
+        if f.corridor is None:
+            raise ScenarioError("floor.corridor is required for floor.kind 'corridor'")
+        _off_map(f.corridor, f.width, f.height, "floor.corridor")
+    elif f.corridor is not None:
+        raise ScenarioError("floor.corridor applies to floor.kind 'corridor' only")
     _num(f.width, "floor.width", 1.0, limits.MAX_FLOOR_SIZE)
     _num(f.height, "floor.height", 1.0, limits.MAX_FLOOR_SIZE)
     if f.kind == "walls":
@@ -699,7 +718,7 @@ def _check_sizes(s: MappingScenario) -> None:
 _TOP = {"dmsmd_mapping", "name", "source", "floor", "robots", "lidar", "features", "data", "estimation"}
 _SOURCE = {"format", "path", "sha256", "max_pose_jump", "fov_deg", "resolution_deg"}
 _FLOOR = {"kind", "width", "height", "seed", "office_depth", "corridor_width", "door_width", "room_width",
-          "core_room_width", "walls"}
+          "core_room_width", "walls", "corridor"}
 _ROBOTS = {"count", "seed", "overlap", "room_margin", "waypoints", "overlap_scans"}
 _LIDAR = {"beams", "fov_deg", "range_min", "range_max", "range_noise", "free_per_beam", "free_margin", "no_return",
           "no_return_range"}
@@ -800,6 +819,7 @@ def mapping_scenario_from_dict(data: Any, base_dir: str | Path | None = None,
     # floor
     fl = _section(data, "floor", _FLOOR)
     walls = fl.pop("walls", None)
+    corridor = fl.pop("corridor", None)
     rw = fl.pop("room_width", None)
     cw = fl.pop("core_room_width", None)
     fkw = _plain_numbers(fl, "floor", {"seed"}, {"kind"})
@@ -815,6 +835,8 @@ def mapping_scenario_from_dict(data: Any, base_dir: str | Path | None = None,
                     isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in w)):
                 raise ScenarioError(f"floor.walls[{k}] must be a segment [x1, y1, x2, y2] of finite numbers")
         fkw["walls"] = tuple(tuple(float(c) for c in w) for w in walls)
+    if corridor is not None:
+        fkw["corridor"] = _points(corridor, "floor.corridor", limits.MAX_WAYPOINTS)
     floor = FloorSpec(**fkw)
     # robots
     ro = _section(data, "robots", _ROBOTS)

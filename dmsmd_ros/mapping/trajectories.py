@@ -8,6 +8,10 @@ its walls -> door -> corridor.  Every leg is a straight line inside a convex reg
 corridor strip, the door opening, the room), so the paths are collision-free by
 construction (a test checks that no leg crosses a wall).
 
+On a corridor floor (:func:`~.floorplan.corridor_floor`) the open corridor is cut into ``n``
+equal arcs from its first end (:func:`corridor_trajectories`), each extended by ``overlap`` metres
+(within the corridor) and with the same room tours.
+
 A trajectory is a polyline of waypoints; :meth:`Trajectory.poses` samples LiDAR poses
 ``(x, y, yaw)`` along it at a fixed spacing, heading along the path.
 """
@@ -170,5 +174,53 @@ def office_trajectories(floor: FloorPlan, n_robots: int, *, seed: int = 0, overl
             pts += room_tour(room, room_margin)
             pos = s
         pts += _loop_path(loop, cum, pos, b + overlap)
+        out.append(Trajectory(k, np.array(pts)))
+    return tuple(out)
+
+
+def _path_point(path: np.ndarray, cum: np.ndarray, s: float) -> np.ndarray:
+    k = min(int(np.searchsorted(cum, s, side="right") - 1), len(path) - 2)
+    return path[k] + (s - cum[k]) / (cum[k + 1] - cum[k]) * (path[k + 1] - path[k])
+
+
+def _path_param(path: np.ndarray, cum: np.ndarray, p: np.ndarray) -> float:
+    """Arc parameter of the point of the open polyline nearest to ``p``."""
+    best, arg = np.inf, 0.0
+    for k in range(len(path) - 1):
+        a, e = path[k], path[k + 1] - path[k]
+        t = float(np.clip(np.dot(p - a, e) / np.dot(e, e), 0.0, 1.0))
+        dist = float(np.linalg.norm(p - (a + t * e)))
+        if dist < best:
+            best, arg = dist, cum[k] + t * (cum[k + 1] - cum[k])
+    return arg
+
+
+def corridor_trajectories(floor: FloorPlan, n_robots: int, *, overlap: float = 2.0,
+                          room_margin: float = 0.7) -> tuple[Trajectory, ...]:
+    """One trajectory per robot along an open corridor (module docstring)."""
+    path = floor.corridor_path
+    if len(path) < 2 or not floor.rooms:
+        raise TrajectoryError("robots: this floor has no corridor; give robots.waypoints")
+    if overlap < 0:
+        raise TrajectoryError(f"robots.overlap must be non-negative, got {overlap:g}")
+    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    length = float(cum[-1])
+    arc = length / n_robots
+    doors = sorted(((_path_param(path, cum, np.asarray(r.corridor_point)), r) for r in floor.rooms),
+                   key=lambda x: x[0])
+    out = []
+    for k in range(n_robots):
+        a, b = k * arc, (k + 1) * arc
+        last = k == n_robots - 1
+        mine = [(s, r) for s, r in doors if a <= s < b or (last and s == b)]
+        pts: list[np.ndarray] = []
+        pos = max(0.0, a - overlap)
+        for s, room in mine:
+            pts += [_path_point(path, cum, pos)] + [path[j] for j in range(1, len(path) - 1) if pos < cum[j] < s]
+            pts += room_tour(room, room_margin)
+            pos = s
+        end = min(length, b + overlap)
+        pts += [_path_point(path, cum, pos)] + [path[j] for j in range(1, len(path) - 1) if pos < cum[j] < end]
+        pts.append(_path_point(path, cum, end))
         out.append(Trajectory(k, np.array(pts)))
     return tuple(out)

@@ -1,0 +1,17 @@
+# A case nobody tuned for: 10 robots on an L-shaped office floor (offices along both sides of an
+# L-shaped corridor, an open hall at its corner), 1,104 RBF features (a 46 x 36 grid, 1 m apart).
+# Each robot holds the kernels within 1.75 m of its own LiDAR points (features.hold: observed).
+# Run:  python -m dmsmd_ros.batch --mapping scenarios/lfloor10.yaml
+#       python -m dmsmd_ros.bench realdata   (with the other held-out floors)
+dmsmd_mapping: 1
+name: lfloor10
+floor: {kind: corridor, width: 46, height: 36, corridor: [[1, 6], [40, 6], [40, 35]], seed: 3,
+        office_depth: 4.0, corridor_width: 2.0, door_width: 1.0, room_width: [3.0, 4.5]}
+robots: {count: 10, overlap: 2.0, room_margin: 0.7}
+lidar: {beams: 180, fov_deg: 360, range_min: 0.1, range_max: 8.0, range_noise: 0.02,
+        free_per_beam: 1, free_margin: 0.3, no_return: free}
+features: {grid: [46, 36], gamma1: 1.0, gamma2: 3.0, threshold: 1.75, cutoff: 1.0e-6, hold: observed}
+data: {seed: 0, scan_spacing: 0.22, verification_fraction: 0.036, max_training_points: 100000,
+       order: shuffled, gap_radius: 0, observed_radius: 0.3, edge_min_mass: 0.5}
+estimation: {steps: 100000, batch_size: 10, xi: sqrt_pi_8, likelihood_scale: holders, weights: metropolis,
+             prior: {information: 0.1}, step_size: {kind: constant, a: 1.0}, unknown_mass: 0.5, eval_every: 2000}
