@@ -7,6 +7,7 @@ Subcommands (``--help`` on each for its options; defaults are the committed runs
     communication   floats stored and CDR bytes sent per agent per step, n = 8 .. 1000
     scaling         core wall time per step vs n, memory, DMSMD at n=1000, DSMD in a minute
     mapping         the paper's distributed-mapping example: 7 robots, 1000 features, 100k steps, gap discs
+    realdata        real LiDAR: the Intel Research Lab log split among 7 robots; held-out synthetic floors
     nonlinear       ranges and bearings by GVI against the batch MAP; options one at a time; n = 1000 throughput
     ros             steps/s of the single-process ROS driver (8, 50, 200 agents)
     robustness      hostile input: the plausibility bound on genuine traffic, what oversized messages cost
@@ -32,6 +33,7 @@ SUBCOMMANDS = {
     "communication": "communication",
     "scaling": "scaling",
     "mapping": "mapping",
+    "realdata": "realdata",
     "nonlinear": "nonlinear",
     "ros": "ros_speed",
     "robustness": "robustness",

@@ -15,24 +15,41 @@ is built from a file that fails.  The schema (README, "Distributed mapping")::
            # or {count: n, waypoints: [[[x, y], ...], ...]}   one polyline per robot
     lidar: {beams: 180, fov_deg: 360, range_min: 0.1, range_max: 8, range_noise: 0.02,
             free_per_beam: 1, free_margin: 0.3, no_return: free}
-    features: {grid: [40, 25], gamma1: 1, gamma2: 3, threshold: 1.75, cutoff: 1.0e-6}
-           # or points: [[x, y], ...] instead of grid
+    features: {grid: [40, 25], gamma1: 1, gamma2: 3, threshold: 1.75, cutoff: 1.0e-6,
+               hold: path, hold_min_points: 1}
+           # or points: [[x, y], ...], or spacing: S (m), instead of grid;
+           # hold: observed holds the kernels near the robot's own LiDAR points
     data: {seed: 0, scan_spacing: 0.22, verification_fraction: 0.036, max_training_points: 100000,
            order: shuffled, gap_radius: 2.5, observed_radius: 0.3, edge_min_mass: 0.05}
     estimation: {steps: 100000, batch_size: 10, xi: sqrt_pi_8, likelihood_scale: holders,
                  weights: metropolis, prior: {information: 0.1}, step_size: {kind: constant, a: 1},
                  unknown_mass: 0.5, eval_every: 2000}
 
+A scenario made of a recorded log (``docs/real_data.md``) has a ``source`` section instead of a
+floor; the robots are stretches of the log (:mod:`.recorded`)::
+
+    source: {format: carmen, path: intel_lab/intel-corrected.log.gz, max_pose_jump: 2.0}
+            # optional: sha256 (of the file), fov_deg, resolution_deg (the beams' angles)
+    robots: {count: 7, overlap_scans: 20}
+    lidar: {range_min: 0.1, free_per_beam: 1, free_margin: 0.3, no_return: free, no_return_range: 4}
+    features: {spacing: 0.5, gamma1: 1, gamma2: 7.68, threshold: 1.0, cutoff: 1.0e-6, hold: observed}
+    data: {holdout_every: 10, observed_radius: 0.3, edge_min_mass: 0.5, order: trajectory, seed: 0}
+    estimation: {passes: 1, ...}   # or steps
+
+A relative ``source.path`` is resolved against ``--data-dir`` / :data:`DATA_DIR_ENV`, else the
+scenario file's directory.  The keys of one kind of scenario are errors in the other.
+
 The :class:`Layout` — floor plan, trajectories, feature points, the weights each robot
-holds (the kernels within ``features.threshold`` of its trajectory, and the bias), the
-sharing graph (robots that share a kernel are neighbours), its pooling weights and the
-marginal-consensus check — is built at load time, so a threshold that leaves a robot
-without features or a disconnected sharing graph is an error of the file.  The data
-(LiDAR streams, verification sets, gap discs) are built by :mod:`.data`.
+holds (the kernels within ``features.threshold`` of its trajectory, or of its own LiDAR
+points, and the bias), the sharing graph (robots that share a kernel are neighbours), its
+pooling weights and the marginal-consensus check — is built at load time, so a threshold
+that leaves a robot without features or a disconnected sharing graph is an error of the
+file.  The data (LiDAR streams, verification sets, gap discs) are built by :mod:`.data`.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 from collections.abc import Mapping
@@ -507,8 +524,15 @@ class MappingScenario:
         return max(1, math.ceil(e.passes * max(self.stream_sizes()) / b))
 
     def with_estimation(self, **changes: Any) -> MappingScenario:
-        """The same scenario with other estimation options (validated again)."""
-        return replace(self, estimation=replace(self.estimation, **changes))
+        """The same scenario with other estimation options (validated again; the layout is built again only
+        when the pooling weights change)."""
+        est = replace(self.estimation, **changes)
+        if est.weights != self.estimation.weights:
+            return replace(self, estimation=est)
+        new = copy.copy(self)
+        object.__setattr__(new, "estimation", est)
+        _validate(new)
+        return new
 
     def to_dict(self) -> dict[str, Any]:
         """The scenario in the YAML schema (with a source: its resolved path, and only the keys that apply)."""
