@@ -1,5 +1,5 @@
 # A case nobody tuned for: 10 robots on an L-shaped office floor (offices along both sides of an
-# L-shaped corridor, an open hall at its corner), 1,104 RBF features (a 46 x 36 grid, 1 m apart).
+# L-shaped corridor, an open hall at its corner), 1,656 RBF features (a 46 x 36 grid, 1 m apart).
 # Each robot holds the kernels within 1.75 m of its own LiDAR points (features.hold: observed).
 # Run:  python -m dmsmd_ros.batch --mapping scenarios/lfloor10.yaml
 #       python -m dmsmd_ros.bench realdata   (with the other held-out floors)

@@ -100,7 +100,7 @@ BLOCKS: dict[str, Run | Skip | Within] = {
             "test -f results/office_small_stream_marginal_seed0.npz"),
     "ros2 run dmsmd_ros mapping_world --ros-args -p scenario:=scenarios/office_small.yaml &": Run(
         before=SOURCE_SCENARIOS),
-    "python -m dmsmd_ros.bench realdata --data-dir DIR     # DIR/intel_lab/intel-corrected.log.gz; about 15 min":
+    "python -m dmsmd_ros.bench realdata --data-dir DIR     # DIR/intel_lab/intel-corrected.log.gz; 15-35 min":
         Skip("needs the Intel Research Lab log, which is not part of the package, and takes minutes; "
              "test_realdata_bench.py runs the benchmark on the committed excerpt"),
     "python -m dmsmd_ros.batch --mapping scenarios/intel7.yaml --data-dir DIR                 # 7 robots, one pass":
