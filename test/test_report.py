@@ -19,7 +19,7 @@ from dmsmd_ros.report.__main__ import main as report_main
 from dmsmd_ros.report.recording import ReportError, read_recording
 
 PNG = b"\x89PNG\r\n\x1a\n"
-FIGURES = ("trajectories", "error", "consensus_gap", "bytes_per_step", "final_ellipses")
+FIGURES = ("trajectories", "error", "consensus_gap", "final_ellipses")
 STEPS, SEED = 40, 4
 
 
@@ -53,6 +53,50 @@ def test_report_matches_the_run_and_writes_every_figure(recorded, tmp_path):
     assert v["bytes_per_agent_step"] == pytest.approx(row["bytes"], rel=1e-12)
     md = (out / "summary.md").read_text()
     assert "ring8" in md and "complete" in md and all(f"({n}.png)" in md for n in FIGURES)
+
+
+def test_the_error_vectors_are_magnified_to_a_readable_share_of_the_map():
+    from dmsmd_ros.report.plots import _nice_factor
+
+    assert [_nice_factor(x) for x in (0.3, 1, 1.9, 2, 7, 49, 50, 730)] == [1, 1, 1, 2, 5, 20, 50, 500]
+    span, largest = 26.0, 0.055  # the demo: a 26 m ring, errors of up to 5.5 cm
+    f = _nice_factor(0.15 * span / largest)
+    assert 0.06 * span <= f * largest <= 0.15 * span  # drawn between 6% and 15% of the map
+
+
+@pytest.mark.ros
+def test_the_error_figure_leaves_the_anchor_out_and_names_it(recorded, tmp_path, monkeypatch):
+    """The anchor's error is its prior's (about 1e-6): drawn, it would set the log axis; it is named in
+    the title instead, with its largest error."""
+    import matplotlib.axes
+
+    from dmsmd_ros.report import plots
+
+    _, path, _ = recorded
+    ser = analysis.analyse(read_recording(path))
+    assert ser.anchors == (0,)
+    seen = {}
+    real_title = matplotlib.axes.Axes.set_title
+
+    def spy_title(self, text, *a, **k):
+        seen["title"] = text
+        seen["labels"] = [line.get_label() for line in self.get_lines()]
+        seen["ylim"] = self.get_ylim()
+        return real_title(self, text, *a, **k)
+
+    monkeypatch.setattr(matplotlib.axes.Axes, "set_title", spy_title)
+    plots.error(ser, tmp_path / "error.png", "ring8")
+    assert "agent 0" not in seen["labels"] and "agent 1" in seen["labels"]
+    assert "not drawn: anchor 0" in seen["title"]
+    assert seen["ylim"][0] > 1e-5  # the axis is set by the other agents, not by the anchor's 1e-6
+
+
+def test_the_summary_shows_the_bytes_spread_only_where_steps_differ():
+    from dmsmd_ros.report.summary import _by_step
+
+    assert _by_step({"bytes_per_agent_by_step": [664.0, 664.0]}) == ""
+    assert _by_step({"bytes_per_agent_by_step": None}) == ""
+    assert _by_step({"bytes_per_agent_by_step": [420.0, 664.0]}) == " (by message step: 420 to 664)"
 
 
 @pytest.mark.ros

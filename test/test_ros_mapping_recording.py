@@ -135,6 +135,34 @@ def test_the_mapping_report_needs_no_ros(recorded, tmp_path):
     assert (tmp_path / "without" / "summary.json").read_text() == (tmp_path / "with" / "summary.json").read_text()
 
 
+def test_the_maps_are_placed_on_the_robots_steps(recorded):
+    """The report's time axis is the robot's step: each map's step, interpolated between the robot's
+    statuses, lies between the steps of the statuses recorded before and after it, and the last map of
+    each robot (published when it finished) is at its last step."""
+    from dmsmd_ros.report.mapping import read_mapping, step_of
+
+    sc, path, *_ = recorded
+    rec = read_mapping(path)
+    for i in range(sc.n_robots):
+        seen = sorted(rec.steps_seen[i])
+        assert seen and seen[-1][1] == 60
+        for g in rec.maps[i]:
+            k = step_of(rec, i, g.log_ns)
+            before = [s for t, s in seen if t <= g.log_ns]
+            after = [s for t, s in seen if t >= g.log_ns]
+            assert (before[-1] if before else 0) <= k <= (after[0] if after else 60)
+        assert step_of(rec, i, rec.maps[i][-1].log_ns) == 60
+
+
+def test_step_of_interpolates_between_statuses():
+    from dmsmd_ros.report.mapping import MapRecording, step_of
+
+    rec = MapRecording(path=None)  # type: ignore[arg-type]
+    rec.steps_seen[0] = [(100, 10), (300, 30)]
+    assert step_of(rec, 0, 200) == 20 and step_of(rec, 0, 300) == 30 and step_of(rec, 0, 900) == 30
+    assert step_of(rec, 0, 50) == 0.0 and np.isnan(step_of(rec, 1, 200))
+
+
 def test_map_l1_against_an_exact_answer():
     from dmsmd_ros.mapping.lidar import LabelledPoints
     from dmsmd_ros.report.mapping import Grid, map_l1

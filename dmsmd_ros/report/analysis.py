@@ -46,6 +46,7 @@ class Series:
     bytes_steps: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     bytes_per_agent: np.ndarray = field(default_factory=lambda: np.zeros(0))
     notes: list[str] = field(default_factory=list)
+    anchors: tuple[int, ...] = ()  # the scenario's anchors (their error is the prior's, near 0)
 
     @property
     def last_step(self) -> int:
@@ -205,6 +206,8 @@ def analyse(rec: Recording) -> Series:
         covs[i] = np.array([e.cov for e in est]).reshape(-1, 2, 2)
     mapping = "exact" if mappings <= {"exact"} else ("interpolated" if "interpolated" in mappings else "index")
     ser = Series(agents, truth, steps, means, covs, mapping)
+    if rec.scenario is not None:
+        ser.anchors = tuple(int(a) for a in rec.scenario.anchors)
     if mapping == "interpolated":
         ser.notes.append("the steps of some estimates were interpolated from status stamps (lost messages, "
                          "a restarted agent or async mode)")
@@ -264,6 +267,8 @@ def summary_values(rec: Recording, ser: Series) -> dict[str, object]:
         "map_final_error": ser.map_error,
         "consensus_gap": float(ser.consensus_gap[-1]) if len(ser.consensus_gap) else None,
         "bytes_per_agent_step": None,
+        "bytes_per_agent_by_step": ([float(ser.bytes_per_agent.min()), float(ser.bytes_per_agent.max())]
+                                    if len(ser.bytes_per_agent) else None),
         "notes": list(ser.notes) + ([ser.central_note] if ser.central_note else []),
     }
     if fin and ser.truth is not None:

@@ -76,6 +76,7 @@ class MapRecording:
     verification: dict[int, LabelledPoints] = field(default_factory=dict)
     floor: Grid | None = None
     status: dict[int, dict[str, str]] = field(default_factory=dict)
+    steps_seen: dict[int, list[tuple[int, int]]] = field(default_factory=lambda: defaultdict(list))  # (log ns, step)
     marginal_bytes: dict[int, int] = field(default_factory=lambda: defaultdict(int))
     undecodable: int = 0
 
@@ -169,7 +170,11 @@ def _message(rec: MapRecording, role: topics.TopicRole, log_ns: int, data: bytes
         elif role.role == "robot_status":
             _, st = cdr_read.diagnostic_array(data)
             if st:
-                rec.status[role.agent] = dict(st[0].values)  # type: ignore[index]
+                values = dict(st[0].values)
+                rec.status[role.agent] = values  # type: ignore[index]
+                step = values.get("step", "")
+                if step.lstrip("-").isdigit():
+                    rec.steps_seen[role.agent].append((log_ns, int(step)))  # type: ignore[index]
         elif role.role == "map_marginal":
             rec.marginal_bytes[role.agent] += len(data)  # type: ignore[index]
     except (CdrReadError, WireError, ValueError):
@@ -188,6 +193,19 @@ def map_l1(grid: Grid, points: LabelledPoints) -> float:
     return float(np.mean(np.abs(points.label - p))) if len(points) else float("nan")
 
 
+def step_of(rec: MapRecording, robot: int, log_ns: int) -> float:
+    """The robot's step when a map was recorded: interpolated in time between its statuses (published
+    every ``status_every`` steps), 0 before the first, the last status's step after it."""
+    seen = sorted(rec.steps_seen.get(robot, []))
+    if not seen:
+        return float("nan")
+    ts = np.array([t for t, _ in seen], dtype=float)
+    ks = np.array([k for _, k in seen], dtype=float)
+    if log_ns < ts[0]:
+        return float(np.interp(log_ns, [ts[0] - 1.0, ts[0]], [0.0, ks[0]])) if ks[0] == 0 else 0.0
+    return float(np.interp(float(log_ns), ts, ks))
+
+
 def _plt():
     import matplotlib
 
@@ -199,39 +217,88 @@ def _plt():
 
 def _show(ax, grid: Grid, title: str) -> None:
     v = grid.values.astype(float)
-    img = np.where(v < 0, np.nan, 1.0 - v / 100.0)  # free white, occupied black, unknown grey
+    img = np.ma.masked_where(v < 0, v / 100.0)  # P(occupied): free white, occupied black; unknown: UNKNOWN
     h, w = v.shape
     x0, y0 = grid.origin
-    ax.set_facecolor("#b0b0b0")
-    ax.imshow(img, origin="lower", cmap="gray", vmin=0, vmax=1, interpolation="nearest",
+    ax.imshow(img, origin="lower", cmap=_cmap(), vmin=0, vmax=1, interpolation="nearest",
               extent=(x0, x0 + w * grid.resolution, y0, y0 + h * grid.resolution))
     ax.set_title(title, fontsize=8)
     ax.set_xticks([])
     ax.set_yticks([])
 
 
+UNKNOWN = "#cfe3f7"  # the benchmark's maps use the same light blue for unknown cells
+KEY_INCHES = 0.95  # the colour key's strip under the maps
+
+
+def _cmap():
+    plt = _plt()
+    return plt.cm.gray_r.with_extremes(bad=UNKNOWN)
+
+
+def _key(fig, plt, unknown_mass: float | None) -> None:
+    """The colour key under the maps: P(occupied) from white (free) to black (occupied), and unknown."""
+    from matplotlib.patches import Patch
+
+    h = fig.get_figheight()  # the key takes the bottom KEY_INCHES of the figure
+    cax = fig.add_axes((0.30, 0.42 / h, 0.25, 0.11 / h))
+    bar = fig.colorbar(plt.cm.ScalarMappable(cmap=_cmap(), norm=plt.Normalize(0, 1)), cax=cax,
+                       orientation="horizontal", ticks=[0, 0.5, 1])
+    bar.ax.set_xticklabels(["0 free", "0.5", "1 occupied"], fontsize=7)
+    bar.ax.set_title("P(occupied)", fontsize=7)
+    why = f" (held kernel mass < {unknown_mass:g})" if unknown_mass is not None else ""
+    fig.legend(handles=[Patch(facecolor=UNKNOWN, edgecolor="0.5", label=f"unknown{why}")],
+               loc="lower left", bbox_to_anchor=(0.60, 0.36 / h), fontsize=7, frameon=False)
+
+
+def _walls_over(ax, floor: Grid | None) -> None:
+    """The true walls, thin and red, over a robot's map (to compare it with the floor plan)."""
+    if floor is None:
+        return
+    from matplotlib.colors import ListedColormap
+
+    h, w = floor.values.shape
+    x0, y0 = floor.origin
+    ax.imshow(np.ma.masked_where(floor.values < 50, np.ones(floor.values.shape)), origin="lower",
+              cmap=ListedColormap(["tab:red"]), alpha=0.45, interpolation="nearest",
+              extent=(x0, x0 + w * floor.resolution, y0, y0 + h * floor.resolution))
+
+
+def _step_label(rec: MapRecording, robot: int, g: Grid) -> str:
+    k = step_of(rec, robot, g.log_ns)
+    return f"step {k:.0f}" if np.isfinite(k) else "step ?"
+
+
 def figures(rec: MapRecording, out: Path, title: str) -> list[Path]:
     plt = _plt()
     robots = sorted(rec.maps)
-    t0 = min(g.log_ns for r in robots for g in rec.maps[r])
+    unknown_mass = rec.scenario.estimation.unknown_mass if rec.scenario is not None else None
     written = []
     # at the end, beside the truth
     cols = len(robots) + (rec.floor is not None)
-    fig, axes = plt.subplots(1, cols, figsize=(3.2 * cols, 2.8), squeeze=False)
+    per_row = cols if cols <= 5 else 4
+    rows = -(-cols // per_row)
+    fig, axes = plt.subplots(rows, per_row, figsize=(3.2 * per_row, 2.9 * rows + KEY_INCHES), squeeze=False)
+    panels = axes.ravel()
     k = 0
     if rec.floor is not None:
-        _show(axes[0, 0], rec.floor, "true floor plan")
+        _show(panels[0], rec.floor, "true floor plan")
         k = 1
     for r in robots:
         g = rec.maps[r][-1]
-        _show(axes[0, k], g, f"robot {r} at {(g.log_ns - t0) / 1e9:.1f} s")
+        _show(panels[k], g, f"robot {r}, {_step_label(rec, r, g)}")
+        _walls_over(panels[k], rec.floor)
         k += 1
-    fig.suptitle(f"{title}: final maps (grey: unknown)", fontsize=10)
-    fig.tight_layout()
+    for ax in panels[k:]:
+        ax.axis("off")
+    fig.suptitle(f"{title}: final maps" + (" (red: the true walls)" if rec.floor is not None else ""), fontsize=10)
+    fig.tight_layout(rect=(0, KEY_INCHES / fig.get_figheight(), 1, 1))
+    _key(fig, plt, unknown_mass)
     written.append(_save(plt, fig, out / "maps_final.png"))
     # over time: up to 5 snapshots per robot
     snaps = 5
-    fig, axes = plt.subplots(len(robots), snaps, figsize=(2.6 * snaps, 2.3 * len(robots)), squeeze=False)
+    fig, axes = plt.subplots(len(robots), snaps, figsize=(2.6 * snaps, 2.5 * len(robots) + KEY_INCHES),
+                             squeeze=False)
     for row, r in enumerate(robots):
         seq = rec.maps[r]
         pick = np.unique(np.linspace(0, len(seq) - 1, snaps).round().astype(int))
@@ -239,11 +306,12 @@ def figures(rec: MapRecording, out: Path, title: str) -> list[Path]:
             ax = axes[row, c]
             if c < len(pick):
                 g = seq[pick[c]]
-                _show(ax, g, f"robot {r}, {(g.log_ns - t0) / 1e9:.1f} s")
+                _show(ax, g, f"robot {r}, {_step_label(rec, r, g)}")
             else:
                 ax.axis("off")
     fig.suptitle(f"{title}: maps over time", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, KEY_INCHES / fig.get_figheight(), 1, 1))
+    _key(fig, plt, unknown_mass)
     written.append(_save(plt, fig, out / "maps_over_time.png"))
     # L1 curves
     if rec.verification:
@@ -251,11 +319,12 @@ def figures(rec: MapRecording, out: Path, title: str) -> list[Path]:
         for r in robots:
             if r in rec.verification:
                 seq = rec.maps[r]
-                ax.plot([(g.log_ns - t0) / 1e9 for g in seq], [map_l1(g, rec.verification[r]) for g in seq],
+                ax.plot([step_of(rec, r, g.log_ns) for g in seq], [map_l1(g, rec.verification[r]) for g in seq],
                         label=f"robot {r}")
-        ax.set_xlabel("time (s)")
+        ax.set_xlabel("step (the robot's, from its status)")
         ax.set_ylabel("L1 of the map at the verification points")
         ax.set_title(title, fontsize=10)
+        ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
         fig.tight_layout()
         written.append(_save(plt, fig, out / "map_l1.png"))

@@ -14,6 +14,16 @@ def _fmt(v: object, spec: str = ".4g") -> str:
     return str(v)
 
 
+def _by_step(v: dict[str, object]) -> str:
+    """The spread of the marginal bytes per agent over the message steps, where they differ (lost or
+    delayed messages, async mode); nothing where every step sent the same."""
+    span = v.get("bytes_per_agent_by_step")
+    if not span or span[0] == span[1]:  # type: ignore[index]
+        return ""
+    lo, hi = span  # type: ignore[misc]
+    return f" (by message step: {lo:.0f} to {hi:.0f})"
+
+
 def markdown(values: dict[str, object], figures: list[Path]) -> str:
     v = values
     state = "complete" if v["complete"] else f"**incomplete** — {v['problem'] or 'no footer'}"
@@ -36,7 +46,7 @@ def markdown(values: dict[str, object], figures: list[Path]) -> str:
         *([f"| batch MAP error (the best achievable) | {_fmt(v['map_final_error'])} |"]
           if v.get("map_final_error") is not None else []),
         f"| consensus gap (last step) | {_fmt(v['consensus_gap'], '.3e')} |",
-        f"| bytes per agent per step | {_fmt(v['bytes_per_agent_step'], '.0f')} |",
+        f"| bytes per agent per step | {_fmt(v['bytes_per_agent_step'], '.0f')}{_by_step(v)} |",
     ]
     if v["undecodable_messages"]:
         lines.append(f"| undecodable messages | {v['undecodable_messages']} |")
