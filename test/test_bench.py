@@ -98,6 +98,34 @@ def test_fig1_tiny(tmp_path: Path) -> None:
     assert summary["centralized"]["gap"] == 0.0
 
 
+def test_log_axes_are_labelled_with_plain_numbers_that_do_not_crowd() -> None:
+    """The pareto figure's log axes: an axis of 1.5 decades (the line graph's bytes, 280 to 8,500) is
+    labelled at 500, 1,000, 2,000, 5,000 and nothing else (the default labels every minor tick there,
+    and they overlap); one of five decades only at the powers of ten."""
+    import matplotlib.pyplot as plt
+
+    from dmsmd_ros.bench.plots import _plain_log_ticks
+
+    fig, ax = plt.subplots()
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlim(280, 8500)
+    ax.set_ylim(1e-3, 50)
+    _plain_log_ticks(ax.xaxis, *ax.get_xlim())
+    _plain_log_ticks(ax.yaxis, *ax.get_ylim())
+    fig.canvas.draw()
+
+    def shown(ticks, lo, hi):
+        return [t.get_text() for t in ticks if t.get_text() and lo <= t.get_position()[0 if ticks is x else 1] <= hi]
+
+    x = ax.xaxis.get_ticklabels()
+    assert shown(x, 280, 8500) == ["500", "1,000", "2,000", "5,000"]
+    assert not [t.get_text() for t in ax.xaxis.get_ticklabels(minor=True) if t.get_text()]
+    y = ax.yaxis.get_ticklabels()
+    assert shown(y, 1e-3, 50) == ["0.001", "0.01", "0.1", "1", "10"]
+    plt.close(fig)
+
+
 def test_communication_tiny(tmp_path: Path) -> None:
     pytest.importorskip("std_msgs.msg")
     assert main(["communication", "--out", str(tmp_path), "--quiet", "--graphs", "line", "--sizes", "8", "16",

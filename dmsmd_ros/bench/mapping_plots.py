@@ -185,27 +185,41 @@ def maps_figure(path: Path, data: MappingData, runs: Mapping[str, MapRun], prov:
 
 
 def l1_figure(path: Path, runs: Mapping[str, MapRun], prov: Mapping[str, Any], kind: str = "verification") -> Path:
-    """L1 of every robot over the training steps for marginal, full-state, centralized and isolated."""
+    """L1 of every robot over the training steps for marginal, full-state, centralized and isolated.  The
+    y axes are zoomed to the steps after the first tenth of the run, where the methods differ by a few
+    hundredths (from 0.5, the uninformed map, the first checkpoints drop out of view)."""
     n = runs["marginal"].curves[kind]["l1"].shape[1]
     cols = 4
     rows = int(np.ceil((n + 1) / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 2.7 * rows), squeeze=False, sharex=True)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 2.8 * rows), squeeze=False, sharex=True)
+    steps = runs["marginal"].eval_steps
+    start = steps[-1] / 10
     for k in range(n + 1):
         ax = axes.ravel()[k]
+        shown = []
         for name, (label, color, ls) in METHODS.items():
             if name not in runs:
                 continue
             r = runs[name]
             y = r.curves[kind]["l1"][:, k] if k < n else r.curves[kind]["l1"].mean(axis=1)
             ax.plot(r.eval_steps, y, color=color, ls=ls, lw=1.1, label=label)
+            shown.append(y[np.asarray(r.eval_steps) >= start])
+        lo, hi = float(np.nanmin(np.concatenate(shown))), float(np.nanmax(np.concatenate(shown)))
+        pad = 0.08 * max(hi - lo, 1e-3)
+        ax.set_ylim(lo - pad, hi + pad)
         ax.set_title(f"robot {k}" if k < n else "mean over robots", fontsize=8)
         ax.grid(True, alpha=0.3)
         ax.tick_params(labelsize=6)
-        ax.set_ylim(0, 0.5)
+        if k % cols == 0:
+            ax.set_ylabel(f"L1 on the {kind} set", fontsize=7)
+        if k >= n + 1 - cols:
+            ax.set_xlabel("training step", fontsize=7)
+            ax.xaxis.set_tick_params(labelbottom=True)
     axes.ravel()[0].legend(fontsize=6)
     for ax in axes.ravel()[n + 1:]:
         ax.axis("off")
-    fig.suptitle(f"L1 error on each robot's {kind} set over the training steps", fontsize=9)
+    fig.suptitle(f"L1 error on each robot's {kind} set over the training steps (y axes zoomed to steps "
+                 f"≥ {start:,.0f}; every curve starts at 0.5)", fontsize=9)
     fig.tight_layout()
     return save(fig, path, prov)
 

@@ -92,7 +92,8 @@ def _edges(graph: str) -> int:
 
 def fig1_figure(path: Path, truth: np.ndarray, means: Mapping[str, np.ndarray], errors: Mapping[str, np.ndarray],
                 prov: Mapping[str, Any], title: str) -> Path:
-    """The paper's Fig. 1: mean trajectories per algorithm (top), error over time (bottom)."""
+    """The paper's Fig. 1: every agent's mean of its own position over the steps, one panel per algorithm
+    (top; true positions as squares), the error over time (bottom)."""
     algs = [a for a in means if a != "centralized"]
     fig = plt.figure(figsize=(3.2 * len(algs), 7.0))
     grid = fig.add_gridspec(2, len(algs), height_ratios=[1.0, 0.9])
@@ -109,6 +110,8 @@ def fig1_figure(path: Path, truth: np.ndarray, means: Mapping[str, np.ndarray], 
         ax.set_aspect("equal")
         ax.set_title(LABELS.get(a, a), fontsize=9)
         ax.tick_params(labelsize=7)
+        ax.set_xlabel("x", fontsize=8)
+        ax.set_ylabel("y" if k == 0 else "", fontsize=8)
     ax = fig.add_subplot(grid[1, :])
     for a, e in errors.items():
         st = _style(a)
@@ -118,7 +121,8 @@ def fig1_figure(path: Path, truth: np.ndarray, means: Mapping[str, np.ndarray], 
     ax.set_ylabel("mean error ‖μ_i − x_i‖")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8, ncol=3)
-    fig.suptitle(title, fontsize=10)
+    fig.suptitle(f"{title}\ntop: each agent's estimate of its own position over the steps, from the common "
+                 "prior mean (squares: the true positions); bottom: the error, mean over agents", fontsize=10)
     fig.tight_layout()
     return save(fig, path, prov)
 
@@ -143,10 +147,27 @@ def loglog_figure(path: Path, panels: Sequence[tuple[str, str, Mapping[str, tupl
     return save(fig, path, prov)
 
 
+#: the pareto figure's smallest gap (% of the centralized error) on its log axis; smaller gaps (0 where a
+#: method is exact: the complete graph, the causal floor with enough exchanges) are drawn on it
+GAP_FLOOR = 1e-3
+
+
+def _plain_log_ticks(axis, lo: float, hi: float) -> None:
+    """Log-axis ticks labelled as plain numbers, without minor labels (the default labels every minor
+    tick of an axis spanning less than a decade or two, and they overlap): at 1, 2 and 5 times the
+    powers of ten on an axis of up to two decades, at the powers of ten on a longer one."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0) if hi / max(lo, 1e-300) <= 100 else (1.0,)))
+    axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:,.0f}" if v >= 1 else f"{v:.10g}"))
+    axis.set_minor_formatter(NullFormatter())
+
+
 def pareto_figure(path: Path, cells: Cells, cfg: Config, prov: Mapping[str, Any]) -> Path:
     """Gap at T (% of the centralized error, mean over the noise levels) against payload bytes per agent
     per step: one panel per graph, one curve per method (more rounds continue a method's curve); the
-    causal floor drawn at the bytes of k marginal exchanges."""
+    causal floor drawn at the bytes of k marginal exchanges.  Gaps below :data:`GAP_FLOOR` are drawn on
+    it with an open marker, and the figure says so."""
     from .accuracy_grid import CAUSAL_LABELS, CAUSAL_ROUNDS, VARIANTS
     from .accuracy_report import rel_gap
 
@@ -159,27 +180,49 @@ def pareto_figure(path: Path, cells: Cells, cfg: Config, prov: Mapping[str, Any]
     rows = -(-ng // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.9 * rows), squeeze=False)
     colors = plt.cm.tab10(np.linspace(0, 1, 10))
+    clipped_any = False
+
+    def draw(ax, xs, ys, **style) -> bool:
+        ys = np.asarray(ys, dtype=float)
+        low = ys < GAP_FLOOR
+        ax.plot(xs, np.maximum(ys, GAP_FLOOR), **style)
+        if low.any():
+            ax.plot(np.asarray(xs)[low], np.full(int(low.sum()), GAP_FLOOR), ls="none", marker="v", ms=7,
+                    mfc="white", mec=style.get("color", "k"), zorder=4)
+        return bool(low.any())
+
     for k, g in enumerate(cfg.graphs):
         ax = axes[k // cols, k % cols]
+        clipped = False
         for m, (name, labels) in enumerate(methods.items()):
             pts = sorted((cells[(g, cfg.noises[0], a)].bytes,
                           100 * np.mean([rel_gap(cells, g, b, a) for b in cfg.noises])) for a in labels)
             xs, ys = zip(*pts, strict=True)
-            ax.plot(xs, np.maximum(ys, 1e-3), marker="o", ms=4, lw=1.2, color=colors[m % 10], label=name)
+            clipped |= draw(ax, xs, ys, marker="o", ms=4, lw=1.2, color=colors[m % 10], label=name)
         base = cells[(g, cfg.noises[0], "marginal")].bytes
         ys = [100 * np.mean([rel_gap(cells, g, b, lab) for b in cfg.noises]) for lab in CAUSAL_LABELS]
-        ax.plot([r * base for r in CAUSAL_ROUNDS], np.maximum(ys, 1e-3), "k--", marker="x", ms=5, lw=1.0,
-                label="causal floor (k exchanges)")
+        clipped |= draw(ax, [r * base for r in CAUSAL_ROUNDS], ys, ls="--", marker="x", ms=5, lw=1.0,
+                        color="k", label="causal floor (k exchanges)")
         ax.set_xscale("log")
         ax.set_yscale("log")
+        _plain_log_ticks(ax.xaxis, *ax.get_xlim())
+        _plain_log_ticks(ax.yaxis, *ax.get_ylim())
+        if clipped:
+            ax.axhline(GAP_FLOOR, color="0.6", lw=0.6, ls=":")
+        clipped_any |= clipped
         ax.grid(True, which="both", alpha=0.3)
         ax.set_title(f"{g} ({_edges(g)} edges)", fontsize=9)
         ax.set_xlabel("bytes per agent per step")
         ax.set_ylabel("gap at T, % of the centralized error")
     for k in range(ng, rows * cols):
         axes[k // cols, k % cols].axis("off")
-    axes[0, -1].legend(fontsize=6, loc="best")
+    handles, names = axes[0, -1].get_legend_handles_labels()
+    if clipped_any:
+        handles.append(plt.Line2D([], [], ls="none", marker="v", ms=7, mfc="white", mec="k"))
+        names.append(f"gap below {GAP_FLOOR:g} % (0: exact), drawn at {GAP_FLOOR:g} %")
     fig.suptitle(f"{cfg.agents} agents, T = {cfg.steps}, mean over b ∈ {{{', '.join(f'{b:g}' for b in cfg.noises)}}} "
-                 f"and {cfg.seeds} seeds", fontsize=10)
+                 f"and {cfg.seeds} seeds" + (f"; gaps below {GAP_FLOOR:g} % drawn at {GAP_FLOOR:g} % (open triangles)"
+                                              if clipped_any else ""), fontsize=10)
     fig.tight_layout()
+    fig.legend(handles, names, fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))  # beside, not on, the data
     return save(fig, path, prov)
