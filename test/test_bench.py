@@ -47,6 +47,23 @@ def test_parser_knows_every_subcommand() -> None:
         assert p.parse_args([name]).command == name
 
 
+def test_all_leaves_out_the_benchmarks_of_data_it_does_not_have(monkeypatch, capsys) -> None:
+    """``bench all`` without ``--data-dir`` and ``$DMSMD_DATA_DIR`` runs every other benchmark and says
+    that realdata is left out (instead of stopping there, before the benchmarks after it); with
+    ``--data-dir`` it passes the directory on."""
+    import dmsmd_ros.bench.__main__ as bench_main
+
+    ran: list[list[str]] = []
+    monkeypatch.setattr(bench_main, "run_one", lambda name, ns, argv, parent=None: ran.append(argv) or [])
+    monkeypatch.delenv("DMSMD_DATA_DIR", raising=False)
+    assert bench_main.main(["all"]) == 0
+    assert [a[0] for a in ran] == [n for n in SUBCOMMANDS if n != "realdata"]
+    assert "realdata: left out" in capsys.readouterr().err
+    ran.clear()
+    assert bench_main.main(["all", "--data-dir", "/some/dir"]) == 0
+    assert ["realdata", "--data-dir", "/some/dir"] in ran and len(ran) == len(SUBCOMMANDS)
+
+
 def test_accuracy_tiny(tmp_path: Path) -> None:
     assert main(["accuracy", "--out", str(tmp_path), "--quiet", "--graphs", "line", "complete", "--noises", "1", "10",
                  "--seeds", "2", "--steps", "30", "--tune-seeds", "1", "--alphas", "0.5", "1.0",

@@ -11,7 +11,8 @@ Subcommands (``--help`` on each for its options; defaults are the committed runs
     nonlinear       ranges and bearings by GVI against the batch MAP; options one at a time; n = 1000 throughput
     ros             steps/s of the single-process ROS driver (8, 50, 200 agents)
     robustness      hostile input: the plausibility bound on genuine traffic, what oversized messages cost
-    all             all of the above, one after the other
+    all             all of the above, one after the other (realdata only with --data-dir or
+                    $DMSMD_DATA_DIR: the Intel log is not part of the package)
 
 Example: ``bench communication`` (``bench accuracy --help`` for one subcommand's options).
 """
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 import time
 from pathlib import Path
@@ -39,6 +41,8 @@ SUBCOMMANDS = {
     "robustness": "robustness",
 }
 DEFAULT_OUT = provenance.REPO / "benchmarks"
+#: subcommands that read a recorded data set which is not part of the package (``--data-dir``)
+NEEDS_DATA = ("realdata",)
 
 
 def _module(name: str):
@@ -60,6 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("all", help="every subcommand with its defaults, one after the other")
     sp.add_argument("--out", type=Path, default=DEFAULT_OUT)
     sp.add_argument("--quiet", action="store_true")
+    sp.add_argument("--data-dir", type=Path, default=None, metavar="DIR",
+                    help="the directory of the recorded logs, for realdata (default $DMSMD_DATA_DIR; "
+                         "without either, realdata is left out)")
     return p
 
 
@@ -98,6 +105,13 @@ def _main(argv: list[str] | None) -> int:
     for name in SUBCOMMANDS:
         out = ["--out", str(ns.out)] if ns.out != DEFAULT_OUT else []
         sub_args = [name, *out, *(["--quiet"] if ns.quiet else [])]
+        if name in NEEDS_DATA:
+            if ns.data_dir is None and not os.environ.get("DMSMD_DATA_DIR"):
+                print(f"{name}: left out (no --data-dir and no $DMSMD_DATA_DIR: its log is not part of the package)",
+                      file=sys.stderr, flush=True)
+                continue
+            if ns.data_dir is not None:
+                sub_args += ["--data-dir", str(ns.data_dir)]
         run_one(name, build_parser().parse_args(sub_args), sub_args, parent=args)
     return 0
 
