@@ -7,13 +7,13 @@ VENV := .venv
 STAMP := $(VENV)/.installed
 SOURCES := $(shell find dmsmd_ros msg_schemas scenarios resource -type f -not -name '*.pyc') package.xml setup.py setup.cfg
 BUILT := install/dmsmd_ros/share/dmsmd_ros/package.xml
-# keep DDS on this host (README, "Several hosts" for the other case)
+# keep DDS on this host (docs/ros.md, "Several hosts" for the other case)
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
-# the wheels' packages live in the venv, which install/setup.bash leaves off AMENT_PREFIX_PATH (README)
+# the wheels' packages live in the venv, which install/setup.bash leaves off AMENT_PREFIX_PATH (README, "Your shell")
 ENV := source $(VENV)/bin/activate && source install/setup.bash && export AMENT_PREFIX_PATH="$$AMENT_PREFIX_PATH:$$VIRTUAL_ENV"
 RUN := install/dmsmd_ros/lib/dmsmd_ros
 
-.PHONY: venv build demo test lint bench clean
+.PHONY: venv build demo test test-core lint bench clean
 
 venv: $(STAMP)
 $(STAMP): requirements/wheels.txt
@@ -33,12 +33,17 @@ demo: build
 	$(ENV) && $(RUN)/simulate $(DEMO_ARGS)
 	@if [ -f runs/demo.mcap ] && [[ "$(DEMO_ARGS)" == *runs/demo.mcap* ]]; then $(ENV) && $(RUN)/report runs/demo.mcap --out runs/demo_report; fi
 
-# regenerate every table and figure under benchmarks/ (long: see benchmarks/README.md)
+# regenerate every table and figure under benchmarks/ (3-4 h on 2 cores: docs/benchmarks.md, "Run times")
 bench: build
 	$(ENV) && scripts/bench all
 
+# the whole suite: 25-50 min on 2 cores
 test: build
 	$(ENV) && python -m pytest -q test $(PYTEST_ARGS)
+
+# the ROS-free core tests alone (no build; what the CI also runs under numpy 1.26)
+test-core: $(STAMP)
+	PYTHONPATH=. $(VENV)/bin/python -m pytest -q test/test_core_*.py $(PYTEST_ARGS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check dmsmd_ros test scripts

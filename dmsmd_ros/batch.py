@@ -7,7 +7,7 @@ Examples::
     python -m dmsmd_ros.batch --scenario scenarios/uwb20.yaml --steps 500 --algorithm marginal --seed 1
     python -m dmsmd_ros.batch --mapping scenarios/office7.yaml     # the mapping example (its own options)
 
-The results file format is described in the README ("Results files", "Distributed mapping").
+The results file format is described in docs/formats.md and docs/mapping.md ("Results files").
 """
 
 from __future__ import annotations

@@ -89,7 +89,7 @@ positions:
 anchors: [0, 1, 2, 3]
 measurement: {model: bearing, sigma: 0.02}
 prior: {information: 0.01, anchor_information: 1000000.0, mean: centroid}
-# recommended for ranges and bearings (README, "Nonlinear measurements"): each likelihood counts 3 times,
+# recommended for ranges and bearings (docs/nonlinear.md): each likelihood counts 3 times,
 # ramped in over 100 steps
 step_size: {kind: ramp, a: 1.0, t0: 100.0}
 estimation: {likelihood_scale: 3}

@@ -6,7 +6,7 @@ wrong lengths and layouts, NaN/inf, asymmetric or indefinite information, variab
 agent does not hold, a sender that does not match the topic, stale and far-future steps,
 exact duplicates of messages already delivered, absurd magnitudes, empty messages and
 random bytes.  It never forges a well-formed message for a step the agent has not seen yet
-(that needs authentication, see the README's trust model).
+(that needs authentication, see docs/trust.md).
 """
 
 from __future__ import annotations

@@ -54,7 +54,7 @@ def test_centralized_equals_batch_least_squares(graph, n, step):
     np.testing.assert_allclose(mean(centralized.posterior(sc, z)), x, rtol=0, atol=1e-9)
 
 
-# documented tolerances (README, "Accuracy"): gap to the centralized mean after 1000 steps, noise b = 1
+# documented tolerances (docs/algorithms.md): gap to the centralized mean after 1000 steps, noise b = 1
 GAP_TOLERANCE = {"ring": 1e-2, "line": 2e-2, "geometric": 1e-2, "grid": 1e-2, "circulant_1_2": 1e-2}
 
 

@@ -1,7 +1,7 @@
 """Hostile scenario files: one clear error that names the key, in bounded time and memory.
 
 Each case is a file an attacker (or a typo) can hand to ``simulate``, ``agent`` or ``world``.
-The limits are those of :mod:`dmsmd_ros.core.limits` (README, "Failure behaviour").
+The limits are those of :mod:`dmsmd_ros.core.limits` (docs/failures.md).
 """
 
 from __future__ import annotations
@@ -16,7 +16,8 @@ import pytest
 from dmsmd_ros.core import limits, yamlio
 from dmsmd_ros.core.scenario import ScenarioError, load_scenario, make_scenario, scenario_from_dict
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+REPO = Path(__file__).resolve().parents[1]
+DOCUMENTS = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
 
 BASE = """dmsmd_scenario: 1
 name: small
@@ -139,12 +140,13 @@ def test_wrong_shapes_are_clear_errors():
 
 
 def _readme_yaml_blocks() -> list[str]:
-    return re.findall(r"```yaml\n(.*?)```", README.read_text(), flags=re.S)
+    return [b for doc in DOCUMENTS for b in re.findall(r"```yaml\n(.*?)```", doc.read_text(), flags=re.S)]
 
 
 def test_every_yaml_block_of_the_readme_loads():
+    """Every ```yaml block of the README and of ``docs/*.md`` loads, and a scenario example is valid."""
     blocks = _readme_yaml_blocks()
-    assert blocks
+    assert len(blocks) >= 2  # the scenario file's and the nonlinear measurement block (docs/formats.md, nonlinear.md)
     for text in blocks:
         data = yamlio.loads(text, "README block")
         if isinstance(data, dict) and "dmsmd_scenario" in data:

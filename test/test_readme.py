@@ -4,9 +4,10 @@ documentation cannot drift from the code.
 Every ```bash block of the README is listed in :data:`BLOCKS` by its first line: run (alone, or
 after the block it depends on), or skipped with the reason.  A block that is not listed fails the
 test: a new block is classified when it is written.  ros2cli is not on PyPI, so the blocks run with
-a stand-in ``ros2`` on the PATH that does what the README's two verbs do with the ament index:
-``ros2 run PKG EXE ARGS`` executes ``<prefix>/lib/PKG/EXE``, ``ros2 pkg prefix [--share] PKG``
-prints the prefix (or share directory).  Each block runs in ``bash -e`` in an empty directory (after
+the README's stand-in ``ros2`` (``scripts/ros2cli/ros2``) on the PATH, which does what the
+documentation's two verbs do with the ament index: ``ros2 run PKG EXE ARGS`` executes
+``<prefix>/lib/PKG/EXE``, ``ros2 pkg prefix [--share] PKG`` prints the prefix (or share directory).
+Each block runs in ``bash -e`` in an empty directory (after
 the block's ``before`` lines: what it expects to find there, such as the source tree's ``scenarios/``).
 """
 
@@ -31,24 +32,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 README = REPO / "README.md"
 DOCS = sorted((REPO / "docs").glob("*.md"))
 
-ROS2_STAND_IN = f"""#!{sys.executable}
-\"\"\"A stand-in for the ros2cli verbs the README uses (``ros2 run``, ``ros2 pkg prefix``).\"\"\"
-import os
-import sys
-
-from ament_index_python.packages import get_package_prefix, get_package_share_directory
-
-args = sys.argv[1:]
-if args[:1] == ["run"] and len(args) >= 3:
-    pkg, exe, rest = args[1], args[2], args[3:]
-    path = os.path.join(get_package_prefix(pkg), "lib", pkg, exe)
-    os.execv(path, [path, *rest])
-if args[:2] == ["pkg", "prefix"]:
-    names = [a for a in args[2:] if a != "--share"]
-    print(get_package_share_directory(names[0]) if "--share" in args else get_package_prefix(names[0]))
-    sys.exit(0)
-sys.exit("ros2 stand-in: only `ros2 run` and `ros2 pkg prefix` are here, not: ros2 " + " ".join(args))
-"""
+ROS2_STAND_IN = REPO / "scripts" / "ros2cli"  # the README's stand-in for ``ros2 run`` and ``ros2 pkg prefix``
 
 
 @dataclass(frozen=True)
@@ -75,14 +59,21 @@ RECORDER = "ros2 run dmsmd_ros recorder --ros-args -p output:=runs/ring.mcap -p 
 NETWORK = "for i in $(seq 0 7); do"
 NONLINEAR = "python -m dmsmd_ros.batch --scenario scenarios/uwb20.yaml --steps 500 --seed 1"
 SOURCE_SCENARIOS = f"cp -r {shlex.quote(str(REPO / 'scenarios'))} scenarios"  # paths as from the source tree
+MAPPING_EXAMPLE = ("ros2 run dmsmd_ros simulate --mapping scenarios/office_small.yaml --steps 5000 "
+                   "--record runs/office_small.mcap")
+# the clone as the README's "Your shell" expects it: its venv, its build, its scripts
+CLONE = "\n".join(f"ln -s {shlex.quote(str(REPO / d))} {d}" for d in (".venv", "install", "scripts"))
 SOURCE_TEST_DATA = f"mkdir -p test && cp -r {shlex.quote(str(REPO / 'test' / 'data'))} test/data"
 
 BLOCKS: dict[str, Run | Skip | Within] = {
     "make demo    # venv + ROS 2 Jazzy wheels + colcon build, then the default simulation (8-agent ring)": Skip(
         "builds its own .venv from PyPI (network) and `make test` runs this suite: the CI (.ci/run) runs both"),
     NETWORK: Within(RECORDER),  # the network that the recorder block records
-    'export AMENT_PREFIX_PATH="$AMENT_PREFIX_PATH:$VIRTUAL_ENV"': Run(
-        check="python -c \"from ament_index_python import get_package_prefix as g; print(g('geometry_msgs'))\""),
+    "source .venv/bin/activate                                   # Python 3.11 with the ROS 2 Jazzy wheels": Run(
+        before=CLONE,
+        check="test -d \"$(ros2 pkg prefix --share dmsmd_ros)/scenarios\"\n"
+              "ros2 run dmsmd_ros simulate --help | grep -q usage\n"
+              "python -c \"from ament_index_python import get_package_prefix as g; print(g('geometry_msgs'))\""),
     "ros2 run dmsmd_ros simulate                                   # the paper's 8-agent ring, 500 steps": Run(),
     "python -m dmsmd_ros.batch --agents 12 --graph geometric --noise 2 --steps 200 --algorithm marginal --seed 7":
         Run(),
@@ -98,11 +89,9 @@ BLOCKS: dict[str, Run | Skip | Within] = {
     "ros2 run dmsmd_ros simulate --mapping scenarios/office_small.yaml --steps 500         # 4 robots, one process":
         Run(before=SOURCE_SCENARIOS, check="test -s runs/office_small_report/maps_final.png\n"
             "test -f results/office_small_stream_marginal_seed0.npz"),
+    MAPPING_EXAMPLE: Run(before=SOURCE_SCENARIOS, timeout=900, check="test -s runs/office_small_report/maps_final.png"),
     "ros2 run dmsmd_ros mapping_world --ros-args -p scenario:=scenarios/office_small.yaml &": Run(
         before=SOURCE_SCENARIOS),
-    "python -m dmsmd_ros.bench realdata --data-dir DIR     # DIR/intel_lab/intel-corrected.log.gz; 15-35 min":
-        Skip("needs the Intel Research Lab log, which is not part of the package, and takes minutes; "
-             "test_realdata_bench.py runs the benchmark on the committed excerpt"),
     "python -m dmsmd_ros.batch --mapping scenarios/intel7.yaml --data-dir DIR                 # 7 robots, one pass":
         Skip("needs the Intel Research Lab log, which is not part of the package; the next block runs the same "
              "command on the committed excerpt, test_mapping_recorded.py runs it on hostile copies"),
@@ -140,13 +129,9 @@ def test_every_readme_block_is_run_or_skipped_with_a_reason():
 
 
 @pytest.fixture(scope="module")
-def shell_env(tmp_path_factory) -> dict[str, str]:
-    bindir = tmp_path_factory.mktemp("bin")
-    ros2 = bindir / "ros2"
-    ros2.write_text(ROS2_STAND_IN)
-    ros2.chmod(0o755)
+def shell_env() -> dict[str, str]:
     env = sourced_env()
-    env["PATH"] = f"{bindir}:{Path(sys.executable).parent}:{env.get('PATH', '')}"
+    env["PATH"] = f"{ROS2_STAND_IN}:{Path(sys.executable).parent}:{env.get('PATH', '')}"
     env.setdefault("VIRTUAL_ENV", sys.prefix)
     return env
 
@@ -200,5 +185,5 @@ def test_readme_block_runs(first, shell_env, tmp_path):
         assert (tmp_path / "runs" / "ring_report" / "summary.md").exists()
     if first == NONLINEAR:  # both runs, each with its ratio to the batch MAP
         assert len(re.findall(r"^ *marginal +\d", text, flags=re.M)) == 2 and text.count("error/MAP error") == 2, text
-    if first.startswith("export AMENT_PREFIX_PATH"):  # the wheels' packages are found
+    if first.startswith("source .venv/bin/activate"):  # the wheels' packages are found
         assert text.strip().splitlines()[-1] == shell_env["VIRTUAL_ENV"], text

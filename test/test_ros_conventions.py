@@ -1,4 +1,4 @@
-"""The package under ROS 2 conventions, checked with what rclpy gives (README, "Three ways to run it"):
+"""The package under ROS 2 conventions, checked with what rclpy gives (README, "Three ways to run it"; docs/ros.md):
 
 * namespaces: relative topic names under the node's namespace, ``-r __ns:=/x`` moves world, agents,
   recorder and the driver (graph API);

@@ -472,7 +472,7 @@ def test_a_signal_mid_run_finishes_the_file(tmp_path, sig):
     finally:
         if p.poll() is None:
             p.kill()
-    assert p.returncode == 0, (out, err)  # a stop by signal is a clean stop (README, "Signals")
+    assert p.returncode == 0, (out, err)  # a stop by signal is a clean stop (docs/ros.md, "Stopping")
     assert "Traceback" not in err and "FATAL" not in err and f"stopped by {sig.name}" in err, err
     data = path.read_bytes()
     assert data.endswith(MCAP_MAGIC)

@@ -1,4 +1,4 @@
-"""SIGINT and SIGTERM at random moments: every executable stops cleanly (README, "Signals").
+"""SIGINT and SIGTERM at random moments: every executable stops cleanly (docs/ros.md, "Stopping").
 
 A busy network of processes (world, the eight agents of the ring, a recorder) runs without an end;
 one of them at a time, chosen at random (seeded), gets SIGINT or SIGTERM at a random moment of its

@@ -11,7 +11,7 @@ options of the pooling algorithms run as :data:`VARIANTS` (readings, likelihood 
 rounds, weights), and the causal reference (:mod:`.causal`) gives the floor of any algorithm
 with k exchanges per step.  A long run on one graph measures how the gap shrinks with T.
 
-Per run: error at T and averaged over steps 1..T (DESIGN.md §4 ``error``), gap to
+Per run: error at T and averaged over steps 1..T (docs/design.md §4 ``error``), gap to
 the centralized mean at T, NEES of every non-anchor agent at T, and the error
 curve (for settling times).  :func:`aggregate` turns the runs into per-cell
 statistics (the cells and the grid's configuration: :mod:`.accuracy_grid`); :mod:`.accuracy_report`

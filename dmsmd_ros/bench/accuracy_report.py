@@ -305,9 +305,9 @@ def body(cells: Cells, cfg: Config, best: dict[tuple[str, float], dict[str, Any]
         "default prior (information 1e-2, anchor 1e6).",
         "",
         "The paper's text calls b an *information* value while the caption of its Fig. 2 calls it a noise "
-        "*variance*; we follow DESIGN.md (b is the covariance), so larger b means noisier measurements.",
+        "*variance*; we follow docs/design.md (b is the covariance), so larger b means noisier measurements.",
         "",
-        "- **error** = mean over agents of ‖agent i's mean of x_i − x_i‖ (DESIGN.md §4), at T and averaged over "
+        "- **error** = mean over agents of ‖agent i's mean of x_i − x_i‖ (docs/design.md §4), at T and averaged over "
         "steps 1..T (the paper's Fig. 2 caption says \"500-step average\", its text \"error at T = 500\": both are "
         "given).",
         "- **gap** = mean over agents of ‖agent i's mean of x_i − centralized mean of x_i‖ at T.",

@@ -39,7 +39,7 @@ from ..core.simulation import simulate
 from ..core.step_size import StepSize
 from . import provenance, stats
 
-#: the options every nonlinear run uses unless the ablation changes one (README, "Nonlinear measurements")
+#: the options every nonlinear run uses unless the ablation changes one (docs/nonlinear.md)
 DEFAULT_GVI = GviOptions(rule="spherical_radial", hessian="gauss_newton", iterations=3)
 #: each likelihood counts 3 times (SCALE_NOTE), ramped in over 100 steps: the exponent c alpha_t
 #: reaches 1 after 33 steps (the paper-scale ramp over 50 steps after 50), and 3 after 100
@@ -86,7 +86,7 @@ MAIN = (
     ("marginal_linearized", "marginal", {"gvi": replace(DEFAULT_GVI, rule="linearized")}),
     ("marginal_measurements", "marginal", {"pooling": pooling.CONSENSUS_ON_MEASUREMENTS}),
 )
-#: the marginal DMSMD variants the goals are reported for (label: what the README calls it)
+#: the marginal DMSMD variants the goals are reported for (label: what docs/nonlinear.md calls it)
 GOAL_VARIANTS = {"marginal": "default pooling (likelihood scale 3)", "marginal_c1": "likelihood scale 1 (the paper's)",
                  "marginal_measurements": "consensus on measurements"}
 #: the variant whose figures meet the goals or not: the default options
@@ -170,7 +170,7 @@ SCALE_NOTE = (
     "50, 100 and 150 steps on the 18 well-posed cells (marginal DMSMD, 10 seeds, T = 500; worst cell 1.09x, 1.08x "
     "and 1.10x the MAP of the 50-step ramp). The ablation rows say where they differ (the paper's explicit step: "
     "c = 1, constant step). The package's own default stays c = 1 (the paper's): a linear likelihood's update is "
-    "exact at any width, and these are the options the README recommends for ranges and bearings.")
+    "exact at any width, and these are the options docs/nonlinear.md recommends for ranges and bearings.")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

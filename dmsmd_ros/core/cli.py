@@ -62,7 +62,7 @@ def add_scenario_arguments(p: argparse.ArgumentParser, *, default_agents: int = 
     g.add_argument("--graph-seed", type=int, default=None, help="seed of the random graph (default: --seed)")
     g.add_argument("--prior-information", type=float, default=None, help="lambda0 of the weak prior")
     g.add_argument("--weights", default=None, choices=("metropolis", "sinkhorn", "fastest"),
-                   help="pooling weights (default metropolis; fastest: optimized for the graph, see README)")
+                   help="pooling weights (default metropolis; fastest: optimized for the graph, docs/algorithms.md)")
     g.add_argument(
         "--step-size", default=None, metavar="SPEC",
         help="'constant:A', 'robbins_monro:A,T0,KAPPA' (alpha_t = A/(t+T0)^KAPPA) or 'ramp:A,T0' "

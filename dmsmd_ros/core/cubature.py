@@ -1,4 +1,4 @@
-"""Cubature rules for Gaussian expectations ``E[f(x)]``, ``x ~ N(mu, Sigma)`` (DESIGN.md §8).
+"""Cubature rules for Gaussian expectations ``E[f(x)]``, ``x ~ N(mu, Sigma)`` (docs/design.md §8).
 
 A rule is a set of unit points ``xi_k`` and weights ``w_k`` for ``N(0, I_n)``;
 ``E[f(x)] ~ sum_k w_k f(mu + L xi_k)`` with ``L L^T = Sigma``.  The GVI update needs them for

@@ -1,4 +1,4 @@
-"""Diagonal Gaussians indexed by global variable id — the paper's Lemma ``dgvis`` (DESIGN.md §9).
+"""Diagonal Gaussians indexed by global variable id — the paper's Lemma ``dgvis`` (docs/design.md §9).
 
 A :class:`DiagGaussian` is ``N(mean, diag(info)^-1)`` over ``ids``, a strictly increasing
 array of global ids (the mapping example's feature ids).  Under a diagonal Gaussian the

@@ -1,10 +1,10 @@
-"""Gaussians in information form over an ordered list of variables (DESIGN.md §2).
+"""Gaussians in information form over an ordered list of variables (docs/design.md §2).
 
 A :class:`InfoGaussian` is ``(Lambda, eta)`` over ``var_ids``, each variable of
 dimension ``d``; the scalar layout is variable-major (variable ``var_ids[k]``
 occupies rows ``k*d .. k*d+d-1``).  ``mean = Lambda^-1 eta``.
 
-Every function here is one identity of DESIGN.md §2 / the paper's Algorithm 2:
+Every function here is one identity of docs/design.md §2 / the paper's Algorithm 2:
 
 * :func:`marginalize` — Schur complement (marginal on a subset),
 * :func:`edge_merge` — "replace my marginal on S by yours" (edge merging, eq. (m_mixed)),
@@ -188,7 +188,7 @@ def _unit_columns(dim: int, start: int, d: int) -> np.ndarray:
 
 
 def marginalize(g: InfoGaussian, keep: Sequence[int]) -> InfoGaussian:
-    """Marginal on ``keep`` (in that order): Schur complement (DESIGN.md §2).
+    """Marginal on ``keep`` (in that order): Schur complement (docs/design.md §2).
 
     ``Lambda_S = L_SS - L_SR L_RR^-1 L_RS``, ``eta_S = e_S - L_SR L_RR^-1 e_R``.
     """
@@ -216,7 +216,7 @@ def _rest_indices(var_ids: tuple[int, ...], keep: tuple[int, ...], d: int) -> np
 
 
 def edge_merge(own: InfoGaussian, incoming: InfoGaussian, own_marginal: InfoGaussian | None = None) -> InfoGaussian:
-    """Edge merging ``p~_ji = p_i(X_i \\ S | S) * p_ji(S)`` (DESIGN.md §3.3).
+    """Edge merging ``p~_ji = p_i(X_i \\ S | S) * p_ji(S)`` (docs/design.md §3.3).
 
     In information form: replace my own marginal on ``S`` by the neighbour's,
     ``Lambda~ = Lambda_i + E (Lambda_ji - Lambda_i|S) E^T`` (same for eta).
@@ -265,7 +265,7 @@ def merge_and_pool(
 
 
 def geometric_mean(gaussians: Sequence[InfoGaussian], weights: Sequence[float]) -> InfoGaussian:
-    """Weighted geometric pooling ``prod_j p_j^{w_j}`` with ``sum w = 1`` (DESIGN.md §2).
+    """Weighted geometric pooling ``prod_j p_j^{w_j}`` with ``sum w = 1`` (docs/design.md §2).
 
     ``Lambda = sum_j w_j Lambda_j``, ``eta = sum_j w_j eta_j``.
     """
@@ -304,7 +304,7 @@ def linear_gaussian_update(
     z: np.ndarray,
     alpha: float = 1.0,
 ) -> InfoGaussian:
-    """Tempered likelihood update for ``z = H x_S + v``, ``v ~ N(0, W^-1)`` (DESIGN.md §2).
+    """Tempered likelihood update for ``z = H x_S + v``, ``v ~ N(0, W^-1)`` (docs/design.md §2).
 
     ``Lambda += alpha H^T W H``, ``eta += alpha H^T W z`` on the variables
     ``var_ids`` (a subset of ``g.var_ids``); ``W`` is the noise *information*.

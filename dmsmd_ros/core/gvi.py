@@ -1,4 +1,4 @@
-"""The Gaussian variational (GVI) likelihood update — paper Sec. VII, DESIGN.md §8.
+"""The Gaussian variational (GVI) likelihood update — paper Sec. VII, docs/design.md §8.
 
 For a likelihood ``q(z | x)`` without a closed-form Bayes update, one step replaces
 the pooled Gaussian ``v = N(mu_v, Omega_v^-1)`` by

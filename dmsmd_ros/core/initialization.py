@@ -2,7 +2,7 @@
 
 ``prior: {mean: multilateration}`` places every free variable's prior at a position that the
 agents compute *before* the first GVI step, by message passing on the communication graph, from
-what each agent could know (DESIGN.md §3 "Prior", §8):
+what each agent could know (docs/design.md §3 "Prior", §8):
 
 * its **own** range measurements of its neighbours over the first ``steps`` steps, averaged
   (``range`` and ``range_bearing`` edges; ``relative`` edges give ``||z||``; bearing-only edges
@@ -34,7 +34,7 @@ agent: ``s_i`` = the refinement's whitened residual RMS of agent i's own measure
 ``SPREAD_FACTOR`` and the range noise, floored at ``SPREAD_FLOOR`` times the median measured
 range, and never less than the distance to a rival reflection.  The resolved prior puts
 information ``1 / s_i^2`` (never less than ``prior.information``)
-at the estimate: the expectations of the first GVI steps (paper eq. (gvi), DESIGN.md §8) are then
+at the estimate: the expectations of the first GVI steps (paper eq. (gvi), docs/design.md §8) are then
 taken over the region the initialization leaves open, not over a prior tens of metres wide, where
 they are meaningless for ranges of a few metres (benchmarks/nonlinear.md, "Initialization").  The
 measurements of the first ``steps`` steps (5 to 40) are thereby used twice, with at most ``1/s^2`` of

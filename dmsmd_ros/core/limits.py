@@ -1,8 +1,8 @@
 """The package's documented input limits — one place for every bound on what it reads.
 
 Every number a scenario file, a parameter or a received message gives the estimator
-is checked against these before anything is allocated or applied (README,
-"Failure behaviour").  They are wide for real use (positions in metres: a site
+is checked against these before anything is allocated or applied (docs/failures.md).
+They are wide for real use (positions in metres: a site
 of up to 1,000 km, noise standard deviations from 1 mm to 1 km) and narrow enough that no
 accepted input can overflow, underflow or make a Cholesky factorization fail.
 """

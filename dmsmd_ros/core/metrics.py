@@ -1,4 +1,4 @@
-"""Metrics (DESIGN.md §4) — the one module tests, nodes, reports and benchmarks use.
+"""Metrics (docs/design.md §4) — the one module tests, nodes, reports and benchmarks use.
 
 All take plain arrays, so they serve a :class:`~dmsmd_ros.core.simulation.SimulationResult`,
 a ROS run and a recording alike:

@@ -1,4 +1,4 @@
-"""Self-describing results files of the batch simulator (NumPy ``.npz``; README, "Results files").
+"""Self-describing results files of the batch simulator (NumPy ``.npz``; docs/formats.md, "Results files").
 
 Everything needed to recompute the exact posterior without this package is
 stored as plain arrays: the scenario as run (edges, weights, true positions,

@@ -2,7 +2,7 @@
 
 The public names of the scenario modules, importable from here: the model and its validation
 (:mod:`.scenario_model`, :mod:`.scenario_checks`), generated scenarios (:mod:`.scenario_builders`)
-and the YAML schema (:mod:`.scenario_yaml`, README "Scenario files"), which the ROS nodes read too.
+and the YAML schema (:mod:`.scenario_yaml`, docs/formats.md), which the ROS nodes read too.
 """
 
 from __future__ import annotations

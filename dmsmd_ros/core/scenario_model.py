@@ -2,10 +2,10 @@
 
 A :class:`Scenario` is immutable and validated on construction (:mod:`.scenario_checks`); every error
 is a :class:`~.scenario_checks.ScenarioError` whose message names the offending key.  It writes
-itself in the YAML schema (:meth:`Scenario.to_dict`, README "Scenario files"), which
+itself in the YAML schema (:meth:`Scenario.to_dict`, docs/formats.md), which
 :mod:`.scenario_yaml` reads back.
 
-Conventions (DESIGN.md §1): agents ``0..n-1``; ``N_i`` includes ``i``;
+Conventions (docs/design.md §1): agents ``0..n-1``; ``N_i`` includes ``i``;
 variables ``X_i = N_i`` unless overridden; shared set ``S_ij = X_i ∩ X_j``;
 noise ``R_ij`` is the *covariance* of agent i's measurement of j.
 """
@@ -54,7 +54,7 @@ def default_prior_mean(models: Sequence[str]) -> str:
 class Prior:
     """Initial beliefs: weak ``information * I`` at ``mean`` for every variable, and a
     strong ``anchor_information * I`` at the known position for an anchor's own
-    variable, held by the anchor agent (DESIGN.md §3, "Prior").
+    variable, held by the anchor agent (docs/design.md §3, "Prior").
 
     ``mean``: ``"auto"`` (the default: chosen from the measurement models by
     :func:`default_prior_mean`), ``"zero"`` (the origin), ``"centroid"`` (the anchors' centroid,

@@ -1,4 +1,4 @@
-"""The scenario file: the YAML schema (README, "Scenario files") read into a validated :class:`Scenario`.
+"""The scenario file: the YAML schema (docs/formats.md) read into a validated :class:`Scenario`.
 
 :func:`load_scenario` reads a file, :func:`scenario_from_yaml` text (a recording's attachment) and
 :func:`scenario_from_dict` the parsed mapping; every unknown key or invalid value is a
@@ -61,7 +61,7 @@ def _cov_from_yaml(value: Any, d: int, key: str) -> np.ndarray:
 
 
 def scenario_from_dict(data: Any) -> Scenario:
-    """Build and validate a scenario from the YAML schema (README, "Scenario files")."""
+    """Build and validate a scenario from the YAML schema (docs/formats.md)."""
     check_keys(data, _TOP_KEYS, "")
     version = data.get("dmsmd_scenario", FORMAT_VERSION)
     if version != FORMAT_VERSION:

@@ -3,7 +3,7 @@
 The per-agent step functions of :mod:`.algorithms.marginal` do small-matrix work per neighbour
 (a Schur complement per ``S_ij``, a scatter per merge, one per measurement).  On matrices of
 14 x 14 that is Python and numpy call overhead, not arithmetic.  This module computes exactly
-the same quantities (DESIGN.md §2, the paper's Algorithm 2) for all neighbours of one agent at
+the same quantities (docs/design.md §2, the paper's Algorithm 2) for all neighbours of one agent at
 once, with index arrays built once per :class:`~.algorithms.base.AgentContext`
 (:func:`marginal_plan`):
 

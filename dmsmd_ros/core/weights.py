@@ -1,4 +1,4 @@
-"""Doubly-stochastic pooling weights A (paper Assumption "dsmat", DESIGN.md §1).
+"""Doubly-stochastic pooling weights A (paper Assumption "dsmat", docs/design.md §1).
 
 ``A`` is symmetric, non-negative, rows and columns sum to one, and
 ``A_ij > 0`` exactly when ``j`` is ``i`` or a neighbour of ``i``.

@@ -1,4 +1,4 @@
-"""Self-describing results files of a mapping run (NumPy ``.npz``; README, "Distributed mapping").
+"""Self-describing results files of a mapping run (NumPy ``.npz``; docs/mapping.md).
 
 Everything needed to check the run without this package is stored as plain arrays: the
 scenario as run (YAML), the walls, feature points and kernel, every robot's trajectory,
@@ -37,7 +37,7 @@ def save_mapping_results(run: MapRun, data: MappingData, path: str | Path,
     man: dict[str, str] = {
         "format": f"format tag, {FORMAT!r}",
         "manifest": "this description (JSON)",
-        "scenario_yaml": "the mapping scenario as run (YAML schema of the README)",
+        "scenario_yaml": "the mapping scenario as run (YAML schema of docs/mapping.md)",
         "algorithm": "algorithm name", "seed": "data seed", "steps": "training steps T",
         "options_json": "estimation options that override the scenario's (JSON)",
         "summary_json": "final figures (JSON), as printed by the command",

@@ -2,7 +2,7 @@
 
 A :class:`MappingScenario` is immutable and validated on construction; every error is a
 :class:`~dmsmd_ros.core.scenario.ScenarioError` whose message names the key, and nothing
-is built from a file that fails.  The schema (README, "Distributed mapping")::
+is built from a file that fails.  The schema (docs/mapping.md)::
 
     dmsmd_mapping: 1
     name: office7
@@ -292,7 +292,7 @@ def _read_log(fmt: str, path: str, mtime_ns: int, size: int, sha: str | None, ma
 
 @dataclass(frozen=True)
 class EstimationSpec:
-    """Options of the estimators (README, "Distributed mapping"); ``passes`` (a data source only): run
+    """Options of the estimators (docs/mapping.md); ``passes`` (a data source only): run
     that many passes over the longest training stream instead of ``steps``."""
 
     steps: int = 100_000

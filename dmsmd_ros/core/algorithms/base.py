@@ -188,7 +188,7 @@ def _weak_prior(ctx: AgentContext, var_ids: Sequence[int]) -> tuple[np.ndarray, 
 
 
 def prior_over(ctx: AgentContext, var_ids: Sequence[int], *, owner_only: bool = True) -> InfoGaussian:
-    """The agent's prior over ``var_ids`` (DESIGN.md §3, "Prior").
+    """The agent's prior over ``var_ids`` (docs/design.md §3, "Prior").
 
     Weak ``information * I`` at the prior mean (``prior.mean``; with a resolved initialization,
     ``point_information[v] * I`` at ``points[v]``, :mod:`..initialization`) for every variable;

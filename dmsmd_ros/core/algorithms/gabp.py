@@ -1,4 +1,4 @@
-"""Gaussian belief propagation, standard form — a strong baseline (DESIGN.md §3.4).
+"""Gaussian belief propagation, standard form — a strong baseline (docs/design.md §3.4).
 
 The pairwise potential between i and j is the product of *both* agents'
 accumulated measurement factors, ``psi_ij = f_ij f_ji`` with

@@ -118,7 +118,7 @@ class MarginalState:
 
 def generate_messages(ctx: AgentContext, step: int, belief: InfoGaussian) -> dict[int, InfoGaussian]:
     """Message generation: the marginal of ``p_i`` on ``S_ij`` for each neighbour j (Schur
-    complements, DESIGN.md §2) — all of them from one batched factorization
+    complements, docs/design.md §2) — all of them from one batched factorization
     (:func:`dmsmd_ros.core.stacked.all_marginals`) when the belief has the agent's layout."""
     plan = stacked.marginal_plan(ctx)
     if belief.var_ids == plan.var_ids:

@@ -1,4 +1,4 @@
-"""Likelihood models, one module per model (DESIGN.md §7-§9).
+"""Likelihood models, one module per model (docs/design.md §7-§9).
 
 Each module owns its measurement function, its log-likelihood with gradient and
 Hessian, its seeded generator and its wire rows; the algorithms and the nodes ask a

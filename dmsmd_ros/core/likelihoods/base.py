@@ -1,4 +1,4 @@
-"""What every measurement model of agent i about neighbour j shares (DESIGN.md §1, §8).
+"""What every measurement model of agent i about neighbour j shares (docs/design.md §1, §8).
 
 A model measures ``z = h(x_i, x_j) + v``, ``v ~ N(0, R)`` with ``m = z_dim(d)`` components,
 so its log-likelihood and derivatives with respect to the stacked pair ``x = (x_i, x_j)``
@@ -70,7 +70,7 @@ class PairModel:
             r = np.where(mask, wrap_angle(r), r)
         return r
 
-    # ---- log-likelihood and its derivatives (DESIGN.md §8) -------------------------------
+    # ---- log-likelihood and its derivatives (docs/design.md §8) -------------------------------
     def log_likelihood(self, z: np.ndarray, w: np.ndarray, xi: np.ndarray, xj: np.ndarray) -> np.ndarray:
         """``-1/2 r^T W r`` (up to the constant), ``(...)``."""
         r = self.residual(z, self.predict(xi, xj))

@@ -1,4 +1,4 @@
-"""Bearing ``b_ij = atan2(dy, dx) + v``, ``v ~ N(0, sigma^2)`` — cameras (DESIGN.md §8).
+"""Bearing ``b_ij = atan2(dy, dx) + v``, ``v ~ N(0, sigma^2)`` — cameras (docs/design.md §8).
 
 The world-frame angle of ``delta = x_j - x_i`` (2-D); the residual is wrapped to (-pi, pi].
 With ``rho^2 = dx^2 + dy^2``: ``dh/d delta = [-dy, dx] / rho^2`` and

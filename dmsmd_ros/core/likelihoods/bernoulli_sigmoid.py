@@ -1,4 +1,4 @@
-"""Bernoulli–sigmoid likelihood (kernel logistic regression), its GVI expectations — DESIGN.md §9.
+"""Bernoulli–sigmoid likelihood (kernel logistic regression), its GVI expectations — docs/design.md §9.
 
 A labelled point ``z = (x, y)``, ``y in {0, 1}``, with features ``phi = Phi(x)`` and
 logit ``a = phi^T theta`` has (paper eq. (observation_model_sig))

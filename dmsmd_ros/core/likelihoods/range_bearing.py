@@ -1,6 +1,6 @@
 """Range and bearing ``z_ij = (||delta||, atan2(dy, dx)) + v``, ``v ~ N(0, diag(s_r^2, s_b^2))``.
 
-A camera with depth, or a lidar detection (DESIGN.md §8): the two rows of
+A camera with depth, or a lidar detection (docs/design.md §8): the two rows of
 :mod:`.ranges` and :mod:`.bearings` stacked; the bearing residual is wrapped to (-pi, pi].
 Together they give the relative position, so one anchor fixes the network.
 """

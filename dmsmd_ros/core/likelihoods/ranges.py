@@ -1,4 +1,4 @@
-"""Range ``r_ij = ||x_j - x_i|| + v``, ``v ~ N(0, sigma^2)`` — UWB radios (DESIGN.md §8).
+"""Range ``r_ij = ||x_j - x_i|| + v``, ``v ~ N(0, sigma^2)`` — UWB radios (docs/design.md §8).
 
 With ``delta = x_j - x_i``, ``rho = ||delta||`` and ``u = delta / rho``:
 ``dh/d(x_i, x_j) = [-u^T, u^T]`` and ``d2h/d delta^2 = (I - u u^T) / rho``, which on the pair is

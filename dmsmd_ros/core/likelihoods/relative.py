@@ -1,6 +1,6 @@
 """Relative position ``z_ij = x_j - x_i + v``, ``v ~ N(0, R_ij)`` — the package's linear model.
 
-"Where neighbour j is, seen from i" (DESIGN.md §1, the one convention of the package).
+"Where neighbour j is, seen from i" (docs/design.md §1, the one convention of the package).
 Over the stacked pair ``(x_i, x_j)`` the Jacobian is ``H = [-I, I]``, so the Bayes update is
 closed form (:func:`~dmsmd_ros.core.gaussian.linear_gaussian_update`); through GVI it gives
 the same result (the expectations of a linear model are exact for every cubature rule).

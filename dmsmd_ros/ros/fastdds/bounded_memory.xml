@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
-  dmsmd_ros: an opt-in Fast DDS profile for agents exposed to untrusted publishers (README, "Failure behaviour").
+  dmsmd_ros: an opt-in Fast DDS profile for agents exposed to untrusted publishers (docs/failures.md).
 
   rmw_fastrtps keeps each reader-history slot at the largest sample it ever held
   (PREALLOCATED_WITH_REALLOC): after a burst of oversized messages an agent keeps that memory

@@ -1,4 +1,4 @@
-"""QoS profiles of the dmsmd topics (README, "Topics").
+"""QoS profiles of the dmsmd topics (docs/ros.md, "Topics").
 
 Marginals and measurements are reliable with a bounded history deep enough for
 the synchronous pipeline; ``best_effort`` is available for lossy-link tests.

@@ -1,4 +1,4 @@
-"""Topic names — one scheme for every dmsmd topic (README, "Topics").
+"""Topic names — one scheme for every dmsmd topic (docs/ros.md, "Topics").
 
 The nodes create their topics as *relative* names, so a topic lives under the node's
 namespace (``/dmsmd`` unless remapped with ``--ros-args -r __ns:=/x``, or set by a launch file)::
@@ -11,7 +11,7 @@ namespace (``/dmsmd`` unless remapped with ``--ros-args -r __ns:=/x``, or set by
     world/status            diagnostic_msgs/DiagnosticArray     world heartbeat
     viz/markers             visualization_msgs/MarkerArray      ellipses and truth (recorder)
 
-The mapping robots (``mapper``, ``mapping_world``; README, "Distributed mapping with ROS")::
+The mapping robots (``mapper``, ``mapping_world``; docs/mapping.md, "With ROS")::
 
     robot_<i>/scan          sensor_msgs/LaserScan               world (or the robot) -> mapper i
     robot_<i>/scan_points   sensor_msgs/PointCloud2             world: the scan's returns (frame map), for viewers

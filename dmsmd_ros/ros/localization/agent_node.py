@@ -1,6 +1,6 @@
 """The ``agent`` executable: one rclpy node per agent, calling the core's step functions.
 
-Data flow of one synchronous step (DESIGN.md §7): the world publishes
+Data flow of one synchronous step (docs/design.md §7): the world publishes
 measurements(t) -> the agent holds every active neighbour's message(t) ->
 ``algorithm.step`` (edge merging -> geometric pooling -> likelihood update) ->
 the agent publishes its messages(t+1), its estimate and (every

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-# keep DDS discovery on this host unless the user chose otherwise (README, "Several hosts")
+# keep DDS discovery on this host unless the user chose otherwise (docs/ros.md, "Several hosts")
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 import rclpy

@@ -1,7 +1,7 @@
 """The ``mapper`` executable: one mapping robot as an rclpy node, calling the core's marginal DGVI step functions.
 
 Inputs are what a robot publishes: its ``sensor_msgs/LaserScan`` and its pose as
-``geometry_msgs/PoseStamped`` in the ``map`` frame (README, "Distributed mapping with ROS").
+``geometry_msgs/PoseStamped`` in the ``map`` frame (docs/mapping.md, "With ROS").
 A scan is paired with the pose of the same stamp (within ``pose_tolerance``); the pair becomes
 labelled points by :func:`dmsmd_ros.mapping.lidar.scan_to_points` (free points evenly spaced:
 :mod:`dmsmd_ros.mapping.stream`), appended to the robot's point queue in stamp order.

@@ -17,7 +17,7 @@ more than the recording itself) and hands them to the file's writer: a child pro
 msg_schemas/markers.md) at ``marker_rate`` Hz to the file and to ``<ns>/viz/markers``, and
 stores the scenario in the file, so a recording is self-contained.
 
-The file follows the ros2 MCAP profile as rosbag2 Jazzy writes it (README, "Recording and
+The file follows the ros2 MCAP profile as rosbag2 Jazzy writes it (docs/recording.md; "Recording and
 reports"): profile ``ros2``; schemas ``ros2msg`` with the full definition text
 (:mod:`.schemas`); message encoding ``cdr``; channel metadata ``offered_qos_profiles`` and
 ``topic_type_hash``; log time = DDS reception time and publish time = DDS source time, in ns

@@ -31,7 +31,7 @@ from collections.abc import Callable, Iterable
 from functools import lru_cache
 from pathlib import Path
 
-#: the message type of every recorded topic role (README, "Topics"; msg_schemas/)
+#: the message type of every recorded topic role (docs/ros.md, "Topics"; msg_schemas/)
 ROLE_TYPES: dict[str, str] = {
     "marginal": "std_msgs/msg/Float64MultiArray",
     "measurements": "std_msgs/msg/Float64MultiArray",
