@@ -41,9 +41,9 @@ bench: build
 test: build
 	$(ENV) && python -m pytest -q test $(PYTEST_ARGS)
 
-# the ROS-free core tests alone (no build; what the CI also runs under numpy 1.26)
+# the fast tier: the ROS-free core tests without those marked slow (no build needed)
 test-core: $(STAMP)
-	PYTHONPATH=. $(VENV)/bin/python -m pytest -q test/test_core_*.py $(PYTEST_ARGS)
+	PYTHONPATH=. $(VENV)/bin/python -m pytest -q -m "not slow" test/test_core_*.py $(PYTEST_ARGS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check dmsmd_ros test scripts

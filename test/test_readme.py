@@ -83,7 +83,8 @@ BLOCKS: dict[str, Run | Skip | Within] = {
     NONLINEAR: Run(before=SOURCE_SCENARIOS, check="test -f results/uwb20_marginal_seed1.npz"),
     "ros2 run dmsmd_ros simulate --scenario uwb20 --steps 200 --record runs/uwb20.mcap": Run(
         check="test -s runs/uwb20_report/error.png && grep -q 'batch MAP' runs/uwb20_report/summary.md"),
-    "python -m dmsmd_ros.batch --mapping scenarios/office7.yaml                          # marginal DGVI, 100k steps":
+    "python -m dmsmd_ros.batch --mapping scenarios/office7.yaml                          "
+    "# marginal DGVI, 100k steps: 1-4 min":
         Skip("long: runs of 100k and 20k steps on the 7-robot office and the benchmark of every mapping method; "
              "test_mapping_bench.py runs the batch and the benchmark on a tiny scenario"),
     "ros2 run dmsmd_ros simulate --mapping scenarios/office_small.yaml --steps 500         # 4 robots, one process":

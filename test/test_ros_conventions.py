@@ -25,7 +25,7 @@ import rclpy
 import yaml
 from rclpy.parameter import Parameter
 from ros_probe import Probe
-from rosutil import executable, sourced_env, unique_namespace
+from rosutil import EXECUTABLES, INSTALL, ensure_install, executable, sourced_env, unique_namespace
 
 from dmsmd_ros.core.scenario import make_scenario, save_scenario
 from dmsmd_ros.ros.conventions import rosargs
@@ -523,3 +523,18 @@ def test_a_late_subscriber_gets_the_world_heartbeat_with_its_seed(context):
     world.destroy_node()
     assert got and got[0]["seed"] == "41" and got[0]["published"] == "0", got
     assert offered == [rclpy.qos.DurabilityPolicy.TRANSIENT_LOCAL]
+
+
+def test_an_executable_in_an_unsourced_shell_says_what_to_source(tmp_path):
+    """Started in a new shell without ``source install/setup.bash`` (no PYTHONPATH, no AMENT_PREFIX_PATH),
+    every installed executable prints one line that says what to source and exits 2, without a traceback
+    (setuptools' own wrapper failed with PackageNotFoundError)."""
+    ensure_install()
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "LANG": "C.UTF-8"}
+    for name in EXECUTABLES:
+        p = subprocess.run([str(INSTALL / "dmsmd_ros" / "lib" / "dmsmd_ros" / name), "--help"], env=env,
+                           cwd=tmp_path, capture_output=True, text=True, timeout=120)
+        lines = p.stderr.strip().splitlines()
+        assert p.returncode == 2 and not p.stdout, (name, p.returncode, p.stdout, p.stderr)
+        assert len(lines) == 1 and lines[0].startswith(f"error: {name}: "), (name, p.stderr)
+        assert "source install/setup.bash" in lines[0], (name, p.stderr)
