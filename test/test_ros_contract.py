@@ -25,10 +25,15 @@ def test_package_prefix_is_found_only_with_the_install_sourced():
     assert "PackageNotFoundError" in out.stderr or "AMENT_PREFIX_PATH" in out.stderr
 
 
+def _setup_executables() -> list[str]:
+    """The executables setup.py declares (its EXECUTABLES table: ``"name": "module:function",``)."""
+    return [line.split(":")[0].strip().strip('"') for line in (REPO / "setup.py").read_text().splitlines()
+            if line.startswith('    "') and '": "dmsmd_ros.' in line]
+
+
 def test_every_console_script_is_one_executable_under_lib():
     env = sourced_env()
-    scripts = [line.split("=")[0].strip().strip('"')
-               for line in (REPO / "setup.py").read_text().splitlines() if " = dmsmd_ros." in line]
+    scripts = _setup_executables()
     assert set(scripts) <= set(EXECUTABLES) and {"agent", "world", "simulate"} <= set(scripts)
     lib = Path(executable("agent", env)).parent
     for name in scripts:
@@ -61,3 +66,18 @@ def test_node_executables_stop_on_bad_parameters(name, args, message):
     assert out.returncode == 2
     assert message in out.stderr
     assert "Traceback" not in out.stderr
+
+
+def test_an_executable_in_a_shell_without_the_install_says_what_to_source():
+    """A new shell (no venv activated, install/setup.bash not sourced): one line, exit 2, no traceback."""
+    scripts = _setup_executables()
+    assert len(scripts) == len(EXECUTABLES)
+    lib = Path(executable("agent", sourced_env())).parent
+    bare = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/"), "LANG": "C.UTF-8"}
+    for name in scripts:
+        out = subprocess.run([str(lib / name), "--help"], env=bare, capture_output=True, text=True, cwd="/",
+                             timeout=120)
+        assert out.returncode == 2, (name, out.stdout, out.stderr)
+        lines = out.stderr.splitlines()
+        assert len(lines) == 1 and "source install/setup.bash" in lines[0], (name, out.stderr)
+        assert out.stdout == "", name
