@@ -35,6 +35,8 @@ from dmsmd_ros.ros.interfaces import topics
 from dmsmd_ros.ros.localization.agent_node import AgentNode
 from dmsmd_ros.ros.localization.configuration import AGENT_PARAMETERS
 from dmsmd_ros.ros.localization.world_node import WORLD_PARAMETERS
+from dmsmd_ros.ros.mapping.mapper_node import MAPPER_PARAMETERS
+from dmsmd_ros.ros.mapping.mapping_world_node import MAPPING_WORLD_PARAMETERS
 from dmsmd_ros.ros.network.driver_loop import _progress
 from dmsmd_ros.ros.recording.recorder import RECORDER_PARAMETERS
 
@@ -246,7 +248,8 @@ def test_progress_is_a_line_of_its_own_when_not_a_terminal(tmp_path):
 # --help
 
 
-NODE_TABLES = {"agent": AGENT_PARAMETERS, "world": WORLD_PARAMETERS, "recorder": RECORDER_PARAMETERS}
+NODE_TABLES = {"agent": AGENT_PARAMETERS, "world": WORLD_PARAMETERS, "recorder": RECORDER_PARAMETERS,
+               "mapper": MAPPER_PARAMETERS, "mapping_world": MAPPING_WORLD_PARAMETERS}
 # run the installed script with rclpy unable to start: --help must not need it
 NO_ROS = ("import runpy, sys\n"
           "import rclpy.context, rclpy.node\n"
@@ -259,7 +262,8 @@ NO_ROS = ("import runpy, sys\n"
 
 
 @pytest.mark.parametrize("name, flag", [("agent", "--help"), ("agent", "-h"), ("world", "--help"), ("world", "-h"),
-                                        ("recorder", "--help"), ("recorder", "-h"), ("simulate", "--help"),
+                                        ("recorder", "--help"), ("recorder", "-h"), ("mapper", "--help"),
+                                        ("mapper", "-h"), ("mapping_world", "--help"), ("simulate", "--help"),
                                         ("batch", "--help"), ("report", "--help"), ("bench", "-h")])
 def test_every_executable_answers_help_without_starting_ros(tmp_path, name, flag):
     env = sourced_env()

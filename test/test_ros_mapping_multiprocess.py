@@ -3,6 +3,8 @@ a robot killed mid-run is dropped by its neighbours, and rejoins when restarted.
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from map_listen import MapListener
@@ -57,8 +59,19 @@ def test_mapper_processes_match_the_batch_run(tmp_path):
     finally:
         stop([world, *mappers])
         listener.close()
+    assert world.returncode == 0
     assert all(s["rejected_total"] == "0" and s.get("timeouts", "0") == "0" for s in listener.status.values())
     batch = engine.simulate(streamed_data(sc), "marginal", steps, path="robots", eval_every=steps)
+    # every executable ends with its summary: the mappers with their steps and the L1 of their map on the
+    # verification points the world published (the batch's L1 of the same belief), the world stopped by SIGTERM
+    for i, m in enumerate(mappers):
+        last = m.log_path.read_text().strip().splitlines()[-1]
+        got = re.search(rf"mapper {i}: step {steps} of {steps}, .*, L1 ([0-9.]+) on its (\d+) verification points; "
+                        r"done$", last)
+        assert got, last
+        assert float(got.group(1)) == pytest.approx(batch.final_scores["verification"][i]["l1"], abs=1e-4)
+    last = world.log_path.read_text().strip().splitlines()[-1]
+    assert re.search(r"mapping world: \d+ scans published to 4 robots .*; stopped by SIGTERM$", last), last
     lay = sc.layout
     # the last marginal robot i sent to j is its belief after the last step, on S_ij
     for i in range(n):

@@ -6,9 +6,10 @@ life, from the moment it handles signals (``SigCgt`` in ``/proc/<pid>/status``, 
 second after the process starts) up to a few seconds later: during its imports, rclpy's init, the
 node's creation, the start-up wait or its steps in the running network; now and then a second
 signal follows while it stops.  Each must exit 0 (the code of a stop by signal) with no traceback,
-no FATAL line and no RCLError, its last log line the node's summary ending in ``stopped by SIG...``,
-and the recorder's file complete; then it is restarted and the network goes on.  Then runs of
-``simulate --record`` get a signal each, the same way.
+no FATAL line and no RCLError, its last log line the node's summary ending in ``stopped by SIG...``
+(or, during its imports, the one line that says nothing was run), and the recorder's file complete;
+then it is restarted and the network goes on.  Then runs of ``simulate --record`` get a signal each,
+the same way; and every ROS executable gets SIGTERM at fixed delays after its launch.
 """
 
 from __future__ import annotations
@@ -159,7 +160,10 @@ def test_signals_at_random_moments_in_a_busy_network(tmp_path):
             last = _last_line(text)
             signalled.append((name, last))
             assert re.search(r"; stopped by SIG(INT|TERM)$", last), (name, text[-3000:])
-            if name == "recorder":
+            exe = "recorder" if name == "recorder" else "world" if name == "world" else "agent"
+            if last.startswith(f"{exe}: nothing was run"):  # during its imports: no node, no file
+                assert p.file is None or not p.file.exists(), last
+            elif name == "recorder":
                 assert "complete" in last and _complete(p.file), last
             elif name == "world":
                 assert last.split("]: ", 1)[-1].startswith("world: "), last
@@ -220,3 +224,86 @@ def test_an_offline_tool_is_interrupted_with_one_line(tmp_path, sig):
     text = p.text()
     assert "interrupted" in text and "Traceback" not in text, text
     assert not (tmp_path / "r.npz").exists()
+
+
+#: SIGTERM this long after the launch (never before the process handles it: the interpreter's own start-up,
+#: before the first line of the script, cannot handle a signal), and once more a moment after the node's
+#: start line (None: however long the start-up took on this machine)
+LAUNCH_DELAYS = (0.3, 1.5, None)
+AFTER_START_LINE = 0.5
+
+
+def _launch_cases(env: dict[str, str]) -> dict[str, tuple[list[str], str, str]]:
+    """executable -> (command, its node's start line, how its node's last line starts)."""
+    office = "scenarios/office_small.yaml"
+    return {
+        "agent": ([executable("agent", env), "--ros-args", "-p", "scenario:=ring8", "-p", "agent_id:=0"],
+                  "agent 0/8:", "agent 0: step"),
+        "world": ([executable("world", env), "--ros-args", "-p", "scenario:=ring8"], "world: 8 agents", "world: "),
+        "recorder": ([executable("recorder", env), "--ros-args", "-p", "scenario:=ring8"], "recording ", "recorded "),
+        "simulate": ([executable("simulate", env), "--steps", "100000", "--no-progress"], "recording ",
+                     "stopped by SIG"),
+        "mapper": ([executable("mapper", env), "--ros-args", "-p", f"scenario:={office}", "-p", "robot_id:=0"],
+                   "mapper 0/4:", "mapper 0: step"),
+        "mapping_world": ([executable("mapping_world", env), "--ros-args", "-p", f"scenario:={office}"],
+                          "mapping world: 4 robots", "mapping world: "),
+    }
+
+
+def test_sigterm_soon_after_launch_stops_every_executable_cleanly(tmp_path):
+    """SIGTERM at fixed delays after the launch (during the imports, rclpy's init, the node's creation or its
+    first seconds): exit 0, no traceback, and a last line that says the stop: the node's own summary, or the
+    one line of an executable stopped before any node existed."""
+    from rosutil import REPO
+
+    env = sourced_env()
+    phases: dict[str, list[str]] = {}
+    for name, (cmd, start_line, node_line) in _launch_cases(env).items():
+        for k, delay in enumerate(LAUNCH_DELAYS):
+            ns = unique_namespace("launch")
+            extra = ["--namespace", ns] if name == "simulate" else ["-r", f"__ns:={ns}"]
+            out = tmp_path / f"{name}_{k}.mcap"
+            args = cmd + extra + (["-p", f"output:={out}"] if name == "recorder" else [])
+            if name == "simulate":
+                args += ["--record", str(out)]
+            log = tmp_path / f"{name}_{k}.log"
+            with open(log, "w") as f:
+                launched = time.monotonic()
+                proc = subprocess.Popen(args, env=env, stdout=f, stderr=subprocess.STDOUT, text=True, cwd=REPO,
+                                        preexec_fn=_default_sigint)
+                while not _handles_signals(proc.pid):
+                    assert proc.poll() is None, log.read_text()
+                    time.sleep(0.002)
+                if delay is None:
+                    while start_line not in log.read_text():
+                        assert proc.poll() is None, log.read_text()
+                        time.sleep(0.01)
+                    time.sleep(AFTER_START_LINE)
+                else:
+                    time.sleep(max(0.0, delay - (time.monotonic() - launched)))
+                assert proc.poll() is None, log.read_text()
+                proc.send_signal(signal.SIGTERM)
+                try:
+                    code = proc.wait(timeout=60)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    raise AssertionError(f"{name} did not stop {delay} s after launch:\n{log.read_text()}") from None
+            text = log.read_text()
+            last = _last_line(text)
+            assert code == 0, (name, delay, code, text[-3000:])
+            assert not any(b in text for b in BAD), (name, delay, text[-3000:])
+            assert re.search(r"stopped by SIGTERM", last), (name, delay, text[-3000:])
+            if last.startswith(f"{name}: nothing was run"):
+                assert delay is not None, (name, text[-3000:])
+                phases.setdefault(name, []).append(f"{delay}: loading")
+                assert not out.exists(), (name, out)  # nothing was started, no file was made
+                continue
+            phases.setdefault(name, []).append(f"{delay or 'after the start line'}: node")
+            if name == "simulate":
+                assert re.search(r"stopped by SIGTERM after \d+ of 100000 steps", text), text[-3000:]
+            else:
+                assert last.split("]: ", 1)[-1].startswith((node_line, f"{name}: the node was not completed")), (
+                    name, delay, text[-3000:])
+            if name in ("recorder", "simulate") and out.exists():
+                assert _complete(out), (name, delay, text[-3000:])
+    print(f"phase of each signal: {phases}")

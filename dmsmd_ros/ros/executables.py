@@ -2,7 +2,8 @@
 
 Each installs the SIGINT / SIGTERM handling of :mod:`.conventions.stop` first, before numpy, scipy and
 rclpy are imported (a second or more on a loaded machine), so that a signal at any moment of
-the start-up is a clean stop too, then runs the executable's ``main``.
+the start-up is a clean stop too, then runs the executable's ``main``: a signal while the modules
+load ends the start-up at once, with one line (:func:`.conventions.stop.run_loading`).
 """
 
 from __future__ import annotations
@@ -12,30 +13,29 @@ import importlib
 from .conventions import stop
 
 
-def _run(module: str, args: list[str] | None) -> int:
-    stop.install()
-    return stop.run(importlib.import_module(f"{__package__}.{module}").main, args)
+def _run(name: str, module: str, args: list[str] | None) -> int:
+    return stop.run_loading(name, lambda: importlib.import_module(f"{__package__}.{module}").main, args)
 
 
 def agent(args: list[str] | None = None) -> int:
-    return _run("localization.agent_node", args)
+    return _run("agent", "localization.agent_node", args)
 
 
 def world(args: list[str] | None = None) -> int:
-    return _run("localization.world_node", args)
+    return _run("world", "localization.world_node", args)
 
 
 def mapper(args: list[str] | None = None) -> int:
-    return _run("mapping.mapper_node", args)
+    return _run("mapper", "mapping.mapper_node", args)
 
 
 def mapping_world(args: list[str] | None = None) -> int:
-    return _run("mapping.mapping_world_node", args)
+    return _run("mapping_world", "mapping.mapping_world_node", args)
 
 
 def recorder(args: list[str] | None = None) -> int:
-    return _run("recording.recorder", args)
+    return _run("recorder", "recording.recorder", args)
 
 
 def simulate(args: list[str] | None = None) -> int:
-    return _run("simulate", args)
+    return _run("simulate", "simulate", args)

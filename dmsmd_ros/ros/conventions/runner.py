@@ -16,6 +16,7 @@ from rclpy.exceptions import (
     ParameterException,
 )
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.logging import get_logger
 from rclpy.node import Node
 
 from . import exit_timer, stop
@@ -90,6 +91,10 @@ class _TeardownGuard:
             self._native.cancel()
 
 
+def _program() -> str:
+    return os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else "dmsmd_ros"
+
+
 def stop_reason(done: bool) -> str:
     """Why the spin loop ended, for the last log line."""
     if stop.STOP.requested:
@@ -116,6 +121,11 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, *, exit
         print(f"error: {exc}", file=sys.stderr)
         rclpy.try_shutdown()
         return 2
+    except KeyboardInterrupt:  # stop.poll() while the node was being made (a map's features)
+        get_logger(_program()).info(f"{_program()}: the node was not completed (the signal came while it was being "
+                                    f"created); {stop_reason(False)}")
+        rclpy.try_shutdown()
+        return stop.EXIT_STOPPED
     # one node per process: the SingleThreadedExecutor is fast enough, and rclpy's experimental
     # EventsExecutor was seen spinning on QoS events after its peers exited (kept for the driver)
     executor = make_executor(default="single")

@@ -11,20 +11,34 @@ in order (the recording finished, the nodes destroyed, one last log line) and ex
 :data:`EXIT_STOPPED`.  Further signals during that shutdown are counted and ignored; SIGKILL
 remains for a stop that must not wait.
 
-This module imports nothing heavy: it runs before the rest of the package is loaded.
+Start-up is polled too.  While an executable is still *loading* (importing numpy, scipy and
+rclpy, reading its arguments and scenario: seconds on a loaded machine, before any ROS object
+exists) the first signal raises :class:`StoppedWhileLoading` from the handler, which abandons the
+loading at once (:func:`loading`; the console entry points turn it into one line and exit code
+:data:`EXIT_STOPPED`).  Loading ends where rclpy is initialised (:func:`rclpy_init_options`, which
+every executable calls right before ``rclpy.init``); from there on the flag is polled: by the spin
+loops, and by the long parts of creating the nodes (:func:`poll`, which raises KeyboardInterrupt).
+
+This module imports nothing heavy (not even ``typing``): it runs before the rest of the package is loaded.
 """
 
 from __future__ import annotations
 
 import signal
+import sys
 from collections.abc import Callable
-from typing import Any
 
 #: the exit code of every executable that was stopped by SIGINT or SIGTERM after a clean shutdown
 #: (as rclcpp nodes and ``ros2 bag record`` do; ``ros2 launch`` reports it as "finished cleanly")
 EXIT_STOPPED = 0
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class StoppedWhileLoading(BaseException):
+    """A stop signal came while the executable was loading (:func:`loading`): nothing of ROS exists
+    yet, so there is nothing to shut down.  (A BaseException, so that no ``except Exception`` on the
+    way swallows it.)"""
 
 
 class StopRequest:
@@ -34,15 +48,19 @@ class StopRequest:
         self.signal: int | None = None
         self.count = 0
         self.installed = False
+        self.loading = False  # the first signal raises StoppedWhileLoading (see loading())
 
     @property
     def requested(self) -> bool:
         return self.signal is not None
 
-    def handle(self, signum: int, frame: Any = None) -> None:
+    def handle(self, signum: int, frame: object = None) -> None:
         self.count += 1
         if self.signal is None:
             self.signal = signum
+            if self.loading:
+                self.loading = False
+                raise StoppedWhileLoading(signum)
 
     @property
     def name(self) -> str:
@@ -85,8 +103,48 @@ def run(main: Callable[[list[str] | None], int], args: list[str] | None = None) 
         ignore_further()
 
 
-def rclpy_init_options() -> dict[str, Any]:
-    """Keyword arguments of ``rclpy.init`` that keep rclpy's signal handlers out (see the module doc)."""
+def run_loading(name: str, load: Callable[[], Callable[[list[str] | None], int]],
+                args: list[str] | None = None) -> int:
+    """The console entry point of executable ``name``: ``load()`` imports its ``main``, which runs
+    with :func:`run`; a stop signal before ``main`` reaches ``rclpy.init`` abandons the start-up
+    with one line on stderr and exit code :data:`EXIT_STOPPED`."""
+    stopper = install()
+    stopper.loading = True
+    try:
+        try:
+            main = load()
+            if stopper.requested:  # the signal came, and something on the way caught the exception
+                raise StoppedWhileLoading(stopper.signal)
+            return run(main, args)
+        finally:
+            stopper.loading = False
+    except StoppedWhileLoading:
+        ignore_further()
+        print(startup_line(name), file=sys.stderr, flush=True)
+        return EXIT_STOPPED
+
+
+def startup_line(name: str) -> str:
+    """The last line of an executable stopped before any node of it existed."""
+    return f"{name}: nothing was run (the signal came during start-up, before any node existed); stopped by {STOP.name}"
+
+
+def poll() -> None:
+    """Raise KeyboardInterrupt if a stop was requested: the long parts of creating nodes (a map's
+    features, hundreds of agents) call it, and their callers stop as after a signal in a spin loop."""
+    if STOP.requested:
+        raise KeyboardInterrupt
+
+
+def rclpy_init_options() -> dict[str, object]:
+    """Keyword arguments of ``rclpy.init`` that keep rclpy's signal handlers out (see the module doc).
+
+    Called right before ``rclpy.init``, it also ends the loading of the start-up: a stop signal that
+    came while loading raises :class:`StoppedWhileLoading` here, later ones are only recorded."""
+    if STOP.loading:
+        STOP.loading = False
+        if STOP.requested:
+            raise StoppedWhileLoading(STOP.signal)
     from rclpy.signals import SignalHandlerOptions
 
     return {"signal_handler_options": SignalHandlerOptions.NO}

@@ -132,6 +132,7 @@ def run_simulation(
 
         agents: list[AgentNode] = []
         for i in range(scenario.n):
+            stop.poll()  # creating hundreds of nodes takes seconds: a signal meanwhile stops the start-up
             overrides = [Parameter("agent_id", value=i)] + [Parameter(k, value=v) for k, v in params.items()]
             a = AgentNode(node_name=f"agent_{i}", namespace=namespace, scenario=scenario, context=context,
                           parameter_overrides=overrides,

@@ -103,6 +103,7 @@ def run_mapping(
             history[node.robot_id].append(node.estimate())  # type: ignore[index]
 
         for i in range(n):
+            stop.poll()  # a signal while the nodes are made stops the start-up
             overrides = [Parameter("robot_id", value=i)] + [Parameter(k, value=v) for k, v in params.items()]
             m = MapperNode(node_name=f"mapper_{i}", namespace=namespace, scenario=scenario, context=context,
                            parameter_overrides=overrides,

@@ -39,6 +39,7 @@ from nav_msgs.msg import OccupancyGrid
 from rclpy.node import Node
 from sensor_msgs.msg import LaserScan
 
+from ...core import limits
 from ...core.algorithms.base import StepInputError
 from ...core.diagonal import DiagonalError
 from ...core.scenario import ScenarioError
@@ -46,7 +47,8 @@ from ...mapping import algorithms as map_algorithms
 from ...mapping.algorithms import MapMessage, RobotContext
 from ...mapping.algorithms import marginal as marginal_alg
 from ...mapping.lidar import LabelledPoints, ScanError
-from ...mapping.metrics import GridModel, grid_centers
+from ...mapping.features import Featurized
+from ...mapping.metrics import GridModel, grid_centers, logit_moments, scores
 from ...mapping.scenario import MappingScenario, load_mapping_scenario
 from ...mapping.stream import ScanFields
 from ..conventions.params import BOOL, DBL, INT, STR, ConfigurationError, ParameterTable, declare_all
@@ -60,8 +62,8 @@ from ..recording.tap import PublisherTap, listened, tapped
 
 #: name -> (default, descriptor); declared up front by every mapper node
 MAPPER_PARAMETERS: ParameterTable = {
-    "robot_id": (-1, _desc("this robot's id, 0..n-1 (required)", INT)),
-    "scenario": ("", _desc("mapping scenario YAML file (required): features, holdings, sensor, options", STR)),
+    "robot_id": (-1, _desc("this robot's id, 0..n-1; the node is named mapper_<robot_id>", INT, required=True)),
+    "scenario": ("", _desc("mapping scenario YAML file: features, holdings, sensor, options", STR, required=True)),
     "mode": ("sync", _desc("sync (rounds keyed by step) | async (timer at rate)", STR)),
     "rate": (20.0, _desc("async: steps per second; sync: watchdog rate (or every timeout / 40, at least 20 ms, "
                          "if that is sooner)", DBL, float_range=(0.01, 10000.0))),
@@ -94,6 +96,8 @@ MAPPER_PARAMETERS: ParameterTable = {
 
 #: the algorithm a mapper runs (the paper's marginal DGVI)
 ALGORITHM = "marginal"
+#: the largest verification message a mapper reads (msg_schemas/map_verification.md: 24 bytes a point)
+MAX_VERIFICATION_BYTES = 1024 + 24 * limits.MAX_ROBOT_POINTS
 
 
 class PointQueue:
@@ -181,6 +185,7 @@ class MapperNode(Node):
         self._logged: set[tuple[str, int | str]] = set()
         self.bytes_sent = 0
         self.messages_sent = 0
+        self.messages_received = 0  # neighbour marginals accepted
         self.finished = False
         self.first_step_at: float | None = None
         self.step_times: list[float] = []
@@ -203,6 +208,11 @@ class MapperNode(Node):
                                      partial(self._on_marginal_raw, j), data_qos, raw=True)
         self.create_subscription(LaserScan, topics.robot_scan(rel, i), self._on_scan, data_qos)
         self.create_subscription(PoseStamped, topics.robot_pose(rel, i), self._on_pose, data_qos)
+        # the verification points the world publishes (latched): the L1 of the executable's last line
+        self._verification: tuple[Featurized, np.ndarray] | None = None
+        if not lightweight:
+            self.create_subscription(wire.Float64MultiArray, topics.robot_verification(rel, i),
+                                     self._on_verification_raw, qos.latched_profile(), raw=True)
 
         # state
         self.state, outbox = self.alg.init(ctx)
@@ -314,6 +324,32 @@ class MapperNode(Node):
         if self.mode == "sync":
             self._advance()
 
+    def _on_verification_raw(self, msg: bytes) -> None:
+        try:
+            if len(msg) > MAX_VERIFICATION_BYTES:
+                self.reject("oversized", "verification", f"{len(msg):,} bytes; at most {MAX_VERIFICATION_BYTES:,}")
+                return
+            try:
+                robot, pts = map_wire.decode_verification(msg)
+            except wire.WireError as exc:
+                self.reject(exc.reason, "verification", exc.detail)
+                return
+            if robot != self.robot_id:
+                self.reject("receiver_mismatch", "verification", f"points of robot {robot}")
+                return
+            self._verification = (self.ctx.featurizer.featurize(pts.xy), pts.label)
+        except Exception as exc:  # nothing may escape a callback
+            self.reject("internal", "verification", f"{type(exc).__name__}: {exc}")
+
+    def l1(self) -> float | None:
+        """L1 of the current estimate on the robot's verification points (None before the world sent them):
+        the mean ``|y - P(occupied | x)|``, the model's own prediction at the points (as ``simulate``'s table)."""
+        if self._verification is None:
+            return None
+        f, y = self._verification
+        m, s2 = logit_moments(self.estimate(), f)
+        return scores(y, m, s2, self.ctx.xi)["l1"]
+
     # ---- marginals -----------------------------------------------------------
     def _on_marginal_raw(self, sender: int, msg: bytes) -> None:
         try:
@@ -357,6 +393,7 @@ class MapperNode(Node):
             self.reject("duplicate", sender, f"second marginal for step {m.step}")
             return
         self.waits.accepted(sender, key)
+        self.messages_received += 1
         if last and m.step == last:
             self.counters["after_last_step"] += 1
             return
@@ -567,6 +604,22 @@ class MapperNode(Node):
             v[f"rejected.{k}"] = c
         return v
 
+    def end_summary(self) -> str:
+        """The executable's last log line: what this robot did, and its map's L1."""
+        steps = int(self.params["steps"])
+        rejected = sum(self.rejected.values())
+        reasons = ", ".join(f"{k} {c}" for k, c in sorted(self.rejected.items()))
+        c = self.counters
+        l1 = self.l1()
+        n_points = len(self._verification[1]) if self._verification is not None else 0
+        return (f"mapper {self.robot_id}: step {self.state.step}" + (f" of {steps}" if steps else "")
+                + f", {self.scans} scans, {self.messages_sent} marginals sent ({self.bytes_sent:,} bytes), "
+                f"{self.messages_received} received, {rejected} rejected" + (f" ({reasons})" if reasons else "")
+                + f", {c['timeouts']} timeouts, {c['catch_ups']} catch-ups"
+                + (f", silent neighbours {sorted(self.silent)}" if self.silent else "")
+                + (f", L1 {l1:.4f} on its {n_points} verification points" if l1 is not None
+                   else ", L1 unknown (no verification points from the world)"))
+
     def _publish_status(self, force: bool = False) -> None:
         now = time.monotonic()
         if not force and now - self._last_status < wire.heartbeat_period(now - self.waits.step_started):
@@ -610,10 +663,38 @@ def robot_id_from_args(argv: list[str]) -> int | None:
     return None
 
 
+USAGE = [
+    "ros2 run dmsmd_ros mapper --ros-args -p robot_id:=N -p scenario:=FILE [-p NAME:=VALUE ...]",
+    "ros2 run dmsmd_ros mapper --ros-args --params-file FILE [-r __ns:=/NAMESPACE]",
+]
+ABOUT = """One mapping robot (marginal DGVI, the paper's distributed mapping example): it turns its LaserScans and
+poses into labelled points, exchanges diagonal marginals over the map weights it shares with its neighbour
+robots and publishes its map as a nav_msgs/OccupancyGrid. The node is <namespace>/mapper_<robot_id>, namespace
+/dmsmd unless remapped (-r __ns:=/x); its topics are relative names under it: robot_<i>/scan, robot_<i>/pose,
+robot_<i>/to_<j>, robot_<i>/map, robot_<i>/status."""
+NOTES = """Without ros2cli (ROS 2 from PyPI) the executable is install/dmsmd_ros/lib/dmsmd_ros/mapper. Exit status:
+0 when done (steps reached, with exit_when_done) or stopped by SIGINT or SIGTERM, 2 on bad parameters. It
+ends with one log line: steps, scans, marginals, rejections, timeouts and the L1 of its map on the
+verification points the mapping_world published, then done or stopped by SIG...."""
+EXAMPLES = [
+    "ros2 run dmsmd_ros mapper --ros-args -p robot_id:=0 -p scenario:=scenarios/office_small.yaml -p steps:=300",
+]
+
+
+def help_text() -> str:
+    from ..conventions.params import help_text as render
+
+    return render(usage=USAGE, about=ABOUT, table=MAPPER_PARAMETERS, notes=NOTES, examples=EXAMPLES)
+
+
 def main(args: list[str] | None = None) -> int:
+    from ..conventions.rosargs import wants_help
     from ..conventions.runner import run_node
 
     argv = sys.argv if args is None else args
+    if wants_help(argv):
+        print(help_text(), end="")
+        return 0
     rid = robot_id_from_args(argv)
     name = f"mapper_{rid}" if rid is not None and rid >= 0 else "dmsmd_mapper"
     return run_node(lambda: MapperNode(node_name=name), args, exit_attr="finished")

@@ -34,6 +34,7 @@ from sensor_msgs.msg import LaserScan, PointCloud2
 from ...mapping.metrics import floor_plan_values, grid_centers
 from ...mapping.scenario import MappingScenario
 from ...mapping.stream import RobotScans, ScanFields, robot_scans, stream_points, verification_points, yaw_to_quaternion
+from ..conventions import stop
 from ..conventions.params import BOOL, DBL, INT, STR, ConfigurationError, ParameterTable, declare_all
 from ..conventions.params import describe as _desc
 from ..interfaces import map_wire, qos, topics, wire
@@ -44,7 +45,7 @@ from ..recording.tap import PublisherTap, listened, tapped
 from .mapper_node import load_mapping
 
 MAPPING_WORLD_PARAMETERS: ParameterTable = {
-    "scenario": ("", _desc("mapping scenario YAML file (required)", STR)),
+    "scenario": ("", _desc("mapping scenario YAML file", STR, required=True)),
     "seed": (-1, _desc("data seed: range noise of the scans (-1: the scenario's data.seed)", INT,
                        int_range=(-1, 2**31 - 1))),
     "mode": ("sync", _desc("sync (serve each mapper's scans ahead of it) | async (timer at rate)", STR)),
@@ -63,6 +64,13 @@ MAPPING_WORLD_PARAMETERS: ParameterTable = {
     "publish_scan_points": (True, _desc("publish each scan's returns as a PointCloud2 in the map frame (for viewers; "
                                         "only while someone subscribes)", BOOL)),
 }
+
+
+def _polled(make, *args):
+    """``make(*args)`` (one robot's scans or verification points: up to a second each), after a look at the
+    stop flag: a signal while the world generates its data stops the start-up within one robot's share."""
+    stop.poll()
+    return make(*args)
 
 
 class MappingWorldNode(Node):
@@ -87,7 +95,7 @@ class MappingWorldNode(Node):
         rel = topics.RELATIVE
         self.seed = sc.data.seed if int(p["seed"]) < 0 else int(p["seed"])
         n = sc.n_robots
-        self.scans = scans if scans is not None else [robot_scans(sc, self.seed, i) for i in range(n)]
+        self.scans = scans if scans is not None else [_polled(robot_scans, sc, self.seed, i) for i in range(n)]
         self.fields = ScanFields.of(sc.lidar)
         self.period_ns = round(float(p["scan_period"]) * 1e9)
         self.base_ns = time.time_ns()
@@ -106,6 +114,7 @@ class MappingWorldNode(Node):
         self._reported: list[tuple[int, int, float]] = [(-1, -1, 0.0)] * n  # (step, scans, since)
         self._matched: set[int] = set()
         self.published = 0
+        self.published_to = [0] * n  # scans published to each robot
         if p["publish_truth"]:
             self._publish_truth(tap, float(p["map_resolution"]))
         if p["mode"] == "sync":
@@ -134,7 +143,7 @@ class MappingWorldNode(Node):
             pub = tapped(self.create_publisher(wire.Float64MultiArray, topics.robot_verification(rel, i),
                                                qos.latched_profile()), tap)
             size = len(stream_points(sc, scans))
-            pub.publish(map_wire.encode_verification(i, verification_points(sc, self.seed, i, size)))
+            pub.publish(map_wire.encode_verification(i, _polled(verification_points, sc, self.seed, i, size)))
             self._pub_verification.append(pub)
 
     def stamp_of(self, s: int):
@@ -158,6 +167,7 @@ class MappingWorldNode(Node):
             points = self.fields.points(scans.ranges[k].astype(float), x, y, yaw)
             self._pub_points[robot].publish(map_wire.encode_scan_points(points, stamp))
         self.published += 1
+        self.published_to[robot] += 1
         return True
 
     def _ready(self, robot: int) -> bool:
@@ -207,6 +217,11 @@ class MappingWorldNode(Node):
             self.publish_scan(i, s)
         self._next += 1
 
+    def end_summary(self) -> str:
+        """The executable's last log line: what the world published."""
+        return (f"mapping world: {self.published} scans published to {self.scenario.n_robots} robots "
+                f"({', '.join(map(str, self.published_to))}), seed {self.seed}")
+
     def _heartbeat(self) -> None:
         self._pub_status.publish(wire.encode_status(
             "dmsmd/mapping_world", self.get_clock().now().to_msg(),
@@ -214,9 +229,37 @@ class MappingWorldNode(Node):
              "mode": self.params["mode"], "scans_sent": ",".join(str(s) for s in self._sent)}))
 
 
+USAGE = [
+    "ros2 run dmsmd_ros mapping_world --ros-args -p scenario:=FILE [-p NAME:=VALUE ...]",
+    "ros2 run dmsmd_ros mapping_world --ros-args --params-file FILE [-r __ns:=/NAMESPACE]",
+]
+ABOUT = """The synthetic floor of the distributed mapping example: it drives every robot of the mapping scenario
+along its trajectory and publishes each scan (robot_<i>/scan, sensor_msgs/LaserScan) with its pose
+(robot_<i>/pose), the true floor plan (world/floor_plan, latched) and each robot's verification points
+(robot_<i>/verification, latched). The node is <namespace>/mapping_world, namespace /dmsmd unless remapped
+(-r __ns:=/x); the scans are a pure function of (scenario, seed, robot), so a restarted world serves the same
+stream."""
+NOTES = """It runs until stopped (SIGINT or SIGTERM), or, with laps, serves each trajectory that many times. It
+ends with one log line: scans published per robot, then stopped by SIG.... Exit status: 0 when stopped by
+SIGINT or SIGTERM, 2 on bad parameters."""
+EXAMPLES = [
+    "ros2 run dmsmd_ros mapping_world --ros-args -p scenario:=scenarios/office_small.yaml",
+]
+
+
+def help_text() -> str:
+    from ..conventions.params import help_text as render
+
+    return render(usage=USAGE, about=ABOUT, table=MAPPING_WORLD_PARAMETERS, notes=NOTES, examples=EXAMPLES)
+
+
 def main(args: list[str] | None = None) -> int:
+    from ..conventions.rosargs import wants_help
     from ..conventions.runner import run_node
 
+    if wants_help(sys.argv if args is None else args):
+        print(help_text(), end="")
+        return 0
     return run_node(lambda: MappingWorldNode(), args)
 
 
