@@ -46,8 +46,8 @@ from ...core.scenario import ScenarioError
 from ...mapping import algorithms as map_algorithms
 from ...mapping.algorithms import MapMessage, RobotContext
 from ...mapping.algorithms import marginal as marginal_alg
-from ...mapping.lidar import LabelledPoints, ScanError
 from ...mapping.features import Featurized
+from ...mapping.lidar import LabelledPoints, ScanError
 from ...mapping.metrics import GridModel, grid_centers, logit_moments, scores
 from ...mapping.scenario import MappingScenario, load_mapping_scenario
 from ...mapping.stream import ScanFields
