@@ -4,6 +4,7 @@ a robot killed mid-run is dropped by its neighbours, and rejoins when restarted.
 from __future__ import annotations
 
 import re
+import subprocess
 
 import numpy as np
 import pytest
@@ -125,3 +126,45 @@ def test_killed_mapper_is_dropped_then_rejoins_after_restart(tmp_path):
     finally:
         stop(procs)
         listener.close()
+
+
+def test_the_recorder_records_mapper_processes_with_and_without_the_scenario(tmp_path):
+    """The recorder executable takes a mapping scenario (by its installed name) and finishes once every robot
+    is done; a second recorder without the scenario records the same run, and the report of either is a
+    mapping report of the 4 robots with their maps."""
+    import json
+    import time
+
+    ns = unique_namespace("maprecmp")
+    env = sourced_env()
+    steps = 30
+    with_sc = launch([executable("recorder", env), "--ros-args", "-p", f"output:={tmp_path / 'with.mcap'}",
+                      "-p", "scenario:=office_small", "-p", "exit_when_done:=true", "-r", f"__ns:={ns}"],
+                     env, tmp_path, "recorder_with")
+    without = launch([executable("recorder", env), "--ros-args", "-p", f"output:={tmp_path / 'without.mcap'}",
+                      "-r", f"__ns:={ns}", "-r", "recorder:__node:=recorder_without"], env, tmp_path, "recorder_without")
+    procs = [with_sc, without]
+    try:
+        end = time.monotonic() + 120
+        while not all("recording " in p.log_path.read_text() for p in procs):
+            assert all(p.poll() is None for p in procs), [p.log_path.read_text()[-2000:] for p in procs]
+            assert time.monotonic() < end
+            time.sleep(0.1)
+        time.sleep(1.0)  # looking, before the network starts
+        sc, world, mappers = start_mapping(ns, steps, env, tmp_path, mapper_args=["-p", "map_rate:=5.0"])
+        procs += [world, *mappers]
+        assert [m.wait(timeout=180) for m in mappers] == [0] * sc.n_robots
+        assert with_sc.wait(timeout=60) == 0, with_sc.log_path.read_text()[-3000:]  # exit_when_done
+    finally:
+        stop(procs[::-1])
+    assert without.returncode == 0
+    for name, scenario in (("with", "office_small"), ("without", None)):
+        out = tmp_path / f"{name}_report"
+        got = subprocess.run([executable("report", env), str(tmp_path / f"{name}.mcap"), "--out", str(out)],
+                             env=env, capture_output=True, text=True, timeout=300)
+        assert got.returncode == 0, (name, got.stdout, got.stderr)
+        assert got.stdout.startswith("mapping report of "), got.stdout
+        values = json.loads((out / "summary.json").read_text())
+        assert values["kind"] == "mapping" and values["robots"] == sc.n_robots, values
+        assert values["scenario"] == scenario and values["last_step"] == steps, values
+        assert len(values["final_map_l1"]) == sc.n_robots and (out / "maps_final.png").stat().st_size > 0

@@ -28,7 +28,7 @@ from ..mapping.scenario import MappingScenario, mapping_scenario_from_yaml
 from ..ros.interfaces import cdr_read, map_wire, topics
 from ..ros.interfaces.cdr_read import CdrReadError, Reader
 from ..ros.interfaces.wire import WireError
-from .recording import MCAP_MAGIC, ReportError, _describe_stop
+from .recording import _AGENT_TOPIC, MCAP_MAGIC, ReportError, _describe_stop
 
 _ROBOT_TOPIC = re.compile(r"^(/.+)/robot_\d+/(?:map|scan|pose|status|verification|to_\d+)$")
 
@@ -81,7 +81,8 @@ class MapRecording:
 
 
 def is_mapping(path: Path) -> bool:
-    """Whether the recording's ``dmsmd`` metadata (or its first topics) say mapping; False on any doubt."""
+    """Whether the recording's ``dmsmd`` metadata say mapping (``kind``), or, where they do not say
+    (a recorder started without a scenario), its first dmsmd topics are the robots'; False on any doubt."""
     from mcap.records import Channel, Metadata
     from mcap.stream_reader import StreamReader
 
@@ -92,10 +93,12 @@ def is_mapping(path: Path) -> bool:
                 return False
             stream.seek(0)
             for r in StreamReader(stream, validate_crcs=False).records:
-                if isinstance(r, Metadata) and r.name == "dmsmd":
-                    return r.metadata.get("kind") == "mapping"
+                if isinstance(r, Metadata) and r.name == "dmsmd" and r.metadata.get("kind"):
+                    return r.metadata["kind"] == "mapping"
                 if isinstance(r, Channel) and _ROBOT_TOPIC.match(r.topic):
                     return True
+                if isinstance(r, Channel) and _AGENT_TOPIC.match(r.topic):
+                    return False
     except Exception:
         return False
     return False

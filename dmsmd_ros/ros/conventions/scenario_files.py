@@ -2,9 +2,11 @@
 
 The installed copies are in ``$(ros2 pkg prefix --share dmsmd_ros)/scenarios/`` (from a source
 tree without an install, in ``scenarios/`` of the tree).  A path that exists is always that file.
-The mapping example's scenarios (``dmsmd_mapping:`` files, for ``python -m dmsmd_ros.batch --mapping``)
-are installed beside them but are not scenarios of the estimation network: they are not listed, and
-naming one is an error that says so.
+The mapping example's scenarios (``dmsmd_mapping:`` files, for ``python -m dmsmd_ros.batch --mapping``,
+``simulate --mapping``, ``mapper`` and ``mapping_world``) are installed beside them but are not scenarios
+of the estimation network: they are not listed, and naming one where an estimation scenario is needed
+(``agent``, ``world``, ``simulate --scenario``) is an error that says so.  The ``recorder`` takes either
+kind (``mapping=True``).
 """
 
 from __future__ import annotations
@@ -49,24 +51,24 @@ def installed_names() -> list[str]:
     return sorted({p.stem for d in installed_dirs() for p in d.glob("*.yaml") if not is_mapping_scenario(p)})
 
 
-def _checked(path: Path, value: str) -> Path:
-    if is_mapping_scenario(path):
+def _checked(path: Path, value: str, mapping: bool) -> Path:
+    if not mapping and is_mapping_scenario(path):
         raise ScenarioNotFound(f"{value!r} is a scenario of the mapping example (python -m dmsmd_ros.batch "
                                f"--mapping {path}), not of the estimation network")
     return path
 
 
-def resolve(value: str) -> Path:
+def resolve(value: str, *, mapping: bool = False) -> Path:
     """The scenario file ``value`` names: a path that exists, else an installed scenario by name
-    (``ring8`` or ``ring8.yaml``)."""
+    (``ring8`` or ``ring8.yaml``); ``mapping``: a scenario of the mapping example is accepted too."""
     path = Path(value).expanduser()
     if path.exists():
-        return _checked(path, value)
+        return _checked(path, value, mapping)
     if "/" not in value:
         name = value if value.endswith((".yaml", ".yml")) else value + ".yaml"
         for d in installed_dirs():
             if (d / name).is_file():
-                return _checked(d / name, value)
+                return _checked(d / name, value, mapping)
     names = installed_names()
     where = f"; installed scenarios: {', '.join(names)} (in {installed_dirs()[0]})" if names else ""
     raise ScenarioNotFound(f"file {value!r} does not exist{where}")

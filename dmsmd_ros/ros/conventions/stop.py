@@ -24,6 +24,7 @@ This module imports nothing heavy (not even ``typing``): it runs before the rest
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 from collections.abc import Callable
@@ -31,6 +32,9 @@ from collections.abc import Callable
 #: the exit code of every executable that was stopped by SIGINT or SIGTERM after a clean shutdown
 #: (as rclcpp nodes and ``ros2 bag record`` do; ``ros2 launch`` reports it as "finished cleanly")
 EXIT_STOPPED = 0
+
+#: the exit code of an executable that refused its arguments or parameters (one ``error:`` line)
+EXIT_USAGE = 2
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -107,7 +111,11 @@ def run_loading(name: str, load: Callable[[], Callable[[list[str] | None], int]]
                 args: list[str] | None = None) -> int:
     """The console entry point of executable ``name``: ``load()`` imports its ``main``, which runs
     with :func:`run`; a stop signal before ``main`` reaches ``rclpy.init`` abandons the start-up
-    with one line on stderr and exit code :data:`EXIT_STOPPED`."""
+    with one line on stderr and exit code :data:`EXIT_STOPPED`.
+
+    After ``main`` returned :data:`EXIT_USAGE` (its one ``error:`` line is printed; nothing ran) the
+    process leaves at once (``os._exit``): what is left of a half-made node or of rclpy is not torn
+    down, as that teardown can take seconds and was seen to hang."""
     stopper = install()
     stopper.loading = True
     try:
@@ -115,9 +123,14 @@ def run_loading(name: str, load: Callable[[], Callable[[list[str] | None], int]]
             main = load()
             if stopper.requested:  # the signal came, and something on the way caught the exception
                 raise StoppedWhileLoading(stopper.signal)
-            return run(main, args)
+            code = run(main, args)
         finally:
             stopper.loading = False
+        if code == EXIT_USAGE:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(code)
+        return code
     except StoppedWhileLoading:
         ignore_further()
         print(startup_line(name), file=sys.stderr, flush=True)

@@ -76,8 +76,9 @@ RECORDING_FORMAT = "1"
 RECORDER_PARAMETERS: ParameterTable = {
     "output": ("", _desc("MCAP file (name ends in .mcap) or rosbag2 bag directory (any other name); "
                          "default dmsmd_<UTC time>.mcap in the current directory", STR)),
-    "scenario": ("", _desc("scenario of the run (an installed one's name or a YAML file), stored in the recording "
-                           "(the report needs it for the centralized reference)", STR)),
+    "scenario": ("", _desc("scenario of the run (an installed one's name or a YAML file; of the estimation network "
+                           "or of the mapping robots), stored in the recording (the report needs it for the "
+                           "centralized reference)", STR)),
     "compression": ("zstd", _desc("chunk compression: zstd | lz4 | none", STR)),
     "chunk_size": (1 << 20, _desc("uncompressed bytes per chunk", INT, int_range=(4096, 2**31 - 1))),
     "flush_interval": (1.0, _desc("close the chunk in progress at least this often (s): what a SIGKILL can lose",
@@ -211,7 +212,7 @@ class RecorderNode(Node):
             raise RecorderError(f"parameter compression {p['compression']!r}: use one of {', '.join(COMPRESSIONS)}")
         if scenario is None and p["scenario"]:
             try:
-                scenario = load_any_scenario(str(resolve(p["scenario"])))
+                scenario = load_any_scenario(str(resolve(p["scenario"], mapping=True)))
             except (ScenarioError, ScenarioNotFound) as exc:
                 raise RecorderError(f"parameter scenario: {exc}") from None
         self.scenario = scenario
@@ -289,7 +290,8 @@ class RecorderNode(Node):
         mapping = isinstance(sc, MappingScenario)
         info = {
             "format": RECORDING_FORMAT,
-            "kind": "mapping" if mapping else "localization",
+            # without a scenario the recorder cannot know yet: the report tells by the topics
+            "kind": ("mapping" if mapping else "localization") if sc is not None else "",
             "namespace": self.ns,
             "source": self.source,
             "dmsmd_ros_version": __version__,
