@@ -142,7 +142,8 @@ def test_the_recorder_records_mapper_processes_with_and_without_the_scenario(tmp
                       "-p", "scenario:=office_small", "-p", "exit_when_done:=true", "-r", f"__ns:={ns}"],
                      env, tmp_path, "recorder_with")
     without = launch([executable("recorder", env), "--ros-args", "-p", f"output:={tmp_path / 'without.mcap'}",
-                      "-r", f"__ns:={ns}", "-r", "recorder:__node:=recorder_without"], env, tmp_path, "recorder_without")
+                      "-r", f"__ns:={ns}", "-r", "recorder:__node:=recorder_without"],
+                     env, tmp_path, "recorder_without")
     procs = [with_sc, without]
     try:
         end = time.monotonic() + 120
