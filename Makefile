@@ -27,11 +27,15 @@ $(BUILT): $(STAMP) $(SOURCES)
 	source $(VENV)/bin/activate && colcon --log-base log build --base-paths . --build-base build --install-base install
 	touch $@
 
-# the main job: the default simulation (the paper's 8-agent ring), recorded to runs/demo.mcap, and its report
-DEMO_ARGS ?= --record runs/demo.mcap
+# the main job: the default simulation (the paper's 8-agent ring), recorded to $(DEMO_OUT)/demo.mcap, and its
+# report in $(DEMO_OUT)/demo_report/ (the old one removed first); DEMO_ARGS add to simulate's arguments
+# (make demo DEMO_ARGS="--agents 50 --graph geometric --steps 200")
+DEMO_OUT ?= runs
+DEMO_ARGS ?=
 demo: build
-	$(ENV) && $(RUN)/simulate $(DEMO_ARGS)
-	@if [ -f runs/demo.mcap ] && [[ "$(DEMO_ARGS)" == *runs/demo.mcap* ]]; then $(ENV) && $(RUN)/report runs/demo.mcap --out runs/demo_report; fi
+	rm -rf $(DEMO_OUT)/demo.mcap $(DEMO_OUT)/demo_report
+	$(ENV) && $(RUN)/simulate --record $(DEMO_OUT)/demo.mcap $(DEMO_ARGS)
+	$(ENV) && $(RUN)/report $(DEMO_OUT)/demo.mcap --out $(DEMO_OUT)/demo_report
 
 # regenerate every table and figure under benchmarks/ (long: see benchmarks/README.md)
 bench: build

@@ -81,3 +81,22 @@ def test_an_executable_in_a_shell_without_the_install_says_what_to_source():
         lines = out.stderr.splitlines()
         assert len(lines) == 1 and "source install/setup.bash" in lines[0], (name, out.stderr)
         assert out.stdout == "", name
+
+
+def test_make_demo_adds_demo_args_to_its_recording_and_report(tmp_path):
+    """``make demo DEMO_ARGS=...``: the arguments add to the demo's (the run is still recorded and reported),
+    and the report of an earlier demo does not survive the new one."""
+    import json
+
+    stale = tmp_path / "demo_report" / "stale.png"
+    stale.parent.mkdir()
+    stale.write_text("from an earlier run")
+    built = INSTALL / "dmsmd_ros" / "share" / "dmsmd_ros" / "package.xml"
+    out = subprocess.run(["make", "-C", str(REPO), "-o", ".venv/.installed", "-o", str(built.relative_to(REPO)),
+                          "demo", f"DEMO_OUT={tmp_path}", "DEMO_ARGS=--agents 5 --graph line --steps 20 --no-progress "
+                          f"--namespace /t{os.getpid()}_demo"],
+                         env=sourced_env(), capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, (out.stdout[-3000:], out.stderr[-3000:])
+    values = json.loads((tmp_path / "demo_report" / "summary.json").read_text())
+    assert values["agents"] == 5 and values["last_step"] == 20 and values["complete"], values
+    assert not stale.exists()
