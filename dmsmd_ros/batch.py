@@ -20,6 +20,7 @@ import numpy as np
 
 from .core import cli, rigidity
 from .core.metrics import summarize
+from .core.names import safe_stem
 from .core.results import save_results
 from .core.scenario import ScenarioError
 from .core.simulation import simulate
@@ -76,7 +77,7 @@ def _main(argv: list[str] | None) -> int:
     except ScenarioError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    out = args.out or Path("results") / f"{scenario.name}_{args.algorithm}_seed{args.seed}.npz"
+    out = args.out or Path("results") / f"{safe_stem(scenario.name)}_{args.algorithm}_seed{args.seed}.npz"
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         with open(out.with_name(out.name + ".probe"), "wb"):

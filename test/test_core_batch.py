@@ -74,3 +74,24 @@ def test_metrics_on_known_values():
     np.testing.assert_allclose(metrics.gap(mu, mu[::-1]), [3.0, 3.0])  # (1 + 5) / 2
     cov = np.broadcast_to(np.eye(2) * 4.0, (2, 2, 2, 2))
     np.testing.assert_allclose(metrics.nees(mu, cov, truth), [[0.0, 25 / 4], [1 / 4, 0.0]])
+
+
+@pytest.mark.parametrize("graph, n, name", [("ring", 8, "ring8"), ("geometric", 12, "geometric12"),
+                                            ("circulant:1,2", 10, "circulant_1_2_n10"),
+                                            ("circulant_1_2_3", 8, "circulant_1_2_3_n8"),
+                                            ("ring_diameters", 8, "ring_diameters8")])
+def test_generated_scenario_names_are_safe_file_names(graph, n, name):
+    assert make_scenario(graph, n).name == name
+
+
+def test_the_default_results_file_has_no_colon_or_comma(tmp_path, monkeypatch, capsys):
+    from dmsmd_ros.core.names import safe_stem
+
+    monkeypatch.chdir(tmp_path)
+    assert batch.main(["--agents", "10", "--graph", "circulant:1,2", "--steps", "5", "--seed", "0"]) == 0
+    assert [p.name for p in (tmp_path / "results").iterdir()] == ["circulant_1_2_n10_marginal_seed0.npz"]
+    # a scenario file's own name is made safe the same way
+    save_scenario(make_scenario("line", 3, name="lab 3: a/b,c"), tmp_path / "odd.yaml")
+    assert batch.main(["--scenario", str(tmp_path / "odd.yaml"), "--steps", "5"]) == 0
+    assert (tmp_path / "results" / "lab_3_a_b_c_marginal_seed0.npz").exists()
+    assert safe_stem("..::") == "run" and safe_stem("a.b-c_d") == "a.b-c_d"

@@ -16,6 +16,7 @@ import numpy as np
 from . import graphs, likelihoods, limits
 from .graphs import GraphError
 from .gvi import GviOptions
+from .names import scenario_name
 from .pooling import PoolingOptions
 from .scenario_checks import ScenarioError, check_agent_count, check_covariance, check_keys, edge_key
 from .scenario_model import Prior, Scenario, weight_matrix
@@ -102,7 +103,7 @@ def make_scenario(
         step_size=step_size or StepSize(),
         gvi=gvi or GviOptions(),
         pooling=pooling or PoolingOptions(),
-        name=name or f"{graph}{n}",
+        name=name or scenario_name(graph, n),
     )
 
 

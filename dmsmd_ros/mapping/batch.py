@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core import cli
+from ..core.names import safe_stem
 from ..core.scenario import ScenarioError
 from . import data as mdata
 from . import engine
@@ -87,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     seed = sc.data.seed if args.seed is None else args.seed
     tag = "_stream" if args.stream else ""
-    out = args.out or Path("results") / f"{sc.name}{tag}_{args.algorithm}_seed{seed}.npz"
+    out = args.out or Path("results") / f"{safe_stem(sc.name)}{tag}_{args.algorithm}_seed{seed}.npz"
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         with open(out.with_name(out.name + ".probe"), "wb"):
