@@ -89,7 +89,8 @@ BLOCKS: dict[str, Run | Skip | Within] = {
     RECORDER: Run(after=NETWORK, check="wait\nros2 run dmsmd_ros report runs/ring.mcap --out runs/ring_report"),
     "export FASTRTPS_DEFAULT_PROFILES_FILE=$(ros2 pkg prefix --share dmsmd_ros)/fastdds/bounded_memory.xml": Run(
         check='test -f "$FASTRTPS_DEFAULT_PROFILES_FILE" && test "$RMW_FASTRTPS_USE_QOS_FROM_XML" = 1'),
-    NONLINEAR: Run(before=SOURCE_SCENARIOS, check="test -f results/uwb20_marginal_seed1.npz"),
+    NONLINEAR: Run(before=SOURCE_SCENARIOS, check="test -f results/uwb20_marginal_seed1.npz\n"
+                   "test -f results/circulant_1_2_n10_marginal_seed0.npz"),
     "ros2 run dmsmd_ros simulate --scenario uwb20 --steps 200 --record runs/uwb20.mcap": Run(
         check="test -s runs/uwb20_report/error.png && grep -q 'batch MAP' runs/uwb20_report/summary.md"),
     "python -m dmsmd_ros.batch --mapping scenarios/office7.yaml                          # marginal DGVI, 100k steps":
