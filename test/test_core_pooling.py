@@ -220,6 +220,10 @@ def test_rounds_send_k_messages_per_neighbour_and_step():
     one = simulate(sc.with_options(pooling=CM), "marginal", 5, seed=1, path="agents", record="none")
     three = simulate(sc, "marginal", 5, seed=1, path="agents", record="none")
     np.testing.assert_array_equal(three.floats_sent, 3 * one.floats_sent)
+    # bytes: the CDR sizes of the messages, whose version-2 header carries the round (one float64 more)
+    n_out = np.array([len(nb) for nb in sc.neighbors])
+    np.testing.assert_array_equal(three.bytes_sent, 3 * (one.bytes_sent + 8 * n_out))
+    assert (one.bytes_sent > 8 * one.floats_sent).all()
 
 
 def test_pooling_options_are_validated_with_the_key_named():

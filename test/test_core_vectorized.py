@@ -54,6 +54,7 @@ def test_vectorized_equals_per_agent(sc, algorithm, pooling):
         mu_a, mu_b = mean(ga), mean(gb)
         np.testing.assert_allclose(mu_b, mu_a, rtol=0, atol=1e-12 * max(1.0, np.abs(mu_a).max()))
     np.testing.assert_array_equal(a.floats_sent, b.floats_sent)
+    np.testing.assert_array_equal(a.bytes_sent, b.bytes_sent)
     np.testing.assert_array_equal(a.stored_floats, b.stored_floats)
 
 

@@ -54,12 +54,14 @@ def test_sync_ros_mapping_equals_batch_on_office_small():
     res = run_mapping(sc, steps, collect_history=True, namespace=unique_namespace("map"))
     assert res.steps == steps and res.rejected == 0 and res.timeouts == 0
     assert_history_equal(res.history, batch_snapshots(sc, steps), 1e-9)
-    # the marginals on the wire: 5 header numbers, then id, mean and information per shared weight
+    # the marginals on the wire: 5 header numbers, then id, mean and information per shared weight; bytes per
+    # step are those of one step's marginals, as the batch simulator counts them (one definition)
     lay = sc.layout
+    batch = engine.simulate(streamed_data(sc), "marginal", steps, path="robots", eval_every=steps)
     for i in range(sc.n_robots):
         shared = sum(len(lay.shared(i, j)) for j in lay.neighbors[i])
         per_step = sum(map_wire.map_marginal_size(len(lay.shared(i, j))) for j in lay.neighbors[i])
-        assert res.bytes_per_robot_step[i] == pytest.approx(per_step * (steps + 1) / steps)
+        assert res.bytes_per_robot_step[i] == per_step == batch.bytes_sent[i]
         assert per_step > 24 * shared
 
 

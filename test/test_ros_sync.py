@@ -10,6 +10,7 @@ import pytest
 from rosutil import unique_namespace
 
 from dmsmd_ros.core.gaussian import marginal_moments, mean
+from dmsmd_ros.core.metrics import summarize
 from dmsmd_ros.core.pooling import CONSENSUS_ON_MEASUREMENTS, PAPER, PoolingOptions
 from dmsmd_ros.core.pooling import from_mapping as pooling_options
 from dmsmd_ros.core.scenario import make_scenario
@@ -68,9 +69,12 @@ def test_the_options_as_ros_parameters_override_the_scenario():
     ros = run_simulation(sc, "marginal", steps, seed=3, collect_history=True, agent_parameters=params,
                          namespace=unique_namespace("params"))
     want = sc.with_options(pooling=pooling_options(params))
-    _assert_same_run(ros, simulate(want, "marginal", steps, seed=3, path="agents"), steps)
-    # two rounds: two messages to each neighbour per step (version 2 of the layout: 8 more bytes each)
+    batch = simulate(want, "marginal", steps, seed=3, path="agents")
+    _assert_same_run(ros, batch, steps)
+    # two rounds: two messages to each neighbour per step (version 2 of the layout: 8 more bytes each);
+    # bytes per step defined once: the batch simulator counts what the nodes publish
     assert ros.bytes_per_agent_step > 2 * 2 * (29 * 8 + 8)
+    assert ros.bytes_per_agent_step == summarize(batch).bytes_sent_per_agent_step
 
 
 def test_sync_run_with_rounds_survives_message_loss():

@@ -354,3 +354,32 @@ def test_a_decoded_message_shares_no_memory_with_a_message_object_of_the_caller(
     before = got.info.copy()
     obj.data[len(obj.data) - 1] += 1.0  # the caller changes its message afterwards
     np.testing.assert_array_equal(got.info, before)
+
+
+@pytest.mark.parametrize("rounds", [1, 2, 3])
+@pytest.mark.parametrize("d", [1, 2, 3])
+def test_bytes_per_message_are_defined_once_and_are_the_encoded_lengths(d, rounds):
+    """core/wire_size.py (which the batch simulators and reports count with) gives the lengths of the bytes
+    the nodes publish, which are rclpy's serialized lengths, for every number of variables."""
+    from dmsmd_ros.core.diagonal import DiagGaussian
+    from dmsmd_ros.core.wire_size import float64_multiarray_bytes, map_marginal_bytes, marginal_bytes
+    from dmsmd_ros.mapping.algorithms.base import MapMessage
+    from dmsmd_ros.ros.interfaces import map_wire
+
+    rng = np.random.default_rng(d + 10 * rounds)
+    for k in range(1, 6):
+        kd = k * d
+        a = rng.normal(size=(kd, kd))
+        m = Message(0, 1, 7, InfoGaussian(tuple(range(k)), a @ a.T + kd * np.eye(kd), rng.normal(size=kd), d),
+                    round=rounds - 1)
+        raw = wire.encode_message(m, "marginal", rounds)
+        assert len(raw) == marginal_bytes(k, d, rounds) == m.wire_bytes(rounds) == wire.marginal_size(k, d, rounds)
+        assert len(serialize_message(deserialize_message(raw, wire.Float64MultiArray))) == len(raw)
+    for k in range(0, 7):
+        g = DiagGaussian(np.arange(k), rng.normal(size=k), np.ones(k))
+        assert len(map_wire.encode_map_marginal(MapMessage(0, 1, 3, g))) == map_marginal_bytes(k)
+    # any labels (their lengths move the padding) and sizes: the generic count is cdr.encode's length
+    for labels in (("a",), ("ab", "abc"), ("header", "information", "x"), ("abcd", "abcdefg", "abcdefgh", "q")):
+        sizes = tuple(int(s) for s in rng.integers(0, 9, size=len(labels)))
+        dims = tuple((lab, s, s) for lab, s in zip(labels, sizes, strict=True))
+        assert len(cdr.encode(dims, np.zeros(sum(sizes)))) == float64_multiarray_bytes(tuple(zip(labels, sizes)))

@@ -288,7 +288,8 @@ def _body(sc: MappingScenario, config: dict[str, Any], layout: dict[str, Any], r
               [[f"{lab}: floats stored", *s[lab]["floats_stored"]] for lab in MAIN]
               + [[f"{lab}: bytes sent", *s[lab]["bytes_sent_per_step"]] for lab in MAIN if lab != "centralized"]),
         "",
-        "A message carries the shared ids (4 bytes each), their means and diagonal information (8 bytes each); "
+        "Bytes sent: the CDR size of the marginals a robot sends in one step, as the ROS robots send them "
+        "(`dmsmd_ros/core/wire_size.py`: a header, the shared ids, their means and diagonal information as float64); "
         "the centralized estimator is one model of every weight, shown for each robot.",
         "",
         "## Final scores on each robot's verification set",

@@ -9,7 +9,8 @@ a ROS run and a recording alike:
   marginals on their shared variables (means and information),
 * :func:`nees` — ``e^T Sigma^-1 e`` of agent i's estimate of ``x_i`` (d on average
   when the covariance is honest; larger: overconfident; smaller: conservative),
-* :func:`payload_bytes` — 8 bytes per float sent (the ROS layer reports actual CDR sizes).
+* :func:`payload_bytes` — 8 bytes per float sent; the bytes per step of a run are the messages' CDR
+  sizes (:mod:`.wire_size`, ``Summary.bytes_sent_per_agent_step``), as the ROS layer counts them.
 """
 
 from __future__ import annotations
@@ -156,6 +157,7 @@ def summarize(result: SimulationResult, central: SimulationResult | None = None)
     cg = consensus_gap(result) if result.trace.means is not None else None
     ne = float(np.mean(nees(mu[-1:], cov[-1:], truth))) if cov is not None else float("nan")
     sent = result.floats_sent.mean() if result.floats_sent.size else 0.0
+    sent_bytes = result.bytes_sent.mean() if result.bytes_sent is not None and result.bytes_sent.size else 0.0
     rate = result.scenario.n * result.steps / result.wall_time if result.wall_time > 0 else float("nan")
     return Summary(
         algorithm=result.algorithm,
@@ -168,6 +170,6 @@ def summarize(result: SimulationResult, central: SimulationResult | None = None)
         mean_nees=ne,
         floats_stored_per_agent=float(np.mean(result.stored_floats)),
         floats_sent_per_agent_step=float(sent),
-        bytes_sent_per_agent_step=float(8 * sent),
+        bytes_sent_per_agent_step=float(sent_bytes),
         agent_steps_per_second=rate,
     )

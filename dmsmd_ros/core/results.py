@@ -44,6 +44,7 @@ def _manifest(result: SimulationResult) -> dict[str, str]:
         "measurements": "(T, E, M) z_ij at each step (relative: x_j - x_i + v; range, bearing: see models), "
                         "v ~ N(0, R_ij)",
         "floats_sent": "(T, n) floats each agent sent at each step",
+        "bytes_sent": "(T, n) bytes each agent sent at each step: the CDR sizes of its messages (msg_schemas/)",
         "stored_floats": "(n,) floats each agent stores at the end",
     }
     tr = result.trace
@@ -81,6 +82,7 @@ def save_results(result: SimulationResult, path: str | Path, summary: dict[str, 
         "step_sizes": np.array([sc.alpha(t) for t in range(result.steps)]),
         "measurements": result.measurements,
         "floats_sent": result.floats_sent,
+        "bytes_sent": result.bytes_sent if result.bytes_sent is not None else np.zeros_like(result.floats_sent),
         "stored_floats": result.stored_floats,
     }
     tr = result.trace

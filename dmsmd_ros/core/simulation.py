@@ -109,11 +109,12 @@ def _simulate_agents(
     def estimates() -> list[InfoGaussian]:
         return [alg.estimate(c, s) for c, s in zip(ctxs, states, strict=True)]
 
-    def combine_rounds(sent: np.ndarray | None) -> None:
+    def combine_rounds(sent: np.ndarray | None, sent_bytes: np.ndarray | None) -> None:
         nonlocal states, outboxes
         for _ in range(rounds):
-            if sent is not None:
+            if sent is not None and sent_bytes is not None:
                 sent += [sum(m.floats for m in out) for out in outboxes]
+                sent_bytes += [sum(m.wire_bytes(rounds) for m in out) for out in outboxes]
             inboxes = route(outboxes, n)
             pairs = [alg.combine(c, states[i], inboxes[i]) for i, c in enumerate(ctxs)]
             states, outboxes = [p[0] for p in pairs], [p[1] for p in pairs]
@@ -121,28 +122,30 @@ def _simulate_agents(
     if not pooled:
         rec.put(0, estimates())
     floats = np.zeros((steps, n), dtype=np.int64)
+    sizes = np.zeros((steps, n), dtype=np.int64)
     for t in range(steps):
         if phased:
-            combine_rounds(floats[t])
+            combine_rounds(floats[t], sizes[t])
             if pooled:
                 rec.put(t, estimates())
             pairs = [alg.adapt(c, states[i], meas.for_agent(scenario, z[t], i, t)) for i, c in enumerate(ctxs)]
         else:
             inboxes = route(outboxes, n)
             floats[t] = [sum(m.floats for m in out) for out in outboxes]
+            sizes[t] = [sum(m.wire_bytes() for m in out) for out in outboxes]
             pairs = [alg.step(c, states[i], inboxes[i], meas.for_agent(scenario, z[t], i, t))
                      for i, c in enumerate(ctxs)]
         states, outboxes = [p[0] for p in pairs], [p[1] for p in pairs]
         if not pooled:
             rec.put(t + 1, estimates())
     if pooled:  # the pooled estimate of the last step needs that step's messages
-        combine_rounds(None)
+        combine_rounds(None, None)
         rec.put(steps, estimates())
     beliefs = estimates()
     wall = time.perf_counter() - started
     stored = np.array([alg.stored_floats(c, s) for c, s in zip(ctxs, states, strict=True)])
     return SimulationResult(
-        scenario, algorithm, steps, seed, options, z, rec.trace, floats, stored, wall, "agents", beliefs
+        scenario, algorithm, steps, seed, options, z, rec.trace, floats, stored, wall, "agents", beliefs, sizes
     )
 
 
@@ -161,5 +164,5 @@ def _simulate_centralized(
     return SimulationResult(
         scenario, "centralized", steps, seed, options, z, rec.trace,
         np.zeros((steps, scenario.n), dtype=np.int64), np.full(scenario.n, k * (k + 1) // 2 + k),
-        wall, "central", [state.belief],
+        wall, "central", [state.belief], np.zeros((steps, scenario.n), dtype=np.int64),
     )

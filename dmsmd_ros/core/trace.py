@@ -50,6 +50,8 @@ class SimulationResult:
     wall_time: float
     path: str
     final: list[InfoGaussian] = field(default_factory=list)  # last belief of every estimator
+    #: (T, n) bytes each agent sent at each step (:mod:`.wire_size`); zeros for the centralized oracle
+    bytes_sent: np.ndarray | None = None
 
     @property
     def n_estimators(self) -> int:

@@ -47,6 +47,7 @@ from .algorithms.base import pooling_prior
 from .gaussian import InfoGaussian
 from .measurements import stacked_pair_information
 from .scenario import Scenario
+from .wire_size import marginal_bytes
 
 _BUCKETS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 10, 12, 14, 16, 20, 24, 28, 32, 40, 48, 64, 96, 128)
 _BORDER = 1e300  # the bordered matrix's corner; only the last pivot sees it
@@ -106,8 +107,10 @@ class MarginalEngine:
         self.rounds = scenario.pooling.rounds
         self.scale = scenario.pooling.scale(n)
         self.floats_per_agent = np.zeros(n, dtype=np.int64)
-        for (i, _), s in zip(ops, s_sizes, strict=True):
+        self.bytes_per_agent = np.zeros(n, dtype=np.int64)
+        for (i, _), s, sh in zip(ops, s_sizes, shared, strict=True):
             self.floats_per_agent[i] += self.rounds * (s * s + s)
+            self.bytes_per_agent[i] += self.rounds * marginal_bytes(len(sh), d, self.rounds)
 
         def scal(i: int, vars_: tuple[int, ...]) -> np.ndarray:
             return (np.array([pos[i][v] for v in vars_], dtype=np.int64)[:, None] * d + np.arange(d)).ravel()
@@ -441,6 +444,8 @@ class FullEngine:
         self.eta_idx = (e[:, 0, None] * big_n + idx).ravel()
         self.noise_information = scenario.noise_information
         self.floats_per_agent = np.array([self.rounds * len(nb) * (big_n * big_n + big_n) for nb in scenario.neighbors])
+        self.bytes_per_agent = np.array([self.rounds * len(nb) * marginal_bytes(n, d, self.rounds)
+                                         for nb in scenario.neighbors])
         self.gvi = None if scenario.linear else PairGviBatch(
             scenario, self.var_ids, np.arange(n) * big_n * big_n, np.arange(n) * big_n)
 
@@ -520,8 +525,9 @@ def simulate(
     beliefs = [eng.belief(i) for i in range(n)]
     stored = np.array([b.dim * (b.dim + 1) // 2 + b.dim for b in beliefs])
     floats = np.broadcast_to(eng.floats_per_agent, (steps, n)).copy()
+    sizes = np.broadcast_to(eng.bytes_per_agent, (steps, n)).copy()
     return SimulationResult(scenario, algorithm, steps, seed, options, z, rec.trace, floats, stored, wall,
-                            "vectorized", beliefs)
+                            "vectorized", beliefs, sizes)
 
 
 __all__ = ["FullEngine", "MarginalEngine", "make_engine", "simulate", "supports"]

@@ -34,8 +34,9 @@ from ..core.gaussian import InfoGaussian
 from ..core.gvi import natural_gradient_step
 from ..core.likelihoods import bernoulli_sigmoid as bs
 from ..core.simulation import route
+from ..core.wire_size import dense_map_marginal_bytes, map_marginal_bytes
 from . import algorithms
-from .algorithms.base import BYTES_PER_SHARED_WEIGHT, RobotContext
+from .algorithms.base import RobotContext
 from .data import MappingData
 from .features import Featurized
 from .lidar import LabelledPoints
@@ -240,7 +241,7 @@ class VectorEngine:
 
 
 def _costs(algorithm: str, ctxs: list[RobotContext], n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Floats stored, floats and bytes sent per robot per step."""
+    """Floats stored, floats and bytes sent per robot per step (bytes: :mod:`dmsmd_ros.core.wire_size`)."""
     if algorithm in algorithms.CENTRAL_ALGORITHMS:
         k = len(ctxs[0].ids)
         stored = 2 * k if algorithm == "centralized" else k * (k + 1) // 2 + k
@@ -248,11 +249,12 @@ def _costs(algorithm: str, ctxs: list[RobotContext], n: int) -> tuple[np.ndarray
     if algorithm == "full_covariance":
         stored = np.array([len(c.ids) * (len(c.ids) + 1) // 2 + len(c.ids) for c in ctxs])
         fl = np.array([sum(len(s) * (len(s) + 1) // 2 + len(s) for s in c.shared.values()) for c in ctxs])
-        ids = np.array([sum(len(s) for s in c.shared.values()) for c in ctxs])
-        return stored, fl, 8 * fl + 4 * ids
+        sent = np.array([sum(dense_map_marginal_bytes(len(s)) for s in c.shared.values()) for c in ctxs])
+        return stored, fl, sent
     stored = np.array([2 * len(c.ids) for c in ctxs])
     shared = np.array([sum(len(s) for s in c.shared.values()) for c in ctxs])
-    return stored, 2 * shared, BYTES_PER_SHARED_WEIGHT * shared
+    sent = np.array([sum(map_marginal_bytes(len(s)) for s in c.shared.values()) for c in ctxs])
+    return stored, 2 * shared, sent
 
 
 def simulate(data: MappingData, algorithm: str, steps: int | None = None, *,

@@ -59,6 +59,7 @@ from ..measurements import Measurement
 from ..pooling import PoolingOptions
 from ..scenario import Prior, Scenario
 from ..step_size import StepSize
+from ..wire_size import marginal_bytes
 
 
 class StepInputError(ValueError):
@@ -90,6 +91,11 @@ class Message:
         """Numbers carried on the wire: the full information matrix and vector."""
         k = self.gaussian.dim
         return k * k + k
+
+    def wire_bytes(self, rounds: int = 1) -> int:
+        """Its serialized size on the wire (:func:`dmsmd_ros.core.wire_size.marginal_bytes`)."""
+        g = self.gaussian
+        return marginal_bytes(len(g.var_ids), g.d, rounds)
 
 
 @dataclass(frozen=True)

@@ -33,13 +33,11 @@ from ...core.diagonal import DiagGaussian
 from ...core.gvi import natural_gradient_step
 from ...core.likelihoods import bernoulli_sigmoid as bs
 from ...core.step_size import StepSize
+from ...core.wire_size import map_marginal_bytes
 from ..features import FeatureIndex
 from ..lidar import LabelledPoints
 
-#: bytes of one shared weight on the wire: a 4-byte id, a float64 mean and a float64 information
-BYTES_PER_SHARED_WEIGHT = 20
-
-__all__ = ["BYTES_PER_SHARED_WEIGHT", "MapMessage", "MapState", "RobotContext", "StepInputError", "check_inbox"]
+__all__ = ["MapMessage", "MapState", "RobotContext", "StepInputError", "check_inbox"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -121,7 +119,8 @@ class MapMessage:
 
     @property
     def bytes(self) -> int:
-        return BYTES_PER_SHARED_WEIGHT * len(self.marginal)
+        """Its serialized size on the wire (:func:`dmsmd_ros.core.wire_size.map_marginal_bytes`)."""
+        return map_marginal_bytes(len(self.marginal))
 
 
 def marginal_for(ctx: RobotContext, belief: DiagGaussian, j: int) -> DiagGaussian:

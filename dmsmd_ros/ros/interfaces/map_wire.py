@@ -24,6 +24,7 @@ import numpy as np
 
 from ...core import limits
 from ...core.diagonal import DiagGaussian
+from ...core.wire_size import map_marginal_bytes
 from ...mapping.algorithms.base import MapMessage, RobotContext
 from ...mapping.lidar import LabelledPoints
 from ...mapping.stream import ScanFields, quaternion_yaw
@@ -64,8 +65,8 @@ def encode_map_marginal(m: MapMessage) -> bytes:
 
 
 def map_marginal_size(k: int) -> int:
-    """Bytes of the marginal layout over ``k`` ids."""
-    return len(encode_map_marginal(MapMessage(0, 0, 0, DiagGaussian(np.arange(k), np.zeros(k), np.ones(k)))))
+    """Bytes of the marginal layout over ``k`` ids (the one definition: :mod:`dmsmd_ros.core.wire_size`)."""
+    return map_marginal_bytes(k)
 
 
 @dataclass(frozen=True)
@@ -148,6 +149,15 @@ def _decode_map_expected(msg: Raw, expect: MapExpect) -> MapMessage | None:
     # limits (and the ids, non-negative, are those of expect)
     return MapMessage(expect.sender, expect.receiver, int(step),
                       DiagGaussian.trusted(expect.ids, data[5 + k: 5 + 2 * k].copy(), info.copy(), acceptable=True))
+
+
+def marginal_step(msg: Raw) -> int:
+    """The step field of a map marginal, read without a receiver's expectations (the report counts steps
+    and gaps with it); raises :class:`~.wire.WireError` if the layout is not a map marginal's."""
+    _, (header, *_), _ = _sections(msg, MAP_MARGINAL_SECTIONS)
+    if len(header) != len(MAP_MARGINAL_HEADER):
+        raise WireError("malformed", f"header must have {len(MAP_MARGINAL_HEADER)} numbers, got {len(header)}")
+    return _int_or_fail(header[3], "step", 0, MAX_STEP)
 
 
 def decode_map_marginal(msg: Raw, expect: MapExpect) -> MapMessage:

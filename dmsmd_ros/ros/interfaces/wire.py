@@ -30,6 +30,7 @@ from ...core.algorithms import Message
 from ...core.gaussian import InfoGaussian
 from ...core.likelihoods.base import PairModel
 from ...core.measurements import Measurement
+from ...core.wire_size import marginal_bytes
 from . import cdr
 from .msg_types import (
     DiagnosticArray,
@@ -156,10 +157,9 @@ def marginal_dims(h: int, k: int, kd: int) -> tuple[tuple[str, int, int], ...]:
 
 
 def marginal_size(n_vars: int, d: int, rounds: int = 1) -> int:
-    """Bytes of the marginal layout with ``n_vars`` variables of dimension ``d`` (the CDR length)."""
-    kd = n_vars * d
-    h = len(MARGINAL_HEADER_ROUNDS if rounds > 1 else MARGINAL_HEADER)
-    return len(cdr.encode(marginal_dims(h, n_vars, kd), np.zeros(h + n_vars + kd + kd * kd)))
+    """Bytes of the marginal layout with ``n_vars`` variables of dimension ``d`` (the CDR length; the one
+    definition: :func:`dmsmd_ros.core.wire_size.marginal_bytes`)."""
+    return marginal_bytes(n_vars, d, rounds)
 
 
 @dataclass(frozen=True)

@@ -148,6 +148,8 @@ class AgentNode(Node):
         self._logged: set[tuple[str, int | str]] = set()
         self.bytes_sent = 0
         self.messages_sent = 0
+        self.steps_sent = 0  # steps whose messages went out (bytes per step: dmsmd_ros/core/wire_size.py)
+        self._last_sent_step: int | None = None
         self.messages_received = 0  # neighbour messages accepted
         self.finished = False
         self.first_step_at: float | None = None  # when the first step completed (rates after start-up)
@@ -556,6 +558,9 @@ class AgentNode(Node):
             self._pub_to[m.receiver].publish(raw)
             self.messages_sent += 1
             self.bytes_sent += len(raw)
+            if m.step != self._last_sent_step:
+                self._last_sent_step = m.step
+                self.steps_sent += 1
 
     def estimate(self) -> InfoGaussian:
         """The Gaussian at the latest reading (the configured ``estimate``; before the first

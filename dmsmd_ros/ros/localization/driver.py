@@ -169,7 +169,7 @@ def run_simulation(
         own_means=np.array([o[0] for o in own]) if own else np.zeros((0, 2)),
         own_covs=np.array([o[1] for o in own]) if own else np.zeros((0, 2, 2)),
         steps_per_second=rate, startup_seconds=startup,
-        bytes_per_agent_step=float(np.mean([a.bytes_sent for a in agents]) / max(done_steps, 1)) if agents else 0.0,
+        bytes_per_agent_step=float(np.mean([a.bytes_sent / max(a.steps_sent, 1) for a in agents])) if agents else 0.0,
         rejected=sum(sum(a.rejected.values()) for a in agents),
         timeouts=sum(a.counters["timeouts"] for a in agents),
         history=history, status=[a.status_values() for a in agents], interrupted=interrupted,

@@ -133,7 +133,7 @@ def run_mapping(
     return MapDriverResult(
         scenario=scenario, steps=done, seed=seed, mode=mode, final=[m.estimate() for m in mappers],
         steps_per_second=rate, startup_seconds=startup,
-        bytes_per_robot_step=[m.bytes_sent / max(done, 1) for m in mappers],
+        bytes_per_robot_step=[m.bytes_sent / max(m.steps_sent, 1) for m in mappers],
         rejected=sum(sum(m.rejected.values()) for m in mappers),
         timeouts=sum(m.counters["timeouts"] for m in mappers), history=history,
         status=[m.status_values() for m in mappers], interrupted=interrupted)

@@ -185,6 +185,8 @@ class MapperNode(Node):
         self._logged: set[tuple[str, int | str]] = set()
         self.bytes_sent = 0
         self.messages_sent = 0
+        self.steps_sent = 0  # steps whose messages went out (bytes per step: dmsmd_ros/core/wire_size.py)
+        self._last_sent_step: int | None = None
         self.messages_received = 0  # neighbour marginals accepted
         self.finished = False
         self.first_step_at: float | None = None
@@ -547,6 +549,9 @@ class MapperNode(Node):
             self._pub_to[m.receiver].publish(raw)
             self.messages_sent += 1
             self.bytes_sent += len(raw)
+            if m.step != self._last_sent_step:
+                self._last_sent_step = m.step
+                self.steps_sent += 1
 
     def estimate(self):
         return self.alg.estimate(self.ctx, self.state)
