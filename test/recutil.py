@@ -177,6 +177,8 @@ def _rewrite(src: Path, dst: Path, schema_data, message_data, *, log_time_order:
         for _, channel, message in reader.iter_messages(log_time_order=log_time_order):
             data = message_data(channel.topic, message.data, seen[channel.topic])
             seen[channel.topic] += 1
+            if data is None:  # left out
+                continue
             w.add_message(channel_ids[channel.id], message.log_time, data, message.publish_time)
         if extras:
             for a in reader.iter_attachments():
@@ -194,7 +196,8 @@ def rewrite_with_schema(src: Path, dst: Path, type_name: str, schema_text: str) 
 
 def rewrite_messages(src: Path, dst: Path, change) -> None:
     """A copy of ``src`` (schemas, channels, attachments, metadata) with each message's data replaced by
-    ``change(topic, data, index)`` (``index``: the message's number on its topic), a forged file."""
+    ``change(topic, data, index)`` (``index``: the message's number on its topic; None leaves it out), a
+    forged file."""
     _rewrite(src, dst, lambda s: s.data, change, log_time_order=True, extras=True)
 
 

@@ -266,3 +266,64 @@ def test_report_of_a_bp_run_and_of_a_bag_directory(tmp_path):
     v = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert v["algorithm"] == "gabp" and v["consensus_gap"] is None and v["last_step"] == 12
     assert (tmp_path / "out" / "consensus_gap.png").read_bytes().startswith(PNG)
+
+
+@pytest.mark.ros
+def test_marginals_the_recorder_missed_are_counted_per_topic(recorded, tmp_path):
+    """A recording with marginals left out: two on one topic, and every message of one step of another
+    sender (all its topics, as when the recorder falls behind). The report counts each, per topic; the
+    genuine recording has none missing and its sequences are all the marginals it holds."""
+    from recutil import rewrite_messages
+
+    from dmsmd_ros.ros.interfaces import cdr, topics
+
+    sc, path, _ = recorded
+    ns = read_recording(path).namespace
+    to_1 = topics.marginal(ns, 0, 1)
+
+    def drop(topic: str, data: bytes, index: int) -> bytes | None:
+        if topic == to_1 and index in (3, 4):
+            return None
+        role = topics.parse(ns, topic)
+        if role is not None and role.role == "marginal" and role.agent == 2 and int(cdr.decode(data).data[4]) == 9:
+            return None
+        return data
+
+    thinned = tmp_path / "thinned.mcap"
+    rewrite_messages(path, thinned, drop)
+    genuine, rec = read_recording(path), read_recording(thinned)
+    whole = analysis.marginal_losses(genuine)
+    assert whole.missing == 0 and whole.expected == genuine.counts["marginal"] == 2 * sc.n * (STEPS + 1)
+    lost = analysis.marginal_losses(rec)
+    assert lost.by_topic == {(0, 1): 2, **{(2, j): 1 for j in sc.neighbors[2]}}
+    assert lost.expected == whole.expected and lost.missing == 2 + len(sc.neighbors[2])
+    out = tmp_path / "out"
+    assert report_main([str(thinned), "--out", str(out), "--quiet"]) == 0
+    v = json.loads((out / "summary.json").read_text())
+    assert v["missing_marginals"]["missing"] == 4 and v["missing_marginals"]["by_topic"]["0->1"] == 2
+    assert f"4 of {whole.expected} marginals sent are missing from the recording" in (out / "summary.md").read_text()
+
+
+@pytest.mark.ros
+def test_a_recording_with_pooling_rounds_is_read_with_its_round_and_its_bytes_per_step(tmp_path):
+    """Version 2 of the marginal layout (rounds > 1) carries the round after the step: the report reads d
+    and k after it, counts each round's messages in the sequences, and gives the bytes per step the batch
+    simulator counts (core/wire_size.py)."""
+    from dmsmd_ros.core.metrics import summarize
+    from dmsmd_ros.core.pooling import CONSENSUS_ON_MEASUREMENTS, PoolingOptions
+    from dmsmd_ros.core.simulation import simulate
+
+    sc = make_scenario("ring", 6, noise=1.0, seed=3,
+                       pooling=PoolingOptions(**{**CONSENSUS_ON_MEASUREMENTS.__dict__, "rounds": 2}))
+    steps = 10
+    path = tmp_path / "rounds.mcap"
+    res, _, factory = record_run(path, sc, unique_namespace("reprounds"), steps=steps, seed=1)
+    assert factory.error is None and res.steps == steps
+    rec = read_recording(path)
+    assert {r for keys in rec.received.values() for _, r in keys} == {0, 1}
+    lost = analysis.marginal_losses(rec)
+    assert lost.missing == 0 and lost.expected == rec.counts["marginal"]
+    v = analysis.summary_values(rec, analysis.analyse(rec))
+    batch = simulate(sc, "marginal", steps, seed=1, path="agents", record="none")
+    assert v["bytes_per_agent_step"] == res.bytes_per_agent_step == summarize(batch).bytes_sent_per_agent_step
+    assert v["consensus_gap"] is not None

@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.algorithms import centralized
+from ..core.scenario import Scenario
+from .losses import Losses, sequence_gaps
 from .recording import Recording
 
 
@@ -274,7 +276,20 @@ def summary_values(rec: Recording, ser: Series) -> dict[str, object]:
         out["gap_to_central"] = float(np.mean(gaps)) if gaps else None
         if ser.central_error is not None:
             out["central_final_error"] = float(ser.central_error[-1])
-    if rec.marginal_bytes and ser.last_step > 0:
-        out["bytes_per_agent_step"] = float(sum(rec.marginal_bytes.values()) / max(len(ser.agents), 1)
-                                            / ser.last_step)
+    lost = marginal_losses(rec)
+    out["missing_marginals"] = lost.summary()
+    out["missing_marginals_line"] = lost.line("marginals")
+    if rec.sent_bytes:  # each agent's bytes per step (dmsmd_ros/core/wire_size.py), mean over the agents
+        out["bytes_per_agent_step"] = float(np.mean([b / len(rec.sent_steps[i]) for i, b in rec.sent_bytes.items()]))
     return out
+
+
+def marginal_losses(rec: Recording) -> Losses:
+    """The marginals the recording missed (:mod:`.losses`): each sender's messages numbered
+    ``step * rounds + round`` (the rounds the messages carry: the agents' parameter may differ from the
+    scenario's), its receivers from the stored scenario when there is one."""
+    sc = rec.scenario
+    rounds = max([r for keys in rec.received.values() for _, r in keys] + [0]) + 1
+    neighbors = {i: list(nb) for i, nb in enumerate(sc.neighbors)} if isinstance(sc, Scenario) else None
+    seqs = {topic: [s * rounds + r for s, r in keys] for topic, keys in rec.received.items()}
+    return sequence_gaps(seqs, neighbors)

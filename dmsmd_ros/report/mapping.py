@@ -76,7 +76,8 @@ class MapRecording:
     verification: dict[int, LabelledPoints] = field(default_factory=dict)
     floor: Grid | None = None
     status: dict[int, dict[str, str]] = field(default_factory=dict)
-    marginal_bytes: dict[int, int] = field(default_factory=lambda: defaultdict(int))
+    marginal_bytes: dict[int, int] = field(default_factory=lambda: defaultdict(int))  # sender -> bytes
+    marginal_steps: dict[int, set[int]] = field(default_factory=lambda: defaultdict(set))  # sender -> steps sent
     undecodable: int = 0
 
 
@@ -175,6 +176,7 @@ def _message(rec: MapRecording, role: topics.TopicRole, log_ns: int, data: bytes
                 rec.status[role.agent] = dict(st[0].values)  # type: ignore[index]
         elif role.role == "map_marginal":
             rec.marginal_bytes[role.agent] += len(data)  # type: ignore[index]
+            rec.marginal_steps[role.agent].add(map_wire.marginal_step(data))  # type: ignore[index]
     except (CdrReadError, WireError, ValueError):
         rec.undecodable += 1
 
@@ -283,7 +285,8 @@ def summary_values(rec: MapRecording) -> dict[str, object]:
         "messages_by_role": dict(sorted(rec.counts.items())), "maps_per_robot": {r: len(rec.maps[r]) for r in robots},
         "final_map_l1": final_l1, "mean_final_map_l1": float(np.mean(list(final_l1.values()))) if final_l1 else None,
         "last_step": last,
-        "bytes_per_robot_step": {r: rec.marginal_bytes[r] / max(steps.get(r, 0), 1) for r in robots},
+        # the bytes of one step's marginals (dmsmd_ros/core/wire_size.py), over the steps recorded
+        "bytes_per_robot_step": {r: rec.marginal_bytes[r] / max(len(rec.marginal_steps[r]), 1) for r in robots},
         "undecodable_messages": rec.undecodable,
     }
 

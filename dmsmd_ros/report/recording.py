@@ -26,7 +26,8 @@ from ..ros.interfaces import cdr, cdr_read, topics
 from ..ros.recording.schemas import ROLE_TYPES
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
-#: marginal header (msg_schemas/marginal.md): version, algorithm, sender, receiver, step, d, k
+#: marginal header (msg_schemas/marginal.md): version, algorithm, sender, receiver, step, d, k (version 2:
+#: version, algorithm, sender, receiver, step, round, d, k)
 ALGORITHM_NAMES = {1: "marginal", 2: "full", 3: "gabp", 4: "gabp_online", 5: "cbp"}
 _AGENT_TOPIC = re.compile(r"^(/.+)/agent_\d+/(?:estimate|measurements|status|to_\d+)$")
 
@@ -64,6 +65,10 @@ class Recording:
     algorithm_code: int | None = None
     marginal_bytes: dict[int, int] = field(default_factory=lambda: defaultdict(int))  # step -> bytes
     marginal_count: dict[int, int] = field(default_factory=lambda: defaultdict(int))  # step -> messages
+    sent_bytes: dict[int, int] = field(default_factory=lambda: defaultdict(int))  # sender -> marginal bytes
+    sent_steps: dict[int, set[int]] = field(default_factory=lambda: defaultdict(set))  # sender -> steps sent
+    #: (sender, receiver) -> the (step, round) of each marginal recorded on that topic (losses: report/losses.py)
+    received: dict[tuple[int, int], set[tuple[int, int]]] = field(default_factory=lambda: defaultdict(set))
     consensus: dict[int, float] = field(default_factory=dict)  # step -> max mean gap over edges
     #: step -> observer -> the rows of its measurement message, as the agents decode them (checked)
     measurements: dict[int, dict[int, tuple[Measurement, ...]]] = field(default_factory=lambda: defaultdict(dict))
@@ -252,10 +257,16 @@ def _sections(data: bytes, n: int) -> list[np.ndarray]:
 
 def _marginal(rec: Recording, sender: int, receiver: int, data: bytes) -> None:
     header, ids, eta, info = _sections(data, 4)
-    code, step, d, k = int(header[1]), int(header[4]), int(header[5]), int(header[6])
+    if len(header) == 8:  # version 2 (pooling rounds): the round after the step (msg_schemas/marginal.md)
+        code, step, rnd, d, k = int(header[1]), int(header[4]), int(header[5]), int(header[6]), int(header[7])
+    else:
+        code, step, rnd, d, k = int(header[1]), int(header[4]), 0, int(header[5]), int(header[6])
     rec.algorithm_code = code
     rec.marginal_bytes[step] += len(data)
     rec.marginal_count[step] += 1
+    rec.sent_bytes[sender] += len(data)
+    rec.sent_steps[sender].add(step)
+    rec.received[(sender, receiver)].add((step, rnd))
     if code not in (1, 2):  # BP messages are not beliefs: no consensus gap
         return
     kd = k * d

@@ -37,6 +37,8 @@ def markdown(values: dict[str, object], figures: list[Path]) -> str:
           if v.get("map_final_error") is not None else []),
         f"| consensus gap (last step) | {_fmt(v['consensus_gap'], '.3e')} |",
         f"| bytes per agent per step | {_fmt(v['bytes_per_agent_step'], '.0f')} |",
+        *([f"| marginals missed by the recorder | {v['missing_marginals_line']} |"]
+          if v.get("missing_marginals_line") else []),
     ]
     if v["undecodable_messages"]:
         lines.append(f"| undecodable messages | {v['undecodable_messages']} |")
