@@ -5,8 +5,9 @@ Every ```bash block of the README is listed in :data:`BLOCKS` by its first line:
 after the block it depends on), or skipped with the reason.  A block that is not listed fails the
 test: a new block is classified when it is written.  ros2cli is not on PyPI, so the blocks run with
 a stand-in ``ros2`` on the PATH that does what the README's two verbs do with the ament index:
-``ros2 run PKG EXE ARGS`` executes ``<prefix>/lib/PKG/EXE``, ``ros2 pkg prefix [--share] PKG``
-prints the prefix (or share directory).  Each block runs in ``bash -e`` in an empty directory (after
+``ros2 run PKG EXE ARGS`` runs ``<prefix>/lib/PKG/EXE`` as its child, as ros2cli does (a SIGTERM ends
+the wrapper alone; it is not forwarded), ``ros2 pkg prefix [--share] PKG`` prints the prefix (or
+share directory).  Each block runs in ``bash -e`` in an empty directory (after
 the block's ``before`` lines: what it expects to find there, such as the source tree's ``scenarios/``).
 """
 
@@ -24,31 +25,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from rosutil import REPO, sourced_env
+from rosutil import REPO, ros2_stand_in, sourced_env
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 README = REPO / "README.md"
 DOCS = sorted((REPO / "docs").glob("*.md"))
 
-ROS2_STAND_IN = f"""#!{sys.executable}
-\"\"\"A stand-in for the ros2cli verbs the README uses (``ros2 run``, ``ros2 pkg prefix``).\"\"\"
-import os
-import sys
-
-from ament_index_python.packages import get_package_prefix, get_package_share_directory
-
-args = sys.argv[1:]
-if args[:1] == ["run"] and len(args) >= 3:
-    pkg, exe, rest = args[1], args[2], args[3:]
-    path = os.path.join(get_package_prefix(pkg), "lib", pkg, exe)
-    os.execv(path, [path, *rest])
-if args[:2] == ["pkg", "prefix"]:
-    names = [a for a in args[2:] if a != "--share"]
-    print(get_package_share_directory(names[0]) if "--share" in args else get_package_prefix(names[0]))
-    sys.exit(0)
-sys.exit("ros2 stand-in: only `ros2 run` and `ros2 pkg prefix` are here, not: ros2 " + " ".join(args))
-"""
 
 
 @dataclass(frozen=True)
@@ -73,6 +56,7 @@ class Within:
 
 RECORDER = "ros2 run dmsmd_ros recorder --ros-args -p output:=runs/ring.mcap -p scenario:=ring8 \\"
 NETWORK = "for i in $(seq 0 7); do"
+WRAPPED_AGENT = "ros2 run dmsmd_ros agent --ros-args -p agent_id:=0 -p scenario:=ring8 > agent0.log 2>&1 &"
 NONLINEAR = "python -m dmsmd_ros.batch --scenario scenarios/uwb20.yaml --steps 500 --seed 1"
 SOURCE_SCENARIOS = f"cp -r {shlex.quote(str(REPO / 'scenarios'))} scenarios"  # paths as from the source tree
 SOURCE_TEST_DATA = f"mkdir -p test && cp -r {shlex.quote(str(REPO / 'test' / 'data'))} test/data"
@@ -109,6 +93,8 @@ BLOCKS: dict[str, Run | Skip | Within] = {
              "command on the committed excerpt, test_mapping_recorded.py runs it on hostile copies"),
     "python -m dmsmd_ros.batch --mapping test/data/intel_excerpt.yaml --out results/intel_excerpt.npz": Run(
         before=SOURCE_TEST_DATA, check="test -s results/intel_excerpt.npz"),
+    WRAPPED_AGENT: Run(check="for _ in $(seq 1200); do grep -q 'stopped by SIGTERM' agent0.log && break; sleep 0.1; "
+                       "done\ntail -n 1 agent0.log | grep 'stopped by SIGTERM'"),
     "export ROS_DOMAIN_ID=17": Skip(
         "moves to another DDS domain with subnet-wide discovery, and its agent waits for a network spread over "
         "several hosts: test_ros_hosts.py runs that case (two network namespaces)"),
@@ -143,9 +129,7 @@ def test_every_readme_block_is_run_or_skipped_with_a_reason():
 @pytest.fixture(scope="module")
 def shell_env(tmp_path_factory) -> dict[str, str]:
     bindir = tmp_path_factory.mktemp("bin")
-    ros2 = bindir / "ros2"
-    ros2.write_text(ROS2_STAND_IN)
-    ros2.chmod(0o755)
+    ros2_stand_in(bindir)
     env = sourced_env()
     env["PATH"] = f"{bindir}:{Path(sys.executable).parent}:{env.get('PATH', '')}"
     env.setdefault("VIRTUAL_ENV", sys.prefix)

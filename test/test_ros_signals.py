@@ -14,6 +14,7 @@ the same way; and every ROS executable gets SIGTERM at fixed delays after its la
 
 from __future__ import annotations
 
+import os
 import random
 import re
 import signal
@@ -307,3 +308,67 @@ def test_sigterm_soon_after_launch_stops_every_executable_cleanly(tmp_path):
             if name in ("recorder", "simulate") and out.exists():
                 assert _complete(out), (name, delay, text[-3000:])
     print(f"phase of each signal: {phases}")
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except FileNotFoundError:
+        return []
+
+
+def _gone(pid: int) -> bool:
+    try:
+        return "\nState:\tZ" in Path(f"/proc/{pid}/status").read_text()
+    except FileNotFoundError:
+        return True
+
+
+@pytest.mark.parametrize("name, sig", [("agent", signal.SIGTERM), ("recorder", signal.SIGKILL)])
+def test_a_signal_to_the_ros2_run_wrapper_stops_the_executable_it_started(tmp_path, name, sig):
+    """``ros2 run`` runs the executable as its child and does not forward SIGTERM (the stand-in does what
+    ros2run does): ``kill $(jobs -p)`` after ``ros2 run ... &`` ends the wrapper alone, and so does a SIGKILL
+    of it. The executable asked the kernel for a SIGTERM when its ``ros2 run`` parent exits: it stops as on
+    its own SIGTERM (its last line says so; the recorder's file is complete), not reparented to PID 1 and
+    running on."""
+    from rosutil import ros2_stand_in
+
+    from dmsmd_ros.ros.conventions.stop import started_by_ros2_run
+
+    env = sourced_env()
+    bindir = tmp_path / "bin"
+    bindir.mkdir()
+    ros2 = ros2_stand_in(bindir)
+    ns = unique_namespace("wrapper")
+    out = tmp_path / "wrapped.mcap"
+    args = {"agent": ["-p", "scenario:=ring8", "-p", "agent_id:=0"],
+            "recorder": ["-p", "scenario:=ring8", "-p", f"output:={out}"]}[name]
+    start_line = {"agent": "agent 0/8:", "recorder": "recording "}[name]
+    log = tmp_path / f"{name}.log"
+    child = None
+    with open(log, "w") as f:
+        wrapper = subprocess.Popen([str(ros2), "run", "dmsmd_ros", name, "--ros-args", "-r", f"__ns:={ns}", *args],
+                                   env=env, stdout=f, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+    try:
+        end = time.monotonic() + 120
+        while start_line not in log.read_text():
+            assert wrapper.poll() is None and time.monotonic() < end, log.read_text()
+            time.sleep(0.05)
+        (child,) = _children(wrapper.pid)
+        assert started_by_ros2_run(wrapper.pid) and not started_by_ros2_run(os.getpid())
+        wrapper.send_signal(sig)
+        assert wrapper.wait(timeout=30) == -sig
+        end = time.monotonic() + 60
+        while not _gone(child):
+            assert time.monotonic() < end, f"{name} runs on after its ros2 run wrapper ended:\n{log.read_text()}"
+            time.sleep(0.05)
+        text = log.read_text()
+        assert not any(b in text for b in BAD), text[-3000:]
+        assert "stopped by SIGTERM" in _last_line(text), text[-3000:]
+        if name == "recorder":
+            assert _complete(out), text[-3000:]
+    finally:
+        if child is not None and not _gone(child):
+            os.kill(child, signal.SIGKILL)
+        if wrapper.poll() is None:
+            wrapper.kill()

@@ -89,6 +89,43 @@ def install() -> StopRequest:
     return STOP
 
 
+def started_by_ros2_run(ppid: int | None = None) -> bool:
+    """Whether the parent process is a ``ros2 run`` wrapper (its command line: ``ros2 run ...``, possibly
+    behind the Python interpreter that runs the ``ros2`` script)."""
+    try:
+        with open(f"/proc/{os.getppid() if ppid is None else ppid}/cmdline", "rb") as f:
+            argv = f.read().split(b"\0")
+    except OSError:  # not Linux, or the parent is gone
+        return False
+    return any(os.path.basename(argv[k]) == b"ros2" and argv[k + 1] == b"run" for k in range(len(argv) - 1))
+
+
+def stop_with_wrapper() -> bool:
+    """Started by ``ros2 run``: ask the kernel for a SIGTERM when that wrapper exits (``PR_SET_PDEATHSIG``).
+
+    ``ros2 run`` starts the executable as its child and does not forward SIGTERM: ``kill <wrapper>``
+    (``kill $(jobs -p)`` after ``ros2 run ... &``), or a SIGKILL of the wrapper, would end the wrapper
+    alone and leave the node running, reparented to PID 1.  With this, the node stops as after its own
+    SIGTERM (a recording finished, exit 0).  Only under ``ros2 run``: an executable started directly
+    (``agent ... &``, ``nohup``) outlives its shell as before.  Returns whether it was asked."""
+    ppid = os.getppid()
+    if not sys.platform.startswith("linux") or not started_by_ros2_run(ppid):
+        return False
+    import ctypes
+
+    try:
+        if ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM) != 0:
+            return False
+    except (OSError, AttributeError):
+        return False
+    if os.getppid() != ppid:  # the wrapper exited before the request: as if the signal had come
+        os.kill(os.getpid(), signal.SIGTERM)
+    return True
+
+
+PR_SET_PDEATHSIG = 1
+
+
 def ignore_further() -> None:
     """The executable is about to exit: a stop signal from here on changes nothing.  (Python's
     finalization would otherwise put back the default action, and a signal in that last moment
@@ -119,6 +156,7 @@ def run_loading(name: str, load: Callable[[], Callable[[list[str] | None], int]]
     stopper = install()
     stopper.loading = True
     try:
+        stop_with_wrapper()
         try:
             main = load()
             if stopper.requested:  # the signal came, and something on the way caught the exception
