@@ -104,13 +104,18 @@ def test_report_of_a_mapping_recording(recorded, tmp_path):
     from dmsmd_ros.report.__main__ import main
     from dmsmd_ros.report.mapping import map_l1, read_mapping
 
-    sc, path, ns, _res, published, _ = recorded
+    sc, path, ns, res, published, _ = recorded
     out = tmp_path / "report"
     assert main([str(path), "--out", str(out), "--quiet"]) == 0
     for name in ("maps_final.png", "maps_over_time.png", "map_l1.png", "summary.md", "summary.json"):
         assert (out / name).stat().st_size > 0, name
     values = json.loads((out / "summary.json").read_text())
     assert values["kind"] == "mapping" and values["robots"] == sc.n_robots and values["last_step"] == 60
+    # the bytes of one step's marginals, as the driver counted them (core/wire_size.py); nothing missed
+    assert [values["bytes_per_robot_step"][str(i)] for i in range(sc.n_robots)] == res.bytes_per_robot_step
+    n_marginals = sum(len(v) for t, v in published.items() if "/to_" in t)
+    assert values["missing_marginals"] == {"expected": n_marginals, "missing": 0, "by_topic": {}}
+    assert "no marginals missing" in (out / "summary.md").read_text()
     rec = read_mapping(path)
     # the floor plan read back is the rasterized truth; the last map of each robot is the one it published last
     xs, ys = grid_centers(sc.layout.floor, 0.2)

@@ -63,7 +63,7 @@ def save_mapping_results(run: MapRun, data: MappingData, path: str | Path,
         "curve_SET_l1": "(E, n) L1 = mean |y - P(y = 1 | x)| on each robot's SET (verification, gap, edge)",
         "curve_SET_nll": "(E, n) mean -log P(y | x)",
         "floats_stored": "(n,) floats each robot stores", "floats_sent": "(n,) floats each robot sends per step",
-        "bytes_sent": "(n,) bytes each robot sends per step: the CDR sizes of its marginals (msg_schemas/map_marginal.md)",
+        "bytes_sent": "(n,) bytes each robot sends per step: its marginals' CDR sizes (msg_schemas/map_marginal.md)",
         "timings_json": "featurization, stepping and scoring seconds (JSON)",
     }
     arrays: dict[str, Any] = {

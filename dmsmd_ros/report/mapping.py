@@ -28,6 +28,7 @@ from ..mapping.scenario import MappingScenario, mapping_scenario_from_yaml
 from ..ros.interfaces import cdr_read, map_wire, topics
 from ..ros.interfaces.cdr_read import CdrReadError, Reader
 from ..ros.interfaces.wire import WireError
+from .losses import sequence_gaps
 from .recording import _AGENT_TOPIC, MCAP_MAGIC, ReportError, _describe_stop
 
 _ROBOT_TOPIC = re.compile(r"^(/.+)/robot_\d+/(?:map|scan|pose|status|verification|to_\d+)$")
@@ -78,6 +79,7 @@ class MapRecording:
     status: dict[int, dict[str, str]] = field(default_factory=dict)
     marginal_bytes: dict[int, int] = field(default_factory=lambda: defaultdict(int))  # sender -> bytes
     marginal_steps: dict[int, set[int]] = field(default_factory=lambda: defaultdict(set))  # sender -> steps sent
+    received: dict[tuple[int, int], set[int]] = field(default_factory=lambda: defaultdict(set))  # topic -> steps
     undecodable: int = 0
 
 
@@ -176,7 +178,9 @@ def _message(rec: MapRecording, role: topics.TopicRole, log_ns: int, data: bytes
                 rec.status[role.agent] = dict(st[0].values)  # type: ignore[index]
         elif role.role == "map_marginal":
             rec.marginal_bytes[role.agent] += len(data)  # type: ignore[index]
-            rec.marginal_steps[role.agent].add(map_wire.marginal_step(data))  # type: ignore[index]
+            step = map_wire.marginal_step(data)
+            rec.marginal_steps[role.agent].add(step)  # type: ignore[index]
+            rec.received[(role.agent, role.receiver)].add(step)  # type: ignore[index]
     except (CdrReadError, WireError, ValueError):
         rec.undecodable += 1
 
@@ -278,6 +282,8 @@ def summary_values(rec: MapRecording) -> dict[str, object]:
     final_l1 = {r: map_l1(rec.maps[r][-1], rec.verification[r]) for r in robots if r in rec.verification}
     steps = {r: int(rec.status[r].get("step", -1)) for r in rec.status}
     last = max(steps.values(), default=0)
+    sc = rec.scenario
+    lost = sequence_gaps(rec.received, dict(enumerate(sc.layout.neighbors)) if sc is not None else None)
     return {
         "file": str(rec.path), "complete": rec.complete, "problem": rec.problem, "kind": "mapping",
         "scenario": rec.scenario.name if rec.scenario is not None else None, "scenario_problem": rec.scenario_problem,
@@ -288,6 +294,7 @@ def summary_values(rec: MapRecording) -> dict[str, object]:
         # the bytes of one step's marginals (dmsmd_ros/core/wire_size.py), over the steps recorded
         "bytes_per_robot_step": {r: rec.marginal_bytes[r] / max(len(rec.marginal_steps[r]), 1) for r in robots},
         "undecodable_messages": rec.undecodable,
+        "missing_marginals": lost.summary(), "missing_marginals_line": lost.line("marginals"),
     }
 
 
@@ -301,7 +308,8 @@ def write(rec: MapRecording, out: Path) -> list[Path]:
              f"| scenario | {v['scenario'] or '—'} ({v['robots']} robots) |",
              f"| steps (last status) | {v['last_step']} |",
              f"| messages | {rec.messages} |",
-             f"| mean L1 of the final maps | {v['mean_final_map_l1']} |", "",
+             f"| mean L1 of the final maps | {v['mean_final_map_l1']} |",
+             f"| marginals missed by the recorder | {v['missing_marginals_line']} |", "",
              "| robot | maps | final map L1 | bytes/step |", "|---|---|---|---|"]
     for r in sorted(rec.maps):
         l1 = v["final_map_l1"].get(r)  # type: ignore[union-attr]
