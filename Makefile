@@ -13,7 +13,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 ENV := source $(VENV)/bin/activate && source install/setup.bash && export AMENT_PREFIX_PATH="$$AMENT_PREFIX_PATH:$$VIRTUAL_ENV"
 RUN := install/dmsmd_ros/lib/dmsmd_ros
 
-.PHONY: venv build demo test lint bench clean
+.PHONY: venv build demo test test-core lint bench clean
 
 venv: $(STAMP)
 $(STAMP): requirements/wheels.txt
@@ -43,6 +43,11 @@ bench: build
 
 test: build
 	$(ENV) && python -m pytest -q test $(PYTEST_ARGS)
+
+# the fast tier: every test that needs neither ROS nor the build (numerical core, mapping, datasets, report
+# readers, benchmarks on tiny cases), from the source tree; its time: benchmarks/README.md
+test-core: $(STAMP)
+	source $(VENV)/bin/activate && PYTHONPATH=. python -m pytest -q -m "not ros and not slow" test $(PYTEST_ARGS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check dmsmd_ros test scripts

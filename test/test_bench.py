@@ -47,6 +47,27 @@ def test_parser_knows_every_subcommand() -> None:
         assert p.parse_args([name]).command == name
 
 
+def test_all_runs_the_others_when_one_refuses_its_inputs(tmp_path: Path, monkeypatch, capsys) -> None:
+    """`make bench` (bench all) without the Intel log: realdata says why in its error line (exit 2) and the
+    benchmarks after it still run; the exit code is 2 and the last line names what was not run."""
+    import dmsmd_ros.bench.__main__ as bench_main
+
+    ran: list[str] = []
+
+    def fake_run_one(name, ns, argv, parent=None):
+        if name == "realdata":
+            print("error: the log does not exist", file=__import__("sys").stderr)
+            raise SystemExit(2)
+        ran.append(name)
+        return []
+
+    monkeypatch.setattr(bench_main, "run_one", fake_run_one)
+    assert main(["all", "--out", str(tmp_path), "--quiet"]) == 2
+    assert ran == [n for n in SUBCOMMANDS if n != "realdata"]
+    err = capsys.readouterr().err
+    assert "realdata not run" in err and err.strip().splitlines()[-1] == "bench all: done, except realdata (exit 2)"
+
+
 def test_accuracy_tiny(tmp_path: Path) -> None:
     assert main(["accuracy", "--out", str(tmp_path), "--quiet", "--graphs", "line", "complete", "--noises", "1", "10",
                  "--seeds", "2", "--steps", "30", "--tune-seeds", "1", "--alphas", "0.5", "1.0",

@@ -95,10 +95,20 @@ def _main(argv: list[str] | None) -> int:
     if ns.command != "all":
         run_one(ns.command, ns, args)
         return 0
+    refused = []
     for name in SUBCOMMANDS:
         out = ["--out", str(ns.out)] if ns.out != DEFAULT_OUT else []
         sub_args = [name, *out, *(["--quiet"] if ns.quiet else [])]
-        run_one(name, build_parser().parse_args(sub_args), sub_args, parent=args)
+        try:
+            run_one(name, build_parser().parse_args(sub_args), sub_args, parent=args)
+        except SystemExit as exc:  # its inputs are not there (realdata without the Intel log): its error line
+            if exc.code != 2:      # is printed; the other benchmarks still run
+                raise
+            refused.append(name)
+            print(f"bench all: {name} not run (its error above); going on with the others", file=sys.stderr)
+    if refused:
+        print(f"bench all: done, except {', '.join(refused)} (exit 2)", file=sys.stderr)
+        return 2
     return 0
 
 
