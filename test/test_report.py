@@ -324,6 +324,6 @@ def test_a_recording_with_pooling_rounds_is_read_with_its_round_and_its_bytes_pe
     lost = analysis.marginal_losses(rec)
     assert lost.missing == 0 and lost.expected == rec.counts["marginal"]
     v = analysis.summary_values(rec, analysis.analyse(rec))
-    batch = simulate(sc, "marginal", steps, seed=1, path="agents", record="none")
+    batch = simulate(sc, "marginal", steps, seed=1, path="agents")
     assert v["bytes_per_agent_step"] == res.bytes_per_agent_step == summarize(batch).bytes_sent_per_agent_step
     assert v["consensus_gap"] is not None
