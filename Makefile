@@ -7,9 +7,9 @@ VENV := .venv
 STAMP := $(VENV)/.installed
 SOURCES := $(shell find dmsmd_ros msg_schemas scenarios resource -type f -not -name '*.pyc') package.xml setup.py setup.cfg
 BUILT := install/dmsmd_ros/share/dmsmd_ros/package.xml
-# keep DDS on this host (docs/ros.md, "Several hosts" for the other case)
+# keep DDS on this host (README, "Several hosts" for the other case)
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
-# the wheels' packages live in the venv, which install/setup.bash leaves off AMENT_PREFIX_PATH (README, "Your shell")
+# the wheels' packages live in the venv, which install/setup.bash leaves off AMENT_PREFIX_PATH (README)
 ENV := source $(VENV)/bin/activate && source install/setup.bash && export AMENT_PREFIX_PATH="$$AMENT_PREFIX_PATH:$$VIRTUAL_ENV"
 RUN := install/dmsmd_ros/lib/dmsmd_ros
 
@@ -27,23 +27,27 @@ $(BUILT): $(STAMP) $(SOURCES)
 	source $(VENV)/bin/activate && colcon --log-base log build --base-paths . --build-base build --install-base install
 	touch $@
 
-# the main job: the default simulation (the paper's 8-agent ring), recorded to runs/demo.mcap, and its report
-DEMO_ARGS ?= --record runs/demo.mcap
+# the main job: the default simulation (the paper's 8-agent ring), recorded to $(DEMO_OUT)/demo.mcap, and its
+# report in $(DEMO_OUT)/demo_report/ (the old one removed first); DEMO_ARGS add to simulate's arguments
+# (make demo DEMO_ARGS="--agents 50 --graph geometric --steps 200")
+DEMO_OUT ?= runs
+DEMO_ARGS ?=
 demo: build
-	$(ENV) && $(RUN)/simulate $(DEMO_ARGS)
-	@if [ -f runs/demo.mcap ] && [[ "$(DEMO_ARGS)" == *runs/demo.mcap* ]]; then $(ENV) && $(RUN)/report runs/demo.mcap --out runs/demo_report; fi
+	rm -rf $(DEMO_OUT)/demo.mcap $(DEMO_OUT)/demo_report
+	$(ENV) && $(RUN)/simulate --record $(DEMO_OUT)/demo.mcap $(DEMO_ARGS)
+	$(ENV) && $(RUN)/report $(DEMO_OUT)/demo.mcap --out $(DEMO_OUT)/demo_report
 
-# regenerate every table and figure under benchmarks/ (3-4 h on 2 cores: docs/benchmarks.md, "Run times")
+# regenerate every table and figure under benchmarks/ (long: see benchmarks/README.md)
 bench: build
 	$(ENV) && scripts/bench all
 
-# the whole suite: 25-50 min on 2 cores
 test: build
 	$(ENV) && python -m pytest -q test $(PYTEST_ARGS)
 
-# the fast tier: the ROS-free core tests without those marked slow (no build needed)
+# the fast tier: every test that needs neither ROS nor the build (numerical core, mapping, datasets, report
+# readers, benchmarks on tiny cases), from the source tree; its time: benchmarks/README.md
 test-core: $(STAMP)
-	PYTHONPATH=. $(VENV)/bin/python -m pytest -q -m "not slow" test/test_core_*.py $(PYTEST_ARGS)
+	source $(VENV)/bin/activate && PYTHONPATH=. python -m pytest -q -m "not ros and not slow" test $(PYTEST_ARGS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check dmsmd_ros test scripts

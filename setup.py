@@ -3,11 +3,12 @@
 from glob import glob
 
 from setuptools import find_packages, setup
+from setuptools.command.develop import develop
 from setuptools.command.install_scripts import install_scripts
 
 package_name = "dmsmd_ros"
 
-#: the executables (``ros2 run dmsmd_ros <name>``, ``install/dmsmd_ros/lib/dmsmd_ros/<name>``)
+#: executable -> "module:function" (the console scripts, in lib/dmsmd_ros where ros2 run looks)
 EXECUTABLES = {
     "agent": "dmsmd_ros.ros.executables:agent",
     "world": "dmsmd_ros.ros.executables:world",
@@ -20,34 +21,47 @@ EXECUTABLES = {
     "bench": "dmsmd_ros.bench.__main__:main",
 }
 
-#: an executable imports its entry point directly: in a shell without ``source install/setup.bash``
-#: it says in one line what to source (setuptools' own wrapper looks the package's metadata up
-#: first and fails with a traceback, PackageNotFoundError)
-LAUNCHER = '''{header}
-"""``ros2 run dmsmd_ros {name}`` (written by the package's setup.py)."""
+# The scripts setuptools writes for console_scripts look the package up in its installed metadata
+# (importlib.metadata) before they import it: in a shell where install/setup.bash is not sourced
+# that is a traceback (PackageNotFoundError), and the look-up costs a tenth of a second or more
+# before the executable can handle SIGTERM.  These scripts import the function directly and say in
+# one line what to source when the package is not on the Python path.
+SCRIPT = """# the dmsmd_ros executable {name!r} (written by the package's setup.py)
 import sys
 
 try:
-    from {module} import {func} as main
-except ModuleNotFoundError as e:
-    if not (e.name or "").startswith("dmsmd_ros"):
+    from {module} import {function} as main
+except ModuleNotFoundError as exc:
+    if (exc.name or "").partition(".")[0] != "dmsmd_ros":
         raise
-    print("error: {name}: the dmsmd_ros package is not on this shell's Python path: run "
-          "`source install/setup.bash` in the clone (after `source .venv/bin/activate`) first", file=sys.stderr)
+    sys.stderr.write("error: the dmsmd_ros package is not on this shell's Python path: run "
+                     "'source install/setup.bash' in the workspace first (with the venv of the PyPI wheels: "
+                     "'source .venv/bin/activate && source install/setup.bash')\\n")
     sys.exit(2)
-sys.exit(main())
-'''
+
+if __name__ == "__main__":
+    sys.exit(main())
+"""
+
+
+def _script(name: str, contents: str | bytes) -> str | bytes:
+    """The script of executable ``name`` with the interpreter line setuptools chose; others unchanged."""
+    if name not in EXECUTABLES:
+        return contents
+    text = contents.decode() if isinstance(contents, bytes) else contents
+    module, function = EXECUTABLES[name].split(":")
+    body = text.splitlines(keepends=True)[0] + SCRIPT.format(name=name, module=module, function=function)
+    return body.encode() if isinstance(contents, bytes) else body
 
 
 class InstallScripts(install_scripts):
-    """setuptools' install_scripts, with :data:`LAUNCHER` as the executables' text."""
-
     def write_script(self, script_name, contents, mode="t", *ignored):
-        if script_name in EXECUTABLES:
-            module, func = EXECUTABLES[script_name].split(":")
-            contents = LAUNCHER.format(header=contents.splitlines()[0], name=script_name, module=module, func=func)
-        super().write_script(script_name, contents, mode, *ignored)
+        super().write_script(script_name, _script(script_name, contents), mode, *ignored)
 
+
+class Develop(develop):  # colcon build --symlink-install
+    def write_script(self, script_name, contents, mode="t", blockers=()):
+        super().write_script(script_name, _script(script_name, contents), mode, blockers)
 
 setup(
     name=package_name,
@@ -68,5 +82,5 @@ setup(
     license="MIT",
     tests_require=["pytest"],
     entry_points={"console_scripts": [f"{name} = {target}" for name, target in EXECUTABLES.items()]},
-    cmdclass={"install_scripts": InstallScripts},
+    cmdclass={"install_scripts": InstallScripts, "develop": Develop},
 )

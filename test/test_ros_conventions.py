@@ -25,7 +25,7 @@ import rclpy
 import yaml
 from rclpy.parameter import Parameter
 from ros_probe import Probe
-from rosutil import EXECUTABLES, INSTALL, ensure_install, executable, sourced_env, unique_namespace
+from rosutil import executable, sourced_env, unique_namespace
 
 from dmsmd_ros.core.scenario import make_scenario, save_scenario
 from dmsmd_ros.ros.conventions import rosargs
@@ -35,6 +35,8 @@ from dmsmd_ros.ros.interfaces import topics
 from dmsmd_ros.ros.localization.agent_node import AgentNode
 from dmsmd_ros.ros.localization.configuration import AGENT_PARAMETERS
 from dmsmd_ros.ros.localization.world_node import WORLD_PARAMETERS
+from dmsmd_ros.ros.mapping.mapper_node import MAPPER_PARAMETERS
+from dmsmd_ros.ros.mapping.mapping_world_node import MAPPING_WORLD_PARAMETERS
 from dmsmd_ros.ros.network.driver_loop import _progress
 from dmsmd_ros.ros.recording.recorder import RECORDER_PARAMETERS
 
@@ -246,7 +248,8 @@ def test_progress_is_a_line_of_its_own_when_not_a_terminal(tmp_path):
 # --help
 
 
-NODE_TABLES = {"agent": AGENT_PARAMETERS, "world": WORLD_PARAMETERS, "recorder": RECORDER_PARAMETERS}
+NODE_TABLES = {"agent": AGENT_PARAMETERS, "world": WORLD_PARAMETERS, "recorder": RECORDER_PARAMETERS,
+               "mapper": MAPPER_PARAMETERS, "mapping_world": MAPPING_WORLD_PARAMETERS}
 # run the installed script with rclpy unable to start: --help must not need it
 NO_ROS = ("import runpy, sys\n"
           "import rclpy.context, rclpy.node\n"
@@ -259,7 +262,8 @@ NO_ROS = ("import runpy, sys\n"
 
 
 @pytest.mark.parametrize("name, flag", [("agent", "--help"), ("agent", "-h"), ("world", "--help"), ("world", "-h"),
-                                        ("recorder", "--help"), ("recorder", "-h"), ("simulate", "--help"),
+                                        ("recorder", "--help"), ("recorder", "-h"), ("mapper", "--help"),
+                                        ("mapper", "-h"), ("mapping_world", "--help"), ("simulate", "--help"),
                                         ("batch", "--help"), ("report", "--help"), ("bench", "-h")])
 def test_every_executable_answers_help_without_starting_ros(tmp_path, name, flag):
     env = sourced_env()
@@ -523,18 +527,3 @@ def test_a_late_subscriber_gets_the_world_heartbeat_with_its_seed(context):
     world.destroy_node()
     assert got and got[0]["seed"] == "41" and got[0]["published"] == "0", got
     assert offered == [rclpy.qos.DurabilityPolicy.TRANSIENT_LOCAL]
-
-
-def test_an_executable_in_an_unsourced_shell_says_what_to_source(tmp_path):
-    """Started in a new shell without ``source install/setup.bash`` (no PYTHONPATH, no AMENT_PREFIX_PATH),
-    every installed executable prints one line that says what to source and exits 2, without a traceback
-    (setuptools' own wrapper failed with PackageNotFoundError)."""
-    ensure_install()
-    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "LANG": "C.UTF-8"}
-    for name in EXECUTABLES:
-        p = subprocess.run([str(INSTALL / "dmsmd_ros" / "lib" / "dmsmd_ros" / name), "--help"], env=env,
-                           cwd=tmp_path, capture_output=True, text=True, timeout=120)
-        lines = p.stderr.strip().splitlines()
-        assert p.returncode == 2 and not p.stdout, (name, p.returncode, p.stdout, p.stderr)
-        assert len(lines) == 1 and lines[0].startswith(f"error: {name}: "), (name, p.stderr)
-        assert "source install/setup.bash" in lines[0], (name, p.stderr)

@@ -6,13 +6,15 @@ life, from the moment it handles signals (``SigCgt`` in ``/proc/<pid>/status``, 
 second after the process starts) up to a few seconds later: during its imports, rclpy's init, the
 node's creation, the start-up wait or its steps in the running network; now and then a second
 signal follows while it stops.  Each must exit 0 (the code of a stop by signal) with no traceback,
-no FATAL line and no RCLError, its last log line the node's summary ending in ``stopped by SIG...``,
-and the recorder's file complete; then it is restarted and the network goes on.  Then runs of
-``simulate --record`` get a signal each, the same way.
+no FATAL line and no RCLError, its last log line the node's summary ending in ``stopped by SIG...``
+(or, during its imports, the one line that says nothing was run), and the recorder's file complete;
+then it is restarted and the network goes on.  Then runs of ``simulate --record`` get a signal each,
+the same way; and every ROS executable gets SIGTERM at fixed delays after its launch.
 """
 
 from __future__ import annotations
 
+import os
 import random
 import re
 import signal
@@ -159,7 +161,10 @@ def test_signals_at_random_moments_in_a_busy_network(tmp_path):
             last = _last_line(text)
             signalled.append((name, last))
             assert re.search(r"; stopped by SIG(INT|TERM)$", last), (name, text[-3000:])
-            if name == "recorder":
+            exe = "recorder" if name == "recorder" else "world" if name == "world" else "agent"
+            if last.startswith(f"{exe}: nothing was run"):  # during its imports: no node, no file
+                assert p.file is None or not p.file.exists(), last
+            elif name == "recorder":
                 assert "complete" in last and _complete(p.file), last
             elif name == "world":
                 assert last.split("]: ", 1)[-1].startswith("world: "), last
@@ -220,3 +225,150 @@ def test_an_offline_tool_is_interrupted_with_one_line(tmp_path, sig):
     text = p.text()
     assert "interrupted" in text and "Traceback" not in text, text
     assert not (tmp_path / "r.npz").exists()
+
+
+#: SIGTERM this long after the launch (never before the process handles it: the interpreter's own start-up,
+#: before the first line of the script, cannot handle a signal), and once more a moment after the node's
+#: start line (None: however long the start-up took on this machine)
+LAUNCH_DELAYS = (0.3, 1.5, None)
+AFTER_START_LINE = 0.5
+
+
+def _launch_cases(env: dict[str, str]) -> dict[str, tuple[list[str], str, str]]:
+    """executable -> (command, its node's start line, how its node's last line starts)."""
+    office = "scenarios/office_small.yaml"
+    return {
+        "agent": ([executable("agent", env), "--ros-args", "-p", "scenario:=ring8", "-p", "agent_id:=0"],
+                  "agent 0/8:", "agent 0: step"),
+        "world": ([executable("world", env), "--ros-args", "-p", "scenario:=ring8"], "world: 8 agents", "world: "),
+        "recorder": ([executable("recorder", env), "--ros-args", "-p", "scenario:=ring8"], "recording ", "recorded "),
+        "simulate": ([executable("simulate", env), "--steps", "100000", "--no-progress"], "recording ",
+                     "stopped by SIG"),
+        "mapper": ([executable("mapper", env), "--ros-args", "-p", f"scenario:={office}", "-p", "robot_id:=0"],
+                   "mapper 0/4:", "mapper 0: step"),
+        "mapping_world": ([executable("mapping_world", env), "--ros-args", "-p", f"scenario:={office}"],
+                          "mapping world: 4 robots", "mapping world: "),
+    }
+
+
+def test_sigterm_soon_after_launch_stops_every_executable_cleanly(tmp_path):
+    """SIGTERM at fixed delays after the launch (during the imports, rclpy's init, the node's creation or its
+    first seconds): exit 0, no traceback, and a last line that says the stop: the node's own summary, or the
+    one line of an executable stopped before any node existed."""
+    from rosutil import REPO
+
+    env = sourced_env()
+    phases: dict[str, list[str]] = {}
+    for name, (cmd, start_line, node_line) in _launch_cases(env).items():
+        for k, delay in enumerate(LAUNCH_DELAYS):
+            ns = unique_namespace("launch")
+            extra = ["--namespace", ns] if name == "simulate" else ["-r", f"__ns:={ns}"]
+            out = tmp_path / f"{name}_{k}.mcap"
+            args = cmd + extra + (["-p", f"output:={out}"] if name == "recorder" else [])
+            if name == "simulate":
+                args += ["--record", str(out)]
+            log = tmp_path / f"{name}_{k}.log"
+            with open(log, "w") as f:
+                launched = time.monotonic()
+                proc = subprocess.Popen(args, env=env, stdout=f, stderr=subprocess.STDOUT, text=True, cwd=REPO,
+                                        preexec_fn=_default_sigint)
+                while not _handles_signals(proc.pid):
+                    assert proc.poll() is None, log.read_text()
+                    time.sleep(0.002)
+                if delay is None:
+                    while start_line not in log.read_text():
+                        assert proc.poll() is None, log.read_text()
+                        time.sleep(0.01)
+                    time.sleep(AFTER_START_LINE)
+                else:
+                    time.sleep(max(0.0, delay - (time.monotonic() - launched)))
+                assert proc.poll() is None, log.read_text()
+                proc.send_signal(signal.SIGTERM)
+                try:
+                    code = proc.wait(timeout=60)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    raise AssertionError(f"{name} did not stop {delay} s after launch:\n{log.read_text()}") from None
+            text = log.read_text()
+            last = _last_line(text)
+            assert code == 0, (name, delay, code, text[-3000:])
+            assert not any(b in text for b in BAD), (name, delay, text[-3000:])
+            assert re.search(r"stopped by SIGTERM", last), (name, delay, text[-3000:])
+            if last.startswith(f"{name}: nothing was run"):
+                assert delay is not None, (name, text[-3000:])
+                phases.setdefault(name, []).append(f"{delay}: loading")
+                assert not out.exists(), (name, out)  # nothing was started, no file was made
+                continue
+            phases.setdefault(name, []).append(f"{delay or 'after the start line'}: node")
+            if name == "simulate":
+                assert re.search(r"stopped by SIGTERM after \d+ of 100000 steps", text), text[-3000:]
+            else:
+                assert last.split("]: ", 1)[-1].startswith((node_line, f"{name}: the node was not completed")), (
+                    name, delay, text[-3000:])
+            if name in ("recorder", "simulate") and out.exists():
+                assert _complete(out), (name, delay, text[-3000:])
+    print(f"phase of each signal: {phases}")
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except FileNotFoundError:
+        return []
+
+
+def _gone(pid: int) -> bool:
+    try:
+        return "\nState:\tZ" in Path(f"/proc/{pid}/status").read_text()
+    except FileNotFoundError:
+        return True
+
+
+@pytest.mark.parametrize("name, sig", [("agent", signal.SIGTERM), ("recorder", signal.SIGKILL)])
+def test_a_signal_to_the_ros2_run_wrapper_stops_the_executable_it_started(tmp_path, name, sig):
+    """``ros2 run`` runs the executable as its child and does not forward SIGTERM (the stand-in does what
+    ros2run does): ``kill $(jobs -p)`` after ``ros2 run ... &`` ends the wrapper alone, and so does a SIGKILL
+    of it. The executable asked the kernel for a SIGTERM when its ``ros2 run`` parent exits: it stops as on
+    its own SIGTERM (its last line says so; the recorder's file is complete), not reparented to PID 1 and
+    running on."""
+    from rosutil import ros2_stand_in
+
+    from dmsmd_ros.ros.conventions.stop import started_by_ros2_run
+
+    env = sourced_env()
+    bindir = tmp_path / "bin"
+    bindir.mkdir()
+    ros2 = ros2_stand_in(bindir)
+    ns = unique_namespace("wrapper")
+    out = tmp_path / "wrapped.mcap"
+    args = {"agent": ["-p", "scenario:=ring8", "-p", "agent_id:=0"],
+            "recorder": ["-p", "scenario:=ring8", "-p", f"output:={out}"]}[name]
+    start_line = {"agent": "agent 0/8:", "recorder": "recording "}[name]
+    log = tmp_path / f"{name}.log"
+    child = None
+    with open(log, "w") as f:
+        wrapper = subprocess.Popen([str(ros2), "run", "dmsmd_ros", name, "--ros-args", "-r", f"__ns:={ns}", *args],
+                                   env=env, stdout=f, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+    try:
+        end = time.monotonic() + 120
+        while start_line not in log.read_text():
+            assert wrapper.poll() is None and time.monotonic() < end, log.read_text()
+            time.sleep(0.05)
+        (child,) = _children(wrapper.pid)
+        assert started_by_ros2_run(wrapper.pid) and not started_by_ros2_run(os.getpid())
+        wrapper.send_signal(sig)
+        assert wrapper.wait(timeout=30) == -sig
+        end = time.monotonic() + 60
+        while not _gone(child):
+            assert time.monotonic() < end, f"{name} runs on after its ros2 run wrapper ended:\n{log.read_text()}"
+            time.sleep(0.05)
+        text = log.read_text()
+        assert not any(b in text for b in BAD), text[-3000:]
+        assert "stopped by SIGTERM" in _last_line(text), text[-3000:]
+        if name == "recorder":
+            assert _complete(out), text[-3000:]
+    finally:
+        if child is not None and not _gone(child):
+            os.kill(child, signal.SIGKILL)
+        if wrapper.poll() is None:
+            wrapper.kill()
