@@ -36,6 +36,8 @@ from typing import Any
 
 import numpy as np
 
+from .robust import GAUSSIAN, Loss, loss_from_yaml
+
 
 def natural_gradient_step(
     info_v: np.ndarray,
@@ -82,15 +84,24 @@ class GviOptions:
     * ``iterations`` — 1 is the paper's explicit step; ``k > 1`` repeats it with the
       expectations under the new Gaussian ``q_k`` (iterated GVI, towards the fixed point of the
       variational objective): ``Omega_{k+1} = Omega_v + alpha P(q_k)``,
-      ``eta_{k+1} = Omega_v mu_v + alpha (P(q_k) mu_k + g(q_k))``.
+      ``eta_{k+1} = Omega_v mu_v + alpha (P(q_k) mu_k + g(q_k))``;
+    * ``loss`` — the likelihood's loss on the whitened residual (:mod:`~dmsmd_ros.core.robust`):
+      ``gaussian`` (the default), ``huber`` or ``student_t``, for every nonlinear model.  The same
+      expectations by the same cubature: ``g = E[J^T S^T psi(e)]``; ``P`` the reweighted
+      Gauss–Newton ``E[J^T S^T diag(w(e)) S J]`` (PSD by construction) or, with ``exact_psd``, the
+      PSD projection of ``-E[Hess log q]`` (the Student-t Hessian is indefinite in its tails).
     """
 
     rule: str = "spherical_radial"
     hessian: str = "gauss_newton"
     iterations: int = 1
+    loss: Loss = GAUSSIAN
 
     def __post_init__(self) -> None:
         from .cubature import RULES
+
+        if not isinstance(self.loss, Loss):
+            object.__setattr__(self, "loss", loss_from_yaml(self.loss))
 
         if self.rule not in RULES:
             raise ValueError(f"gvi rule {self.rule!r} is unknown; choose one of {', '.join(RULES)}")
@@ -107,17 +118,18 @@ def psd_projection(p: np.ndarray) -> np.ndarray:
 
 
 def expected_terms(model, z: np.ndarray, w: np.ndarray, mean: np.ndarray, cov: np.ndarray,
-                   options: GviOptions) -> tuple[np.ndarray, np.ndarray]:
-    """``g = E[grad log q]`` ``(M, 2d)`` and ``P`` ``(M, 2d, 2d)`` of ``M`` measurements of one
-    model under ``N(mean, cov)`` on their pairs (``mean (M, 2d)``, ``cov (M, 2d, 2d)``)."""
+                   options: GviOptions, known: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``g = E[grad log q]`` ``(M, u)`` and ``P`` ``(M, u, u)`` of ``M`` measurements of one
+    model under ``N(mean, cov)`` on the variables they measure (``mean (M, u)``, ``cov (M, u, u)``:
+    ``u = 2d`` for a pair, ``d`` for a known-pose model, whose sensor poses are ``known``)."""
     from .cubature import rule, sigma_points
 
     n = mean.shape[-1]
-    d = n // 2
     r = rule(options.rule, n)
-    pts = sigma_points(mean, cov, r)  # (M, K, 2d)
-    grad, neg_hess = model.terms(z[:, None], w[:, None], pts[..., :d], pts[..., d:],
-                                 exact=options.hessian != "gauss_newton")
+    pts = sigma_points(mean, cov, r)  # (M, K, u)
+    xi, xj = model.arguments(pts, known)
+    grad, neg_hess = model.terms(z[:, None], w[:, None], xi, xj, exact=options.hessian != "gauss_newton",
+                                 loss=options.loss)
     g = np.einsum("k,mka->ma", r.weights, grad)
     p = np.einsum("k,mkab->mab", r.weights, neg_hess)
     p = psd_projection(p) if options.hessian == "exact_psd" else 0.5 * (p + np.swapaxes(p, -1, -2))
@@ -131,9 +143,12 @@ def pair_update(
     alpha: float,
     options: GviOptions,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """GVI update of a dense Gaussian ``(info_v, eta_v)`` with measurements on pairs of its variables.
+    """GVI update of a dense Gaussian ``(info_v, eta_v)`` with measurements on pairs of its variables
+    (or on one variable from a known pose).
 
-    ``groups``: per model ``(model, idx (M, 2d) scalar indices of (x_i, x_j), z (M, m), W (M, m, m))``.
+    ``groups``: per model ``(model, idx (M, 2d) scalar indices of (x_i, x_j), z (M, m), W (M, m, m))``;
+    a known-pose model's group has ``idx (M, d)`` (the measured point) and a fifth entry, the sensor
+    poses ``(M, pose_dim)``.
     One Cholesky of the current information gives its mean and covariance; each measurement
     contributes ``E (alpha P) E^T`` to the information and its part of
     :func:`natural_gradient_step`'s vector.
@@ -149,8 +164,9 @@ def pair_update(
     for k in range(options.iterations):
         g_full = np.zeros(dim)
         p_full = np.zeros((dim, dim))
-        for model, idx, z, w in groups:
-            g, p = expected_terms(model, z, w, mu[idx], cov[idx[:, :, None], idx[:, None, :]], options)
+        for model, idx, z, w, *known in groups:
+            g, p = expected_terms(model, z, w, mu[idx], cov[idx[:, :, None], idx[:, None, :]], options,
+                                  known[0] if known else None)
             # the gradient of the expansion at mu_k, evaluated at mu_v (k = 0: g itself)
             g = g + np.einsum("mab,mb->ma", p, mu[idx] - mu_v[idx]) if k else g
             np.add.at(g_full, idx, g)

@@ -119,3 +119,22 @@ MAX_BATCH = 100_000
 MAX_MAP_STEPS = 100_000_000
 #: prior information of every weight
 WEIGHT_PRIOR_INFORMATION = (1e-6, 1e6)
+
+# ---- real-data logs (dmsmd_ros.datasets): checked line by line while a log is read
+#: data lines of one log file
+MAX_LOG_LINES = 10_000_000
+#: a log's times (Unix seconds) lie in [0, MAX_LOG_TIME]
+MAX_LOG_TIME = 1e11
+#: the longest gap (s) between two ground-truth poses across which a sensor pose is interpolated;
+#: a measurement inside a longer gap is skipped (and counted)
+MAX_POSE_GAP = 0.5
+#: the longest measured range (m) of a camera or radio reading
+MAX_SENSOR_RANGE = 1_000.0
+#: subject and barcode numbers of a landmark dataset: 0 .. MAX_SUBJECT_ID
+MAX_SUBJECT_ID = 1_000_000
+#: landmarks of a landmark problem, and known-pose measurements of one run
+MAX_LANDMARKS = 10_000
+MAX_KNOWN_POSE_MEASUREMENTS = 10_000_000
+#: steps (time windows) of a landmark run, and the shortest window (s)
+MAX_WINDOWS = 10_000_000
+MIN_WINDOW = 1e-3

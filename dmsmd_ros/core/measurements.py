@@ -20,6 +20,7 @@ import numpy as np
 
 from .gaussian import InfoGaussian
 from .likelihoods import MODELS
+from .likelihoods import model as model_named
 from .likelihoods.relative import relative_jacobian
 from .limits import MAX_MEASUREMENT
 from .scenario import Scenario
@@ -32,7 +33,8 @@ __all__ = ["Measurement", "for_agent", "generate", "generate_step", "likelihood_
 @dataclass(frozen=True, init=False)
 class Measurement:
     """Agent ``observer``'s measurement ``z`` of ``target`` at step ``step`` (noise covariance,
-    measurement model by name)."""
+    measurement model by name).  A known-pose model's measurement (:class:`~.likelihoods.KnownPoseModel`)
+    measures the variable ``target`` from the sensor pose ``pose``, which is given, not estimated."""
 
     observer: int
     target: int
@@ -40,9 +42,10 @@ class Measurement:
     z: np.ndarray
     noise_cov: np.ndarray
     model: str = "relative"
+    pose: np.ndarray | None = None
 
     def __init__(self, observer: int, target: int, step: int, z: np.ndarray, noise_cov: np.ndarray,
-                 model: str = "relative") -> None:
+                 model: str = "relative", pose: np.ndarray | None = None) -> None:
         d = self.__dict__  # frozen; written as Message is (algorithms/base.py)
         d["observer"] = observer
         d["target"] = target
@@ -50,6 +53,7 @@ class Measurement:
         d["z"] = z
         d["noise_cov"] = noise_cov
         d["model"] = model
+        d["pose"] = pose
 
 
 def generate_step(scenario: Scenario, seed: int, t: int) -> np.ndarray:
@@ -132,7 +136,7 @@ def likelihood_update(
     """
     if not measurements:
         return g
-    if all(MODELS[m.model].linear for m in measurements):
+    if all(m.model in MODELS and MODELS[m.model].linear for m in measurements):
         if g.dim <= STACKED_LIKELIHOOD_MAX_DIM:  # small beliefs (the marginal form): one bincount for all
             j_pairs, hw = _stacked_pair_terms(measurements, noise_information)
             return linear_update(g, tuple((m.observer, m.target) for m in measurements), j_pairs, hw,
@@ -154,13 +158,22 @@ def likelihood_update(
 
 def measurement_groups(g: InfoGaussian, measurements: Sequence[Measurement],
                        noise_information: Callable[[np.ndarray], np.ndarray]) -> list[tuple]:
-    """Per model: ``(model, pair indices (M, 2d) in g's layout, z (M, m), W (M, m, m))``."""
+    """Per model: ``(model, pair indices (M, 2d) in g's layout, z (M, m), W (M, m, m))``; a known-pose
+    model's group has the measured variable's indices ``(M, d)`` and the sensor poses as a fifth entry
+    (:func:`dmsmd_ros.core.gvi.pair_update`)."""
     by_model: dict[str, list[Measurement]] = {}
     for m in measurements:
         by_model.setdefault(m.model, []).append(m)
-    return [(MODELS[name], np.stack([g.indices((m.observer, m.target)) for m in ms]),
-             np.stack([m.z for m in ms]), np.stack([noise_information(m.noise_cov) for m in ms]))
-            for name, ms in by_model.items()]
+    groups: list[tuple] = []
+    for name, ms in by_model.items():
+        model = model_named(name)
+        z = np.stack([m.z for m in ms])
+        w = np.stack([noise_information(m.noise_cov) for m in ms])
+        if model.known_pose:
+            groups.append((model, np.stack([g.indices((m.target,)) for m in ms]), z, w, np.stack([m.pose for m in ms])))
+        else:
+            groups.append((model, np.stack([g.indices((m.observer, m.target)) for m in ms]), z, w))
+    return groups
 
 
 def pair_information(noise_information: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -195,6 +195,9 @@ class Scenario:
             except (likelihoods.ModelError, ValueError) as exc:
                 raise ScenarioError(f"measurement.model: {exc}") from None
         set_(self, "models", models)
+        if self.gvi.loss.robust and all(likelihoods.get(m).linear for m in set(models)):
+            raise ScenarioError(f"gvi.loss: a {self.gvi.loss.kind} loss applies to the nonlinear models (updated by "
+                                "GVI); relative positions have the closed-form Gaussian update")
         width = max(likelihoods.get(m).z_dim(d) for m in set(models)) if models else d
         if self.noise_cov is None:
             set_(self, "noise_cov", np.broadcast_to(np.eye(width), (e_dir, width, width)).copy())
@@ -396,6 +399,8 @@ class Scenario:
         }
         if self.gvi != GviOptions():
             out["gvi"] = {"rule": self.gvi.rule, "hessian": self.gvi.hessian, "iterations": self.gvi.iterations}
+            if self.gvi.loss.robust:
+                out["gvi"]["loss"] = self.gvi.loss.to_dict()
         if self.pooling != PoolingOptions():
             out["estimation"] = {k: v for k, v in self.pooling.to_dict().items()
                                  if v != PoolingOptions().to_dict()[k]}
@@ -592,7 +597,7 @@ _GRAPH_KEYS = {"kind", "seed", "mean_degree", "spacing"}
 _NOISE_KEYS = {"default", "edges"}
 _PRIOR_KEYS = {"information", "anchor_information", "mean"}
 _STEP_KEYS = {"kind", "a", "t0", "kappa"}
-_GVI_KEYS = {"rule", "hessian", "iterations"}
+_GVI_KEYS = {"rule", "hessian", "iterations", "loss"}
 _PARAMETER_KEYS = {k for m in likelihoods.MODELS.values() for k in m.parameter_keys}
 
 
@@ -657,7 +662,8 @@ def scenario_from_dict(data: Any) -> Scenario:
     gvi_d = data.get("gvi", {}) or {}
     _check_keys(gvi_d, _GVI_KEYS, "gvi")
     try:
-        gvi = GviOptions(**{k: (_int(v, "gvi.iterations") if k == "iterations" else str(v)) for k, v in gvi_d.items()})
+        gvi = GviOptions(**{k: (_int(v, "gvi.iterations") if k == "iterations" else v if k == "loss" else str(v))
+                            for k, v in gvi_d.items()})
     except ValueError as exc:
         raise ScenarioError(str(exc)) from None
     try:

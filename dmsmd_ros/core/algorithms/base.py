@@ -55,6 +55,7 @@ import numpy as np
 
 from ..gaussian import InfoGaussian, information_from_covariance
 from ..gvi import GviOptions
+from ..likelihoods import model as model_named
 from ..measurements import Measurement
 from ..pooling import PoolingOptions
 from ..scenario import Prior, Scenario
@@ -229,8 +230,15 @@ def check_inbox(ctx: AgentContext, step: int, inbox: Mapping[int, Message], roun
 
 
 def check_measurements(ctx: AgentContext, measurements: Sequence[Measurement]) -> None:
+    """An agent's own measurements: of a neighbour, one per neighbour and step; or (a known-pose model)
+    of a variable it holds, any number per step."""
     seen = set()
     for z in measurements:
+        if model_named(z.model).known_pose:
+            if z.observer != ctx.agent_id or z.target not in ctx.variables or z.pose is None:
+                raise StepInputError(f"agent {ctx.agent_id}: measurement {z.observer}->{z.target} is not its own "
+                                     "of a variable it holds")
+            continue
         if z.observer != ctx.agent_id or z.target not in ctx.shared:
             raise StepInputError(
                 f"agent {ctx.agent_id}: measurement {z.observer}->{z.target} is not one of its own"

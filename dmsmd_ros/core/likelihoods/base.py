@@ -11,6 +11,14 @@ so its log-likelihood and derivatives with respect to the stacked pair ``x = (x_
 (``⊖`` wraps angle components to (-pi, pi]).  A subclass gives ``predict``, ``jacobian``,
 ``second_derivatives``, the noise parameters of a scenario file and the checks of a received
 ``z``; everything is vectorized over leading axes (measurements, cubature points).
+
+With a robust loss (:mod:`dmsmd_ros.core.robust`) the log-likelihood, gradient and Hessian are
+those of ``-sum_a rho(e_a)`` on the whitened residual ``e = S r``, ``S^T S = W``: every model has
+every loss, the derivatives of ``h`` are the model's own.
+
+:class:`KnownPoseModel` is the other family: a measurement of one unknown point from a sensor pose
+that is known (a camera on a robot whose pose a motion-capture system gives).  Its ``x_i`` is the
+pose, which is not estimated, and its derivatives are with respect to the point ``x_j`` alone.
 """
 
 from __future__ import annotations
@@ -32,6 +40,10 @@ class ModelError(ValueError):
     """A model's parameters in a scenario file, or a received measurement, are not valid."""
 
 
+def _robust(loss: Any) -> bool:
+    return loss is not None and loss.robust
+
+
 class PairModel:
     """A Gaussian-noise measurement ``z = h(x_i, x_j) + v`` of agent i about neighbour j."""
 
@@ -45,6 +57,17 @@ class PairModel:
     #: anchors needed to fix the gauge of a network of this model in 2-D, and why
     min_anchors: int = 1
     anchor_reason: str = ""
+    #: the first argument is a known sensor pose, not a variable (:class:`KnownPoseModel`)
+    known_pose: bool = False
+
+    def unknowns(self, d: int) -> int:
+        """Scalars the measurement depends on: ``2d`` (the pair ``(x_i, x_j)``)."""
+        return 2 * d
+
+    def arguments(self, points: np.ndarray, known: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """``(x_i, x_j)`` at stacked points ``(M, K, 2d)`` over the pair (``known`` is unused)."""
+        d = points.shape[-1] // 2
+        return points[..., :d], points[..., d:]
 
     # ---- the measurement function -------------------------------------------------------
     def z_dim(self, d: int) -> int:
@@ -71,9 +94,14 @@ class PairModel:
         return r
 
     # ---- log-likelihood and its derivatives (DESIGN.md §8) -------------------------------
-    def log_likelihood(self, z: np.ndarray, w: np.ndarray, xi: np.ndarray, xj: np.ndarray) -> np.ndarray:
-        """``-1/2 r^T W r`` (up to the constant), ``(...)``."""
+    def log_likelihood(self, z: np.ndarray, w: np.ndarray, xi: np.ndarray, xj: np.ndarray,
+                       loss: Any = None) -> np.ndarray:
+        """``-1/2 r^T W r`` (up to the constant), or ``-sum_a rho(e_a)`` with a robust ``loss``: ``(...)``."""
         r = self.residual(z, self.predict(xi, xj))
+        if _robust(loss):
+            from ..robust import whitening
+
+            return -np.sum(loss.rho(np.einsum("...ab,...b->...a", whitening(w), r)), axis=-1)
         return -0.5 * np.einsum("...a,...ab,...b->...", r, w, r)
 
     def gradient(self, z: np.ndarray, w: np.ndarray, xi: np.ndarray, xj: np.ndarray) -> np.ndarray:
@@ -93,17 +121,37 @@ class PairModel:
         return -self.gauss_newton(w, xi, xj) + np.einsum("...a,...akl->...kl", wr, self.second_derivatives(xi, xj))
 
     def terms(self, z: np.ndarray, w: np.ndarray, xi: np.ndarray, xj: np.ndarray,
-              exact: bool) -> tuple[np.ndarray, np.ndarray]:
+              exact: bool, loss: Any = None) -> tuple[np.ndarray, np.ndarray]:
         """``(grad log q, -Hess log q)`` at the points, or with ``exact=False`` the
-        Gauss–Newton ``J^T W J`` in place of ``-Hess`` — one evaluation of ``h`` and ``J``."""
+        Gauss–Newton ``J^T W J`` in place of ``-Hess`` — one evaluation of ``h`` and ``J``.
+        With a robust ``loss`` (:mod:`dmsmd_ros.core.robust`): ``J^T S^T psi(e)`` and
+        ``J^T S^T diag(rho''(e)) S J - sum_a (S^T psi)_a Hess h_a``, or the reweighted Gauss–Newton
+        ``J^T S^T diag(w(e)) S J``."""
         h = self.predict(xi, xj)
         r = self.residual(z, h)
         jac = self.jacobian(xi, xj)
+        if _robust(loss):
+            return self._robust_terms(z, w, xi, xj, r, jac, exact, loss)
         wr = np.einsum("...ab,...b->...a", w, r)
         grad = np.einsum("...ak,...a->...k", jac, wr)
         neg_hess = np.einsum("...ak,...ab,...bl->...kl", jac, w, jac)
         if exact:
             neg_hess = neg_hess - np.einsum("...a,...akl->...kl", wr, self.second_derivatives(xi, xj))
+        return grad, neg_hess
+
+    def _robust_terms(self, z: np.ndarray, w: np.ndarray, xi: np.ndarray, xj: np.ndarray, r: np.ndarray,
+                      jac: np.ndarray, exact: bool, loss: Any) -> tuple[np.ndarray, np.ndarray]:
+        from ..robust import whitening
+
+        s = whitening(w)
+        e = np.einsum("...ab,...b->...a", s, r)
+        sj = np.einsum("...ab,...bk->...ak", s, jac)  # S J
+        spsi = np.einsum("...ab,...a->...b", s, loss.psi(e))  # S^T psi
+        grad = np.einsum("...ak,...a->...k", jac, spsi)
+        curv = loss.curvature(e) if exact else loss.weight(e)
+        neg_hess = np.einsum("...ak,...a,...al->...kl", sj, curv, sj)
+        if exact:
+            neg_hess = neg_hess - np.einsum("...a,...akl->...kl", spsi, self.second_derivatives(xi, xj))
         return grad, neg_hess
 
     def information_bound(self, w: np.ndarray, exact: bool) -> float | None:
@@ -138,6 +186,34 @@ class PairModel:
 
     def noise_to_yaml(self, cov: np.ndarray) -> dict[str, Any]:
         raise NotImplementedError
+
+
+class KnownPoseModel(PairModel):
+    """A measurement ``z = h(p, l) + v`` of an unknown point ``l`` (``d`` numbers) from a known sensor
+    pose ``p``: the methods take ``(p, l)`` where a pair model takes ``(x_i, x_j)``, and ``jacobian``
+    and ``second_derivatives`` are with respect to ``l`` only (``(..., m, d)``, ``(..., m, d, d)``),
+    so the log-likelihood, its derivatives and every loss are the base class's."""
+
+    known_pose = True
+    #: numbers of the known pose (x, y, heading in 2-D)
+    pose_dim: int = 3
+
+    def unknowns(self, d: int) -> int:
+        return d
+
+    def arguments(self, points: np.ndarray, known: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """``(p, l)`` at stacked points ``(M, K, d)`` over the point, ``known`` the poses ``(M, pose_dim)``."""
+        if known is None:
+            raise ValueError(f"the {self.name} model needs the sensor pose of every measurement")
+        return np.asarray(known)[:, None, :], points
+
+    def initial_point(self, pose: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """The point one measurement implies (the inverse of ``h`` without noise): ``(..., d)``."""
+        raise NotImplementedError
+
+    def pose_problem(self, pose: np.ndarray) -> str | None:
+        """Why a sensor pose cannot be one (None when it can)."""
+        return None
 
 
 def sigma_from_yaml(value: Any, key: str) -> float:
