@@ -7,7 +7,8 @@ of the centralized run (``prior="run"``: the points and information of
 :attr:`~.problem.LandmarkProblem.initial_points`) or only the weak ``prior.information`` at the same
 points (``prior="weak"``: a prior no algorithm's start depends on).
 
-Solved by ``scipy.optimize.least_squares`` (trust region reflective) on residuals ``f`` with
+Solved by ``scipy.optimize.least_squares`` (trust region reflective, its LSMR subproblem solver on
+the sparse Jacobian: each sighting touches one landmark) on residuals ``f`` with
 ``f^2 / 2 = rho(e)``: ``f = sign(e) sqrt(2 rho(e))``, ``df/de = |psi(e)| / |f|`` (``sqrt(rho''(0))``
 at ``e = 0``) — the robust objective itself, not the iteratively reweighted approximation the GVI
 update uses.  From several starts (:func:`batch_map`): the first-sighting points and ``restarts``
@@ -19,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.optimize import least_squares
 
 from ..robust import Loss, whitening
@@ -73,16 +75,19 @@ def objective(problem: LandmarkProblem, prior: str = "run", loss: Loss | None = 
         f, _ = _transform(e, loss)
         return np.concatenate([sqrt_lam * (x - mean), (sqrt_a * f).ravel()])
 
-    def jacobian(x: np.ndarray) -> np.ndarray:
+    diag = np.arange(n_lm * d)
+    r_idx = np.broadcast_to((n_lm * d + np.arange(rows).reshape(len(obs), m))[:, :, None], (len(obs), m, d))
+    c_idx = np.broadcast_to(cols[:, None, :], (len(obs), m, d))
+    row_all = np.concatenate([diag, r_idx.ravel()])
+    col_all = np.concatenate([diag, c_idx.ravel()])
+
+    def jacobian(x: np.ndarray) -> sp.csr_matrix:
         e, lm = whitened(x)
         _, dfde = _transform(e, loss)
         de = -np.einsum("ab,kbc->kac", s, model.jacobian(obs.poses, lm))  # (N, m, d)
         blocks = (sqrt_a * dfde)[:, :, None] * de
-        out = np.zeros((n_lm * d + rows, n_lm * d))
-        out[np.arange(n_lm * d), np.arange(n_lm * d)] = sqrt_lam
-        r = n_lm * d + np.arange(rows).reshape(len(obs), m)
-        out[r[:, :, None], cols[:, None, :]] = blocks
-        return out
+        return sp.csr_matrix((np.concatenate([sqrt_lam, blocks.ravel()]), (row_all, col_all)),
+                             shape=(n_lm * d + rows, n_lm * d))
 
     return residuals, jacobian, points
 
@@ -96,8 +101,8 @@ def batch_map(problem: LandmarkProblem, *, prior: str = "run", loss: Loss | None
     starts = [points.ravel()] + [points.ravel() + rng.normal(0.0, spread, points.size) for _ in range(restarts)]
     best, costs = None, []
     for x0 in starts:
-        res = least_squares(residuals, x0, jac=jacobian, method="trf", x_scale="jac", ftol=tol, xtol=tol, gtol=tol,
-                            max_nfev=200)
+        res = least_squares(residuals, x0, jac=jacobian, method="trf", tr_solver="lsmr", x_scale="jac", ftol=tol,
+                            xtol=tol, gtol=tol, max_nfev=200)
         costs.append(float(res.cost))
         if best is None or res.cost < best.cost:
             best = res
