@@ -202,7 +202,8 @@ def test_holding_rules(excerpt):
     obs, _ = excerpt
     base = problem.LandmarkProblem(obs, problem.agent_graph("complete", 5), NOISE)
     seen = [tuple(np.unique(obs.variables[obs.agents == a]).tolist()) for a in range(5)]
-    assert base.variables == tuple(seen) and base.variables_at(0) == tuple(seen)
+    assert base.variables == tuple(seen) and base.variables_at(0) == tuple(seen)  # complete graph: no relays
+    assert not base.relays.any()
     assert base.with_options(holding="all").variables == (tuple(range(15)),) * 5
     fs = base.with_options(holding="first_sight")
     own = obs.sightings(problem.INITIAL_SIGHTINGS, per_agent=True)
@@ -214,10 +215,34 @@ def test_holding_rules(excerpt):
     assert len(fs.holding_changes) > 2
 
 
-def test_first_sight_on_a_ring_is_refused_when_holders_split(excerpt):
+def test_relays_join_split_holders():
+    import networkx as nx
+
+    ring = nx.cycle_graph(6)
+    assert problem.connect_holders(ring, {0, 2}) == {0, 1, 2}
+    assert problem.connect_holders(ring, {0, 3}) == {0, 1, 2, 3}  # ties: the path through the smaller ids
+    three = problem.connect_holders(ring, {1, 3, 5})  # two relays, either way round
+    assert len(three) == 5 and {1, 3, 5} <= three and nx.is_connected(ring.subgraph(three))
+    assert problem.connect_holders(ring, {4}) == {4} and problem.connect_holders(ring, set()) == set()
+
+
+def test_first_sight_on_a_ring_gets_relays(excerpt):
+    """On a ring, robots that hold a landmark by the rule can be split: relays join them, every step."""
     obs, _ = excerpt
-    with pytest.raises(problem.LandmarkProblemError, match=r"holding first_sight, step .*marginal-consensus"):
-        problem.LandmarkProblem(obs, problem.agent_graph("ring", 5), NOISE, holding="first_sight")
+    p = problem.LandmarkProblem(obs, problem.agent_graph("ring", 5), NOISE, holding="first_sight")
+    import networkx as nx
+
+    ring = nx.cycle_graph(5)
+    grew = 0
+    for _, sets in p.holding_changes:
+        for v in range(15):
+            holders = [i for i in range(5) if v in sets[i]]
+            assert not holders or nx.is_connected(ring.subgraph(holders))
+            own = {i for i in holders if p.entry_steps[i, v] >= 0}
+            grew += len(holders) > len(own)
+    assert grew > 0  # the excerpt needs relays at some step
+    m = run.run(p, "marginal", record=False)
+    assert np.all(np.isfinite(m.final_means[~np.isnan(m.final_means)]))
 
 
 def test_contexts_drop_neighbours_that_share_nothing(excerpt):

@@ -10,6 +10,7 @@ Subcommands (``--help`` on each for its options; defaults are the committed runs
     nonlinear       ranges and bearings by GVI against the batch MAP; options one at a time; n = 1000 throughput
     ros             steps/s of the single-process ROS driver (8, 50, 200 agents)
     robustness      hostile input: the plausibility bound on genuine traffic, what oversized messages cost
+    realdata        MR.CLAM Dataset 6: landmarks from five robots' cameras, robust likelihoods (needs --data)
     all             all of the above, one after the other
 
 Example: ``bench communication`` (``bench accuracy --help`` for one subcommand's options).
@@ -35,6 +36,7 @@ SUBCOMMANDS = {
     "nonlinear": "nonlinear",
     "ros": "ros_speed",
     "robustness": "robustness",
+    "realdata": "realdata_mrclam",
 }
 DEFAULT_OUT = provenance.REPO / "benchmarks"
 

@@ -9,9 +9,12 @@ The paper's problem with variables that are not agents (DESIGN.md §10):
   time windows of ``window`` seconds (:mod:`.observations`);
 * **communication** — an undirected graph of the agents (complete or ring, :func:`agent_graph`),
   pooling weights Metropolis–Hastings on it;
-* **held variables** ``X_i`` — a holding rule (:data:`HOLDINGS`, below).  The holders of every
-  landmark must induce a connected subgraph (the paper's marginal-consensus assumption,
-  :func:`~dmsmd_ros.core.scenario.check_marginal_consensus`), checked for every step's sets.
+* **held variables** ``X_i`` — a holding rule (:data:`HOLDINGS`, below), then *relays*: where the
+  robots that hold a landmark by the rule are split into groups that no path of holders joins, the
+  robots on shortest paths of the graph between the groups hold it too (:func:`connect_holders`), so
+  that the holders of every landmark induce a connected subgraph (the paper's marginal-consensus
+  assumption, :func:`~dmsmd_ros.core.scenario.check_marginal_consensus`, checked for every step's
+  sets).  A relay sights nothing of the landmark; it carries its neighbours' information on it.
 
 Each agent runs the marginal algorithm's own step functions (:mod:`..algorithms.marginal`:
 ``combine``, then ``adapt``) on an :class:`~..algorithms.base.AgentContext` built here
@@ -39,9 +42,9 @@ landmark seen by 2 of 5 robots is held 2.5 times too confidently until the other
 landmark (MR.CLAM Dataset 6) ``h = n = c`` from the first step: the information is honest throughout,
 and a robot has its teammates' estimate of a landmark before its own first sighting.  Both rules end
 with the same holders when every robot sees every landmark; ``benchmarks/realdata_mrclam.md`` measures
-the difference.  On a ring, ``first_sight`` can split a landmark's holders into groups that no path of
-holders joins (the check refuses such a run, naming the landmark and the step); ``observed`` and
-``all`` hold every landmark by every robot that sees it from the start.
+the difference.  On a ring either rule can split a landmark's holders (robots 1 and 3 see it, robot 2
+does not yet, or never): relays join them, and under ``first_sight`` a relay enters at the step the
+split would appear.
 
 The prior
 ---------
@@ -67,6 +70,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 
+import networkx as nx
 import numpy as np
 import scipy.sparse as sp
 
@@ -91,6 +95,23 @@ INITIAL_SIGHTINGS = 5
 
 class LandmarkProblemError(ScenarioError):
     """An invalid landmark problem; the message names the setting at fault."""
+
+
+def connect_holders(graph: nx.Graph, holders: set[int]) -> set[int]:
+    """``holders`` and the relays that make them a connected subgraph of ``graph``: while they form
+    several groups, the group of the smallest id is joined to the nearest other group by a shortest
+    path (ties: the smaller ids), whose robots are added."""
+    held = set(holders)
+    if len(held) <= 1:
+        return held
+    while True:
+        groups = sorted((set(c) for c in nx.connected_components(graph.subgraph(held))), key=min)
+        if len(groups) == 1:
+            return held
+        lengths = nx.multi_source_dijkstra_path_length(graph, groups[0])
+        target = min((v for g in groups[1:] for v in g), key=lambda v: (lengths[v], v))
+        _, path = nx.multi_source_dijkstra(graph, groups[0], target)
+        held |= set(path)
 
 
 def agent_graph(kind: str, n: int) -> Edges:
@@ -216,16 +237,36 @@ class LandmarkProblem:
         return np.where(seen, self.windows.step_of_measurement[np.maximum(last, 0)], -1)
 
     def variables_at(self, t: int) -> tuple[tuple[int, ...], ...]:
-        """``X_i`` during step ``t`` (after the entries of step t)."""
-        e = self.entry_steps
-        return tuple(tuple(np.flatnonzero((e[i] >= 0) & (e[i] <= t)).tolist()) for i in range(self.n))
+        """``X_i`` during step ``t`` (after the entries of step t), relays included."""
+        changes = self.holding_changes
+        k = int(np.searchsorted([c for c, _ in changes], t, side="right")) - 1
+        return changes[max(k, 0)][1]
 
     @cached_property
     def holding_changes(self) -> tuple[tuple[int, tuple[tuple[int, ...], ...]], ...]:
-        """``(step, sets)`` at the first step and at every step where a variable set grows."""
+        """``(step, sets)`` at the first step and at every step where a variable set grows.  Each step's
+        holders of a landmark are the previous step's, those the rule adds, and the relays that join
+        them (:func:`connect_holders`): a set never shrinks, so a relay stays a relay."""
         e = self.entry_steps
-        steps = sorted({0, *e[e > 0].tolist()})
-        return tuple((t, self.variables_at(t)) for t in steps)
+        graph = nx.Graph(list(self.edges))
+        graph.add_nodes_from(range(self.n))
+        holders: list[set[int]] = [set() for _ in range(self.n_landmarks)]
+        out = []
+        for t in sorted({0, *e[e > 0].tolist()}):
+            for v in range(self.n_landmarks):
+                holders[v] = connect_holders(graph, holders[v] | set(np.flatnonzero((e[:, v] >= 0) & (e[:, v] <= t))))
+            sets = tuple(tuple(v for v in range(self.n_landmarks) if i in holders[v]) for i in range(self.n))
+            if not out or sets != out[-1][1]:
+                out.append((t, sets))
+        return tuple(out)
+
+    @cached_property
+    def relays(self) -> np.ndarray:
+        """``(n, L)``: agent i holds landmark v at the end without ever sighting it by the rule (a relay)."""
+        out = np.zeros((self.n, self.n_landmarks), dtype=bool)
+        for i, x in enumerate(self.variables):
+            out[i, list(x)] = self.entry_steps[i, list(x)] < 0
+        return out
 
     @cached_property
     def variables(self) -> tuple[tuple[int, ...], ...]:
@@ -253,7 +294,8 @@ class LandmarkProblem:
         return self._spread_prior(self.observations.sightings(INITIAL_SIGHTINGS, per_agent=False))
 
     def agent_prior(self, agent: int) -> Prior:
-        """Agent ``agent``'s prior (module docstring): its own first sightings under ``first_sight``."""
+        """Agent ``agent``'s prior (module docstring): its own first sightings under ``first_sight`` (for the
+        landmarks it sights; a relay's from anyone's)."""
         points, info = self.initial_points
         if self.holding == "first_sight":
             own_idx = self.observations.sightings(INITIAL_SIGHTINGS, per_agent=True)[agent]
