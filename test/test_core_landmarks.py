@@ -416,3 +416,43 @@ def test_a_robust_range_network_runs():
     r = simulate(s, "marginal", 20, seed=1, record="own")
     err = np.linalg.norm(r.trace.own_means[-1] - s.positions, axis=-1)
     assert np.all(np.isfinite(err)) and err.max() < 1.0
+
+
+def test_the_robust_map_of_a_range_network_uses_every_measurement():
+    """With a robust loss the batch MAP of a localization scenario minimizes the loss over every
+    measurement of every step: scipy's own Huber loss on the plain whitened residuals of every
+    measurement (the weak prior's residuals inside k) finds the same positions."""
+    from dmsmd_ros.core.algorithms import centralized
+    from dmsmd_ros.core.map_estimate import batch_map
+    from dmsmd_ros.core.scenario import Prior
+
+    s = make_scenario("geometric", 10, seed=2, measurement={"model": "range", "sigma": 0.1}, anchors=[0, 3, 6],
+                      gvi=GviOptions(loss=Loss("huber")), prior=Prior(information=1e-4, mean="centroid"))
+    z = meas.generate(s, 3, 15)
+    z[::4, ::5, 0] += 3.0  # gross errors
+    robust = batch_map(s, z)
+    gaussian = batch_map(s.with_options(gvi=GviOptions()), z)
+    e = s.directed_edges
+    w = np.sqrt(s.noise_information[:, 0, 0])
+    prior = centralized.prior(s)
+    lam = np.diag(prior.info)
+    model = likelihoods.get("range")
+
+    def plain(x):
+        pos = x.reshape(-1, 2)
+        r = (z[:, :, 0] - model.predict(pos[e[:, 0]], pos[e[:, 1]])[:, 0]) * w
+        return np.concatenate([np.sqrt(lam) * (x - prior.eta / lam), r.ravel()])
+
+    def huber_objective(x):
+        f = plain(x)
+        prior_part, rest = f[: len(lam)], f[len(lam):]
+        return 0.5 * np.sum(prior_part**2) + np.sum(Loss("huber").rho(rest))
+
+    assert np.max(np.abs(plain(robust.positions.ravel())[: len(lam)])) < 1.345  # the prior stays inside k
+    # scipy's Huber, started from the truth, ends no lower; started from our optimum, it stays there
+    ref = least_squares(plain, s.positions.ravel(), loss="huber", f_scale=1.345, xtol=1e-12, ftol=1e-12)
+    assert huber_objective(robust.positions.ravel()) <= huber_objective(ref.x) + 1e-9 * huber_objective(ref.x)
+    again = least_squares(plain, robust.positions.ravel(), loss="huber", f_scale=1.345, xtol=1e-12, ftol=1e-12)
+    np.testing.assert_allclose(again.x, robust.positions.ravel(), atol=1e-6)
+    err = {k: np.linalg.norm(v.positions - s.positions, axis=1).mean() for k, v in (("r", robust), ("g", gaussian))}
+    assert err["r"] < 0.5 * err["g"]

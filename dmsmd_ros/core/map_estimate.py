@@ -10,6 +10,11 @@ linear solve (:func:`dmsmd_ros.core.algorithms.centralized.posterior`).
 Range-only and bearing-only problems can have several local optima (folded or mirrored
 networks); :func:`batch_map` starts from the truth by default, which makes it the reference
 "best achievable" line, or from any other point.
+
+With a robust loss (``scenario.gvi.loss``, :mod:`dmsmd_ros.core.robust`) the objective is
+``sum_t alpha_t sum_a rho(e_ta)`` over every measurement of every step (the loss is not quadratic, so
+the measurements of an edge cannot be averaged first), solved on the residuals
+``sqrt(alpha_t) sign(e) sqrt(2 rho(e))`` (:meth:`~dmsmd_ros.core.robust.Loss.root`).
 """
 
 from __future__ import annotations
@@ -34,7 +39,9 @@ class MapEstimate:
 
 def _whitening(scenario: Scenario) -> np.ndarray:
     """``S_k`` with ``S_k^T S_k = W_k`` per directed edge (padded like the noise), ``(E, M, M)``."""
-    return np.swapaxes(np.linalg.cholesky(scenario.noise_information), -1, -2)
+    from .robust import whitening
+
+    return whitening(scenario.noise_information)
 
 
 def sufficient_measurements(scenario: Scenario, z: np.ndarray) -> tuple[np.ndarray, float]:
@@ -78,22 +85,34 @@ def batch_map(scenario: Scenario, z: np.ndarray, *, x0: np.ndarray | None = None
     lam = np.diag(prior.info).copy()  # diagonal prior: weak everywhere, strong on the anchors
     prior_mean = prior.eta / lam
     sqrt_lam = np.sqrt(lam)
-    z_bar, total = sufficient_measurements(scenario, z) if len(z) else (np.zeros_like(z[0:1].sum(0)), 0.0)
-    white = np.sqrt(total) * _whitening(scenario)
-    groups = []
-    for model, ks in scenario.model_groups:
-        m = model.z_dim(d)
-        cols = np.concatenate([e[ks, :1] * d + np.arange(d), e[ks, 1:] * d + np.arange(d)], axis=1)  # (K, 2d)
-        groups.append((model, ks, m, cols, white[ks, :m, :m], z_bar[ks, :m]))
+    loss = scenario.gvi.loss
+    groups = []  # per model: edges of each row, m, columns, whitening, z, weight outside the loss
+    if loss.robust:  # every measurement of every step (module docstring)
+        white = _whitening(scenario)
+        alphas = np.array([scenario.alpha(t) for t in range(len(z))])
+        for model, ks in scenario.model_groups:
+            m = model.z_dim(d)
+            rows_k = np.tile(ks, len(z))
+            cols = np.concatenate([e[rows_k, :1] * d + np.arange(d), e[rows_k, 1:] * d + np.arange(d)], axis=1)
+            groups.append((model, rows_k, m, cols, white[rows_k, :m, :m], z[:, ks, :m].reshape(-1, m),
+                           np.repeat(np.sqrt(alphas), len(ks))))
+    else:
+        z_bar, total = sufficient_measurements(scenario, z) if len(z) else (np.zeros_like(z[0:1].sum(0)), 0.0)
+        white = np.sqrt(total) * _whitening(scenario)
+        for model, ks in scenario.model_groups:
+            m = model.z_dim(d)
+            cols = np.concatenate([e[ks, :1] * d + np.arange(d), e[ks, 1:] * d + np.arange(d)], axis=1)  # (K, 2d)
+            groups.append((model, ks, m, cols, white[ks, :m, :m], z_bar[ks, :m], np.ones(len(ks))))
     rows_total = n * d + sum(len(ks) * m for _, ks, m, *_ in groups)
     dense = n * d <= 400
 
     def residuals(x: np.ndarray) -> np.ndarray:
         pos = x.reshape(n, d)
         out = [sqrt_lam * (x - prior_mean)]
-        for model, ks, _m, _cols, s, zk in groups:
+        for model, ks, _m, _cols, s, zk, wt in groups:
             r = model.residual(zk, model.predict(pos[e[ks, 0]], pos[e[ks, 1]]))  # (K, m)
-            out.append(np.einsum("kab,kb->ka", s, r).ravel())
+            ew = np.einsum("kab,kb->ka", s, r)
+            out.append((wt[:, None] * (loss.root(ew)[0] if loss.robust else ew)).ravel())
         return np.concatenate(out)
 
     def jacobian(x: np.ndarray) -> sp.csr_matrix | np.ndarray:
@@ -102,8 +121,12 @@ def batch_map(scenario: Scenario, z: np.ndarray, *, x0: np.ndarray | None = None
         cols_l = [np.arange(n * d)]
         vals = [sqrt_lam]
         offset = n * d
-        for model, ks, m, cols, s, _zk in groups:
+        for model, ks, m, cols, s, zk, wt in groups:
             jac = -np.einsum("kab,kbc->kac", s, model.jacobian(pos[e[ks, 0]], pos[e[ks, 1]]))  # (K, m, 2d)
+            if loss.robust:
+                r = model.residual(zk, model.predict(pos[e[ks, 0]], pos[e[ks, 1]]))
+                jac = loss.root(np.einsum("kab,kb->ka", s, r))[1][..., None] * jac
+            jac = wt[:, None, None] * jac
             r_idx = offset + np.arange(len(ks) * m).reshape(len(ks), m)
             rows.append(np.broadcast_to(r_idx[..., None], jac.shape).ravel())
             cols_l.append(np.broadcast_to(cols[:, None, :], jac.shape).ravel())

@@ -114,6 +114,16 @@ class Loss:
         nu = self.parameter
         return (nu + 1.0) * (nu - e * e) / (nu + e * e) ** 2
 
+    def root(self, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``f = sign(e) sqrt(2 rho(e))`` (so that ``f^2 / 2 = rho(e)``) and ``df/de = |psi(e)| / |f|``
+        (``sqrt(rho''(0))`` at 0): the residuals whose least squares is this loss's objective, for a
+        least-squares solver (the batch MAPs)."""
+        f = np.sign(e) * np.sqrt(2.0 * self.rho(e))
+        small = np.abs(f) < 1e-12
+        dfde = np.where(small, np.sqrt(self.curvature(np.zeros_like(e))),
+                        np.abs(self.psi(e)) / np.where(small, 1.0, np.abs(f)))
+        return f, dfde
+
     def to_dict(self) -> dict[str, Any]:
         if self.kind == "gaussian":
             return {"kind": "gaussian"}

@@ -38,15 +38,6 @@ class LandmarkMap:
     message: str
 
 
-def _transform(e: np.ndarray, loss: Loss) -> tuple[np.ndarray, np.ndarray]:
-    """``f = sign(e) sqrt(2 rho(e))`` and ``df/de``."""
-    f = np.sign(e) * np.sqrt(2.0 * loss.rho(e))
-    small = np.abs(f) < 1e-12
-    dfde = np.where(small, np.sqrt(loss.curvature(np.zeros_like(e))),
-                    np.abs(loss.psi(e)) / np.where(small, 1.0, np.abs(f)))
-    return f, dfde
-
-
 def objective(problem: LandmarkProblem, prior: str = "run", loss: Loss | None = None):
     """``(residuals(x), jacobian(x), prior point)``: the MAP's residual function over the flattened landmarks."""
     if prior not in PRIORS:
@@ -72,7 +63,7 @@ def objective(problem: LandmarkProblem, prior: str = "run", loss: Loss | None = 
 
     def residuals(x: np.ndarray) -> np.ndarray:
         e, _ = whitened(x)
-        f, _ = _transform(e, loss)
+        f, _ = loss.root(e)
         return np.concatenate([sqrt_lam * (x - mean), (sqrt_a * f).ravel()])
 
     diag = np.arange(n_lm * d)
@@ -83,7 +74,7 @@ def objective(problem: LandmarkProblem, prior: str = "run", loss: Loss | None = 
 
     def jacobian(x: np.ndarray) -> sp.csr_matrix:
         e, lm = whitened(x)
-        _, dfde = _transform(e, loss)
+        _, dfde = loss.root(e)
         de = -np.einsum("ab,kbc->kac", s, model.jacobian(obs.poses, lm))  # (N, m, d)
         blocks = (sqrt_a * dfde)[:, :, None] * de
         return sp.csr_matrix((np.concatenate([sqrt_lam, blocks.ravel()]), (row_all, col_all)),
