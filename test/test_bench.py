@@ -237,3 +237,28 @@ def test_nonlinear_cells_are_the_same_in_parallel_workers(tmp_path: Path) -> Non
             x = {k: v for k, v in a["algorithms"][lab].items() if k != "us_per_agent_step"}
             y = {k: v for k, v in b["algorithms"][lab].items() if k != "us_per_agent_step"}
             assert x == y, lab
+
+
+def test_realdata_tiny(tmp_path: Path) -> None:
+    """The MR.CLAM benchmark on the committed excerpt (not the full dataset) and a short simulated team."""
+    excerpt = Path(__file__).parent / "data" / "mrclam6_excerpt"
+    assert main(["realdata", "--out", str(tmp_path), "--quiet", "--data", str(excerpt), "--restarts", "0",
+                 "--synthetic-seeds", "1", "--synthetic-duration", "20", "--losses", "gaussian", "huber"]) == 0
+    _outputs(tmp_path, "realdata_mrclam")
+    data = _json(tmp_path / "realdata_mrclam.json")
+    assert data["data"]["sightings"] > 1000 and data["data"]["skipped"]["vicon_gap"] > 0
+    for key, m in data["map"].items():
+        assert 0 < m["rmse"] < 0.2 and m["success"], key
+    rows = {(r["label"], r["loss"]): r for r in data["rows"]}
+    for loss in ("gaussian", "huber k=1.345"):
+        central, robots = rows[("centralized GVI", loss)], rows[("marginal DMSMD", loss)]
+        assert 0 < central["rmse"][0] < 0.2 and len(robots["rmse"]) == 5
+        assert data["goals"][f"worst robot / centralized on its landmarks ({loss})"] < 1.5
+    assert {s["loss"] for s in data["synthetic"]} == {"gaussian", "huber k=1.345"}
+    curves = _csv(tmp_path / "realdata_mrclam.csv")
+    assert len(curves) == data["data"]["steps"] + 1 and "huber k=1.345 robot 5" in curves[0]
+
+
+def test_realdata_stops_without_the_dataset(tmp_path: Path) -> None:
+    with pytest.raises(SystemExit, match="Dataset 6 is not at"):
+        main(["realdata", "--out", str(tmp_path), "--quiet", "--data", str(tmp_path / "missing")])

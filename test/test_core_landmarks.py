@@ -456,3 +456,29 @@ def test_the_robust_map_of_a_range_network_uses_every_measurement():
     np.testing.assert_allclose(again.x, robust.positions.ravel(), atol=1e-6)
     err = {k: np.linalg.norm(v.positions - s.positions, axis=1).mean() for k, v in (("r", robust), ("g", gaussian))}
     assert err["r"] < 0.5 * err["g"]
+
+
+def test_two_gvi_iterations_recover_from_a_close_first_sighting():
+    """A first sighting at 0.6 m, far more informative than the prior: one explicit GVI step lands
+    centimetres off with an information that 300 later sightings do not outweigh; the second
+    iteration (expectations under the first iterate) reaches the MAP."""
+    rng = np.random.default_rng(0)
+    truth = np.array([1.0, 0.0])
+    poses = [np.array([0.45, 0.05, 0.3])]
+    for _ in range(300):
+        a, r = rng.uniform(-np.pi, np.pi), rng.uniform(3, 5)
+        p = np.array([1 + r * np.cos(a), r * np.sin(a), 0.0])
+        p[2] = np.arctan2(-p[1], 1 - p[0]) + rng.normal(0, 0.2)
+        poses.append(p)
+    poses = np.array(poses)
+    z = MODEL.predict(poses, np.broadcast_to(truth, (len(poses), 2))) + rng.normal(0, [0.1, 0.01], (len(poses), 2))
+    obs = KnownPoseObservations(2, 1, np.arange(len(poses)) * 0.5, np.arange(len(poses)) % 2,
+                                np.zeros(len(poses), int), poses, z)
+    off = {}
+    for it in (1, 2):
+        p = problem.LandmarkProblem(obs, problem.agent_graph("complete", 2), problem.noise_covariance(0.1, 0.01),
+                                    gvi=GviOptions(iterations=it))
+        mp = map_estimate.batch_map(p, restarts=0)
+        off[it] = np.linalg.norm(run.run(p, "centralized", record=False).final_means[0, 0] - mp.positions[0])
+    assert off[1] > 0.02 and off[2] < 0.006
+    assert problem.LandmarkProblem(obs, problem.agent_graph("complete", 2), NOISE).gvi.iterations == 2

@@ -5,11 +5,12 @@ UTIAS Multi-Robot Cooperative Localization and Mapping dataset (Leung, Halpern, 
 landmarks over 886 s, Vicon poses (read by :mod:`dmsmd_ros.datasets.mrclam`).  For each likelihood
 (Gaussian, Huber, Student-t; :mod:`dmsmd_ros.core.robust`) on the same sightings: the batch MAP
 (scipy, several starts), centralized GVI, every robot's marginal DMSMD (complete graph, the
-``observed`` holding rule, consensus on measurements, one GVI iteration, windows of 1 s), each robot
-alone; options one at a time (a ring, ``first_sight`` holding, the paper's pooling, iterated GVI, the
-likelihood calibrated from the robots' disagreement); NEES against the Vicon truth; the batch
-simulator's time.  Then a simulated team (:mod:`dmsmd_ros.core.landmarks.synthetic`) with 5% of the
-ranges wrong by 2–5 m, on layouts and team sizes nobody tuned for.  The full dataset is needed
+``observed`` holding rule, consensus on measurements, two GVI iterations, windows of 1 s), each robot
+alone; options one at a time (a ring, ``first_sight`` and ``all`` holding, the paper's pooling, one
+and three GVI iterations, the likelihood calibrated from the robots' disagreement); NEES against the
+Vicon truth; the batch simulator's time.  Then simulated teams
+(:mod:`dmsmd_ros.core.landmarks.synthetic`) with 5% of the ranges wrong by 2–5 m, on layouts and team
+sizes nobody tuned for.  The full dataset is needed
 (``--data``); without it the benchmark stops.
 """
 
@@ -19,7 +20,7 @@ import argparse
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -27,14 +28,14 @@ import numpy as np
 from scipy.stats import chi2
 
 from ..core import pooling
-from ..core.gvi import GviOptions
 from ..core.landmarks import calibration, map_estimate, synthetic
-from ..core.landmarks.problem import LandmarkProblem, agent_graph, noise_covariance
+from ..core.landmarks.problem import LANDMARK_GVI, LandmarkProblem, agent_graph, noise_covariance
 from ..core.landmarks.run import run as run_problem
 from ..core.robust import Loss
 from . import provenance
 
 LOSSES = (Loss(), Loss("huber"), Loss("student_t"))
+LOSS_NAMES = tuple(x.kind for x in LOSSES)
 #: the noise the issue measured with the Vicon poses (robust sigma of the residuals)
 SIGMA_RANGE, SIGMA_BEARING = 0.13, 0.008
 #: the reference figures of an independent least-squares fit (mean landmark error, metres)
@@ -58,6 +59,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--restarts", type=int, default=3, help="random restarts of the batch MAP (default %(default)s)")
     p.add_argument("--synthetic-seeds", type=int, default=3, help="seeds per simulated team (default %(default)s)")
     p.add_argument("--synthetic-duration", type=float, default=600.0, help="seconds per simulated run")
+    p.add_argument("--losses", nargs="+", choices=LOSS_NAMES, default=list(LOSS_NAMES),
+                   help="the likelihoods to compare (gaussian first; default all)")
 
 
 @dataclass
@@ -121,6 +124,9 @@ def run(ns: argparse.Namespace, out: Path, prov: dict[str, Any], log: Callable[[
     if not data.is_dir():
         raise SystemExit(f"realdata: MR.CLAM Dataset 6 is not at {data}: pass --data DIR (the directory of "
                          f"Barcodes.dat, Landmark_Groundtruth.dat and RobotN_*.dat) or set ${ENV_DATA}")
+    losses = tuple(x for x in LOSSES if x.kind in ns.losses)
+    if losses[0].kind != "gaussian":
+        raise SystemExit("realdata: --losses must include gaussian (the reference of the robust ones)")
     t0 = time.perf_counter()
     try:
         log_, ext = mrclam.load(data, unknown_barcodes="skip")
@@ -145,9 +151,9 @@ def run(ns: argparse.Namespace, out: Path, prov: dict[str, Any], log: Callable[[
     calib: dict[str, dict[str, Any]] = {}
     figure_runs: dict[str, Any] = {}
     ratios: dict[str, float] = {}
-    for loss in LOSSES:
+    for loss in losses:
         key = loss.label()
-        p = base.with_options(gvi=GviOptions(loss=loss))
+        p = base.with_options(gvi=replace(LANDMARK_GVI, loss=loss))
         log(f"{key}: batch MAP")
         t = time.perf_counter()
         mp = map_estimate.batch_map(p, restarts=ns.restarts)
@@ -184,12 +190,13 @@ def run(ns: argparse.Namespace, out: Path, prov: dict[str, Any], log: Callable[[
                 ("first_sight holding", {"holding": "first_sight"}),
                 ("all holding", {"holding": "all"}),
                 ("paper pooling (updated, c = 1)", {"pooling": pooling.PAPER}),
-                ("3 GVI iterations", {"gvi": GviOptions(loss=loss, iterations=3)})):
+                ("1 GVI iteration", {"gvi": replace(LANDMARK_GVI, loss=loss, iterations=1)}),
+                ("3 GVI iterations", {"gvi": replace(LANDMARK_GVI, loss=loss, iterations=3)})):
             log(f"{key}: {label}")
             r, w, cpu = _timed(p.with_options(**changes), "marginal")
             variant_rows.append(_row(label, loss, r, truth, w, cpu))
     log("simulated teams")
-    syn = _synthetic(ns, log)
+    syn = _synthetic(ns, losses, log)
     prov = finish(prov, time.perf_counter() - started)
     summary = {"data": {"directory_name": data.name, "sightings": len(obs), "skipped": ext.skipped,
                         "read_seconds": read_seconds, "steps": base.steps, "window": ns.window,
@@ -197,16 +204,17 @@ def run(ns: argparse.Namespace, out: Path, prov: dict[str, Any], log: Callable[[
                "map": {k: {kk: vv for kk, vv in v.items() if kk != "positions"} for k, v in maps.items()},
                "rows": [_plain_row(r) for r in main_rows + variant_rows + alone_rows],
                "speed": speed, "calibration": calib, "synthetic": syn}
-    goals = _goals(main_rows, alone_rows, variant_rows, maps, speed, ratios)
+    goals = _goals(losses, main_rows, alone_rows, variant_rows, maps, speed, ratios)
     summary["goals"] = goals
     files = [output.write_json(out / "realdata_mrclam.json", prov, summary)]
     csv_rows = [{"t": t, **{f"{k} centralized": float(v["centralized"][t]) for k, v in curves.items()},
                  **{f"{k} robot {a + 1}": float(v["marginal"][a, t]) for k, v in curves.items()
                     for a in range(obs.n_agents)}} for t in range(base.steps + 1)]
     files.append(output.write_csv(out / "realdata_mrclam.csv", prov, csv_rows, list(csv_rows[0])))
-    files.append(_figure(out / "realdata_mrclam.png", log_, truth, figure_runs, curves, maps, base, prov))
+    files.append(_figure(out / "realdata_mrclam.png", log_, truth, figure_runs, curves, maps, base, losses, prov))
     files.append(output.write_markdown(out / "realdata_mrclam.md", "Real data: the landmarks of MR.CLAM Dataset 6",
-                                       prov, _body(summary, main_rows, variant_rows, alone_rows, maps, goals, ns)))
+                                       prov, _body(summary, losses, main_rows, variant_rows, alone_rows, maps, goals,
+                                                   ns)))
     return files
 
 
@@ -215,15 +223,16 @@ def _plain_row(r: Row) -> dict[str, Any]:
             "seconds": r.seconds, "cpu_seconds": r.cpu_seconds}
 
 
-def _synthetic(ns: argparse.Namespace, log: Callable[[str], None]) -> list[dict[str, Any]]:
+def _synthetic(ns: argparse.Namespace, losses: tuple[Loss, ...], log: Callable[[str], None]) -> list[dict[str, Any]]:
     out = []
     for layout, robots, outliers in SYNTHETIC:
         for seed in range(ns.synthetic_seeds):
             team = synthetic.simulate_team(100 + seed, robots=robots, layout=layout, outliers=outliers,
                                            duration=ns.synthetic_duration)
             edges = agent_graph("ring", robots)
-            for loss in LOSSES:
-                p = LandmarkProblem(team.observations, edges, noise_covariance(0.1, 0.01), gvi=GviOptions(loss=loss))
+            for loss in losses:
+                p = LandmarkProblem(team.observations, edges, noise_covariance(0.1, 0.01),
+                                    gvi=replace(LANDMARK_GVI, loss=loss))
                 c = run_problem(p, "centralized", record=False)
                 m = run_problem(p, "marginal", record=False)
                 mp = map_estimate.batch_map(p, restarts=1)
@@ -238,17 +247,17 @@ def _synthetic(ns: argparse.Namespace, log: Callable[[str], None]) -> list[dict[
     return out
 
 
-def _goals(main_rows: list[Row], alone_rows: list[Row], variant_rows: list[Row], maps: dict[str, Any],
-           speed: dict[str, Any], ratios: dict[str, float]) -> dict[str, Any]:
+def _goals(losses: tuple[Loss, ...], main_rows: list[Row], alone_rows: list[Row], variant_rows: list[Row],
+           maps: dict[str, Any], speed: dict[str, Any], ratios: dict[str, float]) -> dict[str, Any]:
     by = {(r.label, r.loss): r for r in main_rows}
-    gaussian, huber = LOSSES[0].label(), LOSSES[1].label()
+    gaussian = losses[0].label()
     g: dict[str, Any] = {}
-    for loss in (x.label() for x in LOSSES):
+    for loss in (x.label() for x in losses):
         c = by[("centralized GVI", loss)]
         g[f"centralized / MAP ({loss})"] = float(c.rmse[0] / maps[loss]["rmse"])
         g[f"worst robot / centralized on its landmarks ({loss})"] = ratios[loss]
     robust_ok = {}
-    for loss in (x.label() for x in LOSSES[1:]):
+    for loss in (x.label() for x in losses[1:]):
         robust_ok[loss] = bool(
             maps[loss]["rmse"] <= maps[gaussian]["rmse"]
             and by[("centralized GVI", loss)].rmse[0] <= by[("centralized GVI", gaussian)].rmse[0]
@@ -256,8 +265,8 @@ def _goals(main_rows: list[Row], alone_rows: list[Row], variant_rows: list[Row],
             and np.all(next(r for r in alone_rows if r.loss == loss).rmse
                        <= next(r for r in alone_rows if r.loss == gaussian).rmse))
     g["robust <= gaussian for every method"] = robust_ok
-    g["marginal mean error (gaussian, huber) vs 0.038, 0.029"] = (
-        float(by[("marginal DMSMD", gaussian)].mean_error.max()), float(by[("marginal DMSMD", huber)].mean_error.max()))
+    g["worst robot's mean error per loss (least squares of all robots: 0.038 gaussian, 0.029 huber)"] = {
+        x.label(): float(by[("marginal DMSMD", x.label())].mean_error.max()) for x in losses}
     calibrated = [r for r in variant_rows if r.label.startswith("calibrated") and r.label.endswith("marginal")]
     lo, hi = chi2.ppf([0.025, 0.975], 2 * 15) / 15
     g["NEES 95% interval of a mean of 15 landmarks"] = (float(lo), float(hi))
@@ -266,8 +275,8 @@ def _goals(main_rows: list[Row], alone_rows: list[Row], variant_rows: list[Row],
     return g
 
 
-def _body(summary: dict[str, Any], main_rows: list[Row], variant_rows: list[Row], alone_rows: list[Row],
-          maps: dict[str, Any], goals: dict[str, Any], ns: argparse.Namespace) -> str:
+def _body(summary: dict[str, Any], losses: tuple[Loss, ...], main_rows: list[Row], variant_rows: list[Row],
+          alone_rows: list[Row], maps: dict[str, Any], goals: dict[str, Any], ns: argparse.Namespace) -> str:
     from .output import num, table
 
     d = summary["data"]
@@ -285,7 +294,7 @@ def _body(summary: dict[str, Any], main_rows: list[Row], variant_rows: list[Row]
     syn = summary["synthetic"]
     syn_rows = []
     for layout, robots, outliers in SYNTHETIC:
-        for loss in (x.label() for x in LOSSES):
+        for loss in (x.label() for x in losses):
             cell = [s for s in syn if (s["layout"], s["robots"], s["outliers"], s["loss"]) == (layout, robots, outliers,
                                                                                             loss)]
             if not cell:
@@ -306,7 +315,7 @@ def _body(summary: dict[str, Any], main_rows: list[Row], variant_rows: list[Row]
         f"{d['read_seconds']:.1f} s). Noise sigma_range = {d['sigma_range']} m, "
         f"sigma_bearing = {d['sigma_bearing']} rad "
         "(the robust sigma of the residuals against the Vicon poses). Default options: complete graph, `observed` "
-        "holding, consensus on measurements (pooled reading, c = n, split prior), one GVI iteration "
+        "holding, consensus on measurements (pooled reading, c = n, split prior), two GVI iterations "
         "(spherical-radial, Gauss–Newton / IRLS information), constant step 1. RMSE and mean error over the landmarks "
         "(metres) against the Vicon truth; NEES averaged over landmarks (2 is honest). A range `a–b` is over the five "
         "robots. Seconds: wall and CPU time of the batch simulator over the whole dataset (machine shared: see the "
@@ -348,14 +357,14 @@ def _body(summary: dict[str, Any], main_rows: list[Row], variant_rows: list[Row]
 
 
 def _figure(path: Path, log_, truth: np.ndarray, runs: dict[str, Any], curves: dict[str, dict[str, np.ndarray]],
-            maps: dict[str, Any], base: LandmarkProblem, prov: dict[str, Any]) -> Path:
+            maps: dict[str, Any], base: LandmarkProblem, losses: tuple[Loss, ...], prov: dict[str, Any]) -> Path:
     import matplotlib.pyplot as plt
     from matplotlib.patches import Ellipse
 
     from .plots import save
 
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    key = LOSSES[0].label()
+    key = losses[0].label()
     r = runs[key]
     means, covs = r.final_means, r.final_covs
     clusters = _clusters(truth)
@@ -394,7 +403,7 @@ def _figure(path: Path, log_, truth: np.ndarray, runs: dict[str, Any], curves: d
     fig.text(0.72, 0.905, f"each robot's final estimate and 2σ ellipse (marginal DMSMD, {key}, calibrated: "
              "alpha = 1/kappa); on the complete graph the five coincide", ha="center", fontsize=8)
     t = np.arange(base.steps + 1) * base.window
-    for col, loss in enumerate(LOSSES):
+    for col, loss in enumerate(losses):
         lab = loss.label()
         sub = fig.add_subplot(grid[2, 4 * col: 4 * col + 4 - (1 if col < 2 else 0)])
         for a in range(curves[lab]["marginal"].shape[0]):

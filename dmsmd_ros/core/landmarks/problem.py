@@ -59,9 +59,22 @@ enters at the step of its :data:`INITIAL_SIGHTINGS`-th sighting (its last, if it
 waits for a few sightings before it adds a landmark, as a SLAM front end does.  The GVI expectations
 of the first update are taken over this prior, so it must not be metres wide around a landmark a few
 metres away: its information is ``max(lambda0, 1 / s^2)`` with
-``s = INITIAL_SPREAD * max(sigma_range, r sigma_bearing)`` (``r`` the median range of those sightings),
-the spread of one sighting inflated three times.  Those sightings are used once more, with at most
-a ninth of one sighting's information (as the multilateration prior does, :mod:`..initialization`).
+``s = min(INITIAL_SPREAD * max(sigma_range, r sigma_bearing), MAX_SPREAD_RANGE * r)`` (``r`` the median
+range of those sightings): the spread of one sighting inflated three times, and never so wide that
+the cubature points come near the sensor, where a bearing's information grows like ``1 / rho^2``.
+Those sightings are used once more, with at most a ninth of one sighting's information (as the
+multilateration prior does, :mod:`..initialization`).
+
+Two GVI iterations
+------------------
+A landmark's first sightings are far more informative than its prior (a bearing at 0.6 m pins the
+landmark to 6 mm across the ray, the prior is 15 cm wide), and one explicit GVI step takes its
+expectations over the prior: where the measurement function bends over the prior's width it lands
+far from the posterior, with an information that later sightings take hundreds of steps to outweigh
+(on simulated teams with sightings from 0.3 m, 2–7 times the MAP's error).  The default options
+(:data:`LANDMARK_GVI`) therefore iterate the update twice (the expectations taken again under the
+first iterate: posterior linearization, the iterated EKF's remedy); on MR.CLAM, whose first sightings
+are 2.7 m away or more, one iteration is as good (``benchmarks/realdata_mrclam.md``).
 """
 
 from __future__ import annotations
@@ -86,11 +99,15 @@ from ..weights import metropolis_hastings
 from .observations import KnownPoseObservations, Windows, windows
 
 HOLDINGS = ("observed", "all", "first_sight")
+#: the GVI options of a landmark problem unless given (module docstring, "Two GVI iterations")
+LANDMARK_GVI = GviOptions(iterations=2)
 GRAPHS = ("complete", "ring")
 #: the prior's spread, in single-sighting standard deviations, and the sightings whose median is its
 #: centre (module docstring, "The prior")
 INITIAL_SPREAD = 3.0
 INITIAL_SIGHTINGS = 5
+#: ... and at most this fraction of the sightings' median range (module docstring)
+MAX_SPREAD_RANGE = 0.25
 
 
 class LandmarkProblemError(ScenarioError):
@@ -135,7 +152,7 @@ class LandmarkProblem:
     holding: str = "observed"
     prior: Prior = field(default_factory=Prior)
     step_size: StepSize = field(default_factory=StepSize)
-    gvi: GviOptions = field(default_factory=GviOptions)
+    gvi: GviOptions = LANDMARK_GVI
     pooling: PoolingOptions = CONSENSUS_ON_MEASUREMENTS
     name: str = "landmarks"
     #: the first window's start (None: the first sighting)
@@ -285,7 +302,7 @@ class LandmarkProblem:
         points = np.nanmedian(implied, axis=1)
         ranges = np.nanmedian(np.where(valid, obs.z[safe, 0], np.nan), axis=1)
         sigma = np.sqrt(np.diag(self.noise_cov))
-        spread = INITIAL_SPREAD * np.maximum(sigma[0], ranges * sigma[1])
+        spread = np.minimum(INITIAL_SPREAD * np.maximum(sigma[0], ranges * sigma[1]), MAX_SPREAD_RANGE * ranges)
         return points, np.maximum(self.prior.information, 1.0 / spread**2)
 
     @cached_property
