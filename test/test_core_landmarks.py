@@ -482,3 +482,12 @@ def test_two_gvi_iterations_recover_from_a_close_first_sighting():
         off[it] = np.linalg.norm(run.run(p, "centralized", record=False).final_means[0, 0] - mp.positions[0])
     assert off[1] > 0.02 and off[2] < 0.006
     assert problem.LandmarkProblem(obs, problem.agent_graph("complete", 2), NOISE).gvi.iterations == 2
+
+
+@pytest.mark.parametrize("loss", [Loss("huber"), Loss("student_t")], ids=lambda x: x.kind)
+def test_a_robust_loss_is_the_same_in_the_vectorized_engine(loss):
+    s = make_scenario("geometric", 12, seed=1, anchors=[0], gvi=GviOptions(loss=loss, iterations=2),
+                      measurement={"model": "range_bearing", "sigma_range": 0.1, "sigma_bearing": 0.05})
+    a = simulate(s, "marginal", 15, seed=2, path="agents", record="own")
+    v = simulate(s, "marginal", 15, seed=2, path="vectorized", record="own")
+    np.testing.assert_allclose(v.trace.own_means, a.trace.own_means, rtol=0, atol=1e-10)

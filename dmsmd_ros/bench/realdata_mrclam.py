@@ -176,15 +176,19 @@ def run(ns: argparse.Namespace, out: Path, prov: dict[str, Any], log: Callable[[
         curves[key] = {"centralized": _rmse_over_time(c.means, truth, sighted)[0],
                        "marginal": _rmse_over_time(m.means, truth, sighted)}
         log(f"{key}: each robot alone, calibration")
-        cal, pc = calibration.calibrate(p)
-        rmse, me, nees = _errors(cal.means, cal.covs, truth)
-        alone_rows.append(Row("each robot alone (centralized GVI of its own sightings)", key, rmse, me, nees))
-        mc = run_problem(pc, "marginal", record=True)
-        cc = run_problem(pc, "centralized", record=False)
-        calib[key] = {"kappa": cal.kappa, "pairs": cal.pairs}
-        variant_rows += [_row(f"calibrated: alpha = 1/kappa = 1/{cal.kappa:.0f}, centralized", loss, cc, truth),
-                         _row(f"calibrated: alpha = 1/kappa = 1/{cal.kappa:.0f}, marginal", loss, mc, truth)]
-        figure_runs[key] = mc
+        for iterations in (LANDMARK_GVI.iterations, 1):
+            q = p.with_options(gvi=replace(p.gvi, iterations=iterations))
+            cal, pc = calibration.calibrate(q)
+            mc = run_problem(pc, "marginal", record=True)
+            cc = run_problem(pc, "centralized", record=False)
+            its = f"{iterations} GVI iteration{'s' if iterations > 1 else ''}"
+            calib[f"{key}, {its}"] = {"kappa": cal.kappa, "pairs": cal.pairs}
+            variant_rows += [_row(f"calibrated ({its}): alpha = 1/{cal.kappa:.0f}, centralized", loss, cc, truth),
+                             _row(f"calibrated ({its}): alpha = 1/{cal.kappa:.0f}, marginal", loss, mc, truth)]
+            if iterations == LANDMARK_GVI.iterations:
+                rmse, me, nees = _errors(cal.means, cal.covs, truth)
+                alone_rows.append(Row("each robot alone (centralized GVI of its own sightings)", key, rmse, me, nees))
+                figure_runs[key] = mc
         for label, changes in (
                 ("ring", {"edges": agent_graph("ring", obs.n_agents)}),
                 ("first_sight holding", {"holding": "first_sight"}),
@@ -256,21 +260,24 @@ def _goals(losses: tuple[Loss, ...], main_rows: list[Row], alone_rows: list[Row]
         c = by[("centralized GVI", loss)]
         g[f"centralized / MAP ({loss})"] = float(c.rmse[0] / maps[loss]["rmse"])
         g[f"worst robot / centralized on its landmarks ({loss})"] = ratios[loss]
-    robust_ok = {}
+    robust_ok, alone_worse = {}, {}
     for loss in (x.label() for x in losses[1:]):
         robust_ok[loss] = bool(
             maps[loss]["rmse"] <= maps[gaussian]["rmse"]
             and by[("centralized GVI", loss)].rmse[0] <= by[("centralized GVI", gaussian)].rmse[0]
-            and np.all(by[("marginal DMSMD", loss)].rmse <= by[("marginal DMSMD", gaussian)].rmse)
-            and np.all(next(r for r in alone_rows if r.loss == loss).rmse
-                       <= next(r for r in alone_rows if r.loss == gaussian).rmse))
-    g["robust <= gaussian for every method"] = robust_ok
+            and np.all(by[("marginal DMSMD", loss)].rmse <= by[("marginal DMSMD", gaussian)].rmse))
+        mine = next(r for r in alone_rows if r.loss == loss).rmse
+        ref = next(r for r in alone_rows if r.loss == gaussian).rmse
+        alone_worse[loss] = {f"robot {a + 1}": (float(mine[a]), float(ref[a])) for a in np.flatnonzero(mine > ref)}
+    g["robust <= gaussian RMSE for the MAP, centralized GVI and every robot's marginal"] = robust_ok
+    g["robots alone whose robust RMSE is above the gaussian one (robust, gaussian)"] = alone_worse
     g["worst robot's mean error per loss (least squares of all robots: 0.038 gaussian, 0.029 huber)"] = {
         x.label(): float(by[("marginal DMSMD", x.label())].mean_error.max()) for x in losses}
     calibrated = [r for r in variant_rows if r.label.startswith("calibrated") and r.label.endswith("marginal")]
-    lo, hi = chi2.ppf([0.025, 0.975], 2 * 15) / 15
-    g["NEES 95% interval of a mean of 15 landmarks"] = (float(lo), float(hi))
-    g["calibrated marginal NEES per loss"] = {r.loss: float(r.nees.mean()) for r in calibrated}
+    lo_hi = chi2.ppf([0.025, 0.975], 2 * 15) / 15
+    g["NEES 95% interval of a mean of 15 landmarks"] = (float(lo_hi[0]), float(lo_hi[1]))
+    g["calibrated marginal NEES (worst robot) per option"] = {f"{r.loss}, {r.label.split(':')[0]}": float(r.nees.max())
+                                                             for r in calibrated}
     g["marginal seconds (wall, cpu) per loss"] = {k: (v["marginal_wall"], v["marginal_cpu"]) for k, v in speed.items()}
     return g
 
@@ -337,8 +344,8 @@ def _body(summary: dict[str, Any], losses: tuple[Loss, ...], main_rows: list[Row
         table(["option", "loss", "RMSE", "mean error", "NEES", "wall s"], variants),
         "",
         "Calibration (`dmsmd_ros.core.landmarks.calibration`): kappa from the five robots' pairwise disagreement "
-        "(no truth): " + ", ".join(f"{k} {v['kappa']:.1f} ({v['pairs']} terms)"
-                                   for k, v in summary["calibration"].items()) + ".",
+        "(no truth), computed with the options of the run it calibrates: "
+        + ", ".join(f"{k} {v['kappa']:.1f} ({v['pairs']} terms)" for k, v in summary["calibration"].items()) + ".",
         "",
         "## Simulated teams with injected outliers (ring graph, mean over seeds)",
         "",
@@ -369,7 +376,7 @@ def _figure(path: Path, log_, truth: np.ndarray, runs: dict[str, Any], curves: d
     means, covs = r.final_means, r.final_covs
     clusters = _clusters(truth)
     fig = plt.figure(figsize=(16, 12))
-    grid = fig.add_gridspec(3, 12, height_ratios=[1.0, 1.0, 0.9], hspace=0.35, wspace=0.9)
+    grid = fig.add_gridspec(3, 11, height_ratios=[1.0, 1.0, 0.9], hspace=0.35, wspace=0.9)
     ax = fig.add_subplot(grid[:2, :5])
     for a, traj in enumerate(log_.trajectories):
         ax.plot(traj.poses[::10, 0], traj.poses[::10, 1], lw=0.4, color=colors[a], alpha=0.5, label=f"robot {a + 1}")
@@ -382,7 +389,7 @@ def _figure(path: Path, log_, truth: np.ndarray, runs: dict[str, Any], curves: d
     ax.legend(fontsize=7, loc="upper right")
     n = len(means)
     for k, members in enumerate(clusters[:6]):
-        sub = fig.add_subplot(grid[k // 3, 5 + 2 * (k % 3): 7 + 2 * (k % 3) + (1 if k % 3 == 2 else 0)])
+        sub = fig.add_subplot(grid[k // 3, 5 + 2 * (k % 3): 7 + 2 * (k % 3)])
         for a in range(n):
             for v in members:
                 if np.isnan(means[a, v, 0]):
@@ -400,12 +407,12 @@ def _figure(path: Path, log_, truth: np.ndarray, runs: dict[str, Any], curves: d
         sub.set_aspect("equal")
         sub.set_title(f"{chr(65 + k)}", fontsize=10, weight="bold", loc="left")
         sub.tick_params(labelsize=6)
-    fig.text(0.72, 0.905, f"each robot's final estimate and 2σ ellipse (marginal DMSMD, {key}, calibrated: "
-             "alpha = 1/kappa); on the complete graph the five coincide", ha="center", fontsize=8)
+    fig.text(0.70, 0.905, f"every robot's final estimate and 2σ ellipse (marginal DMSMD, {key}, calibrated)\n"
+             "on the complete graph the five coincide", ha="center", fontsize=8)
     t = np.arange(base.steps + 1) * base.window
     for col, loss in enumerate(losses):
         lab = loss.label()
-        sub = fig.add_subplot(grid[2, 4 * col: 4 * col + 4 - (1 if col < 2 else 0)])
+        sub = fig.add_subplot(grid[2, 4 * col: min(4 * col + 3, 11)])
         for a in range(curves[lab]["marginal"].shape[0]):
             sub.plot(t, curves[lab]["marginal"][a], lw=0.7, color=colors[a], label=f"robot {a + 1} (marginal DMSMD)")
         sub.plot(t, curves[lab]["centralized"], "k--", lw=1.2, label="centralized GVI")
