@@ -16,7 +16,7 @@ import pytest
 
 from dmsmd_ros.core import limits
 from dmsmd_ros.datasets import mrclam
-from dmsmd_ros.datasets.textlog import EXIT_BAD_INPUT, DatasetError
+from dmsmd_ros.datasets.errors import EXIT_BAD_DATA, DataFileError
 
 EXCERPT = Path(__file__).parent / "data" / "mrclam6_excerpt"
 
@@ -96,18 +96,20 @@ GT = "Robot3_Groundtruth.dat.gz"
 # the excerpt's line 6 of a measurement file is its second data line (5 header lines)
 HOSTILE = {
     "too few fields": (MEAS, 6, "1248444190.914 72 4.355", "3 fields, expected 4"),
-    "not a number": (MEAS, 6, "1248444190.914 72 four 0.1", "range 'four' is not a number"),
-    "NaN": (MEAS, 6, "1248444190.914 72 nan -0.539", "NaN and infinity are refused"),
-    "infinite time": (MEAS, 6, "inf 72 4.355 -0.539", "NaN and infinity"),
+    "not a number": (MEAS, 6, "1248444190.914 72 four 0.1", "reading: field 3 'four' is not a number"),
+    "NaN": (MEAS, 6, "1248444190.914 72 nan -0.539", "field 3 is 'nan', not a finite number"),
+    "infinite time": (MEAS, 6, "inf 72 4.355 -0.539", "field 1 is 'inf', not a finite number"),
     "time backwards": (MEAS, 6, "1248444100.0 72 4.355 -0.539", "goes backwards"),
     "unknown barcode": (MEAS, 6, "1248444190.914 99 4.355 -0.539", "barcode 99 is not listed"),
     "barcode not an integer": (MEAS, 6, "1248444190.914 7.5 4.355 -0.539", "barcode '7.5' is not an integer"),
     "negative range": (MEAS, 6, "1248444190.914 72 -0.1 -0.539", "range -0.1 is outside"),
-    "range too long": (MEAS, 6, f"1248444190.914 72 {2 * limits.MAX_SENSOR_RANGE} -0.5", "is outside"),
+    "range too long": (MEAS, 6, f"1248444190.914 72 {2 * limits.MAX_RANGE} -0.5", "is outside"),
     "bearing beyond pi": (MEAS, 6, "1248444190.914 72 4.355 3.3", "bearing 3.3 is outside"),
     "vicon time repeats": (GT, 6, "1248444175.103 2.6 2.5 -1.6", "repeats the previous one"),
-    "vicon NaN": (GT, 6, "1248444175.403 nan 2.5 -1.6", "NaN"),
-    "vicon coordinate": (GT, 6, "1248444175.403 1e9 2.5 -1.6", "is beyond"),
+    "vicon NaN": (GT, 6, "1248444175.403 nan 2.5 -1.6", "Vicon pose: field 2 is 'nan'"),
+    "vicon orientation": (GT, 6, "1248444175.403 2.6 2.5 7.0", "orientation 7.0 is outside"),
+    "subject not a number": ("Barcodes.dat", 6, "two 5", "barcode line: field 1 'two' is not a number"),
+    "vicon coordinate": (GT, 6, "1248444175.403 1e9 2.5 -1.6", "are beyond"),
     "barcode twice": ("Barcodes.dat", 6, "  2 \t   5", "barcode 5 is listed twice"),
     "landmark twice": ("Landmark_Groundtruth.dat", 6, "  6 \t 0.6 \t -4.3 \t 0.0 \t 0.0", "landmark 6 is listed twice"),
 }
@@ -118,13 +120,26 @@ def test_hostile_lines_name_file_and_line_and_exit_2(tmp_path, capsys, case):
     name, line, text, reason = HOSTILE[case]
     d = _copy(tmp_path)
     _edit(d / name, line, text)
-    with pytest.raises(DatasetError) as exc:
+    with pytest.raises(DataFileError) as exc:
         mrclam.read(d)
     assert exc.value.path == str(d / name) and exc.value.line == line
     assert reason in str(exc.value)
-    assert mrclam.main([str(d)]) == EXIT_BAD_INPUT
+    assert mrclam.main([str(d)]) == EXIT_BAD_DATA
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and f"{d / name}:{line}: " in err[0] and reason in err[0]
+    assert len(err) == 1 and f"{d / name}, line {line}: " in err[0] and reason in err[0]
+
+
+def test_the_first_bad_line_is_named_whichever_check_it_fails(tmp_path):
+    d = _copy(tmp_path)
+    _edit(d / MEAS, 9, "1248444190.914 72 nan -0.539")  # not a number, on a later line
+    _edit(d / MEAS, 7, "1248444190.914 72 4.355 3.3")  # a bearing out of range, first
+    with pytest.raises(DataFileError) as exc:
+        mrclam.read(d)
+    assert exc.value.line == 7 and "bearing 3.3" in str(exc.value)
+    _edit(d / MEAS, 7, "1248444100.0 72 4.355 -0.539")  # now a time going back, still first
+    with pytest.raises(DataFileError) as exc:
+        mrclam.read(d)
+    assert exc.value.line == 7 and "goes backwards" in str(exc.value)
 
 
 def test_unknown_barcodes_can_be_skipped_and_counted(tmp_path):
@@ -155,21 +170,21 @@ def test_truncated_gzip_and_missing_files_are_refused(tmp_path, capsys):
     d = _copy(tmp_path)
     data = (d / GT).read_bytes()
     (d / GT).write_bytes(data[: len(data) // 2])
-    with pytest.raises(DatasetError) as exc:
+    with pytest.raises(DataFileError) as exc:
         mrclam.read(d)
-    assert exc.value.path == str(d / GT) and "unreadable" in str(exc.value)
+    assert exc.value.path == str(d / GT) and "gzip stream" in str(exc.value)
     (d / GT).unlink()
-    with pytest.raises(DatasetError, match="missing"):
+    with pytest.raises(DataFileError, match="missing"):
         mrclam.read(d)
-    assert mrclam.main([str(tmp_path / "nowhere")]) == EXIT_BAD_INPUT
+    assert mrclam.main([str(tmp_path / "nowhere")]) == EXIT_BAD_DATA
     assert "not a directory" in capsys.readouterr().err
 
 
-def test_non_ascii_is_refused(tmp_path):
+def test_non_utf8_is_refused(tmp_path):
     d = _copy(tmp_path)
     with open(d / MEAS, "ab") as fh:
         fh.write(b"1248444300.0 72 4.3 0.1 \xff\n")
-    with pytest.raises(DatasetError, match="not ASCII"):
+    with pytest.raises(DataFileError, match="not UTF-8"):
         mrclam.read(d)
 
 

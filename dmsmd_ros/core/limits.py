@@ -104,7 +104,7 @@ MAX_WALLS = 100_000
 MAX_WAYPOINTS = 100_000
 #: RBF feature points of a map (the weights are these plus one bias)
 MAX_MAP_FEATURES = 100_000
-#: beams of one LiDAR scan, and its largest range (m)
+#: beams of one LiDAR scan, and the largest range (m) of any range reading (LiDAR beam, camera sighting)
 MAX_BEAMS = 10_000
 MAX_RANGE = 1_000.0
 #: labelled points of one robot's training stream, and of every robot's streams together
@@ -120,16 +120,23 @@ MAX_MAP_STEPS = 100_000_000
 #: prior information of every weight
 WEIGHT_PRIOR_INFORMATION = (1e-6, 1e6)
 
-# ---- real-data logs (dmsmd_ros.datasets): checked line by line while a log is read
-#: data lines of one log file
-MAX_LOG_LINES = 10_000_000
-#: a log's times (Unix seconds) lie in [0, MAX_LOG_TIME]
+# ---- recorded data files (dmsmd_ros.datasets): checked while a file is read, before anything is built
+#: bytes of a data file once decompressed (a gzip bomb stops here), and characters of one of its lines
+MAX_DATA_FILE_BYTES = 1 << 30
+MAX_DATA_LINE_CHARS = 1 << 20
+#: scans of one LiDAR log
+MAX_LOG_SCANS = 200_000
+#: the default largest distance (m) the sensor may move between two consecutive scans of a log; a
+#: larger jump is a broken pose (a scenario may set its own, up to MAX_FLOOR_SIZE)
+MAX_POSE_JUMP = 2.0
+#: a log's largest reading is its "no return" value when at least this share of the readings equal
+#: it exactly (a sensor's saturation code repeats; its farthest genuine returns do not)
+NO_RETURN_MIN_SHARE = 1e-3
+#: a landmark log's times (Unix seconds) lie in [0, MAX_LOG_TIME]
 MAX_LOG_TIME = 1e11
 #: the longest gap (s) between two ground-truth poses across which a sensor pose is interpolated;
 #: a measurement inside a longer gap is skipped (and counted)
 MAX_POSE_GAP = 0.5
-#: the longest measured range (m) of a camera or radio reading
-MAX_SENSOR_RANGE = 1_000.0
 #: subject and barcode numbers of a landmark dataset: 0 .. MAX_SUBJECT_ID
 MAX_SUBJECT_ID = 1_000_000
 #: landmarks of a landmark problem, and known-pose measurements of one run

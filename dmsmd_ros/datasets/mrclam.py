@@ -29,20 +29,23 @@ published Dataset 6 has six such readings (barcodes 43, 34 and 50, once to three
 19,377: misreads of the camera); ``unknown_barcodes="skip"`` (``--skip-unknown-barcodes``) skips
 them instead and counts them (``unknown_barcodes``), which the benchmark does.
 
-**Bad input** stops the read with a :class:`~.textlog.DatasetError` naming the file and the line:
-a line with another number of fields, a field that is not a number (or not an integer where one is
+**Bad input** stops the read with a :class:`~.errors.DataFileError` naming the file and the line
+(files are read line by line by :func:`.textfile.lines`, gzipped or plain, within the limits): a
+line with another number of fields, a field that is not a number (or not an integer where one is
 due), NaN or infinity, a time that goes backwards (Vicon times must increase strictly, measurement
 times must not decrease), a barcode that ``Barcodes.dat`` does not list, a subject or barcode listed
-twice, a negative range or one above the limit, a bearing outside [-pi, pi], a coordinate beyond the
-limits.  ``python -m dmsmd_ros.datasets.mrclam DIR`` reads a directory and prints what it holds;
-on bad input it prints that one line and exits with status 2.
+twice, a negative range or one above :data:`~dmsmd_ros.core.limits.MAX_RANGE`, a bearing outside
+[-pi, pi], a coordinate beyond the limits, a truncated or corrupt gzip stream, text that is not
+UTF-8.  ``python -m dmsmd_ros.datasets.mrclam DIR`` reads a directory and prints what it holds; on
+bad input it prints that one line (``error: <file>, line <n>: <reason>``) and exits with status 2.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
-from collections.abc import Sequence
+import sys
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -50,7 +53,8 @@ import numpy as np
 
 from ..core import limits
 from ..core.landmarks.observations import KnownPoseObservations
-from .textlog import DatasetError, numeric_rows, run_cli
+from .errors import DataFileError, report, show
+from .textfile import lines, numbers
 
 #: the robots' subject numbers (the dataset's convention)
 ROBOT_SUBJECTS = (1, 2, 3, 4, 5)
@@ -110,104 +114,147 @@ def _find(directory: Path, stem: str) -> Path:
         p = directory / name
         if p.is_file():
             return p
-    raise DatasetError(directory / stem, 0, "missing (neither it nor its .gz is in the directory)")
+    raise DataFileError(directory / stem, "missing (neither it nor its .gz is in the directory)")
 
 
-def _number(path: Path, line: int, text: str, what: str) -> float:
+#: a check of a table's rows: the rows it marks, and the reason of a marked row
+_Check = tuple[np.ndarray, Callable[[int], str]]
+
+
+@dataclass(frozen=True)
+class _Table:
+    """The data lines of a file: ``lines`` (their numbers), ``fields`` (their tokens), ``values``
+    ``(N, columns)`` (NaN where a field is not a finite number) and ``numeric`` (the rows whose
+    fields all are)."""
+
+    path: Path
+    what: str
+    lines: np.ndarray
+    fields: list[list[str]]
+    values: np.ndarray
+    numeric: np.ndarray
+
+    def stop_at_first(self, *checks: _Check) -> None:
+        """The first row that is not all finite numbers or that a check marks stops the read (the
+        file's first bad line, whichever check it fails); every check of a file is given at once."""
+        marked = [(int(np.argmax(mask)), reason) for mask, reason in ((~self.numeric, self._not_numeric), *checks)
+                  if np.any(mask)]
+        if marked:
+            k, reason = min(marked, key=lambda kr: kr[0])
+            raise DataFileError(self.path, reason(k), int(self.lines[k]))
+
+    def _not_numeric(self, k: int) -> str:
+        try:
+            numbers(self.fields[k], self.path, int(self.lines[k]), self.what)
+        except DataFileError as exc:
+            return exc.reason
+        raise AssertionError("a numeric row was marked")  # pragma: no cover
+
+
+def _table(path: Path, columns: int, what: str) -> _Table:
+    """Every data line of ``path`` (:func:`.textfile.lines`; ``#`` starts a comment, blank lines are
+    skipped) with exactly ``columns`` whitespace-separated fields, parsed as numbers at once (a row
+    that is not all finite numbers is named by :func:`.textfile.numbers`, ``what`` naming the line,
+    when :meth:`_Table.stop_at_first` finds it the first bad one)."""
+    numbers_of: list[int] = []
+    rows: list[list[str]] = []
+    for number, text in lines(path):
+        fields = text.split("#", 1)[0].split()
+        if not fields:
+            continue
+        if len(fields) != columns:
+            raise DataFileError(path, f"{len(fields)} fields, expected {columns}", number)
+        numbers_of.append(number)
+        rows.append(fields)
     try:
-        v = float(text)
-    except ValueError:
-        raise DatasetError(path, line, f"{what} {text!r} is not a number") from None
-    if not math.isfinite(v):
-        raise DatasetError(path, line, f"{what} is {text} (NaN and infinity are refused)")
-    return v
+        values = np.array(rows, dtype=float).reshape(len(rows), columns)
+    except ValueError:  # some field is not a number: row by row, NaN for the rows that fail
+        values = np.full((len(rows), columns), np.nan)
+        for k, fields in enumerate(rows):
+            try:
+                values[k] = np.array(fields, dtype=float)
+            except ValueError:
+                pass
+    numeric = np.isfinite(values).all(axis=1)
+    return _Table(path, what, np.array(numbers_of, dtype=np.int64), rows, values, numeric)
 
 
-def _integer(path: Path, line: int, text: str, what: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise DatasetError(path, line, f"{what} {text!r} is not an integer") from None
-    if not 0 <= v <= limits.MAX_SUBJECT_ID:
-        raise DatasetError(path, line, f"{what} {v} is outside 0..{limits.MAX_SUBJECT_ID}")
-    return v
+def _integers(table: _Table, column: int, what: str) -> tuple[np.ndarray, tuple[_Check, ...]]:
+    """A column of subject or barcode numbers (0 where a row is not numeric) and its checks:
+    integers written as such, in 0..MAX_SUBJECT_ID."""
+    col = np.where(table.numeric, table.values[:, column], 0.0)
+    written = np.array([f[column].lstrip("+-").isdigit() for f in table.fields], dtype=bool)
+    outside = (col < 0) | (col > limits.MAX_SUBJECT_ID)
+    return np.clip(col, -1, limits.MAX_SUBJECT_ID + 1).astype(np.int64), (
+        (~written, lambda k: f"{what} {show(table.fields[k][column])} is not an integer"),
+        (outside, lambda k: f"{what} {show(table.fields[k][column])} is outside 0..{limits.MAX_SUBJECT_ID}"))
 
 
-def _time(path: Path, line: int, text: str, previous: float, strict: bool) -> float:
-    t = _number(path, line, text, "time")
-    if not 0 <= t <= limits.MAX_LOG_TIME:
-        raise DatasetError(path, line, f"time {t!r} is outside [0, {limits.MAX_LOG_TIME:g}]")
-    if t < previous or (strict and t == previous):
-        raise DatasetError(path, line, f"time {text} goes backwards (previous {previous!r})" if t < previous
-                           else f"time {text} repeats the previous one")
-    return t
+def _time_checks(table: _Table, strict: bool) -> tuple[_Check, ...]:
+    """Times (column 0) in [0, MAX_LOG_TIME] that never go back (``strict``: always forward)."""
+    t = table.values[:, 0]
+    back = np.zeros(len(t), dtype=bool)
+    back[1:] = t[1:] < t[:-1]
+    again = np.zeros(len(t), dtype=bool)
+    if strict:
+        again[1:] = t[1:] == t[:-1]
+    return (((t < 0) | (t > limits.MAX_LOG_TIME),
+             lambda k: f"time {table.fields[k][0]} is outside [0, {limits.MAX_LOG_TIME:g}]"),
+            (back, lambda k: f"time {table.fields[k][0]} goes backwards (previous {table.fields[k - 1][0]})"),
+            (again, lambda k: f"time {table.fields[k][0]} repeats the previous one"))
 
 
-def _coordinate(path: Path, line: int, text: str, what: str) -> float:
-    v = _number(path, line, text, what)
-    if abs(v) > limits.MAX_COORDINATE:
-        raise DatasetError(path, line, f"{what} {v!r} is beyond ±{limits.MAX_COORDINATE:g}")
-    return v
+def _beyond(xy: np.ndarray) -> _Check:
+    return (np.abs(xy).max(axis=1, initial=0.0) > limits.MAX_COORDINATE,
+            lambda k: f"coordinates {xy[k].tolist()} are beyond ±{limits.MAX_COORDINATE:g}")
+
+
+def _repeats(a: np.ndarray) -> np.ndarray:
+    """Rows whose value an earlier row already has."""
+    _, first = np.unique(a, return_index=True)
+    out = np.ones(len(a), dtype=bool)
+    out[first] = False
+    return out
 
 
 def read_barcodes(path: Path) -> dict[int, int]:
     """``barcode -> subject``; a subject or a barcode listed twice is refused."""
-    out: dict[int, int] = {}
-    subjects: set[int] = set()
-    for line, (s, b) in numeric_rows(path, 2):
-        subject, barcode = _integer(path, line, s, "subject"), _integer(path, line, b, "barcode")
-        if subject in subjects:
-            raise DatasetError(path, line, f"subject {subject} is listed twice")
-        if barcode in out:
-            raise DatasetError(path, line, f"barcode {barcode} is listed twice")
-        subjects.add(subject)
-        out[barcode] = subject
-    if not out:
-        raise DatasetError(path, 0, "no barcodes")
-    return out
+    table = _table(path, 2, "barcode line")
+    subject, subject_checks = _integers(table, 0, "subject")
+    barcode, barcode_checks = _integers(table, 1, "barcode")
+    table.stop_at_first(*subject_checks, *barcode_checks,
+                        (_repeats(subject), lambda k: f"subject {subject[k]} is listed twice"),
+                        (_repeats(barcode), lambda k: f"barcode {barcode[k]} is listed twice"))
+    if not len(barcode):
+        raise DataFileError(path, "no barcodes")
+    return dict(zip(barcode.tolist(), subject.tolist(), strict=True))
 
 
 def read_landmarks(path: Path) -> tuple[tuple[int, ...], np.ndarray, np.ndarray]:
     """Landmark subjects, positions ``(L, 2)`` and the Vicon standard deviations ``(L, 2)``."""
-    subjects: list[int] = []
-    rows: list[tuple[float, float, float, float]] = []
-    for line, f in numeric_rows(path, 5):
-        s = _integer(path, line, f[0], "subject")
-        if s in subjects:
-            raise DatasetError(path, line, f"landmark {s} is listed twice")
-        x, y = _coordinate(path, line, f[1], "x"), _coordinate(path, line, f[2], "y")
-        sx, sy = _number(path, line, f[3], "std-dev x"), _number(path, line, f[4], "std-dev y")
-        if sx < 0 or sy < 0:
-            raise DatasetError(path, line, "a standard deviation is negative")
-        subjects.append(s)
-        rows.append((x, y, sx, sy))
-    if not subjects:
-        raise DatasetError(path, 0, "no landmarks")
+    table = _table(path, 5, "landmark")
+    (subjects, subject_checks), v = _integers(table, 0, "subject"), table.values
+    table.stop_at_first(*subject_checks, (_repeats(subjects), lambda k: f"landmark {subjects[k]} is listed twice"),
+                        _beyond(v[:, 1:3]), ((v[:, 3:5] < 0).any(axis=1), lambda k: "a standard deviation is negative"))
+    if not len(subjects):
+        raise DataFileError(path, "no landmarks")
     if len(subjects) > limits.MAX_LANDMARKS:
-        raise DatasetError(path, 0, f"{len(subjects):,} landmarks; at most {limits.MAX_LANDMARKS:,} are accepted")
-    a = np.array(rows, dtype=float)
-    return tuple(subjects), a[:, :2].copy(), a[:, 2:].copy()
+        raise DataFileError(path, f"{len(subjects):,} landmarks; at most {limits.MAX_LANDMARKS:,} are accepted")
+    return tuple(subjects.tolist()), v[:, 1:3].copy(), v[:, 3:5].copy()
 
 
 def read_trajectory(path: Path, robot: int) -> Trajectory:
     """Vicon poses; times must increase strictly, headings lie in [-2 pi, 2 pi] (wrapped on reading)."""
-    times: list[float] = []
-    poses: list[tuple[float, float, float]] = []
-    previous = -math.inf
-    for line, f in numeric_rows(path, 4):
-        t = _time(path, line, f[0], previous, strict=True)
-        x, y = _coordinate(path, line, f[1], "x"), _coordinate(path, line, f[2], "y")
-        th = _number(path, line, f[3], "orientation")
-        if abs(th) > 2 * math.pi:
-            raise DatasetError(path, line, f"orientation {th!r} is outside [-2 pi, 2 pi]")
-        times.append(t)
-        poses.append((x, y, th))
-        previous = t
-    if len(times) < 2:
-        raise DatasetError(path, 0, f"{len(times)} pose(s); at least 2 are needed to interpolate")
-    p = np.array(poses, dtype=float)
+    table = _table(path, 4, "Vicon pose")
+    v = table.values
+    table.stop_at_first(*_time_checks(table, strict=True), _beyond(v[:, 1:3]),
+                        (np.abs(v[:, 3]) > 2 * math.pi,
+                         lambda k: f"orientation {table.fields[k][3]} is outside [-2 pi, 2 pi]"))
+    if len(v) < 2:
+        raise DataFileError(path, f"{len(v)} pose(s); at least 2 are needed to interpolate")
+    p = v[:, 1:].copy()
     p[:, 2] = _wrap(p[:, 2])
-    return Trajectory(robot, np.array(times), p)
+    return Trajectory(robot, v[:, 0].copy(), p)
 
 
 UNKNOWN_BARCODES = ("error", "skip")
@@ -217,29 +264,20 @@ def read_readings(path: Path, robot: int, barcodes: dict[int, int],
                   unknown_barcodes: str = "error") -> tuple[Readings, int]:
     """Camera readings and the number skipped for an unknown barcode; times must not decrease, every
     barcode must be listed in ``Barcodes.dat`` (or, with ``unknown_barcodes="skip"``, is skipped)."""
-    cols: list[tuple[float, int, float, float]] = []
-    previous = -math.inf
-    unknown = 0
-    for line, f in numeric_rows(path, 4):
-        t = _time(path, line, f[0], previous, strict=False)
-        b = _integer(path, line, f[1], "barcode")
-        if b not in barcodes:
-            if unknown_barcodes == "skip":
-                unknown += 1
-                previous = t
-                continue
-            raise DatasetError(path, line, f"barcode {b} is not listed in Barcodes.dat "
-                                           "(--skip-unknown-barcodes skips such readings)")
-        r = _number(path, line, f[2], "range")
-        if not 0 <= r <= limits.MAX_SENSOR_RANGE:
-            raise DatasetError(path, line, f"range {r!r} is outside [0, {limits.MAX_SENSOR_RANGE:g}]")
-        bearing = _number(path, line, f[3], "bearing")
-        if abs(bearing) > math.pi + _BEARING_SLACK:
-            raise DatasetError(path, line, f"bearing {bearing!r} is outside [-pi, pi]")
-        cols.append((t, b, r, bearing))
-        previous = t
-    a = np.array(cols, dtype=float).reshape(-1, 4)
-    return Readings(robot, a[:, 0].copy(), a[:, 1].astype(np.int64), a[:, 2].copy(), _wrap(a[:, 3])), unknown
+    table = _table(path, 4, "reading")
+    v = table.values
+    b, barcode_checks = _integers(table, 1, "barcode")
+    known = np.isin(b, np.fromiter(barcodes, dtype=np.int64, count=len(barcodes)))
+    unknown = ~known if unknown_barcodes == "error" else np.zeros(len(b), dtype=bool)
+    table.stop_at_first(*_time_checks(table, strict=False), *barcode_checks,
+                        (unknown, lambda k: f"barcode {b[k]} is not listed in Barcodes.dat "
+                                            "(--skip-unknown-barcodes skips such readings)"),
+                        (known & ((v[:, 2] < 0) | (v[:, 2] > limits.MAX_RANGE)),
+                         lambda k: f"range {table.fields[k][2]} is outside [0, {limits.MAX_RANGE:g}]"),
+                        (known & (np.abs(v[:, 3]) > math.pi + _BEARING_SLACK),
+                         lambda k: f"bearing {table.fields[k][3]} is outside [-pi, pi]"))
+    k = v[known]
+    return Readings(robot, k[:, 0].copy(), b[known], k[:, 2].copy(), _wrap(k[:, 3])), int(np.count_nonzero(~known))
 
 
 def read(directory: str | Path, robots: Sequence[int] = ROBOT_SUBJECTS, unknown_barcodes: str = "error") -> Log:
@@ -248,7 +286,7 @@ def read(directory: str | Path, robots: Sequence[int] = ROBOT_SUBJECTS, unknown_
         raise ValueError(f"unknown_barcodes must be one of {UNKNOWN_BARCODES}, got {unknown_barcodes!r}")
     d = Path(directory)
     if not d.is_dir():
-        raise DatasetError(d, 0, "not a directory")
+        raise DataFileError(d, "not a directory")
     bar_path = _find(d, "Barcodes.dat")
     barcodes = read_barcodes(bar_path)
     lm_path = _find(d, "Landmark_Groundtruth.dat")
@@ -256,9 +294,9 @@ def read(directory: str | Path, robots: Sequence[int] = ROBOT_SUBJECTS, unknown_
     listed = set(barcodes.values())
     for s in subjects:
         if s not in listed:
-            raise DatasetError(lm_path, 0, f"landmark {s} has no barcode in {bar_path.name}")
+            raise DataFileError(lm_path, f"landmark {s} has no barcode in {bar_path.name}")
         if s in robots:
-            raise DatasetError(lm_path, 0, f"subject {s} is a robot, not a landmark")
+            raise DataFileError(lm_path, f"subject {s} is a robot, not a landmark")
     trajectories = tuple(read_trajectory(_find(d, f"Robot{r}_Groundtruth.dat"), r) for r in robots)
     read_back = [read_readings(_find(d, f"Robot{r}_Measurement.dat"), r, barcodes, unknown_barcodes) for r in robots]
     return Log(d, barcodes, subjects, positions, std, trajectories, tuple(r for r, _ in read_back),
@@ -346,7 +384,11 @@ def _main(argv: Sequence[str]) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return run_cli(_main, argv)
+    """The command (module docstring): a :class:`~.errors.DataFileError` is one line and exit code 2."""
+    try:
+        return _main(list(sys.argv[1:] if argv is None else argv))
+    except DataFileError as exc:
+        return report(exc)
 
 
 if __name__ == "__main__":

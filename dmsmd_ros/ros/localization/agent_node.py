@@ -1,0 +1,640 @@
+"""The ``agent`` executable: one rclpy node per agent, calling the core's step functions.
+
+Data flow of one synchronous step (DESIGN.md §7): the world publishes
+measurements(t) -> the agent holds every active neighbour's message(t) ->
+``algorithm.step`` (edge merging -> geometric pooling -> likelihood update) ->
+the agent publishes its messages(t+1), its estimate and (every
+``status_every`` steps) its status.
+
+Modes:
+
+* ``sync`` — rounds keyed by step number.  A neighbour whose step-t message
+  has not arrived ``timeout`` seconds after the agent became ready is left out
+  of that step (weights renormalized; counted); after ``silence_after``
+  consecutive misses it is *silent* and not waited for until it is heard again.
+  An agent that finds its neighbours two or more steps ahead (it was restarted)
+  jumps to their step and continues from its belief.
+* ``async`` — a timer at ``rate`` Hz steps with the newest message of each
+  neighbour younger than ``max_age`` seconds and the newest unused measurements.
+
+The pooling algorithms (``full``, ``marginal``) run the phases of a step
+(:mod:`dmsmd_ros.core.algorithms.base`, "Rounds and readings"): in sync mode each of the
+``rounds`` pooling rounds waits for the neighbours' messages keyed ``(step, round)`` (timeouts
+and silences per round) and ``combine`` pools them; ``adapt`` then applies the measurements of
+the step.  The estimate is published (and handed to ``on_step``) where the configured reading
+is: after ``adapt`` (``updated``) or after the last round (``pooled``; the run then ends with
+the rounds of the last step, whose messages it uses).  The options come from the scenario's
+``estimation`` block, overridden by the parameters ``estimate``, ``likelihood_scale``,
+``rounds`` and ``split_prior``.
+
+Everything received is decoded by :mod:`dmsmd_ros.ros.interfaces.wire`; a rejection is
+counted per reason (status topic, ``rejected.<reason>``) and logged once per
+reason and sender.
+
+The node is ``<namespace>/agent_<agent_id>`` (namespace ``/dmsmd`` unless remapped with
+``-r __ns:=``); its topics are relative names under it (:mod:`..interfaces.topics`).  The executable takes
+the node name from the ``agent_id`` its ROS arguments give it (:mod:`..conventions.rosargs`), so a
+parameters file alone starts the right node.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections import Counter, defaultdict
+from collections.abc import Callable
+from functools import partial
+from typing import Any
+
+import numpy as np
+import rclpy
+from rclpy.node import Node
+
+from ...core.algorithms import ALGORITHMS, AgentContext, Message
+from ...core.algorithms.base import at_reading as at_reading_point
+from ...core.gaussian import InfoGaussian, NotPositiveDefiniteError, is_healthy, marginal_moments
+from ...core.measurements import Measurement
+from ...core.scenario import Scenario, ScenarioError
+from ..conventions.params import ConfigurationError, ReplacedParameterError, declare_all
+from ..interfaces import qos, topics, wire
+from ..network.driver_loop import LIGHTWEIGHT_OVERRIDE
+from ..network.graph import subscriber_matched
+from ..network.modes import watchdog_period
+from ..network.neighbour_waits import NeighbourWaits
+from ..network.ticker import Ticker, periodic
+from ..recording.tap import PublisherTap, listened, tapped
+from .configuration import (
+    AGENT_PARAMETERS,
+    check_parameters,
+    check_prior_resolvable,
+    help_text,
+    load_scenario_parameter,
+    node_name_from_args,
+    with_pooling_parameters,
+)
+from .expectations import marginal_expectations
+from .faults import ReceiveFaults
+
+
+class AgentNode(Node):
+    """One agent of the network, the node ``<namespace>/agent_<agent_id>`` (``node_name`` None: from
+    the ``agent_id`` of ``parameter_overrides``).  ``scenario`` may be passed directly by the
+    in-process driver."""
+
+    def __init__(
+        self,
+        *,
+        node_name: str | None = None,
+        namespace: str = topics.DEFAULT_NAMESPACE,
+        scenario: Scenario | None = None,
+        parameter_overrides: list[rclpy.parameter.Parameter] | None = None,
+        context: rclpy.context.Context | None = None,
+        on_step: Callable[[AgentNode], None] | None = None,
+        lightweight: bool = False,
+        ticker: Ticker | None = None,
+        tap: PublisherTap | None = None,
+    ) -> None:
+        # lightweight (the in-process driver): no parameter services and no /rosout publisher,
+        # which makes creating hundreds of nodes fast and keeps DDS discovery small
+        if node_name is None:
+            given = [o.value for o in parameter_overrides or [] if o.name == "agent_id"]
+            node_name = f"agent_{given[-1]}" if given and isinstance(given[-1], int) and given[-1] >= 0 else "agent"
+        if lightweight:  # nor the type description service (a ROS service per node, ~10 ms each to create)
+            parameter_overrides = [*(parameter_overrides or []), LIGHTWEIGHT_OVERRIDE]
+        super().__init__(node_name, namespace=namespace, context=context, parameter_overrides=parameter_overrides,
+                         start_parameter_services=not lightweight, enable_rosout=not lightweight)
+        try:
+            self.params = p = declare_all(self, AGENT_PARAMETERS)
+        except ReplacedParameterError as exc:
+            raise ConfigurationError(str(exc)) from None
+        self.scenario = scenario if scenario is not None else load_scenario_parameter(p["scenario"])
+        check_parameters(p, self.scenario)
+        try:
+            check_prior_resolvable(self.scenario)
+        except ScenarioError as exc:
+            raise ConfigurationError(f"scenario: {exc}") from None
+        self.scenario = with_pooling_parameters(p, self.scenario)
+        if self.get_name() != f"agent_{p['agent_id']}":
+            raise ConfigurationError(f"this node is {self.get_fully_qualified_name()} but has agent_id "
+                                     f"{p['agent_id']}: an agent's node is agent_<agent_id> (its neighbours find it "
+                                     "by that name)")
+        if p["step_size"]:
+            from ...core.cli import parse_step_size
+
+            try:
+                self.scenario = self.scenario.with_step_size(parse_step_size(p["step_size"]))
+            except ScenarioError as exc:
+                raise ConfigurationError(f"parameter step_size: {exc}") from None
+        self.agent_id = i = int(p["agent_id"])
+        options: dict[str, Any] = {}
+        if p["algorithm"] == "gabp" and p["damping"]:
+            options["damping"] = float(p["damping"])
+        if p["algorithm"] == "cbp":
+            options["cbp_alpha"] = float(p["cbp_alpha"])
+        self.ctx = AgentContext.from_scenario(self.scenario, i, **options)
+        self.alg = ALGORITHMS[p["algorithm"]]
+        self.algorithm = p["algorithm"]
+        self.mode = p["mode"]
+        # the pooling algorithms run the phases of a step (module docstring); the others whole steps
+        self.phased = hasattr(self.alg, "combine")
+        self.rounds = self.ctx.pooling.rounds if self.phased else 1
+        self.pooled = self.phased and self.ctx.pooling.estimate == "pooled"
+        if self.rounds > 1 and self.mode != "sync":
+            raise ConfigurationError(f"rounds = {self.rounds} needs mode sync (async mode pools once per step)")
+        self.ns = self.get_namespace()  # the topics are relative names under it
+        self.on_step = on_step
+        self.counters: Counter[str] = Counter()
+        self.rejected: Counter[str] = Counter()
+        self._logged: set[tuple[str, int | str]] = set()
+        self.bytes_sent = 0
+        self.messages_sent = 0
+        self.messages_received = 0  # neighbour messages accepted
+        self.finished = False
+        self.first_step_at: float | None = None  # when the first step completed (rates after start-up)
+        self.on_finish: Callable[[], None] | None = None
+        self.step_times: list[float] = []
+        self._step_phase_time = 0.0  # the phases of the current step so far (pooling algorithms)
+
+        self._expect = marginal_expectations(self.scenario, self.ctx, self.algorithm, self.rounds)
+        self._max_bytes = {j: e.max_bytes for j, e in self._expect.items()}
+        self._meas_expect = wire.MeasurementExpect.of(self.scenario, i)
+        self._max_measurement_bytes = self._meas_expect.max_bytes
+
+        data_qos = qos.data_profile(int(p["qos_depth"]), p["qos_reliability"])
+        meas_qos = qos.data_profile(int(p["qos_depth"]))
+        # tap: the driver's recording (recording/tap.py) gets what these publish
+        rel = topics.RELATIVE  # relative names: the topics live under the node's namespace
+        self._pub_to = {
+            j: tapped(self.create_publisher(wire.Float64MultiArray, topics.marginal(rel, i, j), data_qos), tap)
+            for j in self.ctx.neighbors
+        }
+        self._pub_estimate = tapped(self.create_publisher(wire.PoseWithCovarianceStamped, topics.estimate(rel, i),
+                                                          qos.report_profile()), tap)
+        self._pub_status = tapped(self.create_publisher(wire.DiagnosticArray, topics.status(rel, i),
+                                                        qos.report_profile()), tap)
+        for j in self.ctx.neighbors:
+            self.create_subscription(wire.Float64MultiArray, topics.marginal(rel, j, i),
+                                     partial(self._on_marginal_raw, j), data_qos, raw=True)
+        self.create_subscription(wire.Float64MultiArray, topics.measurements(rel, i), self._on_measurements,
+                                 meas_qos, raw=True)
+
+        # state
+        self.state, outbox = self.alg.init(self.ctx)
+        #: the state at the latest reading (what the estimate topic publishes); None before the first
+        self.reading = None if self.pooled else self.state
+        #: the state whose marginals the agent sent last (the consensus gap on the wire is theirs)
+        self.sent_state = self.state
+        #: the step of the latest estimate on the estimate topic (in the status: the report maps each
+        #: estimate message to its step by it); -1 before the first (the pooled reading comes after
+        #: the first pooling round)
+        self.estimate_step = -1 if self.pooled else 0
+        self._inbox: dict[tuple[int, int], dict[int, Message]] = defaultdict(dict)  # (step, round) -> sender -> msg
+        self._meas: dict[int, list[Measurement]] = {}
+        self._latest: dict[int, tuple[float, Message]] = {}  # async: sender -> (received, message)
+        self._latest_meas: tuple[int, list[Measurement]] | None = None
+        self._listening: set[int] = set()  # neighbours whose own subscription to my messages has matched
+        # timeouts, silences, late messages and catch-ups, as the mapping robots have them (network/neighbour_waits.py)
+        self.waits = NeighbourWaits(self.ctx.neighbors, self.params, self.counters, self.get_logger())
+        self.silent = self.waits.silent
+        self._ahead: dict[int, Message] = {}  # sender -> latest valid message two or more steps ahead
+        self._last_status = 0.0
+        self.faults = ReceiveFaults(float(p["drop_probability"]), float(p["max_delay"]), int(p["fault_seed"]))
+
+        # the first messages wait until every neighbour's subscription has matched (or start_timeout)
+        self.started = False
+        self._initial_outbox = outbox
+        self._created: float | None = None  # set when the node first runs (spinning began)
+        period = 1.0 / float(p["rate"])
+        if self.mode == "async":
+            periodic(self, ticker, period, self._async_tick)
+        else:
+            periodic(self, ticker, watchdog_period(float(p["rate"]), float(p["timeout"])), self._watchdog)
+        if self.faults.active:
+            periodic(self, ticker, 0.002, self._release_delayed)
+        hello = (f"agent {i}/{self.scenario.n}: {self.algorithm}, {self.mode}, neighbours {list(self.ctx.neighbors)}, "
+                 f"holds {len(self.ctx.variables)} positions")
+        # in the single-process driver (lightweight) hundreds of these lines would bury the progress bar
+        (self.get_logger().debug if lightweight else self.get_logger().info)(hello)
+
+    # ---- rejections ----------------------------------------------------------
+    def reject(self, reason: str, sender: int | str, detail: str) -> None:
+        self.rejected[reason] += 1
+        key = (reason, sender)
+        if key not in self._logged:
+            self._logged.add(key)
+            self.get_logger().warning(f"rejected a message from {sender} ({reason}): {detail}; "
+                                      "further rejections of this kind are only counted")
+
+    # ---- receiving -----------------------------------------------------------
+    def _on_marginal_raw(self, sender: int, msg: bytes) -> None:
+        try:
+            if len(msg) > self._max_bytes[sender]:  # before anything else: a huge message costs nothing more
+                self.reject("oversized", sender, f"{len(msg):,} bytes; the largest valid message on this topic "
+                            f"has {self._max_bytes[sender]:,}")
+                return
+            if self.faults.active:
+                self.faults.receive(sender, msg, self._on_marginal)
+            else:
+                self._on_marginal(sender, msg)
+        except Exception as exc:  # nothing may escape a callback
+            self.reject("internal", sender, f"{type(exc).__name__}: {exc}")
+
+    def _release_delayed(self) -> None:
+        try:
+            self.faults.release(self._on_marginal)
+        except Exception as exc:  # nothing may escape a callback
+            self.reject("internal", "faults", f"{type(exc).__name__}: {exc}")
+
+    def _on_marginal(self, sender: int, msg: bytes) -> None:
+        try:
+            m = wire.decode_message(msg, self._expect[sender])
+        except wire.WireError as exc:
+            self.reject(exc.reason, sender, exc.detail)
+            return
+        if self.mode == "async":
+            self.waits.heard_from(sender)
+            self.messages_received += 1
+            self._latest[sender] = (time.monotonic(), m)
+            return
+        t = self.state.step
+        key = (m.step, m.round)
+        last = int(self.params["steps"])
+        if key < self._key():
+            if self.waits.past(sender, key):  # late, not stale: counted, and waited for again
+                return
+            self.reject("stale", sender, f"message for {_step_text(key, self.rounds)}, agent is at "
+                        f"{_step_text(self._key(), self.rounds)}")
+            return
+        if last and m.step > last:
+            self.reject("future", sender, f"message for step {m.step}, agent is at step {t} of {last}")
+            return
+        if m.step >= t + int(self.params["max_future"]):
+            # far ahead (I was restarted, or stopped, while my neighbours went on): not kept for pooling,
+            # so the inbox stays within max_future steps; only as this neighbour's latest evidence that
+            # I am behind (a catch-up needs every active neighbour ahead)
+            self.counters["far_ahead"] += 1
+            self.waits.accepted(sender, key)
+            self.messages_received += 1
+            self._ahead[sender] = m
+            return
+        if sender in self._inbox.get(key, ()):
+            self.reject("duplicate", sender, f"second message for {_step_text(key, self.rounds)}")
+            return
+        # accepted: only now may it end a silence or count as evidence that I am behind
+        self.waits.accepted(sender, key)
+        self.messages_received += 1
+        if last and m.step == last and not self.pooled:
+            self.counters["after_last_step"] += 1  # a neighbour's final message: no step of mine uses it
+            return
+        self._inbox[key][sender] = m
+        if m.step >= t + 2:
+            self._ahead[sender] = m  # the latest accepted message of each neighbour that is ahead of me
+        self._advance()
+
+    def _on_measurements(self, msg: bytes) -> None:
+        try:
+            self._receive_measurements(msg)
+        except Exception as exc:  # nothing may escape a callback
+            self.reject("internal", "world", f"{type(exc).__name__}: {exc}")
+
+    def _receive_measurements(self, msg: bytes) -> None:
+        if len(msg) > self._max_measurement_bytes:
+            self.reject("oversized", "world", f"{len(msg):,} bytes; the largest valid measurement message has "
+                        f"{self._max_measurement_bytes:,}")
+            return
+        try:
+            batch = wire.decode_measurements(msg, self._meas_expect)
+        except wire.WireError as exc:
+            self.reject(exc.reason, "world", exc.detail)
+            return
+        if self.mode == "async":
+            if self._latest_meas is None or batch.step > self._latest_meas[0]:
+                self._latest_meas = (batch.step, list(batch.rows))
+            return
+        t = self.state.step
+        if batch.step < t:
+            self.counters["measurements_stale"] += 1
+            return
+        last = int(self.params["steps"])
+        if batch.step >= t + int(self.params["max_future"]):
+            self.reject("future", "world", f"measurements for step {batch.step}, agent is at step {t}"
+                        + (f" of {last}" if last else ""))
+            return
+        if last and batch.step >= last:
+            # a world that does not know this agent's `steps` serves beyond them: no step of mine uses it
+            self.counters["measurements_after_last_step"] += 1
+            return
+        if batch.step in self._meas:
+            self.counters["measurements_repeated"] += 1
+            return
+        self._meas[batch.step] = list(batch.rows)
+        self._advance()
+
+    # ---- synchronous rounds --------------------------------------------------
+    def _key(self) -> tuple[int, int]:
+        """``(step, round)`` of the messages the agent uses next (after the last round: ``(step, rounds)``)."""
+        return self.state.step, getattr(self.state, "round", 0)
+
+    def _adapting(self) -> bool:
+        """Every pooling round of the step is done: the measurements are next."""
+        return self.phased and self.state.round == self.rounds
+
+    def _waiting_for(self) -> list[int]:
+        if self._adapting():
+            return []
+        return self.waits.waiting_for(self._inbox.get(self._key(), {}))
+
+    def _advance(self, *, timed_out: bool = False) -> None:
+        """Take every phase (or step) whose inputs are complete (or whose wait has timed out).
+        ``timed_out`` is about the wait of the phase due at the call, not of the ones after it."""
+        timed_out_key = self._key() if timed_out else None
+        while self.started and not self.finished:
+            timed_out = timed_out_key is not None and self._key() == timed_out_key
+            t = self.state.step
+            if self._adapting():
+                if t not in self._meas:
+                    return
+                self._do_adapt(self._meas.pop(t))
+                continue
+            if not self.phased and t not in self._meas:
+                self.waits.ready_since = None
+                return
+            missing = self._waiting_for()
+            if missing:
+                if not self.waits.over(missing, self._created, timed_out):
+                    return
+                if self._maybe_catch_up(t):  # the neighbours went on without me: join them, not step alone
+                    return
+                self.waits.time_out(missing)
+                timed_out_key = None
+            key = self._key()
+            inbox = self._inbox.pop(key, {})
+            self.waits.took(key, inbox)
+            if self.phased:
+                self._do_combine(inbox)
+            else:
+                self._do_step(inbox, self._meas.pop(t))
+            self.waits.ready_since = None
+
+    def _start_if_ready(self) -> bool:
+        """Publish the step-0 messages once neighbours listen (DDS discovery takes a moment)."""
+        if self.started:
+            return True
+        if self._created is None:
+            self._created = time.monotonic()  # not at construction: a driver may create nodes for a while
+        matched = self._neighbours_listening()
+        if not matched and time.monotonic() - self._created < float(self.params["start_timeout"]):
+            return False
+        if not matched:
+            self.get_logger().warning("not every neighbour is listening yet; starting anyway")
+        self.started = True
+        self._publish_outbox(self._initial_outbox)
+        self._initial_outbox = []
+        if self.reading is not None:
+            self._publish_estimate()
+        self._publish_status(force=True)
+        return True
+
+    def _neighbours_listening(self) -> bool:
+        """Every neighbour's own node (``agent_<j>`` of my namespace) has matched my publisher to it
+        (a stray subscriber on the topic does not count: see :mod:`..network.graph`)."""
+        for j, pub in self._pub_to.items():
+            if j not in self._listening and subscriber_matched(self, pub, f"agent_{j}"):
+                self._listening.add(j)
+        return len(self._listening) == len(self._pub_to)
+
+    def _watchdog(self) -> None:
+        try:
+            if not self._start_if_ready() or self.mode != "sync" or self.finished:
+                return
+            self._maybe_catch_up(self.state.step)
+            missing = self._waiting_for()
+            if self.waits.overdue(missing, self._created):
+                self._advance(timed_out=True)
+            elif not missing and (self.phased or self.state.step in self._meas):
+                self._advance()
+            self._publish_status()
+        except Exception as exc:
+            self.reject("internal", "watchdog", f"{type(exc).__name__}: {exc}")
+
+    def _maybe_catch_up(self, t: int) -> bool:
+        """Join my neighbours when they are all two or more steps ahead (I was restarted, or they
+        gave up on me): after waiting ``timeout`` at step t with no message for t, if every
+        neighbour not silent has sent a valid message for step t + 2 or later, continue from the
+        earliest of those steps, keeping my belief.  A forged message on one neighbour's topic
+        cannot trigger this while the genuine messages keep coming, nor take me past the earliest
+        genuine step.  (The latest messages of neighbours in lockstep can be several steps apart
+        when they arrive: a fast team, a loaded machine; the earliest is the safe target.)
+        Returns whether I caught up."""
+        if self._inbox.get(self._key()):
+            return False
+        joined = self.waits.catch_up_to(t, self._ahead, int(self.params["steps"]))
+        if joined is None:
+            return False
+        target, active = joined
+        # the earliest (step, round) among the neighbours' latest messages
+        key = min((self._ahead[j].step, self._ahead[j].round) for j in active)
+        if self.phased:
+            self.state, outbox = self.alg.restart_at(self.ctx, self.state, *key)
+        else:
+            self.state, outbox = self.alg.restart_at(self.ctx, self.state, target)
+        self.counters["catch_ups"] += 1
+        self.get_logger().warning(f"neighbours are at step {target}, I was at {t}: catching up")
+        for k in [x for x in self._inbox if x < key]:
+            del self._inbox[k]
+        for step in [x for x in self._meas if x < target]:
+            del self._meas[step]
+        for j, m in self._ahead.items():
+            if (m.step, m.round) >= key and j not in self._inbox[(m.step, m.round)]:
+                self._inbox[(m.step, m.round)][j] = m
+        self._ahead.clear()
+        self.waits.caught_up()
+        self._publish_outbox(outbox)
+        self._publish_status(force=True)
+        self._advance()
+        return True
+
+    # ---- asynchronous timer --------------------------------------------------
+    def _async_tick(self) -> None:
+        try:
+            if not self._start_if_ready() or self.finished:
+                return
+            now = time.monotonic()
+            max_age = float(self.params["max_age"])
+            t = self.state.step
+            inbox = {j: Message(m.sender, m.receiver, t, m.gaussian)
+                     for j, (ts, m) in self._latest.items() if now - ts <= max_age}
+            self.counters["aged_out"] += sum(1 for ts, _ in self._latest.values() if now - ts > max_age)
+            meas: list[Measurement] = []
+            if self._latest_meas is not None:
+                meas = [Measurement(z.observer, z.target, t, z.z, z.noise_cov, z.model) for z in self._latest_meas[1]]
+                self._latest_meas = None
+            if self.algorithm in ("gabp_online", "cbp") or not self.params["reuse_messages"]:
+                for j in inbox:  # each message is pooled once (the online BP forms always)
+                    del self._latest[j]
+            self._do_step(inbox, meas)
+        except Exception as exc:
+            self.reject("internal", "timer", f"{type(exc).__name__}: {exc}")
+
+    # ---- the step ------------------------------------------------------------
+    def _do_step(self, inbox: dict[int, Message], meas: list[Measurement]) -> None:
+        """One whole step (the BP family; async mode); the pooling algorithms: combine, then adapt."""
+        if self.phased:
+            self._do_combine(inbox)
+            if not self.finished:
+                self._do_adapt(meas)
+            return
+        started = time.perf_counter()
+        state, outbox = self._guarded(lambda: self.alg.step(self.ctx, self.state, inbox, meas),
+                                      lambda: self.alg.step(self.ctx, self.state, {}, []))
+        self._after_phase(state, outbox, started)
+
+    def _do_combine(self, inbox: dict[int, Message]) -> None:
+        started = time.perf_counter()
+        state, outbox = self._guarded(lambda: self.alg.combine(self.ctx, self.state, inbox),
+                                      lambda: self.alg.combine(self.ctx, self.state, {}))
+        self._after_phase(state, outbox, started)
+
+    def _do_adapt(self, meas: list[Measurement]) -> None:
+        started = time.perf_counter()
+        state, outbox = self._guarded(lambda: self.alg.adapt(self.ctx, self.state, meas),
+                                      lambda: self.alg.adapt(self.ctx, self.state, []))
+        self._after_phase(state, outbox, started)
+
+    def _guarded(self, run: Callable[[], tuple[Any, list[Message]]],
+                 without_inputs: Callable[[], tuple[Any, list[Message]]]) -> tuple[Any, list[Message]]:
+        try:
+            state, outbox = run()
+            if not is_healthy(self.alg.estimate(self.ctx, state)):
+                raise NotPositiveDefiniteError("the new belief is not finite and positive definite")
+        except (ValueError, NotPositiveDefiniteError, np.linalg.LinAlgError, FloatingPointError) as exc:
+            # validated inputs should never get here; keep the belief and go on without them
+            self.reject("step_failed", "step", f"{type(exc).__name__}: {exc}")
+            state, outbox = without_inputs()
+        return state, outbox
+
+    def _after_phase(self, state: Any, outbox: list[Message], started: float) -> None:
+        new_step = state.step != self.state.step
+        self.state = state
+        self.waits.step_started = time.monotonic()
+        self._publish_outbox(outbox)
+        if outbox:
+            self.sent_state = state
+        if new_step:
+            self._ahead = {j: m for j, m in self._ahead.items() if m.step >= state.step + 2}
+            if self.first_step_at is None:
+                self.first_step_at = time.monotonic()
+        if self.phased:
+            self._step_phase_time += time.perf_counter() - started
+            if new_step:
+                self.step_times.append(self._step_phase_time)
+                self._step_phase_time = 0.0
+        else:
+            self.step_times.append(time.perf_counter() - started)
+        at_reading = at_reading_point(self.ctx, state)
+        if at_reading:
+            self.reading = state
+            if state.step % int(self.params["estimate_every"]) == 0:
+                self.estimate_step = state.step
+                if listened(self._pub_estimate):
+                    self._publish_estimate()  # computed only when someone listens (recorder, viewer, topic echo)
+        steps = int(self.params["steps"])
+        if steps and state.step >= steps and (at_reading or not self.pooled):
+            self.finished = True
+            self._publish_status(force=True)
+            if self.on_finish is not None:
+                self.on_finish()
+        elif new_step and state.step % int(self.params["status_every"]) == 0:
+            self._publish_status(force=True)
+        if at_reading and self.on_step is not None:
+            self.on_step(self)
+
+    # ---- publishing ----------------------------------------------------------
+    def _publish_outbox(self, outbox: list[Message]) -> None:
+        for m in outbox:
+            raw = wire.encode_message(m, self.algorithm, self.rounds)
+            self._pub_to[m.receiver].publish(raw)
+            self.messages_sent += 1
+            self.bytes_sent += len(raw)
+
+    def estimate(self) -> InfoGaussian:
+        """The Gaussian at the latest reading (the configured ``estimate``; before the first
+        pooled reading, the belief)."""
+        return self.alg.estimate(self.ctx, self.reading if self.reading is not None else self.state)
+
+    def own_estimate(self) -> tuple[np.ndarray, np.ndarray]:
+        return marginal_moments(self.estimate(), self.agent_id)
+
+    def _publish_estimate(self) -> None:
+        mu, cov = self.own_estimate()
+        self._pub_estimate.publish(wire.encode_estimate(mu, cov, self._now_ns()))
+
+    def _now_ns(self) -> int:
+        """The node's clock in ns: ``get_clock().now()``, which costs microseconds, only while
+        simulated time is active; the system clock (what it would return) otherwise."""
+        clock = self.get_clock()
+        return clock.now().nanoseconds if clock.ros_time_is_active else time.time_ns()
+
+    def status_values(self) -> dict[str, object]:
+        v: dict[str, object] = {
+            "step": self.state.step,
+            "estimate_step": self.estimate_step,
+            "algorithm": self.algorithm,
+            "mode": self.mode,
+            "finished": self.finished,
+            "messages_sent": self.messages_sent,
+            "bytes_sent": self.bytes_sent,
+            "rejected_total": sum(self.rejected.values()),
+            "silent_neighbors": ",".join(str(j) for j in sorted(self.silent)),
+        }
+        for k, c in sorted(self.counters.items()):
+            v[k] = c
+        if self.faults.active:
+            v["injected_drops"] = self.faults.dropped
+            v["injected_delays"] = self.faults.delayed
+        for k, c in sorted(self.rejected.items()):
+            v[f"rejected.{k}"] = c
+        return v
+
+    def end_summary(self) -> str:
+        """The executable's last log line: what this agent did."""
+        steps = int(self.params["steps"])
+        rejected = sum(self.rejected.values())
+        reasons = ", ".join(f"{k} {c}" for k, c in sorted(self.rejected.items()))
+        c = self.counters
+        return (f"agent {self.agent_id}: step {self.state.step}" + (f" of {steps}" if steps else "")
+                + f", {self.messages_sent} messages sent ({self.bytes_sent:,} bytes), {self.messages_received} "
+                f"received, {rejected} rejected" + (f" ({reasons})" if reasons else "")
+                + f", {c['timeouts']} timeouts, {c['late']} late, {c['catch_ups']} catch-ups"
+                + (f", silent neighbours {sorted(self.silent)}" if self.silent else ""))
+
+    def _publish_status(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if not force and now - self._last_status < wire.heartbeat_period(now - self.waits.step_started):
+            return
+        self._last_status = now
+        level = 1 if (self.silent or self.rejected) else 0
+        msg = wire.encode_status(f"dmsmd/agent_{self.agent_id}", self.get_clock().now().to_msg(),
+                                 self.status_values(), level, f"step {self.state.step}")
+        self._pub_status.publish(msg)
+
+
+def _step_text(key: tuple[int, int], rounds: int) -> str:
+    return f"step {key[0]}" if rounds == 1 else f"step {key[0]} round {key[1]}"
+
+
+def main(args: list[str] | None = None) -> int:
+    from ..conventions.rosargs import wants_help
+    from ..conventions.runner import run_node
+
+    argv = sys.argv if args is None else args
+    if wants_help(argv):
+        print(help_text(), end="")
+        return 0
+    return run_node(lambda: AgentNode(node_name=node_name_from_args(argv)), args, exit_attr="finished")
+
+
+if __name__ == "__main__":
+    from dmsmd_ros.ros.conventions import stop as _stop
+
+    sys.exit(_stop.run(main))
