@@ -216,7 +216,12 @@ def run(ns: argparse.Namespace, out: Path, prov: dict[str, Any], log: Callable[[
     log("simulated teams")
     syn = _synthetic(ns, losses, log)
     prov = finish(prov, time.perf_counter() - started)
-    summary = {"data": {"directory_name": data.name, "sightings": len(obs), "skipped": ext.skipped,
+    from ..datasets.textfile import sha256
+
+    digests = {f.name: sha256(f) for f in sorted(data.iterdir())
+               if f.is_file() and f.name.startswith(("Barcodes.", "Landmark_Groundtruth.", "Robot"))
+               and "_Odometry." not in f.name}
+    summary = {"data": {"directory_name": data.name, "sha256": digests, "sightings": len(obs), "skipped": ext.skipped,
                         "read_seconds": read_seconds, "steps": base.steps, "window": ns.window,
                         "sigma_range": SIGMA_RANGE, "sigma_bearing": SIGMA_BEARING},
                "map": {k: {kk: vv for kk, vv in v.items() if kk != "positions"} for k, v in maps.items()},
@@ -333,7 +338,8 @@ def _body(summary: dict[str, Any], losses: tuple[Loss, ...], main_rows: list[Row
     return "\n".join([
         f"{d['sightings']:,} landmark sightings of five robots over {d['steps']} windows of {d['window']:g} s "
         f"(skipped: {', '.join(f'{k} {v:,}' for k, v in d['skipped'].items())}; the reader took "
-        f"{d['read_seconds']:.1f} s). Noise sigma_range = {d['sigma_range']} m, "
+        f"{d['read_seconds']:.1f} s; SHA-256 of every file read: `landmarks.json`, data.sha256). "
+        f"Noise sigma_range = {d['sigma_range']} m, "
         f"sigma_bearing = {d['sigma_bearing']} rad "
         "(the robust sigma of the residuals against the Vicon poses). Default options: complete graph, `observed` "
         "holding, consensus on measurements (pooled reading, c = n, split prior), two GVI iterations "
