@@ -109,7 +109,7 @@ BLOCKS: dict[str, Run | Skip | Within] = {
     "python -m dmsmd_ros.batch --mapping test/data/intel_excerpt.yaml --out results/intel_excerpt.npz": Run(
         before=SOURCE_TEST_DATA, check="test -s results/intel_excerpt.npz"),
     "python -m dmsmd_ros.datasets.mrclam test/data/mrclam6_excerpt": Run(before=SOURCE_TEST_DATA),
-    "python -m dmsmd_ros.bench landmarks --data-dir DIR     # DIR/mrclam6; about 11 min on 2 shared cores": Skip(
+    "python -m dmsmd_ros.bench landmarks --data-dir DIR     # DIR/mrclam6; 11-26 min on 2 shared cores": Skip(
         "needs MR.CLAM Dataset 6, which is not part of the package, and takes minutes; test_bench.py runs the "
         "benchmark on the committed excerpt"),
     "export ROS_DOMAIN_ID=17": Skip(

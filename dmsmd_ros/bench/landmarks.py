@@ -43,7 +43,7 @@ from ..mapping.scenario import DATA_DIR_ENV
 
 LOSSES = (Loss(), Loss("huber"), Loss("student_t"))
 LOSS_NAMES = tuple(x.kind for x in LOSSES)
-#: the noise the issue measured with the Vicon poses (robust sigma of the residuals)
+#: the noise measured with the Vicon poses (the robust sigma of the residuals)
 SIGMA_RANGE, SIGMA_BEARING = 0.13, 0.008
 #: the reference figures of an independent least-squares fit (mean landmark error, metres)
 REFERENCE = {"all_gaussian": 0.038, "all_huber": 0.029, "alone": (0.033, 0.086)}
