@@ -16,7 +16,7 @@ sighting by ``1 / kappa`` (the step size ``alpha_t = 1 / kappa``, :class:`~dmsmd
 the likelihood of ``N`` sightings then counts as ``N / kappa`` independent ones, and the covariances
 grow by ``kappa``.  What the robots share — an error common to all of them, such as where the Vicon
 marker sits on a landmark — does not show in their differences, so ``kappa`` is a lower bound of what
-the truth would say; ``benchmarks/realdata_mrclam.md`` reports both.
+the truth would say; ``benchmarks/landmarks.md`` reports both.
 """
 
 from __future__ import annotations

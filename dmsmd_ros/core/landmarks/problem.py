@@ -41,7 +41,7 @@ landmark seen by 2 of 5 robots is held 2.5 times too confidently until the other
 ``observed`` keeps ``h`` fixed for the whole run, and on a dataset where every robot sees every
 landmark (MR.CLAM Dataset 6) ``h = n = c`` from the first step: the information is honest throughout,
 and a robot has its teammates' estimate of a landmark before its own first sighting.  Both rules end
-with the same holders when every robot sees every landmark; ``benchmarks/realdata_mrclam.md`` measures
+with the same holders when every robot sees every landmark; ``benchmarks/landmarks.md`` measures
 the difference.  On a ring either rule can split a landmark's holders (robots 1 and 3 see it, robot 2
 does not yet, or never): relays join them, and under ``first_sight`` a relay enters at the step the
 split would appear.
@@ -74,7 +74,7 @@ far from the posterior, with an information that later sightings take hundreds o
 (on simulated teams with sightings from 0.3 m, 2–7 times the MAP's error).  The default options
 (:data:`LANDMARK_GVI`) therefore iterate the update twice (the expectations taken again under the
 first iterate: posterior linearization, the iterated EKF's remedy); on MR.CLAM, whose first sightings
-are 2.7 m away or more, one iteration is as good (``benchmarks/realdata_mrclam.md``).
+are 2.7 m away or more, one iteration is as good (``benchmarks/landmarks.md``).
 """
 
 from __future__ import annotations
