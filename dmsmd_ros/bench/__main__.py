@@ -11,6 +11,7 @@ Subcommands (``--help`` on each for its options; defaults are the committed runs
     nonlinear       ranges and bearings by GVI against the batch MAP; options one at a time; n = 1000 throughput
     ros             steps/s of the single-process ROS driver (8, 50, 200 agents)
     robustness      hostile input: the plausibility bound on genuine traffic, what oversized messages cost
+    landmarks       real camera sightings: MR.CLAM Dataset 6's landmarks by five robots, robust likelihoods; outliers
     all             all of the above, one after the other
 
 Example: ``bench communication`` (``bench accuracy --help`` for one subcommand's options).
@@ -37,6 +38,7 @@ SUBCOMMANDS = {
     "nonlinear": "nonlinear",
     "ros": "ros_speed",
     "robustness": "robustness",
+    "landmarks": "landmarks",
 }
 DEFAULT_OUT = provenance.REPO / "benchmarks"
 

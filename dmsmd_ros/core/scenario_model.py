@@ -190,6 +190,9 @@ class Scenario:
             except (likelihoods.ModelError, ValueError) as exc:
                 raise ScenarioError(f"measurement.model: {exc}") from None
         set_(self, "models", models)
+        if self.gvi.loss.robust and all(likelihoods.get(m).linear for m in set(models)):
+            raise ScenarioError(f"gvi.loss: a {self.gvi.loss.kind} loss applies to the nonlinear models (updated by "
+                                "GVI); relative positions have the closed-form Gaussian update")
         width = max(likelihoods.get(m).z_dim(d) for m in set(models)) if models else d
         if self.noise_cov is None:
             set_(self, "noise_cov", np.broadcast_to(np.eye(width), (e_dir, width, width)).copy())
@@ -391,6 +394,8 @@ class Scenario:
         }
         if self.gvi != GviOptions():
             out["gvi"] = {"rule": self.gvi.rule, "hessian": self.gvi.hessian, "iterations": self.gvi.iterations}
+            if self.gvi.loss.robust:
+                out["gvi"]["loss"] = self.gvi.loss.to_dict()
         if self.pooling != PoolingOptions():
             out["estimation"] = {k: v for k, v in self.pooling.to_dict().items()
                                  if v != PoolingOptions().to_dict()[k]}

@@ -32,7 +32,7 @@ _GRAPH_KEYS = {"kind", "seed", "mean_degree", "spacing"}
 _NOISE_KEYS = {"default", "edges"}
 _PRIOR_KEYS = {"information", "anchor_information", "mean"}
 _STEP_KEYS = {"kind", "a", "t0", "kappa"}
-_GVI_KEYS = {"rule", "hessian", "iterations"}
+_GVI_KEYS = {"rule", "hessian", "iterations", "loss"}
 
 def _number(value: Any, key: str, *, positive: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -74,7 +74,7 @@ def scenario_from_dict(data: Any) -> Scenario:
     gvi_d = data.get("gvi", {}) or {}
     check_keys(gvi_d, _GVI_KEYS, "gvi")
     try:
-        gvi = GviOptions(**{k: (integer(v, "gvi.iterations") if k == "iterations" else str(v))
+        gvi = GviOptions(**{k: (integer(v, "gvi.iterations") if k == "iterations" else v if k == "loss" else str(v))
                             for k, v in gvi_d.items()})
     except ValueError as exc:
         raise ScenarioError(str(exc)) from None

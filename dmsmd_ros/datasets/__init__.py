@@ -5,6 +5,6 @@ validated against :mod:`dmsmd_ros.core.limits`, and the first bad one stops it w
 :class:`~.errors.DataFileError` naming the file and the line — so nothing half-read reaches an
 estimate.  :mod:`.textfile` opens gzip or plain text within the limits, :mod:`.errors` holds the
 error and the command-line convention (one line, exit code 2), :mod:`.carmen` reads Carmen LiDAR
-logs.  The readers may use :mod:`dmsmd_ros.core` and :mod:`dmsmd_ros.mapping`; nothing here
-imports ROS.
+logs, :mod:`.mrclam` the landmark sightings of the UTIAS MR.CLAM dataset.  The readers may use
+:mod:`dmsmd_ros.core` and :mod:`dmsmd_ros.mapping`; nothing here imports ROS.
 """
