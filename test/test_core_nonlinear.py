@@ -447,7 +447,7 @@ def test_a_reflection_the_data_cannot_decide_is_a_rival_that_the_spread_covers()
     assert rival[3] == pytest.approx(6.0, abs=1e-9) and rival[4] == 0.0
     z = meas.generate(sc, 0, 100)
     init = initialization.multilateration(sc, z)
-    assert init.rivals == 1 and init.steps == initialization.MAX_STEPS
+    assert init.rivals == 1 and init.steps == min(initialization.MAX_STEPS, len(z))
     assert init.spread[3] >= 6.0 - 0.5 and init.spread[4] < 2.0
     assert initialization.multilateration(sc, z[:12]).steps == 12  # never more steps than there are
     decided = _triangle_site([[0, 3], [1, 3], [3, 4], [0, 4], [1, 4], [2, 4]])
@@ -456,10 +456,10 @@ def test_a_reflection_the_data_cannot_decide_is_a_rival_that_the_spread_covers()
 
 
 def test_the_uwb_network_starts_unfolded(monkeypatch):
-    """scenarios/uwb20.yaml, sigma 0.1, seed 0: without the reflection search the refinement ends with
-    agents 4 and 11 mirrored together, about 4.5 m from the truth (the batch MAP started there stays
-    folded: a pair of agents that gradient steps cannot bring back); with it every free agent starts
-    within 1 m."""
+    """scenarios/uwb20.yaml, sigma 0.1, seed 0: without the trilateration chain and the reflection search
+    the refinement ends with agents 4 and 11 mirrored together, about 4.5 m from the truth (the batch
+    MAP started there stays folded: a pair of agents that gradient steps cannot bring back); with
+    either every free agent starts within 1 m."""
     from dmsmd_ros.core import initialization
     from dmsmd_ros.core.yamlio import load_file
 
@@ -471,9 +471,11 @@ def test_the_uwb_network_starts_unfolded(monkeypatch):
     assert np.linalg.norm(init.positions[free] - sc.positions[free], axis=1).max() < 1.0
     monkeypatch.setattr(initialization, "reflection_search", lambda sc, z_bar, x, steps, *rest:
                         (x, np.zeros(sc.n)))
-    folded = initialization.multilateration(sc, z)
+    folded = initialization.multilateration(sc, z, chain=False)
     err = np.linalg.norm(folded.positions - sc.positions, axis=1)
     assert err[4] > 3.0 and err[11] > 3.0
+    chained = initialization.multilateration(sc, z)  # the chain alone places them on the right side
+    assert np.linalg.norm(chained.positions[free] - sc.positions[free], axis=1).max() < 1.0
 
 
 # ---- a measurement stream given to simulate() is checked like the wire checks a message ----------

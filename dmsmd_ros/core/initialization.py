@@ -53,7 +53,7 @@ from .scenario import Scenario
 #: steps whose measurements the initialization averages at first ...
 STEPS = 5
 #: ... and at most, doubling while a reflection stays a rival (:func:`multilateration`)
-MAX_STEPS = 40
+MAX_STEPS = 160
 #: refinement rounds (messages of ``d`` floats each)
 ROUNDS = 300
 #: the longest refinement step, in median measured ranges
@@ -244,7 +244,8 @@ def refine(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, rounds: int, ra
 
 def joint_refine(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, steps: int = JOINT_STEPS,
                  rounds: int = JOINT_ROUNDS, radius: np.ndarray | None = None,
-                 damping: float = 0.5, max_step: float | None = None) -> np.ndarray:
+                 damping: float = 0.5, max_step: float | None = None,
+                 active: np.ndarray | None = None, moving: np.ndarray | None = None) -> np.ndarray:
     """``steps`` Gauss-Newton steps on the whole network's cost ``sum_k ||z_k ⊖ h(x_i, x_j)||^2_{W_k}``
     at once.  :func:`refine` moves each agent against its neighbours held still, so it stops where no
     single agent can improve; a cluster of agents that must move together to come back stays
@@ -257,11 +258,17 @@ def joint_refine(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, steps: in
     positions, one of the couplings of the neighbours' own measurements, then the rounds (``d``
     floats each).  A step is at most ``MAX_STEP`` x the median measured range per agent (or
     ``max_step``: a bearing-only network measures no range) and stays inside the disc ``radius``
-    (:func:`bound`), as in :func:`refine`."""
+    (:func:`bound`), as in :func:`refine`.  ``active`` (a mask of agents): only the measurements between
+    two active agents count and only active agents move (the placed part of a growing chain);
+    ``moving``: only these agents move (the region of a trial reflection), the others held still."""
     n, d = scenario.n, scenario.d
     e = scenario.directed_edges
     free = np.ones(n, dtype=bool)
     free[list(scenario.anchors)] = False
+    if active is not None:
+        free &= active
+    if moving is not None:
+        free &= moving
     if not free.any() or steps <= 0:
         return x
     w = scenario.noise_information
@@ -274,6 +281,10 @@ def joint_refine(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, steps: in
         grad = np.zeros((n, d))
         rows, cols, blocks = [], [], []
         for model, ks in scenario.model_groups:
+            if active is not None:
+                ks = ks[active[e[ks, 0]] & active[e[ks, 1]]]
+            if moving is not None:
+                ks = ks[moving[e[ks, 0]] | moving[e[ks, 1]]]
             m = model.z_dim(d)
             a, b = e[ks, 0], e[ks, 1]
             res = model.residual(z_bar[ks, :m], model.predict(x[a], x[b]))  # (K, m)
@@ -385,7 +396,8 @@ def _reflections(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, i: int,
 
 def reflection_search(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, steps: int,
                       radius: np.ndarray | None = None,
-                      polish: Callable[..., np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+                      polish: Callable[..., np.ndarray] | None = None,
+                      min_shift: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Flip ambiguities left by :func:`refine`: gradient steps cannot bring back an agent and a
     neighbour that sit mirrored together across the line through two of the agent's neighbours (nor,
     near such a line, one agent alone).  Every free agent tries those reflections
@@ -395,7 +407,8 @@ def reflection_search(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, step
     ``polish`` (default :func:`joint_refine`); after the first round only agents within two hops of a move try
     again; at most ``REFLECTION_ROUNDS`` rounds.  Returns the positions and, per agent, the *rival*
     distance: the largest displacement of a reflection that the data cannot tell from the result
-    (not taken, ``steps x`` cost change below ``RIVAL``), 0 where there is none.  The prior's spread covers
+    (not taken, ``steps x`` cost change below ``RIVAL``; one that moves the agent ``min_shift`` or less
+    does not count), 0 where there is none.  The prior's spread covers
     a rival (:func:`multilateration`), so that the run's later measurements decide between the two."""
     n = scenario.n
     free = np.ones(n, dtype=bool)
@@ -419,7 +432,8 @@ def reflection_search(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, step
                 if close.any():
                     for slot, s in enumerate(S):
                         shift = float(np.linalg.norm(moved[close, slot] - x[s], axis=1).max())
-                        mine[s] = max(mine.get(s, 0.0), shift)
+                        if shift > min_shift:  # a nearer one lies inside the spread's floor anyway
+                            mine[s] = max(mine.get(s, 0.0), shift)
                 p = int(np.argmin(change))
                 if change[p] < -DECISIVE and (top is None or change[p] < top[0]):
                     top = (float(change[p]), S, moved[p])
@@ -484,15 +498,20 @@ def triangulate(scenario: Scenario, z_bar: np.ndarray, rounds: int, damping: flo
 
 
 def multilateration(scenario: Scenario, z: np.ndarray, steps: int = STEPS, rounds: int = ROUNDS,
-                    max_steps: int = MAX_STEPS, reflections: bool = True, joint: bool = True) -> Initialization:
+                    max_steps: int = MAX_STEPS, reflections: bool = True, joint: bool = True,
+                    chain: bool = True) -> Initialization:
     """The distributed initialization of the module docstring from the first ``steps`` steps of ``z``;
     while a rival remains (:func:`reflection_search`), the joint refinement and the search again on
     twice as many steps, up to ``max_steps`` (and the steps ``z`` holds).  ``joint=False``: the
-    previous start, :func:`refine` rounds wherever :func:`joint_refine` runs now (an ablation)."""
+    previous start, :func:`refine` rounds wherever :func:`joint_refine` runs now; ``chain=False``: without
+    the trilateration chain and its block search (:mod:`.trilateration`); ablations."""
+    from . import trilateration
+
     z = np.asarray(z, dtype=float)
     if not len(z):
         raise ValueError("multilateration needs the measurements of at least one step")
     steps = max(1, min(steps, len(z)))
+    max_steps = max(steps, min(max_steps, len(z)))
     if not has_ranges(scenario):
         return _triangulation(scenario, z[:steps], rounds, joint)
     z_bar = mean_measurements(scenario, z[:steps])
@@ -513,18 +532,29 @@ def multilateration(scenario: Scenario, z: np.ndarray, steps: int = STEPS, round
     if joint:
         x = joint_refine(scenario, z_bar, x, radius=radius)
     total = rounds + (JOINT_MESSAGES if joint else 0)
+    sig = float(np.sqrt(np.median(np.asarray(scenario.noise_cov)[np.isfinite(ranges), 0, 0])))
     rival = np.zeros(scenario.n)
+    floor = SPREAD_FLOOR * float(np.nanmedian(ranges))  # the spread's floor: a nearer rival is covered
+    if chain:
+        placed = trilateration.chain(scenario, z, steps, max_steps, dist, hops, sig, float(np.nanmax(ranges)), x,
+                                     float(np.nanmedian(ranges)))
+        steps = placed.steps
+        z_bar = mean_measurements(scenario, z[:steps])
+        x = joint_refine(scenario, z_bar, placed.positions, radius=radius)
+        blocks = trilateration.block_search(scenario, z, steps, max_steps, x, placed, radius, min_shift=floor)
+        x, steps, rival = blocks.positions, blocks.steps, blocks.rival
+        z_bar = mean_measurements(scenario, z[:steps])
+        total += placed.messages + blocks.messages
     while reflections:
-        x, rival = reflection_search(scenario, z_bar, x, steps, radius, polish)
-        if not rival.any() or steps >= min(max_steps, len(z)):
+        x, found = reflection_search(scenario, z_bar, x, steps, radius, polish, floor)
+        rival = np.maximum(rival, found)
+        if not found.any() or steps >= max_steps:
             break
-        steps = min(2 * steps, max_steps, len(z))
+        steps = min(2 * steps, max_steps)
         z_bar = mean_measurements(scenario, z[:steps])
         x = polish(scenario, z_bar, x, radius)
         total += JOINT_MESSAGES if joint else MOVE_ROUNDS
     _, rms = refine(scenario, z_bar, x, 0)
-    sig = float(np.sqrt(np.median(np.asarray(scenario.noise_cov)[np.isfinite(ranges), 0, 0])))
-    floor = SPREAD_FLOOR * float(np.nanmedian(ranges))
     spread = np.maximum(np.maximum(SPREAD_FACTOR * rms * sig, floor), rival)
     spread[list(scenario.anchors)] = 0.0
     return Initialization(x, spread, dv_rounds, total, steps, int(np.count_nonzero(rival)))
@@ -555,11 +585,12 @@ def _triangulation(scenario: Scenario, z: np.ndarray, rounds: int, joint: bool =
 
 
 def resolve(scenario: Scenario, z: np.ndarray, spread: bool = True, reflections: bool = True,
-            joint: bool = True) -> Scenario:
+            joint: bool = True, chain: bool = True) -> Scenario:
     """The scenario with a measurement-derived prior mean (``multilateration``) replaced by its
     per-variable means and information ``max(prior.information, 1/s_i^2)`` (``spread=False``:
     ``prior.information``; ``reflections=False``: without :func:`reflection_search`; ``joint=False``:
-    without :func:`joint_refine`; ablations of the benchmark); any other scenario unchanged."""
+    without :func:`joint_refine`; ``chain=False``: without the trilateration chain; ablations of the
+    benchmark); any other scenario unchanged."""
     prior = scenario.prior
     if prior.kind(scenario.models) != "multilateration" or prior.points is not None:
         return scenario
@@ -568,7 +599,7 @@ def resolve(scenario: Scenario, z: np.ndarray, spread: bool = True, reflections:
         pts[list(scenario.anchors)] = scenario.anchor_positions
         return scenario.with_options(prior=replace(prior, points=pts,
                                                    point_information=np.full(scenario.n, prior.information)))
-    init = multilateration(scenario, z, reflections=reflections, joint=joint)
+    init = multilateration(scenario, z, reflections=reflections, joint=joint, chain=chain)
     info = np.full(scenario.n, prior.information)
     if spread:
         info = np.maximum(info, 1.0 / np.maximum(init.spread, 1e-12) ** 2)
