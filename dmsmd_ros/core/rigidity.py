@@ -33,10 +33,12 @@ class WellPosed:
     identifiable: bool
     globally_rigid: bool | None  # None: not decided for these models (only range-only is)
     checked: bool  # False: too large to check
+    #: blocks of agents that can be mirrored at equal cost (:func:`flippable_blocks`), each sorted
+    flips: tuple[tuple[int, ...], ...] = ()
 
     @property
     def ok(self) -> bool:
-        return not self.checked or (self.identifiable and self.globally_rigid is not False)
+        return not self.checked or (self.identifiable and self.globally_rigid is not False and not self.flips)
 
     def warnings(self, scenario: Scenario) -> list[str]:
         if not self.checked:
@@ -48,6 +50,11 @@ class WellPosed:
         if self.globally_rigid is False:
             out.append("the graph with its anchors is not generically globally rigid: several configurations fit the "
                        "same ranges, so even the batch MAP can end folded or mirrored (add edges or spread anchors)")
+        if self.flips:
+            shown = "; ".join(", ".join(map(str, b)) for b in self.flips[:3]) + ("; ..." if len(self.flips) > 3 else "")
+            out.append(f"{len(self.flips)} block(s) of agents measured by ranges only and tied to the rest through two "
+                       f"agents can be mirrored across the line through those two at equal cost (agents {shown}): "
+                       "even the batch MAP can end mirrored there (add a third neighbour or a bearing)")
         return out
 
 
@@ -118,12 +125,59 @@ def globally_rigid_with_anchors(scenario: Scenario, seed: int = 0) -> bool:
     return _rank(stress) == n - 3
 
 
+def flippable_blocks(scenario: Scenario) -> list[tuple[int, ...]]:
+    """Blocks ``S`` of free agents that a reflection maps to a configuration with the same measurements.
+
+    A reflection keeps every range and changes (generically) every bearing and relative position it
+    touches.  So ``S`` can be mirrored at equal cost when every edge at an agent of ``S`` measures
+    ranges only, both ways, and the agents outside ``S`` that ``S`` is tied to are at most two (the
+    line through them is the mirror; the anchors count as one rigid body): an agent with two range
+    edges, or a cluster hanging from two agents.  These are the components of the graph without a
+    pair ``{u, v}`` that contain no anchor and only such agents.  In a range-only network the
+    stress test (:func:`globally_rigid_with_anchors`) covers them; this test is for mixed ones."""
+    import networkx as nx
+
+    n = scenario.n
+    e = scenario.directed_edges
+    anchors = set(scenario.anchors)
+    range_only = np.ones(n, dtype=bool)
+    for k, name in enumerate(scenario.models):
+        if name != "range":
+            range_only[e[k]] = False
+    range_only[list(anchors)] = False
+    if not range_only.any():
+        return []
+    g = nx.Graph()
+    g.add_nodes_from(range(n))
+    g.add_edges_from(scenario.edges)
+    g.add_edges_from((a, b) for a in anchors for b in anchors if a < b)
+    near = set(np.flatnonzero(range_only).tolist())
+    near |= {j for i in list(near) for j in scenario.neighbors[i]}
+    found: set[tuple[int, ...]] = set()
+    for u in sorted(near):
+        h = g.copy()
+        h.remove_node(u)
+        for v in [None, *nx.articulation_points(h)]:
+            hv = h if v is None else h.subgraph([k for k in h if k != v])
+            for comp in nx.connected_components(hv):
+                if comp & anchors or not all(range_only[k] for k in comp):
+                    continue
+                found.add(tuple(sorted(comp)))
+    # the minimal blocks: a block that contains another is the same ambiguity, larger
+    blocks = sorted(found, key=len)
+    return [b for k, b in enumerate(blocks) if not any(set(a) < set(b) for a in blocks[:k])]
+
+
 def check(scenario: Scenario, seed: int = 0) -> WellPosed:
-    """Identifiability for every scenario; global rigidity for range-only ones (2-D)."""
+    """Identifiability for every scenario; global rigidity for range-only ones (2-D); for mixed ones the
+    blocks that can be mirrored at equal cost (:func:`flippable_blocks`, 2-D)."""
     if scenario.n > MAX_AGENTS:
         return WellPosed(True, None, checked=False)
     ident = identifiable(scenario, seed)
     rigid = None
+    flips: list[tuple[int, ...]] = []
     if set(scenario.models) == {"range"} and scenario.d == 2:
         rigid = globally_rigid_with_anchors(scenario, seed)
-    return WellPosed(ident, rigid, checked=True)
+    elif scenario.d == 2 and "range" in scenario.models:
+        flips = flippable_blocks(scenario)
+    return WellPosed(ident, rigid, checked=True, flips=tuple(flips))
