@@ -1,20 +1,28 @@
-"""The batch MAP reference: the best any estimator can do with the same data and prior.
+"""The batch MAP reference: the best any estimator can do with the same data.
 
 ``x* = argmax p(x) prod_t prod_(i->j) q(z_ijt | x_i, x_j)^alpha_t`` over every position, with
-every measurement of steps ``0..T-1`` and the scenario's prior (weak ``lambda0 I`` at the prior
-mean, strong ``anchor_information I`` at each anchor) — a nonlinear least-squares problem in
-whitened residuals, solved by ``scipy.optimize.least_squares`` (trust region, sparse Jacobian
-from each model's analytic ``dh/dx``).  For relative positions it is the posterior mean, one
-linear solve (:func:`dmsmd_ros.core.algorithms.centralized.posterior`).
+every measurement of steps ``0..T-1`` and a prior that does not depend on any algorithm's start
+(DESIGN.md §10): the scenario's prior (weak ``lambda0 I`` at the prior mean, strong
+``anchor_information I`` at each anchor), except that a measurement-derived prior mean
+(``multilateration``, the start of the runs) is replaced by the weak prior at the anchors'
+centroid — the runs' prior is centred on their own start with up to ``1/s^2`` of information, and a
+reference centred there would be pulled towards a folded start.  A nonlinear least-squares
+problem in whitened residuals, solved by ``scipy.optimize.least_squares`` (trust region, sparse
+Jacobian from each model's analytic ``dh/dx``).  For relative positions it is the posterior mean,
+one linear solve (:func:`dmsmd_ros.core.algorithms.centralized.posterior`).
 
 Range-only and bearing-only problems can have several local optima (folded or mirrored
-networks); :func:`batch_map` starts from the truth by default, which makes it the reference
-"best achievable" line, or from any other point.
+networks); :func:`batch_map` starts from the truth by default and from any further ``starts``
+(the runs' start and end points, say) and keeps the best cost, which makes it the reference
+"best achievable" line.  ``rival_cost`` is the best cost of a distinct optimum it met (positions
+more than :data:`DISTINCT` apart somewhere): a rival within a few units of the best is a layout the
+data cannot decide (a near-flip), whatever the estimator.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -23,6 +31,9 @@ from scipy.optimize import least_squares
 from .algorithms import centralized
 from .scenario import Scenario
 
+#: two optima are distinct when some agent differs by more than this (metres)
+DISTINCT = 0.5
+
 
 @dataclass(frozen=True)
 class MapEstimate:
@@ -30,6 +41,17 @@ class MapEstimate:
     cost: float  # 1/2 sum of squared whitened residuals at the optimum
     success: bool
     message: str
+    rival_cost: float | None = None  # the best cost of a distinct optimum found from another start
+    starts: int = 1
+
+
+def reference_scenario(scenario: Scenario) -> Scenario:
+    """The scenario with the prior of the reference: a measurement-derived prior mean replaced by the
+    weak prior at the anchors' centroid (any other prior kept)."""
+    prior = scenario.prior
+    if prior.kind(scenario.models) != "multilateration" and prior.points is None:
+        return scenario
+    return scenario.with_options(prior=replace(prior, mean="centroid", points=None, point_information=None))
 
 
 def _whitening(scenario: Scenario) -> np.ndarray:
@@ -65,13 +87,21 @@ def _wrap(a: np.ndarray) -> np.ndarray:
     return wrap_angle(a)
 
 
-def batch_map(scenario: Scenario, z: np.ndarray, *, x0: np.ndarray | None = None, max_nfev: int = 500,
-              tol: float = 1e-14) -> MapEstimate:
-    """The MAP positions given the measurements ``z`` (``(T, E, M)``), started from ``x0``
-    (default: the true positions)."""
-    from .initialization import resolve
+def batch_map(scenario: Scenario, z: np.ndarray, *, x0: np.ndarray | None = None,
+              starts: Sequence[np.ndarray] = (), max_nfev: int = 500, tol: float = 1e-14) -> MapEstimate:
+    """The MAP positions given the measurements ``z`` (``(T, E, M)``), started from ``x0`` (default: the
+    true positions) and from each of ``starts``; the best cost wins (module docstring)."""
+    scenario = reference_scenario(scenario)
+    solve = _problem(scenario, z, max_nfev, tol)
+    found = [solve(scenario.positions if x0 is None else np.asarray(x0, dtype=float))]
+    found += [solve(np.asarray(x, dtype=float)) for x in starts]
+    best = min(found, key=lambda m: m.cost)
+    rivals = [m.cost for m in found if np.abs(m.positions - best.positions).max() > DISTINCT]
+    return replace(best, rival_cost=min(rivals) if rivals else None, starts=len(found))
 
-    scenario = resolve(scenario, z)  # the same prior as the runs (a multilateration prior mean from z)
+
+def _problem(scenario: Scenario, z: np.ndarray, max_nfev: int, tol: float):
+    """The least-squares problem of :func:`batch_map`: a function from a start to its optimum."""
     n, d = scenario.n, scenario.d
     e = scenario.directed_edges
     prior = centralized.prior(scenario)
@@ -113,7 +143,10 @@ def batch_map(scenario: Scenario, z: np.ndarray, *, x0: np.ndarray | None = None
                             shape=(rows_total, n * d))
         return out.toarray() if dense else out
 
-    start = (scenario.positions if x0 is None else np.asarray(x0, dtype=float)).ravel()
-    res = least_squares(residuals, start, jac=jacobian, method="trf", tr_solver="exact" if dense else "lsmr",
-                        x_scale="jac", ftol=tol, xtol=tol, gtol=tol, max_nfev=max_nfev)
-    return MapEstimate(res.x.reshape(n, d), float(res.cost), bool(res.success), str(res.message))
+    def solve(start: np.ndarray) -> MapEstimate:
+        res = least_squares(residuals, start.ravel(), jac=jacobian, method="trf",
+                            tr_solver="exact" if dense else "lsmr", x_scale="jac", ftol=tol, xtol=tol, gtol=tol,
+                            max_nfev=max_nfev)
+        return MapEstimate(res.x.reshape(n, d), float(res.cost), bool(res.success), str(res.message))
+
+    return solve
