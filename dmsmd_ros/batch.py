@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .core import cli, rigidity
-from .core.metrics import summarize
+from .core import cli, fold_test, rigidity
+from .core.metrics import own_estimates, summarize
 from .core.results import save_results
 from .core.scenario import ScenarioError
 from .core.simulation import simulate
@@ -96,17 +96,27 @@ def _main(argv: list[str] | None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     summary = summarize(result, central).as_dict()
+    warnings = rigidity.check(scenario).warnings(scenario) if not scenario.linear else []
     if not scenario.linear:
         from .core.map_estimate import batch_map
 
         best = batch_map(scenario, result.measurements)
         summary["map_error"] = float(np.linalg.norm(best.positions - scenario.positions, axis=1).mean())
         summary["error_ratio_to_map"] = summary["final_error"] / summary["map_error"]
+        runs = [("", result, args.algorithm)]
+        if central is not result:
+            runs.append(("central_", central, "centralized GVI (the reference)"))
+        for key, res, who in runs:  # does each estimate fit its own measurements (core/fold_test.py)
+            mu, cov = own_estimates(res)
+            test = fold_test.own_estimate_test(res.scenario, res.measurements, mu[-1], cov[-1])
+            summary[f"{key}flagged_agents"] = list(test.flagged)
+            if test.warning(who):
+                warnings.append(test.warning(who))
     save_results(result, out, summary)
     options = f", {scenario.pooling.label()}" if args.algorithm in ("full", "marginal") else ""
     print(f"{scenario.name}: {scenario.n} agents, {len(scenario.edges)} edges, {args.steps} steps, seed {args.seed}"
           f"{options}")
-    for w in rigidity.check(scenario).warnings(scenario) if not scenario.linear else []:
+    for w in warnings:
         print(f"warning: {w}", file=sys.stderr)
     print(cli.format_table([summary], COLUMNS))
     print(f"results: {out}")

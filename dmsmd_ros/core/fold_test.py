@@ -1,0 +1,99 @@
+"""Does an estimate fit its own measurements?  A chi^2 test of each agent's residuals: a fold says so.
+
+A folded network (a block mirrored or bent into another local optimum) does not look wrong from its
+error alone, which needs the truth; but its agents' own measurements no longer fit: the ranges of
+the edges across the fold are metres off.  For agent i, over the directed edges it measures,
+
+    r_k = mean_t (z_kt ⊖ h(mu_i, mu_j))                    (the last ``window`` steps, angles wrapped)
+    S_k = R_k / window + J_k Sigma_k J_k^T                  (the mean's noise and the estimate's spread)
+    q_i = sum_k r_k^T S_k^-1 r_k ~ chi^2(sum_k m_k)
+
+with ``J_k = dh/d(x_i, x_j)`` at the estimate and ``Sigma_k`` the covariance of the pair under the
+belief used (an agent's own belief over ``(x_i, x_j)``, or, from the own-position estimates that the
+batch and the recordings keep, ``Sigma_i`` and ``Sigma_j`` side by side).  Under the model, with the
+estimate near the truth, ``q_i`` is at most chi^2 (an estimate fitted to the same measurements
+leaves smaller residuals); the agent is *flagged* when the chance of ``q_i`` or more is below
+:data:`LEVEL`.  Averaging over the window keeps the noise at ``R / window`` while a fold's residuals
+stay: a range 0.1 m off at sigma 0.3 m is 2.4 standard deviations of the window's mean.  Anchors are
+never flagged (their positions are known; large residuals there point at their neighbours).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import chi2
+
+from .scenario import Scenario
+
+#: the chance, per agent, that an estimate which fits is flagged
+LEVEL = 1e-3
+#: steps whose measurements are averaged at most (the last ones; all of a shorter run)
+WINDOW = 1000
+
+
+@dataclass(frozen=True)
+class FoldTest:
+    statistic: np.ndarray  # (n,) q_i
+    dof: np.ndarray  # (n,) its degrees of freedom (0: an agent that measures nothing)
+    p_value: np.ndarray  # (n,) the chance of q_i or more under chi^2(dof) (1 where dof is 0)
+    window: int  # the steps averaged
+    anchors: tuple[int, ...] = ()  # never flagged: their positions are known (their residuals point at neighbours)
+
+    @property
+    def flagged(self) -> tuple[int, ...]:
+        return tuple(int(i) for i in np.flatnonzero(self.p_value < LEVEL) if int(i) not in self.anchors)
+
+    def warning(self, who: str = "the run") -> str | None:
+        """One line naming the flagged agents, or None."""
+        bad = self.flagged
+        if not bad:
+            return None
+        shown = ", ".join(map(str, bad[:12])) + (", ..." if len(bad) > 12 else "")
+        return (f"{who} does not fit its own measurements at {len(bad)} agent(s) ({shown}): their residuals of the "
+                f"last {self.window} steps are implausible under their estimates (chi^2 test, p < {LEVEL:g}); "
+                "the estimate has folded or not converged there")
+
+
+def edge_statistics(scenario: Scenario, z: np.ndarray, pair_means: np.ndarray,
+                    pair_covs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(q_k, m_k)`` of every directed edge: ``z`` the window's measurements ``(W, E, M)``,
+    ``pair_means`` ``(E, 2d)`` the estimate of ``(x_i, x_j)`` each edge is tested at, ``pair_covs``
+    ``(E, 2d, 2d)`` its covariance."""
+    d = scenario.d
+    window = len(z)
+    q = np.zeros(len(scenario.directed_edges))
+    dims = np.zeros(len(q), dtype=np.int64)
+    for model, ks in scenario.model_groups:
+        m = model.z_dim(d)
+        xi, xj = pair_means[ks, :d], pair_means[ks, d:]
+        h = model.predict(xi, xj)  # (K, m)
+        r = model.residual(z[:, ks, :m], h[None]).mean(axis=0)  # (K, m)
+        jac = model.jacobian(xi, xj)  # (K, m, 2d)
+        s = scenario.noise_cov[ks, :m, :m] / window + np.einsum("kai,kij,kbj->kab", jac, pair_covs[ks], jac)
+        q[ks] = np.einsum("ka,ka->k", r, np.linalg.solve(s, r[..., None])[..., 0])
+        dims[ks] = m
+    return q, dims
+
+
+def own_estimate_test(scenario: Scenario, z: np.ndarray, means: np.ndarray, covs: np.ndarray,
+                      window: int = WINDOW) -> FoldTest:
+    """The test of every agent at once from the own-position estimates ``means`` ``(n, d)`` and ``covs``
+    ``(n, d, d)`` (agents' estimates of themselves, or one joint estimate's marginals), on the last
+    ``window`` steps of ``z`` ``(T, E, M)``."""
+    n, d = scenario.n, scenario.d
+    z = np.asarray(z, dtype=float)[-window:]
+    e = scenario.directed_edges
+    pair_means = np.concatenate([means[e[:, 0]], means[e[:, 1]]], axis=1)
+    pair_covs = np.zeros((len(e), 2 * d, 2 * d))
+    pair_covs[:, :d, :d] = covs[e[:, 0]]
+    pair_covs[:, d:, d:] = covs[e[:, 1]]
+    q, dims = edge_statistics(scenario, z, pair_means, pair_covs) if len(z) else (np.zeros(len(e)), np.zeros(len(e)))
+    stat = np.bincount(e[:, 0], q, minlength=n)
+    dof = np.bincount(e[:, 0], dims, minlength=n).astype(np.int64)
+    p = np.where(dof > 0, chi2.sf(stat, np.maximum(dof, 1)), 1.0)
+    return FoldTest(stat, dof, p, len(z), tuple(scenario.anchors))
+
+
+__all__ = ["LEVEL", "WINDOW", "FoldTest", "edge_statistics", "own_estimate_test"]
