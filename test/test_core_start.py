@@ -71,7 +71,7 @@ def test_own_minima_finds_both_mirror_images_and_one_with_a_third_range():
         def terms(pts, sc=sc, z_bar=z_bar, ks=ks, other=other, group=group):
             return trilateration.own_terms(sc, z_bar, 3, ks, sc.positions[other], pts, group)
 
-        mins, costs = trilateration.own_minima(terms, np.array([-5.0, -10.0]), np.array([15.0, 10.0]), 0.5)
+        mins, costs, _ = trilateration.own_minima(terms, np.array([-5.0, -10.0]), np.array([15.0, 10.0]), 0.5)
         found = sorted(map(tuple, np.round(mins[costs < 1e-12], 6)), reverse=True)
         assert found == [tuple(p) for p in expected]
         if len(expected) == 1:  # any other minimum is far worse

@@ -591,20 +591,26 @@ def resolve(scenario: Scenario, z: np.ndarray, spread: bool = True, reflections:
     ``prior.information``; ``reflections=False``: without :func:`reflection_search`; ``joint=False``:
     without :func:`joint_refine`; ``chain=False``: without the trilateration chain; ablations of the
     benchmark); any other scenario unchanged."""
+    return resolve_start(scenario, z, spread, reflections, joint, chain)[0]
+
+
+def resolve_start(scenario: Scenario, z: np.ndarray, spread: bool = True, reflections: bool = True,
+                  joint: bool = True, chain: bool = True) -> tuple[Scenario, Initialization | None]:
+    """:func:`resolve`, and the :class:`Initialization` it used (None where it used none)."""
     prior = scenario.prior
     if prior.kind(scenario.models) != "multilateration" or prior.points is not None:
-        return scenario
+        return scenario, None
     if not len(z):  # no measurement yet: the anchors' centroid, weak
         pts = np.broadcast_to(scenario.anchor_positions.mean(axis=0), scenario.positions.shape).copy()
         pts[list(scenario.anchors)] = scenario.anchor_positions
         return scenario.with_options(prior=replace(prior, points=pts,
-                                                   point_information=np.full(scenario.n, prior.information)))
+                                                   point_information=np.full(scenario.n, prior.information))), None
     init = multilateration(scenario, z, reflections=reflections, joint=joint, chain=chain)
     info = np.full(scenario.n, prior.information)
     if spread:
         info = np.maximum(info, 1.0 / np.maximum(init.spread, 1e-12) ** 2)
     info[list(scenario.anchors)] = prior.information  # weak for the agents that do not own an anchor, as before
-    return scenario.with_options(prior=replace(prior, points=init.positions, point_information=info))
+    return scenario.with_options(prior=replace(prior, points=init.positions, point_information=info)), init
 
 
-__all__ = ["Initialization", "multilateration", "resolve"]
+__all__ = ["Initialization", "multilateration", "resolve", "resolve_start"]

@@ -45,9 +45,11 @@ POLISH = 40
 SETTLE = 2
 #: an agent placed with a margin below this is checked again by :func:`block_search`
 RECHECK = 100.0
-#: the joint steps (and their block-Jacobi rounds) that fit a trial reflection to its surroundings
-TRIAL_STEPS = 5
-TRIAL_ROUNDS = 30
+#: the joint steps (and their block-Jacobi rounds) that fit a trial reflection to its surroundings, at
+#: most, in chunks until the region's cost stops falling (by 1 and 0.1 % per chunk)
+TRIAL_STEPS = 40
+TRIAL_CHUNK = 5
+TRIAL_ROUNDS = 100
 #: rounds of :func:`block_search` at most
 BLOCK_ROUNDS = 12
 #: at most this many grid minima are polished (the lowest)
@@ -138,8 +140,8 @@ def own_minima(cost_terms, lo: np.ndarray, hi: np.ndarray, separation: float,
     ``CANDIDATES`` and the ``seeds`` (points known to lie near minima, such as the intersections of two
     range circles, which a grid misses where the circles cross at a small angle) polished by
     Levenberg-Marquardt steps, merged when closer than ``separation``.
-    ``cost_terms(pts (P, d)) -> (c, g, H)``.  Returns the minima ``(M, d)`` and their costs ``(M,)``,
-    lowest first."""
+    ``cost_terms(pts (P, d)) -> (c, g, H)``.  Returns the minima ``(M, d)``, their costs ``(M,)`` and
+    Gauss-Newton matrices ``(M, d, d)``, lowest first."""
     axes = [np.linspace(lo[k], hi[k], GRID) for k in range(2)]
     gx, gy = np.meshgrid(*axes, indexing="ij")
     pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
@@ -164,12 +166,13 @@ def own_minima(cost_terms, lo: np.ndarray, hi: np.ndarray, separation: float,
         if np.all(lam > 1e6):
             break
     order = np.argsort(cur[0])
-    xs, cs = [], []
+    xs, cs, hs = [], [], []
     for k in order:
         if all(np.linalg.norm(x[k] - y) > separation for y in xs):
             xs.append(x[k])
             cs.append(cur[0][k])
-    return np.array(xs), np.array(cs)
+            hs.append(cur[2][k])
+    return np.array(xs), np.array(cs), np.array(hs)
 
 
 class _Front:
@@ -185,8 +188,9 @@ class _Front:
 
     def place(self, i: int, placed: np.ndarray, x: np.ndarray, z_bar: np.ndarray, steps: int, slack: np.ndarray,
               prior: bool) -> tuple[float, np.ndarray, np.ndarray, tuple[int, ...]]:
-        """``(margin, best minimum, second minimum or NaN, placed neighbours)`` of agent ``i``; ``prior``: with
-        the tie-break of the stuck rule (the guess, weighted ``1 / width^2``)."""
+        """``(margin, best minimum, second minimum or NaN, placed neighbours)`` of agent ``i`` on its
+        measurements alone; ``prior``: with the tie-breaks of the stuck rule (the path bounds, and the guess
+        weighted ``1 / width^2``)."""
         sc, d = self.scenario, self.scenario.d
         e = sc.directed_edges
         ks = self.incident[i]
@@ -200,7 +204,7 @@ class _Front:
 
         def terms(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             c, g, h = own_terms(sc, z_bar, i, ks, xo, pts, self.group_of)
-            if ok.any():
+            if prior and ok.any():
                 bc, bg, bh = _bound_terms(pts, pa[ok], self.dist[i, ok] + slack[i, ok], self.var[i, ok])
                 c, g, h = c + bc, g + bg, h + bh
             if prior:
@@ -216,8 +220,12 @@ class _Front:
         else:
             lo, hi = xo.min(axis=0) - self.reach, xo.max(axis=0) + self.reach
         hi = np.maximum(hi, lo + sep)
-        mins, costs = own_minima(terms, lo, hi, sep, circle_crossings(xo, r))
+        mins, costs, hess = own_minima(terms, lo, hi, sep, circle_crossings(xo, r))
         gap = steps * (costs[1] - costs[0]) if len(costs) > 1 else np.inf
+        # a minimum that its data leave wide open in some direction (two ranges along one line, whose
+        # circles touch) decides nothing: its margin is 0
+        if not prior and steps * np.linalg.eigvalsh(hess[0])[0] * self.sigma**2 < 1.0:
+            gap = 0.0
         return (float(gap), mins[0], mins[1] if len(mins) > 1 else np.full(d, np.nan),
                 tuple(sorted(set(other.tolist()))))
 
@@ -333,6 +341,19 @@ def downstream(chain_: Chain, root: int) -> list[int]:
     return sorted(out)
 
 
+def dependents(chain_: Chain, root: int) -> list[int]:
+    """``root`` and the agents placed from it and its own parents alone (directly or through each other):
+    the block that a reflection across the line through ``root``'s parents moves rigidly."""
+    block = {root}
+    allowed = block | set(chain_.parents[root])
+    for g in sorted(range(len(chain_.parents)), key=lambda k: chain_.placed_round[k]):
+        ps = set(chain_.parents[g])
+        if g not in block and ps and ps <= allowed and ps & block:
+            block.add(g)
+            allowed.add(g)
+    return sorted(block)
+
+
 def fitted_line(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two points of the total-least-squares line through the points ``p`` ``(k >= 2, 2)``."""
     c = p.mean(axis=0)
@@ -344,7 +365,7 @@ def fitted_line(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 class Blocks:
     positions: np.ndarray
     steps: int  # the steps whose measurements decided
-    taken: tuple[tuple[int, int, float], ...]  # (agent, block size, chi^2 change) of every reflection taken
+    taken: tuple[tuple[int, int, float], ...]  # (agent or -1: the network; block size, chi^2 change) of each taken
     rival: np.ndarray  # (n,): the largest displacement of a reflection the data could not rule out (0: none)
     trials: int  # reflections tried
     messages: int  # rounds of messages to neighbours (the trials of one round run side by side)
@@ -356,15 +377,20 @@ def block_search(scenario: Scenario, z: np.ndarray, steps: int, max_steps: int, 
 
     An agent placed with a margin below ``recheck`` (or by the stuck rule) chose between two minima
     that its placed neighbours' errors could have swapped: a placed structure bends where it is held
-    from one side only (a corridor held at one end).  Its candidates: the agent alone, and the agent
-    with every agent placed from it (:func:`downstream`), mirrored across the line fitted through the
-    neighbours it was placed from.  Each is scored after ``TRIAL_STEPS`` joint Gauss-Newton steps of the
-    block and its neighbours (the rest held still: a block mirrored back fits its surroundings only
-    once they adjust), on the measurements of the block's region, in chi^2 units.  Every one that
-    lowers the cost by more than ``DECISIVE`` is taken unless a better one touches its region (then
-    the whole network's joint steps, and again); if none does, but one lowers it less or raises it by
-    less than ``RIVAL``, the data have not decided yet: the steps double (up to ``max_steps``).  What
-    remains undecided is a rival (one that moves no agent more than ``min_shift`` does not count)."""
+    from one side only (a corridor held at one end).  Its candidates: the agent alone, the agent with
+    its dependents (:func:`dependents`: placed from it and its parents alone) and the agent with every
+    agent placed from it (:func:`downstream`), mirrored across the line fitted through the neighbours
+    it was placed from.  And the whole network's: every free agent mirrored across the line fitted
+    through the anchors, and across the line through each pair of anchors (anchors nearly on one line,
+    as along a corridor, leave the network's mirror image nearly as good).  Each is scored after joint
+    Gauss-Newton steps of the block and its neighbours, the rest held still (a block mirrored back fits
+    its surroundings only once they adjust: up to ``TRIAL_STEPS``, until the cost stops falling), on the
+    measurements of that region, in chi^2 units.  Every one that lowers the cost by more than
+    ``DECISIVE`` is taken unless a better one touches its region (then the whole network's joint steps,
+    and again); if none does, but one lowers it less or raises it by less than ``RIVAL``, the data have
+    not decided yet: the steps double (up to ``max_steps``).  What remains undecided is a rival (one
+    that moves no agent more than ``min_shift`` does not count).  The whole network's trials need its
+    cost summed over a spanning tree (at most ``n`` rounds)."""
     from .initialization import JOINT_MESSAGES, RIVAL, edge_costs, joint_refine, mean_measurements, reflect
 
     n = scenario.n
@@ -373,41 +399,60 @@ def block_search(scenario: Scenario, z: np.ndarray, steps: int, max_steps: int, 
     z_bar = mean_measurements(scenario, z[:steps])
     cands = [f for f in range(n) if chain_.placed_round[f] > 0 and len(chain_.parents[f]) >= 2
              and (chain_.forced[f] or chain_.margin[f] < recheck)]
-    blocks = {f: [[f]] + ([d] if len(d := downstream(chain_, f)) > 1 else []) for f in cands}
+    # every trial: (the agent it is about, -1 for the whole network; the block; the agents whose line mirrors it)
+    trial_list: list[tuple[int, list[int], tuple[int, ...]]] = []
+    for f in cands:  # the agent alone, with its dependents, with everything placed from it (the distinct ones)
+        seen: list[list[int]] = []
+        for b in ([f], dependents(chain_, f), downstream(chain_, f)):
+            if b not in seen:
+                seen.append(b)
+                trial_list.append((f, b, chain_.parents[f]))
+    anchors = tuple(scenario.anchors)
+    free = [k for k in range(n) if k not in anchors]
+    if scenario.d == 2 and len(anchors) >= 2 and free:  # the whole network mirrored across the anchors' lines
+        lines = [anchors] if len(anchors) > 2 else []
+        lines += [(a, b) for k, a in enumerate(anchors) for b in anchors[k + 1:]]
+        trial_list += [(-1, free, line) for line in lines]
     taken: list[tuple[int, int, float]] = []
     rival = np.zeros(n)
     trials = 0
     # a round: the trials side by side (their joint steps, then the region's cost summed along the
     # chain's tree from the block's agent, at most n deep), then the decisive ones compare over their regions
-    per_round = TRIAL_STEPS * (TRIAL_ROUNDS + 2) + n + 1
+    per_round = TRIAL_STEPS * (TRIAL_ROUNDS + 2) + n + 1  # at most
     messages = 0
     for _ in range(BLOCK_ROUNDS):
-        if not cands:
+        if not trial_list:
             break
         messages += per_round
         good: list[tuple[float, int, list[int], np.ndarray, np.ndarray]] = []
         shifts: dict[int, float] = {}
-        for f in cands:
-            a, b = fitted_line(x[list(chain_.parents[f])])
-            for block in blocks[f]:
-                y = x.copy()
-                y[block] = reflect(x[block], a, b)
-                region = np.zeros(n, dtype=bool)
-                region[block] = True
-                region[[j for s in block for j in scenario.neighbors[s]]] = True
-                y = joint_refine(scenario, z_bar, y, steps=TRIAL_STEPS, rounds=TRIAL_ROUNDS, radius=radius,
-                                 moving=region)
-                ks = np.flatnonzero(region[e[:, 0]] | region[e[:, 1]])
-                change = steps * float(edge_costs(scenario, z_bar, y[e[ks, 0]], y[e[ks, 1]], ks).sum()
-                                       - edge_costs(scenario, z_bar, x[e[ks, 0]], x[e[ks, 1]], ks).sum())
-                trials += 1
-                if change < -DECISIVE:
-                    good.append((change, f, block, region, y))
-                elif change < RIVAL:
-                    for s in block:
-                        shift = float(np.linalg.norm(y[s] - x[s]))
-                        if shift > min_shift:  # a nearer rival lies inside the spread's floor anyway
-                            shifts[s] = max(shifts.get(s, 0.0), shift)
+        for f, block, line in trial_list:
+            a, b = fitted_line(x[list(line)])
+            y = x.copy()
+            y[block] = reflect(x[block], a, b)
+            region = np.zeros(n, dtype=bool)
+            region[block] = True
+            region[[j for s in block for j in scenario.neighbors[s]]] = True
+            ks = np.flatnonzero(region[e[:, 0]] | region[e[:, 1]])
+
+            def cost(q: np.ndarray, ks: np.ndarray = ks, steps: int = steps, z_bar: np.ndarray = z_bar) -> float:
+                return steps * float(edge_costs(scenario, z_bar, q[e[ks, 0]], q[e[ks, 1]], ks).sum())
+
+            before, now = cost(x), cost(y)
+            for _chunk in range(TRIAL_STEPS // TRIAL_CHUNK):  # until the block has settled
+                y = joint_refine(scenario, z_bar, y, steps=TRIAL_CHUNK, rounds=TRIAL_ROUNDS, moving=region)
+                last, now = now, cost(y)
+                if last - now < 1.0 + 1e-3 * now:
+                    break
+            change = now - before
+            trials += 1
+            if change < -DECISIVE:
+                good.append((change, f, block, region, y))
+            elif change < RIVAL:
+                for s in block:
+                    shift = float(np.linalg.norm(y[s] - x[s]))
+                    if shift > min_shift:  # a nearer rival lies inside the spread's floor anyway
+                        shifts[s] = max(shifts.get(s, 0.0), shift)
         if good:  # the decisive ones, best first, each unless a better one touches its region
             x = x.copy()
             used = np.zeros(n, dtype=bool)

@@ -1,0 +1,232 @@
+"""Held-out layouts of the nonlinear benchmark: families of networks that neither the start nor the update
+was tuned on (core/layouts.py), every seed a new layout with its own measurements.
+
+The start (core/initialization.py, core/trilateration.py) was built on seeds 0-9 of ``mixed40`` and
+``corridor20``; these cells use seeds from :data:`FIRST_SEED` on, and add members of the same
+families with other sizes, aspect ratios and bearing fractions.  Every run uses the benchmark's
+default options (GVI, the 100-step ramp, likelihood scale 3).  Per seed: the rigidity check, the
+layout's conditioning (the largest Cramér-Rao standard deviation of an agent's position at T over the
+range noise), the start's error, time and rounds of messages; centralized GVI and marginal DMSMD from
+the measurement-derived start (what the batch and, with the start in the agents, the ROS nodes use),
+and for the two cases that folded before also from the anchors' centroid.  The reference is the batch
+MAP from the truth, the start and every run's end, the best cost kept (core/map_estimate.py).
+
+A run is *folded* when its error at T exceeds ``FOLD_FACTOR`` x the MAP's and the optimum reached from its
+end costs more than :data:`AMBIGUOUS` above the MAP's (the data reject it); an end within
+:data:`AMBIGUOUS` of the MAP's cost is a rival the data cannot rule out (*ambiguous*), and a layout whose
+MAP search met such a rival is an ambiguous layout (reported, not hidden).  *flagged*: the run's own
+residual test (core/fold_test.py) names an agent.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from ..core import fold_test, initialization, layouts, metrics, rigidity
+from ..core import measurements as meas
+from ..core.map_estimate import batch_map
+from ..core.scenario import Prior, Scenario
+from ..core.simulation import simulate
+
+#: seeds 0-9 of mixed40 and corridor20 were used while the start was built; these are new
+FIRST_SEED = 100
+#: half a chi^2 of 25: a distinct optimum this close to the MAP's cost is one the data cannot rule out
+AMBIGUOUS = 12.5
+FOLD_FACTOR = 10.0
+
+
+@dataclass(frozen=True)
+class Family:
+    name: str
+    layout: layouts.Layout
+    centroid: bool = False  # also run from the anchors' centroid (the start of the ROS agents before)
+
+
+FAMILIES = (
+    Family("mixed40", layouts.MIXED40, centroid=True),
+    Family("corridor20", layouts.CORRIDOR20, centroid=True),
+    Family("mixed100", replace(layouts.MIXED40, n=100, width=80.0, height=80.0)),
+    Family("range100", replace(layouts.UNIFORM100, radius=22.0)),
+    Family("mixed60-bearings30", replace(layouts.MIXED40, n=60, width=70.0, height=50.0, bearing_fraction=0.3)),
+    Family("corridor30-5m", replace(layouts.CORRIDOR20, n=30, width=60.0, height=5.0)),
+    Family("corridor16-8m", replace(layouts.CORRIDOR20, n=16, width=30.0, height=8.0, radius=9.0)),
+)
+#: the variants run on every seed: label, algorithm, prior mean
+RUNS = (("centralized", "centralized", "auto"), ("marginal", "marginal", "auto"))
+CENTROID_RUNS = (("centralized from centroid", "centralized", "centroid"),
+                 ("marginal from centroid", "marginal", "centroid"))
+#: the variants the goals are judged on
+GOAL_RUNS = ("marginal", "centralized")
+
+
+def scenario(family: Family, seed: int, options: dict[str, Any]) -> Scenario:
+    return layouts.make(family.layout.with_options(prior=Prior(), **options), seed)
+
+
+def crlb(sc: Scenario, steps: int) -> np.ndarray:
+    """Per free agent, the largest standard deviation of its position that the Cramér-Rao bound of the
+    measurements of ``steps`` steps (weighted by ``alpha_t``) allows at the true positions."""
+    n, d = sc.n, sc.d
+    e = sc.directed_edges
+    total = sum(sc.alpha(t) for t in range(steps))
+    info = np.zeros((n * d, n * d))
+    for model, ks in sc.model_groups:
+        m = model.z_dim(d)
+        jac = model.jacobian(sc.positions[e[ks, 0]], sc.positions[e[ks, 1]])
+        idx = np.concatenate([e[ks, :1] * d + np.arange(d), e[ks, 1:] * d + np.arange(d)], axis=1)
+        blocks = np.einsum("kai,kab,kbj->kij", jac, sc.noise_information[ks, :m, :m], jac)
+        np.add.at(info, (idx[:, :, None], idx[:, None, :]), total * blocks)
+    free = np.ones(n, dtype=bool)
+    free[list(sc.anchors)] = False
+    cols = (np.flatnonzero(free)[:, None] * d + np.arange(d)).ravel()
+    cov = np.linalg.inv(info[np.ix_(cols, cols)])
+    k = np.arange(int(free.sum()))
+    blocks = cov.reshape(len(k), d, len(k), d)[k, :, k, :]
+    return np.sqrt(np.linalg.eigvalsh(blocks)[:, -1])
+
+
+def run_seed(family: Family, seed: int, steps: int, options: dict[str, Any]) -> dict[str, Any]:
+    """Every variant on one layout of ``family`` (its positions, edges and measurements from ``seed``)."""
+    sc = scenario(family, seed, options)
+    free = np.ones(sc.n, dtype=bool)
+    free[list(sc.anchors)] = False
+    well = rigidity.check(sc)
+    z = meas.generate(sc, seed, steps)
+    started = time.perf_counter()
+    resolved, init = initialization.resolve_start(sc, z)
+    start_seconds = time.perf_counter() - started
+    start = resolved.prior.points
+    variants = RUNS + (CENTROID_RUNS if family.centroid else ())
+    ends: dict[str, tuple[np.ndarray, np.ndarray, float]] = {}
+    for label, algorithm, mean in variants:
+        s = resolved if mean == "auto" else sc.with_options(prior=replace(sc.prior, mean=mean))
+        t0 = time.perf_counter()
+        res = simulate(s, algorithm, steps, seed, record="own", measurements=z)
+        mu, cov = metrics.own_estimates(res)
+        ends[label] = (mu, cov, time.perf_counter() - t0)
+    ref = batch_map(sc, z, starts=[start] + [mu[-1] for mu, _, _ in ends.values()])
+    map_error = float(np.linalg.norm(ref.positions[free] - sc.positions[free], axis=1).mean())
+    sigma = float(np.sqrt(np.median(sc.noise_cov[[k for k, m in enumerate(sc.models) if m != "bearing"], 0, 0])))
+    out: dict[str, Any] = {
+        "family": family.name, "seed": seed, "agents": sc.n, "edges": len(sc.edges), "well_posed": well.ok,
+        "warnings": well.warnings(sc), "crlb_over_sigma": float(crlb(sc, steps).max() / sigma),
+        "map_error": map_error, "map_rival": None if ref.rival_cost is None else ref.rival_cost - ref.cost,
+        "ambiguous": ref.rival_cost is not None and ref.rival_cost - ref.cost < AMBIGUOUS,
+        "start_error": float(np.linalg.norm(start[free] - sc.positions[free], axis=1).mean()),
+        "start_seconds": start_seconds, "start_rounds": init.rounds, "start_steps": init.steps,
+        "start_rivals": init.rivals, "runs": {},
+    }
+    for label, (mu, cov, wall) in ends.items():
+        err = metrics.error(mu[:, free], sc.positions[free])
+        ratio = float(err[-1] / map_error)
+        excess = batch_map(sc, z, x0=mu[-1]).cost - ref.cost
+        test = fold_test.own_estimate_test(sc, z, mu[-1], cov[-1])
+        out["runs"][label] = {
+            "final_error": float(err[-1]), "ratio_to_map": ratio, "end_excess": float(excess),
+            "folded": bool(ratio > FOLD_FACTOR and excess > AMBIGUOUS),
+            "ambiguous_end": bool(ratio > FOLD_FACTOR and excess <= AMBIGUOUS),
+            "flagged": len(test.flagged), "seconds": wall,
+        }
+    return out
+
+
+def _job(job: tuple[Family, int, int, dict[str, Any]]) -> dict[str, Any]:
+    family, seed, steps, options = job
+    row = run_seed(family, seed, steps, options)
+    ratios = ", ".join(f"{lab} x{r['ratio_to_map']:.2f}" for lab, r in row["runs"].items())
+    print(f"{family.name} seed {seed}: {ratios}", flush=True)
+    return row
+
+
+def run(families: list[Family], seeds: int, steps: int, options: dict[str, Any], workers: int,
+        log: Callable[[str], None]) -> list[dict[str, Any]]:
+    """Every seed of every family (in ``workers`` processes, the largest first); rows in family, seed order."""
+    jobs = [(f, FIRST_SEED + k, steps, options) for f in families for k in range(seeds)]
+    if workers <= 1:
+        return [_job(j) for j in jobs]
+    from .workers import process_pool
+
+    order = sorted(range(len(jobs)), key=lambda k: -jobs[k][0].layout.n)
+    with process_pool(workers) as pool:
+        futures = {k: pool.submit(_job, jobs[k]) for k in order}
+        rows = [futures[k].result() for k in range(len(jobs))]
+    log(f"{len(jobs)} held-out layouts in {workers} processes")
+    return rows
+
+
+def cells(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per family: the seeds, the well-posed ones, and per variant over the well-posed seeds the median
+    and largest ratio to the MAP, the folded, ambiguous and flagged runs."""
+    out = []
+    for name in dict.fromkeys(r["family"] for r in rows):
+        rs = [r for r in rows if r["family"] == name]
+        well = [r for r in rs if r["well_posed"]]
+        cell: dict[str, Any] = {
+            "family": name, "agents": rs[0]["agents"], "seeds": len(rs), "well_posed": len(well),
+            "ambiguous_layouts": sum(r["ambiguous"] for r in well),
+            "start_error_median": float(np.median([r["start_error"] for r in rs])),
+            "start_seconds_median": float(np.median([r["start_seconds"] for r in rs])),
+            "start_rounds_median": float(np.median([r["start_rounds"] for r in rs])),
+            "start_steps_max": int(max(r["start_steps"] for r in rs)),
+            "crlb_over_sigma_max": float(max(r["crlb_over_sigma"] for r in well)) if well else None,
+            "runs": {},
+        }
+        for label in rs[0]["runs"]:
+            got = [r["runs"][label] for r in well]
+            ratios = [g["ratio_to_map"] for g in got]
+            cell["runs"][label] = {
+                "ratio_to_map_median": float(np.median(ratios)) if got else float("nan"),
+                "ratio_to_map_max": float(max(ratios)) if got else float("nan"),
+                "folded": sum(g["folded"] for g in got), "ambiguous_ends": sum(g["ambiguous_end"] for g in got),
+                "flagged": sum(g["flagged"] > 0 for g in got),
+                "folded_flagged": sum(g["folded"] and g["flagged"] > 0 for g in got),
+                "seconds_median": float(np.median([g["seconds"] for g in got])) if got else float("nan"),
+            }
+        out.append(cell)
+    return out
+
+
+def goals(cell_list: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Median <= 1.10x the MAP, every seed <= 1.5x, no fold: on the well-posed seeds of every family, for
+    marginal DMSMD and centralized GVI from the measurement-derived start."""
+    out = []
+    for label in GOAL_RUNS:
+        fam = [c for c in cell_list if c["well_posed"]]
+        med = [c["runs"][label]["ratio_to_map_median"] for c in fam]
+        mx = [c["runs"][label]["ratio_to_map_max"] for c in fam]
+        folds = sum(c["runs"][label]["folded"] for c in fam)
+        worst_med = max(zip(med, [c["family"] for c in fam], strict=True), default=(float("nan"), "-"))
+        worst_max = max(zip(mx, [c["family"] for c in fam], strict=True), default=(float("nan"), "-"))
+        out += [
+            {"goal": f"held-out layouts, {label}: median <= 1.10x the MAP in every family (well-posed seeds)",
+             "measured": f"worst {worst_med[0]:.2f}x ({worst_med[1]}); {sum(m <= 1.10 for m in med)} of "
+                         f"{len(fam)} families within", "met": all(m <= 1.10 for m in med)},
+            {"goal": f"held-out layouts, {label}: every well-posed seed <= 1.5x the MAP",
+             "measured": f"worst {worst_max[0]:.2f}x ({worst_max[1]}); "
+                         f"{sum(m <= 1.5 for m in mx)} of {len(fam)} families within",
+             "met": all(m <= 1.5 for m in mx)},
+            {"goal": f"held-out layouts, {label}: no folded run on a well-posed seed",
+             "measured": f"{folds} folded of {sum(c['well_posed'] for c in fam)} runs", "met": folds == 0},
+        ]
+    return out
+
+
+def csv_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    out = []
+    for r in rows:
+        base = {k: r[k] for k in ("family", "seed", "agents", "edges", "well_posed", "ambiguous", "crlb_over_sigma",
+                                  "map_error", "start_error", "start_seconds", "start_rounds", "start_steps")}
+        for label, g in r["runs"].items():
+            out.append({**base, "run": label, **{k: g[k] for k in ("final_error", "ratio_to_map", "end_excess",
+                                                                      "folded", "ambiguous_end", "flagged", "seconds")}})
+    return out
+
+
+CSV_COLUMNS = ["family", "seed", "agents", "edges", "well_posed", "ambiguous", "crlb_over_sigma", "map_error",
+               "start_error", "start_seconds", "start_rounds", "start_steps", "run", "final_error", "ratio_to_map",
+               "end_excess", "folded", "ambiguous_end", "flagged", "seconds"]
