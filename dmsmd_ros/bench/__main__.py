@@ -9,6 +9,7 @@ Subcommands (``--help`` on each for its options; defaults are the committed runs
     mapping         the paper's distributed-mapping example: 7 robots, 1000 features, 100k steps, gap discs
     realdata        real LiDAR: the Intel Research Lab log split among 7 robots; held-out synthetic floors
     nonlinear       ranges and bearings by GVI against the batch MAP; options one at a time; n = 1000 throughput
+    held_out        nonlinear localization on layouts drawn by seed from families nobody tuned on (core/layouts)
     ros             steps/s of the single-process ROS driver (8, 50, 200 agents)
     robustness      hostile input: the plausibility bound on genuine traffic, what oversized messages cost
     all             all of the above, one after the other
@@ -35,6 +36,7 @@ SUBCOMMANDS = {
     "mapping": "mapping",
     "realdata": "realdata",
     "nonlinear": "nonlinear",
+    "held_out": "held_out",
     "ros": "ros_speed",
     "robustness": "robustness",
 }

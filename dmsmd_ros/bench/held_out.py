@@ -20,9 +20,11 @@ residual test (core/fold_test.py) names an agent.
 
 from __future__ import annotations
 
+import argparse
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -143,7 +145,7 @@ def _job(job: tuple[Family, int, int, dict[str, Any]]) -> dict[str, Any]:
     return row
 
 
-def run(families: list[Family], seeds: int, steps: int, options: dict[str, Any], workers: int,
+def run_layouts(families: list[Family], seeds: int, steps: int, options: dict[str, Any], workers: int,
         log: Callable[[str], None]) -> list[dict[str, Any]]:
     """Every seed of every family (in ``workers`` processes, the largest first); rows in family, seed order."""
     jobs = [(f, FIRST_SEED + k, steps, options) for f in families for k in range(seeds)]
@@ -216,17 +218,88 @@ def goals(cell_list: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
+RUN_COLUMNS = ("final_error", "ratio_to_map", "end_excess", "folded", "ambiguous_end", "flagged", "seconds")
+
+
 def csv_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     out = []
     for r in rows:
         base = {k: r[k] for k in ("family", "seed", "agents", "edges", "well_posed", "ambiguous", "crlb_over_sigma",
                                   "map_error", "start_error", "start_seconds", "start_rounds", "start_steps")}
         for label, g in r["runs"].items():
-            out.append({**base, "run": label, **{k: g[k] for k in ("final_error", "ratio_to_map", "end_excess",
-                                                                      "folded", "ambiguous_end", "flagged", "seconds")}})
+            out.append({**base, "run": label, **{k: g[k] for k in RUN_COLUMNS}})
     return out
 
 
 CSV_COLUMNS = ["family", "seed", "agents", "edges", "well_posed", "ambiguous", "crlb_over_sigma", "map_error",
                "start_error", "start_seconds", "start_rounds", "start_steps", "run", "final_error", "ratio_to_map",
                "end_excess", "folded", "ambiguous_end", "flagged", "seconds"]
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--steps", type=int, default=500)
+    p.add_argument("--seeds", type=int, default=10, help=f"seeds per family, from {FIRST_SEED} on")
+    p.add_argument("--families", nargs="+", default=[f.name for f in FAMILIES], choices=[f.name for f in FAMILIES])
+    p.add_argument("--centroid", action=argparse.BooleanOptionalAction, default=True,
+                   help="also run the two families that folded before from the anchors' centroid (default on)")
+    p.add_argument("--jobs", type=int, default=1, help="layouts run in this many processes (results identical)")
+
+
+def run(ns: argparse.Namespace, out: Path, prov: dict[str, Any], log: Callable[[str], None]) -> list[Path]:
+    from . import nonlinear, output
+    from .provenance import finish
+
+    started = time.perf_counter()
+    options = {"pooling": nonlinear.DEFAULT_POOLING, "step_size": nonlinear.DEFAULT_STEP,
+               "gvi": nonlinear.DEFAULT_GVI}
+    fams = [f if ns.centroid else replace(f, centroid=False) for f in FAMILIES if f.name in ns.families]
+    rows = run_layouts(fams, ns.seeds, ns.steps, options, ns.jobs, log)
+    cell_list = cells(rows)
+    prov = finish(prov, time.perf_counter() - started)
+    data = {"config": {"steps": ns.steps, "seeds": ns.seeds, "first_seed": FIRST_SEED, "fold_factor": FOLD_FACTOR,
+                       "ambiguous": AMBIGUOUS, "families": {f.name: f.layout.label() for f in fams},
+                       "pooling": nonlinear.DEFAULT_POOLING.label(), "step": nonlinear.DEFAULT_STEP.to_dict()},
+            "cells": cell_list, "goals": goals(cell_list), "rows": rows}
+    return [output.write_json(out / "held_out.json", prov, data),
+            output.write_csv(out / "held_out.csv", prov, csv_rows(rows), CSV_COLUMNS),
+            output.write_markdown(out / "held_out.md", "Nonlinear localization on held-out layouts", prov,
+                                  _body(data))]
+
+
+def _body(data: dict[str, Any]) -> str:
+    from .output import num, table
+
+    cfg = data["config"]
+    parts = [
+        f"T = {cfg['steps']}, {cfg['seeds']} seeds per family (seeds {cfg['first_seed']} on: each a new layout, "
+        f"anchors and measurements), pooling {cfg['pooling']}, step {cfg['step']}.  A run is *folded* when its "
+        f"error at T exceeds {cfg['fold_factor']:g}x the MAP's and the optimum reached from its end costs more "
+        f"than {cfg['ambiguous']:g} above the MAP's; *flagged*: the run's own residual test names an agent.  "
+        "Ratios and folds count the well-posed seeds (rigidity check passed) only; the other seeds are listed "
+        "in the CSV.  The MAP: scipy least squares from the truth, the start and every run's end, best cost kept, "
+        "with no prior from the start.",
+        "",
+        "Families: " + "; ".join(f"**{k}**: {v}" for k, v in cfg["families"].items()) + ".",
+        "",
+    ]
+    header = ["family", "run", "well-posed seeds", "median x MAP", "max x MAP", "folded", "ambiguous ends",
+              "flagged", "folded and flagged", "start error (m, median)", "start s (median)", "run s (median)"]
+    body = []
+    for c in data["cells"]:
+        for label, r in c["runs"].items():
+            body.append([c["family"], label, f"{c['well_posed']}/{c['seeds']}", r["ratio_to_map_median"],
+                         r["ratio_to_map_max"], r["folded"], r["ambiguous_ends"], r["flagged"], r["folded_flagged"],
+                         c["start_error_median"], c["start_seconds_median"], r["seconds_median"]])
+    parts += [table(header, body), "", "## Goals", ""]
+    parts.append(table(["goal", "measured", "met"],
+                       [[g["goal"], g["measured"], "yes" if g["met"] else "**no**"] for g in data["goals"]]))
+    parts += ["", "## Every seed", ""]
+    seed_rows = []
+    for r in data["rows"]:
+        runs = "; ".join(f"{lab} {num(g['ratio_to_map'])}x{' FOLD' if g['folded'] else ''}"
+                         f"{' flagged ' + str(g['flagged']) if g['flagged'] else ''}" for lab, g in r["runs"].items())
+        seed_rows.append([r["family"], str(r["seed"]), "yes" if r["well_posed"] else "no", r["map_error"],
+                          r["start_error"], runs])
+    parts.append(table(["family", "seed", "well-posed", "MAP error (m)", "start error (m)", "runs (error / MAP)"],
+                       seed_rows))
+    return "\n".join(parts)

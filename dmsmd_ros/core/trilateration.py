@@ -33,10 +33,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .network_cost import (
+    DECISIVE,
+    JOINT_MESSAGES,
+    JOINT_ROUNDS,
+    RIVAL,
+    edge_costs,
+    edge_groups,
+    edge_ranges,
+    joint_refine,
+    mean_measurements,
+    reflect,
+)
 from .scenario import Scenario
 
-#: an agent is placed when its second minimum costs this much more than its best (chi^2 units)
-DECISIVE = 25.0
 #: grid points per axis of the search over one agent's position
 GRID = 41
 #: Gauss-Newton steps that polish each grid minimum
@@ -77,13 +87,6 @@ def _incident(scenario: Scenario) -> list[np.ndarray]:
         out[a].append(k)
         out[b].append(k)
     return [np.array(v, dtype=np.int64) for v in out]
-
-
-def _group_of(scenario: Scenario) -> np.ndarray:
-    out = np.zeros(len(scenario.directed_edges), dtype=int)
-    for index, (_model, group) in enumerate(scenario.model_groups):
-        out[group] = index
-    return out
 
 
 def own_terms(scenario: Scenario, z_bar: np.ndarray, i: int, ks: np.ndarray, x_other: np.ndarray,
@@ -183,7 +186,7 @@ class _Front:
         self.scenario, self.dist, self.var, self.sigma, self.reach = scenario, dist, var, sigma, reach
         self.guess, self.width, self.ranges = guess, width, ranges
         self.incident = _incident(scenario)
-        self.group_of = _group_of(scenario)
+        self.group_of = edge_groups(scenario)
         self.separation = max(0.25 * sigma, 1e-3 * reach)  # two minima closer than this are one
 
     def place(self, i: int, placed: np.ndarray, x: np.ndarray, z_bar: np.ndarray, steps: int, slack: np.ndarray,
@@ -240,7 +243,6 @@ def chain(scenario: Scenario, z: np.ndarray, steps: int, max_steps: int, dist: n
     (``(n, A)``); ``sigma``: the typical range noise (the path bounds' unit); ``reach``: the longest
     measured range (the search box about the placed neighbours); ``guess`` ``(n, d)``: every agent's
     multilateration from its path lengths, and ``width`` its weight's scale (the stuck rule's tie-break)."""
-    from .initialization import JOINT_ROUNDS, joint_refine, mean_measurements
 
     max_steps = max(steps, min(max_steps, len(z)))
     z_bar = mean_measurements(scenario, z[:steps])
@@ -319,7 +321,6 @@ def circle_crossings(centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
 
 
 def _edge_range(scenario: Scenario, z_bar: np.ndarray) -> np.ndarray:
-    from .initialization import edge_ranges
 
     return edge_ranges(scenario, z_bar)
 
@@ -391,7 +392,6 @@ def block_search(scenario: Scenario, z: np.ndarray, steps: int, max_steps: int, 
     not decided yet: the steps double (up to ``max_steps``).  What remains undecided is a rival (one
     that moves no agent more than ``min_shift`` does not count).  The whole network's trials need its
     cost summed over a spanning tree (at most ``n`` rounds)."""
-    from .initialization import JOINT_MESSAGES, RIVAL, edge_costs, joint_refine, mean_measurements, reflect
 
     n = scenario.n
     e = scenario.directed_edges
