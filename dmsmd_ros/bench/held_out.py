@@ -140,8 +140,10 @@ def run_seed(family: Family, seed: int, steps: int, options: dict[str, Any]) -> 
 def _job(job: tuple[Family, int, int, dict[str, Any]]) -> dict[str, Any]:
     family, seed, steps, options = job
     row = run_seed(family, seed, steps, options)
-    ratios = ", ".join(f"{lab} x{r['ratio_to_map']:.2f}" for lab, r in row["runs"].items())
-    print(f"{family.name} seed {seed}: {ratios}", flush=True)
+    ratios = ", ".join(f"{lab} x{r['ratio_to_map']:.2f}{' FOLDED' if r['folded'] else ''}"
+                       f"{' flagged ' + str(r['flagged']) if r['flagged'] else ''}" for lab, r in row["runs"].items())
+    print(f"{family.name} seed {seed} ({'well posed' if row['well_posed'] else 'not well posed'}, start error "
+          f"{row['start_error']:.2f} m, MAP error {row['map_error']:.3f} m): {ratios}", flush=True)
     return row
 
 

@@ -1,0 +1,48 @@
+"""The held-out benchmark: its counting of folds and goals, and one tiny run through the subcommand."""
+
+from __future__ import annotations
+
+import json
+
+from dmsmd_ros.bench import held_out
+from dmsmd_ros.bench.__main__ import main
+
+
+def _run(ratio: float, excess: float, flagged: int = 0) -> dict:
+    return {"final_error": ratio, "ratio_to_map": ratio, "end_excess": excess,
+            "folded": ratio > held_out.FOLD_FACTOR and excess > held_out.AMBIGUOUS,
+            "ambiguous_end": ratio > held_out.FOLD_FACTOR and excess <= held_out.AMBIGUOUS,
+            "flagged": flagged, "seconds": 1.0}
+
+
+def _row(seed: int, well: bool, marginal: dict, centralized: dict) -> dict:
+    return {"family": "f", "seed": seed, "agents": 5, "well_posed": well, "ambiguous": False,
+            "start_error": 0.1, "start_seconds": 1.0, "start_rounds": 10, "start_steps": 5, "crlb_over_sigma": 1.0,
+            "runs": {"marginal": marginal, "centralized": centralized}}
+
+
+def test_cells_count_folds_on_well_posed_seeds_only_and_goals_fail_on_one():
+    rows = [_row(0, True, _run(1.0, 0.0), _run(1.0, 0.0)),
+            _row(1, True, _run(50.0, 1e4, flagged=3), _run(1.05, 0.0)),
+            _row(2, True, _run(20.0, 1.0), _run(1.2, 0.0)),  # far off, but a rival the data cannot rule out
+            _row(3, False, _run(90.0, 1e5), _run(90.0, 1e5))]  # not well posed: not counted
+    (cell,) = held_out.cells(rows)
+    assert cell["well_posed"] == 3
+    m, c = cell["runs"]["marginal"], cell["runs"]["centralized"]
+    assert (m["folded"], m["ambiguous_ends"], m["flagged"], m["folded_flagged"]) == (1, 1, 1, 1)
+    assert m["ratio_to_map_max"] == 50.0 and m["ratio_to_map_median"] == 20.0
+    assert c["folded"] == 0 and c["ratio_to_map_max"] == 1.2
+    met = {g["goal"]: g["met"] for g in held_out.goals([cell])}
+    assert [v for k, v in met.items() if "marginal" in k] == [False, False, False]
+    assert [v for k, v in met.items() if "centralized" in k] == [True, True, True]
+
+
+def test_the_subcommand_writes_its_tables(tmp_path):
+    assert main(["held_out", "--out", str(tmp_path), "--quiet", "--steps", "20", "--seeds", "1",
+                 "--families", "corridor16-8m", "--no-centroid"]) == 0
+    data = json.loads((tmp_path / "held_out.json").read_text())
+    (row,) = data["rows"]
+    assert row["seed"] == held_out.FIRST_SEED and set(row["runs"]) == {"centralized", "marginal"}
+    assert all(r["ratio_to_map"] > 0 for r in row["runs"].values())
+    assert "corridor16-8m" in (tmp_path / "held_out.md").read_text()
+    assert len((tmp_path / "held_out.csv").read_text().splitlines()) >= 3
