@@ -103,6 +103,9 @@ BLOCKS: dict[str, Run | Skip | Within] = {
     "python -m dmsmd_ros.bench realdata --data-dir DIR     # DIR/intel_lab/intel-corrected.log.gz; 15-35 min":
         Skip("needs the Intel Research Lab log, which is not part of the package, and takes minutes; "
              "test_realdata_bench.py runs the benchmark on the committed excerpt"),
+    "python -m dmsmd_ros.bench held_out --steps 200 --seeds 10 --families mixed40 corridor20 --no-centroid --jobs 2":
+        Skip("long: 20 layouts of 20 and 40 agents over 200 steps, tens of minutes on two cores; "
+             "test_bench_held_out.py runs the subcommand on one small layout"),
     "python -m dmsmd_ros.batch --mapping scenarios/intel7.yaml --data-dir DIR                 # 7 robots, one pass":
         Skip("needs the Intel Research Lab log, which is not part of the package; the next block runs the same "
              "command on the committed excerpt, test_mapping_recorded.py runs it on hostile copies"),
