@@ -286,3 +286,45 @@ def test_nonlinear_cells_are_the_same_in_parallel_workers(tmp_path: Path) -> Non
             x = {k: v for k, v in a["algorithms"][lab].items() if k != "us_per_agent_step"}
             y = {k: v for k, v in b["algorithms"][lab].items() if k != "us_per_agent_step"}
             assert x == y, lab
+
+
+def test_landmarks_tiny(tmp_path: Path) -> None:
+    """The MR.CLAM benchmark on the committed excerpt (not the full dataset) and a short simulated team."""
+    excerpt = Path(__file__).parent / "data" / "mrclam6_excerpt"
+    assert main(["landmarks", "--out", str(tmp_path), "--quiet", "--dataset", str(excerpt.resolve()), "--restarts", "0",
+                 "--synthetic-seeds", "1", "--synthetic-duration", "20", "--losses", "gaussian", "huber"]) == 0
+    _outputs(tmp_path, "landmarks")
+    data = _json(tmp_path / "landmarks.json")
+    assert data["data"]["sightings"] > 1000 and data["data"]["skipped"]["vicon_gap"] > 0
+    for key, m in data["map"].items():
+        assert 0 < m["rmse"] < 0.2 and m["success"], key
+    rows = {(r["label"], r["loss"]): r for r in data["rows"]}
+    for loss in ("gaussian", "huber k=1.345"):
+        central, robots = rows[("centralized GVI", loss)], rows[("marginal DMSMD", loss)]
+        assert 0 < central["rmse"][0] < 0.2 and len(robots["rmse"]) == 5
+        assert data["goals"][f"worst robot / centralized on its landmarks ({loss})"] < 1.5
+    assert {s["loss"] for s in data["synthetic"]} == {"gaussian", "huber k=1.345"}
+    curves = _csv(tmp_path / "landmarks.csv")
+    assert len(curves) == data["data"]["steps"] + 1 and "huber k=1.345 robot 5" in curves[0]
+
+
+def test_landmarks_stops_without_the_dataset(tmp_path: Path, capsys) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["landmarks", "--out", str(tmp_path), "--quiet", "--data-dir", str(tmp_path)])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{tmp_path / 'mrclam6'}: no MR.CLAM dataset here" in err[0]
+
+
+def test_landmarks_stops_at_a_bad_file(tmp_path: Path, capsys) -> None:
+    import shutil
+
+    d = tmp_path / "mrclam6"
+    shutil.copytree(Path(__file__).parent / "data" / "mrclam6_excerpt", d)
+    with open(d / "Robot4_Measurement.dat", "a") as fh:
+        fh.write("1248444300.0 72 nan 0.1\n")
+    with pytest.raises(SystemExit) as exc:
+        main(["landmarks", "--out", str(tmp_path), "--quiet", "--data-dir", str(tmp_path)])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "Robot4_Measurement.dat, line " in err[0] and "not a finite number" in err[0]

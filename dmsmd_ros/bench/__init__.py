@@ -10,6 +10,10 @@ One subcommand of ``python -m dmsmd_ros.bench`` (or ``scripts/bench``) per table
 * ``ros`` — steps/s of the single-process ROS driver against its floors (:mod:`.ros_speed`, the mapping
   case in :mod:`.ros_mapping`, the lean transport and the minimal node in :mod:`.lean_transport`),
 * ``mapping`` — the paper's distributed-mapping example (:mod:`.mapping`, figures in :mod:`.mapping_plots`),
+* ``realdata`` — real LiDAR: the Intel Research Lab log split among robots, held-out floors
+  (:mod:`.realdata`, figures in :mod:`.realdata_plots`),
+* ``landmarks`` — real camera sightings: the landmarks of MR.CLAM Dataset 6, robust likelihoods, simulated
+  teams with outliers (:mod:`.landmarks`),
 * ``nonlinear`` — ranges and bearings by GVI against the batch MAP (:mod:`.nonlinear`),
 * ``robustness`` — hostile input: the plausibility bound on genuine traffic, what oversized messages cost
   (:mod:`.robustness`).
