@@ -30,6 +30,7 @@ setup(
             "world = dmsmd_ros.ros.executables:world",
             "mapper = dmsmd_ros.ros.executables:mapper",
             "mapping_world = dmsmd_ros.ros.executables:mapping_world",
+            "player = dmsmd_ros.ros.executables:player",
             "simulate = dmsmd_ros.ros.executables:simulate",
             "batch = dmsmd_ros.batch:main",
             "recorder = dmsmd_ros.ros.executables:recorder",

@@ -10,7 +10,8 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 INSTALL = REPO / "install"
-EXECUTABLES = ("agent", "world", "simulate", "batch", "recorder", "report", "bench", "mapper", "mapping_world")
+EXECUTABLES = ("agent", "world", "simulate", "batch", "recorder", "report", "bench", "mapper", "mapping_world",
+               "player")
 _counter = itertools.count()
 
 

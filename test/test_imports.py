@@ -29,7 +29,8 @@ LAYERS: dict[str, int] = {
     "dmsmd_ros.ros.interfaces": 2,  # topics, QoS, message layouts and their CDR codecs
     "dmsmd_ros.ros.conventions": 2,  # parameters, ROS arguments, stopping, running one node, scenario files
     "dmsmd_ros.ros.recording": 3,  # the recorder, MCAP, schemas, markers, the publishers' tap
-    "dmsmd_ros.ros.network": 4,  # waits, graph checks, run modes, ticker, the single-process driver loop
+    "dmsmd_ros.ros.network": 4,  # waits, graph checks, run modes, ticker, sync serving, the single-process driver loop
+    "dmsmd_ros.ros.player": 4,  # the player of recorded data sets (the inputs of either network)
     "dmsmd_ros.ros.localization": 5,  # agent, world, their driver
     "dmsmd_ros.ros.mapping": 5,  # mapper, mapping world, their driver
     "dmsmd_ros.ros": 6,  # the entry points, the simulate command line (either driver)

@@ -43,6 +43,7 @@ class Recording:
     fields: ScanFields
     ranges: np.ndarray  # (S, n) float32
     poses: np.ndarray  # (S, 3) x, y and the yaw as a mapper reads it back
+    log_yaw: np.ndarray  # (S,) the yaw as the log has it (what a PoseStamped carries, as a quaternion)
     times: np.ndarray  # (S,) s
     line_numbers: np.ndarray  # (S,) line of each scan in the file
     cores: tuple[tuple[int, int], ...]
@@ -115,17 +116,18 @@ def make_recording(log: Any, lidar: LidarConfig, robots: int, overlap: int, hold
     fields = log_fields(log, lidar)
     ranges = np.asarray(log.ranges, dtype=np.float32)
     poses = np.array(log.poses, dtype=float)
-    poses[:, 2] = [sent_yaw(a) for a in poses[:, 2]]
+    log_yaw = poses[:, 2].copy()
+    poses[:, 2] = [sent_yaw(a) for a in log_yaw]
     held = (np.arange(n) % holdout_every) == holdout_every - 1
     cores, spans = stretches(n, robots, overlap)
     try:
         pts = tuple(fields.points(ranges[k], float(p[0]), float(p[1]), float(p[2])) for k, p in enumerate(poses))
     except ScanError as exc:  # pragma: no cover - the reader's checks and the fields above rule it out
         raise ScenarioError(f"source: {exc}") from None
-    for a in (ranges, poses, held):
+    for a in (ranges, poses, log_yaw, held):
         a.setflags(write=False)
-    rec = Recording(str(log.path), fields, ranges, poses, np.asarray(log.times), np.asarray(log.line_numbers),
-                    cores, spans, held, pts)
+    rec = Recording(str(log.path), fields, ranges, poses, log_yaw, np.asarray(log.times),
+                    np.asarray(log.line_numbers), cores, spans, held, pts)
     for i in range(robots):
         if not len(rec.scan_points(rec.training_scans(i))):
             raise ScenarioError(f"robots.count: robot {i}'s stretch (scans {spans[i][0]}..{spans[i][1] - 1}) gives "

@@ -507,6 +507,11 @@ class MappingScenario:
         """The LaserScan fields of the robots' sensor: the log's, or the simulated LiDAR's."""
         return self.recording.fields if self.recording is not None else ScanFields.of(self.lidar)
 
+    @property
+    def scan_beams(self) -> int:
+        """Beams of a scan of the robots' sensor: the log's, or the simulated LiDAR's."""
+        return int(self.recording.ranges.shape[1]) if self.recording is not None else self.lidar.beams
+
     def stream_sizes(self) -> list[int]:
         """Training points of each robot's stream (a scenario with a ``source``)."""
         if self.recording is None:

@@ -33,6 +33,10 @@ def mapping_world(args: list[str] | None = None) -> int:
     return _run("mapping.mapping_world_node", args)
 
 
+def player(args: list[str] | None = None) -> int:
+    return _run("player.player_node", args)
+
+
 def recorder(args: list[str] | None = None) -> int:
     return _run("recording.recorder", args)
 

@@ -17,6 +17,7 @@ Examples::
     simulate --agents 50 --graph geometric --noise 2 --steps 500 --algorithm marginal --seed 1
     simulate --scenario ring8 --record runs/ring.mcap
     simulate --mapping scenarios/office_small.yaml --steps 2000   # the mapping robots
+    simulate --mapping scenarios/intel7.yaml --data-dir DIR       # the robots of a recorded log (docs/real_data.md)
 """
 
 from __future__ import annotations
@@ -59,6 +60,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="measurement (and graph) seed (default 0; --mapping: the scenario's data.seed)")
     p.add_argument("--mapping", type=Path, default=None, metavar="FILE",
                    help="run the mapping robots of this mapping scenario (mapping_world and one mapper per robot)")
+    p.add_argument("--data-dir", type=Path, default=None, metavar="DIR",
+                   help="--mapping with a recorded log: the directory its relative source.path is resolved against "
+                        "(default: $DMSMD_DATA_DIR, else the scenario file's directory)")
+    p.add_argument("--play-rate", type=float, default=None, metavar="R",
+                   help="--mapping with a recorded log, --mode async: play the log at R times its own timing "
+                        "(default 1)")
     p.add_argument("--map-rate", type=float, default=1.0,
                    help="--mapping with --record: OccupancyGrid publications per second and robot (default 1)")
     p.add_argument("--mode", choices=("sync", "async"), default="sync", help="agent mode (default sync)")

@@ -4,13 +4,20 @@ The installed copies are in ``$(ros2 pkg prefix --share dmsmd_ros)/scenarios/`` 
 tree without an install, in ``scenarios/`` of the tree).  A path that exists is always that file.
 The mapping example's scenarios (``dmsmd_mapping:`` files, for ``python -m dmsmd_ros.batch --mapping``)
 are installed beside them but are not scenarios of the estimation network: they are not listed, and
-naming one is an error that says so.
+naming one is an error that says so.  :func:`load_mapping` reads a mapping scenario file for a node (the
+mappers, the mapping world, the player), a recorded log's relative path against a data directory.
 """
 
 from __future__ import annotations
 
 import re
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+from .params import ConfigurationError
+
+if TYPE_CHECKING:
+    from ...mapping.scenario import MappingScenario
 
 _MAPPING_TAG = re.compile(rb"^dmsmd_mapping\s*:", re.MULTILINE)
 _HEAD_BYTES = 65536  # where the format tag of a scenario file is looked for
@@ -70,3 +77,21 @@ def resolve(value: str) -> Path:
     names = installed_names()
     where = f"; installed scenarios: {', '.join(names)} (in {installed_dirs()[0]})" if names else ""
     raise ScenarioNotFound(f"file {value!r} does not exist{where}")
+
+
+def load_mapping(path: str, data_dir: str = "") -> MappingScenario:
+    """The mapping scenario of parameter ``scenario`` (a recorded log's relative path against ``data_dir``, when
+    given: :func:`dmsmd_ros.mapping.scenario.load_mapping_scenario`), or a ConfigurationError of one line."""
+    if not path:
+        raise ConfigurationError("parameter scenario is required (a mapping scenario YAML file)")
+    if not Path(path).exists():
+        raise ConfigurationError(f"parameter scenario: file {path!r} does not exist")
+    if data_dir and not Path(data_dir).expanduser().is_dir():
+        raise ConfigurationError(f"parameter data_dir: {data_dir!r} is not a directory")
+    from ...core.scenario import ScenarioError
+    from ...mapping.scenario import load_mapping_scenario
+
+    try:
+        return load_mapping_scenario(path, data_dir or None)
+    except ScenarioError as exc:
+        raise ConfigurationError(f"scenario {path!r}: {exc}") from None

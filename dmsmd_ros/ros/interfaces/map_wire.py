@@ -328,14 +328,18 @@ def decode_scan_points(msg: PointCloud2) -> np.ndarray:
 # occupancy grids and verification points
 
 
-def encode_grid(values: np.ndarray, resolution: float, stamp) -> OccupancyGrid:
-    """``values`` ``(height, width)`` int8 (row 0 at y = 0, x fastest), origin (0, 0) of the map frame."""
+def encode_grid(values: np.ndarray, resolution: float, stamp,
+                origin: tuple[float, float] = (0.0, 0.0)) -> OccupancyGrid:
+    """``values`` ``(height, width)`` int8 (row 0 at the bottom, x fastest); ``origin``: the map-frame
+    position of cell (0, 0)'s lower-left corner (a floor's :attr:`~dmsmd_ros.mapping.floorplan.FloorPlan.origin`:
+    (0, 0) for a generated floor, the corner of the area a recorded log covers, in the log's frame)."""
     msg = OccupancyGrid()
     msg.header.stamp = stamp
     msg.header.frame_id = MAP_FRAME
     msg.info.map_load_time = stamp
     msg.info.resolution = float(resolution)
     msg.info.height, msg.info.width = (int(v) for v in values.shape)
+    msg.info.origin.position.x, msg.info.origin.position.y = float(origin[0]), float(origin[1])
     msg.info.origin.orientation.w = 1.0
     msg.data = array.array("b", np.ascontiguousarray(values, dtype=np.int8).tobytes())
     return msg

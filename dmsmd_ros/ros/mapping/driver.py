@@ -1,10 +1,12 @@
-"""``simulate --mapping FILE``: the mapping world and every mapper node in one process.
+"""``simulate --mapping FILE``: the mapping world (or a recorded log's player) and every mapper node in one process.
 
 The driver of ``simulate --mapping`` (:mod:`..simulate`) for the mapping robots: one rclpy context, the
-:class:`~.mapping_world_node.MappingWorldNode` and one :class:`~.mapper_node.MapperNode` per
-robot, spun by one executor from the main thread, a progress bar, and a summary table — L1 of
-every robot's map on its verification points, bytes per robot per step, steps/s — beside the
-same numbers of the batch simulator on the same stream (:func:`dmsmd_ros.mapping.stream.streamed_data`).
+:class:`~.mapping_world_node.MappingWorldNode` (for a scenario with a ``source``, a recorded log: the
+:class:`~dmsmd_ros.ros.player.player_node.PlayerNode`, in sync mode or, with ``--mode async``, timed at
+``--play-rate``) and one :class:`~.mapper_node.MapperNode` per robot, spun by one executor from the main
+thread, a progress bar, and a summary table — L1 of every robot's map on its verification points, bytes
+per robot per step, steps/s — beside the same numbers of the batch simulator on the same stream
+(:func:`dmsmd_ros.mapping.stream.streamed_data`).
 """
 
 from __future__ import annotations
@@ -28,11 +30,13 @@ from ...core.diagonal import DiagGaussian
 from ...mapping import algorithms as map_algorithms
 from ...mapping import engine
 from ...mapping.data import MappingData
+from ...mapping.playback import RecordedMappingSource
 from ...mapping.scenario import MappingScenario
 from ...mapping.stream import streamed_data
 from ..conventions import stop
 from ..network.driver_loop import DRIVER_WATCHDOG_RATE, DriverLoop, Stalled, driver_timeout
 from ..network.ticker import Ticker
+from ..player.player_node import PlayerNode
 from ..recording.tap import PublisherTap
 from .mapper_node import ALGORITHM, MapperNode
 from .mapping_world_node import MappingWorldNode
@@ -89,9 +93,16 @@ def run_mapping(
         created = time.monotonic()
         ticker = Ticker()
         tap = PublisherTap() if getattr(recorder_factory, "use_tap", False) else None
-        world = MappingWorldNode(scenario=scenario, namespace=namespace, context=context, ticker=ticker, tap=tap,
-                                 parameter_overrides=[Parameter("seed", value=seed), Parameter("mode", value=mode),
-            *[Parameter(k, value=v) for k, v in (world_parameters or {}).items()]])
+        extra = [Parameter(k, value=v) for k, v in (world_parameters or {}).items()]
+        if scenario.recording is not None:  # a recorded log: the player serves its robots' scans
+            world: Any = PlayerNode(source=RecordedMappingSource(scenario), namespace=namespace, context=context,
+                                    ticker=ticker, tap=tap, parameter_overrides=[
+                                        Parameter("mode", value="sync" if mode == "sync" else "timed"),
+                                        Parameter("exit_when_done", value=False), *extra])
+        else:
+            world = MappingWorldNode(scenario=scenario, namespace=namespace, context=context, ticker=ticker, tap=tap,
+                                     parameter_overrides=[Parameter("seed", value=seed), Parameter("mode", value=mode),
+                                                          *extra])
         nodes.append(world)
         params = {"steps": steps, "mode": mode, "exit_when_done": False,
                   "timeout": driver_timeout(n), "map_rate": 0.0, **(mapper_parameters or {})}
@@ -176,11 +187,11 @@ def main_mapping(ns: Any, ros_args: list[str]) -> int:
     from ...mapping.scenario import load_mapping_scenario
 
     try:
-        sc = load_mapping_scenario(ns.mapping)
+        sc = load_mapping_scenario(ns.mapping, ns.data_dir)
     except ScenarioError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    steps = ns.steps if ns.steps_given else sc.estimation.steps
+    steps = ns.steps if ns.steps_given else sc.default_steps()
     recorder_factory = None
     if ns.record is not None:
         from ..recording.driver_recording import recorder_factory_for
@@ -195,12 +206,16 @@ def main_mapping(ns: Any, ros_args: list[str]) -> int:
     world_params: dict[str, Any] = {}
     if ns.rate is not None:
         mapper_params["rate"] = ns.rate
-        world_params["rate"] = ns.rate
+        if sc.recording is None:
+            world_params["rate"] = ns.rate
+    if sc.recording is not None and ns.play_rate is not None:
+        world_params["rate"] = ns.play_rate
     if recorder_factory is not None:
         mapper_params["map_rate"] = ns.map_rate
     seed = sc.data.seed if ns.seed_given is False else ns.seed
+    data = f"the log {sc.source.resolved}" if sc.source is not None else f"data seed {seed}"
     print(f"{sc.name}: {sc.n_robots} robots, {len(sc.layout.edges)} sharing edges, {ALGORITHM} DGVI, {ns.mode}, "
-          f"{steps} steps of B = {sc.estimation.batch_size} points, data seed {seed}", flush=True)
+          f"{steps} steps of B = {sc.estimation.batch_size} points, {data}", flush=True)
     try:
         res = run_mapping(sc, steps, seed, mode=ns.mode, namespace=ns.namespace, mapper_parameters=mapper_params,
                           world_parameters=world_params, progress=not ns.no_progress, stall_timeout=ns.stall_timeout,

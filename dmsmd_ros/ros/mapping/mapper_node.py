@@ -29,7 +29,6 @@ import time
 from collections import Counter, defaultdict, deque
 from collections.abc import Callable
 from functools import partial
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -41,16 +40,15 @@ from sensor_msgs.msg import LaserScan
 
 from ...core.algorithms.base import StepInputError
 from ...core.diagonal import DiagonalError
-from ...core.scenario import ScenarioError
 from ...mapping import algorithms as map_algorithms
 from ...mapping.algorithms import MapMessage, RobotContext
 from ...mapping.algorithms import marginal as marginal_alg
 from ...mapping.lidar import LabelledPoints, ScanError
 from ...mapping.metrics import GridModel, grid_centers
-from ...mapping.scenario import MappingScenario, load_mapping_scenario
-from ...mapping.stream import ScanFields
+from ...mapping.scenario import MappingScenario
 from ..conventions.params import BOOL, DBL, INT, STR, ConfigurationError, ParameterTable, declare_all
 from ..conventions.params import describe as _desc
+from ..conventions.scenario_files import load_mapping
 from ..interfaces import map_wire, qos, topics, wire
 from ..network.graph import subscriber_matched
 from ..network.modes import MODES, watchdog_period
@@ -62,10 +60,13 @@ from ..recording.tap import PublisherTap, listened, tapped
 MAPPER_PARAMETERS: ParameterTable = {
     "robot_id": (-1, _desc("this robot's id, 0..n-1 (required)", INT)),
     "scenario": ("", _desc("mapping scenario YAML file (required): features, holdings, sensor, options", STR)),
+    "data_dir": ("", _desc("directory a recorded scenario's relative source.path is resolved against (default: "
+                           "$DMSMD_DATA_DIR, else the scenario file's directory)", STR)),
     "mode": ("sync", _desc("sync (rounds keyed by step) | async (timer at rate)", STR)),
     "rate": (20.0, _desc("async: steps per second; sync: watchdog rate (or every timeout / 40, at least 20 ms, "
                          "if that is sooner)", DBL, float_range=(0.01, 10000.0))),
-    "steps": (0, _desc("stop after this many steps (0: run until shut down)", INT, int_range=(0, 2**31 - 1))),
+    "steps": (0, _desc("stop after this many steps (0: run until shut down; -1: the scenario's, estimation.steps or "
+                       "its passes over a recorded log)", INT, int_range=(-1, 2**31 - 1))),
     "timeout": (2.0, _desc("sync: seconds to wait for a neighbour's marginal before stepping without it", DBL,
                            float_range=(0.0, 3600.0))),
     "silence_after": (3, _desc("sync: consecutive timeouts after which a neighbour is not waited for", INT,
@@ -165,8 +166,10 @@ class MapperNode(Node):
                          start_parameter_services=not lightweight, enable_rosout=not lightweight)
         self.lightweight = lightweight
         self.params = p = declare_all(self, MAPPER_PARAMETERS)
-        self.scenario = sc = scenario if scenario is not None else load_mapping(p["scenario"])
+        self.scenario = sc = scenario if scenario is not None else load_mapping(p["scenario"], p["data_dir"])
         _validate(p, sc)
+        if int(p["steps"]) < 0:
+            p["steps"] = sc.default_steps()
         self.robot_id = i = int(p["robot_id"])
         ctxs = contexts if contexts is not None else map_algorithms.contexts(sc, ALGORITHM)
         self.ctx = ctx = ctxs[i]
@@ -185,8 +188,8 @@ class MapperNode(Node):
         self.first_step_at: float | None = None
         self.step_times: list[float] = []
         self.batch = ctx.batch_size
-        self.sensor = ScanFields.of(sc.lidar)
-        self.beams = sc.lidar.beams
+        self.sensor = sc.scan_fields
+        self.beams = sc.scan_beams
         growth = map_wire.InformationBound.of(ctx, float(sc.n_robots), sc.features.gamma1)
         self._expect = {j: map_wire.MapExpect(j, i, ctx.shared[j], growth) for j in ctx.neighbors}
         self._max_bytes = {j: e.max_bytes for j, e in self._expect.items()}
@@ -529,7 +532,7 @@ class MapperNode(Node):
             return
         values = self.map_values()
         self._pub_map.publish(map_wire.encode_grid(values, float(self.params["map_resolution"]),
-                                                   self.get_clock().now().to_msg()))
+                                                   self.get_clock().now().to_msg(), self.scenario.layout.floor.origin))
         self.maps_published += 1
 
     def _publish_map_tick(self) -> None:
@@ -575,17 +578,6 @@ class MapperNode(Node):
         level = 1 if (self.silent or self.rejected) else 0
         self._pub_status.publish(wire.encode_status(f"dmsmd/mapper_{self.robot_id}", self.get_clock().now().to_msg(),
                                                     self.status_values(), level, f"step {self.state.step}"))
-
-
-def load_mapping(path: str) -> MappingScenario:
-    if not path:
-        raise ConfigurationError("parameter scenario is required (a mapping scenario YAML file)")
-    if not Path(path).exists():
-        raise ConfigurationError(f"parameter scenario: file {path!r} does not exist")
-    try:
-        return load_mapping_scenario(path)
-    except ScenarioError as exc:
-        raise ConfigurationError(f"scenario {path!r}: {exc}") from None
 
 
 def _validate(p: dict[str, Any], sc: MappingScenario) -> None:

@@ -33,15 +33,15 @@ from sensor_msgs.msg import LaserScan, PointCloud2
 
 from ...mapping.metrics import floor_plan_values, grid_centers
 from ...mapping.scenario import MappingScenario
-from ...mapping.stream import RobotScans, ScanFields, robot_scans, stream_points, verification_points, yaw_to_quaternion
+from ...mapping.stream import RobotScans, robot_scans, stream_points, verification_points, yaw_to_quaternion
 from ..conventions.params import BOOL, DBL, INT, STR, ConfigurationError, ParameterTable, declare_all
 from ..conventions.params import describe as _desc
+from ..conventions.scenario_files import load_mapping
 from ..interfaces import map_wire, qos, topics, wire
-from ..network.graph import subscriber_matched
 from ..network.modes import MODES
+from ..network.serving import ServeAhead, consumer_matched, read_status
 from ..network.ticker import Ticker, periodic
 from ..recording.tap import PublisherTap, listened, tapped
-from .mapper_node import load_mapping
 
 MAPPING_WORLD_PARAMETERS: ParameterTable = {
     "scenario": ("", _desc("mapping scenario YAML file (required)", STR)),
@@ -83,12 +83,15 @@ class MappingWorldNode(Node):
         if p["mode"] not in MODES:
             raise ConfigurationError(f"parameter mode {p['mode']!r} is unknown; choose sync or async")
         self.scenario = sc = scenario if scenario is not None else load_mapping(p["scenario"])
+        if sc.recording is not None:
+            raise ConfigurationError(f"scenario {sc.name!r} is a recorded log, not a floor to drive on: play it with "
+                                     "the player executable (docs/real_data.md)")
         self.ns = self.get_namespace()  # the topics are relative names under it
         rel = topics.RELATIVE
         self.seed = sc.data.seed if int(p["seed"]) < 0 else int(p["seed"])
         n = sc.n_robots
         self.scans = scans if scans is not None else [robot_scans(sc, self.seed, i) for i in range(n)]
-        self.fields = ScanFields.of(sc.lidar)
+        self.fields = sc.scan_fields
         self.period_ns = round(float(p["scan_period"]) * 1e9)
         self.base_ns = time.time_ns()
         self.laps = int(p["laps"])
@@ -102,8 +105,7 @@ class MappingWorldNode(Node):
                                    tap) for i in range(n)] if p["publish_scan_points"] else []
         self._pub_status = tapped(self.create_publisher(wire.DiagnosticArray, topics.world_status(rel),
                                                         qos.heartbeat_profile()), tap)
-        self._sent = [0] * n  # next scan sequence number to publish to each robot
-        self._reported: list[tuple[int, int, float]] = [(-1, -1, 0.0)] * n  # (step, scans, since)
+        self.server = ServeAhead(n, self.lookahead, float(p["resend_after"]))
         self._matched: set[int] = set()
         self.published = 0
         if p["publish_truth"]:
@@ -128,7 +130,7 @@ class MappingWorldNode(Node):
         self._pub_floor = tapped(self.create_publisher(OccupancyGrid, topics.floor_plan(rel),
                                                        qos.latched_profile()), tap)
         self._pub_floor.publish(map_wire.encode_grid(floor_plan_values(sc.layout.floor, xs, ys, resolution),
-                                                     resolution, stamp))
+                                                     resolution, stamp, sc.layout.floor.origin))
         self._pub_verification = []
         for i, scans in enumerate(self.scans):
             pub = tapped(self.create_publisher(wire.Float64MultiArray, topics.robot_verification(rel, i),
@@ -163,8 +165,7 @@ class MappingWorldNode(Node):
     def _ready(self, robot: int) -> bool:
         if robot in self._matched:
             return True
-        if all(subscriber_matched(self, pub, f"mapper_{robot}")
-               for pub in (self._pub_scan[robot], self._pub_pose[robot])):
+        if consumer_matched(self, [self._pub_scan[robot], self._pub_pose[robot]], f"mapper_{robot}"):
             self._matched.add(robot)
             return True
         return False
@@ -176,30 +177,16 @@ class MappingWorldNode(Node):
             self.get_logger().error(f"status of robot {robot} not handled: {type(exc).__name__}: {exc}", once=True)
 
     def _serve(self, robot: int, msg: wire.DiagnosticArray) -> None:
-        try:
-            values = wire.decode_status(msg)
-            step, used = int(values["step"]), int(values["scans"])
-            begun = int(values.get("scans_used", used))
-            waiting = values.get("waiting_for", "")
-        except (wire.WireError, KeyError, ValueError):
+        st = read_status(msg)
+        if st is None:
             self.get_logger().warning(f"unreadable status from robot {robot}", once=True)
             return
-        if step < 0 or used < 0 or not self._ready(robot):
+        if st.step < 0 or st.scans < 0 or not self._ready(robot):
             return
-        now = time.monotonic()
-        last_step, last_used, since = self._reported[robot]
-        if (step, used) != (last_step, last_used):
-            self._reported[robot] = (step, used, now)
-        if used < last_used or used > self._sent[robot]:
-            self._sent[robot] = used  # the mapper restarted, or the world did: serve from where it is
-            self._reported[robot] = (step, used, now)
-        elif waiting == "points" and (step, used) == (last_step, last_used) and now - since >= float(
-                self.params["resend_after"]):
-            self._reported[robot] = (step, used, now)
-            self._sent[robot] = used  # lost scans: send them again (the mapper drops what it has)
-        top = begun + self.lookahead
-        while self._sent[robot] < top and self.publish_scan(robot, self._sent[robot]):
-            self._sent[robot] += 1
+        top = self.server.target(robot, st, time.monotonic())
+        sent = self.server.sent
+        while sent[robot] < top and self.publish_scan(robot, sent[robot]):
+            sent[robot] += 1
 
     def _tick(self) -> None:
         s = self._next
@@ -211,7 +198,7 @@ class MappingWorldNode(Node):
         self._pub_status.publish(wire.encode_status(
             "dmsmd/mapping_world", self.get_clock().now().to_msg(),
             {"published": self.published, "robots": self.scenario.n_robots, "seed": self.seed,
-             "mode": self.params["mode"], "scans_sent": ",".join(str(s) for s in self._sent)}))
+             "mode": self.params["mode"], "scans_sent": ",".join(str(s) for s in self.server.sent)}))
 
 
 def main(args: list[str] | None = None) -> int:
