@@ -1,8 +1,9 @@
-"""A test-side listener of the mapping robots: status, latest map and latest marginal bytes, over DDS."""
+"""A test-side listener of the mapping robots: status, latest map (and its origin) and marginal bytes, over DDS."""
 
 from __future__ import annotations
 
 import time
+from collections import defaultdict
 from functools import partial
 
 import numpy as np
@@ -15,13 +16,18 @@ from dmsmd_ros.ros.interfaces import map_wire, qos, topics, wire
 
 
 class MapListener:
-    def __init__(self, scenario: MappingScenario, ns: str, name: str = "test_map_listener") -> None:
+    def __init__(self, scenario: MappingScenario, ns: str, name: str = "test_map_listener",
+                 keep_all: bool = False) -> None:
+        """``keep_all``: keep every marginal (``all_marginals``), not only the latest."""
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.node = rclpy.create_node(name, context=self.context)
         self.status: dict[int, dict[str, str]] = {}
         self.maps: dict[int, np.ndarray] = {}
+        self.origins: dict[int, tuple[float, float]] = {}
         self.marginals: dict[tuple[int, int], bytes] = {}
+        self.keep_all = keep_all
+        self.all_marginals: dict[tuple[int, int], list[bytes]] = defaultdict(list)
         lay = scenario.layout
         for i in range(scenario.n_robots):
             self.node.create_subscription(wire.DiagnosticArray, topics.robot_status(ns, i),
@@ -39,9 +45,12 @@ class MapListener:
 
     def _on_map(self, i: int, msg) -> None:
         self.maps[i] = map_wire.decode_grid(msg)
+        self.origins[i] = (msg.info.origin.position.x, msg.info.origin.position.y)
 
     def _on_marginal(self, key: tuple[int, int], raw: bytes) -> None:
         self.marginals[key] = raw
+        if self.keep_all:
+            self.all_marginals[key].append(raw)
 
     def all_matched(self) -> bool:
         """Every subscription has matched a publisher (every robot is up and seen)."""

@@ -1,5 +1,6 @@
 """The report of a mapping recording (``simulate --mapping ... --record``, or the ``recorder`` of mappers):
-every robot's map over time and at the end beside the true floor plan, and L1 curves — from the file alone.
+every robot's map over time and at the end beside the true floor plan (a recorded log, which has none: beside
+the held-out points of every robot), each with the robot's recorded path on it, and L1 curves — from the file alone.
 
 A recording is a mapping one when its ``dmsmd`` metadata says ``kind: mapping`` (or it holds
 ``<ns>/robot_<i>/map`` topics).  Read without ROS: the OccupancyGrids with
@@ -77,6 +78,7 @@ class MapRecording:
     floor: Grid | None = None
     status: dict[int, dict[str, str]] = field(default_factory=dict)
     marginal_bytes: dict[int, int] = field(default_factory=lambda: defaultdict(int))
+    paths: dict[int, list[tuple[float, float]]] = field(default_factory=lambda: defaultdict(list))  # recorded poses
     undecodable: int = 0
 
 
@@ -170,6 +172,10 @@ def _message(rec: MapRecording, role: topics.TopicRole, log_ns: int, data: bytes
             _, st = cdr_read.diagnostic_array(data)
             if st:
                 rec.status[role.agent] = dict(st[0].values)  # type: ignore[index]
+        elif role.role == "pose":
+            _, position, _ = cdr_read.pose_stamped(data)
+            if np.all(np.isfinite(position[:2])):
+                rec.paths[role.agent].append((float(position[0]), float(position[1])))  # type: ignore[index]
         elif role.role == "map_marginal":
             rec.marginal_bytes[role.agent] += len(data)  # type: ignore[index]
     except (CdrReadError, WireError, ValueError):
@@ -197,17 +203,39 @@ def _plt():
     return plt
 
 
-def _show(ax, grid: Grid, title: str) -> None:
-    v = grid.values.astype(float)
-    img = np.where(v < 0, np.nan, 1.0 - v / 100.0)  # free white, occupied black, unknown grey
-    h, w = v.shape
-    x0, y0 = grid.origin
+def _path(ax, rec: MapRecording, robot: int) -> None:
+    """The robot's recorded poses over its map (in the map frame, as the grid is drawn)."""
+    xy = np.asarray(rec.paths.get(robot, ()), dtype=float).reshape(-1, 2)
+    if len(xy):
+        ax.plot(xy[:, 0], xy[:, 1], ls="", marker=".", ms=1.5, color="tab:red", alpha=0.8)  # laps: no line back
+
+
+def _show_points(ax, points: LabelledPoints, title: str) -> None:
+    """Labelled points (a recorded log's held-out scans: what the data show, with no floor plan to compare)."""
+    free, hit = points.label == 0, points.label == 1
     ax.set_facecolor("#b0b0b0")
-    ax.imshow(img, origin="lower", cmap="gray", vmin=0, vmax=1, interpolation="nearest",
-              extent=(x0, x0 + w * grid.resolution, y0, y0 + h * grid.resolution))
+    ax.scatter(points.xy[free, 0], points.xy[free, 1], s=0.5, color="white", linewidths=0)
+    ax.scatter(points.xy[hit, 0], points.xy[hit, 1], s=0.5, color="black", linewidths=0)
+    ax.set_aspect("equal")
     ax.set_title(title, fontsize=8)
     ax.set_xticks([])
     ax.set_yticks([])
+
+
+def _show(ax, grid: Grid, title: str) -> None:
+    v = grid.values.astype(float)
+    img = np.where(v < 0, np.nan, 1.0 - v / 100.0)  # free white, occupied black, unknown grey
+    ax.set_facecolor("#b0b0b0")
+    ax.imshow(img, origin="lower", cmap="gray", vmin=0, vmax=1, interpolation="nearest", extent=_extent(grid))
+    ax.set_title(title, fontsize=8)
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def _extent(grid: Grid) -> tuple[float, float, float, float]:
+    h, w = grid.values.shape
+    x0, y0 = grid.origin
+    return x0, x0 + w * grid.resolution, y0, y0 + h * grid.resolution
 
 
 def figures(rec: MapRecording, out: Path, title: str) -> list[Path]:
@@ -215,17 +243,28 @@ def figures(rec: MapRecording, out: Path, title: str) -> list[Path]:
     robots = sorted(rec.maps)
     t0 = min(g.log_ns for r in robots for g in rec.maps[r])
     written = []
-    # at the end, beside the truth
-    cols = len(robots) + (rec.floor is not None)
+    # at the end, beside the truth (a recorded log has none: beside the held-out points of every robot)
+    held_out = (LabelledPoints.concatenate([rec.verification[r] for r in sorted(rec.verification)])
+                if rec.floor is None and rec.verification else None)
+    cols = len(robots) + (rec.floor is not None or held_out is not None)
     fig, axes = plt.subplots(1, cols, figsize=(3.2 * cols, 2.8), squeeze=False)
     k = 0
     if rec.floor is not None:
         _show(axes[0, 0], rec.floor, "true floor plan")
         k = 1
+    elif held_out is not None:
+        _show_points(axes[0, 0], held_out, "held-out scans (every robot)")
+        k = 1
     for r in robots:
         g = rec.maps[r][-1]
         _show(axes[0, k], g, f"robot {r} at {(g.log_ns - t0) / 1e9:.1f} s")
+        _path(axes[0, k], rec, r)
         k += 1
+    if k > len(robots):  # every panel over the same area of the map frame
+        x0, x1, y0, y1 = _extent(rec.maps[robots[0]][-1])
+        for ax in axes[0, :k]:
+            ax.set_xlim(x0, x1)
+            ax.set_ylim(y0, y1)
     fig.suptitle(f"{title}: final maps (grey: unknown)", fontsize=10)
     fig.tight_layout()
     written.append(_save(plt, fig, out / "maps_final.png"))

@@ -126,6 +126,14 @@ def pose_with_covariance_stamped(buf: bytes) -> PoseWithCovariance:
     return PoseWithCovariance(h, pose[:3].copy(), pose[3:].copy(), cov.copy())
 
 
+def pose_stamped(buf: bytes) -> tuple[Header, np.ndarray, np.ndarray]:
+    """``(header, position (3,), orientation (4,) x, y, z, w)`` of a ``geometry_msgs/PoseStamped``."""
+    r = Reader(buf)
+    h = _header(r)
+    pose = r.f64(7)
+    return h, pose[:3].copy(), pose[3:].copy()
+
+
 def pose_array(buf: bytes) -> tuple[Header, np.ndarray]:
     """``(header, positions (k, 3))`` of a ``geometry_msgs/PoseArray`` (orientations dropped)."""
     r = Reader(buf)

@@ -212,6 +212,8 @@ class MapperNode(Node):
         self.queue = PointQueue(int(p["max_queued_points"]))
         self.scans = 0  # scans turned into points
         self._last_scan_stamp = -1
+        self._converted: set[int] = set()  # stamps of the scans turned into points (the latest 1000)
+        self._converted_order: deque[int] = deque()
         self._poses: dict[int, map_wire.Pose2D] = {}
         self._pending: dict[int, tuple[float, map_wire.Scan]] = {}  # stamp -> (received, scan)
         self._inbox: dict[int, dict[int, MapMessage]] = defaultdict(dict)
@@ -270,7 +272,10 @@ class MapperNode(Node):
             except wire.WireError as exc:
                 self.reject(exc.reason, "scan", exc.detail)
                 return
-            if scan.stamp <= self._last_scan_stamp or scan.stamp in self._pending:
+            if scan.stamp in self._pending or scan.stamp in self._converted:
+                self.counters["scans_resent"] += 1  # a copy of a scan it has: the world's (or player's) resend
+                return
+            if scan.stamp <= self._last_scan_stamp:
                 self.reject("scan_stale", "scan", f"stamp {scan.stamp} ns is not after the last scan's")
                 return
             self._pending[scan.stamp] = (time.monotonic(), scan)
@@ -305,6 +310,10 @@ class MapperNode(Node):
                 continue
             del self._pending[stamp]
             self._last_scan_stamp = stamp
+            self._converted.add(stamp)
+            self._converted_order.append(stamp)
+            if len(self._converted_order) > 1000:  # bounded: the stamps of the latest 1000 scans
+                self._converted.discard(self._converted_order.popleft())
             try:
                 pts = scan.points(self.sensor, pose)
             except ScanError as exc:
@@ -494,11 +503,15 @@ class MapperNode(Node):
         steps = int(self.params["steps"])
         if steps and state.step >= steps:
             self.finished = True
-            self._publish_status(force=True)
             # an executable publishes its final map in any case (latched, for a subscriber that matches
             # during the exit linger); in the driver only when someone listens (the recording's tap): the
-            # map of every robot costs a grid featurization, which the driver's run would wait for
-            self.publish_map(always=not self.lightweight)
+            # map of every robot costs a grid featurization, which the driver's run would wait for.  The map
+            # goes out before the status that says finished: a recorder that stops once every robot has
+            # finished has it (a featurization can take longer than the recorder's wait after that status)
+            try:
+                self.publish_map(always=not self.lightweight)
+            finally:
+                self._publish_status(force=True)
             if self.on_finish is not None:
                 self.on_finish()
         elif state.step % int(self.params["status_every"]) == 0:

@@ -139,6 +139,7 @@ class PlayerNode(Node):
         self.done = False
         self._created = time.monotonic()
         self.started_at: float | None = None  # timed: when the play began (monotonic)
+        self.started_ns = 0  # ... and on the system clock (ns; in the heartbeat)
         for i in range(n):
             self.create_subscription(wire.DiagnosticArray, topics.robot_status(rel, i),
                                      lambda msg, i=i: self._on_status(i, msg), qos.report_profile())
@@ -228,7 +229,9 @@ class PlayerNode(Node):
                     return
                 if not ready:
                     self.get_logger().warning("not every consumer is listening yet; playing anyway")
-                self.started_at = now
+                self.started_at = now = time.monotonic()  # both clocks read together
+                self.started_ns = time.time_ns()
+                self._heartbeat()
             elapsed = (now - self.started_at) * self.rate
             for i in range(self.source.robots):
                 times = self._times[i]
@@ -253,7 +256,7 @@ class PlayerNode(Node):
             "dmsmd/player", self.get_clock().now().to_msg(),
             {"player": self.source.name, "published": self.published, "robots": self.source.robots,
              "mode": self.mode, "rate": self.rate, "frames_sent": ",".join(str(s) for s in self.sent),
-             "consumers_finished": len(self.finished)}))
+             "consumers_finished": len(self.finished), "base_ns": self.base_ns, "started_ns": self.started_ns}))
 
     def end_summary(self) -> str:
         return (f"player {self.source.name}: {self.published} frames published to {self.source.robots} robots "

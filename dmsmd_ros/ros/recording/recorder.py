@@ -63,7 +63,7 @@ from ...core.scenario import Scenario, ScenarioError, dump_scenario, load_scenar
 from ...mapping.scenario import MappingScenario, dump_mapping_scenario, load_mapping_scenario
 from ..conventions.params import BOOL, DBL, INT, STR, ParameterTable, ReplacedParameterError, declare_all
 from ..conventions.params import describe as _desc
-from ..conventions.scenario_files import ScenarioNotFound, resolve
+from ..conventions.scenario_files import ScenarioNotFound, is_mapping_scenario, resolve
 from ..interfaces import cdr_read, topics
 from . import bag_metadata, markers, schemas
 from .mcap_file import COMPRESSIONS, FileStats, McapFile, RecordingError, describe_os_error
@@ -78,6 +78,8 @@ RECORDER_PARAMETERS: ParameterTable = {
                          "default dmsmd_<UTC time>.mcap in the current directory", STR)),
     "scenario": ("", _desc("scenario of the run (an installed one's name or a YAML file), stored in the recording "
                            "(the report needs it for the centralized reference)", STR)),
+    "data_dir": ("", _desc("a recorded mapping scenario: the directory its relative source.path is resolved against "
+                           "(default: $DMSMD_DATA_DIR, else the scenario file's directory)", STR)),
     "compression": ("zstd", _desc("chunk compression: zstd | lz4 | none", STR)),
     "chunk_size": (1 << 20, _desc("uncompressed bytes per chunk", INT, int_range=(4096, 2**31 - 1))),
     "flush_interval": (1.0, _desc("close the chunk in progress at least this often (s): what a SIGKILL can lose",
@@ -151,8 +153,9 @@ def _count(sc: Scenario | MappingScenario) -> int:
     return sc.n_robots if isinstance(sc, MappingScenario) else sc.n
 
 
-def load_any_scenario(path: str) -> Scenario | MappingScenario:
-    """A localization scenario, or a mapping scenario (a file with the key ``dmsmd_mapping``)."""
+def load_any_scenario(path: str, data_dir: str = "") -> Scenario | MappingScenario:
+    """A localization scenario, or a mapping scenario (a file with the key ``dmsmd_mapping``; a recorded log's
+    relative ``source.path`` against ``data_dir`` when given)."""
     from ...core import yamlio
 
     try:
@@ -160,8 +163,16 @@ def load_any_scenario(path: str) -> Scenario | MappingScenario:
     except yamlio.YamlError as exc:
         raise ScenarioError(str(exc)) from None
     if isinstance(data, dict) and "dmsmd_mapping" in data:
-        return load_mapping_scenario(path)
+        if data_dir and not Path(data_dir).expanduser().is_dir():
+            raise ScenarioError(f"parameter data_dir: {data_dir!r} is not a directory")
+        return load_mapping_scenario(path, data_dir or None)
     return load_scenario(path)
+
+
+def _scenario_file(value: str) -> Path:
+    """The file parameter ``scenario`` names: a mapping scenario file as it is, else :func:`resolve`."""
+    path = Path(value).expanduser()
+    return path if path.is_file() and is_mapping_scenario(path) else resolve(value)
 
 
 def _never_called(_: bytes) -> None:  # the reader node is not spun: messages are taken by _drain
@@ -211,7 +222,7 @@ class RecorderNode(Node):
             raise RecorderError(f"parameter compression {p['compression']!r}: use one of {', '.join(COMPRESSIONS)}")
         if scenario is None and p["scenario"]:
             try:
-                scenario = load_any_scenario(str(resolve(p["scenario"])))
+                scenario = load_any_scenario(str(_scenario_file(p["scenario"])), p["data_dir"])
             except (ScenarioError, ScenarioNotFound) as exc:
                 raise RecorderError(f"parameter scenario: {exc}") from None
         self.scenario = scenario
@@ -514,7 +525,7 @@ class RecorderNode(Node):
         if sc is None:
             return 0
         if isinstance(sc, MappingScenario):
-            names = [topics.floor_plan(self.ns)]
+            names = [topics.floor_plan(self.ns)] if sc.recording is None else []  # a log has no true floor plan
             for i in range(sc.n_robots):
                 names += [topics.robot_scan(self.ns, i), topics.robot_pose(self.ns, i), topics.robot_status(self.ns, i),
                           topics.robot_verification(self.ns, i)]
