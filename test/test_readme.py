@@ -74,6 +74,8 @@ class Within:
 RECORDER = "ros2 run dmsmd_ros recorder --ros-args -p output:=runs/ring.mcap -p scenario:=ring8 \\"
 NETWORK = "for i in $(seq 0 7); do"
 NONLINEAR = "python -m dmsmd_ros.batch --scenario scenarios/uwb20.yaml --steps 500 --seed 1"
+INTEL_RECORDER = ("ros2 run dmsmd_ros recorder --ros-args -p output:=runs/intel_mp.mcap "
+                  "-p scenario:=test/data/intel_excerpt.yaml -p exit_when_done:=true &")
 SOURCE_SCENARIOS = f"cp -r {shlex.quote(str(REPO / 'scenarios'))} scenarios"  # paths as from the source tree
 SOURCE_TEST_DATA = f"mkdir -p test && cp -r {shlex.quote(str(REPO / 'test' / 'data'))} test/data"
 
@@ -108,6 +110,11 @@ BLOCKS: dict[str, Run | Skip | Within] = {
              "command on the committed excerpt, test_mapping_recorded.py runs it on hostile copies"),
     "python -m dmsmd_ros.batch --mapping test/data/intel_excerpt.yaml --out results/intel_excerpt.npz": Run(
         before=SOURCE_TEST_DATA, check="test -s results/intel_excerpt.npz"),
+    "ros2 run dmsmd_ros simulate --mapping test/data/intel_excerpt.yaml --record runs/intel_excerpt.mcap   # 894 steps":
+        Run(before=SOURCE_TEST_DATA, timeout=900.0,
+            check="test -s runs/intel_excerpt_report/maps_final.png\ntest -s runs/intel_excerpt_report/map_l1.png"),
+    INTEL_RECORDER: Run(before=SOURCE_TEST_DATA, timeout=900.0,
+                        check="test -s runs/intel_mp_report/maps_final.png"),
     "export ROS_DOMAIN_ID=17": Skip(
         "moves to another DDS domain with subnet-wide discovery, and its agent waits for a network spread over "
         "several hosts: test_ros_hosts.py runs that case (two network namespaces)"),
@@ -200,5 +207,8 @@ def test_readme_block_runs(first, shell_env, tmp_path):
         assert (tmp_path / "runs" / "ring_report" / "summary.md").exists()
     if first == NONLINEAR:  # both runs, each with its ratio to the batch MAP
         assert len(re.findall(r"^ *marginal +\d", text, flags=re.M)) == 2 and text.count("error/MAP error") == 2, text
+    if first == INTEL_RECORDER:  # every mapper finished, the player and the recorder with them
+        assert "player intel_excerpt: " in text and "7 of 7 consumers finished" in text, text[-4000:]
+        assert re.search(r"recorded \d+ messages on \d+ topics to runs/intel_mp.mcap: complete", text), text[-4000:]
     if first.startswith("export AMENT_PREFIX_PATH"):  # the wheels' packages are found
         assert text.strip().splitlines()[-1] == shell_env["VIRTUAL_ENV"], text

@@ -297,3 +297,31 @@ def test_player_help_lists_every_parameter():
     assert out.returncode == 0, out.stderr
     assert out.stdout.startswith("usage: ros2 run dmsmd_ros player")
     assert all(f"  {name} " in out.stdout for name in PLAYER_PARAMETERS)
+
+
+def test_simulate_maps_the_excerpt_in_one_process_equal_to_the_batch_and_records_it(tmp_path):
+    """The one-process executable on the recorded log (found through --data-dir): its table's ROS - batch
+    column is at most 1e-9 for every robot, nothing rejected or timed out, the recording complete."""
+    scenario_file = excerpt_b200_file(tmp_path)
+    sc = excerpt_b200()
+    env = sourced_env()
+    out = tmp_path / "sim.mcap"
+    run = subprocess.run([executable("simulate", env), "--mapping", str(scenario_file), "--data-dir", str(DATA),
+                          "--steps", "20", "--timeout", "30", "--no-progress", "--record", str(out),
+                          "--namespace", unique_namespace("simplay")],
+                         env=env, capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "20 steps of B = 200 points, the log " in run.stdout and "recording: recorded" in run.stdout
+    rows = [line.split() for line in run.stdout.splitlines() if line.split()[:1] in ([str(i)] for i in range(7))]
+    assert len(rows) == sc.n_robots, run.stdout
+    for row in rows:
+        assert float(row[3]) <= 1e-9 and row[5:] == ["0", "0"], row  # max |ROS - batch|, rejected, timeouts
+    assert report_mapping.read_mapping(out).complete
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "nan", "4000"])
+def test_simulate_refuses_a_timeout_out_of_range(value):
+    env = sourced_env()
+    out = subprocess.run([executable("simulate", env), "--mapping", str(EXCERPT), "--timeout", value], env=env,
+                         capture_output=True, text=True, timeout=120, cwd="/")
+    assert out.returncode == 2 and out.stderr.strip() == "error: --timeout must be more than 0 and at most 3600 s"

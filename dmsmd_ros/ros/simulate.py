@@ -70,6 +70,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="--mapping with --record: OccupancyGrid publications per second and robot (default 1)")
     p.add_argument("--mode", choices=("sync", "async"), default="sync", help="agent mode (default sync)")
     p.add_argument("--rate", type=float, default=None, help="async: agent and world steps per second")
+    p.add_argument("--timeout", type=float, default=None, metavar="S",
+                   help="sync: seconds an agent (robot) waits for a neighbour's message before stepping without it "
+                        "(default 2, 50 ms per agent above 40); a machine loaded by other work needs more for the "
+                        "run to equal the batch run")
     p.add_argument("--namespace", default="/dmsmd",
                    help="the nodes' namespace, under which their topics are (default %(default)s)")
     p.add_argument("--record", type=Path, nargs="?", const=DEFAULT_RECORDING, default=None, metavar="FILE.mcap",
@@ -94,6 +98,9 @@ def main(args: list[str] | None = None) -> int:
     ns.seed = 0 if ns.seed is None else ns.seed
     if ns.steps < 1:
         print("error: --steps must be at least 1", file=sys.stderr)
+        return 2
+    if ns.timeout is not None and not 0 < ns.timeout <= 3600:
+        print("error: --timeout must be more than 0 and at most 3600 s", file=sys.stderr)
         return 2
     if ns.mapping is not None:
         from .mapping.driver import main_mapping

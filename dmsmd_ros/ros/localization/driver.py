@@ -242,6 +242,8 @@ def main_localization(ns: Any, ros_args: list[str]) -> int:
     agent_params: dict[str, Any] = {}
     if ns.rate is not None:
         agent_params["rate"] = ns.rate
+    if ns.timeout is not None:
+        agent_params["timeout"] = ns.timeout
     options = f", {scenario.pooling.label()}" if ns.algorithm in ("full", "marginal") else ""
     print(f"{scenario.name}: {scenario.n} agents, {len(scenario.edges)} edges, {ns.algorithm}{options}, {ns.mode}, "
           f"{ns.steps} steps, seed {ns.seed}", flush=True)

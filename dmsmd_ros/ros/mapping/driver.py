@@ -206,6 +206,8 @@ def main_mapping(ns: Any, ros_args: list[str]) -> int:
     world_params: dict[str, Any] = {}
     if ns.rate is not None:
         mapper_params["rate"] = ns.rate
+    if ns.timeout is not None:
+        mapper_params["timeout"] = ns.timeout
         if sc.recording is None:
             world_params["rate"] = ns.rate
     if sc.recording is not None and ns.play_rate is not None:
