@@ -15,7 +15,7 @@ from dmsmd_ros.core.diagonal import DiagGaussian
 from dmsmd_ros.mapping import engine
 from dmsmd_ros.mapping.algorithms import MapMessage
 from dmsmd_ros.mapping.scenario import load_mapping_scenario
-from dmsmd_ros.mapping.stream import ScanFields, robot_scans, streamed_data, yaw_to_quaternion
+from dmsmd_ros.mapping.stream import robot_scans, streamed_data, yaw_to_quaternion
 from dmsmd_ros.ros.interfaces import cdr, map_wire, topics
 from dmsmd_ros.ros.mapping.driver import run_mapping
 
@@ -110,9 +110,10 @@ def marginal_cases(sender: int, receiver: int, shared: np.ndarray) -> list[tuple
     ]
 
 
-def scan_cases(sc) -> list[tuple[str, dict]]:
-    beams = sc.lidar.beams
-    base = robot_scans(sc, sc.data.seed, 1).ranges[0].astype(float)
+def scan_cases(sc, base: np.ndarray | None = None) -> list[tuple[str, dict]]:
+    """``base``: the ranges of a valid scan (default: the generated floor's first scan of robot 0)."""
+    base = robot_scans(sc, sc.data.seed, 1).ranges[0].astype(float) if base is None else base
+    beams = len(base)
 
     def with_(k, v):
         r = base.copy()
@@ -165,7 +166,7 @@ class Fuzzer:
                                                   topics.map_marginal(self.ns, self.sender, self.target), depth),
                 "scan": node.create_publisher(LaserScan, topics.robot_scan(self.ns, self.target), depth),
                 "pose": node.create_publisher(PoseStamped, topics.robot_pose(self.ns, self.target), depth)}
-        fields = ScanFields.of(scenario.lidar)
+        fields = scenario.scan_fields  # a recorded log's: its own
 
         def tick() -> None:
             if self.sent or any(p.get_subscription_count() < 1 for p in pubs.values()):

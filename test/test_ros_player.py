@@ -325,3 +325,31 @@ def test_simulate_refuses_a_timeout_out_of_range(value):
     out = subprocess.run([executable("simulate", env), "--mapping", str(EXCERPT), "--timeout", value], env=env,
                          capture_output=True, text=True, timeout=120, cwd="/")
     assert out.returncode == 2 and out.stderr.strip() == "error: --timeout must be more than 0 and at most 3600 s"
+
+
+def test_fuzzed_inputs_of_a_mapper_of_the_log_leave_every_belief_bit_identical_and_are_counted():
+    """The generated floor's hostile marginals, poses and scans (built on one of the log's scans: its beam
+    count and fields) sent to one mapper while the player plays the excerpt: each is rejected with its
+    reason and counted, and every robot's belief at every step is the batch run's, bit for bit."""
+    from test_ros_mapping import Fuzzer, marginal_cases, pose_cases, scan_cases
+
+    sc = excerpt_b200()
+    steps, target = 20, 3
+    sender = sc.layout.neighbors[target][0]
+    base = RecordedMappingSource(sc).frame(target, 0)[1].ranges.astype(float)
+    m_cases = marginal_cases(sender, target, sc.layout.shared(target, sender))
+    s_cases, p_cases = scan_cases(sc, base), pose_cases()
+    cases = ([("marginal", raw) for _, raw in m_cases] + [("scan", c) for _, c in s_cases]
+             + [("pose", c) for _, c in p_cases])
+    ns = unique_namespace("playfuzz")
+    fuzzer = Fuzzer(ns, target, sender, cases)
+    res = run_mapping(sc, steps, collect_history=True, namespace=ns, extra_nodes=[fuzzer],
+                      mapper_parameters={"timeout": 30.0})
+    assert fuzzer.sent and res.steps == steps and res.timeouts == 0
+    expected: dict[str, int] = {}
+    for reason, _ in m_cases + s_cases + p_cases:
+        expected[reason] = expected.get(reason, 0) + 1
+    got = {k.split(".", 1)[1]: int(v) for k, v in res.status[target].items() if k.startswith("rejected.")}
+    assert got == expected
+    assert all(int(res.status[i]["rejected_total"]) == 0 for i in range(sc.n_robots) if i != target)
+    assert_history_equal(res.history, batch_snapshots(sc, steps), 0.0)
