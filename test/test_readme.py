@@ -115,6 +115,10 @@ BLOCKS: dict[str, Run | Skip | Within] = {
             check="test -s runs/intel_excerpt_report/maps_final.png\ntest -s runs/intel_excerpt_report/map_l1.png"),
     INTEL_RECORDER: Run(before=SOURCE_TEST_DATA, timeout=900.0,
                         check="test -s runs/intel_mp_report/maps_final.png"),
+    "ros2 run dmsmd_ros simulate --mapping scenarios/intel7.yaml --data-dir DIR --timeout 60 --map-rate 0.1 "
+    "--record runs/intel7.mcap": Skip(
+        "needs the Intel Research Lab log, which is not part of the package, and takes 25 minutes; the blocks "
+        "before run the same executables on the committed excerpt"),
     "export ROS_DOMAIN_ID=17": Skip(
         "moves to another DDS domain with subnet-wide discovery, and its agent waits for a network spread over "
         "several hosts: test_ros_hosts.py runs that case (two network namespaces)"),
