@@ -63,7 +63,7 @@ from ...core.scenario import Scenario, ScenarioError, dump_scenario, load_scenar
 from ...mapping.scenario import MappingScenario, dump_mapping_scenario, load_mapping_scenario
 from ..conventions.params import BOOL, DBL, INT, STR, ParameterTable, ReplacedParameterError, declare_all
 from ..conventions.params import describe as _desc
-from ..conventions.scenario_files import ScenarioNotFound, is_mapping_scenario, resolve
+from ..conventions.scenario_files import ScenarioNotFound, resolve
 from ..interfaces import cdr_read, topics
 from . import bag_metadata, markers, schemas
 from .mcap_file import COMPRESSIONS, FileStats, McapFile, RecordingError, describe_os_error
@@ -76,8 +76,9 @@ RECORDING_FORMAT = "1"
 RECORDER_PARAMETERS: ParameterTable = {
     "output": ("", _desc("MCAP file (name ends in .mcap) or rosbag2 bag directory (any other name); "
                          "default dmsmd_<UTC time>.mcap in the current directory", STR)),
-    "scenario": ("", _desc("scenario of the run (an installed one's name or a YAML file), stored in the recording "
-                           "(the report needs it for the centralized reference)", STR)),
+    "scenario": ("", _desc("scenario of the run (an installed one's name or a YAML file; of the estimation network "
+                           "or of the mapping robots), stored in the recording (the report needs it for the "
+                           "centralized reference)", STR)),
     "data_dir": ("", _desc("a recorded mapping scenario: the directory its relative source.path is resolved against "
                            "(default: $DMSMD_DATA_DIR, else the scenario file's directory)", STR)),
     "compression": ("zstd", _desc("chunk compression: zstd | lz4 | none", STR)),
@@ -169,12 +170,6 @@ def load_any_scenario(path: str, data_dir: str = "") -> Scenario | MappingScenar
     return load_scenario(path)
 
 
-def _scenario_file(value: str) -> Path:
-    """The file parameter ``scenario`` names: a mapping scenario file as it is, else :func:`resolve`."""
-    path = Path(value).expanduser()
-    return path if path.is_file() and is_mapping_scenario(path) else resolve(value)
-
-
 def _never_called(_: bytes) -> None:  # the reader node is not spun: messages are taken by _drain
     pass
 
@@ -222,7 +217,7 @@ class RecorderNode(Node):
             raise RecorderError(f"parameter compression {p['compression']!r}: use one of {', '.join(COMPRESSIONS)}")
         if scenario is None and p["scenario"]:
             try:
-                scenario = load_any_scenario(str(_scenario_file(p["scenario"])), p["data_dir"])
+                scenario = load_any_scenario(str(resolve(p["scenario"], mapping=True)), p["data_dir"])
             except (ScenarioError, ScenarioNotFound) as exc:
                 raise RecorderError(f"parameter scenario: {exc}") from None
         self.scenario = scenario
@@ -300,7 +295,8 @@ class RecorderNode(Node):
         mapping = isinstance(sc, MappingScenario)
         info = {
             "format": RECORDING_FORMAT,
-            "kind": "mapping" if mapping else "localization",
+            # without a scenario the recorder cannot know yet: the report tells by the topics
+            "kind": ("mapping" if mapping else "localization") if sc is not None else "",
             "namespace": self.ns,
             "source": self.source,
             "dmsmd_ros_version": __version__,
