@@ -28,6 +28,7 @@ COLUMNS = [
     ("algorithm", "algorithm", "s"),
     ("final_error", "error[T]", ".4f"),
     ("final_gap", "gap to central", ".2e"),
+    ("final_gap_exact", "gap to exact", ".2e"),
     ("consensus_gap_mean", "consensus gap", ".2e"),
     ("mean_nees", "NEES", ".2f"),
     ("error_ratio_to_map", "error/MAP error", ".2f"),
@@ -95,7 +96,13 @@ def _main(argv: list[str] | None) -> int:
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    summary = summarize(result, central).as_dict()
+    exact = None
+    if scenario.linear:  # the exact posterior (alpha_t = 1): the centralized run is the SMD iterate otherwise
+        from .core.algorithms.centralized import exact_posterior
+        from .core.gaussian import mean
+
+        exact = mean(exact_posterior(scenario, result.measurements))
+    summary = summarize(result, central, exact).as_dict()
     if not scenario.linear:
         from .core.map_estimate import batch_map
 

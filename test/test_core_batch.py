@@ -10,7 +10,29 @@ import pytest
 from dmsmd_ros import batch
 from dmsmd_ros.core import metrics
 from dmsmd_ros.core.results import ResultsFileError, load_results
-from dmsmd_ros.core.scenario import make_scenario, save_scenario
+from dmsmd_ros.core.scenario import Prior, make_scenario, save_scenario
+from dmsmd_ros.core.step_size import StepSize
+
+
+def _posterior_from_file(data, step_sizes) -> np.ndarray:
+    """The posterior means ``(n, d)`` from the file's arrays alone: prior + sum_t alpha_t sum_e H^T R^-1 H."""
+    n, d = data["positions"].shape
+    info = np.kron(np.diag(data["prior_information"]), np.eye(d))
+    eta = info @ data["prior_mean"].ravel()
+    for t, alpha in enumerate(step_sizes):
+        for e, (i, j) in enumerate(data["directed_edges"]):
+            w = np.linalg.inv(data["noise_cov"][e])
+            for (p, sp), (q, sq) in [((i, -1), (i, -1)), ((i, -1), (j, 1)), ((j, 1), (i, -1)), ((j, 1), (j, 1))]:
+                info[p * d : p * d + d, q * d : q * d + d] += alpha * sp * sq * w
+            eta[i * d : i * d + d] -= alpha * w @ data["measurements"][t, e]
+            eta[j * d : j * d + d] += alpha * w @ data["measurements"][t, e]
+    return np.linalg.solve(info, eta).reshape(n, d)
+
+
+def _own_means(data) -> np.ndarray:
+    n = data["positions"].shape[0]
+    return np.stack([data[f"estimator_{i}_means"][-1][list(data[f"estimator_{i}_var_ids"]).index(i)]
+                     for i in range(n)])
 
 
 def test_command_writes_a_results_file_that_recomputes_the_posterior(tmp_path, capsys):
@@ -19,31 +41,58 @@ def test_command_writes_a_results_file_that_recomputes_the_posterior(tmp_path, c
                      "--algorithm", "marginal", "--seed", "7", "--out", str(out)])
     assert rc == 0
     text = capsys.readouterr().out
-    assert "error[T]" in text and "gap to central" in text
+    assert "error[T]" in text and "gap to central" in text and "gap to exact" in text
     data = load_results(out)
     manifest = json.loads(str(data["manifest"]))
-    for key in ("measurements", "noise_cov", "weights", "positions", "step_sizes", "estimator_K_info"):
+    for key in ("measurements", "noise_cov", "weights", "positions", "step_sizes", "estimator_K_info", "prior_mean",
+                "prior_information"):
         assert key in manifest
-    # exact posterior from the file alone: prior + sum_t alpha_t sum_e H^T R^-1 H
+    assert "agent K" in manifest["estimator_K_var_ids"]
     n, d = data["positions"].shape
     lam0, lam_a = data["prior"]
-    info = np.eye(n * d) * lam0
-    eta = np.zeros(n * d)
-    for a in data["anchors"]:
-        info[a * d : a * d + d, a * d : a * d + d] = lam_a * np.eye(d)
-        eta[a * d : a * d + d] = lam_a * data["positions"][a]
-    for t, alpha in enumerate(data["step_sizes"]):
-        for e, (i, j) in enumerate(data["directed_edges"]):
-            w = np.linalg.inv(data["noise_cov"][e])
-            for (p, sp), (q, sq) in [((i, -1), (i, -1)), ((i, -1), (j, 1)), ((j, 1), (i, -1)), ((j, 1), (j, 1))]:
-                info[p * d : p * d + d, q * d : q * d + d] += alpha * sp * sq * w
-            eta[i * d : i * d + d] -= alpha * w @ data["measurements"][t, e]
-            eta[j * d : j * d + d] += alpha * w @ data["measurements"][t, e]
-    exact = np.linalg.solve(info, eta).reshape(n, d)
-    own = np.stack([data[f"estimator_{i}_means"][-1][list(data[f"estimator_{i}_var_ids"]).index(i)] for i in range(n)])
+    anchors = list(data["anchors"])
+    np.testing.assert_array_equal(data["prior_information"], [lam_a if i in anchors else lam0 for i in range(n)])
+    np.testing.assert_allclose(data["prior_mean"][anchors], data["positions"][anchors])
+    exact = _posterior_from_file(data, data["step_sizes"])
+    own = _own_means(data)
     summary = json.loads(str(data["summary_json"]))
     assert summary["final_gap"] == pytest.approx(np.linalg.norm(own - exact, axis=1).mean(), rel=1e-6)
+    assert summary["final_gap_exact"] == pytest.approx(summary["final_gap"], rel=1e-6)  # alpha_t = 1
     assert data["estimator_3_info"].shape[0] == 41
+    # the summary's NEES leaves the anchor out (its covariance is its prior's)
+    nees = []
+    for i in range(n):
+        if i in anchors:
+            continue
+        k = list(data[f"estimator_{i}_var_ids"]).index(i) * d
+        cov = np.linalg.inv(data[f"estimator_{i}_info"][-1])[k : k + d, k : k + d]
+        e = own[i] - data["positions"][i]
+        nees.append(e @ np.linalg.solve(cov, e))
+    assert summary["mean_nees"] == pytest.approx(np.mean(nees), rel=1e-6)
+
+
+def test_results_file_with_a_prior_mean_and_a_step_size_schedule(tmp_path, capsys):
+    """A centroid prior mean is in the file (the posterior recomputed from it); with alpha_t != 1 the
+    centralized run is the SMD iterate, and the summary gives the gap to the exact posterior too."""
+    sc = make_scenario("ring", 8, noise=2.0, anchors=(0, 3), prior=Prior(mean="centroid"),
+                       step_size=StepSize("robbins_monro", a=1.0, t0=1.0, kappa=0.75))
+    path = tmp_path / "ring.yaml"
+    save_scenario(sc, path)
+    out = tmp_path / "run.npz"
+    assert batch.main(["--scenario", str(path), "--steps", "30", "--algorithm", "marginal", "--likelihood-scale",
+                       "n", "--split-prior", "--seed", "3", "--out", str(out)]) == 0
+    capsys.readouterr()
+    data = load_results(out)
+    free = [i for i in range(8) if i not in (0, 3)]
+    np.testing.assert_allclose(data["prior_mean"][free], np.broadcast_to(sc.positions[[0, 3]].mean(axis=0), (6, 2)))
+    assert not np.allclose(data["step_sizes"], 1.0)
+    own = _own_means(data)
+    smd = _posterior_from_file(data, data["step_sizes"])
+    exact = _posterior_from_file(data, np.ones(30))
+    summary = json.loads(str(data["summary_json"]))
+    assert summary["final_gap"] == pytest.approx(np.linalg.norm(own - smd, axis=1).mean(), rel=1e-6)
+    assert summary["final_gap_exact"] == pytest.approx(np.linalg.norm(own - exact, axis=1).mean(), rel=1e-6)
+    assert summary["final_gap_exact"] > 2 * summary["final_gap"]
 
 
 def test_command_with_scenario_file_and_errors(tmp_path, capsys):

@@ -131,6 +131,7 @@ class Summary:
     final_error: float
     mean_error: float
     final_gap: float
+    final_gap_exact: float
     consensus_gap_mean: float
     consensus_gap_info: float
     mean_nees: float
@@ -143,18 +144,29 @@ class Summary:
         return dict(self.__dict__)
 
 
-def summarize(result: SimulationResult, central: SimulationResult | None = None) -> Summary:
-    """Final figures of a run; ``central`` (same scenario and measurements) gives the gap."""
+def summarize(result: SimulationResult, central: SimulationResult | None = None,
+              exact_means: np.ndarray | None = None) -> Summary:
+    """Final figures of a run.
+
+    ``central`` (same scenario and measurements) gives ``final_gap``, the gap to the centralized run
+    at T: with a step-size schedule other than ``alpha_t = 1`` that is the centralized SMD iterate, not
+    the exact posterior.  ``exact_means`` ``(n, d)``, the exact posterior's means at T (linear models:
+    :func:`dmsmd_ros.core.algorithms.centralized.exact_posterior`), gives ``final_gap_exact``.  The NEES
+    is averaged over the non-anchor agents (an anchor's covariance is its prior's).
+    """
     mu, cov = own_estimates(result)
-    truth = result.scenario.positions
+    sc = result.scenario
+    truth = sc.positions
     err = error(mu, truth)
     if central is not None:
         cmu, _ = own_estimates(central)
         g = float(gap(mu, cmu)[-1])
     else:
         g = float("nan")
+    g_exact = float(gap(mu[-1:], exact_means[None])[0]) if exact_means is not None else float("nan")
     cg = consensus_gap(result) if result.trace.means is not None else None
-    ne = float(np.mean(nees(mu[-1:], cov[-1:], truth))) if cov is not None else float("nan")
+    free = [i for i in range(sc.n) if i not in sc.anchors]
+    ne = float(np.mean(nees(mu[-1:], cov[-1:], truth)[0, free])) if cov is not None and free else float("nan")
     sent = result.floats_sent.mean() if result.floats_sent.size else 0.0
     rate = result.scenario.n * result.steps / result.wall_time if result.wall_time > 0 else float("nan")
     return Summary(
@@ -163,6 +175,7 @@ def summarize(result: SimulationResult, central: SimulationResult | None = None)
         final_error=float(err[-1]),
         mean_error=float(err[1:].mean()) if result.steps else float(err[0]),
         final_gap=g,
+        final_gap_exact=g_exact,
         consensus_gap_mean=float(cg.mean[-1]) if cg is not None else float("nan"),
         consensus_gap_info=float(cg.info[-1]) if cg is not None else float("nan"),
         mean_nees=ne,

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from .algorithms import centralized
 from .scenario import dump_scenario
 from .simulation import SimulationResult
 
@@ -37,6 +38,10 @@ def _manifest(result: SimulationResult) -> dict[str, str]:
         "weights": "(K, 3) the non-zero entries of the doubly-stochastic pooling weights A: row i, column j, A_ij",
         "anchors": "(a,) anchor agent ids (their known position is their true position)",
         "prior": "[lambda0, anchor_information]: weak information on every position, strong on anchors",
+        "prior_mean": "(n, d) the prior's mean of every position as run (the weak prior's, resolved from "
+                      "prior.mean; an anchor's: its known position)",
+        "prior_information": "(n,) the prior's information of every position as run (times I_d): lambda0, a "
+                             "resolved initialization's per-variable value, anchor_information for an anchor",
         "directed_edges": "(E, 2) (observer i, target j) of each measurement column",
         "noise_cov": "(E, M, M) measurement noise covariance R_ij per directed edge (its model's m x m block)",
         "models": "(E,) measurement model of each directed edge (relative, range, bearing, range_bearing)",
@@ -48,7 +53,8 @@ def _manifest(result: SimulationResult) -> dict[str, str]:
     }
     tr = result.trace
     if tr.means is not None:
-        m["estimator_K_var_ids"] = "variables held by estimator K (agent K; 0 = the centralized oracle)"
+        m["estimator_K_var_ids"] = ("variables held by estimator K: agent K in a distributed run; the one estimator "
+                                    "0 of a centralized run is the centralized oracle")
         m["estimator_K_means"] = "(T+1, len(var_ids), d) mean after each step (index 0: the prior)"
         m["estimator_K_info"] = "(T+1, D, D) information matrix after each step, D = d * len(var_ids)"
     if tr.own_means is not None:
@@ -61,6 +67,9 @@ def save_results(result: SimulationResult, path: str | Path, summary: dict[str, 
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     sc = result.scenario
+    joint = centralized.prior(sc)  # the prior the exact posterior starts from: diagonal, d x d blocks
+    prior_information = np.diag(joint.info)[:: sc.d].copy()
+    prior_mean = (joint.eta / np.diag(joint.info)).reshape(sc.n, sc.d)
     arrays: dict[str, Any] = {
         "format": np.array(FORMAT),
         "manifest": np.array(json.dumps(_manifest(result), indent=1)),
@@ -75,6 +84,8 @@ def save_results(result: SimulationResult, path: str | Path, summary: dict[str, 
         "weights": _triplets(sc.weights),
         "anchors": np.asarray(sc.anchors, dtype=np.int64),
         "prior": np.array([sc.prior.information, sc.prior.anchor_information]),
+        "prior_mean": prior_mean,
+        "prior_information": prior_information,
         "directed_edges": sc.directed_edges,
         "noise_cov": sc.noise_cov,
         "models": np.array(sc.models, dtype=str),

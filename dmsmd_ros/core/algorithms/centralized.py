@@ -3,7 +3,10 @@
 One Gaussian over all positions; every agent's measurements of step t are
 applied with step ``alpha_t``.  With ``alpha = 1`` and relative positions this is the
 exact posterior ``p(x | z_0..z_{t-1})``, which :func:`posterior` also gives in one linear
-solve.  With nonlinear models (ranges, bearings) every step is one GVI update of the joint
+solve.  With another step-size schedule it is the centralized SMD iterate (each step's
+measurements weighed by ``alpha_t``), not the exact posterior; :func:`exact_posterior` is the
+exact one whatever the schedule (the reference every accuracy figure is measured against).
+With nonlinear models (ranges, bearings) every step is one GVI update of the joint
 Gaussian with all the step's measurements (:func:`dmsmd_ros.core.gvi.pair_update`): the
 centralized GVI reference of the distributed algorithms.
 """
@@ -18,6 +21,7 @@ from ..gaussian import InfoGaussian
 from ..gvi import pair_update
 from ..measurements import stacked_pair_information
 from ..scenario import Scenario
+from ..step_size import StepSize
 from .base import AgentContext, prior_over
 
 
@@ -87,6 +91,12 @@ def posterior(scenario: Scenario, z: np.ndarray) -> InfoGaussian:
         info += di
         eta += de
     return InfoGaussian(p.var_ids, info, eta, p.d)
+
+
+def exact_posterior(scenario: Scenario, z: np.ndarray) -> InfoGaussian:
+    """The exact posterior ``p(x | z)``: :func:`posterior` with ``alpha_t = 1`` whatever the
+    scenario's step sizes (relative positions only)."""
+    return posterior(scenario.with_step_size(StepSize()), z)
 
 
 name = "centralized"
