@@ -1,75 +1,84 @@
-"""The causal reference: the best estimate any algorithm can have with k exchanges per step.
+"""The causal floor: the causal reference's mean and covariance for every agent and step.
 
-With k message exchanges per measurement step, information travels at most k hops per step.
-Agent i's estimate of data count t (measurements of steps ``0..t-1``, read after the step's
-exchanges as the pooled reading is) can depend on agent m's measurement of step s only when
-``ceil(dist(i, m) / k) <= t - s`` (agent i's own: ``s <= t - 1``), and on the anchor's known
-position only when ``dist(i, anchor) <= k (t + 1)``.  The centralized posterior given exactly
-that information — one linear solve per agent and step — is what an algorithm with unlimited
-message sizes and perfect fusion would report.  Its mean minimizes the expected squared distance
-to the centralized posterior mean among all estimates built from that information (the tower
-property: ``E[mu_c | F_i] = E[x | F_i]``), so its gap and its error are the floor of every
-algorithm with that communication: no pooling option, weight or message format goes below it.
-
-Relative-position measurements only (the closed-form posterior).
+:mod:`dmsmd_ros.core.causal` defines what k exchanges per step can have brought to an agent and
+why the centralized posterior of exactly that is the floor of every algorithm with that
+communication.  This module evaluates it on measurement streams: per agent one set of gains
+``G(t) = Lambda_i(t)^-1 E_i`` (:meth:`~dmsmd_ros.core.causal.CausalReference.trajectory`, shared by
+all streams), then per stream the information vector the agent can know at every data count and
+its product with the gains.  Relative positions only.
 """
 
 from __future__ import annotations
 
-import networkx as nx
 import numpy as np
 
-from ..core.algorithms import centralized
-from ..core.measurements import stacked_pair_information
+from ..core.causal import CausalReference
 from ..core.scenario import Scenario
 
 
-def causal_means(scenario: Scenario, z: np.ndarray, rounds: int = 1) -> np.ndarray:
-    """``(T+1, n, d)``: each agent's causal-reference mean of its own position at data count t."""
-    if not scenario.linear:
-        raise ValueError("the causal reference needs relative positions (a closed-form posterior)")
-    n, d, steps = scenario.n, scenario.d, z.shape[0]
-    big = n * d
-    g = nx.Graph()
-    g.add_nodes_from(range(n))
-    g.add_edges_from(scenario.edges)
-    dist = dict(nx.all_pairs_shortest_path_length(g))
-    e = scenario.directed_edges
-    idx = np.concatenate([e[:, :1] * d + np.arange(d), e[:, 1:] * d + np.arange(d)], axis=1)
-    j_e, _ = stacked_pair_information(scenario.noise_information, np.zeros((len(e), d)))
-    per_agent_info = np.zeros((n, big, big))  # one step of agent m's measurements
-    for k in range(len(e)):
-        per_agent_info[e[k, 0]][np.ix_(idx[k], idx[k])] += j_e[k]
-    # cumulative information vectors of agent m's measurements: cum[m, s] = sum of steps < s
-    cum = np.zeros((n, steps + 1, big))
-    for t in range(steps):
-        _, h_e = stacked_pair_information(scenario.noise_information, z[t])
-        step_eta = np.zeros((n, big))
-        np.add.at(step_eta, (e[:, 0, None], idx), h_e)
-        cum[:, t + 1] = cum[:, t] + step_eta
-    joint = centralized.prior(scenario)  # the anchors' strong priors, once they have arrived
-    weak_info = np.full(big, scenario.prior.information)
-    weak_eta = np.tile(scenario.prior.information * scenario.prior.mean_point(scenario.anchor_positions), n)
-    out = np.zeros((steps + 1, n, d))
-    alphas = np.array([scenario.alpha(t) for t in range(steps)])
-    if not np.all(alphas == 1.0):
-        raise ValueError("the causal reference assumes alpha_t = 1")
+def causal_floor(scenario: Scenario, z: np.ndarray, rounds: int = 1,
+                 reading: str = "pooled") -> tuple[np.ndarray, np.ndarray]:
+    """Each agent's causal-reference mean ``(S, T+1, n, d)`` and covariance ``(T+1, n, d, d)`` of its
+    own position at data counts ``0..T``, for ``S`` measurement streams ``z`` ``(S, T, E, d)`` of the
+    same scenario."""
+    ref = CausalReference(scenario, rounds, reading)
+    streams, steps = z.shape[0], z.shape[1]
+    n, d = scenario.n, scenario.d
+    cum, support = _observer_vectors(scenario, z)
+    means = np.zeros((streams, steps + 1, n, d))
+    covs = np.zeros((steps + 1, n, d, d))
     for i in range(n):
-        hops = np.array([int(np.ceil(dist[i][m] / rounds)) for m in range(n)])
-        for t in range(steps + 1):
-            info = np.diag(weak_info)
-            eta = weak_eta.copy()
-            for a in scenario.anchors:
-                if dist[i][a] <= rounds * (t + 1):
-                    sl = slice(a * d, a * d + d)
-                    info[sl, sl] = joint.info[sl, sl]
-                    eta[sl] = joint.eta[sl]
-            counts = np.clip(t - np.maximum(hops, 1) + 1, 0, t)
-            counts[i] = t
-            info += np.tensordot(counts.astype(float), per_agent_info, axes=1)
-            eta += cum[np.arange(n), counts].sum(axis=0)
-            out[t, i] = np.linalg.solve(info, eta)[i * d: i * d + d]
-    return out
+        covs[:, i], gains = ref.trajectory(i, steps)
+        prior_eta = np.empty((steps + 1, n * d))
+        for t in sorted({0, *[_arrival(ref, i, a, steps) for a in scenario.anchors]}):
+            prior_eta[t:] = ref.prior(i, t)[1]
+        mu = np.einsum("txd,tx->td", gains, prior_eta)[None].repeat(streams, axis=0)
+        for m, o in enumerate(ref.offsets(i)):
+            o = int(o)
+            if o >= steps + 1:
+                continue
+            sup = support[m]
+            # observer m's first t - o steps are known at count t
+            mu[:, o:] += np.einsum("txd,stx->std", gains[o:, sup], cum[m][:, : steps + 1 - o])
+        means[:, :, i] = mu
+    return means, covs
 
 
-__all__ = ["causal_means"]
+def causal_means(scenario: Scenario, z: np.ndarray, rounds: int = 1) -> np.ndarray:
+    """``(T+1, n, d)``: each agent's causal-reference mean of its own position at data count t, read as
+    the pooled estimate is, for one measurement stream ``z`` ``(T, E, d)``."""
+    return causal_floor(scenario, z[None], rounds)[0][0]
+
+
+def _arrival(ref: CausalReference, agent: int, anchor: int, steps: int) -> int:
+    for t in range(steps + 1):
+        if anchor in ref.anchor_known(agent, t):
+            return t
+    return steps + 1
+
+
+def _observer_vectors(scenario: Scenario, z: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Per observer m: the scalar coordinates its measurements touch (its own and its targets'
+    positions) and the running sum ``(S, T+1, len)`` of the information vectors ``alpha_t H^T W z``
+    its measurements add there (``[:, c]`` = the sum over steps ``0..c-1``)."""
+    streams, steps = z.shape[0], z.shape[1]
+    d = scenario.d
+    e = scenario.directed_edges
+    alphas = np.array([scenario.alpha(t) for t in range(steps)])
+    wz = np.einsum("eab,steb->stea", scenario.noise_information, z) * alphas[None, :, None, None]  # W z
+    cum, support = [], []
+    for m in range(scenario.n):
+        ks = np.flatnonzero(e[:, 0] == m)
+        targets = e[ks, 1]
+        sup = np.concatenate([m * d + np.arange(d), (targets[:, None] * d + np.arange(d)).ravel()])
+        step = np.zeros((streams, steps, (len(ks) + 1) * d))
+        step[:, :, :d] = -wz[:, :, ks].sum(axis=2)  # H^T W z on (x_m, x_j): (-W z, W z)
+        step[:, :, d:] = wz[:, :, ks].reshape(streams, steps, -1)
+        c = np.zeros((streams, steps + 1, step.shape[2]))
+        np.cumsum(step, axis=1, out=c[:, 1:])
+        cum.append(c)
+        support.append(sup)
+    return cum, support
+
+
+__all__ = ["causal_floor", "causal_means"]

@@ -13,7 +13,7 @@ from typing import Any
 from .algorithms import ALL_NAMES
 from .cubature import RULES
 from .gvi import HESSIANS, GviOptions
-from .pooling import ESTIMATES, PoolingOptions, PoolingOptionsError
+from .pooling import COVARIANCES, ESTIMATES, PoolingOptions, PoolingOptionsError
 from .pooling import from_mapping as pooling_from_mapping
 from .scenario import Prior, Scenario, ScenarioError, load_scenario, make_scenario
 from .step_size import StepSize
@@ -95,6 +95,11 @@ def add_pooling_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--split-prior", action=argparse.BooleanOptionalAction, default=None,
                    help="share every prior among its holders so the network holds it C times (consensus on "
                    "measurements)")
+    g.add_argument("--momentum", default=None, metavar="BETA",
+                   help="heavy-ball pooling: 0 (none), a momentum in [0, 0.99], or auto (from the weights' spectrum)")
+    g.add_argument("--covariance", default=None, choices=COVARIANCES,
+                   help="belief: the belief's covariance; causal: never below the causal reference's (relative "
+                   "positions)")
 
 
 def parse_step_size(spec: str) -> StepSize:
@@ -127,7 +132,7 @@ def _gvi_from_args(args: argparse.Namespace, base: GviOptions) -> GviOptions:
 
 def _pooling_from_args(args: argparse.Namespace, base: PoolingOptions) -> PoolingOptions:
     flags = {"estimate": "--estimate", "likelihood_scale": "--likelihood-scale", "rounds": "--rounds",
-             "split_prior": "--split-prior"}
+             "split_prior": "--split-prior", "momentum": "--momentum", "covariance": "--covariance"}
     out = base
     for key, flag in flags.items():
         value = getattr(args, key, None)

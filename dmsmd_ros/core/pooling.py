@@ -17,6 +17,13 @@ read, how strongly the likelihoods count, how many pooling rounds a measurement 
   the anchor alone, by c): the network then holds every factor of the centralized posterior
   exactly c times, and the marginal consensus manifold's mean is the centralized mean
   (:mod:`dmsmd_ros.core.algorithms.marginal`, "Consensus on measurements").
+* ``momentum`` — heavy-ball pooling (:mod:`dmsmd_ros.core.momentum`): ``0`` (the default: none), a
+  momentum ``beta`` in ``[0, 1)``, or ``auto`` (over-relaxation and momentum chosen from the
+  spectrum of the pooling weights).  Same messages; each agent keeps its last pooling increment.
+* ``covariance`` — how the estimate's covariance is read: ``belief`` (the default: the belief's
+  own) or ``causal`` (relative positions only): never below the covariance of the causal reference,
+  the exact posterior of what ``rounds`` exchanges per step can have brought to the agent
+  (:mod:`dmsmd_ros.core.causal`); the mean is unchanged.
 
 Defaults (:data:`DEFAULT`) are the package's; the paper's algorithm is :data:`PAPER`.
 """
@@ -28,10 +35,13 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 ESTIMATES = ("pooled", "updated")
+COVARIANCES = ("belief", "causal")
 #: largest likelihood scale (a value, or n) and largest number of rounds a scenario may ask for
 MAX_SCALE = 10_000.0
 MAX_ROUNDS = 100
-KEYS = ("estimate", "likelihood_scale", "rounds", "split_prior")
+#: largest heavy-ball momentum (1 would never forget a pooling increment)
+MAX_MOMENTUM = 0.99
+KEYS = ("estimate", "likelihood_scale", "rounds", "split_prior", "momentum", "covariance")
 
 
 class PoolingOptionsError(ValueError):
@@ -44,6 +54,8 @@ class PoolingOptions:
     likelihood_scale: str | float = 1.0
     rounds: int = 1
     split_prior: bool = False
+    momentum: str | float = 0.0
+    covariance: str = "belief"
 
     def __post_init__(self) -> None:
         if self.estimate not in ESTIMATES:
@@ -68,21 +80,34 @@ class PoolingOptions:
             raise PoolingOptionsError(f"rounds must be an integer in 1..{MAX_ROUNDS}, got {r!r}")
         if not isinstance(self.split_prior, bool):
             raise PoolingOptionsError(f"split_prior must be true or false, got {self.split_prior!r}")
+        b = self.momentum
+        if b != "auto":
+            if isinstance(b, bool) or not isinstance(b, (int, float)) or not (
+                    math.isfinite(b) and 0 <= b <= MAX_MOMENTUM):
+                raise PoolingOptionsError(f"momentum must be auto or a number in [0, {MAX_MOMENTUM:g}], got {b!r}")
+            object.__setattr__(self, "momentum", float(b))
+        if self.covariance not in COVARIANCES:
+            raise PoolingOptionsError(f"covariance must be one of {', '.join(COVARIANCES)}, got {self.covariance!r}")
 
     def scale(self, n_agents: int) -> float:
         """The factor c of every likelihood (``n`` resolved to the number of agents)."""
         return float(n_agents) if self.likelihood_scale == "n" else float(self.likelihood_scale)
 
     def to_dict(self) -> dict[str, Any]:
+        """The options as a scenario file's ``estimation`` block."""
         c = self.likelihood_scale
         return {"estimate": self.estimate, "likelihood_scale": c if isinstance(c, str) or c != int(c) else int(c),
-                "rounds": self.rounds, "split_prior": self.split_prior}
+                "rounds": self.rounds, "split_prior": self.split_prior, "momentum": self.momentum,
+                "covariance": self.covariance}
 
     def label(self) -> str:
         """A short name: ``pooled c=n k=2 split`` (the paper: ``updated c=1 k=1``)."""
         c = self.likelihood_scale
         text = f"{self.estimate} c={c if isinstance(c, str) else f'{c:g}'} k={self.rounds}"
-        return text + (" split" if self.split_prior else "")
+        text += " split" if self.split_prior else ""
+        if self.momentum != 0.0:
+            text += f" momentum={self.momentum if isinstance(self.momentum, str) else f'{self.momentum:g}'}"
+        return text + (f" covariance={self.covariance}" if self.covariance != "belief" else "")
 
 
 #: the paper's Algorithms 1-2 as printed
@@ -126,8 +151,14 @@ def _coerce(key: str, value: Any) -> Any:
         raise PoolingOptionsError(f"split_prior must be true or false, got {value!r}")
     if key == "likelihood_scale" and isinstance(value, int) and not isinstance(value, bool):
         return float(value)
+    if key == "momentum" and isinstance(value, str) and value != "auto":
+        try:
+            return float(value)
+        except ValueError:
+            raise PoolingOptionsError(f"momentum must be auto or a number in [0, {MAX_MOMENTUM:g}], "
+                                      f"got {value!r}") from None
     return value
 
 
-__all__ = ["CONSENSUS_ON_MEASUREMENTS", "DEFAULT", "ESTIMATES", "KEYS", "PAPER", "PoolingOptions",
+__all__ = ["CONSENSUS_ON_MEASUREMENTS", "COVARIANCES", "DEFAULT", "ESTIMATES", "KEYS", "PAPER", "PoolingOptions",
            "PoolingOptionsError", "from_mapping"]

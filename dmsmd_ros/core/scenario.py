@@ -249,6 +249,9 @@ class Scenario:
             raise ScenarioError("step_size must be a StepSize")
         if not isinstance(self.pooling, PoolingOptions):
             raise ScenarioError("estimation must be PoolingOptions")
+        if self.pooling.covariance == "causal" and not self.linear:
+            raise ScenarioError("estimation.covariance: causal needs relative-position measurements (the causal "
+                                "reference is a closed-form posterior)")
 
     def _check_anchors(self) -> None:
         """Enough anchors for every model present (range-only 2-D needs 3 non-collinear ones)."""

@@ -26,8 +26,11 @@ DMSMD, one step for all agents at once:
 The options of the pooling algorithms (``scenario.pooling``) are the per-agent ones: ``rounds``
 repeats message generation and pooling (:meth:`MarginalEngine.combine`), ``likelihood_scale``
 multiplies the step size of :meth:`~MarginalEngine.adapt`, ``split_prior`` changes the prior
-(:func:`~dmsmd_ros.core.algorithms.base.pooling_prior`), and :func:`simulate` reads the estimate
-where the per-agent simulator does.
+(:func:`~dmsmd_ros.core.algorithms.base.pooling_prior`), ``momentum`` keeps every agent's last
+pooling increment (:func:`heavy_ball`, the arithmetic of
+:func:`~dmsmd_ros.core.algorithms.base.heavy_ball_round`), and :func:`simulate` reads the estimate
+where the per-agent simulator does, with ``covariance: causal`` as
+:func:`~dmsmd_ros.core.algorithms.base.reading` does.
 """
 
 from __future__ import annotations
@@ -43,7 +46,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .algorithms import AgentContext
-from .algorithms.base import pooling_prior
+from .algorithms.base import pooling_prior, scenario_heavy_ball, scenario_reference
 from .gaussian import InfoGaussian
 from .measurements import stacked_pair_information
 from .scenario import Scenario
@@ -105,6 +108,7 @@ class MarginalEngine:
         self.msg_eta = np.zeros(int(self.msg_eoff[-1]) + 1)
         self.rounds = scenario.pooling.rounds
         self.scale = scenario.pooling.scale(n)
+        self.momentum = MomentumState(scenario, n_info, n_eta)
         self.floats_per_agent = np.zeros(n, dtype=np.int64)
         for (i, _), s in zip(ops, s_sizes, strict=True):
             self.floats_per_agent[i] += self.rounds * (s * s + s)
@@ -255,9 +259,26 @@ class MarginalEngine:
         self.msg_eta[g.write_eta] = m_eta
 
     def merge_and_pool(self) -> None:
-        """Edge merging and geometric pooling: ``v_i = p_i + sum_j A_ij E (M_ji - M_ij) E^T``."""
-        self.ext[: self.n_info] += self.pool_info @ self.msg_info
-        self.ext[self.n_info : self.n_info + self.n_eta] += self.pool_eta @ self.msg_eta
+        """Edge merging and geometric pooling: ``v_i = p_i + sum_j A_ij E (M_ji - M_ij) E^T`` (with
+        momentum: :meth:`MomentumState.apply`)."""
+        d_info, d_eta = self.pool_info @ self.msg_info, self.pool_eta @ self.msg_eta
+        info, eta = self.ext[: self.n_info], self.ext[self.n_info : self.n_info + self.n_eta]
+        if self.momentum.active:
+            self.momentum.apply(info, eta, d_info, d_eta, self._blocks())
+            return
+        info += d_info
+        eta += d_eta
+
+    def _blocks(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, int]]:
+        """Per belief size: the agents, the flat indices of their information matrices, the size."""
+        if not hasattr(self, "_block_index"):
+            by_dim: dict[int, list[int]] = {}
+            for i, di in enumerate(self.dims):
+                by_dim.setdefault(int(di), []).append(i)
+            self._block_index = [(np.array(idx), self.info_off[idx][:, None] + np.arange(di * di)[None, :],
+                                  self.eta_off[idx][:, None] + np.arange(di)[None, :], di)
+                                 for di, idx in by_dim.items()]
+        return self._block_index
 
     def likelihood_update(self, z_step: np.ndarray, alpha: float) -> None:
         """Every agent's likelihood of one step with step size ``alpha`` (the scale not included)."""
@@ -303,6 +324,57 @@ class MarginalEngine:
             for k, i in enumerate(idx):
                 out[i] = mu[k].reshape(-1, self.d)
         return out  # type: ignore[return-value]
+
+
+class MomentumState:
+    """Heavy-ball pooling of flat stacked beliefs (:mod:`.momentum`): every agent's velocity, and the
+    round :func:`~.algorithms.base.heavy_ball_round` computes for one agent — ``V <- beta V + gamma Delta``,
+    the belief ``+ V``, and for an agent whose result is not positive definite the plain round and
+    ``V = 0`` (counted in ``fallbacks``)."""
+
+    def __init__(self, scenario: Scenario, n_info: int, n_eta: int) -> None:
+        self.heavy_ball = scenario_heavy_ball(scenario)
+        self.active = self.heavy_ball.active
+        self.info = np.zeros(n_info if self.active else 0)
+        self.eta = np.zeros(n_eta if self.active else 0)
+        self.fallbacks = 0
+
+    def apply(self, info: np.ndarray, eta: np.ndarray, d_info: np.ndarray, d_eta: np.ndarray,
+              blocks: list[tuple[np.ndarray, np.ndarray, np.ndarray, int]]) -> None:
+        """One round in place: ``info``, ``eta`` (flat) plus the velocity; ``d_*`` the plain increments;
+        ``blocks``: per belief size the agents, the flat indices of their matrices and vectors, the size."""
+        hb = self.heavy_ball
+        self.info *= hb.momentum
+        self.info += hb.relaxation * d_info
+        self.eta *= hb.momentum
+        self.eta += hb.relaxation * d_eta
+        new_info, new_eta = info + self.info, eta + self.eta
+        for _agents, idx, eidx, di in blocks:
+            bad = ~_positive_definite(new_info[idx].reshape(-1, di, di))
+            if bad.any():
+                rows, erows = idx[bad].ravel(), eidx[bad].ravel()
+                new_info[rows] = info[rows] + d_info[rows]
+                new_eta[erows] = eta[erows] + d_eta[erows]
+                self.info[rows] = 0.0
+                self.eta[erows] = 0.0
+                self.fallbacks += int(bad.sum())
+        info[:] = new_info
+        eta[:] = new_eta
+
+
+def _positive_definite(stack: np.ndarray) -> np.ndarray:
+    """``(m,)``: which of the stacked matrices Cholesky accepts."""
+    try:
+        np.linalg.cholesky(stack)
+        return np.ones(len(stack), dtype=bool)
+    except np.linalg.LinAlgError:
+        out = np.ones(len(stack), dtype=bool)
+        for k, m in enumerate(stack):
+            try:
+                np.linalg.cholesky(m)
+            except np.linalg.LinAlgError:
+                out[k] = False
+        return out
 
 
 class PairGviBatch:
@@ -425,6 +497,7 @@ class FullEngine:
         self.eta = np.zeros((n, big_n))
         self.rounds = scenario.pooling.rounds
         self.scale = scenario.pooling.scale(n)
+        self.momentum = MomentumState(scenario, n * big_n * big_n, n * big_n)
         for i in range(n):
             g = pooling_prior(AgentContext.from_scenario(scenario, i), tuple(range(n)), dict.fromkeys(range(n), n))
             self.info[i] = g.info
@@ -448,10 +521,19 @@ class FullEngine:
         return InfoGaussian(self.var_ids[i], self.info[i].copy(), self.eta[i].copy(), self.d)
 
     def combine(self) -> None:
-        """One pooling round: ``v_i = sum_j A_ij p_j`` (the message is the whole ``p_j``)."""
+        """One pooling round: ``v_i = sum_j A_ij p_j`` (the message is the whole ``p_j``; with momentum:
+        :meth:`MomentumState.apply`)."""
         n = self.scenario.n
-        self.info = (self.a @ self.info.reshape(n, -1)).reshape(self.info.shape)
-        self.eta = self.a @ self.eta
+        pooled_info = (self.a @ self.info.reshape(n, -1)).reshape(self.info.shape)
+        pooled_eta = self.a @ self.eta
+        if not self.momentum.active:
+            self.info, self.eta = pooled_info, pooled_eta
+            return
+        big_n = self.info.shape[1]
+        info, eta = self.info.reshape(-1), self.eta.reshape(-1)
+        blocks = [(np.arange(n), np.arange(n)[:, None] * big_n * big_n + np.arange(big_n * big_n)[None, :],
+                   np.arange(n)[:, None] * big_n + np.arange(big_n)[None, :], big_n)]
+        self.momentum.apply(info, eta, pooled_info.reshape(-1) - info, pooled_eta.reshape(-1) - eta, blocks)
 
     def step(self, z_step: np.ndarray, alpha: float) -> None:
         """``rounds`` pooling rounds, then the likelihood: one measurement step."""
@@ -497,10 +579,20 @@ def simulate(
     n = scenario.n
     pooled = scenario.pooling.estimate == "pooled"
     rec = _Recorder(record, eng.var_ids, steps, scenario.d, list(range(n)))
+    reference = scenario_reference(scenario)
+    if reference is not None:  # covariance: causal, every agent's reference at once
+        from .causal import honest
+
+        own = [reference.trajectory(i, steps)[0] for i in range(n)]
+
+    def estimates(t: int) -> list[InfoGaussian]:
+        if reference is None:
+            return [eng.belief(i) for i in range(n)]
+        return [honest(eng.belief(i), i, own[i][t]) for i in range(n)]
 
     def put(t: int) -> None:
         if record != "none":
-            rec.put(t, [eng.belief(i) for i in range(n)])
+            rec.put(t, estimates(t))
 
     if not pooled:
         put(0)
@@ -517,7 +609,7 @@ def simulate(
             eng.combine()
         put(steps)
     wall = time.perf_counter() - started
-    beliefs = [eng.belief(i) for i in range(n)]
+    beliefs = estimates(steps)
     stored = np.array([b.dim * (b.dim + 1) // 2 + b.dim for b in beliefs])
     floats = np.broadcast_to(eng.floats_per_agent, (steps, n)).copy()
     return SimulationResult(scenario, algorithm, steps, seed, options, z, rec.trace, floats, stored, wall,

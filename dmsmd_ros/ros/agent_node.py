@@ -122,6 +122,10 @@ AGENT_PARAMETERS: ParameterTable = {
                         INT, int_range=(0, MAX_ROUNDS))),
     "split_prior": ("", _desc("full, marginal: true | false, share each prior among its holders (consensus on "
                               "measurements); empty: the scenario's", STR, dynamic=True)),
+    "momentum": ("", _desc("full, marginal: heavy-ball pooling, 0 | a momentum in [0, 0.99] | auto; empty: the "
+                           "scenario's", STR, dynamic=True)),
+    "covariance": ("", _desc("full, marginal: belief | causal (never below the causal reference's); empty: the "
+                             "scenario's", STR)),
 }
 
 
@@ -726,7 +730,8 @@ def information_growth(scenario: Scenario) -> wire.InformationGrowth | None:
 
 def _with_pooling_parameters(p: dict[str, Any], scenario: Scenario) -> Scenario:
     """The scenario with the pooling options the parameters override (empty / 0: the scenario's)."""
-    changes = {k: p[k] for k in ("estimate", "likelihood_scale", "split_prior") if p[k] != ""}
+    changes = {k: p[k] for k in ("estimate", "likelihood_scale", "split_prior", "momentum", "covariance")
+               if p[k] != ""}
     if p["rounds"]:
         changes["rounds"] = int(p["rounds"])
     if isinstance(changes.get("likelihood_scale"), bool):  # YAML 1.1, which ROS parameters use, reads n as false

@@ -43,19 +43,28 @@ round 0, the paper's ``p_i(step)``; ``pooled`` after the k-th ``combine``, the p
     if updated:        publish estimate(ctx, state)              (data of steps 0..t)
 
 and, to report the pooled estimate of the last step T, the k rounds of step T without ``adapt``.
+
+Two more options change a round and a reading, not the protocol: ``momentum`` (heavy-ball pooling,
+:mod:`dmsmd_ros.core.momentum`; the state keeps the agent's last pooling increment, ``velocity``,
+applied by :func:`heavy_ball_round`) and ``covariance: causal`` (:func:`reading`: the estimate's
+covariance never below the causal reference's, :mod:`dmsmd_ros.core.causal`).  Both are computed from
+the scenario every agent runs (its pooling weights; the graph, noise covariances and prior) and
+resolved into :class:`AgentContext` (``heavy_ball``, ``reference``).
 """
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
 
-from ..gaussian import InfoGaussian, information_from_covariance
+from ..gaussian import InfoGaussian, information_from_covariance, symmetrize
 from ..gvi import GviOptions
 from ..measurements import Measurement
+from ..momentum import PLAIN, HeavyBall
 from ..pooling import PoolingOptions
 from ..scenario import Prior, Scenario
 from ..step_size import StepSize
@@ -99,7 +108,10 @@ class AgentContext:
     ``shared[j]`` is ``S_ij`` (an edge property both ends agree on);
     ``anchors`` maps anchor ids to their known positions; ``holders[v]`` is the number of agents
     that hold variable v (for ``split_prior``: a count each holder knows from the scenario file,
-    ``deg_v + 1`` with the default variable sets).
+    ``deg_v + 1`` with the default variable sets).  Two options need the whole scenario, which every
+    agent reads: ``heavy_ball`` (the over-relaxation and momentum of ``momentum``, from the pooling
+    weights) and ``reference`` (``covariance: causal``: the agent's causal reference, from the graph,
+    noise covariances, prior and step sizes).
     """
 
     agent_id: int
@@ -117,6 +129,8 @@ class AgentContext:
     pooling: PoolingOptions = field(default_factory=PoolingOptions)  # reading, scale, rounds (full, marginal)
     holders: Mapping[int, int] = field(default_factory=dict)
     prior_kind: str = ""  # the prior mean with 'auto' resolved from the scenario's models ('' : as prior.mean)
+    heavy_ball: HeavyBall = PLAIN  # momentum: over-relaxation and momentum of the pooling rounds
+    reference: Any = field(default=None, compare=False, repr=False)  # covariance: causal (core.causal.OwnReference)
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, agent: int, **options: Any) -> AgentContext:
@@ -139,6 +153,8 @@ class AgentContext:
             pooling=scenario.pooling,
             holders={v: scenario.holders[v] for v in scenario.variables[agent]},
             prior_kind=scenario.prior.kind(scenario.models),
+            heavy_ball=scenario_heavy_ball(scenario),
+            reference=own_reference(scenario, agent),
         )
 
     def alpha(self, t: int) -> float:
@@ -156,6 +172,48 @@ class AgentContext:
         ROS layer, or a dropped message).
         """
         return pooling_weights(self.agent_id, self.weights, received)
+
+
+_RESOLVED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # scenario -> what its options resolve to
+
+
+def _resolved(scenario: Scenario) -> dict[str, Any]:
+    return _RESOLVED.setdefault(scenario, {})
+
+
+def scenario_heavy_ball(scenario: Scenario) -> HeavyBall:
+    """The ``momentum`` option of a scenario resolved for its pooling weights (once per scenario)."""
+    if scenario.pooling.momentum == 0.0:
+        return PLAIN
+    cache = _resolved(scenario)
+    if "heavy_ball" not in cache:
+        from .. import momentum
+
+        cache["heavy_ball"] = momentum.resolve(scenario.pooling.momentum, scenario.weights)
+    return cache["heavy_ball"]
+
+
+def scenario_reference(scenario: Scenario) -> Any:
+    """``covariance: causal``: the scenario's causal reference for its rounds and reading (once per
+    scenario; :class:`dmsmd_ros.core.causal.CausalReference`), None for ``covariance: belief``."""
+    if scenario.pooling.covariance != "causal":
+        return None
+    cache = _resolved(scenario)
+    if "reference" not in cache:
+        from ..causal import CausalReference
+
+        cache["reference"] = CausalReference(scenario, scenario.pooling.rounds, scenario.pooling.estimate)
+    return cache["reference"]
+
+
+def own_reference(scenario: Scenario, agent: int) -> Any:
+    """Agent ``agent``'s view of :func:`scenario_reference`, built on first use (None without
+    ``covariance: causal``)."""
+    if scenario.pooling.covariance != "causal":
+        return None
+    from ..causal import OwnReference
+
+    return OwnReference(lambda: scenario_reference(scenario), agent)
 
 
 def pooling_weights(agent_id: int, weights: Mapping[int, float], received: Sequence[int]) -> dict[int, float]:
@@ -245,6 +303,38 @@ def belief_estimate(ctx: AgentContext, state: Any) -> InfoGaussian:
     return state.belief
 
 
+def reading(ctx: AgentContext, state: Any) -> InfoGaussian:
+    """``estimate`` of the pooling algorithms: the belief, or with ``covariance: causal`` the belief
+    with its covariance scaled up just enough that the own position's is not below the causal
+    reference's at the state's data count (:func:`dmsmd_ros.core.causal.honest`; the mean unchanged)."""
+    if ctx.reference is None:
+        return state.belief
+    from ..causal import honest
+
+    return honest(state.belief, ctx.agent_id, ctx.reference.own_covariance(state.step))
+
+
+def heavy_ball_round(ctx: AgentContext, belief: InfoGaussian, pooled: InfoGaussian,
+                     velocity: tuple[np.ndarray, np.ndarray] | None
+                     ) -> tuple[InfoGaussian, tuple[np.ndarray, np.ndarray] | None]:
+    """One heavy-ball round (:mod:`dmsmd_ros.core.momentum`) from the plain round's result ``pooled``:
+    ``V <- beta V + gamma (pooled - belief)``, belief ``+ V``.  Returns the new belief and velocity; a
+    result that is not positive definite falls back to the plain round and no velocity."""
+    hb = ctx.heavy_ball
+    d_info, d_eta = pooled.info - belief.info, pooled.eta - belief.eta
+    if velocity is None:
+        v_info, v_eta = hb.relaxation * d_info, hb.relaxation * d_eta
+    else:
+        v_info = hb.momentum * velocity[0] + hb.relaxation * d_info
+        v_eta = hb.momentum * velocity[1] + hb.relaxation * d_eta
+    info = symmetrize(belief.info + v_info)
+    try:
+        np.linalg.cholesky(info)
+    except np.linalg.LinAlgError:
+        return pooled, None
+    return InfoGaussian.trusted(belief.var_ids, info, belief.eta + v_eta, belief.d), (v_info, v_eta)
+
+
 def at_reading(ctx: AgentContext, state: Any) -> bool:
     """Is ``state`` where the configured estimate is read (module docstring, "Rounds and readings")?
     ``updated``: round 0 (after ``init`` or ``adapt``); ``pooled``: after the last pooling round.
@@ -262,15 +352,22 @@ def split_prior(ctx: AgentContext, prior: InfoGaussian, holders: Mapping[int, in
     many agents hold each variable — ``ctx.holders`` in marginal form, n in full-state form); an anchor
     agent keeps, on its own variable, c times the strong anchor prior minus what the other holders
     keep of their weak one — so that, summed over the holders, the prior of every variable is c
-    times the centralized one (:func:`dmsmd_ros.core.algorithms.centralized.prior`).
+    times the centralized one (:func:`dmsmd_ros.core.algorithms.centralized.prior`).  With heavy-ball
+    pooling (``ctx.heavy_ball`` active) every holder of an anchor's variable keeps ``c / holders`` times
+    the strong prior instead (every agent knows the anchors' positions from the scenario): the same sum,
+    and no disagreement about it for the momentum to overshoot (:mod:`dmsmd_ros.core.momentum`).
     """
     c = ctx.pooling.scale(ctx.n_agents)
     d = prior.d
     info, eta = prior.info.copy(), prior.eta.copy()
+    shared_anchors = ctx.heavy_ball.active
     for k, v in enumerate(prior.var_ids):
         sl = slice(k * d, k * d + d)
         h = holders[v]
-        if v in ctx.anchors and v == ctx.agent_id:
+        if shared_anchors and v in ctx.anchors:
+            info[sl, sl] = (c / h) * ctx.prior.anchor_information * np.eye(d)
+            eta[sl] = (c / h) * ctx.prior.anchor_information * ctx.anchors[v]
+        elif v in ctx.anchors and v == ctx.agent_id:
             rest = (h - 1) / h
             weak_info, weak_eta = _weak_prior(ctx, (v,))
             info[sl, sl] = c * (prior.info[sl, sl] - rest * np.diag(weak_info))

@@ -30,19 +30,22 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 
+import numpy as np
+
 from ..gaussian import InfoGaussian, geometric_mean
 from ..measurements import Measurement, likelihood_update
 from .base import (
     AgentContext,
     Message,
     StepInputError,
-    belief_estimate,
     check_inbox,
     check_measurements,
     check_phase,
     gaussian_floats,
+    heavy_ball_round,
     noise_information,
     pooling_prior,
+    reading,
 )
 
 
@@ -51,6 +54,7 @@ class FullState:
     step: int
     belief: InfoGaussian  # p_i over all n positions (v_i after a pooling round)
     round: int = 0  # pooling rounds done in this step
+    velocity: tuple[np.ndarray, np.ndarray] | None = None  # momentum: the last pooling increment (info, eta)
 
 
 def _all(ctx: AgentContext) -> tuple[int, ...]:
@@ -86,7 +90,10 @@ def combine(ctx: AgentContext, state: FullState, inbox: Mapping[int, Message]) -
     round's messages, or nothing after the last round."""
     check_phase(ctx, state, "combine")
     check_inbox(ctx, state.step, inbox, state.round)
-    new = FullState(state.step, pool(ctx, state, inbox), state.round + 1)
+    v, velocity = pool(ctx, state, inbox), None
+    if ctx.heavy_ball.active:  # momentum (dmsmd_ros.core.momentum)
+        v, velocity = heavy_ball_round(ctx, state.belief, v, state.velocity)
+    new = FullState(state.step, v, state.round + 1, velocity)
     return new, (_outbox(ctx, new) if new.round < ctx.pooling.rounds else [])
 
 
@@ -97,7 +104,7 @@ def adapt(ctx: AgentContext, state: FullState,
     check_measurements(ctx, measurements)
     belief = likelihood_update(state.belief, measurements, ctx.likelihood_step(state.step), noise_information,
                                ctx.gvi)
-    new = FullState(state.step + 1, belief)
+    new = FullState(state.step + 1, belief, 0, state.velocity)
     return new, _outbox(ctx, new)
 
 
@@ -114,14 +121,15 @@ def step(
 
 
 def restart_at(ctx: AgentContext, state: FullState, step: int, round: int = 0) -> tuple[FullState, list[Message]]:
-    """Keep the belief, continue from ``(step, round)`` (a rejoining agent catching up with its neighbours)."""
+    """Keep the belief, continue from ``(step, round)`` (a rejoining agent catching up with its neighbours;
+    with momentum, from rest)."""
     if not 0 <= round < ctx.pooling.rounds:
         raise StepInputError(f"agent {ctx.agent_id}: round {round} is outside 0..{ctx.pooling.rounds - 1}")
-    new = replace(state, step=step, round=round)
+    new = replace(state, step=step, round=round, velocity=None)
     return new, _outbox(ctx, new)
 
 
-estimate = belief_estimate
+estimate = reading
 
 
 def stored_floats(ctx: AgentContext, state) -> int:

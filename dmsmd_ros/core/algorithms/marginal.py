@@ -55,7 +55,8 @@ paper's Definition "mcm") the beliefs are the marginals of one joint ``N(mu, Lam
 
 the centralized posterior mean, exactly.  Repeated pooling rounds converge to the manifold
 (Proposition "m_mix_eqm") and keep S and s, so as the rounds per step grow the pooled reading's
-means tend to the centralized means (a test checks it against the linear solve).
+means tend to the centralized means (a test checks it against the linear solve).  Heavy-ball
+pooling (``momentum``, :mod:`dmsmd_ros.core.momentum`) keeps both sums too.
 
 *One exchange per step.*  With k = 1 the beliefs are off the manifold by what the last few
 steps injected: each step adds ``O(c)`` to one agent's pair and pooling contracts the
@@ -74,8 +75,10 @@ adds each agent's own newest likelihood on top of ``v_i``: an extra ``O(c/t)`` o
 marginalizing creates no fill-in.  Full-state DSMD (every ``X_i`` the whole vector, marg = the
 identity) has ``Lambda = Lambda_c`` for ``c = n``: its covariance is the centralized one.  In
 marginal form the Schur complements add terms between variables two hops apart that the
-likelihoods cannot match, so the covariance is approximate (``benchmarks/accuracy.md`` measures
-NEES per graph).  On the complete graph ``X_i`` is every variable and this module computes the
+likelihoods cannot match, so the covariance is approximate: smaller than the exact posterior's in
+general (``bench scale`` measures it against the exact one; the reading ``covariance: causal``,
+:mod:`dmsmd_ros.core.causal`, never reports less than what the agent can know).  On the complete
+graph ``X_i`` is every variable and this module computes the
 full-state algorithm (a test checks 1e-12).
 """
 
@@ -84,6 +87,8 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 
+import numpy as np
+
 from .. import stacked
 from ..gaussian import InfoGaussian, marginalize, merge_and_pool
 from ..measurements import Measurement, likelihood_update
@@ -91,13 +96,14 @@ from .base import (
     AgentContext,
     Message,
     StepInputError,
-    belief_estimate,
     check_inbox,
     check_measurements,
     check_phase,
     gaussian_floats,
+    heavy_ball_round,
     noise_information,
     pooling_prior,
+    reading,
 )
 
 
@@ -107,13 +113,16 @@ class MarginalState:
     belief: InfoGaussian  # p_i over X_i (v_i after a pooling round)
     sent: Mapping[int, InfoGaussian]  # my marginals on S_ij at this (step, round) (= the messages sent)
     round: int = 0  # pooling rounds done in this step
+    velocity: tuple[np.ndarray, np.ndarray] | None = None  # momentum: the last pooling increment (info, eta)
 
-    def __init__(self, step: int, belief: InfoGaussian, sent: Mapping[int, InfoGaussian], round: int = 0) -> None:
+    def __init__(self, step: int, belief: InfoGaussian, sent: Mapping[int, InfoGaussian], round: int = 0,
+                 velocity: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         d = self.__dict__  # frozen; written as Message is (algorithms/base.py)
         d["step"] = step
         d["belief"] = belief
         d["sent"] = sent
         d["round"] = round
+        d["velocity"] = velocity
 
 
 def generate_messages(ctx: AgentContext, step: int, belief: InfoGaussian) -> dict[int, InfoGaussian]:
@@ -178,9 +187,12 @@ def combine(ctx: AgentContext, state: MarginalState,
     check_phase(ctx, state, "combine")
     check_inbox(ctx, state.step, inbox, state.round)
     v = pool(ctx, state, inbox)
+    velocity = None
+    if ctx.heavy_ball.active:  # momentum (dmsmd_ros.core.momentum)
+        v, velocity = heavy_ball_round(ctx, state.belief, v, state.velocity)
     r = state.round + 1
     sent = generate_messages(ctx, state.step, v) if r < ctx.pooling.rounds else {}
-    new = MarginalState(state.step, v, sent, r)
+    new = MarginalState(state.step, v, sent, r, velocity)
     return new, _outbox(ctx, new)
 
 
@@ -192,7 +204,7 @@ def adapt(ctx: AgentContext, state: MarginalState,
     check_measurements(ctx, measurements)
     belief = likelihood_update(state.belief, measurements, ctx.likelihood_step(state.step), noise_information,
                                ctx.gvi)
-    new = MarginalState(state.step + 1, belief, generate_messages(ctx, state.step + 1, belief))
+    new = MarginalState(state.step + 1, belief, generate_messages(ctx, state.step + 1, belief), 0, state.velocity)
     return new, _outbox(ctx, new)
 
 
@@ -210,15 +222,16 @@ def step(
 
 def restart_at(ctx: AgentContext, state: MarginalState, step: int,
                round: int = 0) -> tuple[MarginalState, list[Message]]:
-    """Keep the belief, continue from ``(step, round)`` (a rejoining agent catching up with its neighbours)."""
+    """Keep the belief, continue from ``(step, round)`` (a rejoining agent catching up with its neighbours;
+    with momentum, from rest: its velocity belongs to rounds the neighbours have moved on from)."""
     if not 0 <= round < ctx.pooling.rounds:
         raise StepInputError(f"agent {ctx.agent_id}: round {round} is outside 0..{ctx.pooling.rounds - 1}")
     sent = state.sent or generate_messages(ctx, step, state.belief)
-    new = replace(state, step=step, round=round, sent=sent)
+    new = replace(state, step=step, round=round, sent=sent, velocity=None)
     return new, _outbox(ctx, new)
 
 
-estimate = belief_estimate
+estimate = reading
 
 
 def stored_floats(ctx: AgentContext, state) -> int:
