@@ -1,6 +1,6 @@
 """Numerical health over long runs: 100,000 steps of DMSMD on the 8-ring with alpha = 1,
 and of every option of the pooling algorithms (readings, likelihood scale n with the split
-prior, 3 rounds, fastest-mixing weights, full-state consensus on measurements).
+prior, 3 rounds, fastest-mixing weights, full-state consensus on measurements, heavy-ball pooling).
 
 Safeguards in the core: every marginal and every pooled information matrix is
 symmetrized (``0.5 (L + L^T)``), and every Cholesky failure raises instead of being
@@ -31,6 +31,9 @@ CASES = {
     "marginal CM, fastest weights": ("marginal", CM, "fastest"),
     "marginal updated, c = n": ("marginal", PoolingOptions(likelihood_scale="n", split_prior=True), "metropolis"),
     "full CM, 2 rounds": ("full", PoolingOptions(**{**CM.__dict__, "rounds": 2}), "metropolis"),
+    "marginal CM, momentum auto": ("marginal", PoolingOptions(**{**CM.__dict__, "momentum": "auto"}), "metropolis"),
+    "marginal CM, momentum 0.8": ("marginal", PoolingOptions(**{**CM.__dict__, "momentum": 0.8}), "metropolis"),
+    "full CM, momentum auto": ("full", PoolingOptions(**{**CM.__dict__, "momentum": "auto"}), "metropolis"),
 }
 
 
@@ -65,6 +68,7 @@ def test_hundred_thousand_steps_stay_healthy(case):
     # accurate, and not drifting: the error at the end is below its value after 10k steps
     assert errors[-1] < 0.01
     assert errors[-1] <= errors[0]
+    assert eng.momentum.fallbacks == 0  # heavy-ball rounds never needed the safeguard
 
 
 def test_hundred_thousand_range_steps_with_consensus_on_measurements():

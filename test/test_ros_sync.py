@@ -49,6 +49,8 @@ OPTIONS = {
     "consensus on measurements": CM,
     "CM, 3 rounds": PoolingOptions(**{**CM.__dict__, "rounds": 3}),
     "updated, 2 rounds, scale 2.5": PoolingOptions(estimate="updated", likelihood_scale=2.5, rounds=2),
+    "CM, momentum auto, covariance causal": PoolingOptions(**{**CM.__dict__, "momentum": "auto",
+                                                             "covariance": "causal"}),
 }
 
 

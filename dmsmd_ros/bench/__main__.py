@@ -3,6 +3,7 @@
 Subcommands (``--help`` on each for its options; defaults are the committed runs):
 
     accuracy        the paper's Fig. 2 extended (8 agents, six graphs, b in {1,2,5,10}, T=500)
+    scale           accuracy and honest covariance on 15..200-agent networks (geometric, grids, tree, ring)
     fig1            the paper's Fig. 1 (8-agent ring, 1600 steps)
     communication   floats stored and CDR bytes sent per agent per step, n = 8 .. 1000
     scaling         core wall time per step vs n, memory, DMSMD at n=1000, DSMD in a minute
@@ -28,6 +29,7 @@ from . import provenance
 #: subcommand -> module (each has ``add_arguments(parser)`` and ``run(ns, out, prov, log) -> [Path]``)
 SUBCOMMANDS = {
     "accuracy": "accuracy",
+    "scale": "scale",
     "fig1": "fig1",
     "communication": "communication",
     "scaling": "scaling",

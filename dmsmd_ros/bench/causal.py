@@ -27,20 +27,19 @@ def causal_floor(scenario: Scenario, z: np.ndarray, rounds: int = 1,
     cum, support = _observer_vectors(scenario, z)
     means = np.zeros((streams, steps + 1, n, d))
     covs = np.zeros((steps + 1, n, d, d))
+    known = np.zeros((n * d, streams, steps + 1))  # the information vector the agent can know, per stream and count
     for i in range(n):
         covs[:, i], gains = ref.trajectory(i, steps)
-        prior_eta = np.empty((steps + 1, n * d))
+        known[:] = 0.0
         for t in sorted({0, *[_arrival(ref, i, a, steps) for a in scenario.anchors]}):
-            prior_eta[t:] = ref.prior(i, t)[1]
-        mu = np.einsum("txd,tx->td", gains, prior_eta)[None].repeat(streams, axis=0)
+            if t <= steps:
+                known[:, :, t:] = ref.prior(i, t)[1][:, None, None]
         for m, o in enumerate(ref.offsets(i)):
             o = int(o)
-            if o >= steps + 1:
-                continue
-            sup = support[m]
-            # observer m's first t - o steps are known at count t
-            mu[:, o:] += np.einsum("txd,stx->std", gains[o:, sup], cum[m][:, : steps + 1 - o])
-        means[:, :, i] = mu
+            if o <= steps:  # observer m's first t - o steps are known at count t
+                known[support[m], :, o:] += cum[m][:, :, : steps + 1 - o]
+        # mean(t) = G(t)^T known(t), for every count t at once: (T+1, d, n d) @ (T+1, n d, S)
+        means[:, :, i] = (gains.transpose(0, 2, 1) @ known.transpose(2, 0, 1)).transpose(2, 0, 1)
     return means, covs
 
 
@@ -59,8 +58,8 @@ def _arrival(ref: CausalReference, agent: int, anchor: int, steps: int) -> int:
 
 def _observer_vectors(scenario: Scenario, z: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Per observer m: the scalar coordinates its measurements touch (its own and its targets'
-    positions) and the running sum ``(S, T+1, len)`` of the information vectors ``alpha_t H^T W z``
-    its measurements add there (``[:, c]`` = the sum over steps ``0..c-1``)."""
+    positions) and the running sum ``(len, S, T+1)`` of the information vectors ``alpha_t H^T W z`` its
+    measurements add there (``[:, :, c]`` = the sum over steps ``0..c-1``)."""
     streams, steps = z.shape[0], z.shape[1]
     d = scenario.d
     e = scenario.directed_edges
@@ -71,11 +70,11 @@ def _observer_vectors(scenario: Scenario, z: np.ndarray) -> tuple[list[np.ndarra
         ks = np.flatnonzero(e[:, 0] == m)
         targets = e[ks, 1]
         sup = np.concatenate([m * d + np.arange(d), (targets[:, None] * d + np.arange(d)).ravel()])
-        step = np.zeros((streams, steps, (len(ks) + 1) * d))
-        step[:, :, :d] = -wz[:, :, ks].sum(axis=2)  # H^T W z on (x_m, x_j): (-W z, W z)
-        step[:, :, d:] = wz[:, :, ks].reshape(streams, steps, -1)
-        c = np.zeros((streams, steps + 1, step.shape[2]))
-        np.cumsum(step, axis=1, out=c[:, 1:])
+        step = np.zeros(((len(ks) + 1) * d, streams, steps))
+        step[:d] = -wz[:, :, ks].sum(axis=2).transpose(2, 0, 1)  # H^T W z on (x_m, x_j): (-W z, W z)
+        step[d:] = wz[:, :, ks].reshape(streams, steps, -1).transpose(2, 0, 1)
+        c = np.zeros((step.shape[0], streams, steps + 1))
+        np.cumsum(step, axis=2, out=c[:, :, 1:])
         cum.append(c)
         support.append(sup)
     return cum, support

@@ -46,7 +46,7 @@ def add_scenario_arguments(p: argparse.ArgumentParser, *, default_agents: int = 
     g.add_argument("--agents", type=int, default=default_agents, help="number of agents (default %(default)s)")
     g.add_argument(
         "--graph", default=default_graph,
-        help="line, ring, complete, grid, geometric, circulant:K1,K2,..., or an 8-agent benchmark graph "
+        help="line, ring, tree, complete, grid, geometric, circulant:K1,K2,..., or an 8-agent benchmark graph "
         "(line, ring, ring_diameters, circulant_1_2, circulant_1_2_3, complete); default %(default)s",
     )
     g.add_argument("--noise", type=float, default=1.0, help="noise level b: R_ij = b I (default %(default)s)")

@@ -86,6 +86,13 @@ def grid(rows: int, cols: int) -> Edges:
     return normalize_edges(rows * cols, edges)
 
 
+def tree(n: int) -> Edges:
+    """The balanced binary tree: agent i's parent is ``(i - 1) // 2`` (agent 0 the root)."""
+    if n < 2:
+        raise GraphError("a tree needs at least 2 agents")
+    return tuple(((i - 1) // 2, i) for i in range(1, n))
+
+
 def random_geometric(n: int, mean_degree: float = 6.0, seed: int = 0) -> tuple[Edges, np.ndarray]:
     """Connected random geometric graph in the unit square with a target mean degree.
 
@@ -195,6 +202,8 @@ def build(kind: str, n: int, *, seed: int = 0, mean_degree: float = 6.0) -> tupl
         return ring(n), None
     if kind == "complete":
         return complete(n), None
+    if kind == "tree":
+        return tree(n), None
     if kind == "grid":
         cols = math.ceil(math.sqrt(n))
         if n % cols:
@@ -215,6 +224,6 @@ def build(kind: str, n: int, *, seed: int = 0, mean_degree: float = 6.0) -> tupl
             raise GraphError(f"bad circulant spec {kind!r}; use circulant:1,2") from None
         return circulant(n, offsets), None
     raise GraphError(
-        f"unknown graph {kind!r}; choose line, ring, complete, grid, geometric, "
+        f"unknown graph {kind!r}; choose line, ring, tree, complete, grid, geometric, "
         f"circulant:K1,K2,... or one of {sorted(BENCHMARK_GRAPHS)}"
     )

@@ -77,12 +77,21 @@ class _Group:
 
 
 class MarginalEngine:
-    """All agents' DMSMD beliefs in two flat arrays, stepped together."""
+    """All agents' DMSMD beliefs in two flat arrays, stepped together.
 
-    def __init__(self, scenario: Scenario, threads: int | None = None) -> None:
+    ``streams`` S > 1 steps the beliefs of S measurement streams of the same scenario at once (relative
+    positions): the information matrices do not depend on the data, so they are held once and every
+    stream has its own information vectors — a border row per stream in each bordered factorization
+    (its Schur terms are the single-stream ones, the rows before the border being the same).  The
+    information then sits at ``ext[:n_info]``, stream s's vectors at ``n_info + s n_eta``."""
+
+    def __init__(self, scenario: Scenario, threads: int | None = None, streams: int = 1) -> None:
         self.scenario = scenario
         d = self.d = scenario.d
         n = scenario.n
+        if streams < 1 or (streams > 1 and not scenario.linear):
+            raise ValueError("streams: a positive count, and more than one only for relative positions")
+        self.streams = streams
         self.var_ids = [tuple(x) for x in scenario.variables]
         dims = np.array([len(x) * d for x in self.var_ids])
         self.dims = dims
@@ -90,9 +99,10 @@ class MarginalEngine:
         self.eta_off = np.concatenate([[0], np.cumsum(dims)])
         n_info, n_eta = int(self.info_off[-1]), int(self.eta_off[-1])
         self.n_info, self.n_eta = n_info, n_eta
-        # extended state = [info, eta, 0, 1, BIG]
-        self.ZERO, self.ONE, self.BIG = n_info + n_eta, n_info + n_eta + 1, n_info + n_eta + 2
-        self.ext = np.zeros(n_info + n_eta + 3)
+        # extended state = [info, eta (one per stream), 0, 1, BIG]
+        top = n_info + streams * n_eta
+        self.ZERO, self.ONE, self.BIG = top, top + 1, top + 2
+        self.ext = np.zeros(top + 3)
         self.ext[self.ONE] = 1.0
         self.ext[self.BIG] = _BORDER
 
@@ -105,10 +115,10 @@ class MarginalEngine:
         self.msg_off = np.concatenate([[0], np.cumsum(s_sizes**2)])
         self.msg_eoff = np.concatenate([[0], np.cumsum(s_sizes)])
         self.msg_info = np.zeros(int(self.msg_off[-1]) + 1)  # + dump slot
-        self.msg_eta = np.zeros(int(self.msg_eoff[-1]) + 1)
+        self.msg_eta = np.zeros((streams, int(self.msg_eoff[-1]) + 1))
         self.rounds = scenario.pooling.rounds
         self.scale = scenario.pooling.scale(n)
-        self.momentum = MomentumState(scenario, n_info, n_eta)
+        self.momentum = MomentumState(scenario, n_info, streams * n_eta)
         self.floats_per_agent = np.zeros(n, dtype=np.int64)
         for (i, _), s in zip(ops, s_sizes, strict=True):
             self.floats_per_agent[i] += self.rounds * (s * s + s)
@@ -123,10 +133,10 @@ class MarginalEngine:
             groups.setdefault((_bucket(r) * d, _bucket(s) * d), []).append(k)
         self.groups: list[_Group] = []
         for (rp, spad), members in sorted(groups.items()):
-            size = rp + spad + 1
+            size = rp + spad + streams
             gather = np.full((len(members), size, size), self.ZERO, dtype=np.int64)
             w_info = np.full((len(members), spad, spad), len(self.msg_info) - 1, dtype=np.int64)
-            w_eta = np.full((len(members), spad), len(self.msg_eta) - 1, dtype=np.int64)
+            w_eta = np.full((len(members), spad), self.msg_eta.shape[1] - 1, dtype=np.int64)
             for m, k in enumerate(members):
                 i = ops[k][0]
                 s_idx = scal(i, shared[k])
@@ -142,11 +152,13 @@ class MarginalEngine:
                 ob = order[None, :]
                 blk = np.where(real[:, None] & real[None, :], base + oa * di + ob, self.ZERO)
                 np.fill_diagonal(blk, np.where(real, np.diag(blk), self.ONE))
-                gather[m, :-1, :-1] = blk
-                border = np.where(real, n_info + self.eta_off[i] + order, self.ZERO)
-                gather[m, -1, :-1] = border
-                gather[m, :-1, -1] = border
-                gather[m, -1, -1] = self.BIG
+                inner = rp + spad
+                gather[m, :inner, :inner] = blk
+                for st in range(streams):  # a border row and column per stream; BIG on its diagonal
+                    border = np.where(real, n_info + st * n_eta + self.eta_off[i] + order, self.ZERO)
+                    gather[m, inner + st, :inner] = border
+                    gather[m, :inner, inner + st] = border
+                    gather[m, inner + st, inner + st] = self.BIG
                 s = len(s_idx)
                 w_info[m, :s, :s] = self.msg_off[k] + np.arange(s * s).reshape(s, s)
                 w_eta[m, :s] = self.msg_eoff[k] + np.arange(s)
@@ -170,7 +182,7 @@ class MarginalEngine:
             rev_eta += [self.msg_eoff[kr] + np.arange(s), self.msg_eoff[k] + np.arange(s)]
             w_eel += [np.full(s, a_ij), np.full(s, -a_ij)]
         self.pool_info = _pooling_operator(tgt_info, rev_info, w_el, self.n_info, len(self.msg_info))
-        self.pool_eta = _pooling_operator(tgt_eta, rev_eta, w_eel, self.n_eta, len(self.msg_eta))
+        self.pool_eta = _pooling_operator(tgt_eta, rev_eta, w_eel, self.n_eta, self.msg_eta.shape[1])
 
         # likelihood: constant information per agent, and where H^T W z lands (relative positions);
         # a nonlinear scenario goes through the batched GVI update instead
@@ -212,15 +224,21 @@ class MarginalEngine:
         di = self.dims[i]
         return self.ext[self.info_off[i] : self.info_off[i + 1]].reshape(di, di)
 
-    def eta_view(self, i: int) -> np.ndarray:
-        return self.ext[self.n_info + self.eta_off[i] : self.n_info + self.eta_off[i + 1]]
+    def eta_view(self, i: int, stream: int = 0) -> np.ndarray:
+        start = self.n_info + stream * self.n_eta
+        return self.ext[start + self.eta_off[i] : start + self.eta_off[i + 1]]
+
+    def etas(self) -> np.ndarray:
+        """``(S, n_eta)``: every stream's information vectors (a view)."""
+        return self.ext[self.n_info : self.n_info + self.streams * self.n_eta].reshape(self.streams, self.n_eta)
 
     def set_belief(self, i: int, g: InfoGaussian) -> None:
         self.info_view(i)[...] = g.info
-        self.eta_view(i)[...] = g.eta
+        for st in range(self.streams):
+            self.eta_view(i, st)[...] = g.eta
 
-    def belief(self, i: int) -> InfoGaussian:
-        return InfoGaussian(self.var_ids[i], self.info_view(i).copy(), self.eta_view(i).copy(), self.d)
+    def belief(self, i: int, stream: int = 0) -> InfoGaussian:
+        return InfoGaussian(self.var_ids[i], self.info_view(i).copy(), self.eta_view(i, stream).copy(), self.d)
 
     # ---- the four stages -----------------------------------------------------
     def generate_messages(self) -> None:
@@ -245,26 +263,27 @@ class MarginalEngine:
         a = np.take(self.ext, g.gather)
         rp, sp = g.rp, g.sp
         l_ss = a[:, rp : rp + sp, rp : rp + sp]
-        e_s = a[:, -1, rp : rp + sp]
+        e_s = a[:, rp + sp :, rp : rp + sp]  # (m, S, sp): one border row per stream
         if rp:
             f = np.linalg.cholesky(a)
-            fr = f[:, rp:, :rp]  # rows S and border, columns R
+            fr = f[:, rp:, :rp]  # rows S and the borders, columns R
             p = fr @ fr[:, :sp].transpose(0, 2, 1)
             m_info = l_ss - p[:, :sp]
             m_info = 0.5 * (m_info + m_info.transpose(0, 2, 1))
-            m_eta = e_s - p[:, sp]
+            m_eta = e_s - p[:, sp:]
         else:
             m_info, m_eta = l_ss, e_s
         self.msg_info[g.write_info] = m_info
-        self.msg_eta[g.write_eta] = m_eta
+        self.msg_eta[:, g.write_eta] = m_eta.transpose(1, 0, 2)
 
     def merge_and_pool(self) -> None:
         """Edge merging and geometric pooling: ``v_i = p_i + sum_j A_ij E (M_ji - M_ij) E^T`` (with
         momentum: :meth:`MomentumState.apply`)."""
-        d_info, d_eta = self.pool_info @ self.msg_info, self.pool_eta @ self.msg_eta
-        info, eta = self.ext[: self.n_info], self.ext[self.n_info : self.n_info + self.n_eta]
+        d_info = self.pool_info @ self.msg_info
+        d_eta = (self.pool_eta @ self.msg_eta.T).T.ravel()  # stream by stream, flat like the state
+        info, eta = self.ext[: self.n_info], self.ext[self.n_info : self.n_info + self.streams * self.n_eta]
         if self.momentum.active:
-            self.momentum.apply(info, eta, d_info, d_eta, self._blocks())
+            self.momentum.apply(info, eta, d_info, d_eta, self._blocks(), self.n_eta)
             return
         info += d_info
         eta += d_eta
@@ -277,20 +296,21 @@ class MarginalEngine:
                 by_dim.setdefault(int(di), []).append(i)
             self._block_index = [(np.array(idx), self.info_off[idx][:, None] + np.arange(di * di)[None, :],
                                   self.eta_off[idx][:, None] + np.arange(di)[None, :], di)
-                                 for di, idx in by_dim.items()]
+                                 for di, idx in by_dim.items()]  # eta indices within one stream
         return self._block_index
 
     def likelihood_update(self, z_step: np.ndarray, alpha: float) -> None:
-        """Every agent's likelihood of one step with step size ``alpha`` (the scale not included)."""
+        """Every agent's likelihood of one step with step size ``alpha`` (the scale not included);
+        ``z_step`` ``(E, M)``, or ``(S, E, M)`` with S streams."""
         if self.gvi is not None:
             self.gvi.update(self.ext[: self.n_info], self.ext[self.n_info : self.n_info + self.n_eta], z_step, alpha,
                             self.scenario.gvi)
             return
-        _, h_e = stacked_pair_information(self.noise_information, z_step)
         self.ext[: self.n_info] += alpha * self.j_flat
-        self.ext[self.n_info : self.n_info + self.n_eta] += np.bincount(
-            self.pair_eta_idx, alpha * h_e.ravel(), minlength=self.n_eta
-        )
+        etas = self.etas()
+        for st, z in enumerate(z_step if self.streams > 1 else [z_step]):
+            _, h_e = stacked_pair_information(self.noise_information, z)
+            etas[st] += np.bincount(self.pair_eta_idx, alpha * h_e.ravel(), minlength=self.n_eta)
 
     def combine(self) -> None:
         """One pooling round of every agent: message generation, edge merging, geometric pooling."""
@@ -310,8 +330,30 @@ class MarginalEngine:
             self.combine()
         self.adapt(z_step, alpha)
 
+    def own_moments(self, covariances: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """Every agent's mean ``(S, n, d)`` (``(n, d)`` with one stream) and covariance ``(n, d, d)`` of its
+        own position, batched by belief size (one solve per size for every stream)."""
+        n, d, streams = self.scenario.n, self.d, self.streams
+        mu = np.zeros((streams, n, d))
+        cov = np.zeros((n, d, d)) if covariances else None
+        etas = self.etas()
+        for agents, idx, eidx, di in self._blocks():
+            lam = self.ext[idx].reshape(-1, di, di)
+            own = np.array([self.var_ids[i].index(i) * d for i in agents])
+            rhs = np.zeros((len(agents), di, streams + (d if covariances else 0)))
+            rhs[:, :, :streams] = etas[:, eidx].transpose(1, 2, 0)
+            if covariances:
+                rhs[np.arange(len(agents))[:, None], own[:, None] + np.arange(d), streams + np.arange(d)] = 1.0
+            sol = np.linalg.solve(lam, rhs)
+            rows = own[:, None] + np.arange(d)  # (m, d)
+            picked = sol[np.arange(len(agents))[:, None], rows]  # (m, d, S + d)
+            mu[:, agents] = picked[:, :, :streams].transpose(2, 0, 1)
+            if covariances:
+                cov[agents] = 0.5 * (picked[:, :, streams:] + picked[:, :, streams:].transpose(0, 2, 1))
+        return (mu[0] if streams == 1 else mu), cov
+
     def means(self) -> list[np.ndarray]:
-        """Every agent's mean ``(len(X_i), d)``, batched by dimension."""
+        """Every agent's mean ``(len(X_i), d)`` (stream 0), batched by dimension."""
         out: list[np.ndarray | None] = [None] * self.scenario.n
         by_dim: dict[int, list[int]] = {}
         for i, di in enumerate(self.dims):
@@ -340,9 +382,11 @@ class MomentumState:
         self.fallbacks = 0
 
     def apply(self, info: np.ndarray, eta: np.ndarray, d_info: np.ndarray, d_eta: np.ndarray,
-              blocks: list[tuple[np.ndarray, np.ndarray, np.ndarray, int]]) -> None:
+              blocks: list[tuple[np.ndarray, np.ndarray, np.ndarray, int]], stream_size: int = 0) -> None:
         """One round in place: ``info``, ``eta`` (flat) plus the velocity; ``d_*`` the plain increments;
-        ``blocks``: per belief size the agents, the flat indices of their matrices and vectors, the size."""
+        ``blocks``: per belief size the agents, the flat indices of their matrices and vectors (of one
+        stream: ``eta`` holds ``len(eta) / stream_size`` streams one after the other), the size."""
+        streams = len(eta) // stream_size if stream_size else 1
         hb = self.heavy_ball
         self.info *= hb.momentum
         self.info += hb.relaxation * d_info
@@ -352,7 +396,8 @@ class MomentumState:
         for _agents, idx, eidx, di in blocks:
             bad = ~_positive_definite(new_info[idx].reshape(-1, di, di))
             if bad.any():
-                rows, erows = idx[bad].ravel(), eidx[bad].ravel()
+                rows = idx[bad].ravel()
+                erows = (eidx[bad].ravel()[None, :] + stream_size * np.arange(streams)[:, None]).ravel()
                 new_info[rows] = info[rows] + d_info[rows]
                 new_eta[erows] = eta[erows] + d_eta[erows]
                 self.info[rows] = 0.0
