@@ -4,7 +4,11 @@ Cells: random geometric graphs of 20, 50 and 200 agents (mean degree 6, graph se
 10 x 10 grids, the 15-agent binary tree and the 30-agent ring; noise ``R = b I2`` for b in {1, 5};
 10 measurement seeds per cell (one stream per seed, shared by every option); relative positions,
 anchor agent 0, ``alpha_t = 1`` (so the centralized run is the exact posterior); T = 2000 steps,
-read at T = 500 and T = 2000 (the first 500 steps of a run are the run of 500 steps).
+read at T = 500 and T = 2000 (the first 500 steps of a run are the run of 500 steps).  The weak
+prior has information 1e-6 (standard deviation 1 km, beyond every network's extent): the package's
+default 1e-2 (10 m) at the origin contradicts positions 100 m away and biases the exact posterior
+itself on the larger networks (its NEES on the 10 x 10 grid, b = 5, T = 300, is 30 to 44), which
+would hide what the estimators do.
 
 Per option and cell: the gap of the agents' means to the exact posterior mean (% of the exact
 posterior's error) and over the causal floor's gap with one exchange per step
@@ -39,7 +43,7 @@ from ..core import measurements as meas
 from ..core.algorithms import centralized
 from ..core.causal import inflation
 from ..core.pooling import CONSENSUS_ON_MEASUREMENTS, PAPER, PoolingOptions
-from ..core.scenario import Scenario, make_scenario
+from ..core.scenario import Prior, Scenario, make_scenario
 from ..core.vectorized import MarginalEngine
 from ..core.weights import fastest_mixing
 from .causal import causal_floor
@@ -88,6 +92,7 @@ class Config:
     options: tuple[str, ...] = OPTION_LABELS
     workers: int = 1
     graph_seed: int = 0
+    prior_information: float = 1e-6
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -100,21 +105,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="steps at which the tables read the runs (default %(default)s; each <= T)")
     p.add_argument("--options", nargs="+", default=list(c.options), choices=list(OPTION_LABELS))
     p.add_argument("--workers", type=int, default=c.workers, help="processes (default %(default)s)")
+    p.add_argument("--prior-information", type=float, default=c.prior_information,
+                   help="the weak prior's information (default %(default)s)")
 
 
 def config_from(ns: argparse.Namespace) -> Config:
     reads = tuple(sorted({r for r in ns.reads if 0 < r <= ns.steps} | {ns.steps}))
     return Config(graphs=tuple(ns.graphs), noises=tuple(ns.noises), seeds=ns.seeds, steps=ns.steps, reads=reads,
-                  options=tuple(ns.options), workers=ns.workers)
+                  options=tuple(ns.options), workers=ns.workers, prior_information=ns.prior_information)
 
 
 # ---------------------------------------------------------------------------------------------
 # one cell's scenario, the exact posterior, the engine's readings
 
 
-def cell_scenario(graph: str, noise: float, graph_seed: int = 0) -> Scenario:
+def cell_scenario(graph: str, noise: float, graph_seed: int = 0, prior_information: float = 1e-6) -> Scenario:
     kind, n = GRAPHS[graph]
-    return make_scenario(kind, n, noise=noise, seed=graph_seed, pooling=PAPER, name=graph)
+    return make_scenario(kind, n, noise=noise, seed=graph_seed, pooling=PAPER, name=graph,
+                         prior=Prior(information=prior_information))
 
 
 def exact_posterior(sc: Scenario, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -219,11 +227,11 @@ def floor_task(args: tuple) -> dict[str, Any]:
     """The causal floor with k exchanges of one (graph, b): per seed the error and gap curves, the
     seed-mean NEES of its own covariance; for k = 1 the own covariances (the reference of
     ``covariance: causal``)."""
-    graph, noise, seeds, steps, rounds, graph_seed = args
+    graph, noise, seeds, steps, rounds, graph_seed, prior_information = args
     started = time.perf_counter()
-    sc = cell_scenario(graph, noise, graph_seed)
+    sc = cell_scenario(graph, noise, graph_seed, prior_information)
     z = _streams(sc, seeds, steps)
-    exact_mu, _ = exact_posterior(sc, z)
+    exact_mu, exact_cov = exact_posterior(sc, z)
     mu, covs = causal_floor(sc, z, rounds)
     free = [i for i in range(sc.n) if i not in sc.anchors]
     truth = sc.positions
@@ -233,6 +241,8 @@ def floor_task(args: tuple) -> dict[str, Any]:
            "nees": np.mean([_nees(mu[s], covs, truth, free).mean(axis=1) for s in range(seeds)], axis=0)}
     if rounds == 1:
         out["covariances"] = covs
+        out["exact_nees"] = np.mean([_nees(exact_mu[s], exact_cov, truth, free).mean(axis=1) for s in range(seeds)],
+                                    axis=0)
     out["seconds"] = time.perf_counter() - started
     return out
 
@@ -241,9 +251,9 @@ def option_task(args: tuple) -> dict[str, Any]:
     """One option on every seed of one (graph, b): per seed the error, gap and NEES curves; the honesty
     curves (data-independent) of the belief's covariance and, where the option has it, of the reading
     ``covariance: causal`` (``reference``: the causal floor's k = 1 covariances, its reference)."""
-    graph, noise, label, seeds, steps, weights, reference, graph_seed = args
+    graph, noise, label, seeds, steps, weights, reference, graph_seed, prior_information = args
     started = time.perf_counter()
-    sc = cell_scenario(graph, noise, graph_seed)
+    sc = cell_scenario(graph, noise, graph_seed, prior_information)
     z = _streams(sc, seeds, steps)
     exact_mu, exact_cov = exact_posterior(sc, z)
     free = [i for i in range(sc.n) if i not in sc.anchors]
@@ -293,7 +303,7 @@ def pooling_weights(cfg: Config, progress: Callable[[str], None]) -> dict[str, d
     need = {OPTIONS[OPTION_LABELS.index(lab)].weights for lab in cfg.options} - {"metropolis"}
     out: dict[str, dict[str, Any]] = {}
     for g in cfg.graphs:
-        sc = cell_scenario(g, 1.0, cfg.graph_seed)
+        sc = cell_scenario(g, 1.0, cfg.graph_seed, cfg.prior_information)
         out[g] = {}
         if "fastest" in need:
             t0 = time.perf_counter()
@@ -304,11 +314,12 @@ def pooling_weights(cfg: Config, progress: Callable[[str], None]) -> dict[str, d
 
 def run_cells(cfg: Config, progress: Callable[[str], None]) -> tuple[list[dict], list[dict], dict]:
     weights = pooling_weights(cfg, progress)
-    floor_tasks = [(g, b, cfg.seeds, cfg.steps, k, cfg.graph_seed)
+    floor_tasks = [(g, b, cfg.seeds, cfg.steps, k, cfg.graph_seed, cfg.prior_information)
                    for g in cfg.graphs for b in cfg.noises for k in FLOOR_ROUNDS]
     floors = _map(floor_task, floor_tasks, cfg.workers, progress, "floors")
     reference = {(f["graph"], f["noise"]): f.pop("covariances") for f in floors if f["rounds"] == 1}
-    option_tasks = [(g, b, lab, cfg.seeds, cfg.steps, weights[g], reference[(g, b)], cfg.graph_seed)
+    option_tasks = [(g, b, lab, cfg.seeds, cfg.steps, weights[g], reference[(g, b)], cfg.graph_seed,
+                     cfg.prior_information)
                     for g in cfg.graphs for b in cfg.noises for lab in cfg.options]
     runs = _map(option_task, option_tasks, cfg.workers, progress, "runs")
     return floors, runs, weights

@@ -17,6 +17,9 @@ FLOOR_RATIO = 1.5
 NEES_SHORT = {"honest": "H", "conservative": "C", "overconfident": "O", "n/a": "?"}
 
 
+EXACT = "exact posterior"
+
+
 def floor_label(k: int) -> str:
     return f"causal floor k={k}"
 
@@ -71,6 +74,8 @@ def aggregate(cfg: Config, floors: Sequence[dict], runs: Sequence[dict]) -> list
             for k in FLOOR_ROUNDS:
                 series[floor_label(k)] = {"error": fl[k]["error"], "gap": fl[k]["gap"], "nees": fl[k]["nees"],
                                           "bytes": float("nan"), "fallbacks": 0, "honesty": None}
+            series[EXACT] = {"error": central, "gap": np.zeros_like(central), "nees": fl[1]["exact_nees"],
+                             "bytes": float("nan"), "fallbacks": 0, "honesty": None}
             for t in cfg.reads:
                 c_final, c_avg = float(central[:, t].mean()), _avg(central, t)
                 f_gap, f_avg = float(fl[1]["gap"][:, t].mean()), _avg(fl[1]["error"], t)
@@ -228,7 +233,9 @@ def body(cfg: Config, cells: Sequence[dict], goal_list: Sequence[dict], secs: di
         f"seeds per cell (one stream per seed, shared by every option and floor); anchor agent 0; α_t = 1, so "
         "the centralized run *is* the exact posterior and every gap below is to the exact posterior mean; "
         f"T = {cfg.steps}, read at T = {', '.join(map(str, cfg.reads))} (a run's first 500 steps are the run of "
-        "500 steps).",
+        f"500 steps). Weak prior information {cfg.prior_information:g} (the anchor's 1e6): the package's default "
+        "1e-2 at the origin contradicts positions 100 m away and biases the exact posterior itself on the larger "
+        "networks (see `docs/accuracy.md`).",
         "",
         "Options (all `marginal`, DMSMD, one belief per agent over its neighbourhood): `paper` is the paper's "
         "Algorithms 1–2 (`estimate: updated`, c = 1); CM is consensus on measurements (`estimate: pooled`, "
@@ -280,7 +287,7 @@ def body(cfg: Config, cells: Sequence[dict], goal_list: Sequence[dict], secs: di
             "### Time-averaged error / the causal floor's (k = 1)", "",
             _cell_table(cfg, cells, t, [*cfg.options, *floors[1:]], lambda r: num(r["average_floor"])), "",
             "### NEES at T (H/C/O) and the share of steps 10..T above the interval", "",
-            _cell_table(cfg, cells, t, [*labels, floors[0]],
+            _cell_table(cfg, cells, t, [*labels, floors[0], EXACT],
                         lambda r: f"{num(r['nees'])} {NEES_SHORT[r['nees_class']]} · {num(100 * r['nees_above'], 2)}%"),
             "",
             f"### Overconfidence κ, steps {HONEST_FROM}..T: worst agent / agent mean", "",
