@@ -47,6 +47,33 @@ def test_parser_knows_every_subcommand() -> None:
         assert p.parse_args([name]).command == name
 
 
+def test_scale_tiny(tmp_path: Path) -> None:
+    """Two small cells: the floors' identities, the honest reading, the bytes of rounds, the exact posterior."""
+    assert main(["scale", "--out", str(tmp_path), "--quiet", "--graphs", "tree15", "ring30", "--noises", "5",
+                 "--seeds", "2", "--steps", "40", "--reads", "20", "--options", "paper", "CM", "CM k=2",
+                 "CM momentum"]) == 0
+    _outputs(tmp_path, "scale", ("md", "json", "csv"))
+    data = _json(tmp_path / "scale.json")
+    assert {(c["graph"], c["steps"]) for c in data["cells"]} == {(g, t) for g in ("tree15", "ring30") for t in (20, 40)}
+    for c in data["cells"]:
+        rows = c["rows"]
+        assert rows["causal floor k=1"]["gap_floor"] == pytest.approx(1.0)
+        assert rows["exact posterior"]["gap_pct"] == 0.0
+        # the floors are ordered, and no option with one exchange goes below the first
+        assert rows["causal floor k=3"]["gap_pct"] <= rows["causal floor k=2"]["gap_pct"] <= rows[
+            "causal floor k=1"]["gap_pct"]
+        for lab in ("paper", "CM", "CM momentum"):
+            assert rows[lab]["gap_floor"] >= 1.0
+        assert rows["CM k=2"]["bytes"] == 2 * rows["CM"]["bytes"] > 0
+        for lab in ("CM + covariance causal", "CM momentum + covariance causal"):
+            assert rows[lab]["kappa_worst"] <= 1.0 + 1e-9 and rows[lab]["gap_pct"] == rows[lab.split(" +")[0]][
+                "gap_pct"]
+        assert rows["CM"]["kappa_worst"] > 1.05  # what the reading is for
+    assert len(data["goals"]) == 3 and all(isinstance(g["met"], bool) and g["evidence"] for g in data["goals"])
+    rows = _csv(tmp_path / "scale.csv")
+    assert len(rows) == 2 * 2 * 2 * (4 + 2 + 3)  # graphs x seeds x reads x (options + readings + floors)
+
+
 def test_accuracy_tiny(tmp_path: Path) -> None:
     assert main(["accuracy", "--out", str(tmp_path), "--quiet", "--graphs", "line", "complete", "--noises", "1", "10",
                  "--seeds", "2", "--steps", "30", "--tune-seeds", "1", "--alphas", "0.5", "1.0",

@@ -114,7 +114,7 @@ def test_momentum_keeps_the_sums_and_reaches_the_centralized_mean_once_mixed():
     eng = MarginalEngine(sc.with_options(pooling=MOMENTUM))
     for t in range(4):
         eng.step(z[t], 1.0)
-    for _ in range(3000):
+    for _ in range(600):  # heavy-ball rounds mix in far fewer rounds than the plain ones' 3000
         eng.combine()
     mu_c = mean(post)
     for i in range(sc.n):

@@ -75,10 +75,23 @@ adds each agent's own newest likelihood on top of ``v_i``: an extra ``O(c/t)`` o
 marginalizing creates no fill-in.  Full-state DSMD (every ``X_i`` the whole vector, marg = the
 identity) has ``Lambda = Lambda_c`` for ``c = n``: its covariance is the centralized one.  In
 marginal form the Schur complements add terms between variables two hops apart that the
-likelihoods cannot match, so the covariance is approximate: smaller than the exact posterior's in
-general (``bench scale`` measures it against the exact one; the reading ``covariance: causal``,
-:mod:`dmsmd_ros.core.causal`, never reports less than what the agent can know).  On the complete
-graph ``X_i`` is every variable and this module computes the
+likelihoods cannot match, so the covariance is approximate — and smaller than the exact
+posterior's.  Two sources add up (``scripts/covariance_sources`` measures them apart, exactly: the
+information does not depend on the data):
+
+* the *mixing lag*, full-state form too: after k rounds agent j's measurement counts
+  ``n (A^k)_ij`` times at agent i, more than once near its observer; the excess, about ``n Z_ij``
+  with ``Z = sum_k (A^k - 11^T / n)``, is constant in t, so its share decays like ``1/t`` — but is
+  large where ``A`` mixes slowly (the 30-ring's worst agent 6x too confident at t = 10, 2.5x at
+  t = 100);
+* the *marginal form*: on the manifold every holder's marginal is the joint's, and the joint
+  above is not ``Lambda_c``; the ratio does not decay (with 20 rounds per step, no lag left, the
+  30-ring's agents are 2.2x too confident on average at every t, the 20-agent geometric graph's
+  2.6x).
+
+The reading ``covariance: causal`` (:mod:`dmsmd_ros.core.causal`) corrects both at once, from the
+scenario alone: it never reports less than the exact posterior of what the agent can have
+received.  On the complete graph ``X_i`` is every variable and this module computes the
 full-state algorithm (a test checks 1e-12).
 """
 
