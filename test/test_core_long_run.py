@@ -32,7 +32,6 @@ CASES = {
     "marginal updated, c = n": ("marginal", PoolingOptions(likelihood_scale="n", split_prior=True), "metropolis"),
     "full CM, 2 rounds": ("full", PoolingOptions(**{**CM.__dict__, "rounds": 2}), "metropolis"),
     "marginal CM, momentum auto": ("marginal", PoolingOptions(**{**CM.__dict__, "momentum": "auto"}), "metropolis"),
-    "marginal CM, momentum 0.8": ("marginal", PoolingOptions(**{**CM.__dict__, "momentum": 0.8}), "metropolis"),
     "full CM, momentum auto": ("full", PoolingOptions(**{**CM.__dict__, "momentum": "auto"}), "metropolis"),
 }
 

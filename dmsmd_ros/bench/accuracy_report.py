@@ -232,7 +232,7 @@ def variants_section(cells: Cells, cfg: Config, goal_list: list[dict[str, Any]],
         "measurements: the pooled reading, likelihood scale c = n and the split prior "
         "(`dmsmd_ros/core/algorithms/marginal.py` derives why it is asymptotically efficient). `causal k=K` is not an "
         "algorithm: it is the centralized posterior of only the information that K exchanges per step can have "
-        "brought to each agent (`dmsmd_ros/bench/causal.py`) — the floor of every algorithm with that communication.",
+        "brought to each agent (`dmsmd_ros/core/causal.py`) — the floor of every algorithm with that communication.",
         "",
         table(["configuration", "algorithm", "estimate", "likelihood scale", "rounds", "split prior", "weights"],
               [[lab, by[lab].algorithm, by[lab].pooling.estimate, str(by[lab].pooling.likelihood_scale),
