@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from .output import num, table
-from .scale import CAUSAL_SUFFIX, FLOOR_ROUNDS, GRAPHS, HONEST_FROM, OPTIONS, Config
+from .scale_grid import CAUSAL_SUFFIX, FLOOR_ROUNDS, GRAPHS, HONEST_FROM, OPTIONS, Config
 from .stats import nees_class, nees_interval
 
 #: the goals (reported, never asserted)

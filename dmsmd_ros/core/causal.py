@@ -49,9 +49,9 @@ from dataclasses import replace
 import networkx as nx
 import numpy as np
 
-from .algorithms import centralized
 from .gaussian import InfoGaussian, marginal_moments
 from .measurements import stacked_pair_information
+from .priors import joint_prior
 from .scenario import Scenario
 
 READINGS = ("pooled", "updated")
@@ -83,8 +83,8 @@ class CausalReference:
         #: scalar indices of each measurement's pair (x_i, x_j) in the joint vector, (E, 2d)
         self.pair = np.concatenate([e[:, :1] * d + np.arange(d), e[:, 1:] * d + np.arange(d)], axis=1)
         self.pair_info = stacked_pair_information(scenario.noise_information, np.zeros((len(e), d)))[0]
-        strong = centralized.prior(scenario)  # weak everywhere, an anchor's own strong prior
-        weak = centralized.prior(scenario.with_options(prior=replace(scenario.prior,
+        strong = joint_prior(scenario)  # weak everywhere, an anchor's own strong prior
+        weak = joint_prior(scenario.with_options(prior=replace(scenario.prior,
                                                                      anchor_information=scenario.prior.information)))
         self._strong, self._strong_eta = np.diag(strong.info).copy(), strong.eta.copy()
         self._weak, self._weak_eta = np.diag(weak.info).copy(), weak.eta.copy()

@@ -615,7 +615,7 @@ def simulate(
     options: dict[str, Any], record: str,
 ):
     """The vectorized counterpart of :func:`dmsmd_ros.core.simulation.simulate`."""
-    from .simulation import SimulationResult, _Recorder
+    from .trace import SimulationResult, TraceRecorder
 
     if options:
         raise ValueError(f"the vectorized path takes no options, got {sorted(options)}")
@@ -623,7 +623,7 @@ def simulate(
     eng = make_engine(scenario, algorithm)
     n = scenario.n
     pooled = scenario.pooling.estimate == "pooled"
-    rec = _Recorder(record, eng.var_ids, steps, scenario.d, list(range(n)))
+    rec = TraceRecorder(record, eng.var_ids, steps, scenario.d, list(range(n)))
     reference = scenario_reference(scenario)
     if reference is not None:  # covariance: causal, every agent's reference at once
         from .causal import honest

@@ -66,6 +66,7 @@ from ..gvi import GviOptions
 from ..measurements import Measurement
 from ..momentum import PLAIN, HeavyBall
 from ..pooling import PoolingOptions
+from ..priors import prior_of, weak_prior
 from ..scenario import Prior, Scenario
 from ..step_size import StepSize
 
@@ -229,38 +230,16 @@ def pooling_weights(agent_id: int, weights: Mapping[int, float], received: Seque
 
 
 def _weak_prior(ctx: AgentContext, var_ids: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
-    """The weak prior of ``var_ids`` before the anchors' strong one: the information diagonal and
-    ``eta`` (``(k d,)`` each) — ``information`` at the prior mean, or with a resolved initialization
-    ``point_information[v]`` at ``points[v]`` (:mod:`..initialization`)."""
-    d, k = ctx.d, len(var_ids)
-    prior = ctx.prior
-    if prior.points is not None:  # a resolved initialization (multilateration): one mean per variable
-        diag = np.repeat(np.asarray(prior.point_information, dtype=float)[list(var_ids)], d)
-        return diag, diag * np.asarray(prior.points, dtype=float)[list(var_ids)].ravel()
-    diag = np.full(k * d, prior.information)
-    kind = ctx.prior_kind or prior.kind(("relative",))
-    if kind == "zero":
-        return diag, np.zeros(k * d)
-    anchor_positions = np.array([ctx.anchors[a] for a in sorted(ctx.anchors)])
-    return diag, np.tile(prior.information * prior.mean_point(anchor_positions, kind), k)
+    """The agent's weak prior of ``var_ids`` (:func:`dmsmd_ros.core.priors.weak_prior`)."""
+    return weak_prior(ctx.prior, ctx.prior_kind or ctx.prior.kind(("relative",)), ctx.anchors, ctx.d, var_ids)
 
 
 def prior_over(ctx: AgentContext, var_ids: Sequence[int], *, owner_only: bool = True) -> InfoGaussian:
-    """The agent's prior over ``var_ids`` (DESIGN.md §3, "Prior").
-
-    Weak ``information * I`` at the prior mean (``prior.mean``; with a resolved initialization,
-    ``point_information[v] * I`` at ``points[v]``, :mod:`..initialization`) for every variable;
-    for an anchor variable a strong ``anchor_information * I`` at its known position — held
-    by the anchor agent itself (``owner_only``), or by everyone (the centralized oracle).
-    """
-    d = ctx.d
-    diag, eta = _weak_prior(ctx, var_ids)
-    for pos, v in enumerate(var_ids):
-        if v in ctx.anchors and (not owner_only or v == ctx.agent_id):
-            sl = slice(pos * d, pos * d + d)
-            diag[sl] = ctx.prior.anchor_information
-            eta[sl] = ctx.prior.anchor_information * ctx.anchors[v]
-    return InfoGaussian(tuple(var_ids), np.diag(diag), eta, d)
+    """The agent's prior over ``var_ids`` (:mod:`dmsmd_ros.core.priors`, DESIGN.md §3, "Prior"): an
+    anchor variable's strong prior held by the anchor agent itself (``owner_only``), or by everyone
+    (the centralized oracle)."""
+    return prior_of(ctx.prior, ctx.prior_kind or ctx.prior.kind(("relative",)), ctx.anchors, ctx.d, var_ids,
+                    ctx.agent_id if owner_only else None)
 
 
 def check_supported(module: Any, scenario: Scenario) -> None:

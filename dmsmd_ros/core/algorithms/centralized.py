@@ -20,9 +20,9 @@ import numpy as np
 from ..gaussian import InfoGaussian
 from ..gvi import pair_update
 from ..measurements import stacked_pair_information
+from ..priors import joint_prior
 from ..scenario import Scenario
 from ..step_size import StepSize
-from .base import AgentContext, prior_over
 
 
 @dataclass(frozen=True)
@@ -33,8 +33,7 @@ class CentralState:
 
 def prior(scenario: Scenario) -> InfoGaussian:
     """The joint prior: weak on every position, strong on each anchor at its known position."""
-    ctx = AgentContext.from_scenario(scenario, scenario.anchors[0])
-    return prior_over(ctx, tuple(range(scenario.n)), owner_only=False)
+    return joint_prior(scenario)
 
 
 def init(scenario: Scenario) -> CentralState:
