@@ -114,7 +114,7 @@ def goals(cfg: Config, cells: Sequence[dict]) -> list[dict[str, Any]]:
                     "evidence": f"{len(cells) - len(bad)}/{len(cells)} cells; largest kappa "
                                 f"{num(worst['rows'][lab]['kappa_worst'])} ({_where(worst)}); the seed-mean NEES "
                                 f"of steps {HONEST_FROM}..T is above the interval on up to "
-                                f"{num(100 * steps_above, 2)}% of the steps of a cell"})
+                                f"{num(100 * steps_above)}% of the steps of a cell"})
     one = [lab for lab in cfg.options if one_exchange(lab)]
     best = []
     for c in cells:
@@ -203,7 +203,7 @@ def tradeoff(cfg: Config, cells: Sequence[dict], t: int) -> str:
 
         def rng(key: str, rows: list[dict] = r, pct: bool = False) -> str:
             vals = [x[key] for x in rows]
-            f = (lambda v: num(v, 2) + "%") if pct else num
+            f = (lambda v: num(v) + "%") if pct else num
             return f"{f(min(vals))} – {f(max(vals))}"
 
         bytes_ = [x["bytes"] for x in r if np.isfinite(x["bytes"])]
@@ -288,7 +288,7 @@ def body(cfg: Config, cells: Sequence[dict], goal_list: Sequence[dict], secs: di
             _cell_table(cfg, cells, t, [*cfg.options, *floors[1:]], lambda r: num(r["average_floor"])), "",
             "### NEES at T (H/C/O) and the share of steps 10..T above the interval", "",
             _cell_table(cfg, cells, t, [*labels, floors[0], EXACT],
-                        lambda r: f"{num(r['nees'])} {NEES_SHORT[r['nees_class']]} · {num(100 * r['nees_above'], 2)}%"),
+                        lambda r: f"{num(r['nees'])} {NEES_SHORT[r['nees_class']]} · {num(100 * r['nees_above'])}%"),
             "",
             f"### Overconfidence κ, steps {HONEST_FROM}..T: worst agent / agent mean", "",
             _cell_table(cfg, cells, t, labels, lambda r: f"{num(r['kappa_worst'])} / {num(r['kappa_mean'])}"), "",
