@@ -12,6 +12,7 @@ Subcommands (``--help`` on each for its options; defaults are the committed runs
     nonlinear       ranges and bearings by GVI against the batch MAP; options one at a time; n = 1000 throughput
     ros             steps/s of the single-process ROS driver (8, 50, 200 agents)
     robustness      hostile input: the plausibility bound on genuine traffic, what oversized messages cost
+    landmarks       real camera sightings: MR.CLAM Dataset 6's landmarks by five robots, robust likelihoods; outliers
     all             all of the above, one after the other
 
 Example: ``bench communication`` (``bench accuracy --help`` for one subcommand's options).
@@ -39,6 +40,7 @@ SUBCOMMANDS = {
     "nonlinear": "nonlinear",
     "ros": "ros_speed",
     "robustness": "robustness",
+    "landmarks": "landmarks",
 }
 DEFAULT_OUT = provenance.REPO / "benchmarks"
 
@@ -97,10 +99,20 @@ def _main(argv: list[str] | None) -> int:
     if ns.command != "all":
         run_one(ns.command, ns, args)
         return 0
+    refused = []
     for name in SUBCOMMANDS:
         out = ["--out", str(ns.out)] if ns.out != DEFAULT_OUT else []
         sub_args = [name, *out, *(["--quiet"] if ns.quiet else [])]
-        run_one(name, build_parser().parse_args(sub_args), sub_args, parent=args)
+        try:
+            run_one(name, build_parser().parse_args(sub_args), sub_args, parent=args)
+        except SystemExit as exc:  # its inputs are not there (realdata without the Intel log): its error line
+            if exc.code != 2:      # is printed; the other benchmarks still run
+                raise
+            refused.append(name)
+            print(f"bench all: {name} not run (its error above); going on with the others", file=sys.stderr)
+    if refused:
+        print(f"bench all: done, except {', '.join(refused)} (exit 2)", file=sys.stderr)
+        return 2
     return 0
 
 

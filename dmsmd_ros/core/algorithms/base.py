@@ -63,12 +63,14 @@ import numpy as np
 
 from ..gaussian import InfoGaussian, information_from_covariance, symmetrize
 from ..gvi import GviOptions
+from ..likelihoods import model as model_named
 from ..measurements import Measurement
 from ..momentum import PLAIN, HeavyBall
 from ..pooling import PoolingOptions
 from ..priors import prior_of, weak_prior
 from ..scenario import Prior, Scenario
 from ..step_size import StepSize
+from ..wire_size import marginal_bytes
 
 
 class StepInputError(ValueError):
@@ -100,6 +102,11 @@ class Message:
         """Numbers carried on the wire: the full information matrix and vector."""
         k = self.gaussian.dim
         return k * k + k
+
+    def wire_bytes(self, rounds: int = 1) -> int:
+        """Its serialized size on the wire (:func:`dmsmd_ros.core.wire_size.marginal_bytes`)."""
+        g = self.gaussian
+        return marginal_bytes(len(g.var_ids), g.d, rounds)
 
 
 @dataclass(frozen=True)
@@ -266,8 +273,15 @@ def check_inbox(ctx: AgentContext, step: int, inbox: Mapping[int, Message], roun
 
 
 def check_measurements(ctx: AgentContext, measurements: Sequence[Measurement]) -> None:
+    """An agent's own measurements: of a neighbour, one per neighbour and step; or (a known-pose model)
+    of a variable it holds, any number per step."""
     seen = set()
     for z in measurements:
+        if model_named(z.model).known_pose:
+            if z.observer != ctx.agent_id or z.target not in ctx.variables or z.pose is None:
+                raise StepInputError(f"agent {ctx.agent_id}: measurement {z.observer}->{z.target} is not its own "
+                                     "of a variable it holds")
+            continue
         if z.observer != ctx.agent_id or z.target not in ctx.shared:
             raise StepInputError(
                 f"agent {ctx.agent_id}: measurement {z.observer}->{z.target} is not one of its own"
