@@ -48,34 +48,36 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from . import trilateration
+from .network_cost import (
+    DECISIVE,
+    JOINT_MESSAGES,
+    MAX_STEP,
+    RIVAL,
+    edge_costs,
+    edge_groups,
+    edge_ranges,
+    into_disc,
+    joint_refine,
+    mean_measurements,
+    refine,
+    reflect,
+)
 from .scenario import Scenario
 
 #: steps whose measurements the initialization averages at first ...
 STEPS = 5
 #: ... and at most, doubling while a reflection stays a rival (:func:`multilateration`)
-MAX_STEPS = 40
+MAX_STEPS = 160
 #: refinement rounds (messages of ``d`` floats each)
 ROUNDS = 300
-#: the longest refinement step, in median measured ranges
-MAX_STEP = 0.25
 #: the spread: residual RMS times this factor, floored at SPREAD_FLOOR x the median range
 SPREAD_FACTOR = 3.0
 SPREAD_FLOOR = 0.1
-#: a reflection is taken when it lowers ``steps x cost`` (chi^2 units: twice the log-likelihood of the
-#: averaged measurements) by more than DECISIVE; one not taken that raises it by less than RIVAL is a
-#: rival (:func:`reflection_search`).  Between the two the data has not decided: the steps double.
-DECISIVE = 25.0
-RIVAL = 9.0
 #: refinement rounds after each round of reflections (and after each doubling of the steps)
 MOVE_ROUNDS = 100
 #: rounds of reflections at most
 REFLECTION_ROUNDS = 10
-#: joint Gauss-Newton steps after the refinement (:func:`joint_refine`) ...
-JOINT_STEPS = 20
-#: ... each solved by this many damped block-Jacobi rounds
-JOINT_ROUNDS = 50
-#: the messages of one :func:`joint_refine`: per step, positions, couplings, then the rounds
-JOINT_MESSAGES = JOINT_STEPS * (JOINT_ROUNDS + 2)
 
 
 @dataclass(frozen=True)
@@ -91,28 +93,6 @@ class Initialization:
 def has_ranges(scenario: Scenario) -> bool:
     """Some edge measures a distance (``range``, ``range_bearing`` or ``relative``)."""
     return any(m != "bearing" for m in scenario.models)
-
-
-def mean_measurements(scenario: Scenario, z: np.ndarray) -> np.ndarray:
-    """Each edge's measurement averaged over the steps of ``z`` ``(T, E, M)`` (angles as offsets
-    from the first step, wrapped)."""
-    out = z.mean(axis=0)
-    for model, ks in scenario.model_groups:
-        m = model.z_dim(scenario.d)
-        zz = z[:, ks, :m]
-        out[ks, :m] = zz[0] + model.residual(zz, zz[0][None]).mean(axis=0)
-    return out
-
-
-def edge_ranges(scenario: Scenario, z_bar: np.ndarray) -> np.ndarray:
-    """The distance each directed edge measured (NaN for a bearing-only edge)."""
-    r = np.full(len(scenario.directed_edges), np.nan)
-    for model, ks in scenario.model_groups:
-        if model.name in ("range", "range_bearing"):
-            r[ks] = np.abs(z_bar[ks, 0])
-        elif model.name == "relative":
-            r[ks] = np.linalg.norm(z_bar[ks, : scenario.d], axis=1)
-    return r
 
 
 def dv_distance(scenario: Scenario, ranges: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
@@ -161,7 +141,7 @@ def multilaterate(anchor_positions: np.ndarray, dist: np.ndarray, weights: np.nd
     if rank < d or not np.all(np.isfinite(sol)):
         return None
     centre, radius = bound(anchor_positions, dist)
-    x = _into_disc(sol, centre, radius)
+    x = into_disc(sol, centre, radius)
 
     def cost(y: np.ndarray) -> float:
         return float(np.sum(w * (np.linalg.norm(y - p, axis=1) - dd) ** 2))
@@ -171,7 +151,7 @@ def multilaterate(anchor_positions: np.ndarray, dist: np.ndarray, weights: np.nd
         norm = np.maximum(np.linalg.norm(delta, axis=1), 1e-9)
         jac = delta / norm[:, None]
         step, *_ = np.linalg.lstsq(sw * jac, sw[:, 0] * (dd - norm), rcond=None)
-        trial = _into_disc(x + step, centre, radius)
+        trial = into_disc(x + step, centre, radius)
         if not cost(trial) < cost(x):
             break
         x = trial
@@ -188,129 +168,6 @@ def bound(anchor_positions: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, f
     return c, float(np.min(dist[ok] + np.linalg.norm(anchor_positions[ok] - c, axis=1)))
 
 
-def _into_disc(x: np.ndarray, centre: np.ndarray, radius: float | np.ndarray) -> np.ndarray:
-    """``x`` (``(d,)`` or ``(n, d)``) projected onto the disc(s) of ``radius`` about ``centre``."""
-    off = x - centre
-    norm = np.linalg.norm(off, axis=-1, keepdims=True)
-    scale = np.minimum(1.0, np.asarray(radius)[..., None] / np.maximum(norm, 1e-300))
-    return centre + off * scale
-
-
-def refine(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, rounds: int, radius: np.ndarray | None = None,
-           damping: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
-    """``rounds`` synchronous Jacobi steps: every free agent i takes a damped Levenberg-Marquardt
-    Gauss-Newton step on ``sum_j ||S_ij (z_ij - h(x_i, x_j))||^2`` over its own measurements, its
-    neighbours' positions held at their last messages; a step is at most ``MAX_STEP`` x the median
-    measured range, and agent i stays inside its disc ``radius[i]`` about the anchors' centroid
-    (:func:`bound`).  Returns the positions and each agent's whitened residual RMS."""
-    n, d = scenario.n, scenario.d
-    e = scenario.directed_edges
-    free = np.ones(n, dtype=bool)
-    free[list(scenario.anchors)] = False
-    w = scenario.noise_information
-    centre = scenario.anchor_positions.mean(axis=0)
-    ranges = edge_ranges(scenario, z_bar)
-    max_step = MAX_STEP * float(np.nanmedian(ranges)) if np.isfinite(ranges).any() else np.inf
-    rms = np.zeros(n)
-    for it in range(rounds + 1):
-        grad = np.zeros((n, d))
-        hess = np.zeros((n, d, d))
-        sq = np.zeros(n)
-        cnt = np.zeros(n)
-        for model, ks in scenario.model_groups:
-            m = model.z_dim(d)
-            xi, xj = x[e[ks, 0]], x[e[ks, 1]]
-            res = model.residual(z_bar[ks, :m], model.predict(xi, xj))  # (K, m)
-            jac = model.jacobian(xi, xj)[..., :d]  # d h / d x_i, (K, m, d)
-            wk = w[ks, :m, :m]
-            wr = np.einsum("kab,kb->ka", wk, res)
-            np.add.at(grad, e[ks, 0], np.einsum("kad,ka->kd", jac, wr))
-            np.add.at(hess, e[ks, 0], np.einsum("kad,kab,kbe->kde", jac, wk, jac))
-            np.add.at(sq, e[ks, 0], np.einsum("ka,ka->k", res, wr))
-            np.add.at(cnt, e[ks, 0], m)
-        rms = np.sqrt(sq / np.maximum(cnt, 1))
-        if it == rounds:
-            break
-        lm = hess + (1e-9 + 1e-2 * np.trace(hess, axis1=1, axis2=2))[:, None, None] * np.eye(d)
-        step = damping * np.linalg.solve(lm[free], grad[free][..., None])[..., 0]
-        norm = np.linalg.norm(step, axis=1, keepdims=True)
-        step *= np.minimum(1.0, max_step / np.maximum(norm, 1e-300))
-        x = x.copy()
-        x[free] += step  # Gauss-Newton on r = z - h: delta = (J^T W J)^-1 J^T W r
-        if radius is not None:
-            x[free] = _into_disc(x[free], centre, radius[free])
-    return x, rms
-
-
-def joint_refine(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, steps: int = JOINT_STEPS,
-                 rounds: int = JOINT_ROUNDS, radius: np.ndarray | None = None,
-                 damping: float = 0.5, max_step: float | None = None) -> np.ndarray:
-    """``steps`` Gauss-Newton steps on the whole network's cost ``sum_k ||z_k ⊖ h(x_i, x_j)||^2_{W_k}``
-    at once.  :func:`refine` moves each agent against its neighbours held still, so it stops where no
-    single agent can improve; a cluster of agents that must move together to come back stays
-    deformed (at sigma = 1 on a 20-agent network, 8 agents 2-6 m off).  Here every directed edge k =
-    (a, b) adds ``J_a^T W J_a``, ``J_b^T W J_b`` to the diagonal blocks of a and b, ``J_a^T W J_b`` to
-    the coupling of the pair, and ``J^T W r`` to the gradients (``J = dh/dx``, ``r = z ⊖ h``); the
-    system ``(H + lambda diag) delta = g`` (the Levenberg-Marquardt damping of :func:`refine`) is
-    solved by ``rounds`` damped block-Jacobi rounds, in which agent i sets ``delta_i = D_i^-1 (g_i -
-    sum_j H_ij delta_j)`` from its neighbours' last ``delta_j``.  Each step: one exchange of
-    positions, one of the couplings of the neighbours' own measurements, then the rounds (``d``
-    floats each).  A step is at most ``MAX_STEP`` x the median measured range per agent (or
-    ``max_step``: a bearing-only network measures no range) and stays inside the disc ``radius``
-    (:func:`bound`), as in :func:`refine`."""
-    n, d = scenario.n, scenario.d
-    e = scenario.directed_edges
-    free = np.ones(n, dtype=bool)
-    free[list(scenario.anchors)] = False
-    if not free.any() or steps <= 0:
-        return x
-    w = scenario.noise_information
-    centre = scenario.anchor_positions.mean(axis=0)
-    if max_step is None:
-        ranges = edge_ranges(scenario, z_bar)
-        max_step = MAX_STEP * float(np.nanmedian(ranges)) if np.isfinite(ranges).any() else np.inf
-    for _ in range(steps):
-        diag = np.zeros((n, d, d))
-        grad = np.zeros((n, d))
-        rows, cols, blocks = [], [], []
-        for model, ks in scenario.model_groups:
-            m = model.z_dim(d)
-            a, b = e[ks, 0], e[ks, 1]
-            res = model.residual(z_bar[ks, :m], model.predict(x[a], x[b]))  # (K, m)
-            jac = model.jacobian(x[a], x[b])  # (K, m, 2d)
-            ja, jb = jac[..., :d], jac[..., d:]
-            wk = w[ks, :m, :m]
-            wa, wb = np.einsum("kab,kbd->kad", wk, ja), np.einsum("kab,kbd->kad", wk, jb)
-            wr = np.einsum("kab,kb->ka", wk, res)
-            np.add.at(diag, a, np.einsum("kad,kae->kde", ja, wa))
-            np.add.at(diag, b, np.einsum("kad,kae->kde", jb, wb))
-            np.add.at(grad, a, np.einsum("kad,ka->kd", ja, wr))
-            np.add.at(grad, b, np.einsum("kad,ka->kd", jb, wr))
-            coupling = np.einsum("kad,kae->kde", ja, wb)  # H_ab; H_ba is its transpose
-            rows += [a, b]
-            cols += [b, a]
-            blocks += [coupling, coupling.transpose(0, 2, 1)]
-        row, col, blk = np.concatenate(rows), np.concatenate(cols), np.concatenate(blocks)
-        keep = free[row] & free[col]  # an anchor's delta is 0: its coupling drops out
-        row, col, blk = row[keep], col[keep], blk[keep]
-        lm = diag[free] + (1e-9 + 1e-2 * np.trace(diag[free], axis1=1, axis2=2))[:, None, None] * np.eye(d)
-        inverse = np.linalg.inv(lm)
-        delta = np.zeros((n, d))
-        for _round in range(rounds):
-            rhs = grad.copy()
-            np.add.at(rhs, row, -np.einsum("kde,ke->kd", blk, delta[col]))
-            new = np.zeros((n, d))
-            new[free] = np.einsum("kde,ke->kd", inverse, rhs[free])
-            delta = (1.0 - damping) * delta + damping * new
-        norm = np.linalg.norm(delta, axis=1, keepdims=True)
-        delta *= np.minimum(1.0, max_step / np.maximum(norm, 1e-300))
-        x = x.copy()
-        x[free] += delta[free]
-        if radius is not None:
-            x[free] = _into_disc(x[free], centre, radius[free])
-    return x
-
-
 def _joint_or_refine(joint: bool) -> Callable[[Scenario, np.ndarray, np.ndarray, np.ndarray | None], np.ndarray]:
     """What follows the first refinement, a move of the reflection search and a doubling of the steps:
     :func:`joint_refine` (``joint``), or ``MOVE_ROUNDS`` rounds of :func:`refine` (the previous start).
@@ -319,39 +176,6 @@ def _joint_or_refine(joint: bool) -> Callable[[Scenario, np.ndarray, np.ndarray,
     if joint:
         return lambda sc, z_bar, x, radius: joint_refine(sc, z_bar, x, radius=radius)
     return lambda sc, z_bar, x, radius: refine(sc, z_bar, x, MOVE_ROUNDS, radius)[0]
-
-
-def edge_costs(scenario: Scenario, z_bar: np.ndarray, xi: np.ndarray, xj: np.ndarray,
-               ks: np.ndarray, group_of: np.ndarray | None = None) -> np.ndarray:
-    """``||z_k ⊖ h(x_i, x_j)||^2_{W_k}`` for the directed edges ``ks`` with their endpoints at ``xi``,
-    ``xj`` (``(..., K, d)`` each): the whitened squared residuals of one step's noise.  ``group_of``:
-    each directed edge's index in ``scenario.model_groups`` (:func:`_group_of`), if already at hand."""
-    out = np.zeros(np.broadcast_shapes(xi.shape, xj.shape)[:-1])
-    w = scenario.noise_information
-    g = (_group_of(scenario) if group_of is None else group_of)[ks]
-    for index, (model, _group) in enumerate(scenario.model_groups):
-        sel = np.flatnonzero(g == index)
-        if not len(sel):
-            continue
-        m = model.z_dim(scenario.d)
-        k = ks[sel]
-        res = model.residual(z_bar[k, :m], model.predict(xi[..., sel, :], xj[..., sel, :]))
-        out[..., sel] = np.einsum("...ka,kab,...kb->...k", res, w[k, :m, :m], res)
-    return out
-
-
-def _group_of(scenario: Scenario) -> np.ndarray:
-    out = np.zeros(len(scenario.directed_edges), dtype=int)
-    for index, (_model, group) in enumerate(scenario.model_groups):
-        out[group] = index
-    return out
-
-
-def reflect(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``p`` (``(..., d)``) mirrored across the line through ``a`` and ``b`` (2-D)."""
-    u = (b - a) / np.linalg.norm(b - a, axis=-1, keepdims=True)
-    q = p - a
-    return a + 2.0 * np.sum(q * u, axis=-1, keepdims=True) * u - q
 
 
 def _reflections(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, i: int,
@@ -385,7 +209,8 @@ def _reflections(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, i: int,
 
 def reflection_search(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, steps: int,
                       radius: np.ndarray | None = None,
-                      polish: Callable[..., np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+                      polish: Callable[..., np.ndarray] | None = None,
+                      min_shift: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Flip ambiguities left by :func:`refine`: gradient steps cannot bring back an agent and a
     neighbour that sit mirrored together across the line through two of the agent's neighbours (nor,
     near such a line, one agent alone).  Every free agent tries those reflections
@@ -395,7 +220,8 @@ def reflection_search(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, step
     ``polish`` (default :func:`joint_refine`); after the first round only agents within two hops of a move try
     again; at most ``REFLECTION_ROUNDS`` rounds.  Returns the positions and, per agent, the *rival*
     distance: the largest displacement of a reflection that the data cannot tell from the result
-    (not taken, ``steps x`` cost change below ``RIVAL``), 0 where there is none.  The prior's spread covers
+    (not taken, ``steps x`` cost change below ``RIVAL``; one that moves the agent ``min_shift`` or less
+    does not count), 0 where there is none.  The prior's spread covers
     a rival (:func:`multilateration`), so that the run's later measurements decide between the two."""
     n = scenario.n
     free = np.ones(n, dtype=bool)
@@ -405,7 +231,7 @@ def reflection_search(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, step
     nbrs = scenario.neighbors
     index = scenario.edge_index
     incident = [np.sort([index[pair] for j in nbrs[i] for pair in ((i, j), (j, i))]) for i in range(n)]
-    group_of = _group_of(scenario)
+    group_of = edge_groups(scenario)
     rivals: dict[int, dict[int, float]] = {}  # evaluating agent -> {agent: largest rival shift}
     todo = set(np.flatnonzero(free).tolist())
     for _ in range(REFLECTION_ROUNDS):
@@ -419,7 +245,8 @@ def reflection_search(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, step
                 if close.any():
                     for slot, s in enumerate(S):
                         shift = float(np.linalg.norm(moved[close, slot] - x[s], axis=1).max())
-                        mine[s] = max(mine.get(s, 0.0), shift)
+                        if shift > min_shift:  # a nearer one lies inside the spread's floor anyway
+                            mine[s] = max(mine.get(s, 0.0), shift)
                 p = int(np.argmin(change))
                 if change[p] < -DECISIVE and (top is None or change[p] < top[0]):
                     top = (float(change[p]), S, moved[p])
@@ -484,15 +311,19 @@ def triangulate(scenario: Scenario, z_bar: np.ndarray, rounds: int, damping: flo
 
 
 def multilateration(scenario: Scenario, z: np.ndarray, steps: int = STEPS, rounds: int = ROUNDS,
-                    max_steps: int = MAX_STEPS, reflections: bool = True, joint: bool = True) -> Initialization:
+                    max_steps: int = MAX_STEPS, reflections: bool = True, joint: bool = True,
+                    chain: bool = True) -> Initialization:
     """The distributed initialization of the module docstring from the first ``steps`` steps of ``z``;
     while a rival remains (:func:`reflection_search`), the joint refinement and the search again on
     twice as many steps, up to ``max_steps`` (and the steps ``z`` holds).  ``joint=False``: the
-    previous start, :func:`refine` rounds wherever :func:`joint_refine` runs now (an ablation)."""
+    previous start, :func:`refine` rounds wherever :func:`joint_refine` runs now; ``chain=False``: without
+    the trilateration chain and its block search (:mod:`.trilateration`); ablations."""
+
     z = np.asarray(z, dtype=float)
     if not len(z):
         raise ValueError("multilateration needs the measurements of at least one step")
     steps = max(1, min(steps, len(z)))
+    max_steps = max(steps, min(max_steps, len(z)))
     if not has_ranges(scenario):
         return _triangulation(scenario, z[:steps], rounds, joint)
     z_bar = mean_measurements(scenario, z[:steps])
@@ -513,18 +344,29 @@ def multilateration(scenario: Scenario, z: np.ndarray, steps: int = STEPS, round
     if joint:
         x = joint_refine(scenario, z_bar, x, radius=radius)
     total = rounds + (JOINT_MESSAGES if joint else 0)
+    sig = float(np.sqrt(np.median(np.asarray(scenario.noise_cov)[np.isfinite(ranges), 0, 0])))
     rival = np.zeros(scenario.n)
+    floor = SPREAD_FLOOR * float(np.nanmedian(ranges))  # the spread's floor: a nearer rival is covered
+    if chain:
+        placed = trilateration.chain(scenario, z, steps, max_steps, dist, hops, sig, float(np.nanmax(ranges)), x,
+                                     float(np.nanmedian(ranges)))
+        steps = placed.steps
+        z_bar = mean_measurements(scenario, z[:steps])
+        x = joint_refine(scenario, z_bar, placed.positions, radius=radius)
+        blocks = trilateration.block_search(scenario, z, steps, max_steps, x, placed, radius, min_shift=floor)
+        x, steps, rival = blocks.positions, blocks.steps, blocks.rival
+        z_bar = mean_measurements(scenario, z[:steps])
+        total += placed.messages + blocks.messages
     while reflections:
-        x, rival = reflection_search(scenario, z_bar, x, steps, radius, polish)
-        if not rival.any() or steps >= min(max_steps, len(z)):
+        x, found = reflection_search(scenario, z_bar, x, steps, radius, polish, floor)
+        rival = np.maximum(rival, found)
+        if not found.any() or steps >= max_steps:
             break
-        steps = min(2 * steps, max_steps, len(z))
+        steps = min(2 * steps, max_steps)
         z_bar = mean_measurements(scenario, z[:steps])
         x = polish(scenario, z_bar, x, radius)
         total += JOINT_MESSAGES if joint else MOVE_ROUNDS
     _, rms = refine(scenario, z_bar, x, 0)
-    sig = float(np.sqrt(np.median(np.asarray(scenario.noise_cov)[np.isfinite(ranges), 0, 0])))
-    floor = SPREAD_FLOOR * float(np.nanmedian(ranges))
     spread = np.maximum(np.maximum(SPREAD_FACTOR * rms * sig, floor), rival)
     spread[list(scenario.anchors)] = 0.0
     return Initialization(x, spread, dv_rounds, total, steps, int(np.count_nonzero(rival)))
@@ -555,25 +397,32 @@ def _triangulation(scenario: Scenario, z: np.ndarray, rounds: int, joint: bool =
 
 
 def resolve(scenario: Scenario, z: np.ndarray, spread: bool = True, reflections: bool = True,
-            joint: bool = True) -> Scenario:
+            joint: bool = True, chain: bool = True) -> Scenario:
     """The scenario with a measurement-derived prior mean (``multilateration``) replaced by its
     per-variable means and information ``max(prior.information, 1/s_i^2)`` (``spread=False``:
     ``prior.information``; ``reflections=False``: without :func:`reflection_search`; ``joint=False``:
-    without :func:`joint_refine`; ablations of the benchmark); any other scenario unchanged."""
+    without :func:`joint_refine`; ``chain=False``: without the trilateration chain; ablations of the
+    benchmark); any other scenario unchanged."""
+    return resolve_start(scenario, z, spread, reflections, joint, chain)[0]
+
+
+def resolve_start(scenario: Scenario, z: np.ndarray, spread: bool = True, reflections: bool = True,
+                  joint: bool = True, chain: bool = True) -> tuple[Scenario, Initialization | None]:
+    """:func:`resolve`, and the :class:`Initialization` it used (None where it used none)."""
     prior = scenario.prior
     if prior.kind(scenario.models) != "multilateration" or prior.points is not None:
-        return scenario
+        return scenario, None
     if not len(z):  # no measurement yet: the anchors' centroid, weak
         pts = np.broadcast_to(scenario.anchor_positions.mean(axis=0), scenario.positions.shape).copy()
         pts[list(scenario.anchors)] = scenario.anchor_positions
         return scenario.with_options(prior=replace(prior, points=pts,
-                                                   point_information=np.full(scenario.n, prior.information)))
-    init = multilateration(scenario, z, reflections=reflections, joint=joint)
+                                                   point_information=np.full(scenario.n, prior.information))), None
+    init = multilateration(scenario, z, reflections=reflections, joint=joint, chain=chain)
     info = np.full(scenario.n, prior.information)
     if spread:
         info = np.maximum(info, 1.0 / np.maximum(init.spread, 1e-12) ** 2)
     info[list(scenario.anchors)] = prior.information  # weak for the agents that do not own an anchor, as before
-    return scenario.with_options(prior=replace(prior, points=init.positions, point_information=info))
+    return scenario.with_options(prior=replace(prior, points=init.positions, point_information=info)), init
 
 
-__all__ = ["Initialization", "multilateration", "resolve"]
+__all__ = ["Initialization", "multilateration", "resolve", "resolve_start"]

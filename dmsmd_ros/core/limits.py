@@ -104,7 +104,7 @@ MAX_WALLS = 100_000
 MAX_WAYPOINTS = 100_000
 #: RBF feature points of a map (the weights are these plus one bias)
 MAX_MAP_FEATURES = 100_000
-#: beams of one LiDAR scan, and its largest range (m)
+#: beams of one LiDAR scan, and the largest range (m) of any range reading (LiDAR beam, camera sighting)
 MAX_BEAMS = 10_000
 MAX_RANGE = 1_000.0
 #: labelled points of one robot's training stream, and of every robot's streams together
@@ -132,3 +132,16 @@ MAX_POSE_JUMP = 2.0
 #: a log's largest reading is its "no return" value when at least this share of the readings equal
 #: it exactly (a sensor's saturation code repeats; its farthest genuine returns do not)
 NO_RETURN_MIN_SHARE = 1e-3
+#: a landmark log's times (Unix seconds) lie in [0, MAX_LOG_TIME]
+MAX_LOG_TIME = 1e11
+#: the longest gap (s) between two ground-truth poses across which a sensor pose is interpolated;
+#: a measurement inside a longer gap is skipped (and counted)
+MAX_POSE_GAP = 0.5
+#: subject and barcode numbers of a landmark dataset: 0 .. MAX_SUBJECT_ID
+MAX_SUBJECT_ID = 1_000_000
+#: landmarks of a landmark problem, and known-pose measurements of one run
+MAX_LANDMARKS = 10_000
+MAX_KNOWN_POSE_MEASUREMENTS = 10_000_000
+#: steps (time windows) of a landmark run, and the shortest window (s)
+MAX_WINDOWS = 10_000_000
+MIN_WINDOW = 1e-3

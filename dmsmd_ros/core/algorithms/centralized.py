@@ -3,7 +3,10 @@
 One Gaussian over all positions; every agent's measurements of step t are
 applied with step ``alpha_t``.  With ``alpha = 1`` and relative positions this is the
 exact posterior ``p(x | z_0..z_{t-1})``, which :func:`posterior` also gives in one linear
-solve.  With nonlinear models (ranges, bearings) every step is one GVI update of the joint
+solve.  With another step-size schedule it is the centralized SMD iterate (each step's
+measurements weighed by ``alpha_t``), not the exact posterior; :func:`exact_posterior` is the
+exact one whatever the schedule (the reference every accuracy figure is measured against).
+With nonlinear models (ranges, bearings) every step is one GVI update of the joint
 Gaussian with all the step's measurements (:func:`dmsmd_ros.core.gvi.pair_update`): the
 centralized GVI reference of the distributed algorithms.
 """
@@ -17,8 +20,9 @@ import numpy as np
 from ..gaussian import InfoGaussian
 from ..gvi import pair_update
 from ..measurements import stacked_pair_information
+from ..priors import joint_prior
 from ..scenario import Scenario
-from .base import AgentContext, prior_over
+from ..step_size import StepSize
 
 
 @dataclass(frozen=True)
@@ -29,8 +33,7 @@ class CentralState:
 
 def prior(scenario: Scenario) -> InfoGaussian:
     """The joint prior: weak on every position, strong on each anchor at its known position."""
-    ctx = AgentContext.from_scenario(scenario, scenario.anchors[0])
-    return prior_over(ctx, tuple(range(scenario.n)), owner_only=False)
+    return joint_prior(scenario)
 
 
 def init(scenario: Scenario) -> CentralState:
@@ -87,6 +90,12 @@ def posterior(scenario: Scenario, z: np.ndarray) -> InfoGaussian:
         info += di
         eta += de
     return InfoGaussian(p.var_ids, info, eta, p.d)
+
+
+def exact_posterior(scenario: Scenario, z: np.ndarray) -> InfoGaussian:
+    """The exact posterior ``p(x | z)``: :func:`posterior` with ``alpha_t = 1`` whatever the
+    scenario's step sizes (relative positions only)."""
+    return posterior(scenario.with_step_size(StepSize()), z)
 
 
 name = "centralized"

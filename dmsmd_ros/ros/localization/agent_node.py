@@ -25,7 +25,7 @@ the step.  The estimate is published (and handed to ``on_step``) where the confi
 is: after ``adapt`` (``updated``) or after the last round (``pooled``; the run then ends with
 the rounds of the last step, whose messages it uses).  The options come from the scenario's
 ``estimation`` block, overridden by the parameters ``estimate``, ``likelihood_scale``,
-``rounds`` and ``split_prior``.
+``rounds``, ``split_prior``, ``momentum`` and ``covariance``.
 
 Everything received is decoded by :mod:`dmsmd_ros.ros.interfaces.wire`; a rejection is
 counted per reason (status topic, ``rejected.<reason>``) and logged once per
