@@ -79,6 +79,8 @@ RECORDER_PARAMETERS: ParameterTable = {
     "scenario": ("", _desc("scenario of the run (an installed one's name or a YAML file; of the estimation network "
                            "or of the mapping robots), stored in the recording (the report needs it for the "
                            "centralized reference)", STR)),
+    "data_dir": ("", _desc("a recorded mapping scenario: the directory its relative source.path is resolved against "
+                           "(default: $DMSMD_DATA_DIR, else the scenario file's directory)", STR)),
     "compression": ("zstd", _desc("chunk compression: zstd | lz4 | none", STR)),
     "chunk_size": (1 << 20, _desc("uncompressed bytes per chunk", INT, int_range=(4096, 2**31 - 1))),
     "flush_interval": (1.0, _desc("close the chunk in progress at least this often (s): what a SIGKILL can lose",
@@ -152,8 +154,9 @@ def _count(sc: Scenario | MappingScenario) -> int:
     return sc.n_robots if isinstance(sc, MappingScenario) else sc.n
 
 
-def load_any_scenario(path: str) -> Scenario | MappingScenario:
-    """A localization scenario, or a mapping scenario (a file with the key ``dmsmd_mapping``)."""
+def load_any_scenario(path: str, data_dir: str = "") -> Scenario | MappingScenario:
+    """A localization scenario, or a mapping scenario (a file with the key ``dmsmd_mapping``; a recorded log's
+    relative ``source.path`` against ``data_dir`` when given)."""
     from ...core import yamlio
 
     try:
@@ -161,7 +164,9 @@ def load_any_scenario(path: str) -> Scenario | MappingScenario:
     except yamlio.YamlError as exc:
         raise ScenarioError(str(exc)) from None
     if isinstance(data, dict) and "dmsmd_mapping" in data:
-        return load_mapping_scenario(path)
+        if data_dir and not Path(data_dir).expanduser().is_dir():
+            raise ScenarioError(f"parameter data_dir: {data_dir!r} is not a directory")
+        return load_mapping_scenario(path, data_dir or None)
     return load_scenario(path)
 
 
@@ -212,7 +217,7 @@ class RecorderNode(Node):
             raise RecorderError(f"parameter compression {p['compression']!r}: use one of {', '.join(COMPRESSIONS)}")
         if scenario is None and p["scenario"]:
             try:
-                scenario = load_any_scenario(str(resolve(p["scenario"], mapping=True)))
+                scenario = load_any_scenario(str(resolve(p["scenario"], mapping=True)), p["data_dir"])
             except (ScenarioError, ScenarioNotFound) as exc:
                 raise RecorderError(f"parameter scenario: {exc}") from None
         self.scenario = scenario
@@ -516,7 +521,7 @@ class RecorderNode(Node):
         if sc is None:
             return 0
         if isinstance(sc, MappingScenario):
-            names = [topics.floor_plan(self.ns)]
+            names = [topics.floor_plan(self.ns)] if sc.recording is None else []  # a log has no true floor plan
             for i in range(sc.n_robots):
                 names += [topics.robot_scan(self.ns, i), topics.robot_pose(self.ns, i), topics.robot_status(self.ns, i),
                           topics.robot_verification(self.ns, i)]
