@@ -7,7 +7,9 @@ test: a new block is classified when it is written.  ros2cli is not on PyPI, so 
 a stand-in ``ros2`` on the PATH that does what the README's two verbs do with the ament index:
 ``ros2 run PKG EXE ARGS`` runs ``<prefix>/lib/PKG/EXE`` as its child, as ros2cli does (a SIGTERM ends
 the wrapper alone; it is not forwarded), ``ros2 pkg prefix [--share] PKG`` prints the prefix (or
-share directory).  Each block runs in ``bash -e`` in an empty directory (after
+share directory).  (The README's own stand-in for a shell without ros2cli, ``scripts/ros2cli/ros2``,
+execs the executable instead; the "Your shell" block checks it.)  Each block runs in ``bash -e`` in an
+empty directory (after
 the block's ``before`` lines: what it expects to find there, such as the source tree's ``scenarios/``).
 """
 
@@ -61,14 +63,23 @@ NONLINEAR = "python -m dmsmd_ros.batch --scenario scenarios/uwb20.yaml --steps 5
 INTEL_RECORDER = ("ros2 run dmsmd_ros recorder --ros-args -p output:=runs/intel_mp.mcap "
                   "-p scenario:=test/data/intel_excerpt.yaml -p exit_when_done:=true &")
 SOURCE_SCENARIOS = f"cp -r {shlex.quote(str(REPO / 'scenarios'))} scenarios"  # paths as from the source tree
+MAPPING_EXAMPLE = ("ros2 run dmsmd_ros simulate --mapping scenarios/office_small.yaml --steps 5000 "
+                   "--record runs/office_small.mcap")
+# the clone as the README's "Your shell" expects it: its venv, its build, its scripts
+CLONE = "\n".join(f"ln -s {shlex.quote(str(REPO / d))} {d}" for d in (".venv", "install", "scripts"))
 SOURCE_TEST_DATA = f"mkdir -p test && cp -r {shlex.quote(str(REPO / 'test' / 'data'))} test/data"
 
 BLOCKS: dict[str, Run | Skip | Within] = {
     "make demo    # venv + ROS 2 Jazzy wheels + colcon build, then the default simulation (8-agent ring)": Skip(
         "builds its own .venv from PyPI (network) and `make test` runs this suite: the CI (.ci/run) runs both"),
     NETWORK: Within(RECORDER),  # the network that the recorder block records
-    'export AMENT_PREFIX_PATH="$AMENT_PREFIX_PATH:$VIRTUAL_ENV"': Run(
-        check="python -c \"from ament_index_python import get_package_prefix as g; print(g('geometry_msgs'))\""),
+    "source .venv/bin/activate                                   # Python 3.11 with the ROS 2 Jazzy wheels": Run(
+        before=CLONE,
+        check="test -d \"$(ros2 pkg prefix --share dmsmd_ros)/scenarios\"\n"
+              "test -d \"$(scripts/ros2cli/ros2 pkg prefix --share dmsmd_ros)/scenarios\"\n"
+              "scripts/ros2cli/ros2 run dmsmd_ros simulate --help | grep -q usage\n"
+              "ros2 run dmsmd_ros simulate --help | grep -q usage\n"
+              "python -c \"from ament_index_python import get_package_prefix as g; print(g('geometry_msgs'))\""),
     "ros2 run dmsmd_ros simulate                                   # the paper's 8-agent ring, 500 steps": Run(),
     "python -m dmsmd_ros.batch --agents 12 --graph geometric --noise 2 --steps 200 --algorithm marginal --seed 7":
         Run(),
@@ -79,17 +90,16 @@ BLOCKS: dict[str, Run | Skip | Within] = {
                    "test -f results/circulant_1_2_n10_marginal_seed0.npz"),
     "ros2 run dmsmd_ros simulate --scenario uwb20 --steps 200 --record runs/uwb20.mcap": Run(
         check="test -s runs/uwb20_report/error.png && grep -q 'batch MAP' runs/uwb20_report/summary.md"),
-    "python -m dmsmd_ros.batch --mapping scenarios/office7.yaml                          # marginal DGVI, 100k steps":
+    "python -m dmsmd_ros.batch --mapping scenarios/office7.yaml                          "
+    "# marginal DGVI, 100k steps: 1-4 min":
         Skip("long: runs of 100k and 20k steps on the 7-robot office and the benchmark of every mapping method; "
              "test_mapping_bench.py runs the batch and the benchmark on a tiny scenario"),
     "ros2 run dmsmd_ros simulate --mapping scenarios/office_small.yaml --steps 500         # 4 robots, one process":
         Run(before=SOURCE_SCENARIOS, check="test -s runs/office_small_report/maps_final.png\n"
             "test -f results/office_small_stream_marginal_seed0.npz"),
+    MAPPING_EXAMPLE: Run(before=SOURCE_SCENARIOS, timeout=900, check="test -s runs/office_small_report/maps_final.png"),
     "ros2 run dmsmd_ros mapping_world --ros-args -p scenario:=scenarios/office_small.yaml &": Run(
         before=SOURCE_SCENARIOS),
-    "python -m dmsmd_ros.bench realdata --data-dir DIR     # DIR/intel_lab/intel-corrected.log.gz; 15-35 min":
-        Skip("needs the Intel Research Lab log, which is not part of the package, and takes minutes; "
-             "test_realdata_bench.py runs the benchmark on the committed excerpt"),
     "python -m dmsmd_ros.bench held_out --steps 200 --seeds 10 --families mixed40 corridor20 --no-centroid --jobs 2":
         Skip("long: 20 layouts of 20 and 40 agents over 200 steps, tens of minutes on two cores; "
              "test_bench_held_out.py runs the subcommand on one small layout"),
@@ -206,5 +216,5 @@ def test_readme_block_runs(first, shell_env, tmp_path):
     if first == INTEL_RECORDER:  # every mapper finished, the player and the recorder with them
         assert "player intel_excerpt: " in text and "7 of 7 consumers finished" in text, text[-4000:]
         assert re.search(r"recorded \d+ messages on \d+ topics to runs/intel_mp.mcap: complete", text), text[-4000:]
-    if first.startswith("export AMENT_PREFIX_PATH"):  # the wheels' packages are found
+    if first.startswith("source .venv/bin/activate"):  # the wheels' packages are found
         assert text.strip().splitlines()[-1] == shell_env["VIRTUAL_ENV"], text

@@ -2,7 +2,7 @@
 
 ``x* = argmax p(x) prod_t prod_(i->j) q(z_ijt | x_i, x_j)^alpha_t`` over every position, with
 every measurement of steps ``0..T-1`` and a prior that does not depend on any algorithm's start
-(DESIGN.md §10): the scenario's prior (weak ``lambda0 I`` at the prior mean, strong
+(docs/design.md §10): the scenario's prior (weak ``lambda0 I`` at the prior mean, strong
 ``anchor_information I`` at each anchor), except that a measurement-derived prior mean
 (``multilateration``, the start of the runs) is replaced by the weak prior at the anchors'
 centroid — the runs' prior is centred on their own start with up to ``1/s^2`` of information, and a

@@ -1,4 +1,4 @@
-"""The prior beliefs (DESIGN.md §3, "Prior"), from the scenario's ``prior`` block alone.
+"""The prior beliefs (docs/design.md §3, "Prior"), from the scenario's ``prior`` block alone.
 
 Weak ``information * I`` at the prior mean (``prior.mean``; with a resolved initialization,
 ``point_information[v] * I`` at ``points[v]``, :mod:`.initialization`) for every variable; for an

@@ -1,4 +1,4 @@
-"""Robust losses of a whitened residual: Gaussian, Huber, Student-t (DESIGN.md §10).
+"""Robust losses of a whitened residual: Gaussian, Huber, Student-t (docs/design.md §10).
 
 A likelihood model measures ``z = h(x) + v``; with ``W = R^-1 = S^T S`` (``S = L^T``, ``L`` the
 Cholesky factor of ``W``) its whitened residual is ``e = S (z ⊖ h(x))``, ``m`` components.  A loss

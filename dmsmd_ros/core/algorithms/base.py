@@ -242,7 +242,7 @@ def _weak_prior(ctx: AgentContext, var_ids: Sequence[int]) -> tuple[np.ndarray, 
 
 
 def prior_over(ctx: AgentContext, var_ids: Sequence[int], *, owner_only: bool = True) -> InfoGaussian:
-    """The agent's prior over ``var_ids`` (:mod:`dmsmd_ros.core.priors`, DESIGN.md §3, "Prior"): an
+    """The agent's prior over ``var_ids`` (:mod:`dmsmd_ros.core.priors`, docs/design.md §3, "Prior"): an
     anchor variable's strong prior held by the anchor agent itself (``owner_only``), or by everyone
     (the centralized oracle)."""
     return prior_of(ctx.prior, ctx.prior_kind or ctx.prior.kind(("relative",)), ctx.anchors, ctx.d, var_ids,

@@ -1,4 +1,4 @@
-"""Landmark problems: robots with known poses that estimate static landmarks together (DESIGN.md §10).
+"""Landmark problems: robots with known poses that estimate static landmarks together (docs/design.md §10).
 
 * :mod:`.observations` — the stream of sightings (agent, landmark, time, sensor pose, measurement)
   and its time windows (the steps);

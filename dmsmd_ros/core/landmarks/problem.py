@@ -1,6 +1,6 @@
 """The landmark problem: agents that hold the landmarks they observe, and agree on the ones they share.
 
-The paper's problem with variables that are not agents (DESIGN.md §10):
+The paper's problem with variables that are not agents (docs/design.md §10):
 
 * **variables** — ``L`` static points (landmarks, ``d = 2``), ids ``0..L-1``;
 * **agents** — ``n`` robots whose sensor pose at each sighting is known (motion capture);

@@ -1,6 +1,6 @@
 """Simulated landmark problems: robots on random routes, a camera's sightings, injected outliers.
 
-A stand-in for a real team whose truth is exact and whose noise is known (DESIGN.md §10):
+A stand-in for a real team whose truth is exact and whose noise is known (docs/design.md §10):
 
 * **landmarks** — ``layout="clusters"``: groups of 2–3 landmarks (the MR.CLAM arrangement) at
   random places of the arena; ``"uniform"``: uniformly at random;

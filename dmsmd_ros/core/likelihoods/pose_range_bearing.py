@@ -1,6 +1,6 @@
 """Range and bearing from a known sensor pose to an unknown point — a camera sighting a landmark.
 
-With the sensor pose ``p = (x, y, theta)`` known and the point ``l`` unknown (DESIGN.md §10):
+With the sensor pose ``p = (x, y, theta)`` known and the point ``l`` unknown (docs/design.md §10):
 
     h(p, l) = ( ||l - (x, y)||,  atan2(l_y - y, l_x - x) - theta ) + v,   v ~ N(0, diag(s_r^2, s_b^2))
 
