@@ -203,8 +203,12 @@ def test_signals_at_random_moments_stop_simulate_cleanly(tmp_path):
                                       "--namespace", unique_namespace("simsig")], env, tmp_path, up="recording ")
         p.start()
         text = _signal_and_check(p, rng, time.sleep)
-        assert re.search(r"stopped by SIG(INT|TERM) after \d+ of 100000 steps", text), text[-3000:]
         assert "\r" not in text  # stderr is a file: progress lines, no \r frames
+        if _last_line(text).startswith("simulate: nothing was run"):  # during its imports: no node, no file
+            assert re.search(r"; stopped by SIG(INT|TERM)$", _last_line(text)), text[-3000:]
+            assert not out.exists(), text[-3000:]
+            continue
+        assert re.search(r"stopped by SIG(INT|TERM) after \d+ of 100000 steps", text), text[-3000:]
         assert out.exists() and _complete(out), text[-3000:]
     print(f"signals by phase: {PHASES}")
 
