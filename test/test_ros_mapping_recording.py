@@ -168,6 +168,24 @@ def test_step_of_interpolates_between_statuses():
     assert step_of(rec, 0, 50) == 0.0 and np.isnan(step_of(rec, 1, 200))
 
 
+def test_step_of_places_the_final_map_at_the_finished_step():
+    """The final map goes out after the last step, just before the status that says finished: it is at
+    that step, not interpolated back towards the previous status; not when the recording missed a map the
+    status counts (then the last map before it may be a periodic one)."""
+    from dmsmd_ros.report.mapping import Grid, MapRecording, step_of
+
+    def grid(ns: int) -> Grid:
+        return Grid(ns, 1.0, (0.0, 0.0), np.zeros((1, 1), dtype=np.int8))
+
+    rec = MapRecording(path=None)  # type: ignore[arg-type]
+    rec.steps_seen[0] = [(100, 50), (300, 60)]
+    rec.maps[0] = [grid(150), grid(299)]
+    rec.finished[0] = (300, 60, 2)
+    assert step_of(rec, 0, 299) == 60 and step_of(rec, 0, 150) == 52.5
+    rec.finished[0] = (300, 60, 3)  # a map published but not recorded
+    assert step_of(rec, 0, 299) == np.interp(299, [100, 300], [50, 60])
+
+
 def test_map_l1_against_an_exact_answer():
     from dmsmd_ros.mapping.lidar import LabelledPoints
     from dmsmd_ros.report.mapping import Grid, map_l1

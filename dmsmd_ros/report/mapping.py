@@ -1,6 +1,8 @@
 """The report of a mapping recording (``simulate --mapping ... --record``, or the ``recorder`` of mappers):
 every robot's map over time and at the end beside the true floor plan (a recorded log, which has none: beside
-the held-out points of every robot), each with the robot's recorded path on it, and L1 curves — from the file alone.
+the held-out points of every robot), each final map with the true walls (where there is a floor plan) and the robot's
+recorded path on it, and L1 curves — from the file alone.  The maps are coloured by P(occupied) (white free, black
+occupied, light blue unknown; a colour key under them), and placed on the robot's step (:func:`step_of`).
 
 A recording is a mapping one when its ``dmsmd`` metadata says ``kind: mapping`` (or it holds
 ``<ns>/robot_<i>/map`` topics).  Read without ROS: the OccupancyGrids with
@@ -78,6 +80,8 @@ class MapRecording:
     verification: dict[int, LabelledPoints] = field(default_factory=dict)
     floor: Grid | None = None
     status: dict[int, dict[str, str]] = field(default_factory=dict)
+    steps_seen: dict[int, list[tuple[int, int]]] = field(default_factory=lambda: defaultdict(list))  # (log ns, step)
+    finished: dict[int, tuple[int, int, int]] = field(default_factory=dict)  # first finished status: ns, step, maps
     marginal_bytes: dict[int, int] = field(default_factory=lambda: defaultdict(int))  # sender -> bytes
     marginal_steps: dict[int, set[int]] = field(default_factory=lambda: defaultdict(set))  # sender -> steps sent
     received: dict[tuple[int, int], set[int]] = field(default_factory=lambda: defaultdict(set))  # topic -> steps
@@ -177,7 +181,14 @@ def _message(rec: MapRecording, role: topics.TopicRole, log_ns: int, data: bytes
         elif role.role == "robot_status":
             _, st = cdr_read.diagnostic_array(data)
             if st:
-                rec.status[role.agent] = dict(st[0].values)  # type: ignore[index]
+                values = dict(st[0].values)
+                rec.status[role.agent] = values  # type: ignore[index]
+                step = values.get("step", "")
+                if step.lstrip("-").isdigit():
+                    rec.steps_seen[role.agent].append((log_ns, int(step)))  # type: ignore[index]
+                    maps = values.get("maps_published", "")
+                    if values.get("finished") == "True" and maps.isdigit() and role.agent not in rec.finished:
+                        rec.finished[role.agent] = (log_ns, int(step), int(maps))  # type: ignore[index]
         elif role.role == "pose":
             _, position, _ = cdr_read.pose_stamped(data)
             if np.all(np.isfinite(position[:2])):
@@ -203,6 +214,27 @@ def map_l1(grid: Grid, points: LabelledPoints) -> float:
     return float(np.mean(np.abs(points.label - p))) if len(points) else float("nan")
 
 
+def step_of(rec: MapRecording, robot: int, log_ns: int) -> float:
+    """The robot's step when a map was recorded: interpolated in time between its statuses (published
+    every ``status_every`` steps), 0 before the first, the last status's step after it; NaN for a robot
+    with no status recorded.  The final map, which a mapper publishes after its last step and just before
+    the status that says finished, is at that status's step (when the recording holds every map the
+    status counts, so that the last one before it is that final map)."""
+    seen = sorted(rec.steps_seen.get(robot, []))
+    if not seen:
+        return float("nan")
+    done = rec.finished.get(robot)
+    if done is not None and log_ns <= done[0]:
+        before = [g.log_ns for g in rec.maps.get(robot, ()) if g.log_ns <= done[0]]
+        if before and len(before) == done[2] and before[-1] == log_ns:
+            return float(done[1])
+    ts = np.array([t for t, _ in seen], dtype=float)
+    ks = np.array([k for _, k in seen], dtype=float)
+    if log_ns < ts[0]:
+        return 0.0
+    return float(np.interp(float(log_ns), ts, ks))
+
+
 def _plt():
     import matplotlib
 
@@ -212,17 +244,23 @@ def _plt():
     return plt
 
 
+UNKNOWN = "#cfe3f7"  # the benchmark's maps use the same light blue for unknown cells
+WALLS = "tab:red"  # the true walls over a robot's map
+PATH = "tab:green"  # the robot's recorded path over its map
+KEY_INCHES = 0.95  # the colour key's strip under the maps
+
+
 def _path(ax, rec: MapRecording, robot: int) -> None:
     """The robot's recorded poses over its map (in the map frame, as the grid is drawn)."""
     xy = np.asarray(rec.paths.get(robot, ()), dtype=float).reshape(-1, 2)
     if len(xy):
-        ax.plot(xy[:, 0], xy[:, 1], ls="", marker=".", ms=1.5, color="tab:red", alpha=0.8)  # laps: no line back
+        ax.plot(xy[:, 0], xy[:, 1], ls="", marker=".", ms=1.5, color=PATH, alpha=0.8)  # laps: no line back
 
 
 def _show_points(ax, points: LabelledPoints, title: str) -> None:
     """Labelled points (a recorded log's held-out scans: what the data show, with no floor plan to compare)."""
     free, hit = points.label == 0, points.label == 1
-    ax.set_facecolor("#b0b0b0")
+    ax.set_facecolor(UNKNOWN)  # no point there: nothing known, as an unknown cell
     ax.scatter(points.xy[free, 0], points.xy[free, 1], s=0.5, color="white", linewidths=0)
     ax.scatter(points.xy[hit, 0], points.xy[hit, 1], s=0.5, color="black", linewidths=0)
     ax.set_aspect("equal")
@@ -233,9 +271,8 @@ def _show_points(ax, points: LabelledPoints, title: str) -> None:
 
 def _show(ax, grid: Grid, title: str) -> None:
     v = grid.values.astype(float)
-    img = np.where(v < 0, np.nan, 1.0 - v / 100.0)  # free white, occupied black, unknown grey
-    ax.set_facecolor("#b0b0b0")
-    ax.imshow(img, origin="lower", cmap="gray", vmin=0, vmax=1, interpolation="nearest", extent=_extent(grid))
+    img = np.ma.masked_where(v < 0, v / 100.0)  # P(occupied): free white, occupied black; unknown: UNKNOWN
+    ax.imshow(img, origin="lower", cmap=_cmap(), vmin=0, vmax=1, interpolation="nearest", extent=_extent(grid))
     ax.set_title(title, fontsize=8)
     ax.set_xticks([])
     ax.set_yticks([])
@@ -247,39 +284,85 @@ def _extent(grid: Grid) -> tuple[float, float, float, float]:
     return x0, x0 + w * grid.resolution, y0, y0 + h * grid.resolution
 
 
+def _cmap():
+    plt = _plt()
+    return plt.cm.gray_r.with_extremes(bad=UNKNOWN)
+
+
+def _key(fig, plt, unknown_mass: float | None) -> None:
+    """The colour key under the maps: P(occupied) from white (free) to black (occupied), and unknown."""
+    from matplotlib.patches import Patch
+
+    h = fig.get_figheight()  # the key takes the bottom KEY_INCHES of the figure
+    cax = fig.add_axes((0.30, 0.42 / h, 0.25, 0.11 / h))
+    bar = fig.colorbar(plt.cm.ScalarMappable(cmap=_cmap(), norm=plt.Normalize(0, 1)), cax=cax,
+                       orientation="horizontal", ticks=[0, 0.5, 1])
+    bar.ax.set_xticklabels(["0 free", "0.5", "1 occupied"], fontsize=7)
+    bar.ax.set_title("P(occupied)", fontsize=7)
+    why = f" (held kernel mass < {unknown_mass:g})" if unknown_mass is not None else ""
+    fig.legend(handles=[Patch(facecolor=UNKNOWN, edgecolor="0.5", label=f"unknown{why}")],
+               loc="lower left", bbox_to_anchor=(0.60, 0.36 / h), fontsize=7, frameon=False)
+
+
+def _walls_over(ax, floor: Grid | None) -> None:
+    """The true walls, thin and red, over a robot's map (to compare it with the floor plan); none for a
+    recorded log, which has no floor plan."""
+    if floor is None:
+        return
+    from matplotlib.colors import ListedColormap
+
+    ax.imshow(np.ma.masked_where(floor.values < 50, np.ones(floor.values.shape)), origin="lower",
+              cmap=ListedColormap([WALLS]), alpha=0.45, interpolation="nearest", extent=_extent(floor))
+
+
+def _step_label(rec: MapRecording, robot: int, g: Grid) -> str:
+    k = step_of(rec, robot, g.log_ns)
+    return f"step {k:.0f}" if np.isfinite(k) else "step ?"
+
+
 def figures(rec: MapRecording, out: Path, title: str) -> list[Path]:
     plt = _plt()
     robots = sorted(rec.maps)
-    t0 = min(g.log_ns for r in robots for g in rec.maps[r])
+    unknown_mass = rec.scenario.estimation.unknown_mass if rec.scenario is not None else None
     written = []
     # at the end, beside the truth (a recorded log has none: beside the held-out points of every robot)
     held_out = (LabelledPoints.concatenate([rec.verification[r] for r in sorted(rec.verification)])
                 if rec.floor is None and rec.verification else None)
     cols = len(robots) + (rec.floor is not None or held_out is not None)
-    fig, axes = plt.subplots(1, cols, figsize=(3.2 * cols, 2.8), squeeze=False)
+    per_row = cols if cols <= 5 else 4
+    rows = -(-cols // per_row)
+    fig, axes = plt.subplots(rows, per_row, figsize=(3.2 * per_row, 2.9 * rows + KEY_INCHES), squeeze=False)
+    panels = axes.ravel()
     k = 0
     if rec.floor is not None:
-        _show(axes[0, 0], rec.floor, "true floor plan")
+        _show(panels[0], rec.floor, "true floor plan")
         k = 1
     elif held_out is not None:
-        _show_points(axes[0, 0], held_out, "held-out scans (every robot)")
+        _show_points(panels[0], held_out, "held-out scans (every robot)")
         k = 1
     for r in robots:
         g = rec.maps[r][-1]
-        _show(axes[0, k], g, f"robot {r} at {(g.log_ns - t0) / 1e9:.1f} s")
-        _path(axes[0, k], rec, r)
+        _show(panels[k], g, f"robot {r}, {_step_label(rec, r, g)}")
+        _walls_over(panels[k], rec.floor)
+        _path(panels[k], rec, r)
         k += 1
     if k > len(robots):  # every panel over the same area of the map frame
         x0, x1, y0, y1 = _extent(rec.maps[robots[0]][-1])
-        for ax in axes[0, :k]:
+        for ax in panels[:k]:
             ax.set_xlim(x0, x1)
             ax.set_ylim(y0, y1)
-    fig.suptitle(f"{title}: final maps (grey: unknown)", fontsize=10)
-    fig.tight_layout()
+    for ax in panels[k:]:
+        ax.axis("off")
+    drawn = (["red: the true walls"] if rec.floor is not None else []) + (
+        ["green: the robot's path"] if any(rec.paths.get(r) for r in robots) else [])
+    fig.suptitle(f"{title}: final maps" + (f" ({'; '.join(drawn)})" if drawn else ""), fontsize=10)
+    fig.tight_layout(rect=(0, KEY_INCHES / fig.get_figheight(), 1, 1), h_pad=1.5)
+    _key(fig, plt, unknown_mass)
     written.append(_save(plt, fig, out / "maps_final.png"))
     # over time: up to 5 snapshots per robot
     snaps = 5
-    fig, axes = plt.subplots(len(robots), snaps, figsize=(2.6 * snaps, 2.3 * len(robots)), squeeze=False)
+    fig, axes = plt.subplots(len(robots), snaps, figsize=(2.6 * snaps, 2.5 * len(robots) + KEY_INCHES),
+                             squeeze=False)
     for row, r in enumerate(robots):
         seq = rec.maps[r]
         pick = np.unique(np.linspace(0, len(seq) - 1, snaps).round().astype(int))
@@ -287,11 +370,12 @@ def figures(rec: MapRecording, out: Path, title: str) -> list[Path]:
             ax = axes[row, c]
             if c < len(pick):
                 g = seq[pick[c]]
-                _show(ax, g, f"robot {r}, {(g.log_ns - t0) / 1e9:.1f} s")
+                _show(ax, g, f"robot {r}, {_step_label(rec, r, g)}")
             else:
                 ax.axis("off")
     fig.suptitle(f"{title}: maps over time", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, KEY_INCHES / fig.get_figheight(), 1, 1))
+    _key(fig, plt, unknown_mass)
     written.append(_save(plt, fig, out / "maps_over_time.png"))
     # L1 curves
     if rec.verification:
@@ -299,11 +383,12 @@ def figures(rec: MapRecording, out: Path, title: str) -> list[Path]:
         for r in robots:
             if r in rec.verification:
                 seq = rec.maps[r]
-                ax.plot([(g.log_ns - t0) / 1e9 for g in seq], [map_l1(g, rec.verification[r]) for g in seq],
+                ax.plot([step_of(rec, r, g.log_ns) for g in seq], [map_l1(g, rec.verification[r]) for g in seq],
                         label=f"robot {r}")
-        ax.set_xlabel("time (s)")
+        ax.set_xlabel("step (the robot's, from its status)")
         ax.set_ylabel("L1 of the map at the verification points")
         ax.set_title(title, fontsize=10)
+        ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
         fig.tight_layout()
         written.append(_save(plt, fig, out / "map_l1.png"))
