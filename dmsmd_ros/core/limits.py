@@ -51,6 +51,17 @@ INFORMATION_EIGENVALUE = (1e-9, 1e15)
 INFORMATION_CONDITION = 1e15
 
 
+#: sensor readings (agent parameter ``input: sensors``, :mod:`dmsmd_ros.core.reading_windows`): at most this
+#: many readings of one agent stamped in one window are kept (the rest are rejected as ``window_full``) ...
+MAX_READINGS_PER_WINDOW = 1_000
+#: ... and at most this many wait for their step, every window together (``backlog``)
+MAX_PENDING_READINGS = 100_000
+#: the window of a step, in seconds
+READING_WINDOW = (1e-3, 3600.0)
+#: the longest ``header.frame_id`` a reading names its peer with (longer: ``oversized``, unread)
+MAX_FRAME_ID = 256
+
+
 class LimitError(ValueError):
     """A value outside the package's documented limits; the message says which limit."""
 

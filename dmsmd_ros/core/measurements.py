@@ -25,8 +25,8 @@ from .limits import MAX_MEASUREMENT
 from .scenario import Scenario
 from .stacked import STACKED_LIKELIHOOD_MAX_DIM, linear_update
 
-__all__ = ["Measurement", "for_agent", "generate", "generate_step", "likelihood_update", "pair_information",
-           "relative_jacobian", "stacked_pair_information"]
+__all__ = ["Measurement", "for_agent", "fuse_linear", "generate", "generate_step", "likelihood_update",
+           "pair_information", "relative_jacobian", "stacked_pair_information"]
 
 
 @dataclass(frozen=True, init=False)
@@ -114,6 +114,22 @@ def for_agent(scenario: Scenario, z_step: np.ndarray, agent: int, t: int) -> lis
     """Agent ``agent``'s measurements out of one step's ``(E, M)`` array."""
     return [Measurement(agent, target, t, z_step[k, :m], cov, name)
             for k, target, m, cov, name in scenario.measured_by[agent]]
+
+
+def fuse_linear(measurements: Sequence[Measurement]) -> Measurement:
+    """Several linear measurements of one pair as one: ``W = sum_k W_k``, ``z = W^-1 sum_k W_k z_k``,
+    ``R = W^-1`` — their product of Gaussian factors exactly (``H^T W H`` and ``H^T W z`` are the sums
+    of theirs); the step of the first.  For the forms that use one measurement per neighbour and step."""
+    first = measurements[0]
+    if any(not MODELS[m.model].linear or (m.observer, m.target) != (first.observer, first.target)
+           for m in measurements):
+        raise ValueError("fuse_linear: linear measurements of one pair expected")
+    ws = [np.linalg.inv(m.noise_cov) for m in measurements]
+    w = sum(ws)
+    cov = np.linalg.inv(w)
+    cov = 0.5 * (cov + cov.T)
+    z = cov @ sum(wk @ m.z for wk, m in zip(ws, measurements, strict=True))
+    return Measurement(first.observer, first.target, first.step, z, cov, first.model)
 
 
 def likelihood_update(

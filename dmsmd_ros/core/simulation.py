@@ -14,7 +14,7 @@ equal to the per-agent path to 1e-12.
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -26,7 +26,7 @@ from .gaussian import InfoGaussian
 from .scenario import Scenario
 from .trace import RECORD_MODES, SimulationResult, Trace, TraceRecorder
 
-__all__ = ["RECORD_MODES", "SimulationResult", "Trace", "agent_contexts", "route", "simulate"]
+__all__ = ["RECORD_MODES", "SimulationResult", "Trace", "agent_contexts", "route", "simulate", "simulate_windows"]
 
 
 def agent_contexts(scenario: Scenario, options: Mapping[str, Any] | None = None) -> list[AgentContext]:
@@ -86,12 +86,41 @@ def simulate(
         return vectorized.simulate(scenario, algorithm, steps, seed, z, options, record)
     if path != "agents":
         raise ValueError(f"path must be 'agents', 'vectorized' or 'auto', got {path!r}")
-    return _simulate_agents(scenario, algorithm, steps, seed, z, options, record)
+    return _simulate_agents(scenario, algorithm, steps, seed, z, options, record,
+                            lambda t, i: meas.for_agent(scenario, z[t], i, t))
+
+
+def simulate_windows(
+    scenario: Scenario,
+    algorithm: str,
+    windows: Sequence[Sequence[Sequence[meas.Measurement]]],
+    *,
+    options: Mapping[str, Any] | None = None,
+    record: str = "full",
+) -> SimulationResult:
+    """The batch run of given measurement windows: ``windows[t][i]`` are agent i's measurement rows of
+    step t — any number per neighbour, each its own factor (the readings of a sensor in the windows of
+    its step, :mod:`.reading_windows`) — through the per-agent step functions, as :func:`simulate`.
+    The prior is the scenario's as given (no measurement-derived start); ``measurements`` of the
+    result is empty (``(0, E, M)``: the rows are not one per edge and step)."""
+    steps = len(windows)
+    if any(len(w) != scenario.n for w in windows):
+        raise ValueError(f"windows[t] must hold the rows of each of the {scenario.n} agents")
+    for t, w in enumerate(windows):
+        for i, rows in enumerate(w):
+            if any(m.observer != i or m.step != t for m in rows):
+                raise ValueError(f"windows[{t}][{i}]: rows of agent {i} at step {t} expected")
+    if algorithm == "centralized":
+        raise ValueError("simulate_windows runs the per-agent algorithms")
+    check_supported(get(algorithm), scenario)
+    z = np.zeros((0, len(scenario.directed_edges), scenario.z_width))
+    return _simulate_agents(scenario, algorithm, steps, 0, z, dict(options or {}), record,
+                            lambda t, i: list(windows[t][i]))
 
 
 def _simulate_agents(
     scenario: Scenario, algorithm: str, steps: int, seed: int, z: np.ndarray,
-    options: dict[str, Any], record: str,
+    options: dict[str, Any], record: str, rows_of: Callable[[int, int], list[meas.Measurement]],
 ) -> SimulationResult:
     alg = ALGORITHMS[algorithm]
     n = scenario.n
@@ -126,12 +155,11 @@ def _simulate_agents(
             combine_rounds(floats[t])
             if pooled:
                 rec.put(t, estimates())
-            pairs = [alg.adapt(c, states[i], meas.for_agent(scenario, z[t], i, t)) for i, c in enumerate(ctxs)]
+            pairs = [alg.adapt(c, states[i], rows_of(t, i)) for i, c in enumerate(ctxs)]
         else:
             inboxes = route(outboxes, n)
             floats[t] = [sum(m.floats for m in out) for out in outboxes]
-            pairs = [alg.step(c, states[i], inboxes[i], meas.for_agent(scenario, z[t], i, t))
-                     for i, c in enumerate(ctxs)]
+            pairs = [alg.step(c, states[i], inboxes[i], rows_of(t, i)) for i, c in enumerate(ctxs)]
         states, outboxes = [p[0] for p in pairs], [p[1] for p in pairs]
         if not pooled:
             rec.put(t + 1, estimates())

@@ -229,15 +229,14 @@ def check_inbox(ctx: AgentContext, step: int, inbox: Mapping[int, Message], roun
 
 
 def check_measurements(ctx: AgentContext, measurements: Sequence[Measurement]) -> None:
-    seen = set()
+    """Every measurement is the agent's own, of a neighbour.  A neighbour may be measured any number
+    of times in a step (the readings of a sensor, :mod:`dmsmd_ros.core.readings`): each is its own
+    factor of the step's likelihood."""
     for z in measurements:
         if z.observer != ctx.agent_id or z.target not in ctx.shared:
             raise StepInputError(
                 f"agent {ctx.agent_id}: measurement {z.observer}->{z.target} is not one of its own"
             )
-        if z.target in seen:
-            raise StepInputError(f"agent {ctx.agent_id}: two measurements of {z.target} in one step")
-        seen.add(z.target)
 
 
 def belief_estimate(ctx: AgentContext, state: Any) -> InfoGaussian:

@@ -15,7 +15,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 
 from ..gaussian import InfoGaussian, marginalize, product
-from ..measurements import Measurement, likelihood_update
+from ..measurements import Measurement, fuse_linear, likelihood_update
 from .base import (
     AgentContext,
     Message,
@@ -79,7 +79,7 @@ def online_step(
     i, d = ctx.agent_id, ctx.d
     msgs = received_messages(ctx, inbox)
     alpha = ctx.alpha(state.step)
-    by_target = {z.target: z for z in measurements}
+    by_target = fused_by_target(measurements)
     out = []
     for j in ctx.neighbors:
         if j in by_target:
@@ -88,6 +88,16 @@ def online_step(
             m = zero_gaussian((j,), d)
         out.append(Message(i, j, state.step + 1, m))
     return OnlineBPState(state.step + 1, accumulate(state.belief, msgs)), out
+
+
+def fused_by_target(measurements: Sequence[Measurement]) -> dict[int, Measurement]:
+    """The step's measurement of each neighbour: several of one neighbour (a sensor's readings) are one
+    factor, their product (:func:`~dmsmd_ros.core.measurements.fuse_linear`: exact for the linear
+    model, the only one these forms support)."""
+    groups: dict[int, list[Measurement]] = {}
+    for z in measurements:
+        groups.setdefault(z.target, []).append(z)
+    return {j: zs[0] if len(zs) == 1 else fuse_linear(zs) for j, zs in groups.items()}
 
 
 def bp_message(

@@ -46,6 +46,13 @@ class PairModel:
     min_anchors: int = 1
     anchor_reason: str = ""
 
+    @property
+    def parts(self) -> tuple[str, ...]:
+        """The single-reading models whose product this model is, in the order of z's components: a
+        sensor reading measures one part (:mod:`dmsmd_ros.core.readings`).  A model is its own one part;
+        ``range_bearing`` (diagonal noise) is ``range`` times ``bearing``."""
+        return (self.name,)
+
     # ---- the measurement function -------------------------------------------------------
     def z_dim(self, d: int) -> int:
         raise NotImplementedError

@@ -24,6 +24,8 @@ class RangeBearingModel(PairModel):
     min_anchors = 1
     anchor_reason = "range and bearing give relative positions, which fix no origin"
     parameter_keys = ("sigma_range", "sigma_bearing")
+    #: with the diagonal noise a scenario gives it, the likelihood is the range's times the bearing's
+    parts = ("range", "bearing")
 
     def z_dim(self, d: int) -> int:
         if d != 2:
