@@ -29,6 +29,7 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 #: marginal header (msg_schemas/marginal.md): version, algorithm, sender, receiver, step, d, k
 ALGORITHM_NAMES = {1: "marginal", 2: "full", 3: "gabp", 4: "gabp_online", 5: "cbp"}
 _AGENT_TOPIC = re.compile(r"^(/.+)/agent_\d+/(?:estimate|measurements|status|to_\d+)$")
+SENSOR_ROLE = topics.sensor_role("")  # the prefix of the sensor inputs' roles
 
 
 class ReportError(Exception):
@@ -69,6 +70,8 @@ class Recording:
     measurements: dict[int, dict[int, tuple[Measurement, ...]]] = field(default_factory=lambda: defaultdict(dict))
     #: recorded measurement messages that fail the agents' own checks, by reason (left out)
     rejected_measurements: dict[str, int] = field(default_factory=lambda: defaultdict(int))
+    #: agent -> its recorded sensor readings (input: sensors) as (input, CDR bytes), in the file's order
+    readings: dict[int, list[tuple[str, bytes]]] = field(default_factory=lambda: defaultdict(list))
     world_status: dict[str, str] = field(default_factory=dict)  # the world's latest heartbeat
     markers: int = 0
     bad_messages: int = 0
@@ -227,6 +230,8 @@ def _message(rec: Recording, topic: str, role_name: str, log_ns: int, data: byte
                 rec.status[role.agent].append((h.stamp_ns, int(st[0].values["step"]), st[0].values))  # type: ignore
         elif role_name == "measurements":
             rec._measurement_data.append((role.agent, bytes(data)))  # type: ignore[arg-type]
+        elif role_name.startswith(SENSOR_ROLE):
+            rec.readings[role.agent].append((role_name[len(SENSOR_ROLE):], bytes(data)))  # type: ignore[index]
         elif role_name == "world_status":
             _, st = cdr_read.diagnostic_array(data)
             if st:

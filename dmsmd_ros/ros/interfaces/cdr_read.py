@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 _U32 = struct.Struct("<I")
+_RANGE = struct.Struct("<5f")  # field_of_view, min_range, max_range, range, variance
 _STAMP = struct.Struct("<iI")
 
 
@@ -124,6 +125,37 @@ def pose_with_covariance_stamped(buf: bytes) -> PoseWithCovariance:
     pose = r.f64(7)
     cov = r.f64(36).reshape(6, 6)
     return PoseWithCovariance(h, pose[:3].copy(), pose[3:].copy(), cov.copy())
+
+
+@dataclass(frozen=True)
+class Range:
+    header: Header
+    radiation_type: int
+    field_of_view: float
+    min_range: float
+    max_range: float
+    range: float
+    variance: float  # 0: unknown
+
+
+def range_message(buf: bytes) -> Range:
+    """A ``sensor_msgs/Range`` (Jazzy: with ``variance``)."""
+    r = Reader(buf)
+    h = _header(r)
+    kind = r.u8()
+    r.align(4)
+    r._need(_RANGE.size)
+    values = _RANGE.unpack_from(r.buf, r.pos)
+    r.pos += _RANGE.size
+    return Range(h, kind, *values)
+
+
+def stamped_xyz(buf: bytes) -> tuple[Header, tuple[float, float, float]]:
+    """``(header, (x, y, z))`` of a ``geometry_msgs/Vector3Stamped`` or ``PointStamped`` (one layout)."""
+    r = Reader(buf)
+    h = _header(r)
+    x, y, z = r.f64(3).tolist()
+    return h, (x, y, z)
 
 
 def pose_array(buf: bytes) -> tuple[Header, np.ndarray]:

@@ -5,6 +5,10 @@ namespace (``/dmsmd`` unless remapped with ``--ros-args -r __ns:=/x``, or set by
 
     agent_<i>/to_<j>        std_msgs/Float64MultiArray          i's message to neighbour j
     agent_<i>/measurements  std_msgs/Float64MultiArray          world -> i, z_ij and R_ij of one step
+    agent_<i>/range         sensor_msgs/Range                   a driver (or the world) -> i, one reading
+    agent_<i>/bearing       geometry_msgs/Vector3Stamped        ... a direction to a neighbour
+    agent_<i>/relative      geometry_msgs/PointStamped          ... where a neighbour is seen from i
+    agent_<i>/relative_covariance  geometry_msgs/PoseWithCovarianceStamped   ... with its covariance
     agent_<i>/estimate      geometry_msgs/PoseWithCovarianceStamped   i's own position (frame map)
     agent_<i>/status        diagnostic_msgs/DiagnosticArray     step, counters
     world/ground_truth      geometry_msgs/PoseArray             true positions (latched)
@@ -32,6 +36,8 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
+from ...core.readings import INPUTS
+
 DEFAULT_NAMESPACE = "/dmsmd"
 RELATIVE = ""  # the namespace argument that gives relative names
 
@@ -56,6 +62,14 @@ def marginal(ns: str, sender: int, receiver: int) -> str:
 
 def measurements(ns: str, agent: int) -> str:
     return _join(ns, f"agent_{agent}/measurements")
+
+
+def sensor(ns: str, agent: int, input_name: str) -> str:
+    """Agent i's readings of one input (``input: sensors``, :data:`dmsmd_ros.core.readings.INPUTS`):
+    ``agent_<i>/range``, ``agent_<i>/bearing``, ``agent_<i>/relative``, ``agent_<i>/relative_covariance``."""
+    if input_name not in INPUTS:
+        raise ValueError(f"unknown sensor input {input_name!r}")
+    return _join(ns, f"agent_{agent}/{input_name}")
 
 
 def estimate(ns: str, agent: int) -> str:
@@ -113,13 +127,15 @@ def floor_plan(ns: str) -> str:
 @dataclass(frozen=True)
 class TopicRole:
     role: str  # marginal | measurements | estimate | status | ground_truth | world_status | markers
+    #            sensor inputs: sensor_range | sensor_bearing | sensor_relative | sensor_relative_covariance
     #            mapping: map_marginal | scan | scan_points | pose | map | robot_status | verification
     #            | floor_plan
     agent: int | None = None
     receiver: int | None = None
 
 
-_AGENT_RE = re.compile(r"^/agent_(\d+)/(to_(\d+)|measurements|estimate|status)$")
+_AGENT_RE = re.compile(r"^/agent_(\d+)/(to_(\d+)|measurements|estimate|status|"
+                       + "|".join(sorted(INPUTS, key=len, reverse=True)) + ")$")
 _ROBOT_RE = re.compile(r"^/robot_(\d+)/(to_(\d+)|scan|scan_points|pose|map|status|verification)$")
 _ROBOT_ROLES = {"scan": "scan", "scan_points": "scan_points", "pose": "pose", "map": "map", "status": "robot_status",
                 "verification": "verification"}
@@ -150,4 +166,11 @@ def parse(ns: str, topic: str) -> TopicRole | None:
     agent = int(m.group(1))
     if m.group(3) is not None:
         return TopicRole("marginal", agent, int(m.group(3)))
+    if m.group(2) in INPUTS:
+        return TopicRole(sensor_role(m.group(2)), agent)
     return TopicRole(m.group(2), agent)
+
+
+def sensor_role(input_name: str) -> str:
+    """The role of an input's topic: ``sensor_<input>``."""
+    return f"sensor_{input_name}"

@@ -74,6 +74,7 @@ from .configuration import (
 )
 from .expectations import marginal_expectations
 from .faults import ReceiveFaults
+from .sensor_inputs import SensorInputs
 
 
 class AgentNode(Node):
@@ -155,7 +156,8 @@ class AgentNode(Node):
         self.step_times: list[float] = []
         self._step_phase_time = 0.0  # the phases of the current step so far (pooling algorithms)
 
-        self._expect = marginal_expectations(self.scenario, self.ctx, self.algorithm, self.rounds)
+        sensing = p["input"] == "sensors"  # readings of drivers (docs/sensors.md), not the world's measurements
+        self._expect = marginal_expectations(self.scenario, self.ctx, self.algorithm, self.rounds, sensors=sensing)
         self._max_bytes = {j: e.max_bytes for j, e in self._expect.items()}
         self._meas_expect = wire.MeasurementExpect.of(self.scenario, i)
         self._max_measurement_bytes = self._meas_expect.max_bytes
@@ -175,8 +177,12 @@ class AgentNode(Node):
         for j in self.ctx.neighbors:
             self.create_subscription(wire.Float64MultiArray, topics.marginal(rel, j, i),
                                      partial(self._on_marginal_raw, j), data_qos, raw=True)
-        self.create_subscription(wire.Float64MultiArray, topics.measurements(rel, i), self._on_measurements,
-                                 meas_qos, raw=True)
+        #: the sensor inputs (input: sensors), or None: the world's measurement topic
+        self.sensors = SensorInputs(self, self.scenario, i, p, meas_qos, self.reject, self.counters,
+                                    self._now_ns) if sensing else None
+        if self.sensors is None:
+            self.create_subscription(wire.Float64MultiArray, topics.measurements(rel, i), self._on_measurements,
+                                     meas_qos, raw=True)
 
         # state
         self.state, outbox = self.alg.init(self.ctx)
@@ -352,11 +358,11 @@ class AgentNode(Node):
             timed_out = timed_out_key is not None and self._key() == timed_out_key
             t = self.state.step
             if self._adapting():
-                if t not in self._meas:
+                if not self._has_measurements(t):
                     return
                 self._do_adapt(self._meas.pop(t))
                 continue
-            if not self.phased and t not in self._meas:
+            if not self.phased and not self._has_measurements(t):
                 self.waits.ready_since = None
                 return
             missing = self._waiting_for()
@@ -375,6 +381,15 @@ class AgentNode(Node):
             else:
                 self._do_step(inbox, self._meas.pop(t))
             self.waits.ready_since = None
+
+    def _has_measurements(self, t: int) -> bool:
+        """The measurements of step t are here: the world's, or (sensors) the readings of the windows
+        closed since the last step, taken once one has closed."""
+        if t not in self._meas and self.sensors is not None:
+            rows = self.sensors.take(t)
+            if rows is not None:
+                self._meas[t] = rows
+        return t in self._meas
 
     def _start_if_ready(self) -> bool:
         """Publish the step-0 messages once neighbours listen (DDS discovery takes a moment)."""
@@ -411,7 +426,7 @@ class AgentNode(Node):
             missing = self._waiting_for()
             if self.waits.overdue(missing, self._created):
                 self._advance(timed_out=True)
-            elif not missing and (self.phased or self.state.step in self._meas):
+            elif not missing and (self.phased or self._has_measurements(self.state.step)):
                 self._advance()
             self._publish_status()
         except Exception as exc:
@@ -466,7 +481,9 @@ class AgentNode(Node):
                      for j, (ts, m) in self._latest.items() if now - ts <= max_age}
             self.counters["aged_out"] += sum(1 for ts, _ in self._latest.values() if now - ts > max_age)
             meas: list[Measurement] = []
-            if self._latest_meas is not None:
+            if self.sensors is not None:
+                meas = self.sensors.take(t) or []
+            elif self._latest_meas is not None:
                 meas = [Measurement(z.observer, z.target, t, z.z, z.noise_cov, z.model) for z in self._latest_meas[1]]
                 self._latest_meas = None
             if self.algorithm in ("gabp_online", "cbp") or not self.params["reuse_messages"]:
@@ -567,7 +584,9 @@ class AgentNode(Node):
 
     def _publish_estimate(self) -> None:
         mu, cov = self.own_estimate()
-        self._pub_estimate.publish(wire.encode_estimate(mu, cov, self._now_ns()))
+        # stamped with the time it holds the readings of (sensors: the end of the windows applied)
+        stamp = self._now_ns() if self.sensors is None else self.sensors.applied_until_ns
+        self._pub_estimate.publish(wire.encode_estimate(mu, cov, stamp))
 
     def _now_ns(self) -> int:
         """The node's clock in ns: ``get_clock().now()``, which costs microseconds, only while
@@ -589,6 +608,8 @@ class AgentNode(Node):
         }
         for k, c in sorted(self.counters.items()):
             v[k] = c
+        if self.sensors is not None:
+            v.update(self.sensors.status_values())
         if self.faults.active:
             v["injected_drops"] = self.faults.dropped
             v["injected_delays"] = self.faults.delayed
@@ -606,7 +627,14 @@ class AgentNode(Node):
                 + f", {self.messages_sent} messages sent ({self.bytes_sent:,} bytes), {self.messages_received} "
                 f"received, {rejected} rejected" + (f" ({reasons})" if reasons else "")
                 + f", {c['timeouts']} timeouts, {c['late']} late, {c['catch_ups']} catch-ups"
-                + (f", silent neighbours {sorted(self.silent)}" if self.silent else ""))
+                + (f", silent neighbours {sorted(self.silent)}" if self.silent else "")
+                + ("" if self.sensors is None else self._sensor_summary()))
+
+    def _sensor_summary(self) -> str:
+        mu, cov = self.own_estimate()
+        at = ", ".join(f"{v:.3f}" for v in mu)
+        return (f", {self.counters['readings']} readings ({self.counters['readings_applied']} applied), "
+                f"position ({at}) ± {float(np.sqrt(np.trace(cov) / len(mu))):.3f}")
 
     def _publish_status(self, force: bool = False) -> None:
         now = time.monotonic()

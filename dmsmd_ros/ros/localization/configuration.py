@@ -9,14 +9,19 @@ from typing import Any
 
 from ...core.algorithms import ALGORITHMS
 from ...core.algorithms.base import check_supported
+from ...core.limits import READING_WINDOW
 from ...core.pooling import MAX_ROUNDS, PoolingOptionsError
 from ...core.pooling import from_mapping as pooling_from_mapping
+from ...core.readings import DEFAULT_PEER_FRAME
 from ...core.scenario import Scenario, ScenarioError, load_scenario
 from ..conventions.params import BOOL, DBL, INT, STR, ConfigurationError, ParameterTable
 from ..conventions.params import describe as _desc
 from ..conventions.scenario_files import ScenarioNotFound, resolve
 from ..interfaces import qos, topics
 from ..network.modes import MODES
+
+#: the values of the agent's parameter input (and the world's output): where the measurements travel
+INPUT_SOURCES = ("world", "sensors")
 
 #: name -> (default, descriptor); declared up front by every agent node
 AGENT_PARAMETERS: ParameterTable = {
@@ -56,6 +61,24 @@ AGENT_PARAMETERS: ParameterTable = {
     "max_delay": (0.0, _desc("fault injection: delay received marginals by up to this many seconds", DBL,
                              float_range=(0.0, 60.0))),
     "fault_seed": (0, _desc("seed of the fault injection", INT, int_range=(0, 2**31 - 1))),
+    # where the measurements come from (docs/sensors.md)
+    "input": ("world", _desc("world (the world node's step-keyed measurements) | sensors (standard messages of "
+                             "drivers on agent_<i>/range, /bearing, /relative, /relative_covariance, stepped on the "
+                             "agent's clock: docs/sensors.md)", STR)),
+    "window": (0.1, _desc("sensors: seconds per window of the agent's clock; a step applies the readings stamped in "
+                          "the windows closed since the step before", DBL, float_range=READING_WINDOW)),
+    "latency": (0.05, _desc("sensors: a window closes this many seconds after its end (readings in transit)", DBL,
+                            float_range=(0.0, 60.0))),
+    "max_reading_age": (10.0, _desc("sensors: readings stamped more than this many seconds before the agent's "
+                                    "clock are rejected (stamp_stale)", DBL, float_range=(0.0, 86400.0))),
+    "max_clock_skew": (0.5, _desc("sensors: readings stamped more than this many seconds after the agent's clock "
+                                  "are rejected (stamp_future)", DBL, float_range=(0.0, 3600.0))),
+    "range_sigma": (0.0, _desc("sensors: standard deviation of a range reading in m; 0: the message's variance "
+                               "when it gives one, else the scenario's sigma", DBL, float_range=(0.0, 1000.0))),
+    "bearing_sigma": (0.0, _desc("sensors: standard deviation of a bearing reading in rad; 0: the scenario's", DBL,
+                                 float_range=(0.0, 1000.0))),
+    "peer_frame": (DEFAULT_PEER_FRAME, _desc("sensors: the header.frame_id that names neighbour {id} (its agent "
+                                             "id); any other frame is rejected (not_neighbor)", STR)),
     # the options of the pooling algorithms full and marginal (core/pooling.py); empty / 0: the scenario's
     "estimate": ("", _desc("full, marginal: pooled (after pooling) | updated (after the likelihood, the paper); "
                            "empty: the scenario's estimation block", STR)),
@@ -129,6 +152,8 @@ def check_parameters(p: dict[str, Any], scenario: Scenario) -> None:
         raise ConfigurationError(f"parameter algorithm: {exc}") from None
     if p["mode"] not in MODES:
         raise ConfigurationError(f"parameter mode {p['mode']!r} is unknown; choose sync or async")
+    if p["input"] not in INPUT_SOURCES:
+        raise ConfigurationError(f"parameter input {p['input']!r} is unknown; choose world or sensors")
     if p["qos_reliability"] not in qos.RELIABILITY:
         raise ConfigurationError(f"parameter qos_reliability {p['qos_reliability']!r}: use reliable or best_effort")
 
@@ -138,10 +163,12 @@ USAGE = [
     "ros2 run dmsmd_ros agent --ros-args --params-file FILE [-r __ns:=/NAMESPACE]",
 ]
 ABOUT = """One agent of a dmsmd network (consensus on marginal densities): it exchanges marginals with its
-neighbours' agents and takes its measurements from the world node. The node is
+neighbours' agents and takes its measurements from the world node (input world) or from sensor drivers'
+standard messages (input sensors: sensor_msgs/Range, geometry_msgs/Vector3Stamped, PointStamped,
+PoseWithCovarianceStamped; docs/sensors.md). The node is
 <namespace>/agent_<agent_id>, namespace /dmsmd unless remapped (-r __ns:=/x, or a launch file's
-namespace); its topics are relative names under it: agent_<i>/to_<j>, agent_<i>/measurements,
-agent_<i>/estimate, agent_<i>/status."""
+namespace); its topics are relative names under it: agent_<i>/to_<j>, agent_<i>/measurements (or the
+sensor inputs agent_<i>/range, /bearing, /relative, /relative_covariance), agent_<i>/estimate, agent_<i>/status."""
 NOTES = """A parameters file from `ros2 param dump /dmsmd/agent_3`, or a /** file with agent_id in it, names
 the node (agent_3) by itself; -p agent_id:=N picks one agent of a file that holds several. Integers are
 accepted for double parameters (-p rate:=5).
@@ -151,6 +178,8 @@ Without ros2cli (ROS 2 from PyPI) the executable is install/dmsmd_ros/lib/dmsmd_
 parameters. It ends with one log line: steps, messages, rejections, timeouts."""
 EXAMPLES = [
     "ros2 run dmsmd_ros agent --ros-args -p agent_id:=3 -p scenario:=ring8 -p steps:=200",
+    "ros2 run dmsmd_ros agent --ros-args -p agent_id:=3 -p scenario:=uwb6 -p input:=sensors -p range_sigma:=0.1 "
+    "-p peer_frame:=uwb_{id} -r agent_3/range:=/robot_3/uwb/range",
     "ros2 param dump /dmsmd/agent_3 > a3.yaml && ros2 run dmsmd_ros agent --ros-args --params-file a3.yaml",
 ]
 

@@ -81,6 +81,8 @@ def run_simulation(
     args: list[str] | None = None,
     lightweight: bool = True,
     extra_nodes: list[Any] | None = None,
+    sensors: bool = False,
+    world_parameters: dict[str, Any] | None = None,
 ) -> DriverResult:
     """Run the scenario with ROS nodes in this process and return the final beliefs.
 
@@ -93,7 +95,9 @@ def run_simulation(
     is true it is called as ``recorder_factory(context, scenario, tap)`` with the
     :class:`~..recording.tap.PublisherTap` of every publisher of the world and the agents; each of ``extra_nodes``
     is called as ``f(context, scenario, ticker)`` and its node spun alongside (tests use
-    it for fault injection).
+    it for fault injection).  ``sensors``: the world publishes its measurements as the standard
+    messages of the agents' sensor inputs, on its clock at its ``rate``, and the agents take them
+    (``output: sensors``, ``input: sensors``: docs/sensors.md); ``world_parameters`` go to the world node.
     """
     options = dict(options or {})
     try:  # before any node: one clear error (the agents would each raise it)
@@ -111,14 +115,15 @@ def run_simulation(
         ticker = Ticker()  # one ROS timer for every node's periodic work (see network/ticker.py)
         # the recording takes what the nodes publish from their publishers (recording/tap.py), not over DDS
         tap = PublisherTap() if getattr(recorder_factory, "use_tap", False) else None
-        world = WorldNode(scenario=scenario, namespace=namespace, context=context, ticker=ticker, tap=tap,
-                          parameter_overrides=[
-            Parameter("seed", value=seed), Parameter("steps", value=steps), Parameter("mode", value=mode),
+        world_params = {
+            # with sensors the world's readings go on until the agents have made their steps (several a step)
+            "seed": seed, "steps": 0 if sensors else steps, "mode": mode, "output": "sensors" if sensors else "world",
             # every node exists before spinning starts: no need to hold step 0 back
-            Parameter("start_timeout", value=0.0), Parameter("exit_when_done", value=False),
-        ])
+            "start_timeout": 0.0, "exit_when_done": False, **(world_parameters or {})}
+        world = WorldNode(scenario=scenario, namespace=namespace, context=context, ticker=ticker, tap=tap,
+                          parameter_overrides=[Parameter(k, value=v) for k, v in world_params.items()])
         nodes.append(world)
-        params = {"steps": steps, "mode": mode, "algorithm": algorithm,
+        params = {"steps": steps, "mode": mode, "algorithm": algorithm, "input": "sensors" if sensors else "world",
                   "exit_when_done": False, "timeout": driver_timeout(scenario.n), **(agent_parameters or {})}
         if mode == "sync" and "rate" not in params:  # the watchdog's rate: every node is local, and the
             params["rate"] = DRIVER_WATCHDOG_RATE  # timeout long (network.modes.watchdog_period)

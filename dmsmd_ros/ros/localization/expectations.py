@@ -13,12 +13,15 @@ from ..interfaces import wire
 
 
 def marginal_expectations(scenario: Scenario, ctx: AgentContext, algorithm: str,
-                          rounds: int) -> dict[int, wire.Expect]:
+                          rounds: int, *, sensors: bool = False) -> dict[int, wire.Expect]:
     """What agent ``ctx.agent_id`` accepts from each neighbour (:class:`..interfaces.wire.Expect`): the variables
-    its algorithm sends on that edge, the plausibility bound of the scenario, the pooling rounds."""
+    its algorithm sends on that edge, the plausibility bound of the scenario, the pooling rounds.  With
+    ``sensors`` (the agents take readings of drivers) a step applies any number of readings, so the
+    information received has no useful bound by step: it is not checked (the limits of every
+    information matrix still are)."""
     i = ctx.agent_id
     bp = algorithm in ("gabp", "gabp_online", "cbp")
-    growth = information_growth(scenario)
+    growth = None if sensors else information_growth(scenario)
     out: dict[int, wire.Expect] = {}
     for j in ctx.neighbors:
         if algorithm == "marginal":

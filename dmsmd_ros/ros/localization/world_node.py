@@ -12,6 +12,10 @@ estimator state and a restarted world serves the same stream.
   seconds (lost message, restarted world or agent).
 * ``async``: a timer at ``rate`` Hz publishes step k to every agent, k = 0, 1, ...
 
+With ``output: sensors`` the timer at ``rate`` Hz publishes the measurements of tick k as the
+standard messages of the agents' sensor inputs instead, stamped with the clock, in either mode
+(:mod:`.simulated_sensors`; agents with ``input: sensors`` step on their own clocks).
+
 The true positions go out once, latched, on ``world/ground_truth`` (relative names: the
 topics live under the node's namespace, ``/dmsmd`` unless remapped).
 
@@ -33,6 +37,7 @@ from rclpy.node import Node
 
 from ...core import likelihoods
 from ...core import measurements as meas
+from ...core.readings import DEFAULT_PEER_FRAME
 from ...core.scenario import Scenario
 from ..conventions.params import (
     BOOL,
@@ -50,7 +55,8 @@ from ..network.graph import subscriber_matched
 from ..network.modes import MODES
 from ..network.ticker import Ticker, periodic
 from ..recording.tap import PublisherTap, tapped
-from .configuration import load_scenario_parameter
+from .configuration import INPUT_SOURCES, load_scenario_parameter
+from .simulated_sensors import SimulatedSensors
 
 WORLD_PARAMETERS: ParameterTable = {
     "scenario": ("", _desc("scenario: the name of an installed one (ring8) or a YAML file; the agents need the same",
@@ -67,6 +73,15 @@ WORLD_PARAMETERS: ParameterTable = {
                                   "to those present", DBL, float_range=(0.0, 3600.0))),
     "qos_depth": (200, _desc("history depth of the measurement publishers", INT, int_range=(1, 100000))),
     "publish_truth": (True, _desc("publish the ground truth (latched)", BOOL)),
+    "output": ("world", _desc("world: each agent's step-keyed measurements (agents with input world) | sensors: "
+                              "standard messages stamped with the clock, at rate Hz, whatever the mode (agents "
+                              "with input sensors; docs/sensors.md)", STR)),
+    "peer_frame": (DEFAULT_PEER_FRAME, _desc("output sensors: the header.frame_id naming neighbour {id}", STR)),
+    "relative_covariance": (False, _desc("output sensors: relative positions as PoseWithCovarianceStamped on "
+                                         "agent_<i>/relative_covariance (their covariance with each) instead of "
+                                         "PointStamped on agent_<i>/relative", BOOL)),
+    "max_range": (0.0, _desc("output sensors: the max_range of the simulated range readings in m (0: twice the "
+                             "scenario's longest edge)", DBL, float_range=(0.0, 1e6))),
     "exit_when_done": (True, _desc("leave the executable once the run is over: every agent reported its last step, "
                                    "or (with steps) every step is served (async) or reached by every agent (sync)",
                                    BOOL)),
@@ -92,6 +107,8 @@ class WorldNode(Node):
             raise ConfigurationError(str(exc)) from None
         if p["mode"] not in MODES:
             raise ConfigurationError(f"parameter mode {p['mode']!r} is unknown; choose sync or async")
+        if p["output"] not in INPUT_SOURCES:
+            raise ConfigurationError(f"parameter output {p['output']!r} is unknown; choose world or sensors")
         self.scenario = scenario if scenario is not None else load_scenario_parameter(p["scenario"])
         sc = self.scenario
         self.ns = self.get_namespace()  # the topics are relative names under it
@@ -102,8 +119,18 @@ class WorldNode(Node):
         self._messages = StepMeasurements(sc, self.seed, 4 * self.lookahead + 8)
         data_qos = qos.data_profile(int(p["qos_depth"]))
         # tap: the driver's recording (recording/tap.py) gets what these publish
-        self._pub = [tapped(self.create_publisher(wire.Float64MultiArray, topics.measurements(rel, i), data_qos),
-                            tap) for i in range(sc.n)]
+        #: output sensors: the simulated drivers (their readings on the agents' sensor inputs); else None
+        self.sensors: SimulatedSensors | None = None
+        if p["output"] == "sensors":
+            try:
+                self.sensors = SimulatedSensors(self, sc, self.seed, qos=data_qos, tap=tap, peer_frame=p["peer_frame"],
+                                                relative_covariance=p["relative_covariance"],
+                                                max_range=float(p["max_range"]), now_ns=self._now_ns)
+            except ValueError as exc:
+                raise ConfigurationError(f"parameter {exc}") from None
+        self._pub = [] if self.sensors else [
+            tapped(self.create_publisher(wire.Float64MultiArray, topics.measurements(rel, i), data_qos), tap)
+            for i in range(sc.n)]
         self._sent_up_to = [-1] * sc.n  # highest step published to each agent
         self._reported: list[tuple[int, float]] = [(-1, 0.0)] * sc.n  # last reported step, since when
         self.published = 0
@@ -125,11 +152,15 @@ class WorldNode(Node):
             self.create_subscription(wire.DiagnosticArray, topics.status(rel, i), partial(self._on_status, i),
                                      qos.report_profile())
         self._next_step = 0
-        if p["mode"] == "async":
+        if p["mode"] == "async" or self.sensors is not None:
             periodic(self, ticker, 1.0 / float(p["rate"]), self._tick)
         periodic(self, ticker, 1.0, self._heartbeat)
         self._heartbeat()  # at once (latched): a run shorter than a second still tells its seed
-        self.get_logger().info(f"world: {sc.n} agents, {len(sc.edges)} edges, seed {self.seed}, {p['mode']}")
+        how = f"{p['mode']}" if self.sensors is None else f"sensor readings at {float(p['rate']):g} Hz"
+        self.get_logger().info(f"world: {sc.n} agents, {len(sc.edges)} edges, seed {self.seed}, {how}")
+
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
 
     def publish_step(self, agent: int, t: int) -> None:
         self._pub[agent].publish(self._messages.message(agent, t))
@@ -149,7 +180,7 @@ class WorldNode(Node):
             self.get_logger().warning(f"unreadable status from agent {agent}", once=True)
             return
         self._note_progress(agent, step, values.get("finished") == "True")
-        if self.params["mode"] != "sync":
+        if self.params["mode"] != "sync" or self.sensors is not None:
             return
         if step < 0 or (self.steps and step > self.steps):
             self.get_logger().warning(f"status of agent {agent} reports step {step}, outside the run", once=True)
@@ -206,7 +237,7 @@ class WorldNode(Node):
             return
         if len(self.finished) >= n:
             self.done = True
-        elif self.steps and self.params["mode"] == "sync":
+        elif self.steps and self.params["mode"] == "sync" and self.sensors is None:
             self.done = min(self.reached) >= self.steps
         elif self.steps:
             self.done = self._next_step >= self.steps
@@ -219,8 +250,12 @@ class WorldNode(Node):
         t = self._next_step
         if self._done(t):
             return
-        for i in range(self.scenario.n):
-            self.publish_step(i, t)
+        if self.sensors is not None:
+            self.sensors.publish_tick(t)
+            self.published = self.sensors.published
+        else:
+            for i in range(self.scenario.n):
+                self.publish_step(i, t)
         self._next_step += 1
         if self._done(self._next_step):
             self._check_done()
@@ -228,7 +263,8 @@ class WorldNode(Node):
     def end_summary(self) -> str:
         """The executable's last log line: what the world did."""
         served = [s for s in self.reached if s >= 0]
-        return (f"world: {self.published} measurement messages to {self.scenario.n} agents"
+        what = "measurement messages" if self.sensors is None else "sensor readings"
+        return (f"world: {self.published} {what} to {self.scenario.n} agents"
                 + (f" (steps 0..{self.steps - 1})" if self.steps else "")
                 + f", {len(self.finished)} of {self.scenario.n} agents finished"
                 + (f", agents reported steps {min(served)}..{max(served)}" if served else ""))
@@ -237,17 +273,19 @@ class WorldNode(Node):
         self._pub_status.publish(wire.encode_status(
             "dmsmd/world", self.get_clock().now().to_msg(),
             {"published": self.published, "agents": self.scenario.n, "seed": self.seed,
-             "mode": self.params["mode"]}))
+             "mode": self.params["mode"], "output": self.params["output"]}))
 
 
 USAGE = [
     "ros2 run dmsmd_ros world --ros-args -p scenario:=NAME|FILE [-p NAME:=VALUE ...]",
     "ros2 run dmsmd_ros world --ros-args --params-file FILE [-r __ns:=/NAMESPACE]",
 ]
-ABOUT = """The world of a dmsmd network: it owns the true positions and publishes each agent's relative-position
-measurements (agent_<i>/measurements), the ground truth (world/ground_truth, latched) and a heartbeat
-(world/status). The node is <namespace>/world, namespace /dmsmd unless remapped (-r __ns:=/x); the
-measurements of step t depend only on (seed, t), so a restarted world serves the same stream."""
+ABOUT = """The world of a dmsmd network: it owns the true positions and publishes each agent's measurements
+(agent_<i>/measurements; with output sensors as standard stamped messages on agent_<i>/range, /bearing,
+/relative or /relative_covariance, as a robot's drivers would), the ground truth (world/ground_truth,
+latched) and a heartbeat (world/status). The node is <namespace>/world, namespace /dmsmd unless
+remapped (-r __ns:=/x); the measurements of step t depend only on (seed, t), so a restarted world
+serves the same stream."""
 NOTES = """With exit_when_done (the default) the world leaves once every agent has reported its last step, or
 once its own steps are served (async) or reached by every agent (sync); it ends with one log line:
 messages published, agents finished. Integers are accepted for double parameters.

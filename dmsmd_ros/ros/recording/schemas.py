@@ -31,6 +31,9 @@ from collections.abc import Callable, Iterable
 from functools import lru_cache
 from pathlib import Path
 
+from ...core.readings import INPUTS
+from ..interfaces.topics import sensor_role
+
 #: the message type of every recorded topic role (README, "Topics"; msg_schemas/)
 ROLE_TYPES: dict[str, str] = {
     "marginal": "std_msgs/msg/Float64MultiArray",
@@ -40,6 +43,8 @@ ROLE_TYPES: dict[str, str] = {
     "world_status": "diagnostic_msgs/msg/DiagnosticArray",
     "ground_truth": "geometry_msgs/msg/PoseArray",
     "markers": "visualization_msgs/msg/MarkerArray",
+    # the readings of agents with input: sensors (core/readings.py): sensor_range, sensor_bearing, ...
+    **{sensor_role(name): inp.message for name, inp in INPUTS.items()},
     # the mapping robots (mapper, mapping_world)
     "map_marginal": "std_msgs/msg/Float64MultiArray",
     "scan": "sensor_msgs/msg/LaserScan",

@@ -1,0 +1,183 @@
+"""Agents on sensor readings (input: sensors): the world publishes its measurements as standard stamped messages
+(output: sensors), the run is recorded, and the estimates equal the batch simulator run on the same readings in
+the same windows, which the test takes from the recording (each estimate's stamp is the end of the windows its
+step applied: core/reading_windows.py) — every agent, every step, 1e-9."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+import pytest
+from rclpy.node import Node
+from rosutil import REPO, unique_namespace
+
+from dmsmd_ros.core.gaussian import InfoGaussian, marginal_moments, mean
+from dmsmd_ros.core.gvi import GviOptions
+from dmsmd_ros.core.scenario import Prior, load_scenario, make_scenario
+from dmsmd_ros.core.simulation import simulate_windows
+from dmsmd_ros.report.recording import read_recording
+from dmsmd_ros.report.sensor_steps import recorded_steps
+from dmsmd_ros.ros.interfaces import qos, topics
+from dmsmd_ros.ros.interfaces.msg_types import Range
+from dmsmd_ros.ros.localization.driver import run_simulation
+from dmsmd_ros.ros.recording.driver_recording import recorder_factory_for
+
+pytestmark = pytest.mark.ros
+
+#: a generous latency: in one process a reading can wait behind every agent's step before it is delivered, and
+#: a reading that comes after its window was applied (rejected as stamp_late) would leave the agent's windows
+#: different from the recording's
+SENSOR_PARAMETERS = {"latency": 0.5, "timeout": 60.0}
+
+
+def scenario(name: str):
+    if name == "ring8":
+        return make_scenario("ring", 8, noise=1.0, seed=4)
+    if name == "range8":
+        return make_scenario("circulant_1_2", 8, anchors=[0, 3, 5], measurement={"model": "range", "sigma": 0.1},
+                             prior=Prior(mean="centroid"), gvi=GviOptions(iterations=3), name="range8")
+    if name == "range_bearing6":
+        return make_scenario("ring", 6, anchors=[0], measurement={"model": "range_bearing", "sigma_range": 0.2,
+                                                                  "sigma_bearing": 0.05},
+                             prior=Prior(mean="centroid"), name="rb6")
+    return load_scenario(REPO / "scenarios" / f"{name}.yaml")
+
+
+def recorded_sensor_run(tmp_path, sc, algorithm: str, steps: int, *, world: dict | None = None,
+                        agents: dict | None = None, extra_nodes: list | None = None, ns: str | None = None):
+    ns = ns or unique_namespace("sensors")
+    path = tmp_path / "run.mcap"
+    factory = recorder_factory_for(path, ns)
+    res = run_simulation(sc, algorithm, steps, seed=5, namespace=ns, sensors=True, collect_history=True,
+                         recorder_factory=factory, agent_parameters={**SENSOR_PARAMETERS, **(agents or {})},
+                         world_parameters=world, stall_timeout=120,
+                         extra_nodes=extra_nodes)
+    return res, read_recording(path)
+
+
+@pytest.mark.parametrize("name, algorithm, world", [
+    ("ring8", "marginal", None),
+    ("ring8", "gabp", {"relative_covariance": True}),
+    ("range8", "marginal", None),
+    ("range_bearing6", "full", {"rate": 35.0}),
+])
+def test_a_recorded_sensor_run_equals_the_batch_run_of_its_windows(tmp_path, name, algorithm, world):
+    sc = scenario(name)
+    steps = 15
+    res, rec = recorded_sensor_run(tmp_path, sc, algorithm, steps, world=world)
+    assert all(int(s["rejected_total"]) == 0 for s in res.status), [s for s in res.status if s["rejected_total"]]
+    assert_equals_the_batch_run_of_the_recorded_windows(sc, algorithm, steps, res, rec)
+
+
+def assert_equals_the_batch_run_of_the_recorded_windows(sc, algorithm, steps, res, rec):
+    """Every agent's estimate of every step (its history and its recorded estimate topic) is the batch
+    simulator's on the readings the recording holds, in the windows the estimates' stamps bound."""
+    assert rec.complete and res.steps == steps and res.timeouts == 0
+    windows, left_out, stopped = recorded_steps(rec)
+    assert stopped == "" and not left_out and len(windows) == steps
+    counts = [[len(windows[t][i]) for t in range(steps)] for i in range(sc.n)]
+    for i, st in enumerate(res.status):  # the rows of the recording are exactly what each agent applied
+        assert sum(counts[i]) == int(st["readings_applied"]) > steps, (i, counts[i], st)
+    # a step takes what the windows closed since the step before hold: several readings of a peer, or none
+    per_peer = [len([m for m in windows[t][i] if m.target == sc.neighbors[i][0]]) for t in range(steps)
+                for i in range(sc.n)]
+    assert max(per_peer) >= 2
+    batch = simulate_windows(sc, algorithm, windows)
+    for i in range(sc.n):
+        assert len(res.history[i]) == steps + 1 and len(rec.estimates[i]) == steps + 1
+        for t in range(steps + 1):
+            g = res.history[i][t]
+            info = batch.trace.infos[i][t]
+            np.testing.assert_allclose(g.info, info, rtol=0, atol=1e-9 * np.abs(info).max())
+            np.testing.assert_allclose(mean(g), batch.trace.means[i][t], rtol=0, atol=1e-9)
+        # what the estimate topic carried (recorded), every step: own position and covariance
+        est = sorted(rec.estimates[i], key=lambda e: e.log_ns)
+        for t in range(steps + 1):
+            info = batch.trace.infos[i][t]
+            g = InfoGaussian(batch.trace.var_ids[i], info, info @ batch.trace.means[i][t].ravel(), sc.d)
+            mu, cov = marginal_moments(g, i)
+            np.testing.assert_allclose(est[t].mean, mu, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(est[t].cov, cov, rtol=0, atol=1e-9 * max(1.0, np.abs(cov).max()))
+
+
+class BadReadings(Node):
+    """Publishes :data:`BAD_KINDS` range readings into agent ``target`` (``REPEATS`` of each kind a tick
+    once the agent listens).  Its publisher is not tapped: the recording holds only the world's
+    genuine readings, so the agent's estimates must still equal the batch run of the recording."""
+
+    def __init__(self, context, ns: str, target: int, neighbour: int, non_neighbour: int) -> None:
+        super().__init__("bad_readings", namespace=ns, context=context, start_parameter_services=False,
+                         enable_rosout=False)
+        self.pub = self.create_publisher(Range, topics.sensor(topics.RELATIVE, target, "range"), qos.data_profile(200))
+        self.neighbour, self.non_neighbour = neighbour, non_neighbour
+        self.sent: Counter[str] = Counter()
+        self.queue = [kind for kind in BAD_KINDS for _ in range(REPEATS)]
+        self.create_timer(0.01, self._tick)
+
+    def _reading(self, stamp_ns: int, frame: str, r: float, lo: float = 0.0, hi: float = 50.0,
+                 variance: float = 0.0) -> Range:
+        m = Range()
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+        m.header.frame_id = frame
+        m.min_range, m.max_range, m.range, m.variance = lo, hi, r, variance
+        return m
+
+    def _tick(self) -> None:
+        if not self.queue or self.pub.get_subscription_count() == 0:
+            return
+        for _ in range(REPEATS):
+            self._send(self.queue.pop())
+
+    def _send(self, kind: str) -> None:
+        now = self.get_clock().now().nanoseconds
+        peer = f"agent_{self.neighbour}"
+        msg: Range | bytes = {
+            "non_finite": lambda: self._reading(now, peer, float("nan")),
+            "measurement_limits": lambda: self._reading(now, peer, -1.0),  # a negative range
+            "range_fields": lambda: self._reading(now, peer, 1.0, lo=5.0, hi=2.0),
+            "out_of_range": lambda: self._reading(now, peer, 60.0),  # beyond its max_range 50
+            "not_neighbor": lambda: self._reading(now, f"agent_{self.non_neighbour}", 1.0),
+            "unknown_frame": lambda: self._reading(now, "uwb_99", 1.0),
+            "noise_limits": lambda: self._reading(now, peer, 1.0, variance=-1.0),
+            "stamp_stale": lambda: self._reading(now - 100 * 10**9, peer, 1.0),  # max_reading_age 10 s
+            "stamp_future": lambda: self._reading(now + 100 * 10**9, peer, 1.0),  # max_clock_skew 0.5 s
+            "oversized": lambda: self._reading(now, "x" * 400, 1.0),
+            "malformed": lambda: b"\x00\x01\x00\x00\x07\x00",
+        }[kind]()
+        self.pub.publish(msg)
+        self.sent[kind] += 1
+
+
+#: what BadReadings sends -> the reason the agent counts
+BAD_KINDS = {"non_finite": "non_finite", "measurement_limits": "measurement_limits", "range_fields": "range_fields",
+             "out_of_range": "out_of_range", "not_neighbor": "not_neighbor", "unknown_frame": "not_neighbor",
+             "noise_limits": "noise_limits", "stamp_stale": "stamp_stale", "stamp_future": "stamp_future",
+             "oversized": "oversized", "malformed": "malformed"}
+REPEATS = 4
+
+
+def test_bad_readings_are_rejected_by_reason_and_leave_the_estimates_untouched(tmp_path):
+    sc = scenario("range8")
+    target = 0
+    neighbour = sc.neighbors[target][0]
+    non_neighbour = next(j for j in range(sc.n) if j != target and j not in sc.neighbors[target])
+    injected: list[BadReadings] = []
+
+    def make(context, _scenario, _ticker):
+        injected.append(BadReadings(context, ns, target, neighbour, non_neighbour))
+        return injected[0]
+
+    steps = 15
+    ns = unique_namespace("bad_readings")
+    res, rec = recorded_sensor_run(tmp_path, sc, "marginal", steps, extra_nodes=[make], ns=ns)
+    bad = injected[0]
+    assert not bad.queue, "the run ended before every bad reading was sent"
+    expected = Counter()
+    for kind, n in bad.sent.items():
+        expected[BAD_KINDS[kind]] += n
+    st = res.status[target]
+    rejected = {k.split(".", 1)[1]: int(v) for k, v in st.items() if k.startswith("rejected.")}
+    assert rejected == dict(expected) and int(st["rejected_total"]) == len(BAD_KINDS) * REPEATS
+    assert all(int(s["rejected_total"]) == 0 for i, s in enumerate(res.status) if i != target)
+    assert_equals_the_batch_run_of_the_recorded_windows(sc, "marginal", steps, res, rec)
