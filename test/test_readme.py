@@ -23,6 +23,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pytest
 from rosutil import REPO, sourced_env
 
@@ -57,6 +58,9 @@ class Run:
     after: str = ""  # the first line of a block to run after this one, in the same shell
     check: str = ""  # bash lines appended to the block (checks of what it did)
     timeout: float = 300.0
+    #: the first lines of blocks run at the same time as this one, each in a subshell in the background
+    #: started before it (the other terminals of a multi-terminal example); this block waits for them
+    alongside: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -76,6 +80,13 @@ NETWORK = "for i in $(seq 0 7); do"
 NONLINEAR = "python -m dmsmd_ros.batch --scenario scenarios/uwb20.yaml --steps 500 --seed 1"
 SOURCE_SCENARIOS = f"cp -r {shlex.quote(str(REPO / 'scenarios'))} scenarios"  # paths as from the source tree
 SOURCE_TEST_DATA = f"mkdir -p test && cp -r {shlex.quote(str(REPO / 'test' / 'data'))} test/data"
+#: docs/sensors.md: the beacons' agents, and the robots' agents in their own terminals, fed by a stand-in for the
+#: robots' UWB drivers (started outside the block's job table: the block's `wait` does not wait for it)
+UWB_BEACONS = "for i in 0 1 2; do   # the beacons (anchors): they take no readings, they pool with the robots"
+UWB_ROBOTS = tuple(f"ros2 run dmsmd_ros agent --ros-args -p agent_id:={i} -p scenario:=uwb_team -p input:=sensors "
+                   "-p steps:=30 \\" for i in (3, 4, 5))
+UWB_DRIVERS = (f"( {shlex.quote(sys.executable)} {shlex.quote(str(REPO / 'test' / 'uwb_standin.py'))} "
+               f"{shlex.quote(str(REPO / 'scenarios' / 'uwb_team.yaml'))} --robots 3 4 5 --rate 2 & )")
 
 BLOCKS: dict[str, Run | Skip | Within] = {
     "make demo    # venv + ROS 2 Jazzy wheels + colcon build, then the default simulation (8-agent ring)": Skip(
@@ -108,6 +119,8 @@ BLOCKS: dict[str, Run | Skip | Within] = {
              "command on the committed excerpt, test_mapping_recorded.py runs it on hostile copies"),
     "python -m dmsmd_ros.batch --mapping test/data/intel_excerpt.yaml --out results/intel_excerpt.npz": Run(
         before=SOURCE_TEST_DATA, check="test -s results/intel_excerpt.npz"),
+    UWB_BEACONS: Run(before=UWB_DRIVERS, alongside=UWB_ROBOTS, timeout=240),
+    **{robot: Within(UWB_BEACONS) for robot in UWB_ROBOTS},
     "export ROS_DOMAIN_ID=17": Skip(
         "moves to another DDS domain with subnet-wide discovery, and its agent waits for a network spread over "
         "several hosts: test_ros_hosts.py runs that case (two network namespaces)"),
@@ -136,7 +149,7 @@ def test_every_readme_block_is_run_or_skipped_with_a_reason():
     for first, how in BLOCKS.items():
         if isinstance(how, Within):
             host = BLOCKS[how.block]
-            assert isinstance(host, Run) and host.after == first, first
+            assert isinstance(host, Run) and (host.after == first or first in host.alongside), first
 
 
 @pytest.fixture(scope="module")
@@ -175,7 +188,8 @@ def test_readme_block_runs(first, shell_env, tmp_path):
     blocks = readme_blocks()
     how = BLOCKS[first]
     assert isinstance(how, Run)
-    script = (how.before + "\n" if how.before else "") + blocks[first]
+    script = (how.before + "\n" if how.before else "")
+    script += "".join(f"(\n{blocks[other]}\n) &\n" for other in how.alongside) + blocks[first]
     if how.after:
         script += "\n" + blocks[how.after]
     script += "\n" + how.check + "\n"
@@ -200,5 +214,24 @@ def test_readme_block_runs(first, shell_env, tmp_path):
         assert (tmp_path / "runs" / "ring_report" / "summary.md").exists()
     if first == NONLINEAR:  # both runs, each with its ratio to the batch MAP
         assert len(re.findall(r"^ *marginal +\d", text, flags=re.M)) == 2 and text.count("error/MAP error") == 2, text
+    if first == UWB_BEACONS:
+        check_uwb_team(text)
     if first.startswith("export AMENT_PREFIX_PATH"):  # the wheels' packages are found
         assert text.strip().splitlines()[-1] == shell_env["VIRTUAL_ENV"], text
+
+
+def check_uwb_team(text: str) -> None:
+    """docs/sensors.md's team: every agent made its 30 steps; each robot took readings of its driver and ends
+    within 0.25 m of where the stand-in driver put it (the scenario's positions)."""
+    from dmsmd_ros.core.scenario import load_scenario
+
+    truth = load_scenario(REPO / "scenarios" / "uwb_team.yaml").positions
+    done = {int(m.group(1)): m for m in re.finditer(
+        r"agent (\d): step 30 of 30, .*?, (\d+) readings \((\d+) applied\), position \(([-\d.]+), ([-\d.]+)\) "
+        r"± ([\d.]+); done", text)}
+    assert sorted(done) == list(range(6)), text[-4000:]
+    for i in (3, 4, 5):
+        m = done[i]
+        assert int(m.group(3)) > 0, m.group(0)
+        error = float(np.hypot(float(m.group(4)) - truth[i][0], float(m.group(5)) - truth[i][1]))
+        assert error < 0.25, (error, m.group(0))

@@ -28,7 +28,7 @@ pytestmark = pytest.mark.ros
 #: a generous latency: in one process a reading can wait behind every agent's step before it is delivered, and
 #: a reading that comes after its window was applied (rejected as stamp_late) would leave the agent's windows
 #: different from the recording's
-SENSOR_PARAMETERS = {"latency": 0.5, "timeout": 60.0}
+SENSOR_PARAMETERS = {"latency": 1.5, "timeout": 60.0}
 
 
 def scenario(name: str):

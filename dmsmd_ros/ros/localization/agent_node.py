@@ -178,7 +178,8 @@ class AgentNode(Node):
             self.create_subscription(wire.Float64MultiArray, topics.marginal(rel, j, i),
                                      partial(self._on_marginal_raw, j), data_qos, raw=True)
         #: the sensor inputs (input: sensors), or None: the world's measurement topic
-        self.sensors = SensorInputs(self, self.scenario, i, p, meas_qos, self.reject, self.counters,
+        self.sensors = SensorInputs(self, self.scenario, i, p, qos.data_profile(int(p["qos_depth"]),
+                                    p["sensor_reliability"]), self.reject, self.counters,
                                     self._now_ns) if sensing else None
         if self.sensors is None:
             self.create_subscription(wire.Float64MultiArray, topics.measurements(rel, i), self._on_measurements,

@@ -77,6 +77,8 @@ AGENT_PARAMETERS: ParameterTable = {
                                "when it gives one, else the scenario's sigma", DBL, float_range=(0.0, 1000.0))),
     "bearing_sigma": (0.0, _desc("sensors: standard deviation of a bearing reading in rad; 0: the scenario's", DBL,
                                  float_range=(0.0, 1000.0))),
+    "sensor_reliability": ("reliable", _desc("sensors: reliable | best_effort, the QoS of the input subscriptions "
+                                             "(best_effort matches the sensor-data QoS of many drivers too)", STR)),
     "peer_frame": (DEFAULT_PEER_FRAME, _desc("sensors: the header.frame_id that names neighbour {id} (its agent "
                                              "id); any other frame is rejected (not_neighbor)", STR)),
     # the options of the pooling algorithms full and marginal (core/pooling.py); empty / 0: the scenario's
@@ -154,8 +156,9 @@ def check_parameters(p: dict[str, Any], scenario: Scenario) -> None:
         raise ConfigurationError(f"parameter mode {p['mode']!r} is unknown; choose sync or async")
     if p["input"] not in INPUT_SOURCES:
         raise ConfigurationError(f"parameter input {p['input']!r} is unknown; choose world or sensors")
-    if p["qos_reliability"] not in qos.RELIABILITY:
-        raise ConfigurationError(f"parameter qos_reliability {p['qos_reliability']!r}: use reliable or best_effort")
+    for name in ("qos_reliability", "sensor_reliability"):
+        if p[name] not in qos.RELIABILITY:
+            raise ConfigurationError(f"parameter {name} {p[name]!r}: use reliable or best_effort")
 
 
 USAGE = [
@@ -178,8 +181,8 @@ Without ros2cli (ROS 2 from PyPI) the executable is install/dmsmd_ros/lib/dmsmd_
 parameters. It ends with one log line: steps, messages, rejections, timeouts."""
 EXAMPLES = [
     "ros2 run dmsmd_ros agent --ros-args -p agent_id:=3 -p scenario:=ring8 -p steps:=200",
-    "ros2 run dmsmd_ros agent --ros-args -p agent_id:=3 -p scenario:=uwb6 -p input:=sensors -p range_sigma:=0.1 "
-    "-p peer_frame:=uwb_{id} -r agent_3/range:=/robot_3/uwb/range",
+    "ros2 run dmsmd_ros agent --ros-args -p agent_id:=3 -p scenario:=uwb_team -p input:=sensors -p range_sigma:=0.1 "
+    "-p peer_frame:='uwb_{id}' -r agent_3/range:=/robot_3/uwb/range     # docs/sensors.md",
     "ros2 param dump /dmsmd/agent_3 > a3.yaml && ros2 run dmsmd_ros agent --ros-args --params-file a3.yaml",
 ]
 
