@@ -27,8 +27,9 @@ pytestmark = pytest.mark.ros
 
 #: a generous latency: in one process a reading can wait behind every agent's step before it is delivered, and
 #: a reading that comes after its window was applied (rejected as stamp_late) would leave the agent's windows
-#: different from the recording's
-SENSOR_PARAMETERS = {"latency": 1.5, "timeout": 60.0}
+#: different from the recording's; windows of 0.3 s hold several of the world's ticks (20 Hz) even when a loaded
+#: machine slows the one process's timer down
+SENSOR_PARAMETERS = {"latency": 1.5, "window": 0.3, "timeout": 60.0}
 
 
 def scenario(name: str):
@@ -66,7 +67,8 @@ def test_a_recorded_sensor_run_equals_the_batch_run_of_its_windows(tmp_path, nam
     sc = scenario(name)
     steps = 15
     res, rec = recorded_sensor_run(tmp_path, sc, algorithm, steps, world=world)
-    assert all(int(s["rejected_total"]) == 0 for s in res.status), [s for s in res.status if s["rejected_total"]]
+    rejected = [{k: v for k, v in s.items() if k.startswith("rejected.")} for s in res.status]
+    assert all(int(s["rejected_total"]) == 0 for s in res.status), rejected
     assert_equals_the_batch_run_of_the_recorded_windows(sc, algorithm, steps, res, rec)
 
 
