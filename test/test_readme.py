@@ -212,8 +212,8 @@ def check_uwb_team(text: str) -> None:
 
     truth = load_scenario(REPO / "scenarios" / "uwb_team.yaml").positions
     done = {int(m.group(1)): m for m in re.finditer(
-        r"agent (\d): step 30 of 30, .*?, (\d+) readings \((\d+) applied\), position \(([-\d.]+), ([-\d.]+)\) "
-        r"± ([\d.]+); done", text)}
+        r"agent (\d): step 30 of 30, .*?, (\d+) readings \((\d+) applied(?:, \d+ withheld)?\), "
+        r"position \(([-\d.]+), ([-\d.]+)\) ± ([\d.]+); done", text)}
     assert sorted(done) == list(range(6)), text[-4000:]
     for i in (3, 4, 5):
         m = done[i]

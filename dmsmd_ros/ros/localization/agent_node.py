@@ -54,6 +54,7 @@ from ...core.algorithms import ALGORITHMS, AgentContext, Message
 from ...core.algorithms.base import at_reading as at_reading_point
 from ...core.gaussian import InfoGaussian, NotPositiveDefiniteError, is_healthy, marginal_moments
 from ...core.measurements import Measurement
+from ...core.pooled_neighbours import PooledNeighbours
 from ...core.scenario import Scenario, ScenarioError
 from ..conventions.params import ConfigurationError, ReplacedParameterError, declare_all
 from ..interfaces import qos, topics, wire
@@ -183,6 +184,8 @@ class AgentNode(Node):
         self.sensors = SensorInputs(self, self.scenario, i, p, qos.data_profile(int(p["qos_depth"]),
                                     p["sensor_reliability"]), self.reject, self.counters,
                                     self._now_ns) if sensing else None
+        #: sensors: the readings wait until every neighbour's marginal has been pooled once (core/pooled_neighbours.py)
+        self._pooled_neighbours = PooledNeighbours(self.ctx.neighbors) if self.sensors is not None else None
         if self.sensors is None:
             self.create_subscription(wire.Float64MultiArray, topics.measurements(rel, i), self._on_measurements,
                                      meas_qos, raw=True)
@@ -504,22 +507,48 @@ class AgentNode(Node):
             if not self.finished:
                 self._do_adapt(meas)
             return
+        self._note_pooled(inbox)
+        meas = self._admitted(meas)
         started = time.perf_counter()
         state, outbox = self._guarded(lambda: self.alg.step(self.ctx, self.state, inbox, meas),
                                       lambda: self.alg.step(self.ctx, self.state, {}, []))
         self._after_phase(state, outbox, started)
 
     def _do_combine(self, inbox: dict[int, Message]) -> None:
+        self._note_pooled(inbox)
         started = time.perf_counter()
         state, outbox = self._guarded(lambda: self.alg.combine(self.ctx, self.state, inbox),
                                       lambda: self.alg.combine(self.ctx, self.state, {}))
         self._after_phase(state, outbox, started)
 
     def _do_adapt(self, meas: list[Measurement]) -> None:
+        meas = self._admitted(meas)
         started = time.perf_counter()
         state, outbox = self._guarded(lambda: self.alg.adapt(self.ctx, self.state, meas),
                                       lambda: self.alg.adapt(self.ctx, self.state, []))
         self._after_phase(state, outbox, started)
+
+    def _note_pooled(self, inbox: dict[int, Message]) -> None:
+        if self._pooled_neighbours is not None:
+            self._pooled_neighbours.pooled(inbox)
+
+    def _admitted(self, meas: list[Measurement]) -> list[Measurement]:
+        """The readings of this step to apply (sensors: none before every neighbour's marginal has been
+        pooled once, :mod:`dmsmd_ros.core.pooled_neighbours`; counted as withheld); the world's measurements
+        as they are."""
+        if self._pooled_neighbours is None:
+            return meas
+        admitted, withheld = self._pooled_neighbours.admit(meas)
+        self.counters["readings_applied"] += len(admitted)
+        if withheld:
+            self.counters["readings_withheld"] += withheld
+            if ("withheld", "readings") not in self._logged:
+                self._logged.add(("withheld", "readings"))
+                self.get_logger().warning(
+                    f"step {self.state.step}: {withheld} readings withheld: no marginal of neighbours "
+                    f"{sorted(self._pooled_neighbours.missing)} pooled yet (readings are applied once every "
+                    "neighbour's has been)")
+        return admitted
 
     def _guarded(self, run: Callable[[], tuple[Any, list[Message]]],
                  without_inputs: Callable[[], tuple[Any, list[Message]]]) -> tuple[Any, list[Message]]:
@@ -639,7 +668,9 @@ class AgentNode(Node):
     def _sensor_summary(self) -> str:
         mu, cov = self.own_estimate()
         at = ", ".join(f"{v:.3f}" for v in mu)
-        return (f", {self.counters['readings']} readings ({self.counters['readings_applied']} applied), "
+        withheld = self.counters["readings_withheld"]
+        return (f", {self.counters['readings']} readings ({self.counters['readings_applied']} applied"
+                + (f", {withheld} withheld" if withheld else "") + "), "
                 f"position ({at}) ± {float(np.sqrt(np.trace(cov) / len(mu))):.3f}")
 
     def _publish_status(self, force: bool = False) -> None:

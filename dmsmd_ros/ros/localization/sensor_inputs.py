@@ -85,5 +85,4 @@ class SensorInputs:
         if taken is None:
             return None
         i = self.agent_id
-        self.counters["readings_applied"] += len(taken)
         return [Measurement(i, row.peer, step, row.z, row.noise_cov, row.model) for _, row in taken]
