@@ -110,3 +110,20 @@ def test_readings_wait_for_the_late_beacons(late_steps):
     errors, sds, withheld = run(late_steps, wait=True)
     assert withheld == late_steps * 2 * sum(len(SC.neighbors[i]) for i in ROBOTS)
     assert errors.max() < 0.1 and (errors < 4 * sds + 0.02).all(), (errors, sds)
+
+
+@pytest.mark.xfail(strict=True, reason="open defect: a robot whose first readings come a step before its "
+                   "neighbours' applies ranges to robots that still sit at the common prior mean (4, 4) and folds "
+                   "them (docs/sensors.md's example, ~1 run in 8 on a loaded machine: robots 3 and 4 near-swapped)")
+def test_one_robot_reading_a_step_before_the_others_does_not_fold_them():
+    rng = np.random.default_rng(1)
+    windows = []
+    for t in range(STEPS):
+        rows = readings(t, rng)
+        if t == 0:  # robot 5's first window closed with readings in it; robots 3 and 4 had none yet
+            rows = [r if i == 5 else [] for i, r in enumerate(rows)]
+        windows.append(rows)
+    batch = simulate_windows(SC, "marginal", windows)
+    errors = [float(np.linalg.norm(marginal_moments(batch.final[i], i)[0] - np.asarray(SC.positions[i])))
+              for i in ROBOTS]
+    assert max(errors) < 0.25, errors
