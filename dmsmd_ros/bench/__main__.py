@@ -3,14 +3,17 @@
 Subcommands (``--help`` on each for its options; defaults are the committed runs):
 
     accuracy        the paper's Fig. 2 extended (8 agents, six graphs, b in {1,2,5,10}, T=500)
+    scale           accuracy and honest covariance on 15..200-agent networks (geometric, grids, tree, ring)
     fig1            the paper's Fig. 1 (8-agent ring, 1600 steps)
     communication   floats stored and CDR bytes sent per agent per step, n = 8 .. 1000
     scaling         core wall time per step vs n, memory, DMSMD at n=1000, DSMD in a minute
     mapping         the paper's distributed-mapping example: 7 robots, 1000 features, 100k steps, gap discs
     realdata        real LiDAR: the Intel Research Lab log split among 7 robots; held-out synthetic floors
     nonlinear       ranges and bearings by GVI against the batch MAP; options one at a time; n = 1000 throughput
+    held_out        nonlinear localization on layouts drawn by seed from families nobody tuned on (core/layouts)
     ros             steps/s of the single-process ROS driver (8, 50, 200 agents)
     robustness      hostile input: the plausibility bound on genuine traffic, what oversized messages cost
+    landmarks       real camera sightings: MR.CLAM Dataset 6's landmarks by five robots, robust likelihoods; outliers
     all             all of the above, one after the other
 
 Example: ``bench communication`` (``bench accuracy --help`` for one subcommand's options).
@@ -29,14 +32,17 @@ from . import provenance
 #: subcommand -> module (each has ``add_arguments(parser)`` and ``run(ns, out, prov, log) -> [Path]``)
 SUBCOMMANDS = {
     "accuracy": "accuracy",
+    "scale": "scale",
     "fig1": "fig1",
     "communication": "communication",
     "scaling": "scaling",
     "mapping": "mapping",
     "realdata": "realdata",
     "nonlinear": "nonlinear",
+    "held_out": "held_out",
     "ros": "ros_speed",
     "robustness": "robustness",
+    "landmarks": "landmarks",
 }
 DEFAULT_OUT = provenance.REPO / "benchmarks"
 

@@ -158,6 +158,14 @@ def stamped_xyz(buf: bytes) -> tuple[Header, tuple[float, float, float]]:
     return h, (x, y, z)
 
 
+def pose_stamped(buf: bytes) -> tuple[Header, np.ndarray, np.ndarray]:
+    """``(header, position (3,), orientation (4,) x, y, z, w)`` of a ``geometry_msgs/PoseStamped``."""
+    r = Reader(buf)
+    h = _header(r)
+    pose = r.f64(7)
+    return h, pose[:3].copy(), pose[3:].copy()
+
+
 def pose_array(buf: bytes) -> tuple[Header, np.ndarray]:
     """``(header, positions (k, 3))`` of a ``geometry_msgs/PoseArray`` (orientations dropped)."""
     r = Reader(buf)
