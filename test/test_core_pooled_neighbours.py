@@ -19,6 +19,7 @@ from dmsmd_ros.core.algorithms import ALGORITHMS
 from dmsmd_ros.core.gaussian import marginal_moments
 from dmsmd_ros.core.measurements import Measurement
 from dmsmd_ros.core.pooled_neighbours import PooledNeighbours
+from dmsmd_ros.core.referenced_readings import referenced
 from dmsmd_ros.core.scenario import load_scenario
 from dmsmd_ros.core.simulation import agent_contexts, route, simulate_windows
 
@@ -42,8 +43,8 @@ def readings(t: int, rng: np.random.Generator) -> list[list[Measurement]]:
 def run(late_steps: int, wait: bool, seed: int = 0):
     """The marginal algorithm's phases, per agent, with the beacons (anchors) up from step ``late_steps``:
     before it no marginal goes to or comes from them.  ``wait``: each agent's readings pass its
-    :class:`PooledNeighbours` (as the agent node's do); else all are applied.  Returns the robots' errors
-    (m), their standard deviations and how many readings were withheld."""
+    :class:`PooledNeighbours`, then :func:`referenced` (as the agent node's do); else all are applied.
+    Returns the robots' errors (m), their standard deviations and how many readings the gate withheld."""
     rng = np.random.default_rng(seed)
     alg = ALGORITHMS["marginal"]
     ctxs = agent_contexts(SC)
@@ -66,6 +67,7 @@ def run(late_steps: int, wait: bool, seed: int = 0):
             admitted = [gates[i].admit(rows[i]) for i in range(SC.n)]
             rows = [a for a, _ in admitted]
             withheld += sum(n for _, n in admitted)
+            rows = [referenced(alg.estimate(c, states[i]), rows[i])[0] for i, c in enumerate(ctxs)]
         pairs = [alg.adapt(c, states[i], rows[i]) for i, c in enumerate(ctxs)]
         states, outboxes = [p[0] for p in pairs], [p[1] for p in pairs]
     if SC.pooling.estimate == "pooled":  # the scenario's reading: after the pooling of the last step's messages
@@ -112,18 +114,39 @@ def test_readings_wait_for_the_late_beacons(late_steps):
     assert errors.max() < 0.1 and (errors < 4 * sds + 0.02).all(), (errors, sds)
 
 
-@pytest.mark.xfail(strict=True, reason="open defect: a robot whose first readings come a step before its "
-                   "neighbours' applies ranges to robots that still sit at the common prior mean (4, 4) and folds "
-                   "them (docs/sensors.md's example, ~1 run in 8 on a loaded machine: robots 3 and 4 near-swapped)")
-def test_one_robot_reading_a_step_before_the_others_does_not_fold_them():
-    rng = np.random.default_rng(1)
+def early_windows(early: tuple[int, ...], lead: int, seed: int) -> list[list[list[Measurement]]]:
+    """Every robot's readings of each step; in the first ``lead`` steps only the robots ``early`` have any
+    (their windows closed with readings in them; the others' drivers or agents were not up yet)."""
+    rng = np.random.default_rng(seed)
     windows = []
     for t in range(STEPS):
         rows = readings(t, rng)
-        if t == 0:  # robot 5's first window closed with readings in it; robots 3 and 4 had none yet
-            rows = [r if i == 5 else [] for i, r in enumerate(rows)]
+        if t < lead:
+            rows = [r if i in early else [] for i, r in enumerate(rows)]
         windows.append(rows)
+    return windows
+
+
+def robot_errors(windows) -> tuple[np.ndarray, np.ndarray]:
     batch = simulate_windows(SC, "marginal", windows)
-    errors = [float(np.linalg.norm(marginal_moments(batch.final[i], i)[0] - np.asarray(SC.positions[i])))
-              for i in ROBOTS]
-    assert max(errors) < 0.25, errors
+    moments = [marginal_moments(batch.final[i], i) for i in ROBOTS]
+    errors = [float(np.linalg.norm(mu - np.asarray(SC.positions[i]))) for i, (mu, _) in zip(ROBOTS, moments)]
+    return np.array(errors), np.array([float(np.sqrt(np.trace(cov) / 2)) for _, cov in moments])
+
+
+# (robots with readings first, steps ahead, seed): robot 5 alone one or three steps ahead, robots 4 and 5
+# two steps ahead — each folds robots 3 and 4 without the rule of core/referenced_readings.py
+FOLDING = [((5,), 1, 1), ((5,), 3, 0), ((4, 5), 2, 6)]
+
+
+@pytest.mark.parametrize(("early", "lead", "seed"), [*FOLDING, ((3,), 1, 2), ((4,), 1, 3), ((3, 4), 1, 5)])
+def test_one_robot_reading_a_step_before_the_others_does_not_fold_them(early, lead, seed):
+    errors, sds = robot_errors(early_windows(early, lead, seed))
+    assert errors.max() < 0.1 and (errors < 4 * sds + 0.02).all(), (errors, sds)
+
+
+@pytest.mark.parametrize(("early", "lead", "seed"), FOLDING)
+def test_without_the_reference_rule_the_early_readings_fold_the_robots(early, lead, seed, monkeypatch):
+    monkeypatch.setattr("dmsmd_ros.core.simulation.referenced", lambda belief, rows: (list(rows), 0))
+    folded, folded_sd = robot_errors(early_windows(early, lead, seed))
+    assert folded.max() > 1.0 and folded_sd.max() < 0.05, (folded, folded_sd)

@@ -58,6 +58,10 @@ MAX_READINGS_PER_WINDOW = 1_000
 MAX_PENDING_READINGS = 100_000
 #: the window of a step, in seconds
 READING_WINDOW = (1e-3, 3600.0)
+#: a range or a bearing of neighbour j (:mod:`dmsmd_ros.core.referenced_readings`) is applied only when j is
+#: a reference: the largest standard deviation of j's marginal times this is at most the distance between
+#: the two ends' means; else it is withheld (and counted)
+REFERENCE_SEPARATION = 2.0
 #: the longest ``header.frame_id`` a reading names its peer with (longer: ``oversized``, unread)
 MAX_FRAME_ID = 256
 

@@ -23,6 +23,7 @@ from . import measurements as meas
 from .algorithms import ALGORITHMS, AgentContext, Message, centralized, get
 from .algorithms.base import check_supported
 from .gaussian import InfoGaussian
+from .referenced_readings import referenced
 from .scenario import Scenario
 from .trace import RECORD_MODES, SimulationResult, Trace, TraceRecorder
 
@@ -102,7 +103,9 @@ def simulate_windows(
     step t — any number per neighbour, each its own factor (the readings of a sensor in the windows of
     its step, :mod:`.reading_windows`) — through the per-agent step functions, as :func:`simulate`.
     The prior is the scenario's as given (no measurement-derived start); ``measurements`` of the
-    result is empty (``(0, E, M)``: the rows are not one per edge and step)."""
+    result is empty (``(0, E, M)``: the rows are not one per edge and step).  As an agent with
+    ``input: sensors`` does, each agent applies of its rows those that have a reference under its belief
+    before the update (:mod:`.referenced_readings`); the others are withheld."""
     steps = len(windows)
     if any(len(w) != scenario.n for w in windows):
         raise ValueError(f"windows[t] must hold the rows of each of the {scenario.n} agents")
@@ -115,12 +118,13 @@ def simulate_windows(
     check_supported(get(algorithm), scenario)
     z = np.zeros((0, len(scenario.directed_edges), scenario.z_width))
     return _simulate_agents(scenario, algorithm, steps, 0, z, dict(options or {}), record,
-                            lambda t, i: list(windows[t][i]))
+                            lambda t, i: list(windows[t][i]), referenced_rows=True)
 
 
 def _simulate_agents(
     scenario: Scenario, algorithm: str, steps: int, seed: int, z: np.ndarray,
     options: dict[str, Any], record: str, rows_of: Callable[[int, int], list[meas.Measurement]],
+    *, referenced_rows: bool = False,
 ) -> SimulationResult:
     alg = ALGORITHMS[algorithm]
     n = scenario.n
@@ -137,6 +141,11 @@ def _simulate_agents(
 
     def estimates() -> list[InfoGaussian]:
         return [alg.estimate(c, s) for c, s in zip(ctxs, states, strict=True)]
+
+    def rows(t: int, i: int) -> list[meas.Measurement]:
+        if not referenced_rows:
+            return rows_of(t, i)
+        return referenced(alg.estimate(ctxs[i], states[i]), rows_of(t, i))[0]
 
     def combine_rounds(sent: np.ndarray | None, sent_bytes: np.ndarray | None) -> None:
         nonlocal states, outboxes
@@ -157,12 +166,12 @@ def _simulate_agents(
             combine_rounds(floats[t], sizes[t])
             if pooled:
                 rec.put(t, estimates())
-            pairs = [alg.adapt(c, states[i], rows_of(t, i)) for i, c in enumerate(ctxs)]
+            pairs = [alg.adapt(c, states[i], rows(t, i)) for i, c in enumerate(ctxs)]
         else:
             inboxes = route(outboxes, n)
             floats[t] = [sum(m.floats for m in out) for out in outboxes]
             sizes[t] = [sum(m.wire_bytes() for m in out) for out in outboxes]
-            pairs = [alg.step(c, states[i], inboxes[i], rows_of(t, i)) for i, c in enumerate(ctxs)]
+            pairs = [alg.step(c, states[i], inboxes[i], rows(t, i)) for i, c in enumerate(ctxs)]
         states, outboxes = [p[0] for p in pairs], [p[1] for p in pairs]
         if not pooled:
             rec.put(t + 1, estimates())

@@ -55,6 +55,7 @@ from ...core.algorithms.base import at_reading as at_reading_point
 from ...core.gaussian import InfoGaussian, NotPositiveDefiniteError, is_healthy, marginal_moments
 from ...core.measurements import Measurement
 from ...core.pooled_neighbours import PooledNeighbours
+from ...core.referenced_readings import referenced
 from ...core.scenario import Scenario, ScenarioError
 from ..conventions.params import ConfigurationError, ReplacedParameterError, declare_all
 from ..interfaces import qos, topics, wire
@@ -534,21 +535,29 @@ class AgentNode(Node):
 
     def _admitted(self, meas: list[Measurement]) -> list[Measurement]:
         """The readings of this step to apply (sensors: none before every neighbour's marginal has been
-        pooled once, :mod:`dmsmd_ros.core.pooled_neighbours`; counted as withheld); the world's measurements
-        as they are."""
+        pooled once, :mod:`dmsmd_ros.core.pooled_neighbours`; then the ranges and bearings of placed
+        neighbours, :mod:`dmsmd_ros.core.referenced_readings`; the others counted as withheld); the world's
+        measurements as they are."""
         if self._pooled_neighbours is None:
             return meas
         admitted, withheld = self._pooled_neighbours.admit(meas)
-        self.counters["readings_applied"] += len(admitted)
         if withheld:
-            self.counters["readings_withheld"] += withheld
-            if ("withheld", "readings") not in self._logged:
-                self._logged.add(("withheld", "readings"))
-                self.get_logger().warning(
-                    f"step {self.state.step}: {withheld} readings withheld: no marginal of neighbours "
-                    f"{sorted(self._pooled_neighbours.missing)} pooled yet (readings are applied once every "
-                    "neighbour's has been)")
+            self._withheld(withheld, "unpooled", "no marginal of neighbours "
+                           f"{sorted(self._pooled_neighbours.missing)} pooled yet (readings are applied once "
+                           "every neighbour's has been)")
+        admitted, unplaced = referenced(self.alg.estimate(self.ctx, self.state), admitted)
+        if unplaced:
+            self._withheld(unplaced, "unplaced", "ranges or bearings of neighbours not yet placed in this "
+                           "agent's belief (applied once the neighbour's own readings have placed it)")
+        self.counters["readings_applied"] += len(admitted)
         return admitted
+
+    def _withheld(self, count: int, reason: str, why: str) -> None:
+        """Count withheld readings; log once per reason."""
+        self.counters["readings_withheld"] += count
+        if ("withheld", reason) not in self._logged:
+            self._logged.add(("withheld", reason))
+            self.get_logger().warning(f"step {self.state.step}: {count} readings withheld: {why}")
 
     def _guarded(self, run: Callable[[], tuple[Any, list[Message]]],
                  without_inputs: Callable[[], tuple[Any, list[Message]]]) -> tuple[Any, list[Message]]:
