@@ -2,7 +2,8 @@
 
 docs/sensors.md's robot 3 of the UWB team, driven through the node's own step: while its beacons' agents
 have not started (no marginal of theirs pooled), a step's readings are withheld and counted, and the
-belief stays the prior; from the step that pools every neighbour's marginal they are applied.
+belief stays the prior; from the step that pools every neighbour's marginal they are applied (the ranges
+of the other robots once those are placed, core/referenced_readings.py).
 (test_core_pooled_neighbours.py shows what applying them early does: metres off, centimetres of
 standard deviation.)
 """
@@ -69,12 +70,16 @@ def test_readings_wait_until_every_neighbour_was_pooled(context):
             assert node.counters["readings_applied"] == 0 and node.state.step == step + 1
         mu, _ = marginal_moments(node.alg.estimate(node.ctx, node.state), ROBOT)
         np.testing.assert_allclose(mu, prior_mean, atol=1e-9)
-        # the beacons' first marginals: this step's readings are applied
+        # the beacons' first marginals: this step's ranges of the beacons are applied; those of the other
+        # robots, still at their prior (not placed: core/referenced_readings.py), are withheld
         rows = _readings(node, 2)
         node._do_step(_marginals(node, 2, node.ctx.neighbors), rows)
-        assert node.counters["readings_applied"] == len(rows) and node.counters["readings_withheld"] == 2 * len(rows)
+        of_beacons = len([m for m in rows if m.target in SC.anchors])
+        withheld = 2 * len(rows) + len(rows) - of_beacons
+        assert 0 < of_beacons < len(rows)
+        assert node.counters["readings_applied"] == of_beacons and node.counters["readings_withheld"] == withheld
         mu, _ = marginal_moments(node.alg.estimate(node.ctx, node.state), ROBOT)
         assert np.linalg.norm(mu - prior_mean) > 0.1
-        assert f"({len(rows)} applied, {2 * len(rows)} withheld)" in node.end_summary()
+        assert f"({of_beacons} applied, {withheld} withheld)" in node.end_summary()
     finally:
         node.destroy_node()
