@@ -81,7 +81,7 @@ def assert_equals_the_batch_run_of_the_recorded_windows(sc, algorithm, steps, re
     counts = [[len(windows[t][i]) for t in range(steps)] for i in range(sc.n)]
     for i, st in enumerate(res.status):  # the rows of the recording are exactly what each agent applied or
         # withheld (ranges and bearings of neighbours not yet placed: the batch run withholds the same)
-        assert sum(counts[i]) == int(st["readings_applied"]) + int(st["readings_withheld"]), (i, counts[i], st)
+        assert sum(counts[i]) == int(st["readings_applied"]) + int(st.get("readings_withheld", 0)), (i, counts[i], st)
         assert int(st["readings_applied"]) > steps, (i, st)
     # a step takes what the windows closed since the step before hold: several readings of a peer, or none
     per_peer = [len([m for m in windows[t][i] if m.target == sc.neighbors[i][0]]) for t in range(steps)

@@ -23,8 +23,9 @@ the largest standard deviation of j's marginal there (the square root of its cov
 eigenvalue).  The other readings of the step are withheld and counted.  Once j's own readings (of the
 beacons, of i) have placed it and its marginal has been pooled, i's readings of j are applied.  The
 readings of a neighbour that nothing places — no readings of its own — stay withheld.  Readings that
-fix the relative position (``relative``, ``range_bearing`` in 2-D), known-pose readings and readings
-whose ends are not both in the belief are applied as they are.
+fix the relative position are applied as they are: ``relative``, ``range_bearing`` in 2-D, a range with a
+bearing of the same neighbour in the same step (as a sensor agent receives a ``range_bearing`` edge),
+known-pose readings; so are readings whose ends are not both in the belief.
 """
 
 from __future__ import annotations
@@ -41,14 +42,18 @@ from .measurements import Measurement
 __all__ = ["referenced"]
 
 
-def needs_reference(m: Measurement, d: int) -> bool:
-    """The reading fixes ``x_j - x_i`` only to a curve: applied only of a placed neighbour."""
-    pair = model(m.model)
-    return not (pair.linear or pair.known_pose) and pair.z_dim(d) < d
+def fixes_relative_position(models: set[str], d: int) -> bool:
+    """The readings of one neighbour in one step, by their models, fix ``x_j - x_i`` (a linear model, a
+    known-pose one, or models whose components add up to a position: a range with a bearing)."""
+    pairs = [model(name) for name in models]
+    return any(p.linear or p.known_pose for p in pairs) or sum(p.z_dim(d) for p in pairs) >= d
 
 
 def referenced(belief: InfoGaussian, readings: Sequence[Measurement]) -> tuple[list[Measurement], int]:
     """The readings of a step to apply under ``belief`` (the rule above), and how many are withheld."""
+    models: dict[tuple[int, int], set[str]] = {}
+    for m in readings:
+        models.setdefault((m.observer, m.target), set()).add(m.model)
     moments: dict[int, tuple[np.ndarray, float]] = {}
 
     def end(var: int) -> tuple[np.ndarray, float]:
@@ -59,7 +64,8 @@ def referenced(belief: InfoGaussian, readings: Sequence[Measurement]) -> tuple[l
 
     kept: list[Measurement] = []
     for m in readings:
-        if (needs_reference(m, belief.d) and m.observer in belief.var_ids and m.target in belief.var_ids):
+        if (not fixes_relative_position(models[(m.observer, m.target)], belief.d)
+                and m.observer in belief.var_ids and m.target in belief.var_ids):
             (mu_i, _), (mu_j, s_j) = end(m.observer), end(m.target)
             if REFERENCE_SEPARATION * s_j > float(np.linalg.norm(mu_j - mu_i)):
                 continue
