@@ -273,9 +273,9 @@ def check_inbox(ctx: AgentContext, step: int, inbox: Mapping[int, Message], roun
 
 
 def check_measurements(ctx: AgentContext, measurements: Sequence[Measurement]) -> None:
-    """An agent's own measurements: of a neighbour, one per neighbour and step; or (a known-pose model)
-    of a variable it holds, any number per step."""
-    seen = set()
+    """An agent's own measurements: of a neighbour, any number per step (the readings of a sensor,
+    :mod:`dmsmd_ros.core.readings`: each is its own factor of the step's likelihood); or (a known-pose
+    model) of a variable it holds, any number per step."""
     for z in measurements:
         if model_named(z.model).known_pose:
             if z.observer != ctx.agent_id or z.target not in ctx.variables or z.pose is None:
@@ -286,9 +286,6 @@ def check_measurements(ctx: AgentContext, measurements: Sequence[Measurement]) -
             raise StepInputError(
                 f"agent {ctx.agent_id}: measurement {z.observer}->{z.target} is not one of its own"
             )
-        if z.target in seen:
-            raise StepInputError(f"agent {ctx.agent_id}: two measurements of {z.target} in one step")
-        seen.add(z.target)
 
 
 def belief_estimate(ctx: AgentContext, state: Any) -> InfoGaussian:

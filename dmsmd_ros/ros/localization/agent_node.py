@@ -54,6 +54,8 @@ from ...core.algorithms import ALGORITHMS, AgentContext, Message
 from ...core.algorithms.base import at_reading as at_reading_point
 from ...core.gaussian import InfoGaussian, NotPositiveDefiniteError, is_healthy, marginal_moments
 from ...core.measurements import Measurement
+from ...core.pooled_neighbours import PooledNeighbours
+from ...core.referenced_readings import referenced
 from ...core.scenario import Scenario, ScenarioError
 from ..conventions.params import ConfigurationError, ReplacedParameterError, declare_all
 from ..interfaces import qos, topics, wire
@@ -74,6 +76,7 @@ from .configuration import (
 )
 from .expectations import marginal_expectations
 from .faults import ReceiveFaults
+from .sensor_inputs import SensorInputs
 
 
 class AgentNode(Node):
@@ -157,7 +160,8 @@ class AgentNode(Node):
         self.step_times: list[float] = []
         self._step_phase_time = 0.0  # the phases of the current step so far (pooling algorithms)
 
-        self._expect = marginal_expectations(self.scenario, self.ctx, self.algorithm, self.rounds)
+        sensing = p["input"] == "sensors"  # readings of drivers (docs/sensors.md), not the world's measurements
+        self._expect = marginal_expectations(self.scenario, self.ctx, self.algorithm, self.rounds, sensors=sensing)
         self._max_bytes = {j: e.max_bytes for j, e in self._expect.items()}
         self._meas_expect = wire.MeasurementExpect.of(self.scenario, i)
         self._max_measurement_bytes = self._meas_expect.max_bytes
@@ -177,8 +181,15 @@ class AgentNode(Node):
         for j in self.ctx.neighbors:
             self.create_subscription(wire.Float64MultiArray, topics.marginal(rel, j, i),
                                      partial(self._on_marginal_raw, j), data_qos, raw=True)
-        self.create_subscription(wire.Float64MultiArray, topics.measurements(rel, i), self._on_measurements,
-                                 meas_qos, raw=True)
+        #: the sensor inputs (input: sensors), or None: the world's measurement topic
+        self.sensors = SensorInputs(self, self.scenario, i, p, qos.data_profile(int(p["qos_depth"]),
+                                    p["sensor_reliability"]), self.reject, self.counters,
+                                    self._now_ns) if sensing else None
+        #: sensors: the readings wait until every neighbour's marginal has been pooled once (core/pooled_neighbours.py)
+        self._pooled_neighbours = PooledNeighbours(self.ctx.neighbors) if self.sensors is not None else None
+        if self.sensors is None:
+            self.create_subscription(wire.Float64MultiArray, topics.measurements(rel, i), self._on_measurements,
+                                     meas_qos, raw=True)
 
         # state
         self.state, outbox = self.alg.init(self.ctx)
@@ -354,11 +365,11 @@ class AgentNode(Node):
             timed_out = timed_out_key is not None and self._key() == timed_out_key
             t = self.state.step
             if self._adapting():
-                if t not in self._meas:
+                if not self._has_measurements(t):
                     return
                 self._do_adapt(self._meas.pop(t))
                 continue
-            if not self.phased and t not in self._meas:
+            if not self.phased and not self._has_measurements(t):
                 self.waits.ready_since = None
                 return
             missing = self._waiting_for()
@@ -377,6 +388,15 @@ class AgentNode(Node):
             else:
                 self._do_step(inbox, self._meas.pop(t))
             self.waits.ready_since = None
+
+    def _has_measurements(self, t: int) -> bool:
+        """The measurements of step t are here: the world's, or (sensors) the readings of the windows
+        closed since the last step, taken once one has closed."""
+        if t not in self._meas and self.sensors is not None:
+            rows = self.sensors.take(t)
+            if rows is not None:
+                self._meas[t] = rows
+        return t in self._meas
 
     def _start_if_ready(self) -> bool:
         """Publish the step-0 messages once neighbours listen (DDS discovery takes a moment)."""
@@ -413,7 +433,7 @@ class AgentNode(Node):
             missing = self._waiting_for()
             if self.waits.overdue(missing, self._created):
                 self._advance(timed_out=True)
-            elif not missing and (self.phased or self.state.step in self._meas):
+            elif not missing and (self.phased or self._has_measurements(self.state.step)):
                 self._advance()
             self._publish_status()
         except Exception as exc:
@@ -468,7 +488,9 @@ class AgentNode(Node):
                      for j, (ts, m) in self._latest.items() if now - ts <= max_age}
             self.counters["aged_out"] += sum(1 for ts, _ in self._latest.values() if now - ts > max_age)
             meas: list[Measurement] = []
-            if self._latest_meas is not None:
+            if self.sensors is not None:
+                meas = self.sensors.take(t) or []
+            elif self._latest_meas is not None:
                 meas = [Measurement(z.observer, z.target, t, z.z, z.noise_cov, z.model) for z in self._latest_meas[1]]
                 self._latest_meas = None
             if self.algorithm in ("gabp_online", "cbp") or not self.params["reuse_messages"]:
@@ -486,22 +508,56 @@ class AgentNode(Node):
             if not self.finished:
                 self._do_adapt(meas)
             return
+        self._note_pooled(inbox)
+        meas = self._admitted(meas)
         started = time.perf_counter()
         state, outbox = self._guarded(lambda: self.alg.step(self.ctx, self.state, inbox, meas),
                                       lambda: self.alg.step(self.ctx, self.state, {}, []))
         self._after_phase(state, outbox, started)
 
     def _do_combine(self, inbox: dict[int, Message]) -> None:
+        self._note_pooled(inbox)
         started = time.perf_counter()
         state, outbox = self._guarded(lambda: self.alg.combine(self.ctx, self.state, inbox),
                                       lambda: self.alg.combine(self.ctx, self.state, {}))
         self._after_phase(state, outbox, started)
 
     def _do_adapt(self, meas: list[Measurement]) -> None:
+        meas = self._admitted(meas)
         started = time.perf_counter()
         state, outbox = self._guarded(lambda: self.alg.adapt(self.ctx, self.state, meas),
                                       lambda: self.alg.adapt(self.ctx, self.state, []))
         self._after_phase(state, outbox, started)
+
+    def _note_pooled(self, inbox: dict[int, Message]) -> None:
+        if self._pooled_neighbours is not None:
+            self._pooled_neighbours.pooled(inbox)
+
+    def _admitted(self, meas: list[Measurement]) -> list[Measurement]:
+        """The readings of this step to apply (sensors: none before every neighbour's marginal has been
+        pooled once, :mod:`dmsmd_ros.core.pooled_neighbours`; then the ranges and bearings of placed
+        neighbours, :mod:`dmsmd_ros.core.referenced_readings`; the others counted as withheld); the world's
+        measurements as they are."""
+        if self._pooled_neighbours is None:
+            return meas
+        admitted, withheld = self._pooled_neighbours.admit(meas)
+        if withheld:
+            self._withheld(withheld, "unpooled", "no marginal of neighbours "
+                           f"{sorted(self._pooled_neighbours.missing)} pooled yet (readings are applied once "
+                           "every neighbour's has been)")
+        admitted, unplaced = referenced(self.alg.estimate(self.ctx, self.state), admitted)
+        if unplaced:
+            self._withheld(unplaced, "unplaced", "ranges or bearings of neighbours not yet placed in this "
+                           "agent's belief (applied once the neighbour's own readings have placed it)")
+        self.counters["readings_applied"] += len(admitted)
+        return admitted
+
+    def _withheld(self, count: int, reason: str, why: str) -> None:
+        """Count withheld readings; log once per reason."""
+        self.counters["readings_withheld"] += count
+        if ("withheld", reason) not in self._logged:
+            self._logged.add(("withheld", reason))
+            self.get_logger().warning(f"step {self.state.step}: {count} readings withheld: {why}")
 
     def _guarded(self, run: Callable[[], tuple[Any, list[Message]]],
                  without_inputs: Callable[[], tuple[Any, list[Message]]]) -> tuple[Any, list[Message]]:
@@ -572,7 +628,9 @@ class AgentNode(Node):
 
     def _publish_estimate(self) -> None:
         mu, cov = self.own_estimate()
-        self._pub_estimate.publish(wire.encode_estimate(mu, cov, self._now_ns()))
+        # stamped with the time it holds the readings of (sensors: the end of the windows applied)
+        stamp = self._now_ns() if self.sensors is None else self.sensors.applied_until_ns
+        self._pub_estimate.publish(wire.encode_estimate(mu, cov, stamp))
 
     def _now_ns(self) -> int:
         """The node's clock in ns: ``get_clock().now()``, which costs microseconds, only while
@@ -594,6 +652,8 @@ class AgentNode(Node):
         }
         for k, c in sorted(self.counters.items()):
             v[k] = c
+        if self.sensors is not None:
+            v.update(self.sensors.status_values())
         if self.faults.active:
             v["injected_drops"] = self.faults.dropped
             v["injected_delays"] = self.faults.delayed
@@ -611,7 +671,16 @@ class AgentNode(Node):
                 + f", {self.messages_sent} messages sent ({self.bytes_sent:,} bytes), {self.messages_received} "
                 f"received, {rejected} rejected" + (f" ({reasons})" if reasons else "")
                 + f", {c['timeouts']} timeouts, {c['late']} late, {c['catch_ups']} catch-ups"
-                + (f", silent neighbours {sorted(self.silent)}" if self.silent else ""))
+                + (f", silent neighbours {sorted(self.silent)}" if self.silent else "")
+                + ("" if self.sensors is None else self._sensor_summary()))
+
+    def _sensor_summary(self) -> str:
+        mu, cov = self.own_estimate()
+        at = ", ".join(f"{v:.3f}" for v in mu)
+        withheld = self.counters["readings_withheld"]
+        return (f", {self.counters['readings']} readings ({self.counters['readings_applied']} applied"
+                + (f", {withheld} withheld" if withheld else "") + "), "
+                f"position ({at}) ± {float(np.sqrt(np.trace(cov) / len(mu))):.3f}")
 
     def _publish_status(self, force: bool = False) -> None:
         now = time.monotonic()
