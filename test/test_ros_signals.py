@@ -209,6 +209,9 @@ def test_signals_at_random_moments_stop_simulate_cleanly(tmp_path):
             assert not out.exists(), text[-3000:]
             continue
         assert re.search(r"stopped by SIG(INT|TERM) after \d+ of 100000 steps", text), text[-3000:]
+        if "(nothing recorded)" in text:  # stopped while the nodes were being made: it says so, and no file
+            assert not out.exists() and "after 0 of" in text, text[-3000:]
+            continue
         assert out.exists() and _complete(out), text[-3000:]
     print(f"signals by phase: {PHASES}")
 

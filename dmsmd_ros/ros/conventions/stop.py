@@ -53,6 +53,7 @@ class StopRequest:
         self.count = 0
         self.installed = False
         self.loading = False  # the first signal raises StoppedWhileLoading (see loading())
+        self.while_loading = False  # it did: what an import made of that exception is the same stop
 
     @property
     def requested(self) -> bool:
@@ -64,6 +65,7 @@ class StopRequest:
             self.signal = signum
             if self.loading:
                 self.loading = False
+                self.while_loading = True
                 raise StoppedWhileLoading(signum)
 
     @property
@@ -169,7 +171,9 @@ def run_loading(name: str, load: Callable[[], Callable[[list[str] | None], int]]
             sys.stderr.flush()
             os._exit(code)
         return code
-    except StoppedWhileLoading:
+    except BaseException as exc:  # StoppedWhileLoading, or what an import made of it (rclpy's C library
+        if not (isinstance(exc, StoppedWhileLoading) or stopper.while_loading):  # loader turns it into an
+            raise  # ImportError)
         ignore_further()
         print(startup_line(name), file=sys.stderr, flush=True)
         return EXIT_STOPPED

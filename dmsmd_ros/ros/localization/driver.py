@@ -265,9 +265,10 @@ def main_localization(ns: Any, ros_args: list[str]) -> int:
     except Stalled as exc:
         print(f"error: the run stalled: {exc}", file=sys.stderr)
         return 1
-    row = summary_row(res)
-    print(cli.format_table([row], COLUMNS))
-    print(f"start-up {res.startup_seconds:.2f} s")
+    if len(res.final) == scenario.n:  # a stop while the nodes were being made leaves no network to summarize
+        row = summary_row(res)
+        print(cli.format_table([row], COLUMNS))
+        print(f"start-up {res.startup_seconds:.2f} s")
     if recorder_factory is not None:
         print(f"recording: {recorder_factory.summary()}")
         if recorder_factory.error:
