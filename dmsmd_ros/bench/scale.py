@@ -30,6 +30,7 @@ information vector per stream), options and cells in parallel (``--workers``).
 from __future__ import annotations
 
 import argparse
+import functools
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict
@@ -178,15 +179,26 @@ def _streams(sc: Scenario, seeds: int, steps: int) -> np.ndarray:
     return np.stack([meas.generate(sc, s, steps) for s in range(seeds)])
 
 
+@functools.lru_cache(maxsize=1)
+def _cell(graph: str, noise: float, seeds: int, steps: int, graph_seed: int,
+          prior_information: float) -> tuple[Scenario, np.ndarray, np.ndarray, np.ndarray]:
+    """One cell's scenario, streams and exact posterior, computed once per process for the cell's
+    consecutive tasks (its floors and options share them; the arrays are read, never written)."""
+    sc = cell_scenario(graph, noise, graph_seed, prior_information)
+    z = _streams(sc, seeds, steps)
+    exact_mu, exact_cov = exact_posterior(sc, z)
+    for a in (z, exact_mu, exact_cov):
+        a.flags.writeable = False
+    return sc, z, exact_mu, exact_cov
+
+
 def floor_task(args: tuple) -> dict[str, Any]:
     """The causal floor with k exchanges of one (graph, b): per seed the error and gap curves, the
     seed-mean NEES of its own covariance; for k = 1 the own covariances (the reference of
     ``covariance: causal``)."""
     graph, noise, seeds, steps, rounds, graph_seed, prior_information = args
     started = time.perf_counter()
-    sc = cell_scenario(graph, noise, graph_seed, prior_information)
-    z = _streams(sc, seeds, steps)
-    exact_mu, exact_cov = exact_posterior(sc, z)
+    sc, z, exact_mu, exact_cov = _cell(graph, noise, seeds, steps, graph_seed, prior_information)
     mu, covs = causal_floor(sc, z, rounds)
     free = [i for i in range(sc.n) if i not in sc.anchors]
     truth = sc.positions
@@ -208,9 +220,7 @@ def option_task(args: tuple) -> dict[str, Any]:
     ``covariance: causal`` (``reference``: the causal floor's k = 1 covariances, its reference)."""
     graph, noise, label, seeds, steps, weights, reference, graph_seed, prior_information = args
     started = time.perf_counter()
-    sc = cell_scenario(graph, noise, graph_seed, prior_information)
-    z = _streams(sc, seeds, steps)
-    exact_mu, exact_cov = exact_posterior(sc, z)
+    sc, z, exact_mu, exact_cov = _cell(graph, noise, seeds, steps, graph_seed, prior_information)
     free = [i for i in range(sc.n) if i not in sc.anchors]
     truth = sc.positions
     option = {o.label: o for o in OPTIONS}[label]

@@ -48,6 +48,8 @@ from dataclasses import replace
 
 import networkx as nx
 import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from .gaussian import InfoGaussian, marginal_moments
 from .measurements import stacked_pair_information
@@ -83,6 +85,9 @@ class CausalReference:
         #: scalar indices of each measurement's pair (x_i, x_j) in the joint vector, (E, 2d)
         self.pair = np.concatenate([e[:, :1] * d + np.arange(d), e[:, 1:] * d + np.arange(d)], axis=1)
         self.pair_info = stacked_pair_information(scenario.noise_information, np.zeros((len(e), d)))[0]
+        width = 2 * d  # the sparse pattern of sum_m tau_m J_m: entry (e, a, b) at (pair[e, a], pair[e, b])
+        self._rows = np.broadcast_to(self.pair[:, :, None], (len(e), width, width)).ravel()
+        self._cols = np.broadcast_to(self.pair[:, None, :], (len(e), width, width)).ravel()
         strong = joint_prior(scenario)  # weak everywhere, an anchor's own strong prior
         weak = joint_prior(scenario.with_options(prior=replace(scenario.prior,
                                                                      anchor_information=scenario.prior.information)))
@@ -144,6 +149,16 @@ class CausalReference:
         info[np.diag_indices(big)] += prior_diag
         return info
 
+    def sparse_information(self, agent: int, t: int) -> sp.csc_matrix:
+        """``Lambda_i(t)`` as a sparse matrix (the pattern of the graph's pairs): the same sums as
+        :meth:`information`, for the sparse factorizations of :meth:`trajectory`."""
+        big = self.n * self.d
+        w = self.step_weights(agent, t)[self.observer]
+        data = np.concatenate([(w[:, None, None] * self.pair_info).ravel(), self.prior(agent, t)[0]])
+        diag = np.arange(big)
+        return sp.csc_matrix((data, (np.concatenate([self._rows, diag]), np.concatenate([self._cols, diag]))),
+                             shape=(big, big))
+
     def own_covariance(self, agent: int, t: int) -> np.ndarray:
         """``(d, d)``: the reference's covariance of the agent's own position at data count t."""
         d = self.d
@@ -163,8 +178,8 @@ class CausalReference:
         constant = steps == 0 or np.allclose(np.diff(alphas), alphas[1], rtol=0, atol=0)
         t_star = min(self.horizon(agent), steps) if constant else steps
         gains = np.zeros((steps + 1, big, d))
-        for t in range(t_star + 1):
-            gains[t] = np.linalg.solve(self.information(agent, t), unit)
+        for t in range(t_star + 1):  # before the horizon: one sparse factorization per count
+            gains[t] = spla.splu(self.sparse_information(agent, t)).solve(unit)
         if t_star < steps:
             # Lambda(t) = K + a (t - t*) J: with K's diagonal scaled to one, K = L L^T,
             # L^-1 J L^-T = U D U^T, V = L^-T U: Lambda(t)^-1 = V diag(1 / (1 + a (t - t*) D)) V^T
