@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dmsmd_ros.bench import stats
+from dmsmd_ros.bench import scale_report, stats
 from dmsmd_ros.bench.__main__ import SUBCOMMANDS, build_parser, main
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -72,6 +72,14 @@ def test_scale_tiny(tmp_path: Path) -> None:
     assert len(data["goals"]) == 3 and all(isinstance(g["met"], bool) and g["evidence"] for g in data["goals"])
     rows = _csv(tmp_path / "scale.csv")
     assert len(rows) == 2 * 2 * 2 * (4 + 2 + 3)  # graphs x seeds x reads x (options + readings + floors)
+    # the gap goal's best ratio per cell and the mixing lag behind it; the markdown again from the results file
+    md = (tmp_path / "scale.md").read_text()
+    assert md.count("the best measured ratio per cell, and why") == 2 and "with each added exchange" in md
+    again = scale_report.regenerate([tmp_path / "scale.json"], tmp_path / "again.md", "x")
+    body = md[md.index("## Set-up"):]
+    assert again.read_text().endswith(body) and "### Run:" in again.read_text()
+    with pytest.raises(ValueError, match="more than one run"):
+        scale_report.regenerate([tmp_path / "scale.json"] * 2, tmp_path / "twice.md", "x")
 
 
 def test_all_runs_the_others_when_one_refuses_its_inputs(tmp_path: Path, monkeypatch, capsys) -> None:

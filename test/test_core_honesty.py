@@ -172,10 +172,16 @@ def test_the_causal_reference_is_below_the_exact_posterior_and_reaches_it():
             gap = exact - ref.information(i, t)
             assert np.linalg.eigvalsh(gap).min() > -1e-9 * np.abs(exact).max()
             np.testing.assert_allclose(far.information(i, t), exact, rtol=0, atol=1e-9 * np.abs(exact).max())
-    for i in (1, 13):
-        covs, _ = ref.trajectory(i, 25)
-        for t in (0, 2, 9, 25):
+    for i in (1, 13):  # the trajectory's sparse factorizations and eigenbasis against one dense solve per count
+        covs, gains = ref.trajectory(i, 25)
+        unit = np.zeros((sc.n * sc.d, sc.d))
+        unit[i * sc.d + np.arange(sc.d), np.arange(sc.d)] = 1.0
+        for t in range(26):
             np.testing.assert_allclose(covs[t], ref.own_covariance(i, t), rtol=1e-10, atol=1e-14)
+            dense = np.linalg.solve(ref.information(i, t), unit)
+            np.testing.assert_allclose(gains[t], dense, rtol=0, atol=1e-12 * np.abs(dense).max())
+            np.testing.assert_allclose(ref.sparse_information(i, t).toarray(), ref.information(i, t), rtol=1e-15,
+                                       atol=1e-15 * np.abs(ref.information(i, t)).max())
     # the updated reading knows the others' data one step later, its own as soon
     upd = CausalReference(sc, rounds=1, reading="updated")
     assert (upd.offsets(3) == ref.offsets(3) + (np.arange(14) != 3)).all()

@@ -1,6 +1,7 @@
 """Numerical health over long runs: 100,000 steps of DMSMD on the 8-ring with alpha = 1,
 and of every option of the pooling algorithms (readings, likelihood scale n with the split
-prior, 3 rounds, fastest-mixing weights, full-state consensus on measurements, heavy-ball pooling).
+prior, 3 rounds, fastest-mixing weights, full-state consensus on measurements, heavy-ball pooling,
+and the reading ``covariance: causal``).
 
 Safeguards in the core: every marginal and every pooled information matrix is
 symmetrized (``0.5 (L + L^T)``), and every Cholesky failure raises instead of being
@@ -16,6 +17,8 @@ import numpy as np
 import pytest
 
 from dmsmd_ros.core import measurements as meas
+from dmsmd_ros.core.algorithms.base import scenario_reference
+from dmsmd_ros.core.causal import honest
 from dmsmd_ros.core.gaussian import InfoGaussian, mean
 from dmsmd_ros.core.pooling import CONSENSUS_ON_MEASUREMENTS, PAPER, PoolingOptions
 from dmsmd_ros.core.scenario import make_scenario
@@ -32,6 +35,8 @@ CASES = {
     "marginal updated, c = n": ("marginal", PoolingOptions(likelihood_scale="n", split_prior=True), "metropolis"),
     "full CM, 2 rounds": ("full", PoolingOptions(**{**CM.__dict__, "rounds": 2}), "metropolis"),
     "marginal CM, momentum auto": ("marginal", PoolingOptions(**{**CM.__dict__, "momentum": "auto"}), "metropolis"),
+    "marginal CM, momentum auto, covariance causal": (
+        "marginal", PoolingOptions(**{**CM.__dict__, "momentum": "auto", "covariance": "causal"}), "metropolis"),
     "full CM, momentum auto": ("full", PoolingOptions(**{**CM.__dict__, "momentum": "auto"}), "metropolis"),
 }
 
@@ -48,6 +53,7 @@ def test_hundred_thousand_steps_stay_healthy(case):
     algorithm, pooling, weights = CASES[case]
     sc = make_scenario("ring", 8, noise=1.0, weights=weights, pooling=pooling)
     eng = make_engine(sc, algorithm)
+    reference = scenario_reference(sc)  # covariance: causal, read as the simulators read it
     steps, check_every = 100_000, 10_000
     errors = []
     for t in range(steps):
@@ -55,6 +61,14 @@ def test_hundred_thousand_steps_stay_healthy(case):
             eng.combine()
         if (t + 1) % check_every == 0:  # the pooled reading: after the rounds, before the likelihood
             assert max(_healthy(eng.belief(i)) for i in range(sc.n)) < 1e-12
+            if reference is not None:  # data count t: the reading's information too, and its bound
+                for i in range(sc.n):
+                    own = reference.own_covariance(i, t)
+                    read = honest(eng.belief(i), i, own)
+                    assert _healthy(read) < 1e-12
+                    k = read.var_ids.index(i) * sc.d
+                    cov = np.linalg.inv(read.info)[k: k + sc.d, k: k + sc.d]
+                    assert np.linalg.eigvalsh(cov - own).min() > -1e-9 * np.trace(own)
         eng.adapt(meas.generate_step(sc, 5, t), 1.0)
         if (t + 1) % check_every == 0:
             assert max(_healthy(eng.belief(i)) for i in range(sc.n)) < 1e-12

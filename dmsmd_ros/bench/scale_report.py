@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import argparse
+import itertools
+import json
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -217,6 +221,46 @@ def tradeoff(cfg: Config, cells: Sequence[dict], t: int) -> str:
                  rows)
 
 
+def out_of_reach(cfg: Config, cells: Sequence[dict], t: int) -> str:
+    """Per cell the best measured one-exchange ratio to the floor and what more exchanges per step
+    buy: the mixing lag that keeps the gap goal out of reach."""
+    one = [lab for lab in cfg.options if one_exchange(lab)]
+    more = [lab for lab in ("CM k=2", "CM k=3") if lab in cfg.options]
+    rows = []
+    for c in cells:
+        if c["steps"] != t:
+            continue
+        r = c["rows"]
+        best = min(one, key=lambda lab: max(r[lab]["gap_floor"], r[lab]["average_floor"]))
+        rows.append([c["graph"], f"{c['noise']:g}", best, num(r[best]["gap_floor"]), num(r[best]["average_floor"]),
+                     *[num(r[lab]["gap_floor"]) for lab in more],
+                     *[num(r[floor_label(k)]["gap_floor"]) for k in FLOOR_ROUNDS[1:]]])
+    return table(["graph", "b", "best one-exchange option", "its gap / floor", "its time-avg error / floor's",
+                  *[f"{lab}: gap / floor k=1" for lab in more],
+                  *[f"{floor_label(k)}: gap / floor k=1" for k in FLOOR_ROUNDS[1:]]], rows)
+
+
+WHY = ("Why: the floor is the exact posterior of everything that *can* have arrived after one exchange per "
+       "step, with unlimited bytes; a marginal message carries one Gaussian over the neighbourhood, so the "
+       "measurements of the last few steps arrive mixed over the hops and only partly counted, and the gap at T is "
+       "made of exactly those (the mixing lag). The columns to the right measure it: CM with 2 and 3 exchanges per "
+       "step (2x, 3x the bytes), and the floors with 2 and 3 exchanges over the k = 1 floor. The time-averaged error "
+       "weighs the early steps, when the floor too knows little, so there the one-exchange options stay closer to "
+       "the floor.")
+
+
+def lag_evidence(cfg: Config, cells: Sequence[dict], t: int) -> str:
+    """How many cells' CM gap over the floor falls with each added exchange per step (the mixing lag)."""
+    labs = [lab for lab in ("CM", "CM k=2", "CM k=3") if lab in cfg.options]
+    if len(labs) < 2:
+        return ""
+    sel = [c for c in cells if c["steps"] == t]
+    falls = sum(all(c["rows"][a]["gap_floor"] > c["rows"][b]["gap_floor"] for a, b in itertools.pairwise(labs))
+                for c in sel)
+    return (f"Measured: the gap over the k = 1 floor falls with each added exchange ({' > '.join(labs)}) in "
+            f"{falls}/{len(sel)} cells.")
+
+
 def body(cfg: Config, cells: Sequence[dict], goal_list: Sequence[dict], secs: dict[str, Any],
          prov: dict[str, Any]) -> str:
     labels = row_labels(cfg)
@@ -273,6 +317,10 @@ def body(cfg: Config, cells: Sequence[dict], goal_list: Sequence[dict], secs: di
     for t in cfg.reads:
         parts += [f"## The trade-off at T = {t} (ranges over the {len(cfg.graphs) * len(cfg.noises)} cells)", "",
                   tradeoff(cfg, cells, t), ""]
+    if any(one_exchange(lab) for lab in cfg.options):
+        for t in cfg.reads:
+            parts += [f"## The gap goal at T = {t}: the best measured ratio per cell, and why", "",
+                      out_of_reach(cfg, cells, t), "", WHY + " " + lag_evidence(cfg, cells, t), ""]
     for t in cfg.reads:
         parts += [
             f"## T = {t}", "",
@@ -305,3 +353,91 @@ def body(cfg: Config, cells: Sequence[dict], goal_list: Sequence[dict], secs: di
     parts += [f"Momentum rounds that fell back to the plain round (not positive definite), all cells and seeds: "
               f"{falls}.", "", "Raw per-seed figures: `scale.csv`; everything above: `scale.json`."]
     return "\n".join(parts)
+
+
+# ---------------------------------------------------------------------------------------------
+# the markdown again from results files: one run, or several runs of the same set-up merged
+
+
+TITLE = "Accuracy and honest covariance beyond 8 agents"
+
+
+def _finite(x: Any) -> Any:
+    """JSON's ``null`` back to NaN (the results files hold no NaN)."""
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_finite(v) for v in x]
+    return float("nan") if x is None else x
+
+
+def load(path: Path) -> tuple[dict[str, Any], Config, list[dict], dict[str, Any]]:
+    """A ``scale.json``: its provenance, set-up, cells and compute seconds."""
+    data = json.loads(Path(path).read_text())
+    cfg = Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["config"].items()})
+    return data["provenance"], cfg, _finite(data["cells"]), data["seconds"]
+
+
+def merge(runs: Sequence[tuple[dict[str, Any], Config, list[dict], dict[str, Any]]]) -> tuple[Config, list[dict],
+                                                                                               dict[str, Any]]:
+    """Several runs of the same seeds, steps, reads and options as one: their graphs and noises, cells
+    and seconds together (a cell in two runs is an error)."""
+    first = runs[0][1]
+    for _, cfg, _, _ in runs[1:]:
+        for key in ("seeds", "steps", "reads", "options", "graph_seed", "prior_information"):
+            if getattr(cfg, key) != getattr(first, key):
+                raise ValueError(f"runs differ in {key}: {getattr(first, key)} and {getattr(cfg, key)}")
+    graphs = tuple(dict.fromkeys(g for _, c, _, _ in runs for g in c.graphs))
+    noises = tuple(dict.fromkeys(b for _, c, _, _ in runs for b in c.noises))
+    cells = [c for _, _, cs, _ in runs for c in cs]
+    keys = [(c["graph"], c["noise"], c["steps"]) for c in cells]
+    if len(set(keys)) != len(keys):
+        raise ValueError("a cell is in more than one run")
+    order = {(g, b): k for k, (g, b) in enumerate((g, b) for g in graphs for b in noises)}
+    cells.sort(key=lambda c: (order[(c["graph"], c["noise"])], c["steps"]))
+    secs: dict[str, Any] = {"per_graph": {}, "per_option": {}, "floors": 0.0, "runs": 0.0}
+    for _, _, _, s in runs:
+        for part in ("per_graph", "per_option"):
+            for k, v in s[part].items():
+                secs[part][k] = secs[part].get(k, 0.0) + v
+        secs["floors"] += s["floors"]
+        secs["runs"] += s["runs"]
+    from dataclasses import replace
+
+    return replace(first, graphs=graphs, noises=noises), cells, secs
+
+
+def regenerate(paths: Sequence[Path], out: Path, command: str) -> Path:
+    """``out``: the markdown of the runs in ``paths`` (``scale.json`` files), with each run's provenance."""
+    from .provenance import markdown_header
+
+    runs = [load(p) for p in paths]
+    cfg, cells, secs = merge(runs)
+    provs = [r[0] for r in runs]
+    wall = sum(float(p.get("wall_seconds") or 0.0) for p in provs)
+    head = [f"Written by `{command}` from {len(paths)} results file(s) (`scale.json` of each run, kept beside "
+            "this file); the runs:", ""]
+    for p, path in zip(provs, paths, strict=True):
+        head += [markdown_header(f"Run: {Path(path).parent.name}", p).replace("# Run:", "### Run:", 1)]
+    body_text = body(cfg, cells, goals(cfg, cells), secs, {"wall_seconds": wall})
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(f"# {TITLE}\n\n" + "\n".join(head) + "\n" + body_text.rstrip() + "\n")
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m dmsmd_ros.bench.scale_report",
+                                description="Write bench scale's markdown from one or more scale.json files.")
+    p.add_argument("results", nargs="+", type=Path, help="scale.json files of runs with the same set-up")
+    p.add_argument("--out", type=Path, required=True, help="the markdown file to write")
+    ns = p.parse_args(argv)
+    import shlex
+
+    cmd = "python -m dmsmd_ros.bench.scale_report " + " ".join(shlex.quote(str(x)) for x in ns.results) + \
+        f" --out {shlex.quote(str(ns.out))}"
+    print(regenerate(ns.results, ns.out, cmd))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
