@@ -418,7 +418,10 @@ def regenerate(paths: Sequence[Path], out: Path, command: str) -> Path:
     head = [f"Written by `{command}` from {len(paths)} results file(s) (`scale.json` of each run, kept beside "
             "this file); the runs:", ""]
     for p, path in zip(provs, paths, strict=True):
-        head += [markdown_header(f"Run: {Path(path).parent.name}", p).replace("# Run:", "### Run:", 1)]
+        text = markdown_header(f"Run: `{path}`", p).replace("# Run:", "### Run:", 1).rstrip("\n")
+        threads = p.get("blas_threads_env")
+        head += [text, f"- BLAS threads in the command's environment: {threads or 'not set'} (the worker processes of "
+                 "`--workers` 2 or more always run one)", ""]
     body_text = body(cfg, cells, goals(cfg, cells), secs, {"wall_seconds": wall})
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(f"# {TITLE}\n\n" + "\n".join(head) + "\n" + body_text.rstrip() + "\n")
