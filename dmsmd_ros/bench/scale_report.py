@@ -242,8 +242,8 @@ def out_of_reach(cfg: Config, cells: Sequence[dict], t: int) -> str:
 
 WHY = ("Why: the floor is the exact posterior of everything that *can* have arrived after one exchange per "
        "step, with unlimited bytes; a marginal message carries one Gaussian over the neighbourhood, so the "
-       "measurements of the last few steps arrive mixed over the hops and only partly counted, and the gap at T is "
-       "made of exactly those (the mixing lag). The columns to the right measure it: CM with 2 and 3 exchanges per "
+       "measurements of the last few steps arrive mixed over the hops and only partly counted (the mixing lag). The "
+       "columns to the right measure how the gap moves with the exchanges per step: CM with 2 and 3 exchanges per "
        "step (2x, 3x the bytes), and the floors with 2 and 3 exchanges over the k = 1 floor. The time-averaged error "
        "weighs the early steps, when the floor too knows little, so there the one-exchange options stay closer to "
        "the floor.")
@@ -315,7 +315,7 @@ def body(cfg: Config, cells: Sequence[dict], goal_list: Sequence[dict], secs: di
         verdict = "met" if gl["met"] else "not met"
         parts += [f"- **{verdict}** — {gl['goal']}. {gl['evidence']}.", ""]
     for t in cfg.reads:
-        parts += [f"## The trade-off at T = {t} (ranges over the {len(cfg.graphs) * len(cfg.noises)} cells)", "",
+        parts += [f"## The trade-off at T = {t} (ranges over the {sum(c['steps'] == t for c in cells)} cells)", "",
                   tradeoff(cfg, cells, t), ""]
     if any(one_exchange(lab) for lab in cfg.options):
         for t in cfg.reads:
