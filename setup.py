@@ -15,6 +15,7 @@ EXECUTABLES = {
     "mapper": "dmsmd_ros.ros.executables:mapper",
     "mapping_world": "dmsmd_ros.ros.executables:mapping_world",
     "player": "dmsmd_ros.ros.executables:player",
+    "landmark_agent": "dmsmd_ros.ros.executables:landmark_agent",
     "simulate": "dmsmd_ros.ros.executables:simulate",
     "batch": "dmsmd_ros.batch:main",
     "recorder": "dmsmd_ros.ros.executables:recorder",

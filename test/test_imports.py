@@ -33,6 +33,7 @@ LAYERS: dict[str, int] = {
     "dmsmd_ros.ros.player": 4,  # the player of recorded data sets (the inputs of either network)
     "dmsmd_ros.ros.localization": 5,  # agent, world, their driver
     "dmsmd_ros.ros.mapping": 5,  # mapper, mapping world, their driver
+    "dmsmd_ros.ros.landmarks": 5,  # the landmark robots of a real dataset, their driver
     "dmsmd_ros.ros": 6,  # the entry points, the simulate command line (either driver)
     "dmsmd_ros.batch": 7,  # python -m dmsmd_ros.batch
     "dmsmd_ros.report": 7,  # the report of a recording
@@ -40,7 +41,9 @@ LAYERS: dict[str, int] = {
 }
 #: rooms of one layer that must not import each other (a change to one concern touches one folder)
 APART = {("dmsmd_ros.ros.localization", "dmsmd_ros.ros.mapping"),
-         ("dmsmd_ros.ros.mapping", "dmsmd_ros.ros.localization")}
+         ("dmsmd_ros.ros.mapping", "dmsmd_ros.ros.localization"),
+         ("dmsmd_ros.ros.landmarks", "dmsmd_ros.ros.localization"),
+         ("dmsmd_ros.ros.landmarks", "dmsmd_ros.ros.mapping")}
 #: rooms that run without ROS, and the packages of ROS they must not import
 ROS_FREE = ("dmsmd_ros.core", "dmsmd_ros.mapping", "dmsmd_ros.datasets")
 ROS_PACKAGES = {"rclpy", "rcl_interfaces", "builtin_interfaces", "std_msgs", "geometry_msgs", "sensor_msgs",

@@ -38,6 +38,8 @@ The item kinds (what the player publishes each as, :mod:`dmsmd_ros.ros.player`):
 :class:`Pose`       ``geometry_msgs/PoseStamped`` on ``robot_<i>/pose``, frame ``map`` (the log's frame)
 :class:`Scan`       ``sensor_msgs/LaserScan`` on ``robot_<i>/scan``, frame ``robot_<i>/laser``
 :class:`Verification`  latched: held-out points on ``robot_<i>/verification`` (msg_schemas/map_verification.md)
+:class:`Sightings`  ``std_msgs/Float64MultiArray`` on ``robot_<i>/landmark_sightings`` (landmark_sightings.md)
+:class:`LandmarkTruth`  latched: ``geometry_msgs/PoseArray`` on ``world/landmark_truth``
 ==================  ====================================================================================
 
 A new kind of data set is a new source (a class with the attributes above, ROS-free, beside the
@@ -87,6 +89,26 @@ class Verification:
     label: np.ndarray
 
 
+@dataclass(frozen=True, eq=False)
+class Sightings:
+    """One robot's landmark sightings of one time window (step ``step``): ``rows`` ``(k, 7)`` of
+    ``landmark, range, bearing, x, y, heading, time`` (the time in seconds from the first window's
+    start; msg_schemas/landmark_sightings.md).  A window without sightings has ``k = 0``."""
+
+    kind: ClassVar[str] = "sightings"
+    robot: int
+    step: int
+    rows: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class LandmarkTruth:
+    """The true landmark positions ``xy`` ``(L, 2)`` (a listener's reference, published latched)."""
+
+    kind: ClassVar[str] = "landmark_truth"
+    xy: np.ndarray
+
+
 class Source(Protocol):
     """A data set as the player plays it (module docstring)."""
 
@@ -132,5 +154,5 @@ def play_time(source: Source, robot: int, s: int, times: np.ndarray | None = Non
     return lap * source.lap_seconds(robot) + float(t[k])
 
 
-__all__ = ["MIN_FRAME_GAP", "Pose", "Scan", "Source", "Verification", "increasing_times", "lap_seconds",
-           "play_time"]
+__all__ = ["MIN_FRAME_GAP", "LandmarkTruth", "Pose", "Scan", "Sightings", "Source", "Verification", "increasing_times",
+           "lap_seconds", "play_time"]

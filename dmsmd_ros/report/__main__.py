@@ -39,8 +39,11 @@ def main(args: list[str] | None = None) -> int:
 
 def _main(args: list[str] | None) -> int:
     ns = build_parser().parse_args(args)
+    from .landmarks import is_landmarks
     from .mapping import is_mapping
 
+    if is_landmarks(ns.recording):
+        return _landmark_report(ns)
     if is_mapping(ns.recording):
         return _mapping_report(ns)
     try:
@@ -95,6 +98,31 @@ def _mapping_report(ns: argparse.Namespace) -> int:
         print(f"warning: {rec.path} is incomplete: {rec.problem or 'it has no footer'}", file=sys.stderr)
     if not ns.quiet:
         print(f"mapping report of {rec.path} ({rec.messages} messages) in {out}/:")
+        for f in written:
+            print(f"  {f.name}")
+    return 0 if rec.complete else 1
+
+
+def _landmark_report(ns: argparse.Namespace) -> int:
+    """The report of a landmark robots' recording (:mod:`.landmarks`)."""
+    from . import landmarks
+
+    try:
+        rec = landmarks.read_landmarks(ns.recording)
+    except ReportError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    out = ns.out if ns.out is not None else default_out(ns.recording)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        written = landmarks.write(rec, out)
+    except OSError as exc:
+        print(f"error: cannot write the report to {out}: {exc.strerror}", file=sys.stderr)
+        return 2
+    if not rec.complete:
+        print(f"warning: {rec.path} is incomplete: {rec.problem or 'it has no footer'}", file=sys.stderr)
+    if not ns.quiet:
+        print(f"landmark report of {rec.path} ({rec.messages} messages) in {out}/:")
         for f in written:
             print(f"  {f.name}")
     return 0 if rec.complete else 1

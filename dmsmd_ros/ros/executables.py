@@ -37,6 +37,10 @@ def player(args: list[str] | None = None) -> int:
     return _run("player", "player.player_node", args)
 
 
+def landmark_agent(args: list[str] | None = None) -> int:
+    return _run("landmark_agent", "landmarks.agent_node", args)
+
+
 def recorder(args: list[str] | None = None) -> int:
     return _run("recorder", "recording.recorder", args)
 

@@ -26,6 +26,16 @@ The mapping robots (``mapper``, ``mapping_world``; docs/mapping.md, "With ROS"):
     robot_<i>/verification  std_msgs/Float64MultiArray          world: i's verification points (latched)
     world/floor_plan        nav_msgs/OccupancyGrid              world: the true floor plan (latched)
 
+The landmark robots (``landmark_agent``, the ``player`` of an MR.CLAM dataset; docs/mrclam.md, "With ROS")::
+
+    robot_<i>/pose                   geometry_msgs/PoseStamped        player -> i: the robot's pose at each window's end
+    robot_<i>/landmark_sightings     std_msgs/Float64MultiArray       player -> i: one window's sightings
+    robot_<i>/status                 diagnostic_msgs/DiagnosticArray  i's step, frames taken in, counters
+    landmark_agent_<i>/to_<j>        std_msgs/Float64MultiArray       i's marginal to neighbour j (landmark ids)
+    landmark_agent_<i>/landmarks     std_msgs/Float64MultiArray       i's landmark means and covariances
+    landmark_agent_<i>/landmark_markers  visualization_msgs/MarkerArray   the same as points and 2-sigma ellipses
+    world/landmark_truth             geometry_msgs/PoseArray          player: the true landmarks (latched)
+
 Every function takes the namespace first: ``""`` gives the relative name (what the nodes
 use), a namespace gives the absolute name (``marginal("/dmsmd", 3, 4) == "/dmsmd/agent_3/to_4"``,
 what ``ros2 topic echo`` and the test listeners use).
@@ -118,6 +128,31 @@ def robot_status(ns: str, robot: int) -> str:
 
 def robot_verification(ns: str, robot: int) -> str:
     return _join(ns, f"robot_{robot}/verification")
+
+
+def robot_landmark_sightings(ns: str, robot: int) -> str:
+    """The player's landmark sightings of one robot, a message per time window (msg_schemas/landmark_sightings.md)."""
+    return _join(ns, f"robot_{robot}/landmark_sightings")
+
+
+def landmark_truth(ns: str) -> str:
+    """The true landmark positions (latched ``geometry_msgs/PoseArray``)."""
+    return _join(ns, "world/landmark_truth")
+
+
+def landmark_marginal(ns: str, sender: int, receiver: int) -> str:
+    """A landmark robot's marginal to a neighbour (msg_schemas/marginal.md, over landmark ids)."""
+    return _join(ns, f"landmark_agent_{sender}/to_{receiver}")
+
+
+def landmark_estimate(ns: str, robot: int) -> str:
+    """A landmark robot's marginals of every landmark it holds (msg_schemas/landmark_estimate.md)."""
+    return _join(ns, f"landmark_agent_{robot}/landmarks")
+
+
+def landmark_markers(ns: str, robot: int) -> str:
+    """The same as a ``visualization_msgs/MarkerArray``: points and 2-sigma ellipses (RViz, Foxglove)."""
+    return _join(ns, f"landmark_agent_{robot}/landmark_markers")
 
 
 def floor_plan(ns: str) -> str:

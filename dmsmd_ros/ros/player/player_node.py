@@ -49,8 +49,8 @@ PLAYER_MODES = ("timed", "sync")
 TIMED_TICK = 0.005
 
 PLAYER_PARAMETERS: ParameterTable = {
-    "scenario": ("", _desc("data-set scenario YAML (required): a mapping scenario with a source section (a "
-                           "recorded log)", STR, required=True)),
+    "scenario": ("", _desc("data set (required): a mapping scenario YAML with a source section (a recorded log), "
+                           "or an MR.CLAM dataset directory (Barcodes.dat, RobotN_*.dat)", STR, required=True)),
     "data_dir": ("", _desc("directory a relative source.path is resolved against (default: $DMSMD_DATA_DIR, "
                            "else the scenario file's directory)", STR)),
     "mode": ("timed", _desc("timed (the log's own timing, scaled by rate) | sync (as fast as the consumers take "
@@ -69,15 +69,32 @@ PLAYER_PARAMETERS: ParameterTable = {
                                          "the report", BOOL)),
     "publish_scan_points": (True, _desc("publish each scan's returns as a PointCloud2 in the map frame (for "
                                         "viewers; only while someone subscribes)", BOOL)),
+    "window": (1.0, _desc("an MR.CLAM dataset: seconds per time window (one frame of sightings per robot and "
+                          "window; the landmark robots' window)", DBL, float_range=(0.001, 3600.0))),
     "exit_when_done": (True, _desc("leave once every consumer has finished, or once laps laps are played", BOOL)),
 }
 
 
-def open_source(path: str, data_dir: str = "") -> Source:
-    """The source of a data-set scenario file (a ConfigurationError of one line otherwise): a mapping
-    scenario with a ``source`` section plays as :class:`~dmsmd_ros.mapping.playback.RecordedMappingSource`."""
+def is_mrclam(path: str) -> bool:
+    """Whether ``path`` is an MR.CLAM dataset directory (it holds ``Barcodes.dat``, gzipped or plain)."""
+    from pathlib import Path
+
+    d = Path(path)
+    return d.is_dir() and any((d / name).is_file() for name in ("Barcodes.dat", "Barcodes.dat.gz"))
+
+
+def open_source(path: str, data_dir: str = "", window: float = 1.0) -> Source:
+    """The source of a data set (a ConfigurationError of one line otherwise): a mapping scenario with a
+    ``source`` section plays as :class:`~dmsmd_ros.mapping.playback.RecordedMappingSource`, an MR.CLAM
+    dataset directory as :class:`~dmsmd_ros.datasets.mrclam_playback.MrclamSource` (windows of
+    ``window`` seconds; a bad file raises its one-line DataFileError)."""
     from ...mapping.playback import RecordedMappingSource
 
+    if is_mrclam(path):
+        from ...datasets.mrclam_playback import MrclamSource
+        from ...datasets.mrclam_problem import landmark_problem
+
+        return MrclamSource(landmark_problem(path, window=window))
     sc = load_mapping(path, data_dir)
     if sc.recording is None:
         raise ConfigurationError(f"scenario {path!r} has no source section (a recorded log): its robots are served "
@@ -106,7 +123,8 @@ class PlayerNode(Node):
         if p["mode"] not in PLAYER_MODES:
             raise ConfigurationError(f"parameter mode {p['mode']!r} is unknown; choose timed or sync")
         self.mode = p["mode"]
-        self.source = src = source if source is not None else open_source(p["scenario"], p["data_dir"])
+        self.source = src = source if source is not None else open_source(p["scenario"], p["data_dir"],
+                                                                              float(p["window"]))
         n = src.robots
         rel = topics.RELATIVE
         self.laps = int(p["laps"])

@@ -9,6 +9,8 @@ kind            message                         topic                      encod
 pose            geometry_msgs/PoseStamped       ``robot_<i>/pose``         frame ``map``, the yaw as a quaternion
 scan            sensor_msgs/LaserScan           ``robot_<i>/scan``         frame ``robot_<i>/laser``
 verification    std_msgs/Float64MultiArray      ``robot_<i>/verification``  msg_schemas/map_verification.md
+sightings       std_msgs/Float64MultiArray      ``robot_<i>/landmark_sightings``  msg_schemas/landmark_sightings.md
+landmark_truth  geometry_msgs/PoseArray         ``world/landmark_truth``   one pose per landmark (frame ``map``)
 ==============  ==============================  =========================  ================================
 
 A frame that holds a pose and a scan also gives, while anyone subscribes, the scan's returns in the map
@@ -21,13 +23,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import PoseArray, PoseStamped
 from sensor_msgs.msg import LaserScan, PointCloud2
 
-from ...datasets.playback import Pose, Scan, Verification
+from ...datasets.playback import LandmarkTruth, Pose, Scan, Sightings, Verification
 from ...mapping.lidar import LabelledPoints
 from ...mapping.poses import sent_yaw, yaw_to_quaternion
-from ..interfaces import map_wire, topics, wire
+from ..interfaces import landmark_wire, map_wire, topics, wire
 
 
 @dataclass(frozen=True)
@@ -51,14 +53,24 @@ def _verification(item: Verification, robot: int, stamp: Any) -> wire.Float64Mul
     return map_wire.encode_verification(robot, LabelledPoints(item.xy, item.label))
 
 
+def _sightings(item: Sightings, robot: int, stamp: Any) -> bytes:
+    return landmark_wire.encode_sightings(item.robot, item.step, item.rows)
+
+
+def _landmark_truth(item: LandmarkTruth, robot: int, stamp: Any) -> PoseArray:
+    return wire.encode_truth(item.xy, stamp)
+
+
 #: the kinds of frame items
 FRAME_KINDS: dict[str, Kind] = {
     Pose.kind: Kind(PoseStamped, topics.robot_pose, _pose),
     Scan.kind: Kind(LaserScan, topics.robot_scan, _scan),
+    Sightings.kind: Kind(wire.Float64MultiArray, topics.robot_landmark_sightings, _sightings),
 }
 #: the kinds of latched items
 LATCHED_KINDS: dict[str, Kind] = {
     Verification.kind: Kind(wire.Float64MultiArray, topics.robot_verification, _verification),
+    LandmarkTruth.kind: Kind(PoseArray, lambda ns, robot: topics.landmark_truth(ns), _landmark_truth),
 }
 
 

@@ -30,8 +30,9 @@ class RecorderFactory:
     ``recorder`` executable does."""
 
     def __init__(self, output: Output, namespace: str, compression: str = "zstd", use_tap: bool = True,
-                 **parameters: Any) -> None:
+                 kind: str = "", **parameters: Any) -> None:
         self.output = output
+        self.kind = kind  # the run's kind in the metadata where no scenario tells it (RecorderNode)
         self.namespace = namespace
         self.use_tap = use_tap
         self.parameters = {"compression": compression, "output": str(output.mcap), **parameters}
@@ -43,7 +44,7 @@ class RecorderFactory:
 
         self.recorder = RecorderNode(
             scenario=scenario, output=self.output, source="simulate", context=context, lightweight=True,
-            namespace=self.namespace, tap=tap,
+            namespace=self.namespace, tap=tap, kind=self.kind,
             parameter_overrides=[Parameter(k, value=v) for k, v in self.parameters.items()],
         )
         # the driver creates the agents and the world first and spins only after this returns
@@ -69,7 +70,8 @@ class RecorderFactory:
 
 
 def recorder_factory_for(path: str | os.PathLike[str], namespace: str = topics.DEFAULT_NAMESPACE,
-                         compression: str = "zstd", use_tap: bool = True, **parameters: Any) -> RecorderFactory:
+                         compression: str = "zstd", use_tap: bool = True, kind: str = "",
+                         **parameters: Any) -> RecorderFactory:
     """Check everything that can be checked before a run (path, namespace, libraries); raises
     :class:`RecorderError` with a clear message otherwise."""
     try:
@@ -91,4 +93,4 @@ def recorder_factory_for(path: str | os.PathLike[str], namespace: str = topics.D
     unknown = set(parameters) - set(RECORDER_PARAMETERS)
     if unknown:
         raise RecorderError(f"unknown recorder parameters {sorted(unknown)}")
-    return RecorderFactory(resolve_output(path), namespace, compression, use_tap, **parameters)
+    return RecorderFactory(resolve_output(path), namespace, compression, use_tap, kind, **parameters)

@@ -205,9 +205,12 @@ class RecorderNode(Node):
         context: rclpy.context.Context | None = None,
         lightweight: bool = False,
         tap: PublisherTap | None = None,
+        kind: str = "",
     ) -> None:
         super().__init__(node_name, namespace=namespace, context=context, parameter_overrides=parameter_overrides,
                          start_parameter_services=not lightweight, enable_rosout=not lightweight)
+        #: the run's kind in the metadata when no scenario tells it (``landmarks``: the landmark robots' driver)
+        self.kind = kind
         try:
             self.params = p = declare_all(self, RECORDER_PARAMETERS)
         except ReplacedParameterError as exc:
@@ -284,7 +287,7 @@ class RecorderNode(Node):
         self._fast_discovery = self.create_timer(0.02, self._discover_fast) if self._expected() else None
         if float(p["marker_rate"]) > 0:
             self.create_timer(1.0 / float(p["marker_rate"]), self._marker_tick)
-        if scenario is None:
+        if scenario is None and not kind:
             self.get_logger().warning("no scenario given (parameter scenario): the recording will not hold it, and "
                                       "the report cannot compute the centralized reference")
         self.get_logger().info(f"recording {self.ns} to {self.output} ({p['compression']})")
@@ -296,7 +299,7 @@ class RecorderNode(Node):
         info = {
             "format": RECORDING_FORMAT,
             # without a scenario the recorder cannot know yet: the report tells by the topics
-            "kind": ("mapping" if mapping else "localization") if sc is not None else "",
+            "kind": ("mapping" if mapping else "localization") if sc is not None else self.kind,
             "namespace": self.ns,
             "source": self.source,
             "dmsmd_ros_version": __version__,
