@@ -11,7 +11,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 INSTALL = REPO / "install"
 EXECUTABLES = ("agent", "world", "simulate", "batch", "recorder", "report", "bench", "mapper", "mapping_world",
-               "player")
+               "player", "landmark_agent")
 _counter = itertools.count()
 
 

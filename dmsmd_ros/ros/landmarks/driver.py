@@ -66,9 +66,10 @@ def _moments_into(node: LandmarkAgentNode, means: np.ndarray, covs: np.ndarray, 
 def run_landmarks(setup: LandmarkSetup, *, play: str = "sync", rate: float = 1.0, steps: int = 0,
                   namespace: str = "/dmsmd", collect_history: bool = False, progress: bool = False,
                   stall_timeout: float = 60.0, recorder_factory: Any = None,
-                  agent_parameters: dict[str, Any] | None = None,
+                  agent_parameters: dict[str, Any] | None = None, extra_nodes: list[Any] | None = None,
                   args: list[str] | None = None) -> LandmarkDriverResult:
-    """Run the player and every robot's node in this process (module docstring)."""
+    """Run the player and every robot's node in this process (module docstring); ``extra_nodes``:
+    factories ``(context, None, ticker) -> node`` spun with them (tests: a hostile publisher)."""
     problem = setup.problem
     n, L = problem.n, problem.n_landmarks
     total = problem.steps if not steps else min(steps, problem.steps)
@@ -113,7 +114,7 @@ def run_landmarks(setup: LandmarkSetup, *, play: str = "sync", rate: float = 1.0
         nodes.extend(robots)
         loop.run(context, None, nodes, robots, namespace=namespace, driver_name="dmsmd_landmark_driver",
                  steps=total, stall_timeout=stall_timeout, progress=progress, ticker=ticker, tap=tap,
-                 recorder_factory=recorder_factory, extra_nodes=None, created=started)
+                 recorder_factory=recorder_factory, extra_nodes=extra_nodes, created=started)
     except KeyboardInterrupt:
         interrupted = True
     except Stalled as exc:
