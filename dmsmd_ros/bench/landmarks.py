@@ -39,12 +39,14 @@ from ..core.landmarks import calibration, map_estimate, synthetic
 from ..core.landmarks.problem import LANDMARK_GVI, LandmarkProblem, agent_graph, noise_covariance
 from ..core.landmarks.run import run as run_problem
 from ..core.robust import Loss
+
+# the noise measured with the Vicon poses (the robust sigma of the residuals): one definition for the
+# benchmark, the player and the robots' nodes
+from ..datasets.mrclam_problem import SIGMA_BEARING, SIGMA_RANGE
 from ..mapping.scenario import DATA_DIR_ENV
 
 LOSSES = (Loss(), Loss("huber"), Loss("student_t"))
 LOSS_NAMES = tuple(x.kind for x in LOSSES)
-#: the noise measured with the Vicon poses (the robust sigma of the residuals)
-SIGMA_RANGE, SIGMA_BEARING = 0.13, 0.008
 #: the reference figures of an independent least-squares fit (mean landmark error, metres)
 REFERENCE = {"all_gaussian": 0.038, "all_huber": 0.029, "alone": (0.033, 0.086)}
 GOAL_RATIO = 1.10

@@ -161,6 +161,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--play", choices=("sync", "timed"), default="sync",
                    help="sync: as fast as the robots take the windows; timed: the log's timing times --rate")
     p.add_argument("--rate", type=float, default=1.0, help="timed: play at this multiple of the log's timing")
+    p.add_argument("--timeout", type=float, default=None, metavar="S",
+                   help="seconds a robot waits for a neighbour's marginal before pooling without it (default: "
+                        "the driver's, 2 s for 5 robots; a loaded machine pauses the whole process for longer)")
     p.add_argument("--record", default=None, metavar="FILE.mcap", help="record the run (then: report FILE.mcap)")
     p.add_argument("--no-batch", action="store_true", help="skip the batch simulator's run of the same problem")
     p.add_argument("--progress", action="store_true", help="a progress bar on stderr")
@@ -175,8 +178,8 @@ def main(argv: list[str] | None = None) -> int:
 
     stop.install()
     ns = build_parser().parse_args(argv)
-    if ns.steps < 0 or not (ns.rate > 0) or not (ns.window > 0):
-        print("error: --steps must be >= 0, --rate and --window > 0", file=sys.stderr)
+    if ns.steps < 0 or not (ns.rate > 0) or not (ns.window > 0) or not (ns.timeout is None or 0 < ns.timeout <= 3600):
+        print("error: --steps must be >= 0, --rate and --window > 0, --timeout in (0, 3600]", file=sys.stderr)
         return 2
     if not os.path.isdir(ns.dataset):
         return report(DataFileError(ns.dataset, "no MR.CLAM dataset here: give the directory of Barcodes.dat, "
@@ -192,8 +195,10 @@ def main(argv: list[str] | None = None) -> int:
         except RecorderError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
+    timeouts = {} if ns.timeout is None else {"timeout": ns.timeout}
     res = run_landmarks(setup, play=ns.play, rate=ns.rate, steps=ns.steps, collect_history=not ns.no_batch,
-                        progress=ns.progress, recorder_factory=factory)
+                        progress=ns.progress, recorder_factory=factory, agent_parameters=timeouts,
+                        stall_timeout=max(60.0, 2 * (ns.timeout or 0.0)))
     if res.stalled:
         print(f"error: the run stalled ({res.stalled})", file=sys.stderr)
         return 1
