@@ -31,6 +31,7 @@ from rclpy.parameter import Parameter
 from ...datasets.mrclam_playback import MrclamSource
 from ...datasets.mrclam_problem import LOSS_KINDS, LandmarkSetup, landmark_problem
 from ..conventions import stop
+from ..interfaces import topics
 from ..network.driver_loop import DRIVER_WATCHDOG_RATE, DriverLoop, Stalled, driver_timeout
 from ..network.ticker import Ticker
 from ..player.player_node import PlayerNode
@@ -164,6 +165,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=None, metavar="S",
                    help="seconds a robot waits for a neighbour's marginal before pooling without it (default: "
                         "the driver's, 2 s for 5 robots; a loaded machine pauses the whole process for longer)")
+    p.add_argument("--namespace", default="/dmsmd", help="the nodes' namespace (default %(default)s; two runs on one "
+                                                          "ROS_DOMAIN_ID need two namespaces)")
     p.add_argument("--record", default=None, metavar="FILE.mcap", help="record the run (then: report FILE.mcap)")
     p.add_argument("--no-batch", action="store_true", help="skip the batch simulator's run of the same problem")
     p.add_argument("--progress", action="store_true", help="a progress bar on stderr")
@@ -188,16 +191,21 @@ def main(argv: list[str] | None = None) -> int:
         setup = landmark_problem(ns.dataset, window=ns.window, graph=ns.graph, holding=ns.holding, loss=ns.loss)
     except DataFileError as exc:
         return report(exc)
+    try:
+        topics.check_namespace(ns.namespace)
+    except ValueError as exc:
+        print(f"error: --namespace: {exc}", file=sys.stderr)
+        return 2
     factory = None
     if ns.record:
         try:
-            factory = recorder_factory_for(ns.record, kind="landmarks", marker_rate=0.0)
+            factory = recorder_factory_for(ns.record, namespace=ns.namespace, kind="landmarks", marker_rate=0.0)
         except RecorderError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
     timeouts = {} if ns.timeout is None else {"timeout": ns.timeout}
     res = run_landmarks(setup, play=ns.play, rate=ns.rate, steps=ns.steps, collect_history=not ns.no_batch,
-                        progress=ns.progress, recorder_factory=factory, agent_parameters=timeouts,
+                        progress=ns.progress, recorder_factory=factory, agent_parameters=timeouts, namespace=ns.namespace,
                         stall_timeout=max(60.0, 2 * (ns.timeout or 0.0)))
     if res.stalled:
         print(f"error: the run stalled ({res.stalled})", file=sys.stderr)
