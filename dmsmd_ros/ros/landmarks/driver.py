@@ -205,8 +205,8 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     timeouts = {} if ns.timeout is None else {"timeout": ns.timeout}
     res = run_landmarks(setup, play=ns.play, rate=ns.rate, steps=ns.steps, collect_history=not ns.no_batch,
-                        progress=ns.progress, recorder_factory=factory, agent_parameters=timeouts, namespace=ns.namespace,
-                        stall_timeout=max(60.0, 2 * (ns.timeout or 0.0)))
+                        progress=ns.progress, recorder_factory=factory, agent_parameters=timeouts,
+                        namespace=ns.namespace, stall_timeout=max(60.0, 2 * (ns.timeout or 0.0)))
     if res.stalled:
         print(f"error: the run stalled ({res.stalled})", file=sys.stderr)
         return 1
