@@ -66,6 +66,7 @@ WRAPPED_AGENT = "ros2 run dmsmd_ros agent --ros-args -p agent_id:=0 -p scenario:
 NONLINEAR = "python -m dmsmd_ros.batch --scenario scenarios/uwb20.yaml --steps 500 --seed 1"
 INTEL_RECORDER = ("ros2 run dmsmd_ros recorder --ros-args -p output:=runs/intel_mp.mcap "
                   "-p scenario:=test/data/intel_excerpt.yaml -p exit_when_done:=true &")
+MRCLAM_RECORDER = "ros2 run dmsmd_ros recorder --ros-args -p output:=runs/mrclam_mp.mcap -p exit_when_done:=true &"
 SOURCE_SCENARIOS = f"cp -r {shlex.quote(str(REPO / 'scenarios'))} scenarios"  # paths as from the source tree
 MAPPING_EXAMPLE = ("ros2 run dmsmd_ros simulate --mapping scenarios/office_small.yaml --steps 5000 "
                    "--record runs/office_small.mcap")
@@ -134,6 +135,14 @@ BLOCKS: dict[str, Run | Skip | Within] = {
     "python -m dmsmd_ros.bench landmarks --data-dir DIR     # DIR/mrclam6; 11-26 min on 2 shared cores": Skip(
         "needs MR.CLAM Dataset 6, which is not part of the package, and takes minutes; test_bench.py runs the "
         "benchmark on the committed excerpt"),
+    "python -m dmsmd_ros.ros.landmarks test/data/mrclam6_excerpt --loss huber --record runs/mrclam_excerpt.mcap": Run(
+        before=SOURCE_TEST_DATA, timeout=600.0,
+        check="test -s runs/mrclam_excerpt_report/landmarks.png\n"
+              "grep -q 'final RMSE' runs/mrclam_excerpt_report/summary.md"),
+    "python -m dmsmd_ros.ros.landmarks DIR/mrclam6 --loss huber --timeout 60 --record runs/mrclam6.mcap   # 1-2 min":
+        Skip("needs MR.CLAM Dataset 6, which is not part of the package; the block before runs the same command on "
+             "the committed excerpt, test_ros_landmarks.py runs it on hostile copies"),
+    MRCLAM_RECORDER: Run(before=SOURCE_TEST_DATA, timeout=600.0, check="test -s runs/mrclam_mp_report/landmarks.png"),
     WRAPPED_AGENT: Run(check="for _ in $(seq 1200); do grep -q 'stopped by SIGTERM' agent0.log && break; sleep 0.1; "
                        "done\ntail -n 1 agent0.log | grep 'stopped by SIGTERM'"),
     "export ROS_DOMAIN_ID=17": Skip(

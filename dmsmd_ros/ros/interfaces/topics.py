@@ -165,15 +165,19 @@ class TopicRole:
     #            sensor inputs: sensor_range | sensor_bearing | sensor_relative | sensor_relative_covariance
     #            mapping: map_marginal | scan | scan_points | pose | map | robot_status | verification
     #            | floor_plan
+    #            landmark robots: landmark_sightings | landmark_truth | landmark_marginal | landmark_estimate
+    #            | landmark_markers (and pose, robot_status)
     agent: int | None = None
     receiver: int | None = None
 
 
 _AGENT_RE = re.compile(r"^/agent_(\d+)/(to_(\d+)|measurements|estimate|status|"
                        + "|".join(sorted(INPUTS, key=len, reverse=True)) + ")$")
-_ROBOT_RE = re.compile(r"^/robot_(\d+)/(to_(\d+)|scan|scan_points|pose|map|status|verification)$")
+_ROBOT_RE = re.compile(r"^/robot_(\d+)/(to_(\d+)|scan|scan_points|pose|map|status|verification|landmark_sightings)$")
+_LANDMARK_RE = re.compile(r"^/landmark_agent_(\d+)/(to_(\d+)|landmarks|landmark_markers)$")
 _ROBOT_ROLES = {"scan": "scan", "scan_points": "scan_points", "pose": "pose", "map": "map", "status": "robot_status",
-                "verification": "verification"}
+                "verification": "verification", "landmark_sightings": "landmark_sightings"}
+_LANDMARK_ROLES = {"landmarks": "landmark_estimate", "landmark_markers": "landmark_markers"}
 
 
 def parse(ns: str, topic: str) -> TopicRole | None:
@@ -190,6 +194,13 @@ def parse(ns: str, topic: str) -> TopicRole | None:
         return TopicRole("markers")
     if rest == "/world/floor_plan":
         return TopicRole("floor_plan")
+    if rest == "/world/landmark_truth":
+        return TopicRole("landmark_truth")
+    lm = _LANDMARK_RE.match(rest)
+    if lm:
+        if lm.group(3) is not None:
+            return TopicRole("landmark_marginal", int(lm.group(1)), int(lm.group(3)))
+        return TopicRole(_LANDMARK_ROLES[lm.group(2)], int(lm.group(1)))
     r = _ROBOT_RE.match(rest)
     if r:
         if r.group(3) is not None:

@@ -97,7 +97,9 @@ RECORDER_PARAMETERS: ParameterTable = {
     "writer_process": (True, _desc("write the file from a child process (on another core) instead of a thread of "
                                    "this one; the fault behaviour is the same", BOOL)),
     "exit_when_done": (False, _desc("stop once every agent of the scenario has reported finished (or exited), or "
-                                    "once the world has left after the run; needs scenario", BOOL)),
+                                    "once the world (or player) has left after the run; without a scenario only the "
+                                    "latter (the landmark robots: the player leaves once every robot has finished)",
+                                    BOOL)),
 }
 
 
@@ -146,7 +148,7 @@ class _Recorded:
 _ESTIMATE, _STATUS, _TRUTH = 1, 2, 3
 _KINDS = {"estimate": _ESTIMATE, "status": _STATUS, "robot_status": _STATUS, "ground_truth": _TRUTH}
 #: topics recorded only once their receiver subscribes (RecorderNode._has_other_subscriber)
-_TO_RECEIVER = ("marginal", "measurements", "map_marginal", "scan", "pose")
+_TO_RECEIVER = ("marginal", "measurements", "map_marginal", "scan", "pose", "landmark_marginal", "landmark_sightings")
 
 
 def _count(sc: Scenario | MappingScenario) -> int:
@@ -561,22 +563,27 @@ class RecorderNode(Node):
                 self.discover()
             except RecorderError as exc:
                 self.get_logger().error(str(exc), once=True)
-        if self.params["exit_when_done"] and self.scenario is not None:
+        if self.params["exit_when_done"]:
             self._check_done()
 
     def _check_done(self) -> None:
         """exit_when_done: every agent of the scenario has finished (its last status, or it exited after
         it was seen), or the world has left after the run (it does once every agent has finished) and
-        every agent seen has finished: an agent that was never seen ran before the recorder saw it."""
-        assert self.scenario is not None
-        mapping = isinstance(self.scenario, MappingScenario)
+        every agent seen has finished: an agent that was never seen ran before the recorder saw it.
+        Without a scenario (the number of agents unknown) only the second rule applies."""
+        sc = self.scenario
         for i in self._started - self._finished:  # an agent that exited without a last status
-            alive = topics.robot_status(self.ns, i) if mapping else topics.estimate(self.ns, i)
-            if self.count_publishers(alive) == 0:
+            if sc is None:
+                alive = [topics.robot_status(self.ns, i), topics.estimate(self.ns, i)]
+            elif isinstance(sc, MappingScenario):
+                alive = [topics.robot_status(self.ns, i)]
+            else:
+                alive = [topics.estimate(self.ns, i)]
+            if all(self.count_publishers(a) == 0 for a in alive):
                 self._finished.add(i)
         world_up = self.count_publishers(topics.world_status(self.ns)) > 0
         self._world_seen = self._world_seen or world_up
-        everyone = len(self._finished) >= _count(self.scenario)
+        everyone = sc is not None and len(self._finished) >= _count(sc)
         world_left = self._world_seen and not world_up and self._started and self._started <= self._finished
         if not (everyone or world_left):
             self._done_at = None
@@ -584,7 +591,7 @@ class RecorderNode(Node):
         self._done_at = self._done_at or time.monotonic()
         if time.monotonic() - self._done_at >= 1.0:  # let the last messages arrive
             self.done = True
-            missed = sorted(set(range(_count(self.scenario))) - self._started)
+            missed = sorted(set(range(_count(sc))) - self._started) if sc is not None else []
             if missed:
                 self.get_logger().warning(f"agents {missed} are not in the recording: they ran before the recorder "
                                           "saw them (start the recorder before the network)")

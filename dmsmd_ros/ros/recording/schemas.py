@@ -54,6 +54,12 @@ ROLE_TYPES: dict[str, str] = {
     "robot_status": "diagnostic_msgs/msg/DiagnosticArray",
     "verification": "std_msgs/msg/Float64MultiArray",
     "floor_plan": "nav_msgs/msg/OccupancyGrid",
+    # the landmark robots (landmark_agent, the player of an MR.CLAM dataset)
+    "landmark_sightings": "std_msgs/msg/Float64MultiArray",
+    "landmark_truth": "geometry_msgs/msg/PoseArray",
+    "landmark_marginal": "std_msgs/msg/Float64MultiArray",
+    "landmark_estimate": "std_msgs/msg/Float64MultiArray",
+    "landmark_markers": "visualization_msgs/msg/MarkerArray",
 }
 RECORDED_TYPES: tuple[str, ...] = tuple(sorted(set(ROLE_TYPES.values())))
 
