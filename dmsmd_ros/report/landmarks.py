@@ -140,6 +140,24 @@ def _errors(rec: LandmarkRecording, robot: int) -> tuple[np.ndarray, np.ndarray,
     return np.asarray(steps), np.asarray(rmse), rmse[-1], float(np.mean(nees)) if len(nees) else float("nan")
 
 
+def ellipse_scale(rec: LandmarkRecording) -> float:
+    """How much the figure enlarges the ellipses: the largest of 1, 2, 5, 10, 20, ... that keeps the median
+    2-sigma ellipse within 3% of the map's extent (1 when they are that large already; the title says the
+    factor)."""
+    finals = [e[-1] for e in rec.estimates.values() if e and len(e[-1][1])]
+    if not finals:
+        return 1.0
+    means = np.concatenate([m for _, _, m, _ in finals])
+    axes = np.concatenate([np.sqrt(np.linalg.eigvalsh(c)[:, -1]) for _, _, _, c in finals])
+    extent = float(np.max(np.ptp(means, axis=0))) if len(means) > 1 else 1.0
+    size = SIGMA * float(np.median(axes))
+    if not (size > 0 and extent > 0):
+        return 1.0
+    ratio = 0.03 * extent / size
+    steps = [m * 10.0**k for k in range(8) for m in (1.0, 2.0, 5.0)]
+    return max([1.0, *(f for f in steps if f <= ratio)])
+
+
 def figure(rec: LandmarkRecording, out: Path) -> Path:
     from ..ros.recording.markers import ellipse
     from .mapping import _plt
@@ -147,6 +165,7 @@ def figure(rec: LandmarkRecording, out: Path) -> Path:
     plt = _plt()
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(13, 5.2), gridspec_kw={"width_ratios": [1.3, 1]})
     colours = plt.get_cmap("tab10")
+    scale = ellipse_scale(rec)
     for robot in sorted(set(rec.paths) | set(rec.estimates)):
         c = colours(robot % 10)
         if rec.paths.get(robot):
@@ -156,15 +175,16 @@ def figure(rec: LandmarkRecording, out: Path) -> Path:
             _, _, means, covs = rec.estimates[robot][-1]
             ax.plot(means[:, 0], means[:, 1], ".", color=c, ms=4, label=f"robot {robot + 1}")
             for m, cv in zip(means, covs, strict=True):
-                e = ellipse(m, cv, SIGMA)
+                e = ellipse(m, cv * scale**2, SIGMA)
                 ax.plot(e[:, 0], e[:, 1], "-", color=c, lw=0.8)
     if rec.truth is not None:
         ax.plot(rec.truth[:, 0], rec.truth[:, 1], "kx", ms=7, label="landmark truth (Vicon)")
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title(f"final estimates with {SIGMA:g}σ ellipses, robot paths")
-    ax.legend(fontsize=7, loc="best")
+    ax.set_title(f"final estimates with {SIGMA:g}σ ellipses" + (f" (drawn {scale:g}× enlarged)" if scale > 1 else "")
+                 + ", robot paths", fontsize=10)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     if rec.truth is not None:
         for robot in sorted(rec.estimates):
             steps, rmse, _, _ = _errors(rec, robot)
