@@ -1,5 +1,7 @@
 """The ``player`` executable: a recorded data set published as every robot's sensor messages.
 
+(An MR.CLAM dataset directory plays as the landmark robots' input: :mod:`dmsmd_ros.datasets.mrclam_playback`.)
+
 The player plays a **source** (:mod:`dmsmd_ros.datasets.playback`): every robot's frames — for a
 recorded mapping scenario (:mod:`dmsmd_ros.mapping.playback`) a robot's training scans, each its
 ``geometry_msgs/PoseStamped`` then its ``sensor_msgs/LaserScan`` with one stamp — on the topics the
@@ -293,7 +295,10 @@ for a recorded mapping scenario (a source section: a Carmen log split among robo
 scans as geometry_msgs/PoseStamped and sensor_msgs/LaserScan on <ns>/robot_<i>/pose and <ns>/robot_<i>/scan,
 and, latched, its held-out points on <ns>/robot_<i>/verification. Timed: at the log's own timing scaled by
 rate, every robot from the start of its stretch at once, lap after lap. Sync: as fast as the mappers take the
-scans, from their status."""
+scans, from their status. An MR.CLAM dataset directory (Barcodes.dat, RobotN_*.dat) plays as the landmark
+robots' input: per robot and window of `window` seconds its pose on <ns>/robot_<i>/pose and its sightings on
+<ns>/robot_<i>/landmark_sightings (msg_schemas/landmark_sightings.md), the landmark truth latched on
+<ns>/world/landmark_truth; the consumers are the landmark_agent nodes (docs/mrclam.md, "With ROS")."""
 NOTES = """SCENARIO, --rate R, --sync and --data-dir DIR stand for -p scenario:=SCENARIO, -p rate:=R,
 -p mode:=sync and -p data_dir:=DIR; give each once. Stamps are the player's start time plus each frame's
 time in the log (from the robot's first frame), whatever the pace. Integers are accepted for double
@@ -306,6 +311,7 @@ Exit status: 0 when done or stopped by SIGINT or SIGTERM, 2 on bad parameters or
 the file and the line)."""
 EXAMPLES = [
     "ros2 run dmsmd_ros player scenarios/intel7.yaml --data-dir DIR --rate 20",
+    "ros2 run dmsmd_ros player DIR/mrclam6 --sync",
     "ros2 run dmsmd_ros player --ros-args -p scenario:=scenarios/intel7.yaml -p data_dir:=DIR -p mode:=sync",
 ]
 
