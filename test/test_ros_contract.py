@@ -57,6 +57,10 @@ def test_help_runs(name):
         ("agent", [], "parameter scenario is required"),
         ("agent", ["-p", "agent_id:=3", "-p", "scenario:=/nonexistent.yaml"], "does not exist"),
         ("world", [], "parameter scenario is required"),
+        ("landmark_agent", [], "parameter robot_id is required"),
+        ("landmark_agent", ["-p", "robot_id:=0"], "parameter dataset is required"),
+        ("landmark_agent", ["-p", "robot_id:=0", "-p", "dataset:=/nonexistent", "-p", "holding:=first_sight"],
+         "parameter holding 'first_sight' is unknown"),
     ],
 )
 def test_node_executables_stop_on_bad_parameters(name, args, message):
