@@ -25,6 +25,8 @@ from .recording import MCAP_MAGIC, ReportError, _describe_stop
 
 _TOPIC = re.compile(r"^(/.+)/(?:robot_(\d+)/(pose|status)|landmark_agent_(\d+)/(landmarks)|world/(landmark_truth))$")
 _LANDMARK_TOPIC = re.compile(r"^/.+/landmark_agent_\d+/")
+#: topics of the other networks (an agent's, a mapper's): not a landmark recording
+_OTHER_TOPIC = re.compile(r"^/.+/(?:agent_\d+/|robot_\d+/(?:map|scan|scan_points|verification|to_\d+)$)")
 #: the marginal's ellipse in the figure (standard deviations)
 SIGMA = 2.0
 
@@ -68,6 +70,8 @@ def is_landmarks(path: Path) -> bool:
                     return r.metadata["kind"] == "landmarks"
                 if isinstance(r, Channel) and _LANDMARK_TOPIC.match(r.topic):
                     return True
+                if isinstance(r, Channel) and _OTHER_TOPIC.match(r.topic):
+                    return False
     except Exception:
         return False
     return False
