@@ -5,12 +5,14 @@ step applied: core/reading_windows.py) — every agent, every step, 1e-9."""
 
 from __future__ import annotations
 
+import re
+import subprocess
 from collections import Counter
 
 import numpy as np
 import pytest
 from rclpy.node import Node
-from rosutil import REPO, unique_namespace
+from rosutil import REPO, executable, sourced_env, unique_namespace
 
 from dmsmd_ros.core.gaussian import InfoGaussian, marginal_moments, mean
 from dmsmd_ros.core.gvi import GviOptions
@@ -95,8 +97,15 @@ def assert_equals_the_batch_run_of_the_recorded_windows(sc, algorithm, steps, re
             info = batch.trace.infos[i][t]
             np.testing.assert_allclose(g.info, info, rtol=0, atol=1e-9 * np.abs(info).max())
             np.testing.assert_allclose(mean(g), batch.trace.means[i][t], rtol=0, atol=1e-9)
-        # what the estimate topic carried (recorded), every step: own position and covariance
+    assert_recorded_estimates_equal(sc, batch, rec, steps)
+
+
+def assert_recorded_estimates_equal(sc, batch, rec, steps: int) -> None:
+    """What every agent's estimate topic carried (recorded), every step: the batch run's own position and
+    covariance, to 1e-9."""
+    for i in range(sc.n):
         est = sorted(rec.estimates[i], key=lambda e: e.log_ns)
+        assert len(est) == steps + 1, (i, len(est))
         for t in range(steps + 1):
             info = batch.trace.infos[i][t]
             g = InfoGaussian(batch.trace.var_ids[i], info, info @ batch.trace.means[i][t].ravel(), sc.d)
@@ -185,3 +194,29 @@ def test_bad_readings_are_rejected_by_reason_and_leave_the_estimates_untouched(t
     assert rejected == dict(expected) and int(st["rejected_total"]) == len(BAD_KINDS) * REPEATS
     assert all(int(s["rejected_total"]) == 0 for i, s in enumerate(res.status) if i != target)
     assert_equals_the_batch_run_of_the_recorded_windows(sc, "marginal", steps, res, rec)
+
+
+def test_simulate_sensors_runs_the_agents_on_the_worlds_sensor_messages(tmp_path):
+    """``simulate --sensors`` (docs/sensors.md): the world publishes stamped readings, every agent takes them in
+    windows of its clock, and the recorded estimates are the batch run of the recorded windows, to 1e-9."""
+    env = sourced_env()
+    steps, out = 12, tmp_path / "run.mcap"
+    run = subprocess.run([executable("simulate", env), "--scenario", "uwb_team", "--sensors", "--steps", str(steps),
+                          "--record", str(out), "--no-progress", "--namespace", unique_namespace("simulate_sensors")],
+                         env=env, capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-3000:]
+    assert f"{steps} steps, seed 0, on sensor messages" in run.stdout, run.stdout
+    row = run.stdout.splitlines()[[k for k, line in enumerate(run.stdout.splitlines()) if line.startswith("---")][0] + 1]
+    # algorithm, steps, error, gap, MAP error, consensus gap, bytes, steps/s, rejected, timeouts
+    cells = row.split()
+    assert cells[1] == str(steps) and cells[3] == "-" and cells[4] == "-" and cells[8:] == ["0", "0"], row
+    # taken: accepted, some still waiting for a window when the run ended; the steps' windows hold the others
+    taken, applied, withheld = map(int, re.search(r"readings: (\d+) taken, (\d+) applied, (\d+) withheld",
+                                                  run.stdout).groups())
+    rec = read_recording(out)
+    windows, left_out, stopped = recorded_steps(rec)
+    assert stopped == "" and not left_out and len(windows) == steps
+    assert sum(len(w) for step in windows for w in step) == applied + withheld <= taken and applied > steps
+    sc = rec.scenario
+    assert all(v.get("input") == "sensors" for i in range(sc.n) for _, _, v in rec.status[i][-1:])
+    assert_recorded_estimates_equal(sc, simulate_windows(sc, "marginal", windows), rec, steps)

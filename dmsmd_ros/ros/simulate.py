@@ -16,6 +16,7 @@ Examples::
     simulate                                   # the paper's 8-agent ring, 500 steps
     simulate --agents 50 --graph geometric --noise 2 --steps 500 --algorithm marginal --seed 1
     simulate --scenario ring8 --record runs/ring.mcap
+    simulate --scenario uwb_team --sensors --steps 30   # the agents on stamped sensor messages (docs/sensors.md)
     simulate --mapping scenarios/office_small.yaml --steps 2000   # the mapping robots
     simulate --mapping scenarios/intel7.yaml --data-dir DIR       # the robots of a recorded log (docs/real_data.md)
 """
@@ -68,6 +69,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default 1)")
     p.add_argument("--map-rate", type=float, default=1.0,
                    help="--mapping with --record: OccupancyGrid publications per second and robot (default 1)")
+    p.add_argument("--sensors", action="store_true",
+                   help="the world publishes its measurements as stamped sensor messages (output: sensors) and the "
+                        "agents take them in windows of their clocks (input: sensors; docs/sensors.md)")
+    p.add_argument("--window", type=float, default=None, metavar="S",
+                   help="--sensors: seconds per window of the agents' clocks (default 0.3 in one process)")
+    p.add_argument("--latency", type=float, default=None, metavar="S",
+                   help="--sensors: seconds after its end that a window closes (default 1.5 in one process)")
     p.add_argument("--mode", choices=("sync", "async"), default="sync", help="agent mode (default sync)")
     p.add_argument("--rate", type=float, default=None, help="async: agent and world steps per second")
     p.add_argument("--timeout", type=float, default=None, metavar="S",
@@ -102,7 +110,13 @@ def main(args: list[str] | None = None) -> int:
     if ns.timeout is not None and not 0 < ns.timeout <= 3600:
         print("error: --timeout must be more than 0 and at most 3600 s", file=sys.stderr)
         return 2
+    if not ns.sensors and (ns.window is not None or ns.latency is not None):
+        print("error: --window and --latency need --sensors", file=sys.stderr)
+        return 2
     if ns.mapping is not None:
+        if ns.sensors:
+            print("error: --sensors is for localization, not --mapping", file=sys.stderr)
+            return 2
         from .mapping.driver import main_mapping
 
         return main_mapping(ns, ros_args)

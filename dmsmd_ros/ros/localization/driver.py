@@ -42,6 +42,11 @@ from .agent_node import AgentNode
 from .configuration import check_prior_resolvable
 from .world_node import WorldNode
 
+#: the agents' windows with ``sensors`` (docs/sensors.md): every node shares one executor here, so a reading
+#: can wait behind every agent's step before it is delivered; a latency of 1.5 s keeps it out of ``stamp_late``,
+#: and windows of 0.3 s hold several of the world's ticks (20 Hz) even when a loaded machine slows the timer
+DRIVER_SENSOR_WINDOWS = {"window": 0.3, "latency": 1.5}
+
 
 @dataclass
 class DriverResult:
@@ -59,6 +64,7 @@ class DriverResult:
     rejected: int
     timeouts: int
     history: list[list[InfoGaussian]] | None = None  # history[i][t]: agent i's estimate of step t (as the batch's)
+    sensors: bool = False  # the agents took stamped sensor messages (their own windows), not the world's steps
     status: list[dict[str, Any]] = field(default_factory=list)
     interrupted: bool = False
     sent: list[InfoGaussian] = field(default_factory=list)  # the beliefs whose marginals each agent sent last
@@ -124,7 +130,8 @@ def run_simulation(
                           parameter_overrides=[Parameter(k, value=v) for k, v in world_params.items()])
         nodes.append(world)
         params = {"steps": steps, "mode": mode, "algorithm": algorithm, "input": "sensors" if sensors else "world",
-                  "exit_when_done": False, "timeout": driver_timeout(scenario.n), **(agent_parameters or {})}
+                  "exit_when_done": False, "timeout": driver_timeout(scenario.n),
+                  **(DRIVER_SENSOR_WINDOWS if sensors else {}), **(agent_parameters or {})}
         if mode == "sync" and "rate" not in params:  # the watchdog's rate: every node is local, and the
             params["rate"] = DRIVER_WATCHDOG_RATE  # timeout long (network.modes.watchdog_period)
         if "damping" in options:
@@ -177,7 +184,7 @@ def run_simulation(
         bytes_per_agent_step=float(np.mean([a.bytes_sent / max(a.steps_sent, 1) for a in agents])) if agents else 0.0,
         rejected=sum(sum(a.rejected.values()) for a in agents),
         timeouts=sum(a.counters["timeouts"] for a in agents),
-        history=history, status=[a.status_values() for a in agents], interrupted=interrupted,
+        history=history, status=[a.status_values() for a in agents], interrupted=interrupted, sensors=sensors,
     )
 
 
@@ -196,14 +203,16 @@ COLUMNS = [
 
 
 def summary_row(res: DriverResult) -> dict[str, Any]:
+    """The summary's row.  With sensors the agents' readings are the world's ticks in their own windows, not
+    the batch simulator's steps of the seed: the gap to central and the MAP error are left out ("-"; a
+    recording's report, or ``report.sensor_steps.recorded_steps``, gives the batch run of the same readings)."""
     sc = res.scenario
-    central = batch_simulate(sc, "centralized", res.steps, res.seed, record="none")
-    c_mu = mean(central.final[0])
+    c_mu = None if res.sensors else mean(batch_simulate(sc, "centralized", res.steps, res.seed, record="none").final[0])
     # the consensus gap of the marginals last exchanged (what a recording of the wire shows; with the
     # pooled reading the estimates are the pooled Gaussians, one phase later)
     cg = core_metrics.consensus_gap_of(res.sent or res.final, sc.edges)[0]
     map_error = None
-    if not sc.linear:  # the best achievable with these measurements (for relative positions: the central column)
+    if not sc.linear and not res.sensors:  # the best achievable with these measurements (for relative positions: the central column)
         from ...core.map_estimate import batch_map
         from ...core.measurements import generate
 
@@ -213,7 +222,7 @@ def summary_row(res: DriverResult) -> dict[str, Any]:
         "algorithm": res.algorithm,
         "steps": res.steps,
         "final_error": float(np.linalg.norm(res.own_means - sc.positions, axis=1).mean()),
-        "gap": float(np.linalg.norm(res.own_means - c_mu, axis=1).mean()),
+        "gap": None if c_mu is None else float(np.linalg.norm(res.own_means - c_mu, axis=1).mean()),
         "map_error": map_error,
         "consensus_gap": cg,
         "bytes": res.bytes_per_agent_step,
@@ -221,6 +230,14 @@ def summary_row(res: DriverResult) -> dict[str, Any]:
         "rejected": res.rejected,
         "timeouts": res.timeouts,
     }
+
+
+def sensor_summary(res: DriverResult) -> str:
+    """What the agents did with their readings (``simulate --sensors``)."""
+    total = {k: sum(int(s.get(k, 0)) for s in res.status) for k in ("readings", "readings_applied",
+                                                                      "readings_withheld")}
+    return (f"readings: {total['readings']} taken, {total['readings_applied']} applied, "
+            f"{total['readings_withheld']} withheld (every agent together)")
 
 
 def main_localization(ns: Any, ros_args: list[str]) -> int:
@@ -250,14 +267,19 @@ def main_localization(ns: Any, ros_args: list[str]) -> int:
         agent_params["rate"] = ns.rate
     if ns.timeout is not None:
         agent_params["timeout"] = ns.timeout
+    for name in ("window", "latency"):
+        if getattr(ns, name, None) is not None:
+            agent_params[name] = getattr(ns, name)
     options = f", {scenario.pooling.label()}" if ns.algorithm in ("full", "marginal") else ""
     print(f"{scenario.name}: {scenario.n} agents, {len(scenario.edges)} edges, {ns.algorithm}{options}, {ns.mode}, "
-          f"{ns.steps} steps, seed {ns.seed}", flush=True)
+          f"{ns.steps} steps, seed {ns.seed}"
+          + (", on sensor messages" if ns.sensors else ""), flush=True)
     try:
         res = run_simulation(
             scenario, ns.algorithm, ns.steps, ns.seed, mode=ns.mode, namespace=ns.namespace,
             options=cli.algorithm_options(ns), agent_parameters=agent_params, progress=not ns.no_progress,
             stall_timeout=ns.stall_timeout, recorder_factory=recorder_factory, args=["dmsmd_simulate", *ros_args],
+            sensors=ns.sensors,
         )
     except (ConfigurationError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -269,6 +291,8 @@ def main_localization(ns: Any, ros_args: list[str]) -> int:
         row = summary_row(res)
         print(cli.format_table([row], COLUMNS))
         print(f"start-up {res.startup_seconds:.2f} s")
+        if res.sensors:
+            print(sensor_summary(res))
     if recorder_factory is not None:
         print(f"recording: {recorder_factory.summary()}")
         if recorder_factory.error:
