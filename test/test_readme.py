@@ -77,6 +77,7 @@ SOURCE_TEST_DATA = f"mkdir -p test && cp -r {shlex.quote(str(REPO / 'test' / 'da
 UWB_BEACONS = "for i in 0 1 2; do   # the beacons (anchors): they take no readings, they pool with the robots"
 UWB_ROBOTS = tuple(f"ros2 run dmsmd_ros agent --ros-args -p agent_id:={i} -p scenario:=uwb_team -p input:=sensors "
                    "-p steps:=30 \\" for i in (3, 4, 5))
+SIMULATE_SENSORS = "ros2 run dmsmd_ros simulate --scenario uwb_team --sensors --steps 30   # the UWB team in one process"
 UWB_DRIVERS = (f"( {shlex.quote(sys.executable)} {shlex.quote(str(REPO / 'test' / 'uwb_standin.py'))} "
                f"{shlex.quote(str(REPO / 'scenarios' / 'uwb_team.yaml'))} --robots 3 4 5 --rate 2 & )")
 
@@ -121,6 +122,7 @@ BLOCKS: dict[str, Run | Skip | Within] = {
         before=SOURCE_TEST_DATA, check="test -s results/intel_excerpt.npz"),
     UWB_BEACONS: Run(before=UWB_DRIVERS, alongside=UWB_ROBOTS, timeout=240),
     **{robot: Within(UWB_BEACONS) for robot in UWB_ROBOTS},
+    SIMULATE_SENSORS: Run(timeout=240),
     "ros2 run dmsmd_ros simulate --mapping test/data/intel_excerpt.yaml --record runs/intel_excerpt.mcap   # 894 steps":
         Run(before=SOURCE_TEST_DATA, timeout=900.0,
             check="test -s runs/intel_excerpt_report/maps_final.png\ntest -s runs/intel_excerpt_report/map_l1.png"),
@@ -229,6 +231,10 @@ def test_readme_block_runs(first, shell_env, tmp_path):
         assert len(re.findall(r"^ *marginal +\d", text, flags=re.M)) == 2 and text.count("error/MAP error") == 2, text
     if first == UWB_BEACONS:
         check_uwb_team(text)
+    if first == SIMULATE_SENSORS:  # 30 steps on the world's sensor messages, every reading accepted
+        assert "30 steps, seed 0, on sensor messages" in text, text[-4000:]
+        assert re.search(r"^ *marginal +30 +[\d.]+ +- +- +.* 0 +0$", text, flags=re.M), text[-4000:]
+        assert int(re.search(r"readings: \d+ taken, (\d+) applied", text).group(1)) > 0, text[-4000:]
     if first == INTEL_RECORDER:  # every mapper finished, the player and the recorder with them
         assert "player intel_excerpt: " in text and "7 of 7 consumers finished" in text, text[-4000:]
         assert re.search(r"recorded \d+ messages on \d+ topics to runs/intel_mp.mcap: complete", text), text[-4000:]
