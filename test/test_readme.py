@@ -72,12 +72,14 @@ MAPPING_EXAMPLE = ("ros2 run dmsmd_ros simulate --mapping scenarios/office_small
 # the clone as the README's "Your shell" expects it: its venv, its build, its scripts
 CLONE = "\n".join(f"ln -s {shlex.quote(str(REPO / d))} {d}" for d in (".venv", "install", "scripts"))
 SOURCE_TEST_DATA = f"mkdir -p test && cp -r {shlex.quote(str(REPO / 'test' / 'data'))} test/data"
-#: docs/sensors.md: the beacons' agents, and the robots' agents in their own terminals, fed by a stand-in for the
-#: robots' UWB drivers (started outside the block's job table: the block's `wait` does not wait for it)
+#: the README's UWB team (docs/sensors.md explains it): the beacons' agents, and the robots' agents in their own
+#: terminals, fed by a stand-in for the robots' UWB drivers (started outside the block's job table: the block's
+#: `wait` does not wait for it)
 UWB_BEACONS = "for i in 0 1 2; do   # the beacons (anchors): they take no readings, they pool with the robots"
 UWB_ROBOTS = tuple(f"ros2 run dmsmd_ros agent --ros-args -p agent_id:={i} -p scenario:=uwb_team -p input:=sensors "
                    "-p steps:=30 \\" for i in (3, 4, 5))
-SIMULATE_SENSORS = "ros2 run dmsmd_ros simulate --scenario uwb_team --sensors --steps 30   # the UWB team in one process"
+SIMULATE_SENSORS = ("ros2 run dmsmd_ros simulate --scenario uwb_team --sensors --steps 30   "
+                    "# the UWB team in one process")
 UWB_DRIVERS = (f"( {shlex.quote(sys.executable)} {shlex.quote(str(REPO / 'test' / 'uwb_standin.py'))} "
                f"{shlex.quote(str(REPO / 'scenarios' / 'uwb_team.yaml'))} --robots 3 4 5 --rate 2 & )")
 
@@ -243,7 +245,7 @@ def test_readme_block_runs(first, shell_env, tmp_path):
 
 
 def check_uwb_team(text: str) -> None:
-    """docs/sensors.md's team: every agent made its 30 steps; each robot took readings of its driver and ends
+    """The README's UWB team: every agent made its 30 steps; each robot took readings of its driver and ends
     within 0.25 m of where the stand-in driver put it (the scenario's positions)."""
     from dmsmd_ros.core.scenario import load_scenario
 

@@ -206,7 +206,8 @@ def test_simulate_sensors_runs_the_agents_on_the_worlds_sensor_messages(tmp_path
                          env=env, capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-3000:]
     assert f"{steps} steps, seed 0, on sensor messages" in run.stdout, run.stdout
-    row = run.stdout.splitlines()[[k for k, line in enumerate(run.stdout.splitlines()) if line.startswith("---")][0] + 1]
+    lines = run.stdout.splitlines()
+    row = lines[next(k for k, line in enumerate(lines) if line.startswith("---")) + 1]
     # algorithm, steps, error, gap, MAP error, consensus gap, bytes, steps/s, rejected, timeouts
     cells = row.split()
     assert cells[1] == str(steps) and cells[3] == "-" and cells[4] == "-" and cells[8:] == ["0", "0"], row

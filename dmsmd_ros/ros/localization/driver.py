@@ -212,7 +212,8 @@ def summary_row(res: DriverResult) -> dict[str, Any]:
     # pooled reading the estimates are the pooled Gaussians, one phase later)
     cg = core_metrics.consensus_gap_of(res.sent or res.final, sc.edges)[0]
     map_error = None
-    if not sc.linear and not res.sensors:  # the best achievable with these measurements (for relative positions: the central column)
+    # the best achievable with these measurements (for relative positions: the central column)
+    if not sc.linear and not res.sensors:
         from ...core.map_estimate import batch_map
         from ...core.measurements import generate
 
