@@ -7,9 +7,11 @@ from collections import Counter
 
 import numpy as np
 import pytest
-from fuzzer import Fuzzer
+from fuzzer import SENSOR_KINDS, Fuzzer
 from rosutil import unique_namespace
+from test_ros_sensors import assert_equals_the_batch_run_of_the_recorded_windows, recorded_sensor_run, scenario
 
+from dmsmd_ros.core.readings import Readings
 from dmsmd_ros.core.scenario import make_scenario
 from dmsmd_ros.ros.localization.driver import run_simulation
 
@@ -66,3 +68,57 @@ def test_fuzzed_agent_is_bit_identical_and_every_rejection_is_counted_and_logged
     assert len(lines) < 60
     # the other agents saw nothing of it
     assert all(int(s["rejected_total"]) == 0 for i, s in enumerate(fuzzed.status) if i != TARGET)
+
+
+@pytest.mark.parametrize("name, algorithm, world, target, fuzzed", [
+    ("range_bearing6", "full", {"rate": 35.0}, 3, ("range", "bearing")),  # sensor_msgs/Range, Vector3Stamped
+    ("ring8", "marginal", None, 3, ("relative",)),  # PointStamped relative positions
+    ("ring8", "gabp", {"relative_covariance": True}, 5, ("relative_covariance",)),  # PoseWithCovarianceStamped
+])
+def test_fuzzed_sensor_inputs_are_each_rejected_by_reason_and_the_estimates_are_the_genuine_readings(
+        tmp_path, capfd, name, algorithm, world, target, fuzzed):
+    """A running agent in ``input: sensors``: mutated copies of its genuine readings (fuzzer.SENSOR_KINDS) on
+    its sensor topics.  Every copy is counted by its reason (and nothing else is rejected), each reason is
+    logged once, the agent keeps stepping, and every agent's estimate of every step is the batch run of the
+    recorded genuine readings in the recorded windows, to 1e-9 (the fuzzer's publisher is not recorded)."""
+    sc = scenario(name)
+    assert set(fuzzed) <= set(Readings(sc, target, {}).inputs)  # the inputs the agent subscribes to
+    fuzzers: list[Fuzzer] = []
+
+    def make(context, scenario_, _ticker):
+        # paced by the genuine readings: one copy after each, so all land while the network runs
+        fz = Fuzzer(context, ns, target, list(scenario_.neighbors[target]), scenario_.n, seed=13, per_genuine=1,
+                    limit=3 * sum(len(SENSOR_KINDS[i]) for i in fuzzed), inputs=fuzzed, marginals=False)
+        fuzzers.append(fz)
+        return fz
+
+    steps = 20
+    ns = unique_namespace("fuzz_sensors")
+    # qos_depth: every copy reaches the agent (each must be accounted for); max_reading_age: see fuzzer.LATE_NS
+    res, rec = recorded_sensor_run(tmp_path, sc, algorithm, steps, world=world, extra_nodes=[make], ns=ns,
+                                   agents={"qos_depth": 20000, "max_reading_age": 30.0})
+    log = capfd.readouterr().err
+    fz = fuzzers[0]
+    assert fz.total == fz.limit, fz.total  # all injected while the network was still running
+    kinds = {k.split(".", 1)[1] for k in fz.sent}
+    assert kinds == {f"{i}.{k}" for i in fuzzed for k in SENSOR_KINDS[i]}, kinds
+    # every copy counted by one of its kind's reasons; no genuine reading rejected
+    st = res.status[target]
+    rejected = Counter({k.split(".", 1)[1]: int(v) for k, v in st.items() if k.startswith("rejected.")})
+    expected = fz.expected_reasons()
+    certain = Counter()
+    for reasons, n in expected.items():
+        if len(reasons) == 1:
+            certain[reasons[0]] += n
+    assert not (certain - rejected), (certain, rejected)
+    rest = rejected - certain
+    either = {r for reasons in expected if len(reasons) > 1 for r in reasons}
+    assert set(rest) <= either and sum(rest.values()) == sum(n for r, n in expected.items() if len(r) > 1), (
+        rest, expected)
+    assert int(st["rejected_total"]) == fz.total
+    assert all(int(s["rejected_total"]) == 0 for i, s in enumerate(res.status) if i != target)
+    # logged once per reason and input, not once per message
+    lines = re.findall(rf"\[[\w.]*agent_{target}\]: rejected a message from (\w+) \((\w+)\)", log)
+    assert lines and max(Counter(lines).values()) == 1, Counter(lines).most_common(3)
+    # the agent kept stepping, and its estimates (every agent's) are those of the genuine readings
+    assert_equals_the_batch_run_of_the_recorded_windows(sc, algorithm, steps, res, rec)
