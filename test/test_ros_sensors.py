@@ -12,15 +12,18 @@ from collections import Counter
 import numpy as np
 import pytest
 from rclpy.node import Node
+from rclpy.serialization import serialize_message
 from rosutil import REPO, executable, sourced_env, unique_namespace
 
+from dmsmd_ros.core import limits
 from dmsmd_ros.core.gaussian import InfoGaussian, marginal_moments, mean
 from dmsmd_ros.core.gvi import GviOptions
+from dmsmd_ros.core.reading_windows import ReadingWindows
 from dmsmd_ros.core.scenario import Prior, load_scenario, make_scenario
 from dmsmd_ros.core.simulation import simulate_windows
 from dmsmd_ros.report.recording import read_recording
-from dmsmd_ros.report.sensor_steps import recorded_steps
-from dmsmd_ros.ros.interfaces import qos, topics
+from dmsmd_ros.report.sensor_steps import SensorConfig, agent_steps, recorded_steps
+from dmsmd_ros.ros.interfaces import qos, sensor_wire, topics
 from dmsmd_ros.ros.interfaces.msg_types import Range
 from dmsmd_ros.ros.localization.driver import run_simulation
 from dmsmd_ros.ros.recording.driver_recording import recorder_factory_for
@@ -74,12 +77,15 @@ def test_a_recorded_sensor_run_equals_the_batch_run_of_its_windows(tmp_path, nam
     assert_equals_the_batch_run_of_the_recorded_windows(sc, algorithm, steps, res, rec)
 
 
-def assert_equals_the_batch_run_of_the_recorded_windows(sc, algorithm, steps, res, rec):
+def assert_equals_the_batch_run_of_the_recorded_windows(sc, algorithm, steps, res, rec, windows=None):
     """Every agent's estimate of every step (its history and its recorded estimate topic) is the batch
-    simulator's on the readings the recording holds, in the windows the estimates' stamps bound."""
+    simulator's on the readings the recording holds, in the windows the estimates' stamps bound (or on
+    ``windows[t][i]`` when given)."""
     assert rec.complete and res.steps == steps and res.timeouts == 0
-    windows, left_out, stopped = recorded_steps(rec)
-    assert stopped == "" and not left_out and len(windows) == steps
+    if windows is None:
+        windows, left_out, stopped = recorded_steps(rec)
+        assert stopped == "" and not left_out
+    assert len(windows) == steps
     counts = [[len(windows[t][i]) for t in range(steps)] for i in range(sc.n)]
     for i, st in enumerate(res.status):  # the rows of the recording are exactly what each agent applied or
         # withheld (ranges and bearings of neighbours not yet placed: the batch run withholds the same)
@@ -221,3 +227,124 @@ def test_simulate_sensors_runs_the_agents_on_the_worlds_sensor_messages(tmp_path
     sc = rec.scenario
     assert all(v.get("input") == "sensors" for i in range(sc.n) for _, _, v in rec.status[i][-1:])
     assert_recorded_estimates_equal(sc, simulate_windows(sc, "marginal", windows), rec, steps)
+
+
+class Flood(Node):
+    """:data:`FLOOD` valid range readings of one neighbour into agent ``target``, every one stamped in one
+    window of its clock (distinct stamps 20 us apart), from ``FLOOD_AFTER`` s after the node was made, in
+    chunks of :data:`FLOOD_CHUNK` a tick (the agent reads each chunk before the next: DDS keeps at most 5,000
+    unread samples of a reader, whatever its depth).  The window starts ``FLOOD_AHEAD`` s after the first
+    chunk, after the last one (``last_ns``): the world has not yet published a reading stamped in it, and the
+    flood's first readings fill it (the readings of one writer arrive in order)."""
+
+    def __init__(self, context, ns: str, sc, target: int, neighbour: int, window_ns: int) -> None:
+        super().__init__("flood", namespace=ns, context=context, start_parameter_services=False, enable_rosout=False)
+        self.pub = self.create_publisher(Range, topics.sensor(topics.RELATIVE, target, "range"),
+                                         qos.data_profile(FLOOD + 100))
+        pos = np.asarray(sc.positions, dtype=float)
+        self.distance = float(np.linalg.norm(pos[neighbour] - pos[target]))
+        self.frame, self.window_ns = f"agent_{neighbour}", window_ns
+        self.rng = np.random.default_rng(3)
+        self.start = self.get_clock().now().nanoseconds + round(FLOOD_AFTER * 1e9)
+        #: the index of the flooded window, and its readings (made here, before the network spins)
+        self.window = (self.start + round(FLOOD_AHEAD * 1e9)) // window_ns + 1
+        self.readings = []
+        for k in range(FLOOD):
+            m = Range()
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(self.window * window_ns + 20_000 * k, 10**9)
+            m.header.frame_id = self.frame
+            m.min_range, m.max_range, m.variance = 0.0, 50.0, 0.0
+            m.range = self.distance + 0.1 * float(self.rng.standard_normal())
+            self.readings.append(bytes(serialize_message(m)))
+        self.sent = 0
+        self.first_ns = self.last_ns = 0  # when the first and the last chunk were published
+        self._timer = self.create_timer(0.02, self._tick)
+
+    def _tick(self) -> None:
+        now = self.get_clock().now().nanoseconds
+        if now < self.start or self.pub.get_subscription_count() == 0:
+            return
+        self.first_ns = self.first_ns or now
+        for raw in self.readings[self.sent:self.sent + FLOOD_CHUNK]:
+            self.pub.publish(raw)
+        self.sent = min(self.sent + FLOOD_CHUNK, FLOOD)
+        if self.sent == FLOOD:
+            self.last_ns = self.get_clock().now().nanoseconds
+            self._timer.cancel()
+
+
+#: readings of the flood, when it comes, and how far ahead of that its window starts (within max_clock_skew)
+FLOOD, FLOOD_CHUNK, FLOOD_AFTER, FLOOD_AHEAD = 10_000, 1_000, 2.0, 6.0
+#: the flooded agent: a long latency, since its 10,000 readings hold up the one executor (a genuine reading
+#: behind them must still make its window); every reading reaches it (qos_depth); the flood's window ahead
+FLOOD_PARAMETERS = {"latency": 5.0, "qos_depth": FLOOD + 5000, "max_clock_skew": 2 * FLOOD_AHEAD}
+
+
+def test_ten_thousand_readings_in_one_window_keep_the_first_thousand_and_the_agent_keeps_up(
+        tmp_path, capfd, monkeypatch):
+    """10,000 readings stamped in one window of a running agent: the window keeps the first
+    limits.MAX_READINGS_PER_WINDOW (the flood's first ones; the world's readings of that window come later
+    and are rejected too), every other one is counted as window_full and logged once, the agent never holds
+    more than the limit in that window, and it keeps stepping with its neighbours: every agent's estimate of
+    every step is the batch run of the recorded readings with that window's readings replaced by the flood's
+    first 1,000, to 1e-9."""
+    sc = scenario("range8")
+    target, neighbour = 1, 0  # agent 0 is an anchor: the flood's ranges of it are applied, not withheld
+    assert neighbour in sc.neighbors[target] and neighbour in sc.anchors
+    peak = {"window": 0, "pending": 0}
+    add = ReadingWindows.add
+
+    def counted_add(self, stamp_ns, key, item, now_ns):  # what the agents' windows hold, after every reading
+        try:
+            add(self, stamp_ns, key, item, now_ns)
+        finally:
+            window = self._windows.get(stamp_ns // self.window)
+            peak["window"] = max(peak["window"], len(window) if window else 0)
+            peak["pending"] = max(peak["pending"], self.pending)
+
+    monkeypatch.setattr(ReadingWindows, "add", counted_add)
+    floods: list[Flood] = []
+    window_ns = round(SENSOR_PARAMETERS["window"] * 1e9)
+
+    def make(context, scenario_, _ticker):
+        floods.append(Flood(context, ns, scenario_, target, neighbour, window_ns))
+        return floods[0]
+
+    steps = 40
+    ns = unique_namespace("flood")
+    res, rec = recorded_sensor_run(tmp_path, sc, "marginal", steps, extra_nodes=[make], ns=ns, agents=FLOOD_PARAMETERS)
+    log = capfd.readouterr().err
+    flood = floods[0]
+    assert flood.sent == FLOOD and flood.last_ns < flood.window * window_ns, (
+        f"the flood took {(flood.last_ns - flood.first_ns) / 1e9:.1f} s, more than its window's {FLOOD_AHEAD} s ahead")
+    # the world's readings of the target stamped in the flooded window came after the flood: rejected too
+    def in_flood(raw: bytes, name: str = "range") -> bool:
+        return sensor_wire.fields(name, raw).stamp_ns // window_ns == flood.window
+
+    genuine = rec.readings[target]
+    of_window = [(name, raw) for name, raw in genuine if in_flood(raw, name)]
+    kept = limits.MAX_READINGS_PER_WINDOW
+    print(f"flood: {FLOOD} readings in {(flood.last_ns - flood.first_ns) / 1e9:.2f} s, {len(of_window)} of the world's "
+          f"in its window, peak {peak}")
+    st = res.status[target]
+    rejected = {k.split(".", 1)[1]: int(v) for k, v in st.items() if k.startswith("rejected.")}
+    assert rejected == {"window_full": FLOOD - kept + len(of_window)}, rejected
+    assert all(int(s["rejected_total"]) == 0 for i, s in enumerate(res.status) if i != target)
+    assert len(re.findall(rf"\[[\w.]*agent_{target}\]: rejected a message from range \(window_full\)", log)) == 1
+    # bounded: one window never held more than the limit, and no agent more than about the limit in all
+    assert peak["window"] == kept and peak["pending"] < 2 * kept, peak
+    # the estimates: the recorded readings, the flooded window holding the flood's first 1,000
+    windows, left_out, stopped = recorded_steps(rec)
+    assert stopped == "" and not left_out
+    config = next(c for _, _, v in reversed(rec.status[target]) if (c := SensorConfig.of(v)))
+    bounds = [e.stamp_ns for e in sorted(rec.estimates[target], key=lambda e: e.log_ns)]
+    messages = [(name, raw) for name, raw in genuine if not in_flood(raw, name)] + [
+        ("range", raw) for raw in flood.readings[:kept]]
+    rows, lost = agent_steps(sc, target, config, messages, bounds)
+    assert not lost and sum(len(r) for r in rows) == int(st["readings_applied"]) + int(st.get("readings_withheld", 0))
+    flooded = next(t for t, r in enumerate(rows) if len(r) >= kept)
+    assert flooded < steps - 5, (flooded, steps)  # steps after the flood, each with the world's readings
+    assert all(len(rows[t]) > 0 for t in range(flooded + 1, steps))
+    for t in range(steps):
+        windows[t][target] = rows[t]
+    assert_equals_the_batch_run_of_the_recorded_windows(sc, "marginal", steps, res, rec, windows)
