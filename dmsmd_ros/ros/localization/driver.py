@@ -22,6 +22,7 @@ import numpy as np
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 import rclpy
+from rclpy.exceptions import InvalidParameterValueException
 from rclpy.parameter import Parameter
 
 from ...core import cli
@@ -282,7 +283,7 @@ def main_localization(ns: Any, ros_args: list[str]) -> int:
             stall_timeout=ns.stall_timeout, recorder_factory=recorder_factory, args=["dmsmd_simulate", *ros_args],
             sensors=ns.sensors,
         )
-    except (ConfigurationError, ValueError) as exc:
+    except (ConfigurationError, ValueError, InvalidParameterValueException) as exc:  # (--window, --latency)
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except Stalled as exc:
