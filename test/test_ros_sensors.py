@@ -232,8 +232,9 @@ def test_simulate_sensors_runs_the_agents_on_the_worlds_sensor_messages(tmp_path
 class Flood(Node):
     """:data:`FLOOD` valid range readings of one neighbour into agent ``target``, every one stamped in one
     window of its clock (distinct stamps 20 us apart), from ``FLOOD_AFTER`` s after the node was made, in
-    chunks of :data:`FLOOD_CHUNK` a tick (the agent reads each chunk before the next: DDS keeps at most 5,000
-    unread samples of a reader, whatever its depth).  The window starts ``FLOOD_AHEAD`` s after the first
+    chunks of :data:`FLOOD_CHUNK`, the next once the node has read the last one back from the topic (so the
+    agent, served by the same executor, reads each chunk before the next: DDS keeps at most 5,000 unread
+    samples of a reader, whatever its depth).  The window starts ``FLOOD_AHEAD`` s after the first
     chunk, after the last one (``last_ns``): the world has not yet published a reading stamped in it, and the
     flood's first readings fill it (the readings of one writer arrive in order)."""
 
@@ -256,13 +257,20 @@ class Flood(Node):
             m.min_range, m.max_range, m.variance = 0.0, 50.0, 0.0
             m.range = self.distance + 0.1 * float(self.rng.standard_normal())
             self.readings.append(bytes(serialize_message(m)))
-        self.sent = 0
+        self.sent = self.echoed = 0
         self.first_ns = self.last_ns = 0  # when the first and the last chunk were published
+        self.create_subscription(Range, topics.sensor(topics.RELATIVE, target, "range"), self._echo,
+                                 qos.data_profile(FLOOD + 100), raw=True)
+        self._own = set(self.readings)
         self._timer = self.create_timer(0.02, self._tick)
+
+    def _echo(self, raw: bytes) -> None:
+        if raw in self._own:
+            self.echoed += 1
 
     def _tick(self) -> None:
         now = self.get_clock().now().nanoseconds
-        if now < self.start or self.pub.get_subscription_count() == 0:
+        if now < self.start or self.pub.get_subscription_count() < 2 or self.echoed < self.sent:
             return
         self.first_ns = self.first_ns or now
         for raw in self.readings[self.sent:self.sent + FLOOD_CHUNK]:
