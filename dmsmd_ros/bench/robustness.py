@@ -44,6 +44,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--long-steps", type=int, default=20_000, help="steps of the long ring run (DMSMD)")
     p.add_argument("--floats", type=int, default=10_000_000, help="floats of each oversized message")
     p.add_argument("--burst", type=int, default=12, help="oversized messages in the burst")
+    p.add_argument("--burst-steps", type=int, default=1500, help="steps of each run of the 8-ring of processes")
+    p.add_argument("--burst-at", type=int, default=300, help="agent 3's step when the burst is sent")
     p.add_argument("--speed-repeats", type=int, default=3)
     p.add_argument("--no-ros", action="store_true", help="only the plausibility part")
 
@@ -109,81 +111,215 @@ def _rss_mb(pid: int) -> int:
     return -1
 
 
+def _thread_cpu(pid: int) -> dict[str, float]:
+    """CPU seconds (user + system) of each thread of ``pid``, summed by thread name (Fast DDS names its
+    threads: ``dds.shm.<port>`` receives over shared memory, ``dds.udp.<port>`` over UDP, ...)."""
+    out: dict[str, float] = {}
+    tick = os.sysconf("SC_CLK_TCK")
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            stat = (task / "stat").read_text()
+        except OSError:
+            continue
+        name = stat[stat.index("(") + 1 : stat.rindex(")")]
+        fields = stat[stat.rindex(")") + 2 :].split()
+        out[name] = out.get(name, 0.0) + (int(fields[11]) + int(fields[12])) / tick
+    return out
+
+
+#: the attacker: a publisher of its own on agent 2's topic to agent 3 (Fast DDS' defaults); it matches,
+#: says "ready", sends its burst when told, and stays (repairing what its reader lost) until stdin closes
 _INJECTOR = """
-import sys, time, numpy as np, rclpy
-from dmsmd_ros.ros.interfaces import qos, topics, wire, cdr
+import sys, numpy as np, rclpy
+from dmsmd_ros.ros.interfaces import cdr, qos, topics, wire
 ns, floats, burst = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 rclpy.init(); n = rclpy.create_node('injector')
 pub = n.create_publisher(wire.Float64MultiArray, topics.marginal(ns, 2, 3), qos.data_profile(200))
-last = {}
-n.create_subscription(wire.DiagnosticArray, topics.status(ns, 3), lambda m: last.update(wire.decode_status(m)),
-                      qos.report_profile())
-raw = cdr.encode([('header', 7, 7)], np.zeros(floats))
-t = time.monotonic()
-while pub.get_subscription_count() == 0 and time.monotonic() - t < 10:
+while pub.get_subscription_count() == 0:
     rclpy.spin_once(n, timeout_sec=0.05)
+print('ready', flush=True)
+sys.stdin.readline()
+raw = cdr.encode([('header', 7, 7)], np.zeros(floats))
 for _ in range(burst):
     pub.publish(raw)
-    rclpy.spin_once(n, timeout_sec=0.01)
-t = time.monotonic()
-while time.monotonic() - t < 8:
-    rclpy.spin_once(n, timeout_sec=0.1)
-keep = ('timeouts', 'step', 'catch_ups')
-print({k: v for k, v in last.items() if k.startswith('rejected.') or k in keep}, flush=True)
+sys.stdin.readline()
 """
 
+#: the Fast DDS profile of each run: the package's default (nothing set), the user's own empty profile
+#: (Fast DDS' and rmw_fastrtps' defaults: what the package did before it loaded its own), the opt-in one
+PROFILES = ("package default (fastdds/default.xml)", "Fast DDS defaults", "bounded_memory.xml")
 
-def oversized(ns: argparse.Namespace, profile: bool, tmp: Path, log: Callable[[str], None]) -> dict[str, Any]:
-    from ..ros.interfaces.topics import DEFAULT_NAMESPACE  # noqa: F401 - the ROS layer must import (wheels present)
 
-    env = dict(os.environ)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    if profile:
+def _profile_env(env: dict[str, str], profile: str, tmp: Path) -> dict[str, str]:
+    from ..ros.conventions import dds_profile
+
+    env = {k: v for k, v in env.items() if k not in (*dds_profile.PROFILE_VARIABLES, dds_profile.MARKER,
+                                                     "RMW_FASTRTPS_USE_QOS_FROM_XML")}
+    if profile == PROFILES[1]:
+        empty = tmp / "empty_profile.xml"
+        empty.write_text('<?xml version="1.0" encoding="UTF-8" ?>\n'
+                         '<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"/>\n')
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(empty)
+    elif profile == PROFILES[2]:
         env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(PROFILE)
         env["RMW_FASTRTPS_USE_QOS_FROM_XML"] = "1"
+    return env
+
+
+class _Watch:
+    """The latest status and estimate of every agent (a listener node in this process)."""
+
+    def __init__(self, ns: str) -> None:
+        from functools import partial
+
+        import rclpy
+
+        from ..ros.interfaces import qos, topics, wire
+
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("robustness_watch", context=self.context)
+        self.status: dict[int, dict[str, str]] = {}
+        self.estimates: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        for i in range(8):
+            self.node.create_subscription(wire.DiagnosticArray, topics.status(ns, i),
+                                          partial(lambda i, m: self.status.__setitem__(i, wire.decode_status(m)), i),
+                                          qos.report_profile())
+            self.node.create_subscription(wire.PoseWithCovarianceStamped, topics.estimate(ns, i),
+                                          partial(lambda i, m: self.estimates.__setitem__(i, wire.decode_estimate(m)),
+                                                  i), qos.report_profile())
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def step(self, i: int) -> int:
+        return int(self.status.get(i, {}).get("step", -1))
+
+    def matched(self) -> bool:
+        return all(s.get_publisher_count() > 0 for s in self.node.subscriptions)
+
+    def finished(self) -> bool:
+        return len(self.status) == 8 and all(s.get("finished") == "True" for s in self.status.values())
+
+    def close(self) -> None:
+        import rclpy
+
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def burst_run(ns: argparse.Namespace, profile: str, attacked: bool, tmp: Path,
+              log: Callable[[str], None]) -> dict[str, Any]:
+    """One 8-ring of processes (world + 8 agents, sync, ``--burst-steps`` steps) with ``profile``; with
+    ``attacked``, the burst into agent 3 once it reached step ``--burst-at``: agent 3's steps and thread
+    CPU in the 5 s after, its resident memory, every agent's timeouts and rejections, the finals."""
+    env = _profile_env(dict(os.environ), profile, tmp)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     scenario = tmp / "ring8.yaml"
-    save_scenario(make_scenario("ring", 8), scenario)
-    topic_ns = f"/robust{os.getpid()}_{int(profile)}"
-    common = ["--ros-args", "-p", f"scenario:={scenario}", "-r", f"__ns:={topic_ns}", "-p", "steps:=100000"]
+    save_scenario(make_scenario("ring", 8, noise=1.0), scenario)
+    topic_ns = f"/robust{os.getpid()}_{PROFILES.index(profile)}_{int(attacked)}"
+    common = ["--ros-args", "-p", f"scenario:={scenario}", "-r", f"__ns:={topic_ns}", "-p",
+              f"steps:={ns.burst_steps}"]
     mod = [sys.executable, "-m"]
-    procs = [subprocess.Popen([*mod, "dmsmd_ros.ros.localization.world_node", *common], env=env,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
-    for i in range(8):
-        procs.append(subprocess.Popen([*mod, "dmsmd_ros.ros.localization.agent_node", *common, "-p", f"agent_id:={i}"],
-                                      env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-    target = procs[4]
+    watch = _Watch(topic_ns)
+    procs = [subprocess.Popen([*mod, "dmsmd_ros.ros.localization.agent_node", *common, "-p", f"agent_id:={i}"],
+                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for i in range(8)]
+    target = procs[3].pid
+    inj = None
+    res: dict[str, Any] = {"profile": profile, "attacked": attacked}
     try:
-        time.sleep(6.0)
-        before = _rss_mb(target.pid)
-        inj = subprocess.Popen([sys.executable, "-c", _INJECTOR, topic_ns, str(ns.floats), str(ns.burst)], env=env,
-                               stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-        peak = before
-        while inj.poll() is None:
-            time.sleep(0.2)
-            peak = max(peak, _rss_mb(target.pid))
-        status = inj.stdout.read().strip() if inj.stdout else ""
-        after = _rss_mb(target.pid)
+        if attacked:
+            inj_env = _profile_env(env, PROFILES[1], tmp)
+            inj = subprocess.Popen([sys.executable, "-c", _INJECTOR, topic_ns, str(ns.floats), str(ns.burst)],
+                                   env=inj_env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                   stderr=subprocess.DEVNULL, text=True)
+            procs.append(inj)
+        end = time.monotonic() + 120
+        while not watch.matched() and time.monotonic() < end:
+            watch.spin(0.1)
+        if inj is not None and inj.stdout is not None:
+            inj.stdout.readline()
+        procs.append(subprocess.Popen([*mod, "dmsmd_ros.ros.localization.world_node", *common, "-p", "seed:=3"],
+                                      env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        started = None
+        burst_at = cpu0 = None
+        peak = 0
+        end = time.monotonic() + 600
+        while not watch.finished() and time.monotonic() < end:
+            watch.spin(0.1)
+            peak = max(peak, _rss_mb(target))
+            if started is None and watch.step(3) >= 1:
+                started = (time.monotonic(), watch.step(3))
+                res["rss_before_mb"] = _rss_mb(target)
+            if inj is not None and burst_at is None and watch.step(3) >= ns.burst_at:
+                burst_at, cpu0 = (time.monotonic(), watch.step(3)), _thread_cpu(target)
+                inj.stdin.write("go\n")
+                inj.stdin.flush()
+            if burst_at is not None and "steps_in_5s" not in res and time.monotonic() - burst_at[0] >= 5.0:
+                res["steps_in_5s"] = watch.step(3) - burst_at[1]
+                cpu1 = _thread_cpu(target)
+                res["thread_cpu_5s"] = {k: round(v - cpu0.get(k, 0.0), 2) for k, v in cpu1.items()
+                                        if v - cpu0.get(k, 0.0) >= 0.01}
+        done = time.monotonic()
+        watch.spin(0.5)
+        res["rss_peak_mb"] = peak
+        res["rss_after_mb"] = _rss_mb(target)
+        res["finished"] = watch.finished()
+        if started is not None:
+            res["steps_per_second"] = (ns.burst_steps - started[1]) / (done - started[0])
+        res["status"] = {i: {k: v for k, v in s.items() if k == "timeouts" or k.startswith("rejected.")}
+                         for i, s in sorted(watch.status.items())}
+        res["finals"] = {i: (mu.tolist(), cov.tolist()) for i, (mu, cov) in sorted(watch.estimates.items())}
     finally:
+        if inj is not None and inj.poll() is None and inj.stdin is not None:
+            inj.stdin.close()
         for p in procs:
-            p.send_signal(signal.SIGINT)
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
         for p in procs:
             try:
                 p.wait(timeout=20)
             except subprocess.TimeoutExpired:
                 p.kill()
-    log(f"oversized, profile={profile}: {before} -> {peak} -> {after} MB, {status}")
-    return {"profile": profile, "rss_before_mb": before, "rss_peak_mb": peak, "rss_after_mb": after,
-            "agent3_status": status}
+        watch.close()
+    log(f"burst {profile}, attacked={attacked}: {res.get('steps_per_second', 0):.1f} steps/s, "
+        f"peak {res['rss_peak_mb']} MB, {res['status']}")
+    return res
 
 
-def driver_speed(repeats: int, log: Callable[[str], None]) -> dict[str, list[float]]:
-    out: dict[str, list[float]] = {"default": [], "bounded_memory": []}
+def bursts(ns: argparse.Namespace, tmp: Path, log: Callable[[str], None]) -> dict[str, Any]:
+    """The clean floor (package default, no burst), then the burst under each profile; each final
+    compared with the clean run's (bit-identical or not, largest difference of a mean)."""
+    clean = burst_run(ns, PROFILES[0], False, tmp, log)
+    runs = [burst_run(ns, p, True, tmp, log) for p in PROFILES]
+    for r in runs:
+        same, diff = 0, 0.0
+        for i, (mu, cov) in clean["finals"].items():
+            got = r["finals"].get(i)
+            if got is None:
+                diff = float("inf")
+                continue
+            same += int(got == (mu, cov))
+            diff = max(diff, float(np.max(np.abs(np.array(got[0]) - np.array(mu)))))
+        r["identical_finals"], r["max_difference_m"] = same, diff
+    for r in (clean, *runs):
+        r.pop("finals")
+    return {"clean": clean, "attacked": runs}
+
+
+def driver_speed(repeats: int, tmp: Path, log: Callable[[str], None]) -> dict[str, list[float]]:
+    """Steps/s of the single-process driver (8-ring, 1500 steps) under each profile, interleaved."""
+    out: dict[str, list[float]] = {p: [] for p in PROFILES}
     for _ in range(repeats):
         for label in out:
-            env = dict(os.environ)
-            if label == "bounded_memory":
-                env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(PROFILE)
-                env["RMW_FASTRTPS_USE_QOS_FROM_XML"] = "1"
+            env = _profile_env(dict(os.environ), label, tmp)
             code = ("from dmsmd_ros.core.scenario import make_scenario\n"
                     "from dmsmd_ros.ros.localization.driver import run_simulation\n"
                     "r = run_simulation(make_scenario('ring', 8), 'marginal', 1500, 0)\n"
@@ -205,8 +341,8 @@ def run(ns: argparse.Namespace, out: Path, prov: dict[str, Any], log: Callable[[
     data["plausibility"] = plausibility(ns, log)
     if not ns.no_ros:
         with tempfile.TemporaryDirectory() as tmp:
-            data["oversized"] = [oversized(ns, p, Path(tmp), log) for p in (False, True)]
-        data["driver_speed"] = driver_speed(ns.speed_repeats, log)
+            data["bursts"] = bursts(ns, Path(tmp), log)
+            data["driver_speed"] = driver_speed(ns.speed_repeats, Path(tmp), log)
     prov = finish(prov, time.perf_counter() - started)
     files = [output.write_json(out / "robustness.json", prov, data)]
     files.append(output.write_markdown(out / "robustness.md", "Hostile input: plausibility bound and oversized "
@@ -240,21 +376,40 @@ def _body(data: dict[str, Any]) -> str:
         "",
         table(["step", "factor"], [[f"{int(t):,}", num(f)] for t, f in p["forge_factor"].items()]),
     ]
-    if "oversized" in data:
-        lines += ["", "## Oversized messages", "",
-                  f"A burst of {cfg['burst']} messages of {cfg['floats']:,} floats ({cfg['floats'] * 8 / 1e6:.0f} MB) "
-                  "on `agent_2/to_3`, one process per agent (8-ring): every message the agent receives is rejected "
-                  "unread by its size (`rejected.oversized`). What DDS itself costs, agent 3's resident memory:", "",
-                  table(["Fast DDS memory policy", "before (MB)", "peak (MB)", "after (MB)", "agent 3 status"],
-                        [["bounded_memory.xml (DYNAMIC)" if r["profile"] else "rmw default (PREALLOCATED_WITH_REALLOC)",
-                          num(r["rss_before_mb"]), num(r["rss_peak_mb"]), num(r["rss_after_mb"]),
-                          f"`{r['agent3_status']}`"] for r in data["oversized"]]),
+    if "bursts" in data:
+        b = data["bursts"]
+        c = b["clean"]
+        mb = cfg["floats"] * 8 / 1e6
+        lines += ["", "## A burst of oversized messages", "",
+                  f"An 8-ring of processes (world + one process per agent, sync, {cfg['burst_steps']:,} steps, "
+                  f"`timeout` 2 s): when agent 3 reaches step {cfg['burst_at']}, a publisher of its own on "
+                  f"`agent_2/to_3` sends {cfg['burst']} messages of {cfg['floats']:,} floats ({mb:.0f} MB) each. "
+                  "Each run with one Fast DDS profile for the network (the attacker keeps Fast DDS' defaults); "
+                  "finals compared with the run without the burst (bit for bit; largest difference of a mean).",
                   "",
-                  "Where the status has no `rejected.oversized`, Fast DDS did not deliver the messages to the agent "
-                  "at all (the agent's status shows nothing of them); its memory still peaked while DDS received "
-                  "them."]
+                  f"The floor, the run without the burst (package default): agent 3 at "
+                  f"{c.get('steps_per_second', 0):.1f} steps/s, resident memory {c.get('rss_before_mb', -1)} MB "
+                  f"at the start, peak {c['rss_peak_mb']} MB; timeouts "
+                  f"{sum(int(s.get('timeouts', 0)) for s in c['status'].values())}.", "",
+                  table(["profile", "agent 3 steps/s (whole run)", "agent 3 steps in the 5 s after the burst",
+                         "timeouts per agent", "agent 3 rejected", "identical finals", "largest difference (m)",
+                         "agent 3 memory before / peak / after (MB)"],
+                        [[r["profile"], f"{r.get('steps_per_second', 0):.1f}", str(r.get("steps_in_5s", "—")),
+                          ", ".join(str(int(s.get("timeouts", 0))) for s in r["status"].values()),
+                          ", ".join(f"{k.split('.', 1)[1]} {v}" for k, v in r["status"].get(3, {}).items()
+                                    if k.startswith("rejected.")) or "—",
+                          f"{r['identical_finals']} of 8", num(r["max_difference_m"]),
+                          f"{r.get('rss_before_mb', -1)} / {r['rss_peak_mb']} / {r['rss_after_mb']}"]
+                         for r in b["attacked"]]),
+                  "",
+                  "Where the time of agent 3 went in the 5 s after the burst (CPU seconds by thread; `agent` is the "
+                  "Python thread that runs the executor, `dds.shm.*` Fast DDS' shared-memory receiver):", "",
+                  table(["profile", "CPU s by thread"],
+                        [[r["profile"], ", ".join(f"{k} {v}" for k, v in sorted(r.get("thread_cpu_5s", {}).items(),
+                                                                              key=lambda kv: -kv[1])[:5])]
+                         for r in b["attacked"]])]
         sp = data["driver_speed"]
-        lines += ["", "The profile's cost, single-process driver, 8-ring, 1500 steps (steps/s, each run):", "",
+        lines += ["", "The profiles' cost, single-process driver, 8-ring, 1500 steps (steps/s, each run):", "",
                   table(["profile", "steps/s", "median"], [[k, ", ".join(f"{x:.0f}" for x in v),
                                                           num(float(np.median(v)))] for k, v in sp.items()])]
     return "\n".join(lines)

@@ -19,7 +19,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.logging import get_logger
 from rclpy.node import Node
 
-from . import exit_timer, stop
+from . import dds_profile, exit_timer, stop
 
 START_ERRORS = (InvalidParameterTypeException, InvalidParameterValueException, ParameterException, ValueError)
 
@@ -42,6 +42,7 @@ def make_executor(context: rclpy.context.Context | None = None, default: str = "
 def init(args: list[str] | None, context: rclpy.context.Context | None = None) -> str | None:
     """``rclpy.init`` without rclpy's signal handlers (:mod:`.stop`); the error message when rcl
     refuses the ROS arguments (an unreadable ``--params-file``, a malformed ``-p``), else None."""
+    dds_profile.use_default()
     try:
         rclpy.init(args=args, context=context, **stop.rclpy_init_options())
     except Exception as exc:  # RCLError and friends: rcl's own message names the argument

@@ -9,7 +9,8 @@
     export FASTRTPS_DEFAULT_PROFILES_FILE=<share>/dmsmd_ros/fastdds/bounded_memory.xml
     export RMW_FASTRTPS_USE_QOS_FROM_XML=1
   The publication mode is set to rmw_fastrtps' own default (ASYNCHRONOUS), which that variable
-  would otherwise replace by Fast DDS' default.
+  would otherwise replace by Fast DDS' default.  The heartbeat period is the one of the package's
+  default profile (default.xml), which this file replaces.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <data_reader profile_name="dmsmd_bounded_reader" is_default_profile="true">
@@ -17,6 +18,12 @@
   </data_reader>
   <data_writer profile_name="dmsmd_bounded_writer" is_default_profile="true">
     <historyMemoryPolicy>DYNAMIC</historyMemoryPolicy>
+    <times>
+      <heartbeatPeriod>
+        <sec>0</sec>
+        <nanosec>100000000</nanosec>
+      </heartbeatPeriod>
+    </times>
     <qos>
       <publishMode>
         <kind>ASYNCHRONOUS</kind>

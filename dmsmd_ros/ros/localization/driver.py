@@ -31,7 +31,7 @@ from ...core.algorithms.base import check_supported
 from ...core.gaussian import InfoGaussian, mean
 from ...core.scenario import Scenario, ScenarioError
 from ...core.simulation import simulate as batch_simulate
-from ..conventions import stop
+from ..conventions import dds_profile, stop
 from ..conventions.params import ConfigurationError
 from ..conventions.scenario_files import ScenarioNotFound, resolve
 from ..interfaces import topics
@@ -104,6 +104,7 @@ def run_simulation(
         check_supported(ALGORITHMS[algorithm], scenario)
     except ValueError as exc:
         raise ConfigurationError(f"parameter algorithm: {exc}") from None
+    dds_profile.use_default()
     context = rclpy.Context()
     rclpy.init(context=context, args=args, **stop.rclpy_init_options())
     history: list[list[InfoGaussian]] | None = [[] for _ in range(scenario.n)] if collect_history else None

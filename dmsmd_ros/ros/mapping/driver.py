@@ -33,7 +33,7 @@ from ...mapping.data import MappingData
 from ...mapping.playback import RecordedMappingSource
 from ...mapping.scenario import MappingScenario
 from ...mapping.stream import streamed_data
-from ..conventions import stop
+from ..conventions import dds_profile, stop
 from ..network.driver_loop import DRIVER_WATCHDOG_RATE, DriverLoop, Stalled, driver_timeout
 from ..network.ticker import Ticker
 from ..player.player_node import PlayerNode
@@ -81,6 +81,7 @@ def run_mapping(
     :func:`..localization.driver.run_simulation`."""
     seed = scenario.data.seed if seed is None else int(seed)
     n = scenario.n_robots
+    dds_profile.use_default()
     context = rclpy.Context()
     rclpy.init(context=context, args=args, **stop.rclpy_init_options())
     history: list[list[DiagGaussian]] | None = [[] for _ in range(n)] if collect_history else None
