@@ -6,11 +6,12 @@
    ratio of a genuine message's largest information eigenvalue to the bound (it must stay
    below 1: the check never fires on genuine traffic), and how far above the genuine
    information a forged message must be to be rejected, by step.
-2. *Oversized messages* (ROS, one process per agent): a burst of messages of ``--floats``
-   floats into agent 3 of an 8-ring, with rmw_fastrtps' default memory policy and with the
-   package's opt-in profile ``fastdds/bounded_memory.xml``: agent 3's resident memory
-   before, at its peak and after, its rejections and timeouts.
-3. The profile's cost: steps/s of the single-process driver on the 8-ring with and without it.
+2. *A burst of oversized messages* (ROS, one process per agent): ``--burst`` messages of ``--floats``
+   floats into agent 3 of an 8-ring, under the package's default Fast DDS profile
+   (``fastdds/default.xml``), Fast DDS' own defaults and the opt-in ``fastdds/bounded_memory.xml``:
+   agent 3's steps, thread CPU and resident memory, every agent's timeouts, the finals against the
+   run without the burst (the floor, measured in the same run).
+3. The profiles' cost: steps/s of the single-process driver on the 8-ring under each.
 """
 
 from __future__ import annotations
@@ -402,8 +403,9 @@ def _body(data: dict[str, Any]) -> str:
                           f"{r.get('rss_before_mb', -1)} / {r['rss_peak_mb']} / {r['rss_after_mb']}"]
                          for r in b["attacked"]]),
                   "",
-                  "Where the time of agent 3 went in the 5 s after the burst (CPU seconds by thread; `agent` is the "
-                  "Python thread that runs the executor, `dds.shm.*` Fast DDS' shared-memory receiver):", "",
+                  "Where the time of agent 3 went in the 5 s after the burst (CPU seconds by thread; `python` is the "
+                  "main thread, which runs the executor and takes each message into Python, `dds.shm.*` Fast DDS' "
+                  "shared-memory receiver, which reassembles the fragments):", "",
                   table(["profile", "CPU s by thread"],
                         [[r["profile"], ", ".join(f"{k} {v}" for k, v in sorted(r.get("thread_cpu_5s", {}).items(),
                                                                               key=lambda kv: -kv[1])[:5])]
