@@ -4,8 +4,9 @@ The messages are rejected unread (``oversized``) once Fast DDS has reassembled t
 the flood of fragments through the agent's receive queue costs the agent some of its genuine
 neighbours' messages, which the package's Fast DDS profile (``fastdds/default.xml``, loaded by
 default) has repaired within a tenth of a second instead of Fast DDS' 3 s.  The goal: no agent steps
-without a neighbour (``timeout``, 2 s) and every final estimate is that of the run without the burst;
-not met yet (the marker says why).
+without a neighbour (``timeout``, 2 s) and every final estimate is that of the run without the burst.
+Six 20 MB marginals meet it on a machine that is not overloaded (with Fast DDS' defaults too); under a
+load of 8-17 on 2 cores they did not, and 12 of 80 MB do not (docs/failures.md, benchmarks/robustness.md).
 """
 
 from __future__ import annotations
@@ -54,11 +55,6 @@ def attacker_env(env: dict[str, str]) -> dict[str, str]:
     return {k: v for k, v in env.items() if k not in (*dds_profile.PROFILE_VARIABLES, dds_profile.MARKER)}
 
 
-@pytest.mark.xfail(strict=True, reason="an open defect (docs/failures.md, 'Oversized messages'): rclpy copies each "
-                   "oversized sample into Python on the agent's executor thread before the size check can run, and "
-                   "Fast DDS has no size limit for an unbounded type that could drop it earlier; with the package's "
-                   "profile the burst still costs agents 1-3 timeouts (2 of 2 runs here). Remove the marker when "
-                   "this passes")
 def test_a_burst_of_oversized_marginals_changes_no_final_and_costs_no_timeout(tmp_path):
     sc = make_scenario("ring", 8, noise=1.0)
     path = tmp_path / "ring8.yaml"
