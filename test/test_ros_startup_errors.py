@@ -78,27 +78,33 @@ CASES = [
     ("agent", ["-p", "agent_id:=5", "-p", "scenario:={lidar}"], "unknown measurement model 'lidar'"),
     ("world", ["-p", "scenario:={sigma0}"], "measurement.sigma must be a positive number"),
     ("agent", ["-p", "agent_id:=5", "-p", "scenario:={one_anchor}"], "3 non-collinear anchors are needed"),
-    ("agent", ["-p", "agent_id:=5", "-p", "scenario:={auto_start}"], "which the ROS nodes do not run yet"),
+    ("agent", ["-p", "agent_id:=5", "-p", "scenario:={auto_start}", "-p", "mode:=async"],
+     "which the ROS agents run in sync mode"),
+    ("agent", ["-p", "agent_id:=5", "-p", "scenario:={auto_start}", "-p", "steps:=200", "-p", "max_future:=100"],
+     "max_future"),
 ]
 
 SIMULATE_CASES = [("junk", "not UTF-8"), ("billion", "agents must lie in 2..10,000"), ("bomb", "aliases"),
                   ("tiny", "noise.default"), ("lidar", "unknown measurement model"),
-                  ("one_anchor", "3 non-collinear anchors"), ("auto_start", "--prior-mean centroid")]
+                  ("one_anchor", "3 non-collinear anchors")]
 
 
-def test_simulate_refuses_the_measurement_derived_start_before_the_run():
-    """Bearings with the default prior mean (auto: the triangulation start, which the nodes do not run):
-    one line, exit 2, before any node starts; with --prior-mean centroid the same network runs."""
+def test_simulate_runs_the_measurement_derived_start_in_sync_mode_and_refuses_it_in_async():
+    """Bearings with the default prior mean (auto: the triangulation start): in sync mode the agents compute
+    it before step 0 (the start's exchange); in async mode one line, exit 2, before any node starts, and
+    with --prior-mean centroid the same network runs."""
     env = sourced_env()
     base = [executable("simulate", env), "--agents", "8", "--graph", "circulant:1,2", "--model", "bearing",
             "--sigma", "0.05", "--anchors", "0,3,5", "--steps", "3", "--no-progress"]
-    out = subprocess.run(base, env=env, capture_output=True, text=True, timeout=120, cwd="/")
+    ok = subprocess.run(base, env=env, capture_output=True, text=True, timeout=300, cwd="/")
+    assert ok.returncode == 0, ok.stderr[-2000:]
+    out = subprocess.run([*base, "--mode", "async"], env=env, capture_output=True, text=True, timeout=120, cwd="/")
     assert out.returncode == 2, (out.returncode, out.stderr)
     err = [line for line in out.stderr.splitlines() if line.strip()]
     assert len(err) == 1 and "'auto' resolves to it" in err[0] and "--prior-mean centroid" in err[0], out.stderr
-    assert "world" not in out.stdout + out.stderr
-    ok = subprocess.run([*base, "--prior-mean", "centroid"], env=env, capture_output=True, text=True, timeout=300,
-                        cwd="/")
+    assert "world: 8 agents" not in out.stdout + out.stderr  # no node started
+    ok = subprocess.run([*base, "--mode", "async", "--prior-mean", "centroid"], env=env, capture_output=True,
+                        text=True, timeout=300, cwd="/")
     assert ok.returncode == 0, ok.stderr[-2000:]
 
 

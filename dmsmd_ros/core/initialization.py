@@ -59,16 +59,14 @@ from .network_cost import (
     edge_ranges,
     into_disc,
     joint_refine,
-    mean_measurements,
     refine,
     reflect,
 )
 from .scenario import Scenario
+from .start_exchange import MAX_STEPS, STEPS, StartMeans, as_means
 
-#: steps whose measurements the initialization averages at first ...
-STEPS = 5
-#: ... and at most, doubling while a reflection stays a rival (:func:`multilateration`)
-MAX_STEPS = 160
+# STEPS, MAX_STEPS (:mod:`.start_exchange`): the steps whose measurements the initialization averages at
+# first, and at most, doubling while a reflection stays a rival (:func:`multilateration`)
 #: refinement rounds (messages of ``d`` floats each)
 ROUNDS = 300
 #: the spread: residual RMS times this factor, floored at SPREAD_FLOOR x the median range
@@ -310,7 +308,7 @@ def triangulate(scenario: Scenario, z_bar: np.ndarray, rounds: int, damping: flo
     return x
 
 
-def multilateration(scenario: Scenario, z: np.ndarray, steps: int = STEPS, rounds: int = ROUNDS,
+def multilateration(scenario: Scenario, z: np.ndarray | StartMeans, steps: int = STEPS, rounds: int = ROUNDS,
                     max_steps: int = MAX_STEPS, reflections: bool = True, joint: bool = True,
                     chain: bool = True) -> Initialization:
     """The distributed initialization of the module docstring from the first ``steps`` steps of ``z``;
@@ -319,14 +317,14 @@ def multilateration(scenario: Scenario, z: np.ndarray, steps: int = STEPS, round
     previous start, :func:`refine` rounds wherever :func:`joint_refine` runs now; ``chain=False``: without
     the trilateration chain and its block search (:mod:`.trilateration`); ablations."""
 
-    z = np.asarray(z, dtype=float)
+    z = as_means(scenario, z)
     if not len(z):
         raise ValueError("multilateration needs the measurements of at least one step")
     steps = max(1, min(steps, len(z)))
     max_steps = max(steps, min(max_steps, len(z)))
     if not has_ranges(scenario):
-        return _triangulation(scenario, z[:steps], rounds, joint)
-    z_bar = mean_measurements(scenario, z[:steps])
+        return _triangulation(scenario, z, steps, rounds, joint)
+    z_bar = z.mean(steps)
     ranges = edge_ranges(scenario, z_bar)
     dist, hops, dv_rounds = dv_distance(scenario, ranges)
     pa = scenario.anchor_positions
@@ -351,11 +349,11 @@ def multilateration(scenario: Scenario, z: np.ndarray, steps: int = STEPS, round
         placed = trilateration.chain(scenario, z, steps, max_steps, dist, hops, sig, float(np.nanmax(ranges)), x,
                                      float(np.nanmedian(ranges)))
         steps = placed.steps
-        z_bar = mean_measurements(scenario, z[:steps])
+        z_bar = z.mean(steps)
         x = joint_refine(scenario, z_bar, placed.positions, radius=radius)
         blocks = trilateration.block_search(scenario, z, steps, max_steps, x, placed, radius, min_shift=floor)
         x, steps, rival = blocks.positions, blocks.steps, blocks.rival
-        z_bar = mean_measurements(scenario, z[:steps])
+        z_bar = z.mean(steps)
         total += placed.messages + blocks.messages
     while reflections:
         x, found = reflection_search(scenario, z_bar, x, steps, radius, polish, floor)
@@ -363,7 +361,7 @@ def multilateration(scenario: Scenario, z: np.ndarray, steps: int = STEPS, round
         if not found.any() or steps >= max_steps:
             break
         steps = min(2 * steps, max_steps)
-        z_bar = mean_measurements(scenario, z[:steps])
+        z_bar = z.mean(steps)
         x = polish(scenario, z_bar, x, radius)
         total += JOINT_MESSAGES if joint else MOVE_ROUNDS
     _, rms = refine(scenario, z_bar, x, 0)
@@ -372,7 +370,7 @@ def multilateration(scenario: Scenario, z: np.ndarray, steps: int = STEPS, round
     return Initialization(x, spread, dv_rounds, total, steps, int(np.count_nonzero(rival)))
 
 
-def _triangulation(scenario: Scenario, z: np.ndarray, rounds: int, joint: bool = True) -> Initialization:
+def _triangulation(scenario: Scenario, z: StartMeans, steps: int, rounds: int, joint: bool = True) -> Initialization:
     """The start of a network without ranges: :func:`triangulate` on the averaged bearings, then
     (``joint``) :func:`joint_refine` on the bearings themselves.  The triangulation weighs every
     bearing's linear equation alike, so a long edge, whose bearing fixes its far end least, counts
@@ -380,7 +378,7 @@ def _triangulation(scenario: Scenario, z: np.ndarray, rounds: int, joint: bool =
     through the Jacobian), towards its least-squares optimum (which they reach, run long enough).
     The spread is ``SPREAD_FACTOR`` x the bearing noise x the median edge length of the result (what
     one bearing leaves open across it), floored at ``SPREAD_FLOOR`` x that length."""
-    z_bar = mean_measurements(scenario, z)
+    z_bar = z.mean(steps)
     x = triangulate(scenario, z_bar, rounds)
     e = scenario.directed_edges
 
@@ -393,10 +391,10 @@ def _triangulation(scenario: Scenario, z: np.ndarray, rounds: int, joint: bool =
     sig = float(np.sqrt(np.median(np.asarray(scenario.noise_cov)[:, 0, 0])))
     spread = np.full(scenario.n, max(SPREAD_FACTOR * sig * length, SPREAD_FLOOR * length))
     spread[list(scenario.anchors)] = 0.0
-    return Initialization(x, spread, 0, rounds + (JOINT_MESSAGES if joint else 0), len(z), 0)
+    return Initialization(x, spread, 0, rounds + (JOINT_MESSAGES if joint else 0), steps, 0)
 
 
-def resolve(scenario: Scenario, z: np.ndarray, spread: bool = True, reflections: bool = True,
+def resolve(scenario: Scenario, z: np.ndarray | StartMeans, spread: bool = True, reflections: bool = True,
             joint: bool = True, chain: bool = True) -> Scenario:
     """The scenario with a measurement-derived prior mean (``multilateration``) replaced by its
     per-variable means and information ``max(prior.information, 1/s_i^2)`` (``spread=False``:
@@ -406,11 +404,18 @@ def resolve(scenario: Scenario, z: np.ndarray, spread: bool = True, reflections:
     return resolve_start(scenario, z, spread, reflections, joint, chain)[0]
 
 
-def resolve_start(scenario: Scenario, z: np.ndarray, spread: bool = True, reflections: bool = True,
+def needs_start(scenario: Scenario) -> bool:
+    """The scenario's prior mean is the measurement-derived start, not resolved yet."""
+    return scenario.prior.points is None and scenario.prior.kind(scenario.models) == "multilateration"
+
+
+def resolve_start(scenario: Scenario, z: np.ndarray | StartMeans, spread: bool = True, reflections: bool = True,
                   joint: bool = True, chain: bool = True) -> tuple[Scenario, Initialization | None]:
-    """:func:`resolve`, and the :class:`Initialization` it used (None where it used none)."""
+    """:func:`resolve`, and the :class:`Initialization` it used (None where it used none).  ``z``: the
+    run's measurements ``(T, E, M)``, or the averages the agents exchanged before step 0
+    (:class:`.start_exchange.StartMeans`, the same rule on the same numbers)."""
     prior = scenario.prior
-    if prior.kind(scenario.models) != "multilateration" or prior.points is not None:
+    if not needs_start(scenario):
         return scenario, None
     if not len(z):  # no measurement yet: the anchors' centroid, weak
         pts = np.broadcast_to(scenario.anchor_positions.mean(axis=0), scenario.positions.shape).copy()
@@ -425,4 +430,4 @@ def resolve_start(scenario: Scenario, z: np.ndarray, spread: bool = True, reflec
     return scenario.with_options(prior=replace(prior, points=init.positions, point_information=info)), init
 
 
-__all__ = ["Initialization", "multilateration", "resolve", "resolve_start"]
+__all__ = ["Initialization", "multilateration", "needs_start", "resolve", "resolve_start"]

@@ -28,11 +28,24 @@ JOINT_MESSAGES = JOINT_STEPS * (JOINT_ROUNDS + 2)
 def mean_measurements(scenario: Scenario, z: np.ndarray) -> np.ndarray:
     """Each edge's measurement averaged over the steps of ``z`` ``(T, E, M)`` (angles as offsets
     from the first step, wrapped)."""
+    return mean_rows(scenario, np.arange(len(scenario.directed_edges)), z)
+
+
+def mean_rows(scenario: Scenario, ks: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """:func:`mean_measurements` of the directed edges ``ks`` alone, ``z`` ``(T, len(ks), M)`` their rows
+    (an agent's own measurements: the start's exchange, :mod:`.start_exchange`)."""
+    z = np.ascontiguousarray(z, dtype=float)
     out = z.mean(axis=0)
-    for model, ks in scenario.model_groups:
+    where = np.full(len(scenario.directed_edges), -1)
+    where[ks] = np.arange(len(ks))
+    for model, group in scenario.model_groups:
+        sel = where[group]
+        sel = sel[sel >= 0]
+        if not len(sel):
+            continue
         m = model.z_dim(scenario.d)
-        zz = z[:, ks, :m]
-        out[ks, :m] = zz[0] + model.residual(zz, zz[0][None]).mean(axis=0)
+        zz = z[:, sel, :m]
+        out[sel, :m] = zz[0] + model.residual(zz, zz[0][None]).mean(axis=0)
     return out
 
 

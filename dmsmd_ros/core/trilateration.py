@@ -42,10 +42,10 @@ from .network_cost import (
     edge_groups,
     edge_ranges,
     joint_refine,
-    mean_measurements,
     reflect,
 )
 from .scenario import Scenario
+from .start_exchange import StartMeans, as_means
 
 #: grid points per axis of the search over one agent's position
 GRID = 41
@@ -233,8 +233,8 @@ class _Front:
                 tuple(sorted(set(other.tolist()))))
 
 
-def chain(scenario: Scenario, z: np.ndarray, steps: int, max_steps: int, dist: np.ndarray, hops: np.ndarray,
-          sigma: float, reach: float, guess: np.ndarray, width: float, max_rounds: int | None = None,
+def chain(scenario: Scenario, z: np.ndarray | StartMeans, steps: int, max_steps: int, dist: np.ndarray,
+          hops: np.ndarray, sigma: float, reach: float, guess: np.ndarray, width: float, max_rounds: int | None = None,
           settle: int = SETTLE) -> Chain:
     """Place every agent by the rounds of the module docstring, on the measurements of the first ``steps``
     steps of ``z``; a round in which no agent is decisive doubles them first (up to ``max_steps``: a real
@@ -244,8 +244,9 @@ def chain(scenario: Scenario, z: np.ndarray, steps: int, max_steps: int, dist: n
     measured range (the search box about the placed neighbours); ``guess`` ``(n, d)``: every agent's
     multilateration from its path lengths, and ``width`` its weight's scale (the stuck rule's tie-break)."""
 
+    z = as_means(scenario, z)
     max_steps = max(steps, min(max_steps, len(z)))
-    z_bar = mean_measurements(scenario, z[:steps])
+    z_bar = z.mean(steps)
     n, d = scenario.n, scenario.d
     anchors = list(scenario.anchors)
     pa = scenario.anchor_positions
@@ -275,7 +276,7 @@ def chain(scenario: Scenario, z: np.ndarray, steps: int, max_steps: int, dist: n
         decisive = [i for i in todo if best[i][0] >= DECISIVE]
         if not decisive and steps < max_steps:  # the whole front is undecided: more of the data first
             steps = min(2 * steps, max_steps)
-            z_bar = mean_measurements(scenario, z[:steps])
+            z_bar = z.mean(steps)
             slack = 2.0 * np.sqrt(var / steps)
             messages += 1  # the averaged measurements again
             continue
@@ -372,8 +373,9 @@ class Blocks:
     messages: int  # rounds of messages to neighbours (the trials of one round run side by side)
 
 
-def block_search(scenario: Scenario, z: np.ndarray, steps: int, max_steps: int, x: np.ndarray, chain_: Chain,
-                 radius: np.ndarray | None = None, recheck: float = RECHECK, min_shift: float = 0.0) -> Blocks:
+def block_search(scenario: Scenario, z: np.ndarray | StartMeans, steps: int, max_steps: int, x: np.ndarray,
+                 chain_: Chain, radius: np.ndarray | None = None, recheck: float = RECHECK,
+                 min_shift: float = 0.0) -> Blocks:
     """Reflections of whole blocks that the chain may have placed on the wrong side.
 
     An agent placed with a margin below ``recheck`` (or by the stuck rule) chose between two minima
@@ -395,8 +397,9 @@ def block_search(scenario: Scenario, z: np.ndarray, steps: int, max_steps: int, 
 
     n = scenario.n
     e = scenario.directed_edges
+    z = as_means(scenario, z)
     max_steps = max(steps, min(max_steps, len(z)))
-    z_bar = mean_measurements(scenario, z[:steps])
+    z_bar = z.mean(steps)
     cands = [f for f in range(n) if chain_.placed_round[f] > 0 and len(chain_.parents[f]) >= 2
              and (chain_.forced[f] or chain_.margin[f] < recheck)]
     # every trial: (the agent it is about, -1 for the whole network; the block; the agents whose line mirrors it)
@@ -467,7 +470,7 @@ def block_search(scenario: Scenario, z: np.ndarray, steps: int, max_steps: int, 
             continue
         if shifts and steps < max_steps:  # undecided: more of the data
             steps = min(2 * steps, max_steps)
-            z_bar = mean_measurements(scenario, z[:steps])
+            z_bar = z.mean(steps)
             x = joint_refine(scenario, z_bar, x, radius=radius)
             messages += JOINT_MESSAGES + 1
             continue

@@ -5,6 +5,7 @@ namespace (``/dmsmd`` unless remapped with ``--ros-args -r __ns:=/x``, or set by
 
     agent_<i>/to_<j>        std_msgs/Float64MultiArray          i's message to neighbour j
     agent_<i>/measurements  std_msgs/Float64MultiArray          world -> i, z_ij and R_ij of one step
+    agent_<i>/start_to_<j>  std_msgs/Float64MultiArray          before step 0: the start's tables i holds, to j
     agent_<i>/range         sensor_msgs/Range                   a driver (or the world) -> i, one reading
     agent_<i>/bearing       geometry_msgs/Vector3Stamped        ... a direction to a neighbour
     agent_<i>/relative      geometry_msgs/PointStamped          ... where a neighbour is seen from i
@@ -58,6 +59,11 @@ def _join(ns: str, rel: str) -> str:
 
 def marginal(ns: str, sender: int, receiver: int) -> str:
     return _join(ns, f"agent_{sender}/to_{receiver}")
+
+
+def start(ns: str, sender: int, receiver: int) -> str:
+    """The start's exchange before step 0 (msg_schemas/start.md)."""
+    return _join(ns, f"agent_{sender}/start_to_{receiver}")
 
 
 def measurements(ns: str, agent: int) -> str:

@@ -53,12 +53,14 @@ from rclpy.node import Node
 from ...core.algorithms import ALGORITHMS, AgentContext, Message
 from ...core.algorithms.base import at_reading as at_reading_point
 from ...core.gaussian import InfoGaussian, NotPositiveDefiniteError, is_healthy, marginal_moments
+from ...core.initialization import needs_start
 from ...core.measurements import Measurement
 from ...core.pooled_neighbours import PooledNeighbours
 from ...core.referenced_readings import referenced
 from ...core.scenario import Scenario, ScenarioError
 from ..conventions.params import ConfigurationError, ReplacedParameterError, declare_all
 from ..interfaces import qos, topics, wire
+from ..interfaces.start_wire import decode_start, encode_start
 from ..network.driver_loop import LIGHTWEIGHT_OVERRIDE
 from ..network.graph import subscriber_matched
 from ..network.modes import watchdog_period
@@ -77,6 +79,7 @@ from .configuration import (
 from .expectations import marginal_expectations
 from .faults import ReceiveFaults
 from .sensor_inputs import SensorInputs
+from .start_phase import StartPhase
 
 
 class AgentNode(Node):
@@ -113,7 +116,7 @@ class AgentNode(Node):
         self.scenario = scenario if scenario is not None else load_scenario_parameter(p["scenario"])
         check_parameters(p, self.scenario)
         try:
-            check_prior_resolvable(self.scenario)
+            check_prior_resolvable(self.scenario, p["mode"], p["input"])
         except ScenarioError as exc:
             raise ConfigurationError(f"scenario: {exc}") from None
         self.scenario = with_pooling_parameters(p, self.scenario)
@@ -129,11 +132,17 @@ class AgentNode(Node):
             except ScenarioError as exc:
                 raise ConfigurationError(f"parameter step_size: {exc}") from None
         self.agent_id = i = int(p["agent_id"])
+        #: the start computed from the first measurements, before step 0 (start_phase.py); None: the prior as given
+        self.start_phase: StartPhase | None = None
+        if needs_start(self.scenario):
+            self.start_phase = StartPhase(self.scenario, i, int(p["steps"]), int(p["max_future"]))
+            self.scenario = self.start_phase.placeholder  # until the start: nothing steps before it is resolved
         options: dict[str, Any] = {}
         if p["algorithm"] == "gabp" and p["damping"]:
             options["damping"] = float(p["damping"])
         if p["algorithm"] == "cbp":
             options["cbp_alpha"] = float(p["cbp_alpha"])
+        self._ctx_options = options
         self.ctx = AgentContext.from_scenario(self.scenario, i, **options)
         self.alg = ALGORITHMS[p["algorithm"]]
         self.algorithm = p["algorithm"]
@@ -190,6 +199,12 @@ class AgentNode(Node):
         if self.sensors is None:
             self.create_subscription(wire.Float64MultiArray, topics.measurements(rel, i), self._on_measurements,
                                      meas_qos, raw=True)
+        if self.start_phase is not None:  # the start's exchange with the neighbours (msg_schemas/start.md)
+            self._pub_start = {j: tapped(self.create_publisher(wire.Float64MultiArray, topics.start(rel, i, j),
+                                                               qos.data_profile(10)), tap) for j in self.ctx.neighbors}
+            for j in self.ctx.neighbors:
+                self.create_subscription(wire.Float64MultiArray, topics.start(rel, j, i),
+                                         partial(self._on_start_raw, j), qos.data_profile(10), raw=True)
 
         # state
         self.state, outbox = self.alg.init(self.ctx)
@@ -241,6 +256,11 @@ class AgentNode(Node):
     # ---- receiving -----------------------------------------------------------
     def _on_marginal_raw(self, sender: int, msg: bytes) -> None:
         try:
+            if self.start_phase is not None and not self.start_phase.resolved:
+                # a neighbour that started first: read once I have resolved mine
+                if not self.start_phase.keep_early(sender, msg, self.rounds):
+                    self.reject("early", sender, "more marginals than a start's wait can hold")
+                return
             if len(msg) > self._max_bytes[sender]:  # before anything else: a huge message costs nothing more
                 self.reject("oversized", sender, f"{len(msg):,} bytes; the largest valid message on this topic "
                             f"has {self._max_bytes[sender]:,}")
@@ -343,6 +363,75 @@ class AgentNode(Node):
         self._meas[batch.step] = list(batch.rows)
         self._advance()
 
+    # ---- the start, before step 0 (start_phase.py) ----------------------------
+    def _on_start_raw(self, sender: int, msg: bytes) -> None:
+        try:
+            sp = self.start_phase
+            assert sp is not None
+            if len(msg) > sp.max_bytes:
+                self.reject("oversized", sender, f"{len(msg):,} bytes; the largest valid start message has "
+                            f"{sp.max_bytes:,}")
+                return
+            try:
+                tables, held = decode_start(msg, sp.flood, sender)
+            except wire.WireError as exc:
+                self.reject(exc.reason, sender, exc.detail)
+                return
+            self.counters["start_messages_received"] += 1
+            new = sp.flood.merge(tables)
+            if new:  # forwarded at once: the flood's rounds are its depth
+                self._send_start({j: sp.flood.tables for j in self.ctx.neighbors if j != sender}, only=new)
+            if held < self.scenario.n and sp.may_reply(sender, time.monotonic()):
+                self._send_start({sender: sp.flood.tables})
+            self._run_start_phase()
+        except Exception as exc:  # nothing may escape a callback
+            self.reject("internal", sender, f"{type(exc).__name__}: {exc}")
+
+    def _send_start(self, to: dict[int, dict[int, np.ndarray]], only: list[int] | None = None) -> None:
+        sp = self.start_phase
+        assert sp is not None
+        for j, tables in to.items():
+            chosen = tables if only is None else {k: tables[k] for k in only}
+            raw = encode_start(self.agent_id, sp.flood.available, chosen, len(sp.flood.tables))
+            self._pub_start[j].publish(raw)
+            self.counters["start_messages_sent"] += 1
+            self.bytes_sent += len(raw)
+
+    def _run_start_phase(self) -> None:
+        """Take my own table once the world's first K steps are here, flood, and resolve the start once
+        every table is held: then the context, the belief and the step-0 messages are those of the start."""
+        sp = self.start_phase
+        if sp is None or sp.resolved:
+            return
+        now = time.monotonic()
+        if not sp.holds_own:
+            rows = sp.own_rows(self._meas)
+            if rows is None:
+                return
+            sp.hold(rows)
+            self._send_start({j: sp.flood.tables for j in self.ctx.neighbors})
+            sp.sent_at = now
+        elif not sp.flood.complete and now - sp.sent_at >= float(self.params["resend_start_after"]):
+            self._send_start({j: sp.flood.tables for j in self.ctx.neighbors})  # a lost message: again
+            sp.sent_at = now
+        if not sp.flood.complete:
+            return
+        resolved, init = sp.resolve()
+        sp.done(init, now)
+        self.scenario = resolved
+        self.ctx = AgentContext.from_scenario(resolved, self.agent_id, **self._ctx_options)
+        self._expect = marginal_expectations(resolved, self.ctx, self.algorithm, self.rounds, sensors=False)
+        self._max_bytes = {j: e.max_bytes for j, e in self._expect.items()}
+        self.state, self._initial_outbox = self.alg.init(self.ctx)
+        self.reading = None if self.pooled else self.state
+        self.sent_state = self.state
+        early, sp.early = sp.early, []
+        for sender, msg in early:  # the neighbours' step-0 messages that came while I was computing
+            self._on_marginal_raw(sender, msg)
+        mu = resolved.prior.points[self.agent_id]
+        self.get_logger().info(f"start: at ({', '.join(f'{v:.3f}' for v in mu)}) from the first "
+                               f"{sp.flood.available} steps of every agent, {sp.seconds:.1f} s")
+
     # ---- synchronous rounds --------------------------------------------------
     def _key(self) -> tuple[int, int]:
         """``(step, round)`` of the messages the agent uses next (after the last round: ``(step, rounds)``)."""
@@ -407,6 +496,11 @@ class AgentNode(Node):
         matched = self._neighbours_listening()
         if not matched and time.monotonic() - self._created < float(self.params["start_timeout"]):
             return False
+        if self.start_phase is not None and not self.start_phase.resolved:
+            self._run_start_phase()
+            if not self.start_phase.resolved:
+                self._publish_status()  # the world serves the start's steps from it
+                return False
         if not matched:
             self.get_logger().warning("not every neighbour is listening yet; starting anyway")
         self.started = True
@@ -652,6 +746,8 @@ class AgentNode(Node):
         }
         for k, c in sorted(self.counters.items()):
             v[k] = c
+        if self.start_phase is not None:
+            v.update(self.start_phase.status_values(self._meas))
         if self.sensors is not None:
             v.update(self.sensors.status_values())
         if self.faults.active:

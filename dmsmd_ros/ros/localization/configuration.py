@@ -55,6 +55,9 @@ AGENT_PARAMETERS: ParameterTable = {
     "cbp_alpha": (0.8, _desc("cbp: alpha in (0, 1]", DBL, float_range=(0.001, 1.0))),
     "start_timeout": (10.0, _desc("seconds to wait for neighbours' subscriptions before the first messages",
                                   DBL, float_range=(0.0, 3600.0))),
+    "resend_start_after": (1.0, _desc("the start's exchange before step 0 (prior.mean multilateration): send the "
+                                      "tables held again after this many seconds while some are missing", DBL,
+                                      float_range=(0.01, 3600.0))),
     "exit_when_done": (True, _desc("leave the executable after `steps` steps", BOOL)),
     "drop_probability": (0.0, _desc("fault injection: drop this fraction of received marginals", DBL,
                                     float_range=(0.0, 1.0))),
@@ -115,18 +118,19 @@ def with_pooling_parameters(p: dict[str, Any], scenario: Scenario) -> Scenario:
     return scenario.with_options(pooling=pooling)
 
 
-def check_prior_resolvable(scenario: Scenario) -> None:
-    """The nodes take the prior as the scenario gives it.  The start computed from the first
-    measurements (``prior.mean: multilateration``, what ``auto`` means for ranges and bearings,
-    :mod:`dmsmd_ros.core.initialization`) is a message phase of its own that the nodes do not run
-    yet: refuse it before the run, with what to write instead."""
+def check_prior_resolvable(scenario: Scenario, mode: str = "sync", input_source: str = "world") -> None:
+    """The start computed from the first measurements (``prior.mean: multilateration``, what ``auto``
+    means for ranges and bearings, :mod:`dmsmd_ros.core.initialization`) is an exchange before step 0
+    (:mod:`dmsmd_ros.core.start_exchange`) that the agents run in ``sync`` mode on the world's
+    measurements; refuse it otherwise, before the run, with what to write instead."""
     prior = scenario.prior
-    if prior.points is None and prior.kind(scenario.models) == "multilateration":
+    if prior.points is None and prior.kind(scenario.models) == "multilateration" and (
+            mode != "sync" or input_source != "world"):
         how = "'auto' resolves to it for range and bearing measurements" if prior.mean == "auto" else "as given"
         raise ScenarioError(
             f"prior.mean is 'multilateration' ({how}): the start computed from the first measurements, which the "
-            "ROS nodes do not run yet (the batch simulator does). Set the scenario's prior.mean to centroid, zero "
-            "or [x, y] (simulate: --prior-mean centroid)")
+            f"ROS agents run in sync mode on the world's measurements only (here: mode {mode}, input {input_source}). "
+            "Set the scenario's prior.mean to centroid, zero or [x, y] (simulate: --prior-mean centroid)")
 
 
 def load_scenario_parameter(value: str) -> Scenario:

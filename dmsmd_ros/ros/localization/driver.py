@@ -231,7 +231,7 @@ def main_localization(ns: Any, ros_args: list[str]) -> int:
         if ns.scenario:
             ns.scenario = str(resolve(ns.scenario))
         scenario = cli.scenario_from_args(ns)
-        check_prior_resolvable(scenario)
+        check_prior_resolvable(scenario, ns.mode)
     except (ScenarioError, ScenarioNotFound, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

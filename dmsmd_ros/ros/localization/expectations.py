@@ -56,5 +56,7 @@ def information_growth(scenario: Scenario) -> wire.InformationGrowth | None:
                 return None
             per_step += count * bound
     prior = max(scenario.prior.information, scenario.prior.anchor_information)
+    if scenario.prior.point_information is not None:  # a resolved measurement-derived start
+        prior = max(prior, float(np.max(scenario.prior.point_information)))
     c = max(1.0, scenario.pooling.scale(scenario.n))
     return wire.InformationGrowth(c * prior, c * scenario.step_size.max_alpha * per_step)

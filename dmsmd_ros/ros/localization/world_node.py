@@ -10,6 +10,8 @@ estimator state and a restarted world serves the same stream.
   agent's measurements for steps s .. s + lookahead not sent yet, and sends
   step s again when an agent reports the same step for ``resend_after``
   seconds (lost message, restarted world or agent).
+  An agent computing the measurement-derived start (its status names ``start_steps`` K) is served
+  steps 0 .. K-1 before step 0 (:mod:`dmsmd_ros.core.start_exchange`).
 * ``async``: a timer at ``rate`` Hz publishes step k to every agent, k = 0, 1, ...
 
 With ``output: sensors`` the timer at ``rate`` Hz publishes the measurements of tick k as the
@@ -133,6 +135,7 @@ class WorldNode(Node):
             for i in range(sc.n)]
         self._sent_up_to = [-1] * sc.n  # highest step published to each agent
         self._reported: list[tuple[int, float]] = [(-1, 0.0)] * sc.n  # last reported step, since when
+        self._start_missing: dict[int, tuple[int, float]] = {}  # the start's first missing step, since when
         self.published = 0
         self.finished: set[int] = set()  # agents that reported their last step
         self.reached: list[int] = [-1] * sc.n  # the last step each agent reported
@@ -213,12 +216,31 @@ class WorldNode(Node):
             self._reported[agent] = (step, now)
             if not self._done(step):
                 self.publish_step(agent, step)
-        top = step + self.lookahead
+        top = max(step + self.lookahead, self._start_top(agent, values, now))
         if self.steps:
             top = min(top, self.steps - 1)
         for t in range(self._sent_up_to[agent] + 1, top + 1):
             self.publish_step(agent, t)
         self._sent_up_to[agent] = max(self._sent_up_to[agent], top)
+
+    def _start_top(self, agent: int, values: dict[str, str], now: float) -> int:
+        """An agent computing the measurement-derived start before step 0 holds the steps ``0 .. K-1`` first
+        (its status: ``start_steps`` K, ``start_missing`` the first it lacks): the last step to serve it, and
+        the missing one again once it has been missing for ``resend_after``."""
+        try:
+            k = int(values.get("start_steps", 0))
+            missing = int(values.get("start_missing", k))
+        except ValueError:
+            return -1
+        if values.get("start_resolved") == "True" or not 0 < k <= 100000:
+            return -1
+        last, since = self._start_missing.get(agent, (-1, now))
+        if missing != last:
+            self._start_missing[agent] = (missing, now)
+        elif 0 <= missing < min(k, self._sent_up_to[agent] + 1) and now - since >= float(self.params["resend_after"]):
+            self._start_missing[agent] = (missing, now)
+            self.publish_step(agent, missing)
+        return k - 1
 
     def _done(self, t: int) -> bool:
         return bool(self.steps) and t >= self.steps
