@@ -4,6 +4,7 @@ messages, give the batch's averages bit for bit, and the start's rule on them th
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from dmsmd_ros.core import initialization, layouts
 from dmsmd_ros.core import measurements as meas
@@ -80,3 +81,24 @@ def test_a_table_of_the_wrong_shape_or_values_is_refused():
         assert "tables" in str(exc)
     else:
         raise AssertionError("an incomplete flood has no averages")
+
+
+def test_an_agents_own_fold_test_is_the_batch_test_under_its_own_belief():
+    """core/fold_test.agent_test on a belief whose pairs are the agents' own estimates side by side gives
+    the batch's per-agent statistic (own_estimate_test)."""
+    from dmsmd_ros.core import fold_test
+
+    sc = make_scenario("geometric", 10, seed=4, measurement={"model": "range", "sigma": 0.1}, anchors=[0, 1, 2])
+    z = meas.generate(sc, 1, 30)
+    rng = np.random.default_rng(0)
+    means = sc.positions + 0.05 * rng.standard_normal(sc.positions.shape)
+    covs = np.array([np.diag(rng.uniform(1e-4, 1e-2, 2)) for _ in range(sc.n)])
+    batch = fold_test.own_estimate_test(sc, z, means, covs)
+    for i in (3, 7):
+        ids = (i, *sc.neighbors[i])
+        mu = np.concatenate([means[k] for k in ids])
+        cov = np.zeros((2 * len(ids), 2 * len(ids)))
+        for s, k in enumerate(ids):
+            cov[2 * s : 2 * s + 2, 2 * s : 2 * s + 2] = covs[k]
+        own = fold_test.agent_test(sc, i, z[:, observed_edges(sc, i)], ids, mu, cov)
+        assert own.statistic[0] == pytest.approx(batch.statistic[i], rel=1e-12) and own.dof[0] == batch.dof[i]

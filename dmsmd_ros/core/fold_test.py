@@ -57,24 +57,56 @@ class FoldTest:
 
 
 def edge_statistics(scenario: Scenario, z: np.ndarray, pair_means: np.ndarray,
-                    pair_covs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                    pair_covs: np.ndarray, ks: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``(q_k, m_k)`` of every directed edge: ``z`` the window's measurements ``(W, E, M)``,
     ``pair_means`` ``(E, 2d)`` the estimate of ``(x_i, x_j)`` each edge is tested at, ``pair_covs``
-    ``(E, 2d, 2d)`` its covariance."""
+    ``(E, 2d, 2d)`` its covariance.  ``ks``: of these directed edges only (``z`` ``(W, len(ks), M)``, the
+    pairs one per edge of ``ks``: an agent's own edges, :func:`agent_test`)."""
     d = scenario.d
     window = len(z)
-    q = np.zeros(len(scenario.directed_edges))
+    ks_all = np.arange(len(scenario.directed_edges)) if ks is None else np.asarray(ks)
+    where = np.full(len(scenario.directed_edges), -1)
+    where[ks_all] = np.arange(len(ks_all))
+    q = np.zeros(len(ks_all))
     dims = np.zeros(len(q), dtype=np.int64)
-    for model, ks in scenario.model_groups:
+    for model, group in scenario.model_groups:
+        sel = where[group]
+        sel = sel[sel >= 0]
+        if not len(sel):
+            continue
         m = model.z_dim(d)
-        xi, xj = pair_means[ks, :d], pair_means[ks, d:]
+        xi, xj = pair_means[sel, :d], pair_means[sel, d:]
         h = model.predict(xi, xj)  # (K, m)
-        r = model.residual(z[:, ks, :m], h[None]).mean(axis=0)  # (K, m)
+        r = model.residual(z[:, sel, :m], h[None]).mean(axis=0)  # (K, m)
         jac = model.jacobian(xi, xj)  # (K, m, 2d)
-        s = scenario.noise_cov[ks, :m, :m] / window + np.einsum("kai,kij,kbj->kab", jac, pair_covs[ks], jac)
-        q[ks] = np.einsum("ka,ka->k", r, np.linalg.solve(s, r[..., None])[..., 0])
-        dims[ks] = m
+        noise = scenario.noise_cov[ks_all[sel], :m, :m]
+        s = noise / window + np.einsum("kai,kij,kbj->kab", jac, pair_covs[sel], jac)
+        q[sel] = np.einsum("ka,ka->k", r, np.linalg.solve(s, r[..., None])[..., 0])
+        dims[sel] = m
     return q, dims
+
+
+def agent_test(scenario: Scenario, i: int, z_rows: np.ndarray, var_ids: tuple[int, ...], mean: np.ndarray,
+               cov: np.ndarray) -> FoldTest:
+    """Agent ``i``'s own test under its own belief (what its status reports): ``z_rows`` ``(W, k_i, M)`` its
+    measurements of the directed edges it observes (in the scenario's order) over the last ``W`` steps, its
+    belief's ``mean`` and ``cov`` over ``var_ids`` (each of ``d`` coordinates), which hold ``i`` and its
+    neighbours.  A :class:`FoldTest` of one agent (arrays of length 1)."""
+    d = scenario.d
+    e = scenario.directed_edges
+    ks = np.flatnonzero(e[:, 0] == i)
+    slot = {v: k for k, v in enumerate(var_ids)}
+    idx = np.array([[slot[int(a)] * d + c for a in pair for c in range(d)] for pair in e[ks]], dtype=np.int64)
+    pair_means = mean[idx] if len(ks) else np.zeros((0, 2 * d))
+    pair_covs = cov[idx[:, :, None], idx[:, None, :]] if len(ks) else np.zeros((0, 2 * d, 2 * d))
+    if len(z_rows) and len(ks):
+        q, dims = edge_statistics(scenario, np.asarray(z_rows, dtype=float), pair_means, pair_covs, ks)
+    else:
+        q, dims = np.zeros(len(ks)), np.zeros(len(ks), dtype=np.int64)
+    stat, dof = float(q.sum()), int(dims.sum())
+    p = float(chi2.sf(stat, dof)) if dof > 0 else 1.0
+    anchors = (0,) if i in scenario.anchors else ()
+    return FoldTest(np.array([stat]), np.array([dof]), np.array([p]), len(z_rows), anchors)
 
 
 def own_estimate_test(scenario: Scenario, z: np.ndarray, means: np.ndarray, covs: np.ndarray,
@@ -96,4 +128,4 @@ def own_estimate_test(scenario: Scenario, z: np.ndarray, means: np.ndarray, covs
     return FoldTest(stat, dof, p, len(z), tuple(scenario.anchors))
 
 
-__all__ = ["LEVEL", "WINDOW", "FoldTest", "edge_statistics", "own_estimate_test"]
+__all__ = ["LEVEL", "WINDOW", "FoldTest", "agent_test", "edge_statistics", "own_estimate_test"]

@@ -19,6 +19,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -49,6 +50,9 @@ class Series:
     bytes_per_agent: np.ndarray = field(default_factory=lambda: np.zeros(0))
     notes: list[str] = field(default_factory=list)
     anchors: tuple[int, ...] = ()  # the scenario's anchors (their error is the prior's, near 0)
+    fold: Any = None  # the fold test of the last estimates (core/fold_test.py), or None
+    fold_note: str = ""  # why there is none
+    flagged_in_status: tuple[int, ...] = ()  # agents whose last recorded status flags a fold (their own test)
 
     @property
     def last_step(self) -> int:
@@ -232,6 +236,9 @@ def analyse(rec: Recording) -> Series:
             if not rec.scenario.linear and len(ts) > 1:
                 ser.map_step = int(ts[-1])
                 ser.map_error = map_reference_error(rec.scenario, z_notes[0][: ser.map_step], truth)
+        _fold_of_last_estimates(rec, ser, z_notes[0])
+    ser.flagged_in_status = tuple(sorted(i for i, rows in rec.status.items()
+                                         if rows and max(rows)[2].get("fold_flagged") == "True"))
     if rec.consensus:
         ks = np.array(sorted(rec.consensus))
         ser.consensus_steps = ks
@@ -241,6 +248,25 @@ def analyse(rec: Recording) -> Series:
         ser.bytes_steps = ks
         ser.bytes_per_agent = np.array([rec.marginal_bytes[k] for k in ks]) / max(len(agents), 1)
     return ser
+
+
+def _fold_of_last_estimates(rec: Recording, ser: Series, z: np.ndarray) -> None:
+    """The batch summary's fold test (:func:`dmsmd_ros.core.fold_test.own_estimate_test`) on the agents' last
+    recorded estimates and the measurements of the steps before them."""
+    from ..core import fold_test
+
+    sc = rec.scenario
+    fin = ser.final()
+    if sc is None or len(fin) < sc.n:
+        ser.fold_note = "fold test omitted: not every agent's estimate is in the recording"
+        return
+    steps = min(s for _, _, s in fin.values())
+    if steps < 1 or len(z) < steps:
+        ser.fold_note = "fold test omitted: the recording holds no complete step of measurements"
+        return
+    means = np.array([fin[i][0] for i in range(sc.n)])
+    covs = np.array([fin[i][1] for i in range(sc.n)])
+    ser.fold = fold_test.own_estimate_test(sc, z[:steps], means, covs)
 
 
 def summary_values(rec: Recording, ser: Series) -> dict[str, object]:
@@ -271,7 +297,11 @@ def summary_values(rec: Recording, ser: Series) -> dict[str, object]:
         "bytes_per_agent_step": None,
         "bytes_per_agent_by_step": ([float(ser.bytes_per_agent.min()), float(ser.bytes_per_agent.max())]
                                     if len(ser.bytes_per_agent) else None),
-        "notes": list(ser.notes) + ([ser.central_note] if ser.central_note else []),
+        "notes": list(ser.notes) + ([ser.central_note] if ser.central_note else [])
+                 + ([ser.fold_note] if ser.fold_note else []),
+        "flagged_agents": list(ser.fold.flagged) if ser.fold is not None else None,
+        "fold_warning": ser.fold.warning() if ser.fold is not None else None,
+        "flagged_in_status": list(ser.flagged_in_status),
     }
     if fin and ser.truth is not None:
         out["final_error"] = float(np.mean([np.linalg.norm(m - ser.truth[i][:2]) for i, (m, _, _) in fin.items()]))

@@ -24,6 +24,14 @@ def _by_step(v: dict[str, object]) -> str:
     return f" (by message step: {lo:.0f} to {hi:.0f})"
 
 
+def _flags(v: dict[str, object]) -> str:
+    flagged = v.get("flagged_agents")
+    own = list(v.get("flagged_in_status") or [])  # type: ignore[call-overload]
+    text = ("no agent flagged" if not flagged else f"**agents {', '.join(map(str, flagged))} do not fit their own "  # type: ignore[call-overload]
+            "measurements**: folded or not converged") if flagged is not None else "not run"
+    return text + (f"; flagged in their own status: {', '.join(map(str, own))}" if own else "")
+
+
 def markdown(values: dict[str, object], figures: list[Path]) -> str:
     v = values
     state = "complete" if v["complete"] else f"**incomplete** — {v['problem'] or 'no footer'}"
@@ -47,6 +55,8 @@ def markdown(values: dict[str, object], figures: list[Path]) -> str:
           if v.get("map_final_error") is not None else []),
         f"| consensus gap (last step) | {_fmt(v['consensus_gap'], '.3e')} |",
         f"| bytes per agent per step | {_fmt(v['bytes_per_agent_step'], '.0f')}{_by_step(v)} |",
+        *([f"| fold test (χ² of each agent's own residuals, p < 1e-3) | {_flags(v)} |"]
+          if v.get("flagged_agents") is not None or v.get("flagged_in_status") else []),
         *([f"| marginals missed by the recorder | {v['missing_marginals_line']} |"]
           if v.get("missing_marginals_line") else []),
     ]

@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import sys
 import time
-from collections import Counter, defaultdict
+from collections import Counter, defaultdict, deque
 from collections.abc import Callable
 from functools import partial
 from typing import Any
@@ -50,9 +50,10 @@ import numpy as np
 import rclpy
 from rclpy.node import Node
 
+from ...core import fold_test
 from ...core.algorithms import ALGORITHMS, AgentContext, Message
 from ...core.algorithms.base import at_reading as at_reading_point
-from ...core.gaussian import InfoGaussian, NotPositiveDefiniteError, is_healthy, marginal_moments
+from ...core.gaussian import InfoGaussian, NotPositiveDefiniteError, covariance, is_healthy, marginal_moments, mean
 from ...core.initialization import needs_start
 from ...core.measurements import Measurement
 from ...core.pooled_neighbours import PooledNeighbours
@@ -226,6 +227,9 @@ class AgentNode(Node):
         self.silent = self.waits.silent
         self._ahead: dict[int, Message] = {}  # sender -> latest valid message two or more steps ahead
         self._last_status = 0.0
+        #: the fold test (core/fold_test.py): my own measurement rows of the last steps, in my observed edges' order
+        self._own_targets = self.scenario.directed_edges[self.scenario.directed_edges[:, 0] == i, 1]
+        self._own_rows: deque[np.ndarray] = deque(maxlen=fold_test.WINDOW)
         self.faults = ReceiveFaults(float(p["drop_probability"]), float(p["max_delay"]), int(p["fault_seed"]))
 
         # the first messages wait until every neighbour's subscription has matched (or start_timeout)
@@ -633,6 +637,7 @@ class AgentNode(Node):
         neighbours, :mod:`dmsmd_ros.core.referenced_readings`; the others counted as withheld); the world's
         measurements as they are."""
         if self._pooled_neighbours is None:
+            self._keep_own_rows(meas)
             return meas
         admitted, withheld = self._pooled_neighbours.admit(meas)
         if withheld:
@@ -645,6 +650,26 @@ class AgentNode(Node):
                            "agent's belief (applied once the neighbour's own readings have placed it)")
         self.counters["readings_applied"] += len(admitted)
         return admitted
+
+    def _keep_own_rows(self, meas: list[Measurement]) -> None:
+        """The step's rows for the fold test, when they are one per observed edge (the world's)."""
+        if len(meas) != len(self._own_targets):
+            return
+        slot = {int(j): r for r, j in enumerate(self._own_targets)}
+        rows = np.zeros((len(self._own_targets), self.scenario.z_width))
+        for m in meas:
+            if m.target not in slot:
+                return
+            rows[slot[m.target], : len(m.z)] = m.z
+        self._own_rows.append(rows)
+
+    def fold(self) -> fold_test.FoldTest | None:
+        """Does my belief fit my own measurements of the last steps (core/fold_test.py)?  None before the first."""
+        if not self._own_rows:
+            return None
+        g = self.estimate()
+        return fold_test.agent_test(self.scenario, self.agent_id, np.stack(self._own_rows), g.var_ids, mean(g).ravel(),
+                                    covariance(g))
 
     def _withheld(self, count: int, reason: str, why: str) -> None:
         """Count withheld readings; log once per reason."""
@@ -748,6 +773,11 @@ class AgentNode(Node):
             v[k] = c
         if self.start_phase is not None:
             v.update(self.start_phase.status_values(self._meas))
+        test = self.fold()
+        if test is not None:
+            v.update({"fold_statistic": round(float(test.statistic[0]), 3), "fold_dof": int(test.dof[0]),
+                      "fold_p": float(f"{test.p_value[0]:.3g}"), "fold_window": test.window,
+                      "fold_flagged": bool(test.flagged)})
         if self.sensors is not None:
             v.update(self.sensors.status_values())
         if self.faults.active:
@@ -783,9 +813,12 @@ class AgentNode(Node):
         if not force and now - self._last_status < wire.heartbeat_period(now - self.waits.step_started):
             return
         self._last_status = now
-        level = 1 if (self.silent or self.rejected) else 0
-        msg = wire.encode_status(f"dmsmd/agent_{self.agent_id}", self.get_clock().now().to_msg(),
-                                 self.status_values(), level, f"step {self.state.step}")
+        values = self.status_values()
+        folded = values.get("fold_flagged") is True
+        level = 1 if (self.silent or self.rejected or folded) else 0
+        text = f"step {self.state.step}" + (": my estimate does not fit my own measurements (fold test, p "
+                                            f"{values['fold_p']:g})" if folded else "")
+        msg = wire.encode_status(f"dmsmd/agent_{self.agent_id}", self.get_clock().now().to_msg(), values, level, text)
         self._pub_status.publish(msg)
 
 
