@@ -664,10 +664,13 @@ class AgentNode(Node):
         self._own_rows.append(rows)
 
     def fold(self) -> fold_test.FoldTest | None:
-        """Does my belief fit my own measurements of the last steps (core/fold_test.py)?  None before the first."""
+        """Does my belief fit my own measurements of the last steps (core/fold_test.py)?  None before the first,
+        and for a belief that does not hold my neighbours (the BP family)."""
         if not self._own_rows:
             return None
         g = self.estimate()
+        if not set(self._own_targets.tolist()) <= set(g.var_ids):  # a BP belief: my own position alone
+            return None
         return fold_test.agent_test(self.scenario, self.agent_id, np.stack(self._own_rows), g.var_ids, mean(g).ravel(),
                                     covariance(g))
 
