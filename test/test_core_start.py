@@ -16,7 +16,7 @@ import pytest
 from dmsmd_ros.core import fold_test, initialization, layouts, rigidity, trilateration
 from dmsmd_ros.core import measurements as meas
 from dmsmd_ros.core.map_estimate import batch_map, reference_scenario
-from dmsmd_ros.core.scenario import Prior, Scenario, scenario_from_dict
+from dmsmd_ros.core.scenario import Prior, Scenario, make_scenario, scenario_from_dict
 
 
 def _exact(sc: Scenario) -> np.ndarray:
@@ -196,3 +196,17 @@ def test_the_residual_test_holds_its_level_at_the_truth():
         flagged += len(test.flagged)
         assert np.all(test.p_value[test.dof > 0] > 0)
     assert flagged == 0
+
+
+def test_an_agent_left_in_a_local_minimum_of_its_own_cost_moves_to_its_global_one():
+    """trilateration.own_moves: with its neighbours in place, an agent put far off (where its own cost has
+    another minimum or none) goes back to the lowest minimum of its own cost; from the truth nothing moves."""
+    sc = make_scenario("geometric", 12, seed=5, measurement={"model": "range", "sigma": 0.1}, anchors=[0, 1, 2])
+    z = meas.generate(sc, 5, 20)
+    k = max(range(3, sc.n), key=lambda i: len(sc.neighbors[i]))  # the best-connected free agent
+    assert not trilateration.own_moves(sc, z, 20, sc.positions.copy()).moved
+    x = sc.positions.copy()
+    x[k] += np.array([6.0, -5.0])
+    found = trilateration.own_moves(sc, z, 20, x)
+    assert [i for i, _ in found.moved][:1] == [k] and found.moved[0][1] > trilateration.DECISIVE
+    assert np.linalg.norm(found.positions[k] - sc.positions[k]) < 0.2

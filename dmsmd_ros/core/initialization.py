@@ -310,7 +310,7 @@ def triangulate(scenario: Scenario, z_bar: np.ndarray, rounds: int, damping: flo
 
 def multilateration(scenario: Scenario, z: np.ndarray | StartMeans, steps: int = STEPS, rounds: int = ROUNDS,
                     max_steps: int = MAX_STEPS, reflections: bool = True, joint: bool = True,
-                    chain: bool = True) -> Initialization:
+                    chain: bool = True, moves: bool = True) -> Initialization:
     """The distributed initialization of the module docstring from the first ``steps`` steps of ``z``;
     while a rival remains (:func:`reflection_search`), the joint refinement and the search again on
     twice as many steps, up to ``max_steps`` (and the steps ``z`` holds).  ``joint=False``: the
@@ -364,6 +364,10 @@ def multilateration(scenario: Scenario, z: np.ndarray | StartMeans, steps: int =
         z_bar = z.mean(steps)
         x = polish(scenario, z_bar, x, radius)
         total += JOINT_MESSAGES if joint else MOVE_ROUNDS
+    if chain and moves:  # an agent whose own data point elsewhere once its neighbours have settled
+        placed_moves = trilateration.own_moves(scenario, z, steps, x, radius)
+        x = placed_moves.positions
+        total += placed_moves.messages
     _, rms = refine(scenario, z_bar, x, 0)
     spread = np.maximum(np.maximum(SPREAD_FACTOR * rms * sig, floor), rival)
     spread[list(scenario.anchors)] = 0.0

@@ -480,4 +480,78 @@ def block_search(scenario: Scenario, z: np.ndarray | StartMeans, steps: int, max
     return Blocks(x, steps, tuple(taken), rival, trials, messages)
 
 
-__all__ = ["DECISIVE", "Blocks", "Chain", "block_search", "chain", "downstream", "own_minima", "own_terms"]
+
+
+#: rounds of :func:`own_moves` at most
+MOVE_ROUNDS = 6
+
+
+@dataclass(frozen=True)
+class Moves:
+    positions: np.ndarray
+    moved: tuple[tuple[int, float], ...]  # (agent, chi^2 decrease) of each move taken
+    messages: int
+
+
+def own_moves(scenario: Scenario, z: np.ndarray | StartMeans, steps: int, x: np.ndarray,
+              radius: np.ndarray | None = None) -> Moves:
+    """Agents left in a local minimum of their own cost: every free agent finds every minimum of its own
+    cost ``c_i`` (the chain's, :func:`own_minima`, over all its edges, its neighbours held at their
+    positions, over the box of its neighbours widened by the longest measured range) and moves to the
+    lowest when that lowers ``steps x c_i`` by more than ``DECISIVE``.  Every term with ``x_i`` is in
+    ``c_i``, so the network's cost falls by as much; the agents moving in one round are no neighbours of
+    each other (the largest decrease first), then the joint steps; at most ``MOVE_ROUNDS`` rounds.  A
+    block that the refinement could not bring back as a whole is thereby freed one agent at a time: an
+    agent whose bearings and range all point elsewhere once its neighbours have settled."""
+    z = as_means(scenario, z)
+    z_bar = z.mean(steps)
+    n, e = scenario.n, scenario.directed_edges
+    free = np.ones(n, dtype=bool)
+    free[list(scenario.anchors)] = False
+    if scenario.d != 2 or not free.any():
+        return Moves(x, (), 0)
+    incident = _incident(scenario)
+    group_of = edge_groups(scenario)
+    ranges = edge_ranges(scenario, z_bar)
+    reach = float(np.nanmax(ranges)) if np.isfinite(ranges).any() else float(np.ptp(x, axis=0).max())
+    sigma = float(np.sqrt(np.median(np.asarray(scenario.noise_cov)[:, 0, 0])))
+    separation = max(0.25 * sigma, 1e-3 * reach)
+    moved: list[tuple[int, float]] = []
+    messages = 0
+    todo = set(np.flatnonzero(free).tolist())
+    for _ in range(MOVE_ROUNDS):
+        messages += 1
+        best: list[tuple[float, int, np.ndarray]] = []
+        for i in sorted(todo):
+            ks = incident[i]
+            other = np.where(e[ks, 0] == i, e[ks, 1], e[ks, 0])
+            xo = x[other]
+
+            def terms(pts: np.ndarray, ks: np.ndarray = ks, xo: np.ndarray = xo, i: int = i):
+                return own_terms(scenario, z_bar, i, ks, xo, pts, group_of)
+
+            lo, hi = xo.min(axis=0) - reach, xo.max(axis=0) + reach
+            seeds = np.concatenate([x[i][None], circle_crossings(xo, ranges[ks])])
+            mins, costs, _ = own_minima(terms, lo, hi, separation, seeds)
+            now = float(terms(x[i][None])[0][0])
+            gain = steps * (now - costs[0])
+            if gain > DECISIVE and np.linalg.norm(mins[0] - x[i]) > separation:
+                best.append((gain, i, mins[0]))
+        if not best:
+            break
+        x = x.copy()
+        taken: set[int] = set()
+        for gain, i, pos in sorted(best, key=lambda b: -b[0]):
+            if i in taken or taken & set(scenario.neighbors[i]):
+                continue
+            taken.add(i)
+            x[i] = pos
+            moved.append((i, gain))
+        x = joint_refine(scenario, z_bar, x, radius=radius)
+        messages += JOINT_MESSAGES
+        todo = {k for j in taken for k in (j, *scenario.neighbors[j]) if free[k]}
+    return Moves(x, tuple(moved), messages)
+
+
+__all__ = ["DECISIVE", "Blocks", "Chain", "Moves", "block_search", "chain", "downstream", "own_minima", "own_moves",
+           "own_terms"]
