@@ -59,6 +59,7 @@ from .network_cost import (
     edge_ranges,
     into_disc,
     joint_refine,
+    mean_measurements,
     refine,
     reflect,
 )
@@ -434,4 +435,4 @@ def resolve_start(scenario: Scenario, z: np.ndarray | StartMeans, spread: bool =
     return scenario.with_options(prior=replace(prior, points=init.positions, point_information=info)), init
 
 
-__all__ = ["Initialization", "multilateration", "needs_start", "resolve", "resolve_start"]
+__all__ = ["Initialization", "mean_measurements", "multilateration", "needs_start", "resolve", "resolve_start"]
