@@ -32,7 +32,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.stats import chi2
 
+from .fold_test import LEVEL
 from .network_cost import (
     DECISIVE,
     JOINT_MESSAGES,
@@ -486,6 +488,14 @@ def block_search(scenario: Scenario, z: np.ndarray | StartMeans, steps: int, max
 MOVE_ROUNDS = 6
 
 
+def _dof(scenario: Scenario, ks: np.ndarray) -> int:
+    """The measurement components of the directed edges ``ks``."""
+    dims = np.zeros(len(scenario.directed_edges), dtype=np.int64)
+    for model, group in scenario.model_groups:
+        dims[group] = model.z_dim(scenario.d)
+    return int(dims[ks].sum())
+
+
 @dataclass(frozen=True)
 class Moves:
     positions: np.ndarray
@@ -495,8 +505,9 @@ class Moves:
 
 def own_moves(scenario: Scenario, z: np.ndarray | StartMeans, steps: int, x: np.ndarray,
               radius: np.ndarray | None = None) -> Moves:
-    """Agents left in a local minimum of their own cost: every free agent finds every minimum of its own
-    cost ``c_i`` (the chain's, :func:`own_minima`, over all its edges, its neighbours held at their
+    """Agents left in a local minimum of their own cost: every free agent whose own measurements do not fit
+    it (``steps x c_i`` above the chi^2 quantile of the fold test's level, :mod:`.fold_test`) finds every
+    minimum of its own cost ``c_i`` (the chain's, :func:`own_minima`, over all its edges, its neighbours held at their
     positions, over the box of its neighbours widened by the longest measured range) and moves to the
     lowest when that lowers ``steps x c_i`` by more than ``DECISIVE``.  Every term with ``x_i`` is in
     ``c_i``, so the network's cost falls by as much; the agents moving in one round are no neighbours of
@@ -532,8 +543,10 @@ def own_moves(scenario: Scenario, z: np.ndarray | StartMeans, steps: int, x: np.
 
             lo, hi = xo.min(axis=0) - reach, xo.max(axis=0) + reach
             seeds = np.concatenate([x[i][None], circle_crossings(xo, ranges[ks])])
-            mins, costs, _ = own_minima(terms, lo, hi, separation, seeds)
             now = float(terms(x[i][None])[0][0])
+            if steps * now <= chi2.isf(LEVEL, _dof(scenario, ks)):  # its own data fit it: nothing to search
+                continue
+            mins, costs, _ = own_minima(terms, lo, hi, separation, seeds)
             gain = steps * (now - costs[0])
             if gain > DECISIVE and np.linalg.norm(mins[0] - x[i]) > separation:
                 best.append((gain, i, mins[0]))
