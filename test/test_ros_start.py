@@ -28,7 +28,9 @@ def test_sync_ros_run_from_the_measurement_derived_start_equals_batch():
     sc = _ranges()
     assert sc.prior.kind(sc.models) == "multilateration"
     steps = 20
-    ros = run_simulation(sc, "marginal", steps, seed=3, collect_history=True, namespace=unique_namespace("start"))
+    # the world serves 5 steps ahead: the start's 20 go out only because the agents' status asks for them
+    ros = run_simulation(sc, "marginal", steps, seed=3, collect_history=True, namespace=unique_namespace("start"),
+                         world_parameters={"lookahead": 5})
     batch = simulate(sc, "marginal", steps, seed=3, path="agents")
     _assert_same_run(ros, batch, steps)
     for v in ros.status:
