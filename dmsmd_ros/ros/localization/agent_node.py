@@ -399,7 +399,7 @@ class AgentNode(Node):
             raw = encode_start(self.agent_id, sp.flood.available, chosen, len(sp.flood.tables))
             self._pub_start[j].publish(raw)
             self.counters["start_messages_sent"] += 1
-            self.bytes_sent += len(raw)
+            self.counters["start_bytes_sent"] += len(raw)  # apart from bytes_sent: that is the steps' messages
 
     def _run_start_phase(self) -> None:
         """Take my own table once the world's first K steps are here, flood, and resolve the start once
