@@ -1,5 +1,7 @@
 """The ``player`` executable: a recorded data set published as every robot's sensor messages.
 
+(An MR.CLAM dataset directory plays as the landmark robots' input: :mod:`dmsmd_ros.datasets.mrclam_playback`.)
+
 The player plays a **source** (:mod:`dmsmd_ros.datasets.playback`): every robot's frames — for a
 recorded mapping scenario (:mod:`dmsmd_ros.mapping.playback`) a robot's training scans, each its
 ``geometry_msgs/PoseStamped`` then its ``sensor_msgs/LaserScan`` with one stamp — on the topics the
@@ -49,8 +51,8 @@ PLAYER_MODES = ("timed", "sync")
 TIMED_TICK = 0.005
 
 PLAYER_PARAMETERS: ParameterTable = {
-    "scenario": ("", _desc("data-set scenario YAML (required): a mapping scenario with a source section (a "
-                           "recorded log)", STR, required=True)),
+    "scenario": ("", _desc("data set (required): a mapping scenario YAML with a source section (a recorded log), "
+                           "or an MR.CLAM dataset directory (Barcodes.dat, RobotN_*.dat)", STR, required=True)),
     "data_dir": ("", _desc("directory a relative source.path is resolved against (default: $DMSMD_DATA_DIR, "
                            "else the scenario file's directory)", STR)),
     "mode": ("timed", _desc("timed (the log's own timing, scaled by rate) | sync (as fast as the consumers take "
@@ -69,15 +71,32 @@ PLAYER_PARAMETERS: ParameterTable = {
                                          "the report", BOOL)),
     "publish_scan_points": (True, _desc("publish each scan's returns as a PointCloud2 in the map frame (for "
                                         "viewers; only while someone subscribes)", BOOL)),
+    "window": (1.0, _desc("an MR.CLAM dataset: seconds per time window (one frame of sightings per robot and "
+                          "window; the landmark robots' window)", DBL, float_range=(0.001, 3600.0))),
     "exit_when_done": (True, _desc("leave once every consumer has finished, or once laps laps are played", BOOL)),
 }
 
 
-def open_source(path: str, data_dir: str = "") -> Source:
-    """The source of a data-set scenario file (a ConfigurationError of one line otherwise): a mapping
-    scenario with a ``source`` section plays as :class:`~dmsmd_ros.mapping.playback.RecordedMappingSource`."""
+def is_mrclam(path: str) -> bool:
+    """Whether ``path`` is an MR.CLAM dataset directory (it holds ``Barcodes.dat``, gzipped or plain)."""
+    from pathlib import Path
+
+    d = Path(path)
+    return d.is_dir() and any((d / name).is_file() for name in ("Barcodes.dat", "Barcodes.dat.gz"))
+
+
+def open_source(path: str, data_dir: str = "", window: float = 1.0) -> Source:
+    """The source of a data set (a ConfigurationError of one line otherwise): a mapping scenario with a
+    ``source`` section plays as :class:`~dmsmd_ros.mapping.playback.RecordedMappingSource`, an MR.CLAM
+    dataset directory as :class:`~dmsmd_ros.datasets.mrclam_playback.MrclamSource` (windows of
+    ``window`` seconds; a bad file raises its one-line DataFileError)."""
     from ...mapping.playback import RecordedMappingSource
 
+    if is_mrclam(path):
+        from ...datasets.mrclam_playback import MrclamSource
+        from ...datasets.mrclam_problem import landmark_problem
+
+        return MrclamSource(landmark_problem(path, window=window))
     sc = load_mapping(path, data_dir)
     if sc.recording is None:
         raise ConfigurationError(f"scenario {path!r} has no source section (a recorded log): its robots are served "
@@ -106,7 +125,8 @@ class PlayerNode(Node):
         if p["mode"] not in PLAYER_MODES:
             raise ConfigurationError(f"parameter mode {p['mode']!r} is unknown; choose timed or sync")
         self.mode = p["mode"]
-        self.source = src = source if source is not None else open_source(p["scenario"], p["data_dir"])
+        self.source = src = source if source is not None else open_source(p["scenario"], p["data_dir"],
+                                                                              float(p["window"]))
         n = src.robots
         rel = topics.RELATIVE
         self.laps = int(p["laps"])
@@ -275,7 +295,10 @@ for a recorded mapping scenario (a source section: a Carmen log split among robo
 scans as geometry_msgs/PoseStamped and sensor_msgs/LaserScan on <ns>/robot_<i>/pose and <ns>/robot_<i>/scan,
 and, latched, its held-out points on <ns>/robot_<i>/verification. Timed: at the log's own timing scaled by
 rate, every robot from the start of its stretch at once, lap after lap. Sync: as fast as the mappers take the
-scans, from their status."""
+scans, from their status. An MR.CLAM dataset directory (Barcodes.dat, RobotN_*.dat) plays as the landmark
+robots' input: per robot and window of `window` seconds its pose on <ns>/robot_<i>/pose and its sightings on
+<ns>/robot_<i>/landmark_sightings (msg_schemas/landmark_sightings.md), the landmark truth latched on
+<ns>/world/landmark_truth; the consumers are the landmark_agent nodes (docs/mrclam.md, "With ROS")."""
 NOTES = """SCENARIO, --rate R, --sync and --data-dir DIR stand for -p scenario:=SCENARIO, -p rate:=R,
 -p mode:=sync and -p data_dir:=DIR; give each once. Stamps are the player's start time plus each frame's
 time in the log (from the robot's first frame), whatever the pace. Integers are accepted for double
@@ -288,6 +311,7 @@ Exit status: 0 when done or stopped by SIGINT or SIGTERM, 2 on bad parameters or
 the file and the line)."""
 EXAMPLES = [
     "ros2 run dmsmd_ros player scenarios/intel7.yaml --data-dir DIR --rate 20",
+    "ros2 run dmsmd_ros player DIR/mrclam6 --sync",
     "ros2 run dmsmd_ros player --ros-args -p scenario:=scenarios/intel7.yaml -p data_dir:=DIR -p mode:=sync",
 ]
 
