@@ -70,6 +70,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--asymptotic-steps", type=int, default=c.asymptotic_steps,
                    help="length of the long run that measures the gap against T (default %(default)s)")
     p.add_argument("--asymptotic-seeds", type=int, default=c.asymptotic_seeds)
+    p.add_argument("--redraw", type=Path, metavar="JSON",
+                   help="run nothing: redraw accuracy_pareto.png from a committed accuracy.json (its cells' means "
+                        "and its provenance; the footer names both revisions)")
 
 
 def config_from(ns: argparse.Namespace) -> Config:
@@ -282,10 +285,45 @@ def curve_samples(cells: Cells, steps: int) -> dict[str, Any]:
     return {"t": ts, "curves": {f"{g}|{b:g}|{a}": c.curve[ts] for (g, b, a), c in cells.items()}}
 
 
+def cells_from_json(data: dict[str, Any]) -> tuple[Cells, Config]:
+    """The cells of a written ``accuracy.json``: each statistic as a one-element array of its seed mean (what
+    the Pareto figure uses), and the grid's configuration."""
+    cfg = Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["config"].items()})
+    cells: Cells = {}
+    for row in [*data["cells"], *data["variant_cells"]]:
+        one = {k: np.array([row[f"{k}_mean" if k == "gap" else f"{k}_error_mean"]]) for k in ("final", "gap")}
+        cells[(row["graph"], float(row["noise"]), row["algorithm"])] = Cell(
+            graph=row["graph"], noise=float(row["noise"]), algorithm=row["algorithm"], final=one["final"],
+            average=np.array([row["mean_error_mean"]]), gap=one["gap"], nees=np.array([row["nees_mean"]]),
+            curve=np.zeros(1), nees_interval=tuple(row["nees_interval"]), alpha=row["alpha"],
+            bytes=float(row["bytes_per_agent_step"]), messages=float(row["messages_per_agent_step"]))
+    return cells, cfg
+
+
+def redraw(source: Path, out: Path, prov: dict[str, Any]) -> list[Path]:
+    """:func:`plots.pareto_figure` from a committed results file, without running the grid (56 min here):
+    the footer keeps the data's provenance and names the revision that drew it."""
+    import json
+
+    from . import plots
+
+    try:
+        data = json.loads(source.read_text())
+        cells, cfg = cells_from_json(data)
+        data_prov = dict(data["provenance"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise SystemExit(f"error: {source}: not an accuracy.json written by this benchmark ({exc})") from None
+    rev = prov["git_revision"][:10] + ("+dirty" if prov["uncommitted_changes"] else "")
+    data_prov["command"] = f"{data_prov['command']}; figure redrawn by `{prov['command']}` at git {rev}"
+    return [plots.pareto_figure(out / "accuracy_pareto.png", cells, cfg, data_prov)]
+
+
 def run(ns: argparse.Namespace, out: Path, prov: dict[str, Any], log: Callable[[str], None]) -> list[Path]:
     from . import accuracy_report, claims, output, plots
     from .provenance import finish
 
+    if ns.redraw is not None:
+        return redraw(ns.redraw, out, prov)
     cfg = config_from(ns)
     started = time.perf_counter()
     best = sweep(cfg, log)
