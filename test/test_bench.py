@@ -132,6 +132,28 @@ def test_accuracy_tiny(tmp_path: Path) -> None:
     assert len(central) == 8
     md = (tmp_path / "accuracy.md").read_text()
     assert "The paper's claims, checked" in md and "![" in md
+    # the Pareto figure redrawn from the results file: the same relative gaps and bytes, both revisions named
+    from dmsmd_ros.bench.accuracy import cells_from_json
+    from dmsmd_ros.bench.accuracy_report import rel_gap
+
+    redrawn, cfg = cells_from_json(data)
+    assert cfg.graphs == ("line", "complete") and cfg.seeds == 2
+    for c in data["variant_cells"]:
+        if c["gap_mean"] is not None:
+            want = c["gap_mean"] / variants_central(data, c["graph"], c["noise"])
+            assert rel_gap(redrawn, c["graph"], c["noise"], c["algorithm"]) == pytest.approx(want, rel=1e-12)
+    out = tmp_path / "redrawn"
+    out.mkdir()
+    assert main(["accuracy", "--out", str(out), "--quiet", "--redraw", str(tmp_path / "accuracy.json")]) == 0
+    assert [f.name for f in out.iterdir()] == ["accuracy_pareto.png"]
+    with pytest.raises(SystemExit, match=r"not an accuracy\.json"):
+        main(["accuracy", "--out", str(out), "--quiet", "--redraw", str(tmp_path / "accuracy.md")])
+
+
+def variants_central(data: dict, graph: str, noise: float) -> float:
+    """The centralized error at T of one (graph, b) in a written ``accuracy.json``."""
+    return next(c["final_error_mean"] for c in data["cells"]
+                if c["graph"] == graph and c["noise"] == noise and c["algorithm"] == "centralized")
 
 
 def test_fig1_tiny(tmp_path: Path) -> None:

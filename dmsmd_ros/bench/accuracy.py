@@ -290,13 +290,17 @@ def cells_from_json(data: dict[str, Any]) -> tuple[Cells, Config]:
     the Pareto figure uses), and the grid's configuration."""
     cfg = Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["config"].items()})
     cells: Cells = {}
+
+    def num(v: Any) -> float:
+        return float("nan") if v is None else float(v)
+
     for row in [*data["cells"], *data["variant_cells"]]:
         one = {k: np.array([row[f"{k}_mean" if k == "gap" else f"{k}_error_mean"]]) for k in ("final", "gap")}
         cells[(row["graph"], float(row["noise"]), row["algorithm"])] = Cell(
             graph=row["graph"], noise=float(row["noise"]), algorithm=row["algorithm"], final=one["final"],
-            average=np.array([row["mean_error_mean"]]), gap=one["gap"], nees=np.array([row["nees_mean"]]),
+            average=np.array([row["mean_error_mean"]]), gap=one["gap"], nees=np.array([num(row["nees_mean"])]),
             curve=np.zeros(1), nees_interval=tuple(row["nees_interval"]), alpha=row["alpha"],
-            bytes=float(row["bytes_per_agent_step"]), messages=float(row["messages_per_agent_step"]))
+            bytes=num(row["bytes_per_agent_step"]), messages=num(row["messages_per_agent_step"]))
     return cells, cfg
 
 
