@@ -32,7 +32,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.stats import chi2
 
+from .fold_test import LEVEL
 from .network_cost import (
     DECISIVE,
     JOINT_MESSAGES,
@@ -42,10 +44,10 @@ from .network_cost import (
     edge_groups,
     edge_ranges,
     joint_refine,
-    mean_measurements,
     reflect,
 )
 from .scenario import Scenario
+from .start_exchange import StartMeans, as_means
 
 #: grid points per axis of the search over one agent's position
 GRID = 41
@@ -233,8 +235,8 @@ class _Front:
                 tuple(sorted(set(other.tolist()))))
 
 
-def chain(scenario: Scenario, z: np.ndarray, steps: int, max_steps: int, dist: np.ndarray, hops: np.ndarray,
-          sigma: float, reach: float, guess: np.ndarray, width: float, max_rounds: int | None = None,
+def chain(scenario: Scenario, z: np.ndarray | StartMeans, steps: int, max_steps: int, dist: np.ndarray,
+          hops: np.ndarray, sigma: float, reach: float, guess: np.ndarray, width: float, max_rounds: int | None = None,
           settle: int = SETTLE) -> Chain:
     """Place every agent by the rounds of the module docstring, on the measurements of the first ``steps``
     steps of ``z``; a round in which no agent is decisive doubles them first (up to ``max_steps``: a real
@@ -244,8 +246,9 @@ def chain(scenario: Scenario, z: np.ndarray, steps: int, max_steps: int, dist: n
     measured range (the search box about the placed neighbours); ``guess`` ``(n, d)``: every agent's
     multilateration from its path lengths, and ``width`` its weight's scale (the stuck rule's tie-break)."""
 
+    z = as_means(scenario, z)
     max_steps = max(steps, min(max_steps, len(z)))
-    z_bar = mean_measurements(scenario, z[:steps])
+    z_bar = z.mean(steps)
     n, d = scenario.n, scenario.d
     anchors = list(scenario.anchors)
     pa = scenario.anchor_positions
@@ -275,7 +278,7 @@ def chain(scenario: Scenario, z: np.ndarray, steps: int, max_steps: int, dist: n
         decisive = [i for i in todo if best[i][0] >= DECISIVE]
         if not decisive and steps < max_steps:  # the whole front is undecided: more of the data first
             steps = min(2 * steps, max_steps)
-            z_bar = mean_measurements(scenario, z[:steps])
+            z_bar = z.mean(steps)
             slack = 2.0 * np.sqrt(var / steps)
             messages += 1  # the averaged measurements again
             continue
@@ -372,8 +375,9 @@ class Blocks:
     messages: int  # rounds of messages to neighbours (the trials of one round run side by side)
 
 
-def block_search(scenario: Scenario, z: np.ndarray, steps: int, max_steps: int, x: np.ndarray, chain_: Chain,
-                 radius: np.ndarray | None = None, recheck: float = RECHECK, min_shift: float = 0.0) -> Blocks:
+def block_search(scenario: Scenario, z: np.ndarray | StartMeans, steps: int, max_steps: int, x: np.ndarray,
+                 chain_: Chain, radius: np.ndarray | None = None, recheck: float = RECHECK,
+                 min_shift: float = 0.0) -> Blocks:
     """Reflections of whole blocks that the chain may have placed on the wrong side.
 
     An agent placed with a margin below ``recheck`` (or by the stuck rule) chose between two minima
@@ -395,8 +399,9 @@ def block_search(scenario: Scenario, z: np.ndarray, steps: int, max_steps: int, 
 
     n = scenario.n
     e = scenario.directed_edges
+    z = as_means(scenario, z)
     max_steps = max(steps, min(max_steps, len(z)))
-    z_bar = mean_measurements(scenario, z[:steps])
+    z_bar = z.mean(steps)
     cands = [f for f in range(n) if chain_.placed_round[f] > 0 and len(chain_.parents[f]) >= 2
              and (chain_.forced[f] or chain_.margin[f] < recheck)]
     # every trial: (the agent it is about, -1 for the whole network; the block; the agents whose line mirrors it)
@@ -467,7 +472,7 @@ def block_search(scenario: Scenario, z: np.ndarray, steps: int, max_steps: int, 
             continue
         if shifts and steps < max_steps:  # undecided: more of the data
             steps = min(2 * steps, max_steps)
-            z_bar = mean_measurements(scenario, z[:steps])
+            z_bar = z.mean(steps)
             x = joint_refine(scenario, z_bar, x, radius=radius)
             messages += JOINT_MESSAGES + 1
             continue
@@ -477,4 +482,89 @@ def block_search(scenario: Scenario, z: np.ndarray, steps: int, max_steps: int, 
     return Blocks(x, steps, tuple(taken), rival, trials, messages)
 
 
-__all__ = ["DECISIVE", "Blocks", "Chain", "block_search", "chain", "downstream", "own_minima", "own_terms"]
+
+
+#: rounds of :func:`own_moves` at most
+MOVE_ROUNDS = 6
+
+
+def _dof(scenario: Scenario, ks: np.ndarray) -> int:
+    """The measurement components of the directed edges ``ks``."""
+    dims = np.zeros(len(scenario.directed_edges), dtype=np.int64)
+    for model, group in scenario.model_groups:
+        dims[group] = model.z_dim(scenario.d)
+    return int(dims[ks].sum())
+
+
+@dataclass(frozen=True)
+class Moves:
+    positions: np.ndarray
+    moved: tuple[tuple[int, float], ...]  # (agent, chi^2 decrease) of each move taken
+    messages: int
+
+
+def own_moves(scenario: Scenario, z: np.ndarray | StartMeans, steps: int, x: np.ndarray,
+              radius: np.ndarray | None = None) -> Moves:
+    """Agents left in a local minimum of their own cost: every free agent whose own measurements do not fit
+    it (``steps x c_i`` above the chi^2 quantile of the fold test's level, :mod:`.fold_test`) finds every
+    minimum of its own cost ``c_i`` (the chain's, :func:`own_minima`, over all its edges, its neighbours held at their
+    positions, over the box of its neighbours widened by the longest measured range) and moves to the
+    lowest when that lowers ``steps x c_i`` by more than ``DECISIVE``.  Every term with ``x_i`` is in
+    ``c_i``, so the network's cost falls by as much; the agents moving in one round are no neighbours of
+    each other (the largest decrease first), then the joint steps; at most ``MOVE_ROUNDS`` rounds.  A
+    block that the refinement could not bring back as a whole is thereby freed one agent at a time: an
+    agent whose bearings and range all point elsewhere once its neighbours have settled."""
+    z = as_means(scenario, z)
+    z_bar = z.mean(steps)
+    n, e = scenario.n, scenario.directed_edges
+    free = np.ones(n, dtype=bool)
+    free[list(scenario.anchors)] = False
+    if scenario.d != 2 or not free.any():
+        return Moves(x, (), 0)
+    incident = _incident(scenario)
+    group_of = edge_groups(scenario)
+    ranges = edge_ranges(scenario, z_bar)
+    reach = float(np.nanmax(ranges)) if np.isfinite(ranges).any() else float(np.ptp(x, axis=0).max())
+    sigma = float(np.sqrt(np.median(np.asarray(scenario.noise_cov)[:, 0, 0])))
+    separation = max(0.25 * sigma, 1e-3 * reach)
+    moved: list[tuple[int, float]] = []
+    messages = 0
+    todo = set(np.flatnonzero(free).tolist())
+    for _ in range(MOVE_ROUNDS):
+        messages += 1
+        best: list[tuple[float, int, np.ndarray]] = []
+        for i in sorted(todo):
+            ks = incident[i]
+            other = np.where(e[ks, 0] == i, e[ks, 1], e[ks, 0])
+            xo = x[other]
+
+            def terms(pts: np.ndarray, ks: np.ndarray = ks, xo: np.ndarray = xo, i: int = i):
+                return own_terms(scenario, z_bar, i, ks, xo, pts, group_of)
+
+            lo, hi = xo.min(axis=0) - reach, xo.max(axis=0) + reach
+            seeds = np.concatenate([x[i][None], circle_crossings(xo, ranges[ks])])
+            now = float(terms(x[i][None])[0][0])
+            if steps * now <= chi2.isf(LEVEL, _dof(scenario, ks)):  # its own data fit it: nothing to search
+                continue
+            mins, costs, _ = own_minima(terms, lo, hi, separation, seeds)
+            gain = steps * (now - costs[0])
+            if gain > DECISIVE and np.linalg.norm(mins[0] - x[i]) > separation:
+                best.append((gain, i, mins[0]))
+        if not best:
+            break
+        x = x.copy()
+        taken: set[int] = set()
+        for gain, i, pos in sorted(best, key=lambda b: -b[0]):
+            if i in taken or taken & set(scenario.neighbors[i]):
+                continue
+            taken.add(i)
+            x[i] = pos
+            moved.append((i, gain))
+        x = joint_refine(scenario, z_bar, x, radius=radius)
+        messages += JOINT_MESSAGES
+        todo = {k for j in taken for k in (j, *scenario.neighbors[j]) if free[k]}
+    return Moves(x, tuple(moved), messages)
+
+
+__all__ = ["DECISIVE", "Blocks", "Chain", "Moves", "block_search", "chain", "downstream", "own_minima", "own_moves",
+           "own_terms"]

@@ -30,7 +30,7 @@ from rclpy.parameter import Parameter
 
 from ...datasets.mrclam_playback import MrclamSource
 from ...datasets.mrclam_problem import LOSS_KINDS, LandmarkSetup, landmark_problem
-from ..conventions import stop
+from ..conventions import dds_profile, stop
 from ..interfaces import topics
 from ..network.driver_loop import DRIVER_WATCHDOG_RATE, DriverLoop, Stalled, driver_timeout
 from ..network.ticker import Ticker
@@ -74,6 +74,7 @@ def run_landmarks(setup: LandmarkSetup, *, play: str = "sync", rate: float = 1.0
     problem = setup.problem
     n, L = problem.n, problem.n_landmarks
     total = problem.steps if not steps else min(steps, problem.steps)
+    dds_profile.use_default()
     context = rclpy.Context()
     rclpy.init(context=context, args=args, **stop.rclpy_init_options())
     rows = total + 1

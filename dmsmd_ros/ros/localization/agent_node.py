@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import sys
 import time
-from collections import Counter, defaultdict
+from collections import Counter, defaultdict, deque
 from collections.abc import Callable
 from functools import partial
 from typing import Any
@@ -50,15 +50,18 @@ import numpy as np
 import rclpy
 from rclpy.node import Node
 
+from ...core import fold_test
 from ...core.algorithms import ALGORITHMS, AgentContext, Message
 from ...core.algorithms.base import at_reading as at_reading_point
-from ...core.gaussian import InfoGaussian, NotPositiveDefiniteError, is_healthy, marginal_moments
+from ...core.gaussian import InfoGaussian, NotPositiveDefiniteError, covariance, is_healthy, marginal_moments, mean
+from ...core.initialization import needs_start
 from ...core.measurements import Measurement
 from ...core.pooled_neighbours import PooledNeighbours
 from ...core.referenced_readings import referenced
 from ...core.scenario import Scenario, ScenarioError
 from ..conventions.params import ConfigurationError, ReplacedParameterError, declare_all
 from ..interfaces import qos, topics, wire
+from ..interfaces.start_wire import decode_start, encode_start
 from ..network.driver_loop import LIGHTWEIGHT_OVERRIDE
 from ..network.graph import subscriber_matched
 from ..network.modes import watchdog_period
@@ -77,6 +80,7 @@ from .configuration import (
 from .expectations import marginal_expectations
 from .faults import ReceiveFaults
 from .sensor_inputs import SensorInputs
+from .start_phase import StartPhase
 
 
 class AgentNode(Node):
@@ -113,7 +117,7 @@ class AgentNode(Node):
         self.scenario = scenario if scenario is not None else load_scenario_parameter(p["scenario"])
         check_parameters(p, self.scenario)
         try:
-            check_prior_resolvable(self.scenario)
+            check_prior_resolvable(self.scenario, p["mode"], p["input"])
         except ScenarioError as exc:
             raise ConfigurationError(f"scenario: {exc}") from None
         self.scenario = with_pooling_parameters(p, self.scenario)
@@ -129,11 +133,17 @@ class AgentNode(Node):
             except ScenarioError as exc:
                 raise ConfigurationError(f"parameter step_size: {exc}") from None
         self.agent_id = i = int(p["agent_id"])
+        #: the start computed from the first measurements, before step 0 (start_phase.py); None: the prior as given
+        self.start_phase: StartPhase | None = None
+        if needs_start(self.scenario):
+            self.start_phase = StartPhase(self.scenario, i, int(p["steps"]), int(p["max_future"]))
+            self.scenario = self.start_phase.placeholder  # until the start: nothing steps before it is resolved
         options: dict[str, Any] = {}
         if p["algorithm"] == "gabp" and p["damping"]:
             options["damping"] = float(p["damping"])
         if p["algorithm"] == "cbp":
             options["cbp_alpha"] = float(p["cbp_alpha"])
+        self._ctx_options = options
         self.ctx = AgentContext.from_scenario(self.scenario, i, **options)
         self.alg = ALGORITHMS[p["algorithm"]]
         self.algorithm = p["algorithm"]
@@ -190,6 +200,12 @@ class AgentNode(Node):
         if self.sensors is None:
             self.create_subscription(wire.Float64MultiArray, topics.measurements(rel, i), self._on_measurements,
                                      meas_qos, raw=True)
+        if self.start_phase is not None:  # the start's exchange with the neighbours (msg_schemas/start.md)
+            self._pub_start = {j: tapped(self.create_publisher(wire.Float64MultiArray, topics.start(rel, i, j),
+                                                               qos.data_profile(10)), tap) for j in self.ctx.neighbors}
+            for j in self.ctx.neighbors:
+                self.create_subscription(wire.Float64MultiArray, topics.start(rel, j, i),
+                                         partial(self._on_start_raw, j), qos.data_profile(10), raw=True)
 
         # state
         self.state, outbox = self.alg.init(self.ctx)
@@ -211,6 +227,9 @@ class AgentNode(Node):
         self.silent = self.waits.silent
         self._ahead: dict[int, Message] = {}  # sender -> latest valid message two or more steps ahead
         self._last_status = 0.0
+        #: the fold test (core/fold_test.py): my own measurement rows of the last steps, in my observed edges' order
+        self._own_targets = self.scenario.directed_edges[self.scenario.directed_edges[:, 0] == i, 1]
+        self._own_rows: deque[np.ndarray] = deque(maxlen=fold_test.WINDOW)
         self.faults = ReceiveFaults(float(p["drop_probability"]), float(p["max_delay"]), int(p["fault_seed"]))
 
         # the first messages wait until every neighbour's subscription has matched (or start_timeout)
@@ -241,6 +260,11 @@ class AgentNode(Node):
     # ---- receiving -----------------------------------------------------------
     def _on_marginal_raw(self, sender: int, msg: bytes) -> None:
         try:
+            if self.start_phase is not None and not self.start_phase.resolved:
+                # a neighbour that started first: read once I have resolved mine
+                if not self.start_phase.keep_early(sender, msg, self.rounds):
+                    self.reject("early", sender, "more marginals than a start's wait can hold")
+                return
             if len(msg) > self._max_bytes[sender]:  # before anything else: a huge message costs nothing more
                 self.reject("oversized", sender, f"{len(msg):,} bytes; the largest valid message on this topic "
                             f"has {self._max_bytes[sender]:,}")
@@ -343,6 +367,75 @@ class AgentNode(Node):
         self._meas[batch.step] = list(batch.rows)
         self._advance()
 
+    # ---- the start, before step 0 (start_phase.py) ----------------------------
+    def _on_start_raw(self, sender: int, msg: bytes) -> None:
+        try:
+            sp = self.start_phase
+            assert sp is not None
+            if len(msg) > sp.max_bytes:
+                self.reject("oversized", sender, f"{len(msg):,} bytes; the largest valid start message has "
+                            f"{sp.max_bytes:,}")
+                return
+            try:
+                tables, held = decode_start(msg, sp.flood, sender)
+            except wire.WireError as exc:
+                self.reject(exc.reason, sender, exc.detail)
+                return
+            self.counters["start_messages_received"] += 1
+            new = sp.flood.merge(tables)
+            if new:  # forwarded at once: the flood's rounds are its depth
+                self._send_start({j: sp.flood.tables for j in self.ctx.neighbors if j != sender}, only=new)
+            if held < self.scenario.n and sp.may_reply(sender, time.monotonic()):
+                self._send_start({sender: sp.flood.tables})
+            self._run_start_phase()
+        except Exception as exc:  # nothing may escape a callback
+            self.reject("internal", sender, f"{type(exc).__name__}: {exc}")
+
+    def _send_start(self, to: dict[int, dict[int, np.ndarray]], only: list[int] | None = None) -> None:
+        sp = self.start_phase
+        assert sp is not None
+        for j, tables in to.items():
+            chosen = tables if only is None else {k: tables[k] for k in only}
+            raw = encode_start(self.agent_id, sp.flood.available, chosen, len(sp.flood.tables))
+            self._pub_start[j].publish(raw)
+            self.counters["start_messages_sent"] += 1
+            self.counters["start_bytes_sent"] += len(raw)  # apart from bytes_sent: that is the steps' messages
+
+    def _run_start_phase(self) -> None:
+        """Take my own table once the world's first K steps are here, flood, and resolve the start once
+        every table is held: then the context, the belief and the step-0 messages are those of the start."""
+        sp = self.start_phase
+        if sp is None or sp.resolved:
+            return
+        now = time.monotonic()
+        if not sp.holds_own:
+            rows = sp.own_rows(self._meas)
+            if rows is None:
+                return
+            sp.hold(rows)
+            self._send_start({j: sp.flood.tables for j in self.ctx.neighbors})
+            sp.sent_at = now
+        elif not sp.flood.complete and now - sp.sent_at >= float(self.params["resend_start_after"]):
+            self._send_start({j: sp.flood.tables for j in self.ctx.neighbors})  # a lost message: again
+            sp.sent_at = now
+        if not sp.flood.complete:
+            return
+        resolved, init = sp.resolve()
+        sp.done(init, now)
+        self.scenario = resolved
+        self.ctx = AgentContext.from_scenario(resolved, self.agent_id, **self._ctx_options)
+        self._expect = marginal_expectations(resolved, self.ctx, self.algorithm, self.rounds, sensors=False)
+        self._max_bytes = {j: e.max_bytes for j, e in self._expect.items()}
+        self.state, self._initial_outbox = self.alg.init(self.ctx)
+        self.reading = None if self.pooled else self.state
+        self.sent_state = self.state
+        early, sp.early = sp.early, []
+        for sender, msg in early:  # the neighbours' step-0 messages that came while I was computing
+            self._on_marginal_raw(sender, msg)
+        mu = resolved.prior.points[self.agent_id]
+        self.get_logger().info(f"start: at ({', '.join(f'{v:.3f}' for v in mu)}) from the first "
+                               f"{sp.flood.available} steps of every agent, {sp.seconds:.1f} s")
+
     # ---- synchronous rounds --------------------------------------------------
     def _key(self) -> tuple[int, int]:
         """``(step, round)`` of the messages the agent uses next (after the last round: ``(step, rounds)``)."""
@@ -407,6 +500,11 @@ class AgentNode(Node):
         matched = self._neighbours_listening()
         if not matched and time.monotonic() - self._created < float(self.params["start_timeout"]):
             return False
+        if self.start_phase is not None and not self.start_phase.resolved:
+            self._run_start_phase()
+            if not self.start_phase.resolved:
+                self._publish_status()  # the world serves the start's steps from it
+                return False
         if not matched:
             self.get_logger().warning("not every neighbour is listening yet; starting anyway")
         self.started = True
@@ -539,6 +637,7 @@ class AgentNode(Node):
         neighbours, :mod:`dmsmd_ros.core.referenced_readings`; the others counted as withheld); the world's
         measurements as they are."""
         if self._pooled_neighbours is None:
+            self._keep_own_rows(meas)
             return meas
         admitted, withheld = self._pooled_neighbours.admit(meas)
         if withheld:
@@ -551,6 +650,29 @@ class AgentNode(Node):
                            "agent's belief (applied once the neighbour's own readings have placed it)")
         self.counters["readings_applied"] += len(admitted)
         return admitted
+
+    def _keep_own_rows(self, meas: list[Measurement]) -> None:
+        """The step's rows for the fold test, when they are one per observed edge (the world's)."""
+        if len(meas) != len(self._own_targets):
+            return
+        slot = {int(j): r for r, j in enumerate(self._own_targets)}
+        rows = np.zeros((len(self._own_targets), self.scenario.z_width))
+        for m in meas:
+            if m.target not in slot:
+                return
+            rows[slot[m.target], : len(m.z)] = m.z
+        self._own_rows.append(rows)
+
+    def fold(self) -> fold_test.FoldTest | None:
+        """Does my belief fit my own measurements of the last steps (core/fold_test.py)?  None before the first,
+        and for a belief that does not hold my neighbours (the BP family)."""
+        if not self._own_rows:
+            return None
+        g = self.estimate()
+        if not set(self._own_targets.tolist()) <= set(g.var_ids):  # a BP belief: my own position alone
+            return None
+        return fold_test.agent_test(self.scenario, self.agent_id, np.stack(self._own_rows), g.var_ids, mean(g).ravel(),
+                                    covariance(g))
 
     def _withheld(self, count: int, reason: str, why: str) -> None:
         """Count withheld readings; log once per reason."""
@@ -652,6 +774,13 @@ class AgentNode(Node):
         }
         for k, c in sorted(self.counters.items()):
             v[k] = c
+        if self.start_phase is not None:
+            v.update(self.start_phase.status_values(self._meas))
+        test = self.fold()
+        if test is not None:
+            v.update({"fold_statistic": round(float(test.statistic[0]), 3), "fold_dof": int(test.dof[0]),
+                      "fold_p": float(f"{test.p_value[0]:.3g}"), "fold_window": test.window,
+                      "fold_flagged": bool(test.flagged)})
         if self.sensors is not None:
             v.update(self.sensors.status_values())
         if self.faults.active:
@@ -687,9 +816,12 @@ class AgentNode(Node):
         if not force and now - self._last_status < wire.heartbeat_period(now - self.waits.step_started):
             return
         self._last_status = now
-        level = 1 if (self.silent or self.rejected) else 0
-        msg = wire.encode_status(f"dmsmd/agent_{self.agent_id}", self.get_clock().now().to_msg(),
-                                 self.status_values(), level, f"step {self.state.step}")
+        values = self.status_values()
+        folded = values.get("fold_flagged") is True
+        level = 1 if (self.silent or self.rejected or folded) else 0
+        text = f"step {self.state.step}" + (": my estimate does not fit my own measurements (fold test, p "
+                                            f"{values['fold_p']:g})" if folded else "")
+        msg = wire.encode_status(f"dmsmd/agent_{self.agent_id}", self.get_clock().now().to_msg(), values, level, text)
         self._pub_status.publish(msg)
 
 
