@@ -161,6 +161,18 @@ def parse(argv: list[str]) -> RosArgs:
     return out
 
 
+def command_line_int(argv: list[str], name: str) -> int | None:
+    """The integer ``NAME:=N`` of a ``-p``/``--param`` in ``argv`` (a node's id, to name the node before
+    its parameters are read); None when it is not given or not an integer (the node then reports it)."""
+    for k, a in enumerate(argv):
+        if a in ("-p", "--param") and k + 1 < len(argv) and argv[k + 1].startswith(f"{name}:="):
+            try:
+                return int(argv[k + 1].split(":=", 1)[1])
+            except ValueError:
+                return None
+    return None
+
+
 class AmbiguousAgent(ValueError):
     """The ROS arguments set up more than one agent, or contradict themselves."""
 

@@ -440,17 +440,6 @@ def _validate(p: dict[str, Any]) -> None:
             raise ConfigurationError(f"parameter {name} {p[name]!r} is unknown; choose {' or '.join(choices)}")
 
 
-def robot_id_from_args(argv: list[str]) -> int | None:
-    """``robot_id:=N`` from ``--ros-args -p`` (to name the node ``landmark_agent_N``)."""
-    for k, a in enumerate(argv):
-        if a in ("-p", "--param") and k + 1 < len(argv) and argv[k + 1].startswith("robot_id:="):
-            try:
-                return int(argv[k + 1].split(":=", 1)[1])
-            except ValueError:
-                return None
-    return None
-
-
 USAGE = ["ros2 run dmsmd_ros landmark_agent --ros-args -p robot_id:=N -p dataset:=DIR [-p NAME:=VALUE ...]"]
 ABOUT = """One robot of an MR.CLAM team: it estimates the landmarks it holds by marginal DMSMD, from the player's
 sightings (robot_<i>/landmark_sightings) and its neighbours' marginals (landmark_agent_<j>/to_<i>), and publishes
@@ -469,14 +458,14 @@ def help_text() -> str:
 
 
 def main(args: list[str] | None = None) -> int:
-    from ..conventions.rosargs import wants_help
+    from ..conventions.rosargs import command_line_int, wants_help
     from ..conventions.runner import run_node
 
     argv = sys.argv if args is None else args
     if wants_help(argv):
         print(help_text(), end="")
         return 0
-    rid = robot_id_from_args(argv)
+    rid = command_line_int(argv, "robot_id")
     name = f"landmark_agent_{rid}" if rid is not None and rid >= 0 else "landmark_agent"
     return run_node(lambda: LandmarkAgentNode(node_name=name), args, exit_attr="finished")
 

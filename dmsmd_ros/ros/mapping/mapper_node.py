@@ -662,17 +662,6 @@ def _validate(p: dict[str, Any], sc: MappingScenario) -> None:
         raise ConfigurationError(f"parameter mode {p['mode']!r} is unknown; choose sync or async")
 
 
-def robot_id_from_args(argv: list[str]) -> int | None:
-    """``robot_id:=N`` from ``--ros-args -p`` (to name the node ``mapper_N``)."""
-    for k, a in enumerate(argv):
-        if a in ("-p", "--param") and k + 1 < len(argv) and argv[k + 1].startswith("robot_id:="):
-            try:
-                return int(argv[k + 1].split(":=", 1)[1])
-            except ValueError:
-                return None
-    return None
-
-
 USAGE = [
     "ros2 run dmsmd_ros mapper --ros-args -p robot_id:=N -p scenario:=FILE [-p NAME:=VALUE ...]",
     "ros2 run dmsmd_ros mapper --ros-args --params-file FILE [-r __ns:=/NAMESPACE]",
@@ -698,14 +687,14 @@ def help_text() -> str:
 
 
 def main(args: list[str] | None = None) -> int:
-    from ..conventions.rosargs import wants_help
+    from ..conventions.rosargs import command_line_int, wants_help
     from ..conventions.runner import run_node
 
     argv = sys.argv if args is None else args
     if wants_help(argv):
         print(help_text(), end="")
         return 0
-    rid = robot_id_from_args(argv)
+    rid = command_line_int(argv, "robot_id")
     name = f"mapper_{rid}" if rid is not None and rid >= 0 else "dmsmd_mapper"
     return run_node(lambda: MapperNode(node_name=name), args, exit_attr="finished")
 
