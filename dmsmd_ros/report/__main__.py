@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from .recording import ReportError, read_recording
 
@@ -84,47 +86,35 @@ def _mapping_report(ns: argparse.Namespace) -> int:
     """The report of a mapping recording (:mod:`.mapping`)."""
     from . import mapping
 
-    try:
-        rec = mapping.read_mapping(ns.recording)
-    except ReportError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    out = ns.out if ns.out is not None else default_out(ns.recording)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        written = mapping.write(rec, out)
-    except OSError as exc:
-        print(f"error: cannot write the report to {out}: {exc.strerror}", file=sys.stderr)
-        return 2
-    if not rec.complete:
-        print(f"warning: {rec.path} is incomplete: {rec.problem or 'it has no footer'}", file=sys.stderr)
-    if not ns.quiet:
-        print(f"mapping report of {rec.path} ({rec.messages} messages) in {out}/:")
-        for f in written:
-            print(f"  {f.name}")
-    return 0 if rec.complete else 1
+    return _kind_report(ns, "mapping", mapping.read_mapping, mapping.write)
 
 
 def _landmark_report(ns: argparse.Namespace) -> int:
     """The report of a landmark robots' recording (:mod:`.landmarks`)."""
     from . import landmarks
 
+    return _kind_report(ns, "landmark", landmarks.read_landmarks, landmarks.write)
+
+
+def _kind_report(ns: argparse.Namespace, kind: str, read: Callable[[Path], Any],
+                 write: Callable[[Any, Path], list[Path]]) -> int:
+    """Read a recording of one kind, write its report; exit 0 (complete), 1 (incomplete) or 2 (error)."""
     try:
-        rec = landmarks.read_landmarks(ns.recording)
+        rec = read(ns.recording)
     except ReportError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     out = ns.out if ns.out is not None else default_out(ns.recording)
     try:
         out.mkdir(parents=True, exist_ok=True)
-        written = landmarks.write(rec, out)
+        written = write(rec, out)
     except OSError as exc:
         print(f"error: cannot write the report to {out}: {exc.strerror}", file=sys.stderr)
         return 2
     if not rec.complete:
         print(f"warning: {rec.path} is incomplete: {rec.problem or 'it has no footer'}", file=sys.stderr)
     if not ns.quiet:
-        print(f"landmark report of {rec.path} ({rec.messages} messages) in {out}/:")
+        print(f"{kind} report of {rec.path} ({rec.messages} messages) in {out}/:")
         for f in written:
             print(f"  {f.name}")
     return 0 if rec.complete else 1
