@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
+
 from dmsmd_ros.bench import held_out
 from dmsmd_ros.bench.__main__ import main
 
@@ -46,3 +48,15 @@ def test_the_subcommand_writes_its_tables(tmp_path):
     assert all(r["ratio_to_map"] > 0 for r in row["runs"].values())
     assert "corridor16-8m" in (tmp_path / "held_out.md").read_text()
     assert len((tmp_path / "held_out.csv").read_text().splitlines()) >= 3
+
+
+def test_the_cramer_rao_bound_of_a_layout_the_ranges_do_not_determine_is_infinite():
+    """A chain of ranges from three anchors leaves its last two agents free to swing: the bound is
+    infinite for them (the benchmark reports it and goes on), finite where every agent is pinned."""
+    from dmsmd_ros.bench.held_out import crlb
+    from dmsmd_ros.core.scenario import make_scenario
+
+    ranges = {"model": "range", "sigma": 0.1}
+    assert np.isinf(crlb(make_scenario("line", 5, measurement=ranges, anchors=(0, 1, 2)), 10)).all()
+    pinned = crlb(make_scenario("complete", 5, measurement=ranges, anchors=(0, 1, 2)), 10)
+    assert np.isfinite(pinned).all() and (pinned > 0).all()

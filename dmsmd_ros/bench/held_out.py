@@ -86,8 +86,11 @@ def crlb(sc: Scenario, steps: int) -> np.ndarray:
     free = np.ones(n, dtype=bool)
     free[list(sc.anchors)] = False
     cols = (np.flatnonzero(free)[:, None] * d + np.arange(d)).ravel()
-    cov = np.linalg.inv(info[np.ix_(cols, cols)])
     k = np.arange(int(free.sum()))
+    try:
+        cov = np.linalg.inv(info[np.ix_(cols, cols)])
+    except np.linalg.LinAlgError:  # a layout the measurements do not determine (an agent free to move)
+        return np.full(len(k), np.inf)
     blocks = cov.reshape(len(k), d, len(k), d)[k, :, k, :]
     return np.sqrt(np.linalg.eigvalsh(blocks)[:, -1])
 
