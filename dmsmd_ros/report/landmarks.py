@@ -21,7 +21,7 @@ import numpy as np
 from ..ros.interfaces import cdr_read, landmark_wire
 from ..ros.interfaces.cdr_read import CdrReadError
 from ..ros.interfaces.wire import WireError
-from .recording import MCAP_MAGIC, ReportError, _describe_stop
+from .recording import ReportError, _describe_stop, bag_file, says_kind
 
 _TOPIC = re.compile(r"^(/.+)/(?:robot_(\d+)/(pose|status)|landmark_agent_(\d+)/(landmarks)|world/(landmark_truth))$")
 _LANDMARK_TOPIC = re.compile(r"^/.+/landmark_agent_\d+/")
@@ -47,41 +47,17 @@ class LandmarkRecording:
     status: dict[int, dict[str, str]] = field(default_factory=dict)
 
 
-def _file(path: Path) -> Path:
-    if path.is_dir():
-        found = sorted(path.glob("*.mcap"))
-        return found[0] if found else path
-    return path
-
-
 def is_landmarks(path: Path) -> bool:
     """Whether the recording's ``dmsmd`` metadata say ``landmarks``, or (where they say nothing) its topics
     are a landmark robot's; False on any doubt."""
-    from mcap.records import Channel, Metadata
-    from mcap.stream_reader import StreamReader
-
-    try:
-        with open(_file(path), "rb") as stream:
-            if stream.read(8) != MCAP_MAGIC:
-                return False
-            stream.seek(0)
-            for r in StreamReader(stream, validate_crcs=False).records:
-                if isinstance(r, Metadata) and r.name == "dmsmd" and r.metadata.get("kind"):
-                    return r.metadata["kind"] == "landmarks"
-                if isinstance(r, Channel) and _LANDMARK_TOPIC.match(r.topic):
-                    return True
-                if isinstance(r, Channel) and _OTHER_TOPIC.match(r.topic):
-                    return False
-    except Exception:
-        return False
-    return False
+    return says_kind(path, "landmarks", _LANDMARK_TOPIC, _OTHER_TOPIC)
 
 
 def read_landmarks(path: Path) -> LandmarkRecording:
     from mcap.records import Channel, Footer, Message
     from mcap.stream_reader import StreamReader
 
-    f = _file(path)
+    f = bag_file(path)
     rec = LandmarkRecording(f)
     channels: dict[int, tuple[str, int]] = {}
     try:

@@ -32,7 +32,7 @@ from ..ros.interfaces import cdr_read, map_wire, topics
 from ..ros.interfaces.cdr_read import CdrReadError, Reader
 from ..ros.interfaces.wire import WireError
 from .losses import sequence_gaps
-from .recording import _AGENT_TOPIC, MCAP_MAGIC, ReportError, _describe_stop
+from .recording import _AGENT_TOPIC, ReportError, _describe_stop, bag_file, says_kind
 
 _ROBOT_TOPIC = re.compile(r"^(/.+)/robot_\d+/(?:map|scan|pose|status|verification|to_\d+)$")
 
@@ -92,39 +92,14 @@ class MapRecording:
 def is_mapping(path: Path) -> bool:
     """Whether the recording's ``dmsmd`` metadata say mapping (``kind``), or, where they do not say
     (a recorder started without a scenario), its first dmsmd topics are the robots'; False on any doubt."""
-    from mcap.records import Channel, Metadata
-    from mcap.stream_reader import StreamReader
-
-    f = _file(path)
-    try:
-        with open(f, "rb") as stream:
-            if stream.read(8) != MCAP_MAGIC:
-                return False
-            stream.seek(0)
-            for r in StreamReader(stream, validate_crcs=False).records:
-                if isinstance(r, Metadata) and r.name == "dmsmd" and r.metadata.get("kind"):
-                    return r.metadata["kind"] == "mapping"
-                if isinstance(r, Channel) and _ROBOT_TOPIC.match(r.topic):
-                    return True
-                if isinstance(r, Channel) and _AGENT_TOPIC.match(r.topic):
-                    return False
-    except Exception:
-        return False
-    return False
-
-
-def _file(path: Path) -> Path:
-    if path.is_dir():
-        found = sorted(path.glob("*.mcap"))
-        return found[0] if found else path
-    return path
+    return says_kind(path, "mapping", _ROBOT_TOPIC, _AGENT_TOPIC)
 
 
 def read_mapping(path: Path) -> MapRecording:
     from mcap.records import Attachment, Channel, Footer, Message, Metadata
     from mcap.stream_reader import StreamReader
 
-    f = _file(path)
+    f = bag_file(path)
     rec = MapRecording(f)
     channels: dict[int, tuple[str, topics.TopicRole | None]] = {}
     attachments: dict[str, bytes] = {}

@@ -107,6 +107,39 @@ class Recording:
 # ---------------------------------------------------------------------------
 
 
+def bag_file(path: Path) -> Path:
+    """The .mcap file of ``path``: the first one of a bag directory, else ``path`` itself (whose reading
+    then says what is wrong with it)."""
+    if path.is_dir():
+        found = sorted(path.glob("*.mcap"))
+        return found[0] if found else path
+    return path
+
+
+def says_kind(path: Path, kind: str, ours: re.Pattern[str], others: re.Pattern[str]) -> bool:
+    """Whether the recording's ``dmsmd`` metadata say ``kind``, or, where they do not say (a recorder
+    started without a scenario), its first dmsmd channel matches ``ours`` before one matches ``others``;
+    False on any doubt."""
+    from mcap.records import Channel, Metadata
+    from mcap.stream_reader import StreamReader
+
+    try:
+        with open(bag_file(path), "rb") as stream:
+            if stream.read(8) != MCAP_MAGIC:
+                return False
+            stream.seek(0)
+            for r in StreamReader(stream, validate_crcs=False).records:
+                if isinstance(r, Metadata) and r.name == "dmsmd" and r.metadata.get("kind"):
+                    return r.metadata["kind"] == kind
+                if isinstance(r, Channel) and ours.match(r.topic):
+                    return True
+                if isinstance(r, Channel) and others.match(r.topic):
+                    return False
+    except Exception:
+        return False
+    return False
+
+
 def _mcap_file(path: Path) -> Path:
     if path.is_dir():
         files = sorted(path.glob("*.mcap"))
