@@ -23,33 +23,14 @@ from ros_listen import Listener
 from rosutil import executable, sourced_env, unique_namespace
 from test_ros_multiprocess import launch, stop
 
+from dmsmd_ros.bench.robustness import INJECTOR
 from dmsmd_ros.core.scenario import make_scenario, save_scenario
 from dmsmd_ros.ros.conventions import dds_profile
 from dmsmd_ros.ros.localization.driver import run_simulation
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-TARGET = 3
-
-#: the attacker: a publisher of its own on agent 2's topic to agent 3, with Fast DDS' defaults; it
-#: matches, says "ready", sends its burst when told ("go"), and stays until its stdin closes
-INJECTOR = r"""
-import sys, numpy as np, rclpy
-from dmsmd_ros.ros.interfaces import cdr, qos, topics, wire
-ns, floats, burst = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
-rclpy.init()
-node = rclpy.create_node("injector")
-pub = node.create_publisher(wire.Float64MultiArray, topics.marginal(ns, 2, 3), qos.data_profile(200))
-while pub.get_subscription_count() == 0:
-    rclpy.spin_once(node, timeout_sec=0.05)
-print("ready", flush=True)
-sys.stdin.readline()
-raw = cdr.encode([("header", 7, 7)], np.zeros(floats))
-for _ in range(burst):
-    pub.publish(raw)
-print("sent", flush=True)
-sys.stdin.readline()
-"""
+TARGET = 3  # the attacked agent (the injector publishes on agent 2's topic to agent 3)
 
 
 def attacker_env(env: dict[str, str]) -> dict[str, str]:

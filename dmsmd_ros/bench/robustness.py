@@ -129,8 +129,9 @@ def _thread_cpu(pid: int) -> dict[str, float]:
 
 
 #: the attacker: a publisher of its own on agent 2's topic to agent 3 (Fast DDS' defaults); it matches,
-#: says "ready", sends its burst when told, and stays (repairing what its reader lost) until stdin closes
-_INJECTOR = """
+#: says "ready", sends its burst when told (a line on stdin), says "sent", and stays (repairing what its
+#: reader lost) until stdin closes; the burst test runs it too
+INJECTOR = """
 import sys, numpy as np, rclpy
 from dmsmd_ros.ros.interfaces import cdr, qos, topics, wire
 ns, floats, burst = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
@@ -143,6 +144,7 @@ sys.stdin.readline()
 raw = cdr.encode([('header', 7, 7)], np.zeros(floats))
 for _ in range(burst):
     pub.publish(raw)
+print('sent', flush=True)
 sys.stdin.readline()
 """
 
@@ -238,7 +240,7 @@ def burst_run(ns: argparse.Namespace, profile: str, attacked: bool, tmp: Path,
     try:
         if attacked:
             inj_env = _profile_env(env, PROFILES[1], tmp)
-            inj = subprocess.Popen([sys.executable, "-c", _INJECTOR, topic_ns, str(ns.floats), str(ns.burst)],
+            inj = subprocess.Popen([sys.executable, "-c", INJECTOR, topic_ns, str(ns.floats), str(ns.burst)],
                                    env=inj_env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                    stderr=subprocess.DEVNULL, text=True)
             procs.append(inj)
