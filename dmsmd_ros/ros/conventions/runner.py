@@ -20,6 +20,7 @@ from rclpy.logging import get_logger
 from rclpy.node import Node
 
 from . import dds_profile, exit_timer, stop
+from .rosargs import wants_help
 
 START_ERRORS = (InvalidParameterTypeException, InvalidParameterValueException, ParameterException, ValueError)
 
@@ -158,3 +159,14 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, *, exit
         finally:
             guard.cancel()
     return stop.EXIT_STOPPED if stopper.requested else 0
+
+
+def run_executable(args: list[str] | None, help_text: Callable[[], str], factory: Callable[[list[str]], Node], *,
+                   exit_attr: str | None = None) -> int:
+    """An executable's ``main``: ``--help`` prints ``help_text()`` (exit code 0); else :func:`run_node` runs
+    ``factory(argv)`` (``argv``: ``args``, or the process' own)."""
+    argv = sys.argv if args is None else args
+    if wants_help(argv):
+        print(help_text(), end="")
+        return 0
+    return run_node(lambda: factory(argv), args, exit_attr=exit_attr)

@@ -50,8 +50,10 @@ from ...core.gaussian import InfoGaussian, NotPositiveDefiniteError, is_healthy
 from ...core.landmarks.problem import GRAPHS
 from ...core.measurements import Measurement
 from ...datasets.mrclam_problem import LOSS_KINDS, LandmarkSetup, landmark_problem
+from ..conventions.node_names import check_name, name_from_command_line, name_from_overrides
 from ..conventions.params import BOOL, DBL, INT, STR, ConfigurationError, ParameterTable, declare_all
 from ..conventions.params import describe as _desc
+from ..conventions.rejections import Rejections, rejection_text, rejection_values
 from ..interfaces import landmark_wire, qos, topics, wire
 from ..network.driver_loop import LIGHTWEIGHT_OVERRIDE
 from ..network.graph import subscriber_matched
@@ -94,7 +96,7 @@ LANDMARK_AGENT_PARAMETERS: ParameterTable = {
 MAX_AHEAD = 1000
 
 
-class LandmarkAgentNode(Node):
+class LandmarkAgentNode(Rejections, Node):
     """One robot (module docstring).  ``setup`` may be passed by the in-process driver (else it is
     read from parameter ``dataset``); ``on_step(node)`` is called at every reading."""
 
@@ -112,9 +114,7 @@ class LandmarkAgentNode(Node):
         tap: PublisherTap | None = None,
     ) -> None:
         if node_name is None:
-            given = [o.value for o in parameter_overrides or [] if o.name == "robot_id"]
-            ok = given and isinstance(given[-1], int) and given[-1] >= 0
-            node_name = f"landmark_agent_{given[-1]}" if ok else "landmark_agent"
+            node_name = name_from_overrides(parameter_overrides, "robot_id", "landmark_agent", "landmark_agent")
         if lightweight:
             parameter_overrides = [*(parameter_overrides or []), LIGHTWEIGHT_OVERRIDE]
         super().__init__(node_name, namespace=namespace, context=context, parameter_overrides=parameter_overrides,
@@ -122,9 +122,7 @@ class LandmarkAgentNode(Node):
         self.params = p = declare_all(self, LANDMARK_AGENT_PARAMETERS)
         _validate(p)
         self.robot_id = i = int(p["robot_id"])
-        if self.get_name() != f"landmark_agent_{i}":
-            raise ConfigurationError(f"this node is {self.get_fully_qualified_name()} but has robot_id {i}: a robot's "
-                                     "node is landmark_agent_<robot_id> (its neighbours find it by that name)")
+        check_name(self, "landmark_agent", "robot_id", i, "a robot's")
         if setup is None:
             setup = landmark_problem(p["dataset"], window=float(p["window"]), graph=p["graph"], holding=p["holding"],
                                      loss=p["loss"])
@@ -192,14 +190,6 @@ class LandmarkAgentNode(Node):
         hello = (f"landmark robot {i}/{problem.n}: neighbours {list(ctx.neighbors)}, holds landmarks "
                  f"{list(ctx.variables)}, {self.steps} steps of {problem.windows.width:g} s")
         (self.get_logger().debug if lightweight else self.get_logger().info)(hello)
-
-    # ---- rejections ----------------------------------------------------------
-    def reject(self, reason: str, sender: int | str, detail: str) -> None:
-        self.rejected[reason] += 1
-        if (reason, sender) not in self._logged:
-            self._logged.add((reason, sender))
-            self.get_logger().warning(f"rejected a message from {sender} ({reason}): {detail}; further rejections "
-                                      "of this kind are only counted")
 
     # ---- receiving -----------------------------------------------------------
     def _key(self) -> tuple[int, int]:
@@ -405,10 +395,8 @@ class LandmarkAgentNode(Node):
             "messages_received": self.messages_received, "rejected_total": sum(self.rejected.values()),
             "silent_neighbors": ",".join(str(j) for j in sorted(self.waits.silent)),
         }
-        for k, c in sorted(self.counters.items()):
-            v[k] = c
-        for k, c in sorted(self.rejected.items()):
-            v[f"rejected.{k}"] = c
+        v.update(sorted(self.counters.items()))
+        v.update(rejection_values(self.rejected))
         return v
 
     def _publish_status(self, force: bool = False) -> None:
@@ -422,12 +410,10 @@ class LandmarkAgentNode(Node):
                                                     f"step {self.state.step}"))
 
     def end_summary(self) -> str:
-        rejected = sum(self.rejected.values())
-        reasons = ", ".join(f"{k} {c}" for k, c in sorted(self.rejected.items()))
         return (f"landmark robot {self.robot_id}: step {self.state.step} of {self.steps}, "
                 f"{self.counters['sightings']} sightings, {self.messages_sent} marginals sent "
-                f"({self.bytes_sent:,} bytes), {self.messages_received} received, {rejected} rejected"
-                + (f" ({reasons})" if reasons else "") + f", {self.counters['timeouts']} timeouts")
+                f"({self.bytes_sent:,} bytes), {self.messages_received} received, {rejection_text(self.rejected)}, "
+                f"{self.counters['timeouts']} timeouts")
 
 
 def _validate(p: dict[str, Any]) -> None:
@@ -458,16 +444,13 @@ def help_text() -> str:
 
 
 def main(args: list[str] | None = None) -> int:
-    from ..conventions.rosargs import command_line_int, wants_help
-    from ..conventions.runner import run_node
+    from ..conventions.runner import run_executable
 
-    argv = sys.argv if args is None else args
-    if wants_help(argv):
-        print(help_text(), end="")
-        return 0
-    rid = command_line_int(argv, "robot_id")
-    name = f"landmark_agent_{rid}" if rid is not None and rid >= 0 else "landmark_agent"
-    return run_node(lambda: LandmarkAgentNode(node_name=name), args, exit_attr="finished")
+    def node(argv: list[str]) -> LandmarkAgentNode:
+        return LandmarkAgentNode(node_name=name_from_command_line(argv, "robot_id", "landmark_agent",
+                                                                  "landmark_agent"))
+
+    return run_executable(args, help_text, node, exit_attr="finished")
 
 
 if __name__ == "__main__":

@@ -59,7 +59,9 @@ from ...core.measurements import Measurement
 from ...core.pooled_neighbours import PooledNeighbours
 from ...core.referenced_readings import referenced
 from ...core.scenario import Scenario, ScenarioError
+from ..conventions.node_names import check_name, name_from_overrides
 from ..conventions.params import ConfigurationError, ReplacedParameterError, declare_all
+from ..conventions.rejections import Rejections, rejection_text, rejection_values
 from ..interfaces import qos, topics, wire
 from ..interfaces.start_wire import decode_start, encode_start
 from ..network.driver_loop import LIGHTWEIGHT_OVERRIDE
@@ -83,7 +85,7 @@ from .sensor_inputs import SensorInputs
 from .start_phase import StartPhase
 
 
-class AgentNode(Node):
+class AgentNode(Rejections, Node):
     """One agent of the network, the node ``<namespace>/agent_<agent_id>`` (``node_name`` None: from
     the ``agent_id`` of ``parameter_overrides``).  ``scenario`` may be passed directly by the
     in-process driver."""
@@ -104,8 +106,7 @@ class AgentNode(Node):
         # lightweight (the in-process driver): no parameter services and no /rosout publisher,
         # which makes creating hundreds of nodes fast and keeps DDS discovery small
         if node_name is None:
-            given = [o.value for o in parameter_overrides or [] if o.name == "agent_id"]
-            node_name = f"agent_{given[-1]}" if given and isinstance(given[-1], int) and given[-1] >= 0 else "agent"
+            node_name = name_from_overrides(parameter_overrides, "agent_id", "agent", "agent")
         if lightweight:  # nor the type description service (a ROS service per node, ~10 ms each to create)
             parameter_overrides = [*(parameter_overrides or []), LIGHTWEIGHT_OVERRIDE]
         super().__init__(node_name, namespace=namespace, context=context, parameter_overrides=parameter_overrides,
@@ -121,10 +122,7 @@ class AgentNode(Node):
         except ScenarioError as exc:
             raise ConfigurationError(f"scenario: {exc}") from None
         self.scenario = with_pooling_parameters(p, self.scenario)
-        if self.get_name() != f"agent_{p['agent_id']}":
-            raise ConfigurationError(f"this node is {self.get_fully_qualified_name()} but has agent_id "
-                                     f"{p['agent_id']}: an agent's node is agent_<agent_id> (its neighbours find it "
-                                     "by that name)")
+        check_name(self, "agent", "agent_id", p["agent_id"], "an agent's")
         if p["step_size"]:
             from ...core.cli import parse_step_size
 
@@ -247,15 +245,6 @@ class AgentNode(Node):
                  f"holds {len(self.ctx.variables)} positions")
         # in the single-process driver (lightweight) hundreds of these lines would bury the progress bar
         (self.get_logger().debug if lightweight else self.get_logger().info)(hello)
-
-    # ---- rejections ----------------------------------------------------------
-    def reject(self, reason: str, sender: int | str, detail: str) -> None:
-        self.rejected[reason] += 1
-        key = (reason, sender)
-        if key not in self._logged:
-            self._logged.add(key)
-            self.get_logger().warning(f"rejected a message from {sender} ({reason}): {detail}; "
-                                      "further rejections of this kind are only counted")
 
     # ---- receiving -----------------------------------------------------------
     def _on_marginal_raw(self, sender: int, msg: bytes) -> None:
@@ -772,8 +761,7 @@ class AgentNode(Node):
             "rejected_total": sum(self.rejected.values()),
             "silent_neighbors": ",".join(str(j) for j in sorted(self.silent)),
         }
-        for k, c in sorted(self.counters.items()):
-            v[k] = c
+        v.update(sorted(self.counters.items()))
         if self.start_phase is not None:
             v.update(self.start_phase.status_values(self._meas))
         test = self.fold()
@@ -786,20 +774,17 @@ class AgentNode(Node):
         if self.faults.active:
             v["injected_drops"] = self.faults.dropped
             v["injected_delays"] = self.faults.delayed
-        for k, c in sorted(self.rejected.items()):
-            v[f"rejected.{k}"] = c
+        v.update(rejection_values(self.rejected))
         return v
 
     def end_summary(self) -> str:
         """The executable's last log line: what this agent did."""
         steps = int(self.params["steps"])
-        rejected = sum(self.rejected.values())
-        reasons = ", ".join(f"{k} {c}" for k, c in sorted(self.rejected.items()))
         c = self.counters
         return (f"agent {self.agent_id}: step {self.state.step}" + (f" of {steps}" if steps else "")
                 + f", {self.messages_sent} messages sent ({self.bytes_sent:,} bytes), {self.messages_received} "
-                f"received, {rejected} rejected" + (f" ({reasons})" if reasons else "")
-                + f", {c['timeouts']} timeouts, {c['late']} late, {c['catch_ups']} catch-ups"
+                f"received, {rejection_text(self.rejected)}"
+                f", {c['timeouts']} timeouts, {c['late']} late, {c['catch_ups']} catch-ups"
                 + (f", silent neighbours {sorted(self.silent)}" if self.silent else "")
                 + ("" if self.sensors is None else self._sensor_summary()))
 
@@ -830,14 +815,10 @@ def _step_text(key: tuple[int, int], rounds: int) -> str:
 
 
 def main(args: list[str] | None = None) -> int:
-    from ..conventions.rosargs import wants_help
-    from ..conventions.runner import run_node
+    from ..conventions.runner import run_executable
 
-    argv = sys.argv if args is None else args
-    if wants_help(argv):
-        print(help_text(), end="")
-        return 0
-    return run_node(lambda: AgentNode(node_name=node_name_from_args(argv)), args, exit_attr="finished")
+    return run_executable(args, help_text, lambda argv: AgentNode(node_name=node_name_from_args(argv)),
+                          exit_attr="finished")
 
 
 if __name__ == "__main__":

@@ -354,13 +354,9 @@ class StepMeasurements:
 
 
 def main(args: list[str] | None = None) -> int:
-    from ..conventions.rosargs import wants_help
-    from ..conventions.runner import run_node
+    from ..conventions.runner import run_executable
 
-    if wants_help(sys.argv if args is None else args):
-        print(help_text(), end="")
-        return 0
-    return run_node(lambda: WorldNode(), args, exit_attr="done")
+    return run_executable(args, help_text, lambda argv: WorldNode(), exit_attr="done")
 
 
 if __name__ == "__main__":

@@ -48,8 +48,10 @@ from ...mapping.features import Featurized
 from ...mapping.lidar import LabelledPoints, ScanError
 from ...mapping.metrics import GridModel, grid_centers, logit_moments, scores
 from ...mapping.scenario import MappingScenario
+from ..conventions.node_names import name_from_command_line
 from ..conventions.params import BOOL, DBL, INT, STR, ConfigurationError, ParameterTable, declare_all
 from ..conventions.params import describe as _desc
+from ..conventions.rejections import Rejections, rejection_text, rejection_values
 from ..conventions.scenario_files import load_mapping
 from ..interfaces import map_wire, qos, topics, wire
 from ..network.graph import subscriber_matched
@@ -149,7 +151,7 @@ class PointQueue:
         return LabelledPoints.trusted(np.concatenate(xy), np.concatenate(lab))
 
 
-class MapperNode(Node):
+class MapperNode(Rejections, Node):
     """One mapping robot.  ``scenario`` may be passed directly by the in-process driver."""
 
     def __init__(
@@ -251,15 +253,6 @@ class MapperNode(Node):
         hello = (f"mapper {i}/{sc.n_robots}: {self.mode}, neighbours {list(ctx.neighbors)}, holds {len(ctx.ids)} of "
                  f"{sc.layout.features.n_weights} weights")
         (self.get_logger().debug if lightweight else self.get_logger().info)(hello)
-
-    # ---- rejections ----------------------------------------------------------
-    def reject(self, reason: str, sender: int | str, detail: str) -> None:
-        self.rejected[reason] += 1
-        key = (reason, sender)
-        if key not in self._logged:
-            self._logged.add(key)
-            self.get_logger().warning(f"rejected a message from {sender} ({reason}): {detail}; "
-                                      "further rejections of this kind are only counted")
 
     # ---- scans and poses -----------------------------------------------------
     def _on_pose(self, msg: PoseStamped) -> None:
@@ -619,24 +612,20 @@ class MapperNode(Node):
         }
         if self.queue.dropped:
             v["points_dropped"] = self.queue.dropped
-        for k, c in sorted(self.counters.items()):
-            v[k] = c
-        for k, c in sorted(self.rejected.items()):
-            v[f"rejected.{k}"] = c
+        v.update(sorted(self.counters.items()))
+        v.update(rejection_values(self.rejected))
         return v
 
     def end_summary(self) -> str:
         """The executable's last log line: what this robot did, and its map's L1."""
         steps = int(self.params["steps"])
-        rejected = sum(self.rejected.values())
-        reasons = ", ".join(f"{k} {c}" for k, c in sorted(self.rejected.items()))
         c = self.counters
         l1 = self.l1()
         n_points = len(self._verification[1]) if self._verification is not None else 0
         return (f"mapper {self.robot_id}: step {self.state.step}" + (f" of {steps}" if steps else "")
                 + f", {self.scans} scans, {self.messages_sent} marginals sent ({self.bytes_sent:,} bytes), "
-                f"{self.messages_received} received, {rejected} rejected" + (f" ({reasons})" if reasons else "")
-                + f", {c['timeouts']} timeouts, {c['catch_ups']} catch-ups"
+                f"{self.messages_received} received, {rejection_text(self.rejected)}"
+                f", {c['timeouts']} timeouts, {c['catch_ups']} catch-ups"
                 + (f", silent neighbours {sorted(self.silent)}" if self.silent else "")
                 + (f", L1 {l1:.4f} on its {n_points} verification points" if l1 is not None
                    else ", L1 unknown (no verification points from the world)"))
@@ -687,16 +676,12 @@ def help_text() -> str:
 
 
 def main(args: list[str] | None = None) -> int:
-    from ..conventions.rosargs import command_line_int, wants_help
-    from ..conventions.runner import run_node
+    from ..conventions.runner import run_executable
 
-    argv = sys.argv if args is None else args
-    if wants_help(argv):
-        print(help_text(), end="")
-        return 0
-    rid = command_line_int(argv, "robot_id")
-    name = f"mapper_{rid}" if rid is not None and rid >= 0 else "dmsmd_mapper"
-    return run_node(lambda: MapperNode(node_name=name), args, exit_attr="finished")
+    def node(argv: list[str]) -> MapperNode:
+        return MapperNode(node_name=name_from_command_line(argv, "robot_id", "mapper", "dmsmd_mapper"))
+
+    return run_executable(args, help_text, node, exit_attr="finished")
 
 
 if __name__ == "__main__":

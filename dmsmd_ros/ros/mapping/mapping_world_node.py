@@ -241,13 +241,9 @@ def help_text() -> str:
 
 
 def main(args: list[str] | None = None) -> int:
-    from ..conventions.rosargs import wants_help
-    from ..conventions.runner import run_node
+    from ..conventions.runner import run_executable
 
-    if wants_help(sys.argv if args is None else args):
-        print(help_text(), end="")
-        return 0
-    return run_node(lambda: MappingWorldNode(), args)
+    return run_executable(args, help_text, lambda argv: MappingWorldNode())
 
 
 if __name__ == "__main__":
