@@ -16,15 +16,15 @@ class Rejections:
 
     rejected: Counter[str]
     _logged: set[tuple[str, Any]]
+    get_logger: Any  # the node's
 
     def reject(self, reason: str, sender: int | str, detail: str) -> None:
         self.rejected[reason] += 1
         key = (reason, sender)
         if key not in self._logged:
             self._logged.add(key)
-            logger = self.get_logger()  # type: ignore[attr-defined]
-            logger.warning(f"rejected a message from {sender} ({reason}): {detail}; "
-                           "further rejections of this kind are only counted")
+            self.get_logger().warning(f"rejected a message from {sender} ({reason}): {detail}; "
+                                      "further rejections of this kind are only counted")
 
 
 def rejection_values(rejected: Counter[str]) -> dict[str, int]:

@@ -56,9 +56,10 @@ from ..conventions.params import describe as _desc
 from ..conventions.rejections import Rejections, rejection_text, rejection_values
 from ..interfaces import landmark_wire, qos, topics, wire
 from ..network.driver_loop import LIGHTWEIGHT_OVERRIDE
-from ..network.graph import subscriber_matched
+from ..network.first_messages import FirstMessages
 from ..network.modes import watchdog_period
 from ..network.neighbour_waits import NeighbourWaits
+from ..network.outbox import Outbox
 from ..network.ticker import Ticker, periodic
 from ..recording.tap import PublisherTap, listened, tapped
 from .markers import landmark_markers
@@ -96,9 +97,11 @@ LANDMARK_AGENT_PARAMETERS: ParameterTable = {
 MAX_AHEAD = 1000
 
 
-class LandmarkAgentNode(Rejections, Node):
+class LandmarkAgentNode(FirstMessages, Outbox, Rejections, Node):
     """One robot (module docstring).  ``setup`` may be passed by the in-process driver (else it is
     read from parameter ``dataset``); ``on_step(node)`` is called at every reading."""
+
+    neighbour_kind = "landmark_agent"
 
     def __init__(
         self,
@@ -148,7 +151,7 @@ class LandmarkAgentNode(Rejections, Node):
         self.on_finish: Callable[[], None] | None = None
         self.finished = False
         self.first_step_at: float | None = None
-        self.messages_sent = self.bytes_sent = self.messages_received = 0
+        self.messages_received = 0  # neighbour marginals accepted (sent: network/outbox.py)
         self._expect = {j: wire.Expect("marginal", j, i, ctx.d, problem.n_landmarks, ctx.shared[j],
                                        rounds=self.rounds) for j in ctx.neighbors}
         self._sight_expect = landmark_wire.SightingsExpect(i, problem.steps, problem.windows.width,
@@ -251,26 +254,10 @@ class LandmarkAgentNode(Rejections, Node):
         self.counters["poses"] += 1  # the robot's path (for viewers and the report); the sightings carry their poses
 
     # ---- the steps -----------------------------------------------------------
-    def _start_if_ready(self) -> bool:
-        if self.started:
-            return True
-        if self._created is None:
-            self._created = time.monotonic()  # not at construction: a driver may create nodes for a while
-        for j, pub in self._pub_to.items():
-            if j not in self._listening and subscriber_matched(self, pub, f"landmark_agent_{j}"):
-                self._listening.add(j)
-        matched = len(self._listening) == len(self._pub_to)
-        if not matched and time.monotonic() - self._created < float(self.params["start_timeout"]):
-            return False
-        if not matched:
-            self.get_logger().warning("not every neighbour is listening yet; starting anyway")
-        self.started = True
-        self._publish_outbox(self._initial_outbox)
-        self._initial_outbox = []
+    def _after_start(self) -> None:
         if self.reading is not None:
             self._publish_estimate()
         self._publish_status(force=True)
-        return True
 
     def _watchdog(self) -> None:
         try:
@@ -356,12 +343,8 @@ class LandmarkAgentNode(Rejections, Node):
             self._publish_status(force=True)
 
     # ---- publishing ----------------------------------------------------------
-    def _publish_outbox(self, outbox: list[Message]) -> None:
-        for m in outbox:
-            raw = wire.encode_message(m, "marginal", self.rounds)
-            self._pub_to[m.receiver].publish(raw)
-            self.messages_sent += 1
-            self.bytes_sent += len(raw)
+    def _encode_message(self, m: Message) -> bytes:
+        return wire.encode_message(m, "marginal", self.rounds)
 
     def estimate(self) -> InfoGaussian:
         """The belief at the latest reading (before the first, the prior)."""

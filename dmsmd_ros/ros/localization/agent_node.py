@@ -65,9 +65,10 @@ from ..conventions.rejections import Rejections, rejection_text, rejection_value
 from ..interfaces import qos, topics, wire
 from ..interfaces.start_wire import decode_start, encode_start
 from ..network.driver_loop import LIGHTWEIGHT_OVERRIDE
-from ..network.graph import subscriber_matched
+from ..network.first_messages import FirstMessages
 from ..network.modes import watchdog_period
 from ..network.neighbour_waits import NeighbourWaits
+from ..network.outbox import Outbox
 from ..network.ticker import Ticker, periodic
 from ..recording.tap import PublisherTap, listened, tapped
 from .configuration import (
@@ -85,10 +86,12 @@ from .sensor_inputs import SensorInputs
 from .start_phase import StartPhase
 
 
-class AgentNode(Rejections, Node):
+class AgentNode(FirstMessages, Outbox, Rejections, Node):
     """One agent of the network, the node ``<namespace>/agent_<agent_id>`` (``node_name`` None: from
     the ``agent_id`` of ``parameter_overrides``).  ``scenario`` may be passed directly by the
     in-process driver."""
+
+    neighbour_kind = "agent"
 
     def __init__(
         self,
@@ -157,11 +160,7 @@ class AgentNode(Rejections, Node):
         self.counters: Counter[str] = Counter()
         self.rejected: Counter[str] = Counter()
         self._logged: set[tuple[str, int | str]] = set()
-        self.bytes_sent = 0
-        self.messages_sent = 0
-        self.steps_sent = 0  # steps whose messages went out (bytes per step: dmsmd_ros/core/wire_size.py)
-        self._last_sent_step: int | None = None
-        self.messages_received = 0  # neighbour messages accepted
+        self.messages_received = 0  # neighbour messages accepted (sent: network/outbox.py)
         self.finished = False
         self.first_step_at: float | None = None  # when the first step completed (rates after start-up)
         self.on_finish: Callable[[], None] | None = None
@@ -480,37 +479,19 @@ class AgentNode(Rejections, Node):
                 self._meas[t] = rows
         return t in self._meas
 
-    def _start_if_ready(self) -> bool:
-        """Publish the step-0 messages once neighbours listen (DDS discovery takes a moment)."""
-        if self.started:
-            return True
-        if self._created is None:
-            self._created = time.monotonic()  # not at construction: a driver may create nodes for a while
-        matched = self._neighbours_listening()
-        if not matched and time.monotonic() - self._created < float(self.params["start_timeout"]):
-            return False
+    def _may_start(self) -> bool:
+        """The step-0 messages (:mod:`..network.first_messages`) wait for the start, if there is one."""
         if self.start_phase is not None and not self.start_phase.resolved:
             self._run_start_phase()
             if not self.start_phase.resolved:
                 self._publish_status()  # the world serves the start's steps from it
                 return False
-        if not matched:
-            self.get_logger().warning("not every neighbour is listening yet; starting anyway")
-        self.started = True
-        self._publish_outbox(self._initial_outbox)
-        self._initial_outbox = []
+        return True
+
+    def _after_start(self) -> None:
         if self.reading is not None:
             self._publish_estimate()
         self._publish_status(force=True)
-        return True
-
-    def _neighbours_listening(self) -> bool:
-        """Every neighbour's own node (``agent_<j>`` of my namespace) has matched my publisher to it
-        (a stray subscriber on the topic does not count: see :mod:`..network.graph`)."""
-        for j, pub in self._pub_to.items():
-            if j not in self._listening and subscriber_matched(self, pub, f"agent_{j}"):
-                self._listening.add(j)
-        return len(self._listening) == len(self._pub_to)
 
     def _watchdog(self) -> None:
         try:
@@ -719,15 +700,8 @@ class AgentNode(Rejections, Node):
             self.on_step(self)
 
     # ---- publishing ----------------------------------------------------------
-    def _publish_outbox(self, outbox: list[Message]) -> None:
-        for m in outbox:
-            raw = wire.encode_message(m, self.algorithm, self.rounds)
-            self._pub_to[m.receiver].publish(raw)
-            self.messages_sent += 1
-            self.bytes_sent += len(raw)
-            if m.step != self._last_sent_step:
-                self._last_sent_step = m.step
-                self.steps_sent += 1
+    def _encode_message(self, m: Message) -> bytes:
+        return wire.encode_message(m, self.algorithm, self.rounds)
 
     def estimate(self) -> InfoGaussian:
         """The Gaussian at the latest reading (the configured ``estimate``; before the first

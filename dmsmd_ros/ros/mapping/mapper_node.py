@@ -54,9 +54,10 @@ from ..conventions.params import describe as _desc
 from ..conventions.rejections import Rejections, rejection_text, rejection_values
 from ..conventions.scenario_files import load_mapping
 from ..interfaces import map_wire, qos, topics, wire
-from ..network.graph import subscriber_matched
+from ..network.first_messages import FirstMessages
 from ..network.modes import MODES, watchdog_period
 from ..network.neighbour_waits import NeighbourWaits
+from ..network.outbox import Outbox
 from ..network.ticker import Ticker, periodic
 from ..recording.tap import PublisherTap, listened, tapped
 
@@ -151,8 +152,10 @@ class PointQueue:
         return LabelledPoints.trusted(np.concatenate(xy), np.concatenate(lab))
 
 
-class MapperNode(Rejections, Node):
+class MapperNode(FirstMessages, Outbox, Rejections, Node):
     """One mapping robot.  ``scenario`` may be passed directly by the in-process driver."""
+
+    neighbour_kind = "mapper"
 
     def __init__(
         self,
@@ -188,11 +191,7 @@ class MapperNode(Rejections, Node):
         self.counters: Counter[str] = Counter()
         self.rejected: Counter[str] = Counter()
         self._logged: set[tuple[str, int | str]] = set()
-        self.bytes_sent = 0
-        self.messages_sent = 0
-        self.steps_sent = 0  # steps whose messages went out (bytes per step: dmsmd_ros/core/wire_size.py)
-        self._last_sent_step: int | None = None
-        self.messages_received = 0  # neighbour marginals accepted
+        self.messages_received = 0  # neighbour marginals accepted (sent: network/outbox.py)
         self.finished = False
         self.first_step_at: float | None = None
         self.step_times: list[float] = []
@@ -433,24 +432,8 @@ class MapperNode(Rejections, Node):
             self._do_step(inbox, self.queue.take(self.batch))
             self.waits.ready_since = None
 
-    def _start_if_ready(self) -> bool:
-        if self.started:
-            return True
-        if self._created is None:
-            self._created = time.monotonic()
-        for j, pub in self._pub_to.items():
-            if j not in self._listening and subscriber_matched(self, pub, f"mapper_{j}"):
-                self._listening.add(j)
-        matched = len(self._listening) == len(self._pub_to)
-        if not matched and time.monotonic() - self._created < float(self.params["start_timeout"]):
-            return False
-        if not matched:
-            self.get_logger().warning("not every neighbour is listening yet; starting anyway")
-        self.started = True
-        self._publish_outbox(self._initial_outbox)
-        self._initial_outbox = []
+    def _after_start(self) -> None:
         self._publish_status(force=True)
-        return True
 
     def _watchdog(self) -> None:
         try:
@@ -552,15 +535,8 @@ class MapperNode(Rejections, Node):
             self.on_step(self)
 
     # ---- publishing ----------------------------------------------------------
-    def _publish_outbox(self, outbox: list[MapMessage]) -> None:
-        for m in outbox:
-            raw = map_wire.encode_map_marginal(m)
-            self._pub_to[m.receiver].publish(raw)
-            self.messages_sent += 1
-            self.bytes_sent += len(raw)
-            if m.step != self._last_sent_step:
-                self._last_sent_step = m.step
-                self.steps_sent += 1
+    def _encode_message(self, m: MapMessage) -> bytes:
+        return map_wire.encode_map_marginal(m)
 
     def estimate(self):
         return self.alg.estimate(self.ctx, self.state)
