@@ -25,13 +25,13 @@ import numpy as np
 # keep DDS discovery on this host unless the user chose otherwise (docs/ros.md, "Several hosts")
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
-import rclpy
 from rclpy.parameter import Parameter
 
 from ...datasets.mrclam_playback import MrclamSource
 from ...datasets.mrclam_problem import LOSS_KINDS, LandmarkSetup, landmark_problem
-from ..conventions import dds_profile, stop
+from ..conventions import stop
 from ..interfaces import topics
+from ..network import driver_loop
 from ..network.driver_loop import DRIVER_WATCHDOG_RATE, DriverLoop, Stalled, driver_timeout
 from ..network.ticker import Ticker
 from ..player.player_node import PlayerNode
@@ -74,9 +74,7 @@ def run_landmarks(setup: LandmarkSetup, *, play: str = "sync", rate: float = 1.0
     problem = setup.problem
     n, L = problem.n, problem.n_landmarks
     total = problem.steps if not steps else min(steps, problem.steps)
-    dds_profile.use_default()
-    context = rclpy.Context()
-    rclpy.init(context=context, args=args, **stop.rclpy_init_options())
+    context = driver_loop.new_context(args)
     rows = total + 1
     h_means = np.full((n, rows, L, 2), np.nan) if collect_history else None
     h_covs = np.full((n, rows, L, 2, 2), np.nan) if collect_history else None
@@ -177,8 +175,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     from ...core.landmarks.run import run as run_batch
     from ...datasets.errors import DataFileError, report
-    from ..recording.driver_recording import recorder_factory_for
-    from ..recording.output import RecorderError
+    from ..recording.driver_recording import recording_for
 
     stop.install()
     ns = build_parser().parse_args(argv)
@@ -197,13 +194,10 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"error: --namespace: {exc}", file=sys.stderr)
         return 2
-    factory = None
-    if ns.record:
-        try:
-            factory = recorder_factory_for(ns.record, namespace=ns.namespace, kind="landmarks", marker_rate=0.0)
-        except RecorderError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
+    factory, error = recording_for(ns.record or None, ns.namespace, kind="landmarks", marker_rate=0.0)
+    if error is not None:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     timeouts = {} if ns.timeout is None else {"timeout": ns.timeout}
     res = run_landmarks(setup, play=ns.play, rate=ns.rate, steps=ns.steps, collect_history=not ns.no_batch,
                         progress=ns.progress, recorder_factory=factory, agent_parameters=timeouts,

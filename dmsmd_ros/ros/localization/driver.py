@@ -21,7 +21,6 @@ import numpy as np
 # keep DDS discovery on this host unless the user chose otherwise (docs/ros.md, "Several hosts")
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
-import rclpy
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.parameter import Parameter
 
@@ -32,10 +31,11 @@ from ...core.algorithms.base import check_supported
 from ...core.gaussian import InfoGaussian, mean
 from ...core.scenario import Scenario, ScenarioError
 from ...core.simulation import simulate as batch_simulate
-from ..conventions import dds_profile, stop
+from ..conventions import stop
 from ..conventions.params import ConfigurationError
 from ..conventions.scenario_files import ScenarioNotFound, resolve
 from ..interfaces import topics
+from ..network import driver_loop
 from ..network.driver_loop import DRIVER_WATCHDOG_RATE, DriverLoop, Stalled, driver_timeout
 from ..network.ticker import Ticker
 from ..recording.tap import PublisherTap
@@ -111,9 +111,7 @@ def run_simulation(
         check_supported(ALGORITHMS[algorithm], scenario)
     except ValueError as exc:
         raise ConfigurationError(f"parameter algorithm: {exc}") from None
-    dds_profile.use_default()
-    context = rclpy.Context()
-    rclpy.init(context=context, args=args, **stop.rclpy_init_options())
+    context = driver_loop.new_context(args)
     history: list[list[InfoGaussian]] | None = [[] for _ in range(scenario.n)] if collect_history else None
     nodes: list[Any] = []
     loop = DriverLoop()
@@ -159,13 +157,10 @@ def run_simulation(
         loop.run(context, scenario, nodes, agents, namespace=namespace, driver_name="driver", steps=steps,
                  stall_timeout=stall_timeout, progress=progress, ticker=ticker, tap=tap,
                  recorder_factory=recorder_factory, extra_nodes=extra_nodes, created=created)
-        firsts = [a.first_step_at for a in agents if a.first_step_at is not None]
-        first_step_at = min(firsts) if firsts else None
         ended = time.monotonic()
     except KeyboardInterrupt:
         interrupted = True
         ended = time.monotonic()
-        first_step_at = locals().get("first_step_at")
         agents = locals().get("agents", [])
     finally:
         if progress and sys.stderr.isatty():
@@ -173,8 +168,7 @@ def run_simulation(
         loop.close(context, nodes)
     startup = loop.startup
     done_steps = min((a.state.step for a in agents), default=0)
-    span = (ended - first_step_at) if first_step_at else float("nan")
-    rate = (done_steps - 1) / span if first_step_at and span > 0 and done_steps > 1 else float("nan")
+    rate = driver_loop.steps_per_second([] if interrupted else agents, done_steps, ended)  # interrupted: no rate
     final = [a.estimate() for a in agents]
     sent = [a.alg.estimate(a.ctx, a.sent_state) for a in agents]
     own = [a.own_estimate() for a in agents]
@@ -255,16 +249,12 @@ def main_localization(ns: Any, ros_args: list[str]) -> int:
     except (ScenarioError, ScenarioNotFound, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    recorder_factory = None
-    if ns.record is not None:
-        from ..recording.driver_recording import recorder_factory_for
-        from ..recording.output import RecorderError
+    from ..recording.driver_recording import recording_for
 
-        try:
-            recorder_factory = recorder_factory_for(ns.record, ns.namespace)
-        except RecorderError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
+    recorder_factory, error = recording_for(ns.record, ns.namespace)
+    if error is not None:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     agent_params: dict[str, Any] = {}
     if ns.rate is not None:
         agent_params["rate"] = ns.rate

@@ -22,7 +22,6 @@ import numpy as np
 # keep DDS discovery on this host unless the user chose otherwise (docs/ros.md, "Several hosts")
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
-import rclpy
 from rclpy.parameter import Parameter
 
 from ...core import cli
@@ -33,7 +32,8 @@ from ...mapping.data import MappingData
 from ...mapping.playback import RecordedMappingSource
 from ...mapping.scenario import MappingScenario
 from ...mapping.stream import streamed_data
-from ..conventions import dds_profile, stop
+from ..conventions import stop
+from ..network import driver_loop
 from ..network.driver_loop import DRIVER_WATCHDOG_RATE, DriverLoop, Stalled, driver_timeout
 from ..network.ticker import Ticker
 from ..player.player_node import PlayerNode
@@ -81,15 +81,12 @@ def run_mapping(
     :func:`..localization.driver.run_simulation`."""
     seed = scenario.data.seed if seed is None else int(seed)
     n = scenario.n_robots
-    dds_profile.use_default()
-    context = rclpy.Context()
-    rclpy.init(context=context, args=args, **stop.rclpy_init_options())
+    context = driver_loop.new_context(args)
     history: list[list[DiagGaussian]] | None = [[] for _ in range(n)] if collect_history else None
     nodes: list[Any] = []
     loop = DriverLoop()
     interrupted = False
     mappers: list[MapperNode] = []
-    first_step_at: float | None = None
     try:
         created = time.monotonic()
         ticker = Ticker()
@@ -137,11 +134,8 @@ def run_mapping(
             sys.stderr.write("\n")
         loop.close(context, nodes)
     startup = loop.startup
-    firsts = [m.first_step_at for m in mappers if m.first_step_at is not None]
-    first_step_at = min(firsts) if firsts else None
     done = min((m.state.step for m in mappers), default=0)
-    span = (ended - first_step_at) if first_step_at else float("nan")
-    rate = (done - 1) / span if first_step_at and span > 0 and done > 1 else float("nan")
+    rate = driver_loop.steps_per_second(mappers, done, ended)
     return MapDriverResult(
         scenario=scenario, steps=done, seed=seed, mode=mode, final=[m.estimate() for m in mappers],
         steps_per_second=rate, startup_seconds=startup,
@@ -194,16 +188,12 @@ def main_mapping(ns: Any, ros_args: list[str]) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     steps = ns.steps if ns.steps_given else sc.default_steps()
-    recorder_factory = None
-    if ns.record is not None:
-        from ..recording.driver_recording import recorder_factory_for
-        from ..recording.output import RecorderError
+    from ..recording.driver_recording import recording_for
 
-        try:
-            recorder_factory = recorder_factory_for(ns.record, ns.namespace)
-        except RecorderError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
+    recorder_factory, error = recording_for(ns.record, ns.namespace)
+    if error is not None:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     mapper_params: dict[str, Any] = {}
     world_params: dict[str, Any] = {}
     if ns.rate is not None:

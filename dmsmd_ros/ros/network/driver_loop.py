@@ -19,13 +19,22 @@ from typing import Any
 import rclpy
 from rclpy.node import Node
 
-from ..conventions import stop
+from ..conventions import dds_profile, stop
 from ..conventions.runner import make_executor
 from ..recording.tap import PublisherTap
 from .ticker import Ticker
 
 #: what a lightweight node (the in-process driver's) leaves out besides parameter services and /rosout
 LIGHTWEIGHT_OVERRIDE = rclpy.parameter.Parameter("start_type_description_service", value=False)
+
+
+def new_context(args: list[str] | None) -> rclpy.Context:
+    """The run's own rclpy context: the package's DDS profile, ``args`` (ROS arguments), and no rclpy
+    signal handlers (:mod:`..conventions.stop`)."""
+    dds_profile.use_default()
+    context = rclpy.Context()
+    rclpy.init(context=context, args=args, **stop.rclpy_init_options())
+    return context
 
 
 class Stalled(RuntimeError):
@@ -175,6 +184,15 @@ class DriverLoop:
 #: sync mode in the driver: watchdog runs per second of each agent (timeouts, status heartbeat); the
 #: executables' default is 20 (parameter rate)
 DRIVER_WATCHDOG_RATE = 5.0
+
+
+def steps_per_second(participants: list[Any], done: int, ended: float) -> float:
+    """The run's rate after start-up: the ``done - 1`` steps after the first, per second from the
+    participants' earliest first step to ``ended`` (NaN without a first step or a second one)."""
+    firsts = [p.first_step_at for p in participants if p.first_step_at is not None]
+    first_step_at = min(firsts) if firsts else None
+    span = (ended - first_step_at) if first_step_at else float("nan")
+    return (done - 1) / span if first_step_at and span > 0 and done > 1 else float("nan")
 
 
 def driver_timeout(n_agents: int) -> float:

@@ -94,3 +94,15 @@ def recorder_factory_for(path: str | os.PathLike[str], namespace: str = topics.D
     if unknown:
         raise RecorderError(f"unknown recorder parameters {sorted(unknown)}")
     return RecorderFactory(resolve_output(path), namespace, compression, use_tap, kind, **parameters)
+
+
+def recording_for(path: str | os.PathLike[str] | None, namespace: str = topics.DEFAULT_NAMESPACE,
+                  **options: Any) -> tuple[RecorderFactory | None, str | None]:
+    """A driver's ``--record PATH``: ``(factory, None)``, ``(None, None)`` without a path, or ``(None, why)``
+    when :func:`recorder_factory_for` refuses it (the driver prints it and exits with code 2)."""
+    if path is None:
+        return None, None
+    try:
+        return recorder_factory_for(path, namespace, **options), None
+    except RecorderError as exc:
+        return None, str(exc)
