@@ -55,7 +55,7 @@ from ..conventions.params import BOOL, DBL, INT, STR, ConfigurationError, Parame
 from ..conventions.params import describe as _desc
 from ..conventions.rejections import Rejections, rejection_text, rejection_values
 from ..interfaces import landmark_wire, qos, topics, wire
-from ..network.driver_loop import LIGHTWEIGHT_OVERRIDE
+from ..network.driver_loop import node_options
 from ..network.first_messages import FirstMessages
 from ..network.modes import watchdog_period
 from ..network.neighbour_waits import NeighbourWaits
@@ -118,10 +118,8 @@ class LandmarkAgentNode(FirstMessages, Outbox, Rejections, Node):
     ) -> None:
         if node_name is None:
             node_name = name_from_overrides(parameter_overrides, "robot_id", "landmark_agent", "landmark_agent")
-        if lightweight:
-            parameter_overrides = [*(parameter_overrides or []), LIGHTWEIGHT_OVERRIDE]
-        super().__init__(node_name, namespace=namespace, context=context, parameter_overrides=parameter_overrides,
-                         start_parameter_services=not lightweight, enable_rosout=not lightweight)
+        super().__init__(node_name, namespace=namespace, context=context,
+                         **node_options(parameter_overrides, lightweight))
         self.params = p = declare_all(self, LANDMARK_AGENT_PARAMETERS)
         _validate(p)
         self.robot_id = i = int(p["robot_id"])

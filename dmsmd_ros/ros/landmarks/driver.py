@@ -32,7 +32,7 @@ from ...datasets.mrclam_problem import LOSS_KINDS, LandmarkSetup, landmark_probl
 from ..conventions import stop
 from ..interfaces import topics
 from ..network import driver_loop
-from ..network.driver_loop import DRIVER_WATCHDOG_RATE, DriverLoop, Stalled, driver_timeout
+from ..network.driver_loop import DRIVER_WATCHDOG_RATE, DriverLoop, Stalled, as_parameters, driver_timeout
 from ..network.ticker import Ticker
 from ..player.player_node import PlayerNode
 from ..recording.tap import PublisherTap
@@ -103,8 +103,7 @@ def run_landmarks(setup: LandmarkSetup, *, play: str = "sync", rate: float = 1.0
 
         for i in range(n):
             stop.poll()  # a signal while the nodes are made stops the start-up
-            overrides = [Parameter("robot_id", value=i), Parameter("dataset", value=str(setup.log.directory)),
-                         *(Parameter(k, value=v) for k, v in params.items())]
+            overrides = as_parameters({"robot_id": i, "dataset": str(setup.log.directory), **params})
             node = LandmarkAgentNode(node_name=f"landmark_agent_{i}", namespace=namespace, setup=setup,
                                      context=context, parameter_overrides=overrides, lightweight=True, ticker=ticker,
                                      tap=tap, on_step=on_step if collect_history else None)

@@ -64,7 +64,8 @@ from ..conventions.params import ConfigurationError, ReplacedParameterError, dec
 from ..conventions.rejections import Rejections, rejection_text, rejection_values
 from ..interfaces import qos, topics, wire
 from ..interfaces.start_wire import decode_start, encode_start
-from ..network.driver_loop import LIGHTWEIGHT_OVERRIDE
+from ..network.catch_up import CatchUp
+from ..network.driver_loop import node_options
 from ..network.first_messages import FirstMessages
 from ..network.modes import watchdog_period
 from ..network.neighbour_waits import NeighbourWaits
@@ -86,7 +87,7 @@ from .sensor_inputs import SensorInputs
 from .start_phase import StartPhase
 
 
-class AgentNode(FirstMessages, Outbox, Rejections, Node):
+class AgentNode(CatchUp, FirstMessages, Outbox, Rejections, Node):
     """One agent of the network, the node ``<namespace>/agent_<agent_id>`` (``node_name`` None: from
     the ``agent_id`` of ``parameter_overrides``).  ``scenario`` may be passed directly by the
     in-process driver."""
@@ -106,14 +107,11 @@ class AgentNode(FirstMessages, Outbox, Rejections, Node):
         ticker: Ticker | None = None,
         tap: PublisherTap | None = None,
     ) -> None:
-        # lightweight (the in-process driver): no parameter services and no /rosout publisher,
-        # which makes creating hundreds of nodes fast and keeps DDS discovery small
         if node_name is None:
             node_name = name_from_overrides(parameter_overrides, "agent_id", "agent", "agent")
-        if lightweight:  # nor the type description service (a ROS service per node, ~10 ms each to create)
-            parameter_overrides = [*(parameter_overrides or []), LIGHTWEIGHT_OVERRIDE]
-        super().__init__(node_name, namespace=namespace, context=context, parameter_overrides=parameter_overrides,
-                         start_parameter_services=not lightweight, enable_rosout=not lightweight)
+        # lightweight (the in-process driver): network/driver_loop.py, node_options
+        super().__init__(node_name, namespace=namespace, context=context,
+                         **node_options(parameter_overrides, lightweight))
         try:
             self.params = p = declare_all(self, AGENT_PARAMETERS)
         except ReplacedParameterError as exc:
@@ -507,42 +505,20 @@ class AgentNode(FirstMessages, Outbox, Rejections, Node):
         except Exception as exc:
             self.reject("internal", "watchdog", f"{type(exc).__name__}: {exc}")
 
-    def _maybe_catch_up(self, t: int) -> bool:
-        """Join my neighbours when they are all two or more steps ahead (I was restarted, or they
-        gave up on me): after waiting ``timeout`` at step t with no message for t, if every
-        neighbour not silent has sent a valid message for step t + 2 or later, continue from the
-        earliest of those steps, keeping my belief.  A forged message on one neighbour's topic
-        cannot trigger this while the genuine messages keep coming, nor take me past the earliest
-        genuine step.  (The latest messages of neighbours in lockstep can be several steps apart
-        when they arrive: a fast team, a loaded machine; the earliest is the safe target.)
-        Returns whether I caught up."""
-        if self._inbox.get(self._key()):
-            return False
-        joined = self.waits.catch_up_to(t, self._ahead, int(self.params["steps"]))
-        if joined is None:
-            return False
-        target, active = joined
-        # the earliest (step, round) among the neighbours' latest messages
-        key = min((self._ahead[j].step, self._ahead[j].round) for j in active)
+    # ---- catching up (network/catch_up.py) ------------------------------------
+    def _inbox_key(self, m: Message) -> tuple[int, int]:
+        return m.step, m.round
+
+    def _restart_at(self, target: int, key: tuple[int, int]) -> list[Message]:
+        """Continue from ``key`` (the pooling algorithms: its round; the others: step ``target``) with
+        my belief; the measurements of the steps skipped go."""
         if self.phased:
             self.state, outbox = self.alg.restart_at(self.ctx, self.state, *key)
         else:
             self.state, outbox = self.alg.restart_at(self.ctx, self.state, target)
-        self.counters["catch_ups"] += 1
-        self.get_logger().warning(f"neighbours are at step {target}, I was at {t}: catching up")
-        for k in [x for x in self._inbox if x < key]:
-            del self._inbox[k]
         for step in [x for x in self._meas if x < target]:
             del self._meas[step]
-        for j, m in self._ahead.items():
-            if (m.step, m.round) >= key and j not in self._inbox[(m.step, m.round)]:
-                self._inbox[(m.step, m.round)][j] = m
-        self._ahead.clear()
-        self.waits.caught_up()
-        self._publish_outbox(outbox)
-        self._publish_status(force=True)
-        self._advance()
-        return True
+        return outbox
 
     # ---- asynchronous timer --------------------------------------------------
     def _async_tick(self) -> None:

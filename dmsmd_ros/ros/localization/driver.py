@@ -22,7 +22,6 @@ import numpy as np
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 from rclpy.exceptions import InvalidParameterValueException
-from rclpy.parameter import Parameter
 
 from ...core import cli
 from ...core import metrics as core_metrics
@@ -36,7 +35,7 @@ from ..conventions.params import ConfigurationError
 from ..conventions.scenario_files import ScenarioNotFound, resolve
 from ..interfaces import topics
 from ..network import driver_loop
-from ..network.driver_loop import DRIVER_WATCHDOG_RATE, DriverLoop, Stalled, driver_timeout
+from ..network.driver_loop import DRIVER_WATCHDOG_RATE, DriverLoop, Stalled, as_parameters, driver_timeout
 from ..network.ticker import Ticker
 from ..recording.tap import PublisherTap
 from .agent_node import AgentNode
@@ -127,7 +126,7 @@ def run_simulation(
             # every node exists before spinning starts: no need to hold step 0 back
             "start_timeout": 0.0, "exit_when_done": False, **(world_parameters or {})}
         world = WorldNode(scenario=scenario, namespace=namespace, context=context, ticker=ticker, tap=tap,
-                          parameter_overrides=[Parameter(k, value=v) for k, v in world_params.items()])
+                          parameter_overrides=as_parameters(world_params))
         nodes.append(world)
         params = {"steps": steps, "mode": mode, "algorithm": algorithm, "input": "sensors" if sensors else "world",
                   "exit_when_done": False, "timeout": driver_timeout(scenario.n),
@@ -145,7 +144,7 @@ def run_simulation(
         agents: list[AgentNode] = []
         for i in range(scenario.n):
             stop.poll()  # creating hundreds of nodes takes seconds: a signal meanwhile stops the start-up
-            overrides = [Parameter("agent_id", value=i)] + [Parameter(k, value=v) for k, v in params.items()]
+            overrides = as_parameters({"agent_id": i, **params})
             a = AgentNode(node_name=f"agent_{i}", namespace=namespace, scenario=scenario, context=context,
                           parameter_overrides=overrides,
                           on_step=on_step if collect_history else None, lightweight=lightweight, ticker=ticker,

@@ -34,7 +34,7 @@ from ...mapping.scenario import MappingScenario
 from ...mapping.stream import streamed_data
 from ..conventions import stop
 from ..network import driver_loop
-from ..network.driver_loop import DRIVER_WATCHDOG_RATE, DriverLoop, Stalled, driver_timeout
+from ..network.driver_loop import DRIVER_WATCHDOG_RATE, DriverLoop, Stalled, as_parameters, driver_timeout
 from ..network.ticker import Ticker
 from ..player.player_node import PlayerNode
 from ..recording.tap import PublisherTap
@@ -91,7 +91,7 @@ def run_mapping(
         created = time.monotonic()
         ticker = Ticker()
         tap = PublisherTap() if getattr(recorder_factory, "use_tap", False) else None
-        extra = [Parameter(k, value=v) for k, v in (world_parameters or {}).items()]
+        extra = as_parameters(world_parameters or {})
         if scenario.recording is not None:  # a recorded log: the player serves its robots' scans
             world: Any = PlayerNode(source=RecordedMappingSource(scenario), namespace=namespace, context=context,
                                     ticker=ticker, tap=tap, parameter_overrides=[
@@ -113,7 +113,7 @@ def run_mapping(
 
         for i in range(n):
             stop.poll()  # a signal while the nodes are made stops the start-up
-            overrides = [Parameter("robot_id", value=i)] + [Parameter(k, value=v) for k, v in params.items()]
+            overrides = as_parameters({"robot_id": i, **params})
             m = MapperNode(node_name=f"mapper_{i}", namespace=namespace, scenario=scenario, context=context,
                            parameter_overrides=overrides,
                            on_step=on_step if collect_history else None, lightweight=True, ticker=ticker, tap=tap,

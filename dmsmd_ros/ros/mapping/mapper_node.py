@@ -54,6 +54,7 @@ from ..conventions.params import describe as _desc
 from ..conventions.rejections import Rejections, rejection_text, rejection_values
 from ..conventions.scenario_files import load_mapping
 from ..interfaces import map_wire, qos, topics, wire
+from ..network.catch_up import CatchUp
 from ..network.first_messages import FirstMessages
 from ..network.modes import MODES, watchdog_period
 from ..network.neighbour_waits import NeighbourWaits
@@ -152,7 +153,7 @@ class PointQueue:
         return LabelledPoints.trusted(np.concatenate(xy), np.concatenate(lab))
 
 
-class MapperNode(FirstMessages, Outbox, Rejections, Node):
+class MapperNode(CatchUp, FirstMessages, Outbox, Rejections, Node):
     """One mapping robot.  ``scenario`` may be passed directly by the in-process driver."""
 
     neighbour_kind = "mapper"
@@ -454,30 +455,16 @@ class MapperNode(FirstMessages, Outbox, Rejections, Node):
         except Exception as exc:  # nothing may escape a callback
             self.reject("internal", "watchdog", f"{type(exc).__name__}: {exc}")
 
-    def _maybe_catch_up(self, t: int) -> bool:
-        """Join the neighbours when every active one is two or more steps ahead (as the localization
-        agents do: :meth:`dmsmd_ros.ros.localization.agent_node.AgentNode._maybe_catch_up`), keeping the belief;
-        returns whether it caught up."""
-        if self._inbox.get(t):
-            return False
-        joined = self.waits.catch_up_to(t, self._ahead, int(self.params["steps"]))
-        if joined is None:
-            return False
-        target, _ = joined
+    # ---- catching up (network/catch_up.py) ------------------------------------
+    def _key(self) -> int:
+        return self.state.step
+
+    def _inbox_key(self, m: MapMessage) -> int:
+        return m.step
+
+    def _restart_at(self, target: int, key: int) -> list[MapMessage]:
         self.state, outbox = self.alg.restart_at(self.ctx, self.state, target)
-        self.counters["catch_ups"] += 1
-        self.get_logger().warning(f"neighbours are at step {target}, I was at {t}: catching up")
-        for step in [x for x in self._inbox if x < target]:
-            del self._inbox[step]
-        for j, m in self._ahead.items():
-            if m.step >= target and j not in self._inbox[m.step]:
-                self._inbox[m.step][j] = m
-        self._ahead.clear()
-        self.waits.caught_up()
-        self._publish_outbox(outbox)
-        self._publish_status(force=True)
-        self._advance()
-        return True
+        return outbox
 
     # ---- asynchronous timer --------------------------------------------------
     def _async_tick(self) -> None:

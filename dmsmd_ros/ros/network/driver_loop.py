@@ -28,6 +28,22 @@ from .ticker import Ticker
 LIGHTWEIGHT_OVERRIDE = rclpy.parameter.Parameter("start_type_description_service", value=False)
 
 
+def node_options(parameter_overrides: list[Any] | None, lightweight: bool) -> dict[str, Any]:
+    """``Node.__init__``'s options of a node that may be lightweight (the in-process driver's): no
+    parameter services and no /rosout publisher, which makes creating hundreds of nodes fast and keeps
+    DDS discovery small, nor the type description service (a ROS service per node, ~10 ms each to
+    create: :data:`LIGHTWEIGHT_OVERRIDE`)."""
+    if lightweight:
+        parameter_overrides = [*(parameter_overrides or []), LIGHTWEIGHT_OVERRIDE]
+    return {"parameter_overrides": parameter_overrides, "start_parameter_services": not lightweight,
+            "enable_rosout": not lightweight}
+
+
+def as_parameters(values: dict[str, Any]) -> list[rclpy.parameter.Parameter]:
+    """Parameter overrides of a driver's node, one per entry."""
+    return [rclpy.parameter.Parameter(k, value=v) for k, v in values.items()]
+
+
 def new_context(args: list[str] | None) -> rclpy.Context:
     """The run's own rclpy context: the package's DDS profile, ``args`` (ROS arguments), and no rclpy
     signal handlers (:mod:`..conventions.stop`)."""
