@@ -26,6 +26,14 @@ class Rejections:
             self.get_logger().warning(f"rejected a message from {sender} ({reason}): {detail}; "
                                       "further rejections of this kind are only counted")
 
+    def oversized(self, msg: bytes, limit: int, sender: int | str, largest: str) -> bool:
+        """Reject ``msg`` unread when it has more than ``limit`` bytes (``largest``: what ``limit`` is
+        the size of, for the log line); returns whether it did."""
+        if len(msg) <= limit:
+            return False
+        self.reject("oversized", sender, f"{len(msg):,} bytes; the largest valid {largest} has {limit:,}")
+        return True
+
 
 def rejection_values(rejected: Counter[str]) -> dict[str, int]:
     """The status' ``rejected.<reason>`` counts, by reason."""

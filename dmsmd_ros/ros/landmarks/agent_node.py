@@ -60,6 +60,7 @@ from ..network.first_messages import FirstMessages
 from ..network.modes import watchdog_period
 from ..network.neighbour_waits import NeighbourWaits
 from ..network.outbox import Outbox
+from ..network.status import NodeStatus
 from ..network.ticker import Ticker, periodic
 from ..recording.tap import PublisherTap, listened, tapped
 from .markers import landmark_markers
@@ -97,7 +98,7 @@ LANDMARK_AGENT_PARAMETERS: ParameterTable = {
 MAX_AHEAD = 1000
 
 
-class LandmarkAgentNode(FirstMessages, Outbox, Rejections, Node):
+class LandmarkAgentNode(NodeStatus, FirstMessages, Outbox, Rejections, Node):
     """One robot (module docstring).  ``setup`` may be passed by the in-process driver (else it is
     read from parameter ``dataset``); ``on_step(node)`` is called at every reading."""
 
@@ -187,6 +188,7 @@ class LandmarkAgentNode(FirstMessages, Outbox, Rejections, Node):
         self.started = False
         self._created: float | None = None
         self._last_status = 0.0
+        self.status_name = f"dmsmd/landmark_agent_{i}"
         periodic(self, ticker, watchdog_period(float(p["rate"]), float(p["timeout"])), self._watchdog)
         hello = (f"landmark robot {i}/{problem.n}: neighbours {list(ctx.neighbors)}, holds landmarks "
                  f"{list(ctx.variables)}, {self.steps} steps of {problem.windows.width:g} s")
@@ -333,12 +335,9 @@ class LandmarkAgentNode(FirstMessages, Outbox, Rejections, Node):
             if self.on_step is not None:
                 self.on_step(self)
         if last and at_reading:
-            self.finished = True
-            self._publish_status(force=True)
-            if self.on_finish is not None:
-                self.on_finish()
-        elif new_step and state.step % int(self.params["status_every"]) == 0:
-            self._publish_status(force=True)
+            self._finish()
+        elif new_step:
+            self._status_every(state.step)
 
     # ---- publishing ----------------------------------------------------------
     def _encode_message(self, m: Message) -> bytes:
@@ -379,16 +378,6 @@ class LandmarkAgentNode(FirstMessages, Outbox, Rejections, Node):
         v.update(sorted(self.counters.items()))
         v.update(rejection_values(self.rejected))
         return v
-
-    def _publish_status(self, force: bool = False) -> None:
-        now = time.monotonic()
-        if not force and now - self._last_status < wire.heartbeat_period(now - self.waits.step_started):
-            return
-        self._last_status = now
-        level = 1 if (self.waits.silent or self.rejected) else 0
-        self._pub_status.publish(wire.encode_status(f"dmsmd/landmark_agent_{self.robot_id}",
-                                                    self.get_clock().now().to_msg(), self.status_values(), level,
-                                                    f"step {self.state.step}"))
 
     def end_summary(self) -> str:
         return (f"landmark robot {self.robot_id}: step {self.state.step} of {self.steps}, "

@@ -70,6 +70,7 @@ from ..network.first_messages import FirstMessages
 from ..network.modes import watchdog_period
 from ..network.neighbour_waits import NeighbourWaits
 from ..network.outbox import Outbox
+from ..network.status import NodeStatus
 from ..network.ticker import Ticker, periodic
 from ..recording.tap import PublisherTap, listened, tapped
 from .configuration import (
@@ -87,7 +88,7 @@ from .sensor_inputs import SensorInputs
 from .start_phase import StartPhase
 
 
-class AgentNode(CatchUp, FirstMessages, Outbox, Rejections, Node):
+class AgentNode(NodeStatus, CatchUp, FirstMessages, Outbox, Rejections, Node):
     """One agent of the network, the node ``<namespace>/agent_<agent_id>`` (``node_name`` None: from
     the ``agent_id`` of ``parameter_overrides``).  ``scenario`` may be passed directly by the
     in-process driver."""
@@ -222,6 +223,7 @@ class AgentNode(CatchUp, FirstMessages, Outbox, Rejections, Node):
         self.silent = self.waits.silent
         self._ahead: dict[int, Message] = {}  # sender -> latest valid message two or more steps ahead
         self._last_status = 0.0
+        self.status_name = f"dmsmd/agent_{i}"
         #: the fold test (core/fold_test.py): my own measurement rows of the last steps, in my observed edges' order
         self._own_targets = self.scenario.directed_edges[self.scenario.directed_edges[:, 0] == i, 1]
         self._own_rows: deque[np.ndarray] = deque(maxlen=fold_test.WINDOW)
@@ -251,9 +253,8 @@ class AgentNode(CatchUp, FirstMessages, Outbox, Rejections, Node):
                 if not self.start_phase.keep_early(sender, msg, self.rounds):
                     self.reject("early", sender, "more marginals than a start's wait can hold")
                 return
-            if len(msg) > self._max_bytes[sender]:  # before anything else: a huge message costs nothing more
-                self.reject("oversized", sender, f"{len(msg):,} bytes; the largest valid message on this topic "
-                            f"has {self._max_bytes[sender]:,}")
+            # before anything else: a huge message costs nothing more
+            if self.oversized(msg, self._max_bytes[sender], sender, "message on this topic"):
                 return
             if self.faults.active:
                 self.faults.receive(sender, msg, self._on_marginal)
@@ -321,9 +322,7 @@ class AgentNode(CatchUp, FirstMessages, Outbox, Rejections, Node):
             self.reject("internal", "world", f"{type(exc).__name__}: {exc}")
 
     def _receive_measurements(self, msg: bytes) -> None:
-        if len(msg) > self._max_measurement_bytes:
-            self.reject("oversized", "world", f"{len(msg):,} bytes; the largest valid measurement message has "
-                        f"{self._max_measurement_bytes:,}")
+        if self.oversized(msg, self._max_measurement_bytes, "world", "measurement message"):
             return
         try:
             batch = wire.decode_measurements(msg, self._meas_expect)
@@ -358,9 +357,7 @@ class AgentNode(CatchUp, FirstMessages, Outbox, Rejections, Node):
         try:
             sp = self.start_phase
             assert sp is not None
-            if len(msg) > sp.max_bytes:
-                self.reject("oversized", sender, f"{len(msg):,} bytes; the largest valid start message has "
-                            f"{sp.max_bytes:,}")
+            if self.oversized(msg, sp.max_bytes, sender, "start message"):
                 return
             try:
                 tables, held = decode_start(msg, sp.flood, sender)
@@ -453,11 +450,8 @@ class AgentNode(CatchUp, FirstMessages, Outbox, Rejections, Node):
                 return
             missing = self._waiting_for()
             if missing:
-                if not self.waits.over(missing, self._created, timed_out):
+                if not self._go_on_without(missing, t, timed_out):
                     return
-                if self._maybe_catch_up(t):  # the neighbours went on without me: join them, not step alone
-                    return
-                self.waits.time_out(missing)
                 timed_out_key = None
             key = self._key()
             inbox = self._inbox.pop(key, {})
@@ -666,12 +660,9 @@ class AgentNode(CatchUp, FirstMessages, Outbox, Rejections, Node):
                     self._publish_estimate()  # computed only when someone listens (recorder, viewer, topic echo)
         steps = int(self.params["steps"])
         if steps and state.step >= steps and (at_reading or not self.pooled):
-            self.finished = True
-            self._publish_status(force=True)
-            if self.on_finish is not None:
-                self.on_finish()
-        elif new_step and state.step % int(self.params["status_every"]) == 0:
-            self._publish_status(force=True)
+            self._finish()
+        elif new_step:
+            self._status_every(state.step)
         if at_reading and self.on_step is not None:
             self.on_step(self)
 
@@ -746,18 +737,13 @@ class AgentNode(CatchUp, FirstMessages, Outbox, Rejections, Node):
                 + (f", {withheld} withheld" if withheld else "") + "), "
                 f"position ({at}) ± {float(np.sqrt(np.trace(cov) / len(mu))):.3f}")
 
-    def _publish_status(self, force: bool = False) -> None:
-        now = time.monotonic()
-        if not force and now - self._last_status < wire.heartbeat_period(now - self.waits.step_started):
-            return
-        self._last_status = now
-        values = self.status_values()
+    def _status_level_text(self, values: dict[str, object]) -> tuple[int, str]:
+        """A warning also when my estimate does not fit my own measurements (the fold test)."""
         folded = values.get("fold_flagged") is True
         level = 1 if (self.silent or self.rejected or folded) else 0
         text = f"step {self.state.step}" + (": my estimate does not fit my own measurements (fold test, p "
                                             f"{values['fold_p']:g})" if folded else "")
-        msg = wire.encode_status(f"dmsmd/agent_{self.agent_id}", self.get_clock().now().to_msg(), values, level, text)
-        self._pub_status.publish(msg)
+        return level, text
 
 
 def _step_text(key: tuple[int, int], rounds: int) -> str:

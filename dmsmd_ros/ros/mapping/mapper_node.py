@@ -59,6 +59,7 @@ from ..network.first_messages import FirstMessages
 from ..network.modes import MODES, watchdog_period
 from ..network.neighbour_waits import NeighbourWaits
 from ..network.outbox import Outbox
+from ..network.status import NodeStatus
 from ..network.ticker import Ticker, periodic
 from ..recording.tap import PublisherTap, listened, tapped
 
@@ -153,7 +154,7 @@ class PointQueue:
         return LabelledPoints.trusted(np.concatenate(xy), np.concatenate(lab))
 
 
-class MapperNode(CatchUp, FirstMessages, Outbox, Rejections, Node):
+class MapperNode(NodeStatus, CatchUp, FirstMessages, Outbox, Rejections, Node):
     """One mapping robot.  ``scenario`` may be passed directly by the in-process driver."""
 
     neighbour_kind = "mapper"
@@ -238,6 +239,7 @@ class MapperNode(CatchUp, FirstMessages, Outbox, Rejections, Node):
         self.silent = self.waits.silent
         self._ahead: dict[int, MapMessage] = {}
         self._last_status = 0.0
+        self.status_name = f"dmsmd/mapper_{i}"
         self.started = False
         self._initial_outbox = outbox
         self._created: float | None = None
@@ -360,9 +362,7 @@ class MapperNode(CatchUp, FirstMessages, Outbox, Rejections, Node):
     # ---- marginals -----------------------------------------------------------
     def _on_marginal_raw(self, sender: int, msg: bytes) -> None:
         try:
-            if len(msg) > self._max_bytes[sender]:
-                self.reject("oversized", sender, f"{len(msg):,} bytes; the largest valid marginal on this topic "
-                            f"has {self._max_bytes[sender]:,}")
+            if self.oversized(msg, self._max_bytes[sender], sender, "marginal on this topic"):
                 return
             self._on_marginal(sender, msg)
         except Exception as exc:  # nothing may escape a callback
@@ -422,11 +422,8 @@ class MapperNode(CatchUp, FirstMessages, Outbox, Rejections, Node):
                 return
             missing = self._waiting_for(t)
             if missing:
-                if not self.waits.over(missing, self._created, timed_out):
+                if not self._go_on_without(missing, t, timed_out):
                     return
-                if self._maybe_catch_up(t):  # the neighbours went on without me: join them, not step alone
-                    return
-                self.waits.time_out(missing)
                 timed_out = False
             inbox = self._inbox.pop(t, {})
             self.waits.took((t, 0), inbox)
@@ -504,20 +501,9 @@ class MapperNode(CatchUp, FirstMessages, Outbox, Rejections, Node):
         self._publish_outbox(outbox)
         steps = int(self.params["steps"])
         if steps and state.step >= steps:
-            self.finished = True
-            # an executable publishes its final map in any case (latched, for a subscriber that matches
-            # during the exit linger); in the driver only when someone listens (the recording's tap): the
-            # map of every robot costs a grid featurization, which the driver's run would wait for.  The map
-            # goes out before the status that says finished: a recorder that stops once every robot has
-            # finished has it (a featurization can take longer than the recorder's wait after that status)
-            try:
-                self.publish_map(always=not self.lightweight)
-            finally:
-                self._publish_status(force=True)
-            if self.on_finish is not None:
-                self.on_finish()
-        elif state.step % int(self.params["status_every"]) == 0:
-            self._publish_status(force=True)
+            self._finish()
+        else:
+            self._status_every(state.step)
         if self.on_step is not None:
             self.on_step(self)
 
@@ -545,6 +531,14 @@ class MapperNode(CatchUp, FirstMessages, Outbox, Rejections, Node):
         self._pub_map.publish(map_wire.encode_grid(values, float(self.params["map_resolution"]),
                                                    self.get_clock().now().to_msg(), self.scenario.layout.floor.origin))
         self.maps_published += 1
+
+    def _before_final_status(self) -> None:
+        """An executable publishes its final map in any case (latched, for a subscriber that matches
+        during the exit linger); in the driver only when someone listens (the recording's tap): the
+        map of every robot costs a grid featurization, which the driver's run would wait for.  The map
+        goes out before the status that says finished: a recorder that stops once every robot has
+        finished has it (a featurization can take longer than the recorder's wait after that status)."""
+        self.publish_map(always=not self.lightweight)
 
     def _publish_map_tick(self) -> None:
         try:
@@ -592,15 +586,6 @@ class MapperNode(CatchUp, FirstMessages, Outbox, Rejections, Node):
                 + (f", silent neighbours {sorted(self.silent)}" if self.silent else "")
                 + (f", L1 {l1:.4f} on its {n_points} verification points" if l1 is not None
                    else ", L1 unknown (no verification points from the world)"))
-
-    def _publish_status(self, force: bool = False) -> None:
-        now = time.monotonic()
-        if not force and now - self._last_status < wire.heartbeat_period(now - self.waits.step_started):
-            return
-        self._last_status = now
-        level = 1 if (self.silent or self.rejected) else 0
-        self._pub_status.publish(wire.encode_status(f"dmsmd/mapper_{self.robot_id}", self.get_clock().now().to_msg(),
-                                                    self.status_values(), level, f"step {self.state.step}"))
 
 
 def _validate(p: dict[str, Any], sc: MappingScenario) -> None:

@@ -28,6 +28,7 @@ class CatchUp:
     _publish_outbox: Any  # :class:`.outbox.Outbox`
     _publish_status: Any
     _advance: Any
+    _created: float | None  # when the node first ran (:mod:`.first_messages`)
 
     def _key(self) -> Any:
         raise NotImplementedError
@@ -37,6 +38,17 @@ class CatchUp:
 
     def _restart_at(self, target: int, key: Any) -> list[Any]:
         raise NotImplementedError
+
+    def _go_on_without(self, missing: list[int], t: int, timed_out: bool) -> bool:
+        """Whether to take the step (round) at step ``t`` without ``missing``: once the wait is over
+        (:meth:`.neighbour_waits.NeighbourWaits.over`), unless the neighbours went on without the node (it
+        joins them instead of stepping alone); the misses are counted."""
+        if not self.waits.over(missing, self._created, timed_out):
+            return False
+        if self._maybe_catch_up(t):
+            return False
+        self.waits.time_out(missing)
+        return True
 
     def _maybe_catch_up(self, t: int) -> bool:
         """Join the neighbours when they are all two or more steps ahead (module docstring; the
