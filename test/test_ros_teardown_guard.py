@@ -59,3 +59,34 @@ def test_a_native_exit_timer_can_be_disarmed():
 def test_a_finished_teardown_cancels_the_guard():
     p = subprocess.run([sys.executable, "-c", PROGRAM, "0", "cancel"], capture_output=True, text=True, timeout=20)
     assert p.returncode == 3 and "teardown" not in p.stderr
+
+
+FINALIZATION = textwrap.dedent("""
+    import atexit, ctypes, sys
+    from dmsmd_ros.ros.conventions import stop
+
+    class CrashesWhenFinalized:  # what a DDS library's static destructors were seen to do
+        def __del__(self):
+            ctypes.string_at(0)
+
+    def main(args):
+        global kept
+        kept = CrashesWhenFinalized()
+        atexit.register(lambda: print("atexit ran", flush=True))
+        print("the run ended", end="")  # left in the buffer: leave() must flush it
+        return int(sys.argv[1])
+
+    sys.exit(stop.run_loading("probe", lambda: main))
+""")
+
+
+@pytest.mark.parametrize("code", [0, 2])
+def test_an_executable_leaves_without_the_finalization_that_can_crash(code):
+    """After its main returned, an executable's process ends with main's code, its atexit functions
+    run and its output flushed, without the interpreter's finalization (where a crash would be -11)."""
+    p = subprocess.run([sys.executable, "-c", FINALIZATION, str(code)], capture_output=True, text=True, timeout=60)
+    assert p.returncode == code, p.stderr
+    assert p.stdout.startswith("the run ended") and "atexit ran" in p.stdout, p.stdout
+    bare = FINALIZATION.replace('sys.exit(stop.run_loading("probe", lambda: main))', "sys.exit(main(None))")
+    q = subprocess.run([sys.executable, "-c", bare, str(code)], capture_output=True, text=True, timeout=60)
+    assert q.returncode == -11  # the case the test stands for: the same program, finalized, crashes

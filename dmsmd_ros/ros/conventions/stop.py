@@ -24,6 +24,8 @@ This module imports nothing heavy (not even ``typing``): it runs before the rest
 
 from __future__ import annotations
 
+import atexit
+import faulthandler
 import os
 import signal
 import sys
@@ -152,11 +154,16 @@ def run_loading(name: str, load: Callable[[], Callable[[list[str] | None], int]]
     with :func:`run`; a stop signal before ``main`` reaches ``rclpy.init`` abandons the start-up
     with one line on stderr and exit code :data:`EXIT_STOPPED`.
 
-    After ``main`` returned :data:`EXIT_USAGE` (its one ``error:`` line is printed; nothing ran) the
-    process leaves at once (``os._exit``): what is left of a half-made node or of rclpy is not torn
-    down, as that teardown can take seconds and was seen to hang."""
+    Once ``main`` returned, the process leaves at once with its code (:func:`leave`): after
+    :data:`EXIT_USAGE` (its one ``error:`` line is printed; nothing ran) what is left of a half-made
+    node or of rclpy is not torn down, as that teardown can take seconds and was seen to hang; after
+    a run, ``main`` has already destroyed its nodes and shut rclpy down, and only the interpreter's
+    finalization is skipped (the C++ static destructors of the DDS library, where a process that
+    had finished cleanly was seen to die of SIGSEGV, exit -11).  A crash of the native code prints
+    the Python stack of every thread on stderr (:mod:`faulthandler`)."""
     stopper = install()
     stopper.loading = True
+    faulthandler.enable()
     try:
         stop_with_wrapper()
         try:
@@ -166,17 +173,25 @@ def run_loading(name: str, load: Callable[[], Callable[[list[str] | None], int]]
             code = run(main, args)
         finally:
             stopper.loading = False
-        if code == EXIT_USAGE:
-            sys.stdout.flush()
-            sys.stderr.flush()
-            os._exit(code)
-        return code
+        leave(code)
+        return code  # not reached (unless os._exit is replaced)
     except BaseException as exc:  # StoppedWhileLoading, or what an import made of it (rclpy's C library
         if not (isinstance(exc, StoppedWhileLoading) or stopper.while_loading):  # loader turns it into an
             raise  # ImportError)
         ignore_further()
         print(startup_line(name), file=sys.stderr, flush=True)
         return EXIT_STOPPED
+
+
+def leave(code: int) -> None:
+    """End the process with ``code`` now: the ``atexit`` functions run (a recording's writer is
+    closed, Python's logging flushed), stdout and stderr are flushed, then ``os._exit``."""
+    try:
+        atexit._run_exitfuncs()  # what sys.exit would run, without the finalization after it
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
 
 
 def startup_line(name: str) -> str:
