@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import scipy.linalg
 
 from ..core import fold_test, initialization, layouts, metrics, rigidity
 from ..core import measurements as meas
@@ -87,12 +88,16 @@ def crlb(sc: Scenario, steps: int) -> np.ndarray:
     free[list(sc.anchors)] = False
     cols = (np.flatnonzero(free)[:, None] * d + np.arange(d)).ravel()
     k = np.arange(int(free.sum()))
-    try:
-        cov = np.linalg.inv(info[np.ix_(cols, cols)])
-    except np.linalg.LinAlgError:  # a layout the measurements do not determine (an agent free to move)
+    try:  # a layout the measurements do not determine (an agent free to move) has no bound: inf
+        factor = scipy.linalg.cho_factor(info[np.ix_(cols, cols)])
+    except np.linalg.LinAlgError:
         return np.full(len(k), np.inf)
-    blocks = cov.reshape(len(k), d, len(k), d)[k, :, k, :]
-    return np.sqrt(np.linalg.eigvalsh(blocks)[:, -1])
+    cov = scipy.linalg.cho_solve(factor, np.eye(len(cols)))
+    largest = np.linalg.eigvalsh(cov.reshape(len(k), d, len(k), d)[k, :, k, :])[:, -1]
+    bound = np.full(len(k), np.inf)  # numerically singular: a variance that is not positive
+    ok = np.isfinite(largest) & (largest > 0)
+    bound[ok] = np.sqrt(largest[ok])
+    return bound
 
 
 def run_seed(family: Family, seed: int, steps: int, options: dict[str, Any]) -> dict[str, Any]:
