@@ -50,13 +50,17 @@ from ...core.gaussian import InfoGaussian, NotPositiveDefiniteError, is_healthy
 from ...core.landmarks.problem import GRAPHS
 from ...core.measurements import Measurement
 from ...datasets.mrclam_problem import LOSS_KINDS, LandmarkSetup, landmark_problem
+from ..conventions.node_names import check_name, name_from_command_line, name_from_overrides
 from ..conventions.params import BOOL, DBL, INT, STR, ConfigurationError, ParameterTable, declare_all
 from ..conventions.params import describe as _desc
+from ..conventions.rejections import Rejections, rejection_text, rejection_values
 from ..interfaces import landmark_wire, qos, topics, wire
-from ..network.driver_loop import LIGHTWEIGHT_OVERRIDE
-from ..network.graph import subscriber_matched
+from ..network.driver_loop import node_options
+from ..network.first_messages import FirstMessages
 from ..network.modes import watchdog_period
 from ..network.neighbour_waits import NeighbourWaits
+from ..network.outbox import Outbox
+from ..network.status import NodeStatus
 from ..network.ticker import Ticker, periodic
 from ..recording.tap import PublisherTap, listened, tapped
 from .markers import landmark_markers
@@ -94,9 +98,11 @@ LANDMARK_AGENT_PARAMETERS: ParameterTable = {
 MAX_AHEAD = 1000
 
 
-class LandmarkAgentNode(Node):
+class LandmarkAgentNode(NodeStatus, FirstMessages, Outbox, Rejections, Node):
     """One robot (module docstring).  ``setup`` may be passed by the in-process driver (else it is
     read from parameter ``dataset``); ``on_step(node)`` is called at every reading."""
+
+    neighbour_kind = "landmark_agent"
 
     def __init__(
         self,
@@ -112,19 +118,13 @@ class LandmarkAgentNode(Node):
         tap: PublisherTap | None = None,
     ) -> None:
         if node_name is None:
-            given = [o.value for o in parameter_overrides or [] if o.name == "robot_id"]
-            ok = given and isinstance(given[-1], int) and given[-1] >= 0
-            node_name = f"landmark_agent_{given[-1]}" if ok else "landmark_agent"
-        if lightweight:
-            parameter_overrides = [*(parameter_overrides or []), LIGHTWEIGHT_OVERRIDE]
-        super().__init__(node_name, namespace=namespace, context=context, parameter_overrides=parameter_overrides,
-                         start_parameter_services=not lightweight, enable_rosout=not lightweight)
+            node_name = name_from_overrides(parameter_overrides, "robot_id", "landmark_agent", "landmark_agent")
+        super().__init__(node_name, namespace=namespace, context=context,
+                         **node_options(parameter_overrides, lightweight))
         self.params = p = declare_all(self, LANDMARK_AGENT_PARAMETERS)
         _validate(p)
         self.robot_id = i = int(p["robot_id"])
-        if self.get_name() != f"landmark_agent_{i}":
-            raise ConfigurationError(f"this node is {self.get_fully_qualified_name()} but has robot_id {i}: a robot's "
-                                     "node is landmark_agent_<robot_id> (its neighbours find it by that name)")
+        check_name(self, "landmark_agent", "robot_id", i, "a robot's")
         if setup is None:
             setup = landmark_problem(p["dataset"], window=float(p["window"]), graph=p["graph"], holding=p["holding"],
                                      loss=p["loss"])
@@ -150,7 +150,7 @@ class LandmarkAgentNode(Node):
         self.on_finish: Callable[[], None] | None = None
         self.finished = False
         self.first_step_at: float | None = None
-        self.messages_sent = self.bytes_sent = self.messages_received = 0
+        self.messages_received = 0  # neighbour marginals accepted (sent: network/outbox.py)
         self._expect = {j: wire.Expect("marginal", j, i, ctx.d, problem.n_landmarks, ctx.shared[j],
                                        rounds=self.rounds) for j in ctx.neighbors}
         self._sight_expect = landmark_wire.SightingsExpect(i, problem.steps, problem.windows.width,
@@ -188,18 +188,11 @@ class LandmarkAgentNode(Node):
         self.started = False
         self._created: float | None = None
         self._last_status = 0.0
+        self.status_name = f"dmsmd/landmark_agent_{i}"
         periodic(self, ticker, watchdog_period(float(p["rate"]), float(p["timeout"])), self._watchdog)
         hello = (f"landmark robot {i}/{problem.n}: neighbours {list(ctx.neighbors)}, holds landmarks "
                  f"{list(ctx.variables)}, {self.steps} steps of {problem.windows.width:g} s")
         (self.get_logger().debug if lightweight else self.get_logger().info)(hello)
-
-    # ---- rejections ----------------------------------------------------------
-    def reject(self, reason: str, sender: int | str, detail: str) -> None:
-        self.rejected[reason] += 1
-        if (reason, sender) not in self._logged:
-            self._logged.add((reason, sender))
-            self.get_logger().warning(f"rejected a message from {sender} ({reason}): {detail}; further rejections "
-                                      "of this kind are only counted")
 
     # ---- receiving -----------------------------------------------------------
     def _key(self) -> tuple[int, int]:
@@ -261,26 +254,10 @@ class LandmarkAgentNode(Node):
         self.counters["poses"] += 1  # the robot's path (for viewers and the report); the sightings carry their poses
 
     # ---- the steps -----------------------------------------------------------
-    def _start_if_ready(self) -> bool:
-        if self.started:
-            return True
-        if self._created is None:
-            self._created = time.monotonic()  # not at construction: a driver may create nodes for a while
-        for j, pub in self._pub_to.items():
-            if j not in self._listening and subscriber_matched(self, pub, f"landmark_agent_{j}"):
-                self._listening.add(j)
-        matched = len(self._listening) == len(self._pub_to)
-        if not matched and time.monotonic() - self._created < float(self.params["start_timeout"]):
-            return False
-        if not matched:
-            self.get_logger().warning("not every neighbour is listening yet; starting anyway")
-        self.started = True
-        self._publish_outbox(self._initial_outbox)
-        self._initial_outbox = []
+    def _after_start(self) -> None:
         if self.reading is not None:
             self._publish_estimate()
         self._publish_status(force=True)
-        return True
 
     def _watchdog(self) -> None:
         try:
@@ -358,20 +335,13 @@ class LandmarkAgentNode(Node):
             if self.on_step is not None:
                 self.on_step(self)
         if last and at_reading:
-            self.finished = True
-            self._publish_status(force=True)
-            if self.on_finish is not None:
-                self.on_finish()
-        elif new_step and state.step % int(self.params["status_every"]) == 0:
-            self._publish_status(force=True)
+            self._finish()
+        elif new_step:
+            self._status_every(state.step)
 
     # ---- publishing ----------------------------------------------------------
-    def _publish_outbox(self, outbox: list[Message]) -> None:
-        for m in outbox:
-            raw = wire.encode_message(m, "marginal", self.rounds)
-            self._pub_to[m.receiver].publish(raw)
-            self.messages_sent += 1
-            self.bytes_sent += len(raw)
+    def _encode_message(self, m: Message) -> bytes:
+        return wire.encode_message(m, "marginal", self.rounds)
 
     def estimate(self) -> InfoGaussian:
         """The belief at the latest reading (before the first, the prior)."""
@@ -405,29 +375,15 @@ class LandmarkAgentNode(Node):
             "messages_received": self.messages_received, "rejected_total": sum(self.rejected.values()),
             "silent_neighbors": ",".join(str(j) for j in sorted(self.waits.silent)),
         }
-        for k, c in sorted(self.counters.items()):
-            v[k] = c
-        for k, c in sorted(self.rejected.items()):
-            v[f"rejected.{k}"] = c
+        v.update(sorted(self.counters.items()))
+        v.update(rejection_values(self.rejected))
         return v
 
-    def _publish_status(self, force: bool = False) -> None:
-        now = time.monotonic()
-        if not force and now - self._last_status < wire.heartbeat_period(now - self.waits.step_started):
-            return
-        self._last_status = now
-        level = 1 if (self.waits.silent or self.rejected) else 0
-        self._pub_status.publish(wire.encode_status(f"dmsmd/landmark_agent_{self.robot_id}",
-                                                    self.get_clock().now().to_msg(), self.status_values(), level,
-                                                    f"step {self.state.step}"))
-
     def end_summary(self) -> str:
-        rejected = sum(self.rejected.values())
-        reasons = ", ".join(f"{k} {c}" for k, c in sorted(self.rejected.items()))
         return (f"landmark robot {self.robot_id}: step {self.state.step} of {self.steps}, "
                 f"{self.counters['sightings']} sightings, {self.messages_sent} marginals sent "
-                f"({self.bytes_sent:,} bytes), {self.messages_received} received, {rejected} rejected"
-                + (f" ({reasons})" if reasons else "") + f", {self.counters['timeouts']} timeouts")
+                f"({self.bytes_sent:,} bytes), {self.messages_received} received, {rejection_text(self.rejected)}, "
+                f"{self.counters['timeouts']} timeouts")
 
 
 def _validate(p: dict[str, Any]) -> None:
@@ -458,16 +414,13 @@ def help_text() -> str:
 
 
 def main(args: list[str] | None = None) -> int:
-    from ..conventions.rosargs import command_line_int, wants_help
-    from ..conventions.runner import run_node
+    from ..conventions.runner import run_executable
 
-    argv = sys.argv if args is None else args
-    if wants_help(argv):
-        print(help_text(), end="")
-        return 0
-    rid = command_line_int(argv, "robot_id")
-    name = f"landmark_agent_{rid}" if rid is not None and rid >= 0 else "landmark_agent"
-    return run_node(lambda: LandmarkAgentNode(node_name=name), args, exit_attr="finished")
+    def node(argv: list[str]) -> LandmarkAgentNode:
+        return LandmarkAgentNode(node_name=name_from_command_line(argv, "robot_id", "landmark_agent",
+                                                                  "landmark_agent"))
+
+    return run_executable(args, help_text, node, exit_attr="finished")
 
 
 if __name__ == "__main__":

@@ -59,13 +59,18 @@ from ...core.measurements import Measurement
 from ...core.pooled_neighbours import PooledNeighbours
 from ...core.referenced_readings import referenced
 from ...core.scenario import Scenario, ScenarioError
+from ..conventions.node_names import check_name, name_from_overrides
 from ..conventions.params import ConfigurationError, ReplacedParameterError, declare_all
+from ..conventions.rejections import Rejections, rejection_text, rejection_values
 from ..interfaces import qos, topics, wire
 from ..interfaces.start_wire import decode_start, encode_start
-from ..network.driver_loop import LIGHTWEIGHT_OVERRIDE
-from ..network.graph import subscriber_matched
+from ..network.catch_up import CatchUp
+from ..network.driver_loop import node_options
+from ..network.first_messages import FirstMessages
 from ..network.modes import watchdog_period
 from ..network.neighbour_waits import NeighbourWaits
+from ..network.outbox import Outbox
+from ..network.status import NodeStatus
 from ..network.ticker import Ticker, periodic
 from ..recording.tap import PublisherTap, listened, tapped
 from .configuration import (
@@ -83,10 +88,12 @@ from .sensor_inputs import SensorInputs
 from .start_phase import StartPhase
 
 
-class AgentNode(Node):
+class AgentNode(NodeStatus, CatchUp, FirstMessages, Outbox, Rejections, Node):
     """One agent of the network, the node ``<namespace>/agent_<agent_id>`` (``node_name`` None: from
     the ``agent_id`` of ``parameter_overrides``).  ``scenario`` may be passed directly by the
     in-process driver."""
+
+    neighbour_kind = "agent"
 
     def __init__(
         self,
@@ -101,15 +108,11 @@ class AgentNode(Node):
         ticker: Ticker | None = None,
         tap: PublisherTap | None = None,
     ) -> None:
-        # lightweight (the in-process driver): no parameter services and no /rosout publisher,
-        # which makes creating hundreds of nodes fast and keeps DDS discovery small
         if node_name is None:
-            given = [o.value for o in parameter_overrides or [] if o.name == "agent_id"]
-            node_name = f"agent_{given[-1]}" if given and isinstance(given[-1], int) and given[-1] >= 0 else "agent"
-        if lightweight:  # nor the type description service (a ROS service per node, ~10 ms each to create)
-            parameter_overrides = [*(parameter_overrides or []), LIGHTWEIGHT_OVERRIDE]
-        super().__init__(node_name, namespace=namespace, context=context, parameter_overrides=parameter_overrides,
-                         start_parameter_services=not lightweight, enable_rosout=not lightweight)
+            node_name = name_from_overrides(parameter_overrides, "agent_id", "agent", "agent")
+        # lightweight (the in-process driver): network/driver_loop.py, node_options
+        super().__init__(node_name, namespace=namespace, context=context,
+                         **node_options(parameter_overrides, lightweight))
         try:
             self.params = p = declare_all(self, AGENT_PARAMETERS)
         except ReplacedParameterError as exc:
@@ -121,10 +124,7 @@ class AgentNode(Node):
         except ScenarioError as exc:
             raise ConfigurationError(f"scenario: {exc}") from None
         self.scenario = with_pooling_parameters(p, self.scenario)
-        if self.get_name() != f"agent_{p['agent_id']}":
-            raise ConfigurationError(f"this node is {self.get_fully_qualified_name()} but has agent_id "
-                                     f"{p['agent_id']}: an agent's node is agent_<agent_id> (its neighbours find it "
-                                     "by that name)")
+        check_name(self, "agent", "agent_id", p["agent_id"], "an agent's")
         if p["step_size"]:
             from ...core.cli import parse_step_size
 
@@ -159,11 +159,7 @@ class AgentNode(Node):
         self.counters: Counter[str] = Counter()
         self.rejected: Counter[str] = Counter()
         self._logged: set[tuple[str, int | str]] = set()
-        self.bytes_sent = 0
-        self.messages_sent = 0
-        self.steps_sent = 0  # steps whose messages went out (bytes per step: dmsmd_ros/core/wire_size.py)
-        self._last_sent_step: int | None = None
-        self.messages_received = 0  # neighbour messages accepted
+        self.messages_received = 0  # neighbour messages accepted (sent: network/outbox.py)
         self.finished = False
         self.first_step_at: float | None = None  # when the first step completed (rates after start-up)
         self.on_finish: Callable[[], None] | None = None
@@ -227,6 +223,7 @@ class AgentNode(Node):
         self.silent = self.waits.silent
         self._ahead: dict[int, Message] = {}  # sender -> latest valid message two or more steps ahead
         self._last_status = 0.0
+        self.status_name = f"dmsmd/agent_{i}"
         #: the fold test (core/fold_test.py): my own measurement rows of the last steps, in my observed edges' order
         self._own_targets = self.scenario.directed_edges[self.scenario.directed_edges[:, 0] == i, 1]
         self._own_rows: deque[np.ndarray] = deque(maxlen=fold_test.WINDOW)
@@ -248,15 +245,6 @@ class AgentNode(Node):
         # in the single-process driver (lightweight) hundreds of these lines would bury the progress bar
         (self.get_logger().debug if lightweight else self.get_logger().info)(hello)
 
-    # ---- rejections ----------------------------------------------------------
-    def reject(self, reason: str, sender: int | str, detail: str) -> None:
-        self.rejected[reason] += 1
-        key = (reason, sender)
-        if key not in self._logged:
-            self._logged.add(key)
-            self.get_logger().warning(f"rejected a message from {sender} ({reason}): {detail}; "
-                                      "further rejections of this kind are only counted")
-
     # ---- receiving -----------------------------------------------------------
     def _on_marginal_raw(self, sender: int, msg: bytes) -> None:
         try:
@@ -265,9 +253,8 @@ class AgentNode(Node):
                 if not self.start_phase.keep_early(sender, msg, self.rounds):
                     self.reject("early", sender, "more marginals than a start's wait can hold")
                 return
-            if len(msg) > self._max_bytes[sender]:  # before anything else: a huge message costs nothing more
-                self.reject("oversized", sender, f"{len(msg):,} bytes; the largest valid message on this topic "
-                            f"has {self._max_bytes[sender]:,}")
+            # before anything else: a huge message costs nothing more
+            if self.oversized(msg, self._max_bytes[sender], sender, "message on this topic"):
                 return
             if self.faults.active:
                 self.faults.receive(sender, msg, self._on_marginal)
@@ -335,9 +322,7 @@ class AgentNode(Node):
             self.reject("internal", "world", f"{type(exc).__name__}: {exc}")
 
     def _receive_measurements(self, msg: bytes) -> None:
-        if len(msg) > self._max_measurement_bytes:
-            self.reject("oversized", "world", f"{len(msg):,} bytes; the largest valid measurement message has "
-                        f"{self._max_measurement_bytes:,}")
+        if self.oversized(msg, self._max_measurement_bytes, "world", "measurement message"):
             return
         try:
             batch = wire.decode_measurements(msg, self._meas_expect)
@@ -372,9 +357,7 @@ class AgentNode(Node):
         try:
             sp = self.start_phase
             assert sp is not None
-            if len(msg) > sp.max_bytes:
-                self.reject("oversized", sender, f"{len(msg):,} bytes; the largest valid start message has "
-                            f"{sp.max_bytes:,}")
+            if self.oversized(msg, sp.max_bytes, sender, "start message"):
                 return
             try:
                 tables, held = decode_start(msg, sp.flood, sender)
@@ -467,11 +450,8 @@ class AgentNode(Node):
                 return
             missing = self._waiting_for()
             if missing:
-                if not self.waits.over(missing, self._created, timed_out):
+                if not self._go_on_without(missing, t, timed_out):
                     return
-                if self._maybe_catch_up(t):  # the neighbours went on without me: join them, not step alone
-                    return
-                self.waits.time_out(missing)
                 timed_out_key = None
             key = self._key()
             inbox = self._inbox.pop(key, {})
@@ -491,37 +471,19 @@ class AgentNode(Node):
                 self._meas[t] = rows
         return t in self._meas
 
-    def _start_if_ready(self) -> bool:
-        """Publish the step-0 messages once neighbours listen (DDS discovery takes a moment)."""
-        if self.started:
-            return True
-        if self._created is None:
-            self._created = time.monotonic()  # not at construction: a driver may create nodes for a while
-        matched = self._neighbours_listening()
-        if not matched and time.monotonic() - self._created < float(self.params["start_timeout"]):
-            return False
+    def _may_start(self) -> bool:
+        """The step-0 messages (:mod:`..network.first_messages`) wait for the start, if there is one."""
         if self.start_phase is not None and not self.start_phase.resolved:
             self._run_start_phase()
             if not self.start_phase.resolved:
                 self._publish_status()  # the world serves the start's steps from it
                 return False
-        if not matched:
-            self.get_logger().warning("not every neighbour is listening yet; starting anyway")
-        self.started = True
-        self._publish_outbox(self._initial_outbox)
-        self._initial_outbox = []
+        return True
+
+    def _after_start(self) -> None:
         if self.reading is not None:
             self._publish_estimate()
         self._publish_status(force=True)
-        return True
-
-    def _neighbours_listening(self) -> bool:
-        """Every neighbour's own node (``agent_<j>`` of my namespace) has matched my publisher to it
-        (a stray subscriber on the topic does not count: see :mod:`..network.graph`)."""
-        for j, pub in self._pub_to.items():
-            if j not in self._listening and subscriber_matched(self, pub, f"agent_{j}"):
-                self._listening.add(j)
-        return len(self._listening) == len(self._pub_to)
 
     def _watchdog(self) -> None:
         try:
@@ -537,42 +499,20 @@ class AgentNode(Node):
         except Exception as exc:
             self.reject("internal", "watchdog", f"{type(exc).__name__}: {exc}")
 
-    def _maybe_catch_up(self, t: int) -> bool:
-        """Join my neighbours when they are all two or more steps ahead (I was restarted, or they
-        gave up on me): after waiting ``timeout`` at step t with no message for t, if every
-        neighbour not silent has sent a valid message for step t + 2 or later, continue from the
-        earliest of those steps, keeping my belief.  A forged message on one neighbour's topic
-        cannot trigger this while the genuine messages keep coming, nor take me past the earliest
-        genuine step.  (The latest messages of neighbours in lockstep can be several steps apart
-        when they arrive: a fast team, a loaded machine; the earliest is the safe target.)
-        Returns whether I caught up."""
-        if self._inbox.get(self._key()):
-            return False
-        joined = self.waits.catch_up_to(t, self._ahead, int(self.params["steps"]))
-        if joined is None:
-            return False
-        target, active = joined
-        # the earliest (step, round) among the neighbours' latest messages
-        key = min((self._ahead[j].step, self._ahead[j].round) for j in active)
+    # ---- catching up (network/catch_up.py) ------------------------------------
+    def _inbox_key(self, m: Message) -> tuple[int, int]:
+        return m.step, m.round
+
+    def _restart_at(self, target: int, key: tuple[int, int]) -> list[Message]:
+        """Continue from ``key`` (the pooling algorithms: its round; the others: step ``target``) with
+        my belief; the measurements of the steps skipped go."""
         if self.phased:
             self.state, outbox = self.alg.restart_at(self.ctx, self.state, *key)
         else:
             self.state, outbox = self.alg.restart_at(self.ctx, self.state, target)
-        self.counters["catch_ups"] += 1
-        self.get_logger().warning(f"neighbours are at step {target}, I was at {t}: catching up")
-        for k in [x for x in self._inbox if x < key]:
-            del self._inbox[k]
         for step in [x for x in self._meas if x < target]:
             del self._meas[step]
-        for j, m in self._ahead.items():
-            if (m.step, m.round) >= key and j not in self._inbox[(m.step, m.round)]:
-                self._inbox[(m.step, m.round)][j] = m
-        self._ahead.clear()
-        self.waits.caught_up()
-        self._publish_outbox(outbox)
-        self._publish_status(force=True)
-        self._advance()
-        return True
+        return outbox
 
     # ---- asynchronous timer --------------------------------------------------
     def _async_tick(self) -> None:
@@ -720,25 +660,15 @@ class AgentNode(Node):
                     self._publish_estimate()  # computed only when someone listens (recorder, viewer, topic echo)
         steps = int(self.params["steps"])
         if steps and state.step >= steps and (at_reading or not self.pooled):
-            self.finished = True
-            self._publish_status(force=True)
-            if self.on_finish is not None:
-                self.on_finish()
-        elif new_step and state.step % int(self.params["status_every"]) == 0:
-            self._publish_status(force=True)
+            self._finish()
+        elif new_step:
+            self._status_every(state.step)
         if at_reading and self.on_step is not None:
             self.on_step(self)
 
     # ---- publishing ----------------------------------------------------------
-    def _publish_outbox(self, outbox: list[Message]) -> None:
-        for m in outbox:
-            raw = wire.encode_message(m, self.algorithm, self.rounds)
-            self._pub_to[m.receiver].publish(raw)
-            self.messages_sent += 1
-            self.bytes_sent += len(raw)
-            if m.step != self._last_sent_step:
-                self._last_sent_step = m.step
-                self.steps_sent += 1
+    def _encode_message(self, m: Message) -> bytes:
+        return wire.encode_message(m, self.algorithm, self.rounds)
 
     def estimate(self) -> InfoGaussian:
         """The Gaussian at the latest reading (the configured ``estimate``; before the first
@@ -772,8 +702,7 @@ class AgentNode(Node):
             "rejected_total": sum(self.rejected.values()),
             "silent_neighbors": ",".join(str(j) for j in sorted(self.silent)),
         }
-        for k, c in sorted(self.counters.items()):
-            v[k] = c
+        v.update(sorted(self.counters.items()))
         if self.start_phase is not None:
             v.update(self.start_phase.status_values(self._meas))
         test = self.fold()
@@ -786,20 +715,17 @@ class AgentNode(Node):
         if self.faults.active:
             v["injected_drops"] = self.faults.dropped
             v["injected_delays"] = self.faults.delayed
-        for k, c in sorted(self.rejected.items()):
-            v[f"rejected.{k}"] = c
+        v.update(rejection_values(self.rejected))
         return v
 
     def end_summary(self) -> str:
         """The executable's last log line: what this agent did."""
         steps = int(self.params["steps"])
-        rejected = sum(self.rejected.values())
-        reasons = ", ".join(f"{k} {c}" for k, c in sorted(self.rejected.items()))
         c = self.counters
         return (f"agent {self.agent_id}: step {self.state.step}" + (f" of {steps}" if steps else "")
                 + f", {self.messages_sent} messages sent ({self.bytes_sent:,} bytes), {self.messages_received} "
-                f"received, {rejected} rejected" + (f" ({reasons})" if reasons else "")
-                + f", {c['timeouts']} timeouts, {c['late']} late, {c['catch_ups']} catch-ups"
+                f"received, {rejection_text(self.rejected)}"
+                f", {c['timeouts']} timeouts, {c['late']} late, {c['catch_ups']} catch-ups"
                 + (f", silent neighbours {sorted(self.silent)}" if self.silent else "")
                 + ("" if self.sensors is None else self._sensor_summary()))
 
@@ -811,18 +737,13 @@ class AgentNode(Node):
                 + (f", {withheld} withheld" if withheld else "") + "), "
                 f"position ({at}) ± {float(np.sqrt(np.trace(cov) / len(mu))):.3f}")
 
-    def _publish_status(self, force: bool = False) -> None:
-        now = time.monotonic()
-        if not force and now - self._last_status < wire.heartbeat_period(now - self.waits.step_started):
-            return
-        self._last_status = now
-        values = self.status_values()
+    def _status_level_text(self, values: dict[str, object]) -> tuple[int, str]:
+        """A warning also when my estimate does not fit my own measurements (the fold test)."""
         folded = values.get("fold_flagged") is True
         level = 1 if (self.silent or self.rejected or folded) else 0
         text = f"step {self.state.step}" + (": my estimate does not fit my own measurements (fold test, p "
                                             f"{values['fold_p']:g})" if folded else "")
-        msg = wire.encode_status(f"dmsmd/agent_{self.agent_id}", self.get_clock().now().to_msg(), values, level, text)
-        self._pub_status.publish(msg)
+        return level, text
 
 
 def _step_text(key: tuple[int, int], rounds: int) -> str:
@@ -830,14 +751,10 @@ def _step_text(key: tuple[int, int], rounds: int) -> str:
 
 
 def main(args: list[str] | None = None) -> int:
-    from ..conventions.rosargs import wants_help
-    from ..conventions.runner import run_node
+    from ..conventions.runner import run_executable
 
-    argv = sys.argv if args is None else args
-    if wants_help(argv):
-        print(help_text(), end="")
-        return 0
-    return run_node(lambda: AgentNode(node_name=node_name_from_args(argv)), args, exit_attr="finished")
+    return run_executable(args, help_text, lambda argv: AgentNode(node_name=node_name_from_args(argv)),
+                          exit_attr="finished")
 
 
 if __name__ == "__main__":

@@ -48,13 +48,18 @@ from ...mapping.features import Featurized
 from ...mapping.lidar import LabelledPoints, ScanError
 from ...mapping.metrics import GridModel, grid_centers, logit_moments, scores
 from ...mapping.scenario import MappingScenario
+from ..conventions.node_names import name_from_command_line
 from ..conventions.params import BOOL, DBL, INT, STR, ConfigurationError, ParameterTable, declare_all
 from ..conventions.params import describe as _desc
+from ..conventions.rejections import Rejections, rejection_text, rejection_values
 from ..conventions.scenario_files import load_mapping
 from ..interfaces import map_wire, qos, topics, wire
-from ..network.graph import subscriber_matched
+from ..network.catch_up import CatchUp
+from ..network.first_messages import FirstMessages
 from ..network.modes import MODES, watchdog_period
 from ..network.neighbour_waits import NeighbourWaits
+from ..network.outbox import Outbox
+from ..network.status import NodeStatus
 from ..network.ticker import Ticker, periodic
 from ..recording.tap import PublisherTap, listened, tapped
 
@@ -149,8 +154,10 @@ class PointQueue:
         return LabelledPoints.trusted(np.concatenate(xy), np.concatenate(lab))
 
 
-class MapperNode(Node):
+class MapperNode(NodeStatus, CatchUp, FirstMessages, Outbox, Rejections, Node):
     """One mapping robot.  ``scenario`` may be passed directly by the in-process driver."""
+
+    neighbour_kind = "mapper"
 
     def __init__(
         self,
@@ -186,11 +193,7 @@ class MapperNode(Node):
         self.counters: Counter[str] = Counter()
         self.rejected: Counter[str] = Counter()
         self._logged: set[tuple[str, int | str]] = set()
-        self.bytes_sent = 0
-        self.messages_sent = 0
-        self.steps_sent = 0  # steps whose messages went out (bytes per step: dmsmd_ros/core/wire_size.py)
-        self._last_sent_step: int | None = None
-        self.messages_received = 0  # neighbour marginals accepted
+        self.messages_received = 0  # neighbour marginals accepted (sent: network/outbox.py)
         self.finished = False
         self.first_step_at: float | None = None
         self.step_times: list[float] = []
@@ -236,6 +239,7 @@ class MapperNode(Node):
         self.silent = self.waits.silent
         self._ahead: dict[int, MapMessage] = {}
         self._last_status = 0.0
+        self.status_name = f"dmsmd/mapper_{i}"
         self.started = False
         self._initial_outbox = outbox
         self._created: float | None = None
@@ -251,15 +255,6 @@ class MapperNode(Node):
         hello = (f"mapper {i}/{sc.n_robots}: {self.mode}, neighbours {list(ctx.neighbors)}, holds {len(ctx.ids)} of "
                  f"{sc.layout.features.n_weights} weights")
         (self.get_logger().debug if lightweight else self.get_logger().info)(hello)
-
-    # ---- rejections ----------------------------------------------------------
-    def reject(self, reason: str, sender: int | str, detail: str) -> None:
-        self.rejected[reason] += 1
-        key = (reason, sender)
-        if key not in self._logged:
-            self._logged.add(key)
-            self.get_logger().warning(f"rejected a message from {sender} ({reason}): {detail}; "
-                                      "further rejections of this kind are only counted")
 
     # ---- scans and poses -----------------------------------------------------
     def _on_pose(self, msg: PoseStamped) -> None:
@@ -367,9 +362,7 @@ class MapperNode(Node):
     # ---- marginals -----------------------------------------------------------
     def _on_marginal_raw(self, sender: int, msg: bytes) -> None:
         try:
-            if len(msg) > self._max_bytes[sender]:
-                self.reject("oversized", sender, f"{len(msg):,} bytes; the largest valid marginal on this topic "
-                            f"has {self._max_bytes[sender]:,}")
+            if self.oversized(msg, self._max_bytes[sender], sender, "marginal on this topic"):
                 return
             self._on_marginal(sender, msg)
         except Exception as exc:  # nothing may escape a callback
@@ -429,35 +422,16 @@ class MapperNode(Node):
                 return
             missing = self._waiting_for(t)
             if missing:
-                if not self.waits.over(missing, self._created, timed_out):
+                if not self._go_on_without(missing, t, timed_out):
                     return
-                if self._maybe_catch_up(t):  # the neighbours went on without me: join them, not step alone
-                    return
-                self.waits.time_out(missing)
                 timed_out = False
             inbox = self._inbox.pop(t, {})
             self.waits.took((t, 0), inbox)
             self._do_step(inbox, self.queue.take(self.batch))
             self.waits.ready_since = None
 
-    def _start_if_ready(self) -> bool:
-        if self.started:
-            return True
-        if self._created is None:
-            self._created = time.monotonic()
-        for j, pub in self._pub_to.items():
-            if j not in self._listening and subscriber_matched(self, pub, f"mapper_{j}"):
-                self._listening.add(j)
-        matched = len(self._listening) == len(self._pub_to)
-        if not matched and time.monotonic() - self._created < float(self.params["start_timeout"]):
-            return False
-        if not matched:
-            self.get_logger().warning("not every neighbour is listening yet; starting anyway")
-        self.started = True
-        self._publish_outbox(self._initial_outbox)
-        self._initial_outbox = []
+    def _after_start(self) -> None:
         self._publish_status(force=True)
-        return True
 
     def _watchdog(self) -> None:
         try:
@@ -478,30 +452,16 @@ class MapperNode(Node):
         except Exception as exc:  # nothing may escape a callback
             self.reject("internal", "watchdog", f"{type(exc).__name__}: {exc}")
 
-    def _maybe_catch_up(self, t: int) -> bool:
-        """Join the neighbours when every active one is two or more steps ahead (as the localization
-        agents do: :meth:`dmsmd_ros.ros.localization.agent_node.AgentNode._maybe_catch_up`), keeping the belief;
-        returns whether it caught up."""
-        if self._inbox.get(t):
-            return False
-        joined = self.waits.catch_up_to(t, self._ahead, int(self.params["steps"]))
-        if joined is None:
-            return False
-        target, _ = joined
+    # ---- catching up (network/catch_up.py) ------------------------------------
+    def _key(self) -> int:
+        return self.state.step
+
+    def _inbox_key(self, m: MapMessage) -> int:
+        return m.step
+
+    def _restart_at(self, target: int, key: int) -> list[MapMessage]:
         self.state, outbox = self.alg.restart_at(self.ctx, self.state, target)
-        self.counters["catch_ups"] += 1
-        self.get_logger().warning(f"neighbours are at step {target}, I was at {t}: catching up")
-        for step in [x for x in self._inbox if x < target]:
-            del self._inbox[step]
-        for j, m in self._ahead.items():
-            if m.step >= target and j not in self._inbox[m.step]:
-                self._inbox[m.step][j] = m
-        self._ahead.clear()
-        self.waits.caught_up()
-        self._publish_outbox(outbox)
-        self._publish_status(force=True)
-        self._advance()
-        return True
+        return outbox
 
     # ---- asynchronous timer --------------------------------------------------
     def _async_tick(self) -> None:
@@ -541,33 +501,15 @@ class MapperNode(Node):
         self._publish_outbox(outbox)
         steps = int(self.params["steps"])
         if steps and state.step >= steps:
-            self.finished = True
-            # an executable publishes its final map in any case (latched, for a subscriber that matches
-            # during the exit linger); in the driver only when someone listens (the recording's tap): the
-            # map of every robot costs a grid featurization, which the driver's run would wait for.  The map
-            # goes out before the status that says finished: a recorder that stops once every robot has
-            # finished has it (a featurization can take longer than the recorder's wait after that status)
-            try:
-                self.publish_map(always=not self.lightweight)
-            finally:
-                self._publish_status(force=True)
-            if self.on_finish is not None:
-                self.on_finish()
-        elif state.step % int(self.params["status_every"]) == 0:
-            self._publish_status(force=True)
+            self._finish()
+        else:
+            self._status_every(state.step)
         if self.on_step is not None:
             self.on_step(self)
 
     # ---- publishing ----------------------------------------------------------
-    def _publish_outbox(self, outbox: list[MapMessage]) -> None:
-        for m in outbox:
-            raw = map_wire.encode_map_marginal(m)
-            self._pub_to[m.receiver].publish(raw)
-            self.messages_sent += 1
-            self.bytes_sent += len(raw)
-            if m.step != self._last_sent_step:
-                self._last_sent_step = m.step
-                self.steps_sent += 1
+    def _encode_message(self, m: MapMessage) -> bytes:
+        return map_wire.encode_map_marginal(m)
 
     def estimate(self):
         return self.alg.estimate(self.ctx, self.state)
@@ -589,6 +531,14 @@ class MapperNode(Node):
         self._pub_map.publish(map_wire.encode_grid(values, float(self.params["map_resolution"]),
                                                    self.get_clock().now().to_msg(), self.scenario.layout.floor.origin))
         self.maps_published += 1
+
+    def _before_final_status(self) -> None:
+        """An executable publishes its final map in any case (latched, for a subscriber that matches
+        during the exit linger); in the driver only when someone listens (the recording's tap): the
+        map of every robot costs a grid featurization, which the driver's run would wait for.  The map
+        goes out before the status that says finished: a recorder that stops once every robot has
+        finished has it (a featurization can take longer than the recorder's wait after that status)."""
+        self.publish_map(always=not self.lightweight)
 
     def _publish_map_tick(self) -> None:
         try:
@@ -619,36 +569,23 @@ class MapperNode(Node):
         }
         if self.queue.dropped:
             v["points_dropped"] = self.queue.dropped
-        for k, c in sorted(self.counters.items()):
-            v[k] = c
-        for k, c in sorted(self.rejected.items()):
-            v[f"rejected.{k}"] = c
+        v.update(sorted(self.counters.items()))
+        v.update(rejection_values(self.rejected))
         return v
 
     def end_summary(self) -> str:
         """The executable's last log line: what this robot did, and its map's L1."""
         steps = int(self.params["steps"])
-        rejected = sum(self.rejected.values())
-        reasons = ", ".join(f"{k} {c}" for k, c in sorted(self.rejected.items()))
         c = self.counters
         l1 = self.l1()
         n_points = len(self._verification[1]) if self._verification is not None else 0
         return (f"mapper {self.robot_id}: step {self.state.step}" + (f" of {steps}" if steps else "")
                 + f", {self.scans} scans, {self.messages_sent} marginals sent ({self.bytes_sent:,} bytes), "
-                f"{self.messages_received} received, {rejected} rejected" + (f" ({reasons})" if reasons else "")
-                + f", {c['timeouts']} timeouts, {c['catch_ups']} catch-ups"
+                f"{self.messages_received} received, {rejection_text(self.rejected)}"
+                f", {c['timeouts']} timeouts, {c['catch_ups']} catch-ups"
                 + (f", silent neighbours {sorted(self.silent)}" if self.silent else "")
                 + (f", L1 {l1:.4f} on its {n_points} verification points" if l1 is not None
                    else ", L1 unknown (no verification points from the world)"))
-
-    def _publish_status(self, force: bool = False) -> None:
-        now = time.monotonic()
-        if not force and now - self._last_status < wire.heartbeat_period(now - self.waits.step_started):
-            return
-        self._last_status = now
-        level = 1 if (self.silent or self.rejected) else 0
-        self._pub_status.publish(wire.encode_status(f"dmsmd/mapper_{self.robot_id}", self.get_clock().now().to_msg(),
-                                                    self.status_values(), level, f"step {self.state.step}"))
 
 
 def _validate(p: dict[str, Any], sc: MappingScenario) -> None:
@@ -687,16 +624,12 @@ def help_text() -> str:
 
 
 def main(args: list[str] | None = None) -> int:
-    from ..conventions.rosargs import command_line_int, wants_help
-    from ..conventions.runner import run_node
+    from ..conventions.runner import run_executable
 
-    argv = sys.argv if args is None else args
-    if wants_help(argv):
-        print(help_text(), end="")
-        return 0
-    rid = command_line_int(argv, "robot_id")
-    name = f"mapper_{rid}" if rid is not None and rid >= 0 else "dmsmd_mapper"
-    return run_node(lambda: MapperNode(node_name=name), args, exit_attr="finished")
+    def node(argv: list[str]) -> MapperNode:
+        return MapperNode(node_name=name_from_command_line(argv, "robot_id", "mapper", "dmsmd_mapper"))
+
+    return run_executable(args, help_text, node, exit_attr="finished")
 
 
 if __name__ == "__main__":
