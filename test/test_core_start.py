@@ -94,6 +94,25 @@ def test_the_chain_starts_a_corridor_that_the_previous_start_folds():
     assert np.linalg.norm(new.positions - best.positions, axis=1).max() < 1.0
 
 
+def test_a_stuck_chain_places_first_the_agents_with_the_most_placed_neighbours():
+    """60 agents, bearings on 30 % of the edges (a held-out layout, seed 105): the chain's front gets stuck
+    with agents on two placed neighbours (two mirror images) and agents on one (a ring of equal minima).
+    Placing the latter by the guess alone (here the anchors' centroid) put them, and every agent placed from
+    them, up to 0.64 m off (with the start's path-length guess, 24 m); placing only the former first, the
+    chain ends within 0.1 m of the truth everywhere, and every agent it placed by the stuck rule had two
+    placed neighbours or more."""
+    sc = layouts.make(replace(layouts.MIXED40, n=60, width=70.0, height=50.0, bearing_fraction=0.3), 105)
+    z = meas.generate(sc, 105, 160)
+    ranges = initialization.edge_ranges(sc, initialization.mean_measurements(sc, z[:5]))
+    dist, hops, _ = initialization.dv_distance(sc, ranges)
+    guess = np.broadcast_to(sc.anchor_positions.mean(axis=0), sc.positions.shape).copy()
+    placed = trilateration.chain(sc, z, 5, 160, dist, hops, 0.15, float(np.nanmax(ranges)), guess,
+                                 float(np.nanmedian(ranges)))
+    assert placed.forced.any()  # the stuck rule was needed
+    assert np.linalg.norm(placed.positions - sc.positions, axis=1).max() < 0.1
+    assert all(len(placed.parents[i]) >= 2 for i in np.flatnonzero(placed.forced))
+
+
 def test_a_block_mirrored_back_is_taken_once_it_fits_its_surroundings():
     """Agent 16 of a corridor and the agent placed from it, on the wrong side of the line through the
     neighbours 16 was placed from (exact data, every placed agent a candidate): after the joint steps of

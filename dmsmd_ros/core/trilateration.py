@@ -13,8 +13,12 @@ units of the averaged measurements: two placed range neighbours leave two equal 
 a reflection the data cannot decide), three spread ones one (a large margin).  An agent is placed at
 its best minimum when its margin exceeds ``DECISIVE``; else it waits for more placed neighbours.
 When no agent anywhere can be placed so (the whole front is ambiguous: nearly collinear placed
-neighbours in a corridor, two anchors at an end), the agents whose margin is the largest among
-their unplaced neighbours are placed at their best minimum (each learns that from one more message).
+neighbours in a corridor, two anchors at an end), only the agents with the most placed neighbours
+anywhere on the front compete (the largest count, flooded over the network): an agent with fewer sits on
+a ring of equal minima (one placed range neighbour) where the path-length guess alone would decide, while
+one with two has two mirror images, which :func:`block_search` checks again.  Of those, the agents whose
+margin is the largest among their unplaced neighbours are placed at their best minimum (each learns that
+from one more message).
 
 The **path bounds** are the DV-distances of :func:`~.initialization.dv_distance`: a measured path is
 no shorter than the distance it spans, so ``||x - p_a|| <= D_ia`` up to noise; a minimum beyond a
@@ -191,6 +195,10 @@ class _Front:
         self.group_of = edge_groups(scenario)
         self.separation = max(0.25 * sigma, 1e-3 * reach)  # two minima closer than this are one
 
+    def parents(self, i: int, placed: np.ndarray) -> tuple[int, ...]:
+        """The placed neighbours of agent ``i``."""
+        return tuple(j for j in self.scenario.neighbors[i] if placed[j])
+
     def place(self, i: int, placed: np.ndarray, x: np.ndarray, z_bar: np.ndarray, steps: int, slack: np.ndarray,
               prior: bool) -> tuple[float, np.ndarray, np.ndarray, tuple[int, ...]]:
         """``(margin, best minimum, second minimum or NaN, placed neighbours)`` of agent ``i`` on its
@@ -237,14 +245,15 @@ class _Front:
 
 def chain(scenario: Scenario, z: np.ndarray | StartMeans, steps: int, max_steps: int, dist: np.ndarray,
           hops: np.ndarray, sigma: float, reach: float, guess: np.ndarray, width: float, max_rounds: int | None = None,
-          settle: int = SETTLE) -> Chain:
+          settle: int = SETTLE, most_placed: bool = True) -> Chain:
     """Place every agent by the rounds of the module docstring, on the measurements of the first ``steps``
     steps of ``z``; a round in which no agent is decisive doubles them first (up to ``max_steps``: a real
     difference between two minima grows with the steps, an exact ambiguity does not), and only then are
     the local maxima of the margin placed.  ``dist``/``hops``: DV-distances and hop counts to each anchor
     (``(n, A)``); ``sigma``: the typical range noise (the path bounds' unit); ``reach``: the longest
     measured range (the search box about the placed neighbours); ``guess`` ``(n, d)``: every agent's
-    multilateration from its path lengths, and ``width`` its weight's scale (the stuck rule's tie-break)."""
+    multilateration from its path lengths, and ``width`` its weight's scale (the stuck rule's tie-break);
+    ``most_placed=False``: the stuck rule over the whole front (the previous start, an ablation)."""
 
     z = as_means(scenario, z)
     max_steps = max(steps, min(max_steps, len(z)))
@@ -284,11 +293,16 @@ def chain(scenario: Scenario, z: np.ndarray | StartMeans, steps: int, max_steps:
             continue
         chosen = decisive
         if not chosen:  # the whole front is undecided: the path-length guess breaks the ties, where it
-            # is clearest among the neighbours (most placed neighbours, then the largest margin)
+            # is clearest: among the agents with the most placed neighbours anywhere on the front (one with
+            # fewer sits on a ring, or a line, of equal minima, where the guess decides alone), those with the
+            # largest margin among their neighbours
+            most = max(len(front.parents(i, placed)) for i in todo) if most_placed else 0
+            todo = [i for i in todo if len(front.parents(i, placed)) >= most]
             best = {i: front.place(i, placed, x, z_bar, steps, slack, True) for i in todo}
             rank = {i: (len(best[i][3]), best[i][0]) for i in todo}
             chosen = [i for i in todo if all(rank[i] > rank[j] or (rank[i] == rank[j] and i < j)
                                              for j in scenario.neighbors[i] if j in best)]
+            messages += n if most_placed else 0  # the front's largest count of placed neighbours, flooded
         for i in chosen:
             x[i] = best[i][1]
             placed[i] = True
