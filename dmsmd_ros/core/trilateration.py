@@ -16,7 +16,9 @@ When no agent anywhere can be placed so (the whole front is ambiguous: nearly co
 neighbours in a corridor, two anchors at an end), only the agents with the most placed neighbours
 anywhere on the front compete (the largest count, flooded over the network): an agent with fewer sits on
 a ring of equal minima (one placed range neighbour) where the path-length guess alone would decide, while
-one with two has two mirror images, which :func:`block_search` checks again.  Of those, the agents whose
+one with two has two mirror images, which :func:`block_search` checks again.  The guess is first fitted
+again to the placed part: joint Gauss-Newton steps of the unplaced agents from their path-length guesses,
+the placed ones held where they are.  Of those, the agents whose
 margin is the largest among their unplaced neighbours are placed at their best minimum (each learns that
 from one more message).
 
@@ -298,6 +300,9 @@ def chain(scenario: Scenario, z: np.ndarray | StartMeans, steps: int, max_steps:
             # largest margin among their neighbours
             most = max(len(front.parents(i, placed)) for i in todo) if most_placed else 0
             todo = [i for i in todo if len(front.parents(i, placed)) >= most]
+            if most_placed:  # the guess fitted again to the placed part (held still): joint steps of the rest
+                front.guess = joint_refine(scenario, z_bar, np.where(placed[:, None], x, guess), moving=~placed)
+                messages += JOINT_MESSAGES
             best = {i: front.place(i, placed, x, z_bar, steps, slack, True) for i in todo}
             rank = {i: (len(best[i][3]), best[i][0]) for i in todo}
             chosen = [i for i in todo if all(rank[i] > rank[j] or (rank[i] == rank[j] and i < j)
