@@ -311,12 +311,13 @@ def triangulate(scenario: Scenario, z_bar: np.ndarray, rounds: int, damping: flo
 
 def multilateration(scenario: Scenario, z: np.ndarray | StartMeans, steps: int = STEPS, rounds: int = ROUNDS,
                     max_steps: int = MAX_STEPS, reflections: bool = True, joint: bool = True,
-                    chain: bool = True, moves: bool = True) -> Initialization:
+                    chain: bool = True, moves: bool = True, converge: bool = True) -> Initialization:
     """The distributed initialization of the module docstring from the first ``steps`` steps of ``z``;
     while a rival remains (:func:`reflection_search`), the joint refinement and the search again on
     twice as many steps, up to ``max_steps`` (and the steps ``z`` holds).  ``joint=False``: the
     previous start, :func:`refine` rounds wherever :func:`joint_refine` runs now; ``chain=False``: without
-    the trilateration chain and its block search (:mod:`.trilateration`); ablations."""
+    the trilateration chain and its block search (:mod:`.trilateration`); ``moves=False``: without
+    :func:`.trilateration.own_moves`; ``converge=False``: without :func:`converge_joint`; ablations."""
 
     z = as_means(scenario, z)
     if not len(z):
@@ -369,10 +370,45 @@ def multilateration(scenario: Scenario, z: np.ndarray | StartMeans, steps: int =
         placed_moves = trilateration.own_moves(scenario, z, steps, x, radius)
         x = placed_moves.positions
         total += placed_moves.messages
+    if chain and converge:  # to the optimum of the averaged measurements in the start's basin
+        x, chunks = converge_joint(scenario, z_bar, x, steps, radius)
+        total += chunks * JOINT_MESSAGES
     _, rms = refine(scenario, z_bar, x, 0)
     spread = np.maximum(np.maximum(SPREAD_FACTOR * rms * sig, floor), rival)
     spread[list(scenario.anchors)] = 0.0
     return Initialization(x, spread, dv_rounds, total, steps, int(np.count_nonzero(rival)))
+
+
+#: chunks of ``JOINT_STEPS`` joint steps at most that :func:`converge_joint` takes, until a chunk lowers the
+#: cost by less than CONVERGED (chi^2 units): along a soft bend the cost falls by 2 while the error halves
+CONVERGE_CHUNKS = 10
+CONVERGED = 0.01
+
+
+def converge_joint(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, steps: int,
+                   radius: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+    """The start's last joint steps (:func:`joint_refine`), in chunks, until a chunk lowers ``steps x`` the
+    network's cost by less than ``CONVERGED`` (chi^2 units), at most ``CONVERGE_CHUNKS``: the start at the optimum of
+    its averaged measurements in its basin.  A long network bends softly (a corridor held at its ends), and
+    a start left 0.1 m along such a bend, inside the basin, still leaves the run there after 200 steps
+    (``corridor20`` seed 109: 0.14 m off on average, runs 1.9x and 3.2x the MAP at T = 200).  The cost is
+    summed over a spanning tree after each chunk (one more message).  Returns the positions and the chunks."""
+    e = scenario.directed_edges
+    ks = np.arange(len(e))
+
+    def cost(q: np.ndarray) -> float:
+        return steps * float(edge_costs(scenario, z_bar, q[e[:, 0]], q[e[:, 1]], ks).sum())
+
+    now = cost(x)
+    for chunk in range(1, CONVERGE_CHUNKS + 1):
+        y = joint_refine(scenario, z_bar, x, radius=radius)
+        new = cost(y)
+        if not new < now:
+            return x, chunk
+        x, last, now = y, now, new
+        if last - now < CONVERGED:
+            return x, chunk
+    return x, CONVERGE_CHUNKS
 
 
 def _triangulation(scenario: Scenario, z: StartMeans, steps: int, rounds: int, joint: bool = True) -> Initialization:
