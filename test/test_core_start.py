@@ -13,7 +13,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from dmsmd_ros.core import fold_test, initialization, layouts, rigidity, trilateration
+from dmsmd_ros.core import fold_test, initialization, layouts, network_cost, rigidity, trilateration
 from dmsmd_ros.core import measurements as meas
 from dmsmd_ros.core.map_estimate import batch_map, reference_scenario
 from dmsmd_ros.core.scenario import Prior, Scenario, make_scenario, scenario_from_dict
@@ -111,6 +111,26 @@ def test_a_stuck_chain_places_first_the_agents_with_the_most_placed_neighbours()
     assert placed.forced.any()  # the stuck rule was needed
     assert np.linalg.norm(placed.positions - sc.positions, axis=1).max() < 0.1
     assert all(len(placed.parents[i]) >= 2 for i in np.flatnonzero(placed.forced))
+
+
+def test_the_start_ends_at_the_optimum_of_its_averaged_measurements():
+    """A corridor bends softly (held at its ends): on ``corridor20`` seed 109 the start was left 0.14 m along
+    such a bend, where further joint steps still lowered its cost by 2 (chi^2 units) and halved its error,
+    and the runs stayed there (1.9x and 3.2x the MAP at T = 200).  The start's last joint steps go on until
+    the cost stops falling: 200 more steps lower it by less than 0.1, and it is within 0.1 m of the truth."""
+    sc = layouts.make(layouts.CORRIDOR20.with_options(prior=Prior(mean="multilateration")), 109)
+    z = meas.generate(sc, 109, 200)
+    init = initialization.multilateration(sc, z)
+    z_bar = initialization.mean_measurements(sc, z[: init.steps])
+    e = sc.directed_edges
+
+    def cost(x: np.ndarray) -> float:
+        return init.steps * float(network_cost.edge_costs(sc, z_bar, x[e[:, 0]], x[e[:, 1]], np.arange(len(e))).sum())
+
+    further = network_cost.joint_refine(sc, z_bar, init.positions, steps=200)
+    assert cost(init.positions) - cost(further) < 0.1
+    free = [i for i in range(sc.n) if i not in sc.anchors]
+    assert np.linalg.norm(init.positions[free] - sc.positions[free], axis=1).mean() < 0.1
 
 
 def test_a_block_mirrored_back_is_taken_once_it_fits_its_surroundings():
