@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core import initialization, metrics, pooling, rigidity, yamlio
+from ..core import initialization, layouts, metrics, pooling, rigidity, yamlio
 from ..core import measurements as meas
 from ..core.gvi import GviOptions
 from ..core.map_estimate import batch_map
@@ -181,6 +181,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-ablation", action="store_true")
     p.add_argument("--throughput-agents", type=int, default=1000)
     p.add_argument("--throughput-steps", type=int, default=30)
+    p.add_argument("--only-throughput", action="store_true",
+                   help="only the throughput, to nonlinear_throughput.{md,json} (the start is timed beside the steps)")
     p.add_argument("--jobs", type=int, default=1, help="cells run in this many processes (results identical)")
 
 
@@ -290,27 +292,100 @@ def run_cell(case: Case, sigma: float, seeds: int, steps: int, algs, log, **chan
     return cell
 
 
-def throughput(n: int, steps: int) -> dict[str, float]:
+def throughput_layout(n: int) -> layouts.Layout:
+    """The network the throughput is timed on: the held-out benchmark's ``range100`` family (ranges,
+    σ 0.15 m, edges within 22 m, anchors nearest the corners; 10 of 10 seeds well posed at n = 100)
+    grown to ``n`` agents at the same density."""
+    side = 100.0 * (n / 100.0) ** 0.5
+    return replace(layouts.UNIFORM100, n=n, width=side, height=side, radius=22.0)
+
+
+def throughput(n: int, steps: int, seed: int = 0) -> dict[str, float]:
+    """Marginal range localization with the vectorized engine on :func:`throughput_layout`: the
+    package's start from the run's measurements (what the batch and the ROS agents compute), then
+    ``steps`` steps, each timed; the mean error of the free agents at the start and at the end shows
+    that the network localizes."""
     from ..core.vectorized import MarginalEngine
 
-    case = Case("geo-range", "geometric", n, "range", "corners4", (0.1,))
-    sc = build(case, 0.1)
-    zs = [meas.generate_step(sc, 0, t) for t in range(steps)]
-    sc = initialization.resolve(sc, np.stack(zs))
-    eng = MarginalEngine(sc)
-    eng.step(zs[0], sc.alpha(0))
+    sc = layouts.make(throughput_layout(n).with_options(prior=Prior()), seed)
+    free = np.array([i not in sc.anchors for i in range(sc.n)])
+    z = meas.generate(sc, seed, steps)
+    started = time.perf_counter()
+    resolved, _ = initialization.resolve_start(sc, z)
+    start_seconds = time.perf_counter() - started
+    started = time.perf_counter()
+    eng = MarginalEngine(resolved)
+    build_seconds = time.perf_counter() - started
+    started = time.perf_counter()
+    eng.step(z[0], resolved.alpha(0))  # the first step (its caches) is not timed with the others
+    first_seconds = time.perf_counter() - started
     started = time.perf_counter()
     for t in range(1, steps):
-        eng.step(zs[t], sc.alpha(t))
+        eng.step(z[t], resolved.alpha(t))
     wall = time.perf_counter() - started
-    return {"agents": n, "edges": len(sc.edges), "steps": steps - 1, "seconds_per_step": wall / (steps - 1),
-            "agent_steps_per_second": n * (steps - 1) / wall}
+    mu, _ = eng.own_moments(covariances=False)
+
+    def error(x: np.ndarray) -> float:
+        return float(np.linalg.norm(x[free] - sc.positions[free], axis=1).mean())
+
+    return {"agents": n, "edges": len(sc.edges), "layout": throughput_layout(n).label(), "steps": steps - 1,
+            "seconds_per_step": wall / (steps - 1), "agent_steps_per_second": n * (steps - 1) / wall,
+            "start_seconds": start_seconds, "build_seconds": build_seconds,
+            "end_to_end_agent_steps_per_second": n * steps / (start_seconds + build_seconds + first_seconds + wall),
+            "start_error": error(resolved.prior.points), "end_error": error(mu),
+            "sigma_range": float(throughput_layout(n).sigma_range)}
+
+
+def throughput_lines(tp: dict[str, Any]) -> list[str]:
+    from .output import num
+
+    lines = ["## Throughput", "",
+             f"Marginal range localization, vectorized engine, {tp['agents']:,} agents ({tp['edges']:,} edges)"]
+    if "start_seconds" not in tp:  # a results file of the earlier case (a network that did not localize)
+        return [*lines[:-1], lines[-1] + f", {tp['steps']} steps: {num(tp['seconds_per_step'] * 1e3)} ms per "
+                f"step, {tp['agent_steps_per_second']:,.0f} agent-steps/s."]
+    return [*lines[:-1], lines[-1] + f" ({tp['layout']}), {tp['steps']} steps timed: "
+            f"{num(tp['seconds_per_step'] * 1e3)} ms per step, {tp['agent_steps_per_second']:,.0f} agent-steps/s. "
+            f"The start (from the run's measurements, as the batch and the ROS agents compute it) took "
+            f"{num(tp['start_seconds'])} s and the engine's set-up {num(tp['build_seconds'])} s: end to end, "
+            f"{tp['end_to_end_agent_steps_per_second']:,.0f} agent-steps/s over {tp['steps'] + 1} steps. "
+            f"Mean error of the free agents: {num(tp['start_error'])} m at the start, {num(tp['end_error'])} m "
+            f"after the steps (range σ {num(tp['sigma_range'])} m)."]
+
+
+THROUGHPUT_GOAL = ">= 10,000 agent-steps/s, marginal range localization at n = 1000 (2 cores)"
+
+
+def throughput_goal(tp: dict[str, Any]) -> dict[str, Any]:
+    where = f" ({tp['layout']}; start {tp['start_seconds']:.0f} s)" if "layout" in tp else ""
+    return {"goal": THROUGHPUT_GOAL, "measured": f"{tp['agent_steps_per_second']:,.0f}{where}",
+            "met": tp["agent_steps_per_second"] >= 10_000}
+
+
+def run_throughput(ns: argparse.Namespace, out: Path, prov: dict[str, Any], log: Callable[[str], None]) -> list[Path]:
+    """``--only-throughput``: the throughput alone, to ``nonlinear_throughput.{md,json}``."""
+    from . import output
+    from .provenance import finish
+
+    started = time.perf_counter()
+    tp = throughput(ns.throughput_agents, ns.throughput_steps)
+    log(f"throughput {tp}")
+    prov = finish(prov, time.perf_counter() - started)
+    goal = throughput_goal(tp)
+    body = "\n".join([*throughput_lines(tp), "", output.table(["goal", "measured", "met"],
+                                                               [[goal["goal"], goal["measured"],
+                                                                 "yes" if goal["met"] else "no"]])])
+    return [output.write_json(out / "nonlinear_throughput.json", prov, {"throughput": tp}),
+            output.write_markdown(out / "nonlinear_throughput.md", "Nonlinear localization: throughput at n = "
+                                  f"{tp['agents']:,}", prov, body)]
 
 
 def run(ns: argparse.Namespace, out: Path, prov: dict[str, Any], log: Callable[[str], None]) -> list[Path]:
     from . import output
     from .provenance import finish
 
+    if ns.only_throughput:
+        return run_throughput(ns, out, prov, log)
     started = time.perf_counter()
     cases = [c for c in CASES if c.name in ns.cases]
     jobs: list[tuple[Any, ...]] = [(c, s, ns.seeds, ns.steps, MAIN, None, {}) for c in cases for s in c.sigmas]
@@ -418,8 +493,7 @@ def goals(cells: list[dict[str, Any]], tp: dict[str, float]) -> list[dict[str, A
         *out,
         {"goal": "centralized GVI's NEES honest (inside its chi^2 interval)",
          "measured": f"{len(honest)} of {len(well)} well-posed cells", "met": len(honest) == len(well)},
-        {"goal": ">= 10,000 agent-steps/s, marginal range localization at n = 1000 (2 cores)",
-         "measured": f"{tp['agent_steps_per_second']:,.0f}", "met": tp["agent_steps_per_second"] >= 10_000},
+        throughput_goal(tp),
     ]
 
 
@@ -487,9 +561,5 @@ def _body(data: dict[str, Any], cells: list[dict[str, Any]], ablation: list[dict
         lines.append(table(["case", "σ", "variant", "init error", "algorithm", "error T", "/ MAP", "folded",
                             "NEES (class)", "error t=1"],
                            rows))
-    tp = data["throughput"]
-    lines += ["", "## Throughput", "",
-              f"Marginal range localization, vectorized engine, {tp['agents']:,} agents ({tp['edges']:,} edges), "
-              f"{tp['steps']} steps: {num(tp['seconds_per_step'] * 1e3)} ms per step, "
-              f"{tp['agent_steps_per_second']:,.0f} agent-steps/s."]
+    lines += ["", *throughput_lines(data["throughput"])]
     return "\n".join(lines)
