@@ -286,6 +286,18 @@ def test_nonlinear_tiny(tmp_path: Path) -> None:
     assert len(_csv(tmp_path / "nonlinear.csv")) == 18
 
 
+def test_nonlinear_throughput_alone_times_a_network_that_localizes(tmp_path: Path) -> None:
+    assert main(["nonlinear", "--out", str(tmp_path), "--quiet", "--only-throughput", "--throughput-agents", "40",
+                 "--throughput-steps", "5"]) == 0
+    tp = _json(tmp_path / "nonlinear_throughput.json")["throughput"]
+    assert tp["agents"] == 40 and tp["steps"] == 4 and tp["agent_steps_per_second"] > 0
+    assert tp["start_seconds"] > 0 and 0 < tp["end_to_end_agent_steps_per_second"] < tp["agent_steps_per_second"]
+    assert tp["end_error"] < 3 * tp["sigma_range"] and tp["start_error"] < 3 * tp["sigma_range"]  # it localizes
+    text = (tmp_path / "nonlinear_throughput.md").read_text()
+    assert "agent-steps/s" in text and "The start" in text and "| >= 10,000 agent-steps/s" in text
+    assert not (tmp_path / "nonlinear.json").exists()
+
+
 def _cell(ratio: dict[str, float], folded: dict[str, float], well_posed: bool = True) -> dict:
     algs = {lab: {"ratio_to_map_median": ratio[lab], "folded_fraction": folded[lab], "nees_class": "honest"}
             for lab in ratio}
