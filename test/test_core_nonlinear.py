@@ -182,6 +182,59 @@ def test_vectorized_equals_per_agent(spec, algorithm, gvi):
         np.testing.assert_allclose(gb.eta, ga.eta, rtol=0, atol=tol * np.abs(ga.eta).max())
 
 
+def _expected_gradient_gain(separation: float) -> float:
+    """How much a change of the pair mean moves the bearing's expected gradient ``g`` (its largest
+    entry per metre of the change), the two points ``separation`` apart."""
+    mean_pair = np.array([[15.0, 6.0, 15.0 + separation, 6.0]])
+    cov = np.kron(np.array([[1.0, 1.0], [1.0, 1.0001]]), 0.01 * np.eye(2))[None]  # x_j - x_i known to 1 mm
+    z, w = np.array([[0.3]]), np.array([[[1 / 0.05**2]]])
+    step = np.array([[0.0, 0.0, 1e-13, -1e-13]])
+    g0, _ = expected_terms(likelihoods.get("bearing"), z, w, mean_pair, cov, GviOptions())
+    g1, _ = expected_terms(likelihoods.get("bearing"), z, w, mean_pair + step, cov, GviOptions())
+    return float(np.abs(g1 - g0).max() / 1e-13)
+
+
+def test_a_bearing_between_two_coinciding_estimates_amplifies_last_bit_differences():
+    """The bearing's expected gradient moves like W / rho^2 with the pair mean: 5 m apart a change
+    of the mean comes out ~10x, 5 mm apart (two agents' estimates collapsed onto each other in the
+    observer's belief, as in a folded run) ~1e7x — the operation that turns the last-bit
+    differences of the two paths into the drift measured below."""
+    far, near = _expected_gradient_gain(5.0), _expected_gradient_gain(0.005)
+    assert far < 1e2
+    assert 1e5 < near / far < 1e7  # (5 m / 5 mm)^2 = 1e6
+
+
+def test_in_a_folded_run_the_paths_agree_as_the_vectorized_path_agrees_with_itself():
+    """mixed40 (held-out seed 100) from the anchors' centroid: a bearing pair collapses and the paths
+    drift apart beyond 1e-12 — by as much as the vectorized engine drifts from itself when its
+    information vectors change by 1e-15 (relative) after the first step.  The drift is the run's
+    own sensitivity to the last bit, not an error of the batching (docs/algorithms.md)."""
+    from dataclasses import replace
+
+    from dmsmd_ros.bench import held_out, nonlinear
+    from dmsmd_ros.core.initialization import resolve
+    from dmsmd_ros.core.vectorized import MarginalEngine
+
+    steps, seed = 20, 100
+    options = {"pooling": nonlinear.DEFAULT_POOLING, "step_size": nonlinear.DEFAULT_STEP, "gvi": nonlinear.DEFAULT_GVI}
+    sc = held_out.scenario(held_out.FAMILIES[0], seed, options)
+    sc = sc.with_options(prior=replace(sc.prior, mean="centroid"))
+    a = simulate(sc, "marginal", steps, seed, path="agents", record="none")
+    b = simulate(sc, "marginal", steps, seed, path="vectorized", record="none")
+    gap = max(float(np.abs(mean(ga) - mean(gb)).max()) for ga, gb in zip(a.final, b.final, strict=True))
+    z = meas.generate(sc, seed, steps)
+    resolved = resolve(sc, z)
+    plain, nudged = MarginalEngine(resolved), MarginalEngine(resolved)
+    for t in range(steps):
+        plain.step(z[t], resolved.alpha(t))
+        nudged.step(z[t], resolved.alpha(t))
+        if t == 0:
+            nudged.etas()[0] *= 1 + 1e-15 * np.random.default_rng(0).standard_normal(nudged.n_eta)
+    own = float(np.abs(plain.own_moments(False)[0] - nudged.own_moments(False)[0]).max())
+    assert own > 1e-10  # the run amplifies a 1e-15 change 1e5-fold: no implementation can promise 1e-12 here
+    assert gap < 100 * own
+
+
 @pytest.mark.parametrize("spec", [RANGE, BEARING], ids=lambda s: s["model"])
 def test_marginal_equals_full_state_on_the_complete_graph(spec):
     sc = make_scenario("complete", 6, anchors=[0, 2, 4], measurement=spec, prior=Prior(mean="centroid"))

@@ -2,8 +2,10 @@
 
 They compute exactly the per-agent steps of :mod:`.algorithms.marginal` and
 :mod:`.algorithms.full_state` (same order of the four stages; a test checks
-equality to 1e-12), but with the small matrix work of all agents stacked into
-a few numpy calls per step.
+equality to 1e-12 on linear scenarios), but with the small matrix work of all agents stacked into
+a few numpy calls per step.  The arithmetic differs in the last bits; a nonlinear run in which a
+bearing's two estimates collapse onto each other amplifies such differences (docs/algorithms.md,
+"Vectorized and per-agent paths in nonlinear runs").
 
 DMSMD, one step for all agents at once:
 
