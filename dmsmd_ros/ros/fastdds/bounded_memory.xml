@@ -8,8 +8,11 @@
   steps/s (benchmarks/robustness.md).  Use it with
     export FASTRTPS_DEFAULT_PROFILES_FILE=<share>/dmsmd_ros/fastdds/bounded_memory.xml
     export RMW_FASTRTPS_USE_QOS_FROM_XML=1
-  The publication mode is set to rmw_fastrtps' own default (ASYNCHRONOUS), which that variable
-  would otherwise replace by Fast DDS' default.  The heartbeat period is the one of the package's
+  The publication mode is set to ASYNCHRONOUS (a writer thread sends the samples), which that
+  variable would otherwise replace by Fast DDS' default; rmw_fastrtps' own default in Jazzy is
+  SYNCHRONOUS, and the asynchronous mode is most of what this profile costs in steps/s (measured
+  in the single-process driver: the same profile with rmw_fastrtps' memory policy is as slow).
+  The heartbeat period is the one of the package's
   default profile (default.xml), which this file replaces.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
