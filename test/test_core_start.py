@@ -249,3 +249,37 @@ def test_an_agent_left_in_a_local_minimum_of_its_own_cost_moves_to_its_global_on
     found = trilateration.own_moves(sc, z, 20, x)
     assert [i for i, _ in found.moved][:1] == [k] and found.moved[0][1] > trilateration.DECISIVE
     assert np.linalg.norm(found.positions[k] - sc.positions[k]) < 0.2
+
+
+def test_where_the_chain_got_stuck_the_start_keeps_the_stuck_rule_whose_start_costs_less():
+    """The stuck rule decides between images the data did not separate, and neither rule is right on
+    every layout (the most-placed rule fixed a 60-agent mixed layout and broke a 100-agent range layout,
+    start 0.02 -> 4.7 m off): the start runs both and keeps the one of lower network cost."""
+    sc = layouts.make(layouts.CORRIDOR20.with_options(prior=Prior(mean="multilateration")), 109)
+    z = initialization.as_means(sc, meas.generate(sc, 109, 160))
+    steps, max_steps = initialization.STEPS, initialization.MAX_STEPS
+    z_bar = z.mean(steps)
+    ranges = initialization.edge_ranges(sc, z_bar)
+    dist, hops, _ = initialization.dv_distance(sc, ranges)
+    guess = np.broadcast_to(sc.anchor_positions.mean(axis=0), sc.positions.shape).copy()
+    radius = np.full(sc.n, np.inf)
+    sig = float(np.sqrt(np.median(np.asarray(sc.noise_cov)[:, 0, 0])))
+    floor = initialization.SPREAD_FLOOR * float(np.nanmedian(ranges))
+    x, got_steps, _, _ = initialization._chained(sc, z, steps, max_steps, dist, hops, sig, ranges, guess, radius, floor)
+    ends = []
+    for most_placed in (True, False):
+        placed = trilateration.chain(sc, z, steps, max_steps, dist, hops, sig, float(np.nanmax(ranges)), guess,
+                                     float(np.nanmedian(ranges)), most_placed=most_placed)
+        y = network_cost.joint_refine(sc, z.mean(placed.steps), placed.positions, radius=radius)
+        ends.append((placed.forced.any(), trilateration.block_search(sc, z, placed.steps, max_steps, y, placed,
+                                                                     radius, min_shift=floor)))
+    assert ends[0][0]  # this layout's chain gets stuck: both rules are tried
+    e = sc.directed_edges
+    zb = z.mean(max(b.steps for _, b in ends))
+
+    def cost(q: np.ndarray) -> float:
+        return float(network_cost.edge_costs(sc, zb, q[e[:, 0]], q[e[:, 1]], np.arange(len(e))).sum())
+
+    best = min((b for _, b in ends), key=lambda b: cost(b.positions))
+    np.testing.assert_array_equal(x, best.positions)
+    assert got_steps == best.steps

@@ -348,15 +348,9 @@ def multilateration(scenario: Scenario, z: np.ndarray | StartMeans, steps: int =
     rival = np.zeros(scenario.n)
     floor = SPREAD_FLOOR * float(np.nanmedian(ranges))  # the spread's floor: a nearer rival is covered
     if chain:
-        placed = trilateration.chain(scenario, z, steps, max_steps, dist, hops, sig, float(np.nanmax(ranges)), x,
-                                     float(np.nanmedian(ranges)))
-        steps = placed.steps
+        x, steps, rival, messages = _chained(scenario, z, steps, max_steps, dist, hops, sig, ranges, x, radius, floor)
         z_bar = z.mean(steps)
-        x = joint_refine(scenario, z_bar, placed.positions, radius=radius)
-        blocks = trilateration.block_search(scenario, z, steps, max_steps, x, placed, radius, min_shift=floor)
-        x, steps, rival = blocks.positions, blocks.steps, blocks.rival
-        z_bar = z.mean(steps)
-        total += placed.messages + blocks.messages
+        total += messages
     while reflections:
         x, found = reflection_search(scenario, z_bar, x, steps, radius, polish, floor)
         rival = np.maximum(rival, found)
@@ -377,6 +371,35 @@ def multilateration(scenario: Scenario, z: np.ndarray | StartMeans, steps: int =
     spread = np.maximum(np.maximum(SPREAD_FACTOR * rms * sig, floor), rival)
     spread[list(scenario.anchors)] = 0.0
     return Initialization(x, spread, dv_rounds, total, steps, int(np.count_nonzero(rival)))
+
+
+def _chained(scenario: Scenario, z: StartMeans, steps: int, max_steps: int, dist: np.ndarray, hops: np.ndarray,
+             sig: float, ranges: np.ndarray, guess: np.ndarray, radius: np.ndarray,
+             floor: float) -> tuple[np.ndarray, int, np.ndarray, int]:
+    """The trilateration chain, its joint steps and its block search (:mod:`.trilateration`): positions,
+    steps, rival distances and messages.  Where the chain's front got stuck, the stuck rule decides
+    between images the data did not separate; then the chain is run again with that rule over the whole
+    front (``most_placed=False``), and of the two the start whose network cost is lower on the
+    measurements both have averaged is kept (the data decide; the comparison is one more sum over a
+    spanning tree, and the second chain's messages are counted)."""
+    e = scenario.directed_edges
+    ks = np.arange(len(e))
+    out = []
+    for most_placed in (True, False):
+        placed = trilateration.chain(scenario, z, steps, max_steps, dist, hops, sig, float(np.nanmax(ranges)),
+                                     guess, float(np.nanmedian(ranges)), most_placed=most_placed)
+        x = joint_refine(scenario, z.mean(placed.steps), placed.positions, radius=radius)
+        blocks = trilateration.block_search(scenario, z, placed.steps, max_steps, x, placed, radius, min_shift=floor)
+        out.append((blocks.positions, blocks.steps, blocks.rival, placed.messages + blocks.messages))
+        if not placed.forced.any():  # nothing was left to the stuck rule: both rules give this chain
+            return out[0]
+    z_bar = z.mean(max(o[1] for o in out))
+
+    def cost(q: np.ndarray) -> float:
+        return float(edge_costs(scenario, z_bar, q[e[:, 0]], q[e[:, 1]], ks).sum())
+
+    best = min(out, key=lambda o: cost(o[0]))
+    return best[0], best[1], best[2], sum(o[3] for o in out) + 1
 
 
 #: chunks of ``JOINT_STEPS`` joint steps at most that :func:`converge_joint` takes, until a chunk lowers the
