@@ -90,3 +90,27 @@ def test_an_executable_leaves_without_the_finalization_that_can_crash(code):
     bare = FINALIZATION.replace('sys.exit(stop.run_loading("probe", lambda: main))', "sys.exit(main(None))")
     q = subprocess.run([sys.executable, "-c", bare, str(code)], capture_output=True, text=True, timeout=60)
     assert q.returncode == -11  # the case the test stands for: the same program, finalized, crashes
+
+
+def test_a_stop_signal_inside_a_weakref_callback_while_loading_prints_no_traceback():
+    """A SIGTERM that lands while the import machinery runs a weakref callback cannot unwind the start-up
+    from there (Python reports such an exception as "Exception ignored in ..."): the executable drops it
+    quietly and stops at its next check, with its one start-up line and exit code 0."""
+    program = textwrap.dedent("""
+        import os, signal, sys, weakref
+        from dmsmd_ros.ros.conventions import stop
+
+        def load():
+            class Thing:
+                pass
+            thing = Thing()
+            kept = weakref.ref(thing, lambda ref: os.kill(os.getpid(), signal.SIGTERM) or sum(range(10)))
+            del thing  # the callback runs here and the signal's handler raises inside it
+            return kept and (lambda args: 0)
+
+        sys.exit(stop.run_loading("probe", load))
+    """)
+    p = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
+    assert "Exception ignored" not in p.stderr and "Traceback" not in p.stderr, p.stderr
+    assert "probe: nothing was run" in p.stderr and "stopped by SIGTERM" in p.stderr, p.stderr

@@ -164,6 +164,7 @@ def run_loading(name: str, load: Callable[[], Callable[[list[str] | None], int]]
     stopper = install()
     stopper.loading = True
     faulthandler.enable()
+    sys.unraisablehook = _unraisable
     try:
         stop_with_wrapper()
         try:
@@ -181,6 +182,16 @@ def run_loading(name: str, load: Callable[[], Callable[[list[str] | None], int]]
         ignore_further()
         print(startup_line(name), file=sys.stderr, flush=True)
         return EXIT_STOPPED
+
+
+def _unraisable(unraisable: object) -> None:
+    """``sys.unraisablehook`` of an executable: a :class:`StoppedWhileLoading` raised where Python cannot
+    propagate it (the signal came while a weakref callback of the import machinery ran) is dropped
+    without a traceback; the stop is recorded all the same (:attr:`StopRequest.while_loading`) and the
+    start-up ends at the next check.  Anything else goes to Python's own hook."""
+    if isinstance(getattr(unraisable, "exc_value", None), StoppedWhileLoading):
+        return
+    sys.__unraisablehook__(unraisable)
 
 
 def leave(code: int) -> None:
