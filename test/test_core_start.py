@@ -122,10 +122,9 @@ def test_the_start_ends_at_the_optimum_of_its_averaged_measurements():
     z = meas.generate(sc, 109, 200)
     init = initialization.multilateration(sc, z)
     z_bar = initialization.mean_measurements(sc, z[: init.steps])
-    e = sc.directed_edges
 
     def cost(x: np.ndarray) -> float:
-        return init.steps * float(network_cost.edge_costs(sc, z_bar, x[e[:, 0]], x[e[:, 1]], np.arange(len(e))).sum())
+        return init.steps * network_cost.total_cost(sc, z_bar, x)
 
     further = network_cost.joint_refine(sc, z_bar, init.positions, steps=200)
     assert cost(init.positions) - cost(further) < 0.1
@@ -274,12 +273,7 @@ def test_where_the_chain_got_stuck_the_start_keeps_the_stuck_rule_whose_start_co
         ends.append((placed.forced.any(), trilateration.block_search(sc, z, placed.steps, max_steps, y, placed,
                                                                      radius, min_shift=floor)))
     assert ends[0][0]  # this layout's chain gets stuck: both rules are tried
-    e = sc.directed_edges
     zb = z.mean(max(b.steps for _, b in ends))
-
-    def cost(q: np.ndarray) -> float:
-        return float(network_cost.edge_costs(sc, zb, q[e[:, 0]], q[e[:, 1]], np.arange(len(e))).sum())
-
-    best = min((b for _, b in ends), key=lambda b: cost(b.positions))
+    best = min((b for _, b in ends), key=lambda b: network_cost.total_cost(sc, zb, b.positions))
     np.testing.assert_array_equal(x, best.positions)
     assert got_steps == best.steps

@@ -62,6 +62,7 @@ from .network_cost import (
     mean_measurements,
     refine,
     reflect,
+    total_cost,
 )
 from .scenario import Scenario
 from .start_exchange import MAX_STEPS, STEPS, StartMeans, as_means
@@ -382,8 +383,6 @@ def _chained(scenario: Scenario, z: StartMeans, steps: int, max_steps: int, dist
     front (``most_placed=False``), and of the two the start whose network cost is lower on the
     measurements both have averaged is kept (the data decide; the comparison is one more sum over a
     spanning tree, and the second chain's messages are counted)."""
-    e = scenario.directed_edges
-    ks = np.arange(len(e))
     out = []
     for most_placed in (True, False):
         placed = trilateration.chain(scenario, z, steps, max_steps, dist, hops, sig, float(np.nanmax(ranges)),
@@ -394,11 +393,7 @@ def _chained(scenario: Scenario, z: StartMeans, steps: int, max_steps: int, dist
         if not placed.forced.any():  # nothing was left to the stuck rule: both rules give this chain
             return out[0]
     z_bar = z.mean(max(o[1] for o in out))
-
-    def cost(q: np.ndarray) -> float:
-        return float(edge_costs(scenario, z_bar, q[e[:, 0]], q[e[:, 1]], ks).sum())
-
-    best = min(out, key=lambda o: cost(o[0]))
+    best = min(out, key=lambda o: total_cost(scenario, z_bar, o[0]))
     return best[0], best[1], best[2], sum(o[3] for o in out) + 1
 
 
@@ -416,11 +411,8 @@ def converge_joint(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, steps: 
     a start left 0.1 m along such a bend, inside the basin, still leaves the run there after 200 steps
     (``corridor20`` seed 109: 0.14 m off on average, runs 1.9x and 3.2x the MAP at T = 200).  The cost is
     summed over a spanning tree after each chunk (one more message).  Returns the positions and the chunks."""
-    e = scenario.directed_edges
-    ks = np.arange(len(e))
-
     def cost(q: np.ndarray) -> float:
-        return steps * float(edge_costs(scenario, z_bar, q[e[:, 0]], q[e[:, 1]], ks).sum())
+        return steps * total_cost(scenario, z_bar, q)
 
     now = cost(x)
     for chunk in range(1, CONVERGE_CHUNKS + 1):

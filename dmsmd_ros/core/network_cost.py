@@ -213,6 +213,15 @@ def edge_costs(scenario: Scenario, z_bar: np.ndarray, xi: np.ndarray, xj: np.nda
     return out
 
 
+def total_cost(scenario: Scenario, z_bar: np.ndarray, x: np.ndarray, ks: np.ndarray | None = None) -> float:
+    """The network's cost of positions ``x`` ``(n, d)``: :func:`edge_costs` summed over the directed edges
+    ``ks`` (every directed edge by default), one step's worth (multiply by the steps averaged in ``z_bar``
+    for chi^2 units)."""
+    e = scenario.directed_edges
+    ks = np.arange(len(e)) if ks is None else ks
+    return float(edge_costs(scenario, z_bar, x[e[ks, 0]], x[e[ks, 1]], ks).sum())
+
+
 def edge_groups(scenario: Scenario) -> np.ndarray:
     out = np.zeros(len(scenario.directed_edges), dtype=int)
     for index, (_model, group) in enumerate(scenario.model_groups):

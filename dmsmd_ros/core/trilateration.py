@@ -46,11 +46,11 @@ from .network_cost import (
     JOINT_MESSAGES,
     JOINT_ROUNDS,
     RIVAL,
-    edge_costs,
     edge_groups,
     edge_ranges,
     joint_refine,
     reflect,
+    total_cost,
 )
 from .scenario import Scenario
 from .start_exchange import StartMeans, as_means
@@ -460,7 +460,7 @@ def block_search(scenario: Scenario, z: np.ndarray | StartMeans, steps: int, max
             ks = np.flatnonzero(region[e[:, 0]] | region[e[:, 1]])
 
             def cost(q: np.ndarray, ks: np.ndarray = ks, steps: int = steps, z_bar: np.ndarray = z_bar) -> float:
-                return steps * float(edge_costs(scenario, z_bar, q[e[ks, 0]], q[e[ks, 1]], ks).sum())
+                return steps * total_cost(scenario, z_bar, q, ks)
 
             before, now = cost(x), cost(y)
             for _chunk in range(TRIAL_STEPS // TRIAL_CHUNK):  # until the block has settled
