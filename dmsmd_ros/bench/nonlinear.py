@@ -307,7 +307,8 @@ def throughput(n: int, steps: int, seed: int = 0) -> dict[str, float]:
     that the network localizes."""
     from ..core.vectorized import MarginalEngine
 
-    sc = layouts.make(throughput_layout(n).with_options(prior=Prior()), seed)
+    layout = throughput_layout(n)
+    sc = layouts.make(layout.with_options(prior=Prior()), seed)
     free = np.array([i not in sc.anchors for i in range(sc.n)])
     z = meas.generate(sc, seed, steps)
     started = time.perf_counter()
@@ -328,12 +329,12 @@ def throughput(n: int, steps: int, seed: int = 0) -> dict[str, float]:
     def error(x: np.ndarray) -> float:
         return float(np.linalg.norm(x[free] - sc.positions[free], axis=1).mean())
 
-    return {"agents": n, "edges": len(sc.edges), "layout": throughput_layout(n).label(), "steps": steps - 1,
+    return {"agents": n, "edges": len(sc.edges), "layout": layout.label(), "steps": steps - 1,
             "seconds_per_step": wall / (steps - 1), "agent_steps_per_second": n * (steps - 1) / wall,
             "start_seconds": start_seconds, "build_seconds": build_seconds,
             "end_to_end_agent_steps_per_second": n * steps / (start_seconds + build_seconds + first_seconds + wall),
             "start_error": error(resolved.prior.points), "end_error": error(mu),
-            "sigma_range": float(throughput_layout(n).sigma_range)}
+            "sigma_range": float(layout.sigma_range)}
 
 
 def throughput_lines(tp: dict[str, Any]) -> list[str]:
