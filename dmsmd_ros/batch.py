@@ -118,8 +118,9 @@ def _main(argv: list[str] | None) -> int:
             mu, cov = own_estimates(res)
             test = fold_test.own_estimate_test(res.scenario, res.measurements, mu[-1], cov[-1])
             summary[f"{key}flagged_agents"] = list(test.flagged)
-            if test.warning(who):
-                warnings.append(test.warning(who))
+            fit = fold_test.network_fit(res.scenario, res.measurements, mu[-1])
+            summary[f"{key}network_fit_p"] = fit.p_value
+            warnings += [w for w in (test.warning(who), fit.warning(who)) if w]
     save_results(result, out, summary)
     options = f", {scenario.pooling.label()}" if args.algorithm in ("full", "marginal") else ""
     print(f"{scenario.name}: {scenario.n} agents, {len(scenario.edges)} edges, {args.steps} steps, seed {args.seed}"

@@ -223,6 +223,28 @@ def test_a_folded_estimate_fails_the_residual_test_and_the_map_passes():
     assert "5, 6" in bad.warning("marginal")
 
 
+def test_a_fold_spread_over_every_agent_passes_each_agents_test_and_fails_the_networks_fit():
+    """Every free agent 1 cm from the MAP (a direction of its own): each agent's own residuals stay plausible
+    under a 1 cm spread, but the network's goodness of fit (noise alone, every residual) rejects the whole;
+    at the MAP it fits, and its statistic is the least-squares cost ``steps x sum_k r_k^T W_k r_k``."""
+    sc = layouts.make(layouts.MIXED40, 0)
+    z = meas.generate(sc, 0, 200)
+    best = batch_map(sc, z).positions
+    covs = np.broadcast_to(1e-4 * np.eye(2), (sc.n, 2, 2))
+    fit = fold_test.network_fit(sc, z, best)
+    assert not fit.flagged and fit.warning() is None and fit.window == 200
+    assert fit.dof == sum(len(sc.neighbors[i]) for i in range(sc.n)) + Counter(sc.models)["range_bearing"]
+    means = network_cost.mean_measurements(sc, z)
+    assert fit.statistic == pytest.approx(200 * network_cost.total_cost(sc, means, best), rel=1e-9)
+    u = np.random.default_rng(0).normal(size=best.shape)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    u[list(sc.anchors)] = 0.0
+    spread = best + 0.01 * u
+    assert not fold_test.own_estimate_test(sc, z, spread, covs).flagged
+    bad = fold_test.network_fit(sc, z, spread)
+    assert bad.flagged and "as a whole does not fit" in bad.warning("marginal")
+
+
 def test_the_residual_test_holds_its_level_at_the_truth():
     """Estimates at the truth with the covariance of the MAP's noise: over many agents and seeds the
     fraction flagged is at most the level (here none of 4 x 40)."""

@@ -15,7 +15,8 @@ A run is *folded* when its error at T exceeds ``FOLD_FACTOR`` x the MAP's and th
 end costs more than :data:`AMBIGUOUS` above the MAP's (the data reject it); an end within
 :data:`AMBIGUOUS` of the MAP's cost is a rival the data cannot rule out (*ambiguous*), and a layout whose
 MAP search met such a rival is an ambiguous layout (reported, not hidden).  *flagged*: the run's own
-residual test (core/fold_test.py) names an agent.
+residual test (core/fold_test.py) names an agent; *network-flagged*: the network's goodness of fit
+(core/fold_test.py) rejects the run's end; *caught*: flagged either way.
 """
 
 from __future__ import annotations
@@ -136,11 +137,13 @@ def run_seed(family: Family, seed: int, steps: int, options: dict[str, Any]) -> 
         ratio = float(err[-1] / map_error)
         excess = batch_map(sc, z, x0=mu[-1]).cost - ref.cost
         test = fold_test.own_estimate_test(sc, z, mu[-1], cov[-1])
+        fit = fold_test.network_fit(sc, z, mu[-1])
         out["runs"][label] = {
             "final_error": float(err[-1]), "ratio_to_map": ratio, "end_excess": float(excess),
             "folded": bool(ratio > FOLD_FACTOR and excess > AMBIGUOUS),
             "ambiguous_end": bool(ratio > FOLD_FACTOR and excess <= AMBIGUOUS),
-            "flagged": len(test.flagged), "seconds": wall,
+            "flagged": len(test.flagged), "network_flagged": fit.flagged, "network_fit_p": fit.p_value,
+            "seconds": wall,
         }
     return out
 
@@ -149,7 +152,8 @@ def _job(job: tuple[Family, int, int, dict[str, Any]]) -> dict[str, Any]:
     family, seed, steps, options = job
     row = run_seed(family, seed, steps, options)
     ratios = ", ".join(f"{lab} x{r['ratio_to_map']:.2f}{' FOLDED' if r['folded'] else ''}"
-                       f"{' flagged ' + str(r['flagged']) if r['flagged'] else ''}" for lab, r in row["runs"].items())
+                       f"{' flagged ' + str(r['flagged']) if r['flagged'] else ''}"
+                       f"{' network-flagged' if r['network_flagged'] else ''}" for lab, r in row["runs"].items())
     print(f"{family.name} seed {seed} ({'well posed' if row['well_posed'] else 'not well posed'}, start error "
           f"{row['start_error']:.2f} m, MAP error {row['map_error']:.3f} m): {ratios}", flush=True)
     return row
@@ -191,16 +195,24 @@ def cells(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         for label in rs[0]["runs"]:
             got = [r["runs"][label] for r in well]
             ratios = [g["ratio_to_map"] for g in got]
+            clear = [r["runs"][label]["ratio_to_map"] for r in well if not r["ambiguous"]]
             cell["runs"][label] = {
                 "ratio_to_map_median": float(np.median(ratios)) if got else float("nan"),
                 "ratio_to_map_max": float(max(ratios)) if got else float("nan"),
+                "ratio_to_map_max_unambiguous": float(max(clear)) if clear else float("nan"),
                 "folded": sum(g["folded"] for g in got), "ambiguous_ends": sum(g["ambiguous_end"] for g in got),
                 "flagged": sum(g["flagged"] > 0 for g in got),
-                "folded_flagged": sum(g["folded"] and g["flagged"] > 0 for g in got),
+                "network_flagged": sum(g["network_flagged"] for g in got),
+                "folded_caught": sum(g["folded"] and (g["flagged"] > 0 or g["network_flagged"]) for g in got),
                 "seconds_median": float(np.median([g["seconds"] for g in got])) if got else float("nan"),
             }
         out.append(cell)
     return out
+
+
+def _worst(values: list[float]) -> float:
+    finite = [v for v in values if v == v]
+    return max(finite) if finite else float("nan")
 
 
 def goals(cell_list: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -212,6 +224,7 @@ def goals(cell_list: list[dict[str, Any]]) -> list[dict[str, Any]]:
         med = [c["runs"][label]["ratio_to_map_median"] for c in fam]
         mx = [c["runs"][label]["ratio_to_map_max"] for c in fam]
         folds = sum(c["runs"][label]["folded"] for c in fam)
+        clear = [c["runs"][label].get("ratio_to_map_max_unambiguous", float("nan")) for c in fam]
         worst_med = max(zip(med, [c["family"] for c in fam], strict=True), default=(float("nan"), "-"))
         worst_max = max(zip(mx, [c["family"] for c in fam], strict=True), default=(float("nan"), "-"))
         out += [
@@ -220,7 +233,10 @@ def goals(cell_list: list[dict[str, Any]]) -> list[dict[str, Any]]:
                          f"{len(fam)} families within", "met": all(m <= 1.10 for m in med)},
             {"goal": f"held-out layouts, {label}: every well-posed seed <= 1.5x the MAP",
              "measured": f"worst {worst_max[0]:.2f}x ({worst_max[1]}); "
-                         f"{sum(m <= 1.5 for m in mx)} of {len(fam)} families within",
+                         f"{sum(m <= 1.5 for m in mx)} of {len(fam)} families within; without the "
+                         f"{sum(c['ambiguous_layouts'] for c in fam)} ambiguous layouts (a rival within "
+                         f"{AMBIGUOUS:g} of the MAP's cost): worst {_worst(clear):.2f}x, "
+                         f"{sum(m <= 1.5 for m in clear if m == m)} of {sum(m == m for m in clear)} families within",
              "met": all(m <= 1.5 for m in mx)},
             {"goal": f"held-out layouts, {label}: no folded run on a well-posed seed",
              "measured": f"{folds} folded of {sum(c['well_posed'] for c in fam)} runs", "met": folds == 0},
@@ -228,7 +244,8 @@ def goals(cell_list: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
-RUN_COLUMNS = ("final_error", "ratio_to_map", "end_excess", "folded", "ambiguous_end", "flagged", "seconds")
+RUN_COLUMNS = ("final_error", "ratio_to_map", "end_excess", "folded", "ambiguous_end", "flagged", "network_flagged",
+               "network_fit_p", "seconds")
 
 
 def csv_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -243,7 +260,7 @@ def csv_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 CSV_COLUMNS = ["family", "seed", "agents", "edges", "well_posed", "ambiguous", "crlb_over_sigma", "map_error",
                "start_error", "start_seconds", "start_rounds", "start_steps", "run", "final_error", "ratio_to_map",
-               "end_excess", "folded", "ambiguous_end", "flagged", "seconds"]
+               "end_excess", "folded", "ambiguous_end", "flagged", "network_flagged", "network_fit_p", "seconds"]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -284,7 +301,8 @@ def _body(data: dict[str, Any]) -> str:
         f"T = {cfg['steps']}, {cfg['seeds']} seeds per family (seeds {cfg['first_seed']} on: each a new layout, "
         f"anchors and measurements), pooling {cfg['pooling']}, step {cfg['step']}.  A run is *folded* when its "
         f"error at T exceeds {cfg['fold_factor']:g}x the MAP's and the optimum reached from its end costs more "
-        f"than {cfg['ambiguous']:g} above the MAP's; *flagged*: the run's own residual test names an agent.  "
+        f"than {cfg['ambiguous']:g} above the MAP's; *flagged*: the run's own residual test names an agent; "
+        "*network-flagged*: the network's goodness of fit rejects the run's end; *caught*: either.  "
         "Ratios and folds count the well-posed seeds (rigidity check passed) only; the other seeds are listed "
         "in the CSV.  The MAP: scipy least squares from the truth, the start and every run's end, best cost kept, "
         "with no prior from the start.",
@@ -293,12 +311,14 @@ def _body(data: dict[str, Any]) -> str:
         "",
     ]
     header = ["family", "run", "well-posed seeds", "median x MAP", "max x MAP", "folded", "ambiguous ends",
-              "flagged", "folded and flagged", "start error (m, median)", "start s (median)", "run s (median)"]
+              "flagged", "network-flagged", "folded and caught", "start error (m, median)", "start s (median)",
+              "run s (median)"]
     body = []
     for c in data["cells"]:
         for label, r in c["runs"].items():
             body.append([c["family"], label, f"{c['well_posed']}/{c['seeds']}", r["ratio_to_map_median"],
-                         r["ratio_to_map_max"], r["folded"], r["ambiguous_ends"], r["flagged"], r["folded_flagged"],
+                         r["ratio_to_map_max"], r["folded"], r["ambiguous_ends"], r["flagged"],
+                         r.get("network_flagged", "-"), r.get("folded_caught", r.get("folded_flagged")),
                          c["start_error_median"], c["start_seconds_median"], r["seconds_median"]])
     parts += [table(header, body), "", "## Goals", ""]
     parts.append(table(["goal", "measured", "met"],
@@ -307,8 +327,11 @@ def _body(data: dict[str, Any]) -> str:
     seed_rows = []
     for r in data["rows"]:
         runs = "; ".join(f"{lab} {num(g['ratio_to_map'])}x{' FOLD' if g['folded'] else ''}"
-                         f"{' flagged ' + str(g['flagged']) if g['flagged'] else ''}" for lab, g in r["runs"].items())
-        seed_rows.append([r["family"], str(r["seed"]), "yes" if r["well_posed"] else "no", r["map_error"],
+                         f"{' flagged ' + str(g['flagged']) if g['flagged'] else ''}"
+                         f"{' network-flagged' if g.get('network_flagged') else ''}" for lab, g in r["runs"].items())
+        posed = "no" if not r["well_posed"] else (f"yes, ambiguous (rival +{r['map_rival']:.1f})" if r["ambiguous"]
+                                                  else "yes")
+        seed_rows.append([r["family"], str(r["seed"]), posed, r["map_error"],
                           r["start_error"], runs])
     parts.append(table(["family", "seed", "well-posed", "MAP error (m)", "start error (m)", "runs (error / MAP)"],
                        seed_rows))

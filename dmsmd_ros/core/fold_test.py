@@ -16,6 +16,16 @@ leaves smaller residuals); the agent is *flagged* when the chance of ``q_i`` or 
 :data:`LEVEL`.  Averaging over the window keeps the noise at ``R / window`` while a fold's residuals
 stay: a range 0.1 m off at sigma 0.3 m is 2.4 standard deviations of the window's mean.  Anchors are
 never flagged (their positions are known; large residuals there point at their neighbours).
+
+A fold spread thin (a long block bent or mirrored by a little, each agent's edges a little off) can
+pass every agent's test while the network as a whole is implausible.  The network's test is the
+least-squares goodness of fit of the estimate on the window's means, with the measurement noise alone:
+
+    G = window x sum_k r_k^T R_k^-1 r_k ~ at most chi^2(sum_k m_k)     (every directed edge k)
+
+(an estimate fitted to these measurements leaves at most that; the ``d`` coordinates it fitted per free
+agent make the bound conservative).  The network is *flagged* when the chance of ``G`` or more is below
+:data:`LEVEL`.  It needs every agent's estimate, so the batch and the report run it, not an agent.
 """
 
 from __future__ import annotations
@@ -54,6 +64,45 @@ class FoldTest:
         return (f"{who} does not fit its own measurements at {len(bad)} agent(s) ({shown}): their residuals of the "
                 f"last {self.window} steps are implausible under their estimates (chi^2 test, p < {LEVEL:g}); "
                 "the estimate has folded or not converged there")
+
+
+@dataclass(frozen=True)
+class NetworkFit:
+    statistic: float  # G
+    dof: int  # sum_k m_k
+    p_value: float  # the chance of G or more under chi^2(dof) (1 where dof is 0)
+    window: int
+
+    @property
+    def flagged(self) -> bool:
+        return self.p_value < LEVEL
+
+    def warning(self, who: str = "the run") -> str | None:
+        """One line when the network as a whole does not fit its measurements, or None."""
+        if not self.flagged:
+            return None
+        return (f"{who} as a whole does not fit its measurements: the residuals of the last {self.window} steps "
+                f"give chi^2 {self.statistic:.1f} on {self.dof} components (p = {self.p_value:.2g} < {LEVEL:g}); "
+                "a fold spread over many agents, or an estimate that has not converged")
+
+
+def network_fit(scenario: Scenario, z: np.ndarray, means: np.ndarray, window: int = WINDOW) -> NetworkFit:
+    """The network's goodness of fit (module docstring) of the estimates ``means`` ``(n, d)`` on the last
+    ``window`` steps of ``z`` ``(T, E, M)``."""
+    d = scenario.d
+    z = np.asarray(z, dtype=float)[-window:]
+    e = scenario.directed_edges
+    stat, dof = 0.0, 0
+    information = scenario.noise_information if len(z) else None
+    for model, group in scenario.model_groups:
+        m = model.z_dim(d)
+        dof += m * len(group)
+        if not len(z):
+            continue
+        r = model.residual(z[:, group, :m], model.predict(means[e[group, 0]], means[e[group, 1]])[None]).mean(axis=0)
+        stat += len(z) * float(np.einsum("ka,kab,kb->", r, information[group, :m, :m], r))
+    p = float(chi2.sf(stat, dof)) if dof > 0 and len(z) else 1.0
+    return NetworkFit(stat, dof, p, len(z))
 
 
 def edge_statistics(scenario: Scenario, z: np.ndarray, pair_means: np.ndarray,
@@ -128,4 +177,5 @@ def own_estimate_test(scenario: Scenario, z: np.ndarray, means: np.ndarray, covs
     return FoldTest(stat, dof, p, len(z), tuple(scenario.anchors))
 
 
-__all__ = ["LEVEL", "WINDOW", "FoldTest", "agent_test", "edge_statistics", "own_estimate_test"]
+__all__ = ["LEVEL", "WINDOW", "FoldTest", "NetworkFit", "agent_test", "edge_statistics", "network_fit",
+           "own_estimate_test"]

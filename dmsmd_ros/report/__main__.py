@@ -70,8 +70,9 @@ def _main(args: list[str] | None) -> int:
     except OSError as exc:
         print(f"error: cannot write the report to {out}: {exc.strerror}", file=sys.stderr)
         return 2
-    if values.get("fold_warning"):
-        print(f"warning: {values['fold_warning']}", file=sys.stderr)
+    for key in ("fold_warning", "network_fit_warning"):
+        if values.get(key):
+            print(f"warning: {values[key]}", file=sys.stderr)
     if not rec.complete:
         print(f"warning: {rec.path} is incomplete: {rec.problem or 'it has no footer'}; the report covers the "
               f"{rec.messages} messages before that point", file=sys.stderr)

@@ -51,6 +51,7 @@ class Series:
     notes: list[str] = field(default_factory=list)
     anchors: tuple[int, ...] = ()  # the scenario's anchors (their error is the prior's, near 0)
     fold: Any = None  # the fold test of the last estimates (core/fold_test.py), or None
+    network_fit: Any = None  # the network's goodness of fit of the last estimates (core/fold_test.py), or None
     fold_note: str = ""  # why there is none
     flagged_in_status: tuple[int, ...] = ()  # agents whose last recorded status flags a fold (their own test)
 
@@ -267,6 +268,7 @@ def _fold_of_last_estimates(rec: Recording, ser: Series, z: np.ndarray) -> None:
     means = np.array([fin[i][0] for i in range(sc.n)])
     covs = np.array([fin[i][1] for i in range(sc.n)])
     ser.fold = fold_test.own_estimate_test(sc, z[:steps], means, covs)
+    ser.network_fit = fold_test.network_fit(sc, z[:steps], means)
 
 
 def summary_values(rec: Recording, ser: Series) -> dict[str, object]:
@@ -301,6 +303,8 @@ def summary_values(rec: Recording, ser: Series) -> dict[str, object]:
                  + ([ser.fold_note] if ser.fold_note else []),
         "flagged_agents": list(ser.fold.flagged) if ser.fold is not None else None,
         "fold_warning": ser.fold.warning() if ser.fold is not None else None,
+        "network_fit_p": ser.network_fit.p_value if ser.network_fit is not None else None,
+        "network_fit_warning": ser.network_fit.warning() if ser.network_fit is not None else None,
         "flagged_in_status": list(ser.flagged_in_status),
     }
     if fin and ser.truth is not None:

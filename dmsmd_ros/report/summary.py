@@ -32,6 +32,12 @@ def _flags(v: dict[str, object]) -> str:
     return text + (f"; flagged in their own status: {', '.join(map(str, own))}" if own else "")
 
 
+def _network(v: dict[str, object]) -> str:
+    p = float(v["network_fit_p"])  # type: ignore[arg-type]
+    return (f"**the network does not fit its measurements** (p = {p:.2g}): a fold spread over many agents, or not "
+            "converged") if v.get("network_fit_warning") else f"fits (p = {p:.2g})"
+
+
 def markdown(values: dict[str, object], figures: list[Path]) -> str:
     v = values
     state = "complete" if v["complete"] else f"**incomplete** — {v['problem'] or 'no footer'}"
@@ -57,6 +63,8 @@ def markdown(values: dict[str, object], figures: list[Path]) -> str:
         f"| bytes per agent per step | {_fmt(v['bytes_per_agent_step'], '.0f')}{_by_step(v)} |",
         *([f"| fold test (χ² of each agent's own residuals, p < 1e-3) | {_flags(v)} |"]
           if v.get("flagged_agents") is not None or v.get("flagged_in_status") else []),
+        *([f"| network fit (χ² of every residual, p < 1e-3) | {_network(v)} |"]
+          if v.get("network_fit_p") is not None else []),
         *([f"| marginals missed by the recorder | {v['missing_marginals_line']} |"]
           if v.get("missing_marginals_line") else []),
     ]
