@@ -75,7 +75,23 @@ def factor(cov: np.ndarray) -> np.ndarray:
 def sigma_points(mean: np.ndarray, cov: np.ndarray, r: Rule) -> np.ndarray:
     """The rule's points for ``N(mean, cov)``: ``(..., K, n)`` from ``(..., n)`` and ``(..., n, n)``."""
     chol = factor(cov)
-    return mean[..., None, :] + np.einsum("...ab,kb->...ka", chol, r.points)
+    axes = _axis_points(r)
+    if axes is None:
+        return mean[..., None, :] + np.einsum("...ab,kb->...ka", chol, r.points)
+    column, scale = axes  # every point on an axis: L xi_k is one scaled column of L
+    offsets = np.swapaxes(chol[..., :, column] * scale, -1, -2)
+    offsets += 0.0  # the sum's +0 where a column entry is 0 (as the einsum gives)
+    return mean[..., None, :] + offsets
+
+
+def _axis_points(r: Rule) -> tuple[np.ndarray, np.ndarray] | None:
+    """For a rule whose points each have at most one non-zero coordinate (spherical-radial,
+    unscented, linearized): that coordinate's index and value per point, else None."""
+    nonzero = r.points != 0
+    if np.any(nonzero.sum(axis=1) > 1):
+        return None
+    column = np.argmax(nonzero, axis=1)
+    return column, r.points[np.arange(len(column)), column]
 
 
 def weighted_sum(values: np.ndarray, r: Rule, axis: int) -> np.ndarray:

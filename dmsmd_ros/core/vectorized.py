@@ -186,7 +186,13 @@ class MarginalEngine:
             tgt_eta += [tgt_e, tgt_e]
             rev_eta += [self.msg_eoff[kr] + np.arange(s), self.msg_eoff[k] + np.arange(s)]
             w_eel += [np.full(s, a_ij), np.full(s, -a_ij)]
-        self.pool_info = _pooling_operator(tgt_info, rev_info, w_el, self.n_info, len(self.msg_info))
+        pool_info = _pooling_operator(tgt_info, rev_info, w_el, self.n_info, len(self.msg_info))
+        # the messages are exactly symmetric and the operator's rows (a, b) and (b, a) of a block sum the
+        # mirrored entries in the same order, so only the rows with a <= b are multiplied; ``pool_mirror``
+        # copies each row's result from its upper-triangle twin (the same sums bit for bit)
+        upper, twin = _upper_triangle(self.info_off, dims)
+        self.pool_info = pool_info[upper]
+        self.pool_mirror = twin
         self.pool_eta = _pooling_operator(tgt_eta, rev_eta, w_eel, self.n_eta, self.msg_eta.shape[1])
 
         # likelihood: constant information per agent, and where H^T W z lands (relative positions);
@@ -273,8 +279,9 @@ class MarginalEngine:
             f = np.linalg.cholesky(a)
             fr = f[:, rp:, :rp]  # rows S and the borders, columns R
             p = fr @ fr[:, :sp].transpose(0, 2, 1)
-            m_info = l_ss - p[:, :sp]
-            m_info = 0.5 * (m_info + m_info.transpose(0, 2, 1))
+            diff = l_ss - p[:, :sp]
+            m_info = diff + diff.transpose(0, 2, 1)
+            m_info *= 0.5
             m_eta = e_s - p[:, sp:]
         else:
             m_info, m_eta = l_ss, e_s
@@ -284,7 +291,7 @@ class MarginalEngine:
     def merge_and_pool(self) -> None:
         """Edge merging and geometric pooling: ``v_i = p_i + sum_j A_ij E (M_ji - M_ij) E^T`` (with
         momentum: :meth:`MomentumState.apply`)."""
-        d_info = self.pool_info @ self.msg_info
+        d_info = (self.pool_info @ self.msg_info)[self.pool_mirror]
         d_eta = (self.pool_eta @ self.msg_eta.T).T.ravel()  # stream by stream, flat like the state
         info, eta = self.ext[: self.n_info], self.ext[self.n_info : self.n_info + self.streams * self.n_eta]
         if self.momentum.active:
@@ -471,6 +478,9 @@ class PairGviBatch:
             info_pair = info_off[obs, None, None] + local[:, :, None] * dims[obs, None, None] + local[:, None, :]
             m = model.z_dim(d)
             self.groups.append((model, ks, m, eta_pair, info_pair, scenario.noise_information[ks, :m, :m]))
+        # the scatter-adds of every group in one bincount each (the order of np.add.at: same sums)
+        self.info_scatter = np.concatenate([g[4].ravel() for g in self.groups])
+        self.eta_scatter = np.concatenate([g[3].ravel() for g in self.groups])
 
     def moments(self, info: np.ndarray, eta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Every belief's mean and covariance, laid out like ``eta`` and ``info`` (for a belief that
@@ -502,18 +512,33 @@ class PairGviBatch:
         mu_v, cov = self.moments(info_v, eta_v)
         mu = mu_v
         for k in range(options.iterations):
-            d_info = np.zeros_like(info_v)
-            d_eta = np.zeros_like(eta_v)
+            p_all, h_all = [], []
             for model, ks, m, eta_pair, info_pair, w in self.groups:
                 g, p = expected_terms(model, z_step[ks, :m], w, mu[eta_pair], cov[info_pair], options)
                 if k:
                     g = g + np.einsum("mab,mb->ma", p, mu[eta_pair] - mu_v[eta_pair])
-                np.add.at(d_info, info_pair, alpha * p)
-                np.add.at(d_eta, eta_pair, alpha * (np.einsum("mab,mb->ma", p, mu_v[eta_pair]) + g))
+                p_all.append((alpha * p).ravel())
+                h_all.append((alpha * (np.einsum("mab,mb->ma", p, mu_v[eta_pair]) + g)).ravel())
+            d_info = np.bincount(self.info_scatter, np.concatenate(p_all), minlength=len(info_v))
+            d_eta = np.bincount(self.eta_scatter, np.concatenate(h_all), minlength=len(eta_v))
             info[:] = info_v + d_info
             eta[:] = eta_v + d_eta
             if k + 1 < options.iterations:
                 mu, cov = self.moments(info, eta)
+
+
+def _upper_triangle(info_off: np.ndarray, dims: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The flat indices of the entries ``(a, b)``, ``a <= b``, of every stacked ``D_i x D_i`` block, and
+    for every flat index the position of its upper-triangle twin in that list."""
+    flat = np.arange(int(info_off[-1]))
+    owner = np.repeat(np.arange(len(dims)), dims**2)
+    local = flat - info_off[owner]
+    a, b = local // dims[owner], local % dims[owner]
+    upper = np.flatnonzero(a <= b)
+    position = np.empty(len(flat), dtype=np.int64)
+    position[upper] = np.arange(len(upper))
+    twin = info_off[owner] + np.minimum(a, b) * dims[owner] + np.maximum(a, b)
+    return upper, position[twin]
 
 
 def _pooling_operator(rows: list, cols: list, vals: list, n_rows: int, n_cols: int) -> sp.csr_matrix:

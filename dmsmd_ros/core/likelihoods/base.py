@@ -88,6 +88,10 @@ class PairModel:
         """``dh/d(x_i, x_j)``: ``(..., m, 2d)``."""
         raise NotImplementedError
 
+    def predict_and_jacobian(self, xi: np.ndarray, xj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`predict` and :meth:`jacobian` at the same points (a model may share their work)."""
+        return self.predict(xi, xj), self.jacobian(xi, xj)
+
     def second_derivatives(self, xi: np.ndarray, xj: np.ndarray) -> np.ndarray:
         """``d2 h_k / d(x_i, x_j)^2``: ``(..., m, 2d, 2d)``."""
         raise NotImplementedError
@@ -134,14 +138,19 @@ class PairModel:
         With a robust ``loss`` (:mod:`dmsmd_ros.core.robust`): ``J^T S^T psi(e)`` and
         ``J^T S^T diag(rho''(e)) S J - sum_a (S^T psi)_a Hess h_a``, or the reweighted Gauss–Newton
         ``J^T S^T diag(w(e)) S J``."""
-        h = self.predict(xi, xj)
+        h, jac = self.predict_and_jacobian(xi, xj)
         r = self.residual(z, h)
-        jac = self.jacobian(xi, xj)
         if _robust(loss):
             return self._robust_terms(z, w, xi, xj, r, jac, exact, loss)
-        wr = np.einsum("...ab,...b->...a", w, r)
-        grad = np.einsum("...ak,...a->...k", jac, wr)
-        neg_hess = np.einsum("...ak,...ab,...bl->...kl", jac, w, jac)
+        if jac.shape[-2] == 1:  # one residual (a range): each sum has one term, the einsums' products in order
+            j, w1 = jac[..., 0, :], w[..., 0, 0, None]
+            wr = w1 * r
+            grad = j * wr
+            neg_hess = (j[..., :, None] * w1[..., None]) * j[..., None, :]
+        else:
+            wr = np.einsum("...ab,...b->...a", w, r)
+            grad = np.einsum("...ak,...a->...k", jac, wr)
+            neg_hess = np.einsum("...ak,...ab,...bl->...kl", jac, w, jac)
         if exact:
             neg_hess = neg_hess - np.einsum("...a,...akl->...kl", wr, self.second_derivatives(xi, xj))
         return grad, neg_hess

@@ -51,9 +51,12 @@ class RangeModel(PairModel):
         return _delta(xi, xj)[1][..., None]
 
     def jacobian(self, xi: np.ndarray, xj: np.ndarray) -> np.ndarray:
+        return self.predict_and_jacobian(xi, xj)[1]
+
+    def predict_and_jacobian(self, xi: np.ndarray, xj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         delta, rho = _delta(xi, xj)
         u = delta / rho[..., None]
-        return np.concatenate([-u, u], axis=-1)[..., None, :]
+        return rho[..., None], np.concatenate([-u, u], axis=-1)[..., None, :]
 
     def second_derivatives(self, xi: np.ndarray, xj: np.ndarray) -> np.ndarray:
         delta, rho = _delta(xi, xj)
