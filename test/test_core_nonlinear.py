@@ -95,6 +95,34 @@ def test_cubature_rules_are_exact_for_their_polynomial_degree(rule, degree):
         assert np.isclose(r.weights @ c**4, 3 * cov[0, 0] ** 2, rtol=1e-10)
 
 
+
+@pytest.mark.parametrize("rule", cubature.RULES)
+def test_sigma_points_are_the_einsum_of_the_factor_bit_for_bit(rule):
+    """Axis rules take their points as scaled columns of the factor: the same numbers (and signs of
+    zero) as the general product ``L xi_k``, on stacked covariances."""
+    rng = np.random.default_rng(7)
+    a = rng.standard_normal((50, 4, 4))
+    cov = a @ np.swapaxes(a, -1, -2) + np.eye(4)
+    mu = rng.standard_normal((50, 4))
+    mu[0] = 0.0
+    r = cubature.rule(rule, 4)
+    want = mu[..., None, :] + np.einsum("...ab,kb->...ka", cubature.factor(cov), r.points)
+    got = cubature.sigma_points(mu, cov, r)
+    assert np.array_equal(got, want) and np.array_equal(np.signbit(got), np.signbit(want))
+
+
+def test_range_gauss_newton_terms_are_the_einsums_bit_for_bit():
+    """The one-residual Gauss-Newton terms as broadcast products: the einsums' products in their order."""
+    rng = np.random.default_rng(8)
+    model = likelihoods.get("range")
+    xi, xj = rng.standard_normal((30, 8, 2)) * 5, rng.standard_normal((30, 8, 2)) * 5
+    z, w = rng.random((30, 1, 1)) * 10, np.full((30, 1, 1, 1), 1 / 0.15**2)
+    grad, neg_hess = model.terms(z, w, xi, xj, exact=False)
+    jac = model.jacobian(xi, xj)
+    wr = np.einsum("...ab,...b->...a", w, model.residual(z, model.predict(xi, xj)))
+    assert np.array_equal(grad, np.einsum("...ak,...a->...k", jac, wr))
+    assert np.array_equal(neg_hess, np.einsum("...ak,...ab,...bl->...kl", jac, w, jac))
+
 #: cubature against a Monte Carlo of 400,000 samples, for pairs whose position uncertainty is 10% of
 #: their distance per coordinate: the largest error of E[grad log q] and of E[J^T W J], relative to
 #: their largest entry, allowed per rule (on top of four Monte Carlo standard errors)
