@@ -17,6 +17,7 @@
 from __future__ import annotations
 
 import argparse
+import itertools
 import os
 import signal
 import subprocess
@@ -49,6 +50,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--burst-at", type=int, default=300, help="agent 3's step when the burst is sent")
     p.add_argument("--speed-repeats", type=int, default=3)
     p.add_argument("--no-ros", action="store_true", help="only the plausibility part")
+    p.add_argument("--floor", action="store_true",
+                   help="only the burst's floor: a bare rclpy process under the burst (take of each sample, genuine "
+                        "messages' delay; allocator settings, executors), then the attacked 8-ring (package default) "
+                        "for the agent's own stall in the same run; writes robustness_floor.{md,json}")
+    p.add_argument("--floor-hz", type=float, default=100.0, help="rate of the floor's genuine messages")
+    p.add_argument("--floor-sizes", type=int, nargs="*", default=[2_500_000],
+                   help="other message sizes (floats) for the floor's plain variant")
 
 
 def growth_of(sc):
@@ -153,6 +161,9 @@ sys.stdin.readline()
 PROFILES = ("package default (fastdds/default.xml)", "Fast DDS defaults", "bounded_memory.xml")
 
 
+_RUNS = itertools.count()
+
+
 def _profile_env(env: dict[str, str], profile: str, tmp: Path) -> dict[str, str]:
     from ..ros.conventions import dds_profile
 
@@ -219,15 +230,17 @@ class _Watch:
 
 
 def burst_run(ns: argparse.Namespace, profile: str, attacked: bool, tmp: Path,
-              log: Callable[[str], None]) -> dict[str, Any]:
+              log: Callable[[str], None], extra_env: dict[str, str] | None = None, label: str = "") -> dict[str, Any]:
     """One 8-ring of processes (world + 8 agents, sync, ``--burst-steps`` steps) with ``profile``; with
     ``attacked``, the burst into agent 3 once it reached step ``--burst-at``: agent 3's steps and thread
-    CPU in the 5 s after, its resident memory, every agent's timeouts and rejections, the finals."""
-    env = _profile_env(dict(os.environ), profile, tmp)
+    CPU in the 5 s after, its resident memory, the largest time between two of its steps seen from
+    the burst on (agent 3's stall, as the watch sees it: 0.1 s resolution), every agent's timeouts and
+    rejections, the finals. ``extra_env`` is added to the environment of the network's processes."""
+    env = {**_profile_env(dict(os.environ), profile, tmp), **(extra_env or {})}
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     scenario = tmp / "ring8.yaml"
     save_scenario(make_scenario("ring", 8, noise=1.0), scenario)
-    topic_ns = f"/robust{os.getpid()}_{PROFILES.index(profile)}_{int(attacked)}"
+    topic_ns = f"/robust{os.getpid()}_{PROFILES.index(profile)}_{int(attacked)}_{next(_RUNS)}"
     common = ["--ros-args", "-p", f"scenario:={scenario}", "-r", f"__ns:={topic_ns}", "-p",
               f"steps:={ns.burst_steps}"]
     mod = [sys.executable, "-m"]
@@ -236,7 +249,7 @@ def burst_run(ns: argparse.Namespace, profile: str, attacked: bool, tmp: Path,
                               env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for i in range(8)]
     target = procs[3].pid
     inj = None
-    res: dict[str, Any] = {"profile": profile, "attacked": attacked}
+    res: dict[str, Any] = {"profile": profile, "attacked": attacked, "label": label}
     try:
         if attacked:
             inj_env = _profile_env(env, PROFILES[1], tmp)
@@ -254,10 +267,16 @@ def burst_run(ns: argparse.Namespace, profile: str, attacked: bool, tmp: Path,
         started = None
         burst_at = cpu0 = None
         peak = 0
+        last_step, gap = (-1, 0.0), 0.0
         end = time.monotonic() + 600
         while not watch.finished() and time.monotonic() < end:
             watch.spin(0.1)
             peak = max(peak, _rss_mb(target))
+            now = time.monotonic()
+            if watch.step(3) != last_step[0]:
+                if last_step[0] >= ns.burst_at:
+                    gap = max(gap, now - last_step[1])
+                last_step = (watch.step(3), now)
             if started is None and watch.step(3) >= 1:
                 started = (time.monotonic(), watch.step(3))
                 res["rss_before_mb"] = _rss_mb(target)
@@ -273,6 +292,7 @@ def burst_run(ns: argparse.Namespace, profile: str, attacked: bool, tmp: Path,
         done = time.monotonic()
         watch.spin(0.5)
         res["rss_peak_mb"] = peak
+        res["largest_step_gap_s"] = round(gap, 2)
         res["rss_after_mb"] = _rss_mb(target)
         res["finished"] = watch.finished()
         if started is not None:
@@ -302,6 +322,107 @@ def bursts(ns: argparse.Namespace, tmp: Path, log: Callable[[str], None]) -> dic
     compared with the clean run's (bit-identical or not, largest difference of a mean)."""
     clean = burst_run(ns, PROFILES[0], False, tmp, log)
     runs = [burst_run(ns, p, True, tmp, log) for p in PROFILES]
+    _compare_finals(clean, runs)
+    return {"clean": clean, "attacked": runs}
+
+
+#: the bare process of the floor (no dmsmd_ros code: run by file path)
+FLOOR_PROCESS = Path(__file__).resolve().parent / "burst_floor_process.py"
+
+#: what each floor run varies: label -> (executor, environment added to the package default profile's)
+FLOOR_VARIANTS: dict[str, tuple[str, dict[str, str]]] = {
+    "SingleThreadedExecutor": ("single", {}),
+    "MultiThreadedExecutor, a callback group per subscription": ("multi", {}),
+    "the executables' malloc settings (as MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=1 GiB MALLOC_TOP_PAD_=128 MiB)":
+        ("single", {"MALLOC_MMAP_MAX_": "0", "MALLOC_TRIM_THRESHOLD_": str(1 << 30), "MALLOC_TOP_PAD_": str(1 << 27)}),
+    "MALLOC_ARENA_MAX=1": ("single", {"MALLOC_ARENA_MAX": "1"}),
+    "GLIBC_TUNABLES=glibc.malloc.hugetlb=1 (transparent huge pages)":
+        ("single", {"GLIBC_TUNABLES": "glibc.malloc.hugetlb=1"}),
+}
+
+
+def floor_run(ns: argparse.Namespace, label: str, tmp: Path, log: Callable[[str], None],
+              profile: str = PROFILES[0]) -> dict[str, Any]:
+    """The bare process (:mod:`.burst_floor_process`) under the burst of :func:`burst_run`, with the
+    agents' QoS and ``profile``: each big sample's take (wall, CPU, page faults) and the genuine
+    messages' largest delay; ``/usr/bin/time -v``'s counters of the whole process when it exists."""
+    import json
+    import shutil
+
+    from ..ros.interfaces import topics
+
+    executor, extra = FLOOR_VARIANTS[label]
+    env = {**_profile_env(dict(os.environ), profile, tmp), **extra}
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    topic_ns = f"/floor{os.getpid()}_{list(FLOOR_VARIANTS).index(label)}_{PROFILES.index(profile)}"
+    cfg = {"topic": topics.marginal(topic_ns, 2, 3), "genuine_topic": f"{topic_ns}/genuine", "depth": 200,
+           "hz": ns.floor_hz, "burst": ns.burst, "executor": executor, "wait": 30.0}
+    timev = tmp / "time_v.txt"
+    cmd = [sys.executable, str(FLOOR_PROCESS), json.dumps(cfg)]
+    if shutil.which("time") or Path("/usr/bin/time").exists():
+        cmd = ["/usr/bin/time", "-v", "-o", str(timev), *cmd]
+    bare = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    inj = subprocess.Popen([sys.executable, "-c", INJECTOR, topic_ns, str(ns.floats), str(ns.burst)],
+                           env=_profile_env(env, PROFILES[1], tmp), stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                           stderr=subprocess.DEVNULL, text=True)
+    try:
+        assert bare.stdout is not None and inj.stdout is not None and inj.stdin is not None
+        bare.stdout.readline()
+        inj.stdout.readline()
+        time.sleep(5.0)  # genuine traffic before the burst
+        inj.stdin.write("go\n")
+        inj.stdin.flush()
+        out = bare.stdout.readline()
+        bare.wait(timeout=60)
+    finally:
+        if inj.stdin is not None:
+            inj.stdin.close()
+        for p in (inj, bare):
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+    res: dict[str, Any] = {"variant": label, "profile": profile, **json.loads(out)}
+    if timev.exists():
+        keys = ("Maximum resident set size (kbytes)", "Minor (reclaiming a frame) page faults",
+                "Major (requiring I/O) page faults", "Voluntary context switches", "Involuntary context switches",
+                "User time (seconds)", "System time (seconds)")
+        res["time_v"] = {k: line.split(": ", 1)[1] for line in timev.read_text().splitlines()
+                         for k in keys if line.strip().startswith(k)}
+    walls = [t["wall_s"] for t in res["takes"]]
+    log(f"floor {label}: {len(res['sizes'])} of {ns.burst} taken, take wall s {[round(w, 3) for w in walls]}, "
+        f"genuine largest delay {res['genuine_during']['largest_delay_s']}")
+    return res
+
+
+def floors(ns: argparse.Namespace, tmp: Path, log: Callable[[str], None]) -> list[dict[str, Any]]:
+    """The bare process under each of :data:`FLOOR_VARIANTS` (package default profile), then with the
+    opt-in ``bounded_memory.xml``; with ``--floor-sizes``, the plain variant for each size too."""
+    runs = [floor_run(ns, label, tmp, log) for label in FLOOR_VARIANTS]
+    runs.append(floor_run(ns, "SingleThreadedExecutor", tmp, log, PROFILES[2]))
+    for floats in ns.floor_sizes:
+        sized = argparse.Namespace(**{**vars(ns), "floats": floats})
+        r = floor_run(sized, "SingleThreadedExecutor", tmp, log)
+        r["floats"] = floats
+        runs.append(r)
+    return runs
+
+
+#: glibc's own malloc defaults, set as a user's own (so the executables' allocator settings are not applied)
+GLIBC_DEFAULTS = {"MALLOC_MMAP_MAX_": "65536"}
+
+
+def floor_rings(ns: argparse.Namespace, tmp: Path, log: Callable[[str], None]) -> list[dict[str, Any]]:
+    """The agents in the floor's run: the 8-ring without the burst, with it (package defaults: profile
+    and allocator settings), and with it under glibc's malloc defaults; finals against the first."""
+    clean = burst_run(ns, PROFILES[0], False, tmp, log, label="no burst")
+    runs = [clean, burst_run(ns, PROFILES[0], True, tmp, log, label="burst, package defaults"),
+            burst_run(ns, PROFILES[0], True, tmp, log, GLIBC_DEFAULTS, label="burst, glibc's malloc defaults")]
+    _compare_finals(clean, runs[1:])
+    return runs
+
+
+def _compare_finals(clean: dict[str, Any], runs: list[dict[str, Any]]) -> None:
     for r in runs:
         same, diff = 0, 0.0
         for i, (mu, cov) in clean["finals"].items():
@@ -313,8 +434,7 @@ def bursts(ns: argparse.Namespace, tmp: Path, log: Callable[[str], None]) -> dic
             diff = max(diff, float(np.max(np.abs(np.array(got[0]) - np.array(mu)))))
         r["identical_finals"], r["max_difference_m"] = same, diff
     for r in (clean, *runs):
-        r.pop("finals")
-    return {"clean": clean, "attacked": runs}
+        r.pop("finals", None)
 
 
 def driver_speed(repeats: int, tmp: Path, log: Callable[[str], None]) -> dict[str, list[float]]:
@@ -341,6 +461,14 @@ def run(ns: argparse.Namespace, out: Path, prov: dict[str, Any], log: Callable[[
 
     started = time.perf_counter()
     data: dict[str, Any] = {"config": {k: v for k, v in vars(ns).items() if k not in ("out", "quiet")}}
+    if ns.floor:
+        with tempfile.TemporaryDirectory() as tmp:
+            data["floor"] = floors(ns, Path(tmp), log)
+            data["rings"] = floor_rings(ns, Path(tmp), log)
+        prov = finish(prov, time.perf_counter() - started)
+        return [output.write_json(out / "robustness_floor.json", prov, data),
+                output.write_markdown(out / "robustness_floor.md", "A burst of oversized messages: where the time "
+                                      "goes, the floor, the allocator", prov, _floor_body(data))]
     data["plausibility"] = plausibility(ns, log)
     if not ns.no_ros:
         with tempfile.TemporaryDirectory() as tmp:
@@ -416,4 +544,57 @@ def _body(data: dict[str, Any]) -> str:
         lines += ["", "The profiles' cost, single-process driver, 8-ring, 1500 steps (steps/s, each run):", "",
                   table(["profile", "steps/s", "median"], [[k, ", ".join(f"{x:.0f}" for x in v),
                                                           num(float(np.median(v)))] for k, v in sp.items()])]
+    return "\n".join(lines)
+
+
+def _floor_body(data: dict[str, Any]) -> str:
+    from .output import num, table
+
+    cfg = data["config"]
+    mb = cfg["floats"] * 8 / 1e6
+
+    def med(xs: list[float]) -> str:
+        return num(float(np.median(xs))) if xs else "—"
+
+    rows = []
+    for r in data["floor"]:
+        t = r["takes"]
+        size = r.get("floats", cfg["floats"]) * 8 / 1e6
+        g = r["genuine_during"]
+        rows.append([r["variant"] + ("" if r["profile"] == PROFILES[0] else f" ({r['profile']})"), f"{size:.0f}",
+                     f"{len(r['sizes'])} of {cfg['burst']}", med([x["wall_s"] for x in t]),
+                     num(max((x["wall_s"] for x in t), default=float("nan"))), med([x["cpu_s"] for x in t]),
+                     med([x["minflt"] for x in t]), num(g["largest_delay_s"] or float("nan")),
+                     num(g["largest_publish_lateness_s"] or float("nan")), f"{g['lost']} of {g['messages']}",
+                     str(r["rss_peak_mb"]), r.get("time_v", {}).get("Minor (reclaiming a frame) page faults", "—")])
+    lines = ["## The floor: a bare rclpy process", "",
+             f"One process with no dmsmd_ros code (`dmsmd_ros/bench/burst_floor_process.py`): a raw subscription on "
+             f"the attacked topic with the agents' QoS, and a genuine publisher -> subscriber pair of small messages "
+             f"at {num(cfg['floor_hz'])} Hz (publisher in its own thread), the package's default profile. A publisher "
+             f"of its own sends {cfg['burst']} messages of {mb:.0f} MB on the attacked topic. *Take*: the executor's "
+             "`_take_subscription` of each big sample (`rcl_take_serialized_message` and the copy into a Python "
+             "`bytes`, GIL held), wall and the thread's CPU and minor page faults; *genuine delay*: a genuine "
+             "message's arrival minus the time it was due, from 1 s before the first take to 1 s after the last "
+             "(*publisher lateness*: how late its thread got to `publish`, i.e. waited for the GIL); *lost*: never "
+             "arrived (the writer's history of 200 overwritten).", "",
+             table(["variant", "MB", "taken", "take median (s)", "take max (s)", "take CPU median (s)",
+                    "page faults per take", "genuine largest delay (s)", "publisher lateness (s)", "genuine lost",
+                    "peak RSS (MB)", "page faults (process)"], rows)]
+    lines += ["", "## The agents in the same run", "",
+              f"An 8-ring of processes ({cfg['burst_steps']:,} steps, `timeout` 2 s), the burst into agent 3 at its "
+              f"step {cfg['burst_at']}, as in `robustness.md`. *Largest gap*: the longest time between two of agent "
+              "3's steps from the burst on, as a listener sees its status (0.1 s resolution).", "",
+              table(["run", "agent 3 steps/s", "agent 3 steps in the 5 s after", "largest gap (s)",
+                     "timeouts per agent", "identical finals", "largest difference (m)",
+                     "agent 3 memory before / peak / after (MB)",
+                     "agent 3 CPU s by thread (5 s after)"],
+                    [[r["label"], f"{r.get('steps_per_second', 0):.1f}", str(r.get("steps_in_5s", "—")),
+                      num(r["largest_step_gap_s"]),
+                      ", ".join(str(int(s.get("timeouts", 0))) for s in r["status"].values()),
+                      f"{r['identical_finals']} of 8" if "identical_finals" in r else "—",
+                      num(r["max_difference_m"]) if "max_difference_m" in r else "—",
+                      f"{r.get('rss_before_mb', -1)} / {r['rss_peak_mb']} / {r['rss_after_mb']}",
+                      ", ".join(f"{k} {v}" for k, v in sorted(r.get("thread_cpu_5s", {}).items(),
+                                                            key=lambda kv: -kv[1])[:3]) or "—"]
+                     for r in data["rings"]])]
     return "\n".join(lines)

@@ -19,7 +19,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.logging import get_logger
 from rclpy.node import Node
 
-from . import dds_profile, exit_timer, stop
+from . import allocator, dds_profile, exit_timer, stop
 from .rosargs import wants_help
 
 START_ERRORS = (InvalidParameterTypeException, InvalidParameterValueException, ParameterException, ValueError)
@@ -42,7 +42,9 @@ def make_executor(context: rclpy.context.Context | None = None, default: str = "
 
 def init(args: list[str] | None, context: rclpy.context.Context | None = None) -> str | None:
     """``rclpy.init`` without rclpy's signal handlers (:mod:`.stop`); the error message when rcl
-    refuses the ROS arguments (an unreadable ``--params-file``, a malformed ``-p``), else None."""
+    refuses the ROS arguments (an unreadable ``--params-file``, a malformed ``-p``), else None.
+    The executables' malloc settings (:mod:`.allocator`) and DDS profile are chosen first."""
+    allocator.use_default()
     dds_profile.use_default()
     try:
         rclpy.init(args=args, context=context, **stop.rclpy_init_options())
