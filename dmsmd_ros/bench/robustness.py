@@ -54,6 +54,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="only the burst's floor: a bare rclpy process under the burst (take of each sample, genuine "
                         "messages' delay; allocator settings, executors), then the attacked 8-ring (package default) "
                         "for the agent's own stall in the same run; writes robustness_floor.{md,json}")
+    p.add_argument("--floor-repeats", type=int, default=2, help="attacked 8-ring runs of each kind in --floor")
     p.add_argument("--floor-hz", type=float, default=100.0, help="rate of the floor's genuine messages")
     p.add_argument("--floor-sizes", type=int, nargs="*", default=[2_500_000],
                    help="other message sizes (floats) for the floor's plain variant")
@@ -338,7 +339,24 @@ FLOOR_VARIANTS: dict[str, tuple[str, dict[str, str]]] = {
     "MALLOC_ARENA_MAX=1": ("single", {"MALLOC_ARENA_MAX": "1"}),
     "GLIBC_TUNABLES=glibc.malloc.hugetlb=1 (transparent huge pages)":
         ("single", {"GLIBC_TUNABLES": "glibc.malloc.hugetlb=1"}),
+    "reader history PREALLOCATED (fixed payloads; RMW_FASTRTPS_USE_QOS_FROM_XML=1)":
+        ("single", {"FASTRTPS_DEFAULT_PROFILES_FILE": "{tmp}/preallocated_reader.xml",
+                    "RMW_FASTRTPS_USE_QOS_FROM_XML": "1"}),
 }
+
+#: a Fast DDS reader setting tried as a bound: fixed-size history payloads (Fast DDS' PREALLOCATED pool
+#: hands out payloads of the type's size whatever the sample's), the writer as in the package's default
+PREALLOCATED_READER_XML = """<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <data_reader profile_name="fixed_reader" is_default_profile="true">
+    <historyMemoryPolicy>PREALLOCATED</historyMemoryPolicy>
+  </data_reader>
+  <data_writer profile_name="writer" is_default_profile="true">
+    <times><heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod></times>
+    <qos><publishMode><kind>SYNCHRONOUS</kind></publishMode></qos>
+  </data_writer>
+</profiles>
+"""
 
 
 def floor_run(ns: argparse.Namespace, label: str, tmp: Path, log: Callable[[str], None],
@@ -352,7 +370,8 @@ def floor_run(ns: argparse.Namespace, label: str, tmp: Path, log: Callable[[str]
     from ..ros.interfaces import topics
 
     executor, extra = FLOOR_VARIANTS[label]
-    env = {**_profile_env(dict(os.environ), profile, tmp), **extra}
+    (tmp / "preallocated_reader.xml").write_text(PREALLOCATED_READER_XML)
+    env = {**_profile_env(dict(os.environ), profile, tmp), **{k: v.format(tmp=tmp) for k, v in extra.items()}}
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     topic_ns = f"/floor{os.getpid()}_{list(FLOOR_VARIANTS).index(label)}_{PROFILES.index(profile)}"
     cfg = {"topic": topics.marginal(topic_ns, 2, 3), "genuine_topic": f"{topic_ns}/genuine", "depth": 200,
@@ -372,7 +391,7 @@ def floor_run(ns: argparse.Namespace, label: str, tmp: Path, log: Callable[[str]
         time.sleep(5.0)  # genuine traffic before the burst
         inj.stdin.write("go\n")
         inj.stdin.flush()
-        out = bare.stdout.readline()
+        out = bare.stdout.readline() or "{}"
         bare.wait(timeout=60)
     finally:
         if inj.stdin is not None:
@@ -413,12 +432,16 @@ GLIBC_DEFAULTS = {"MALLOC_MMAP_MAX_": "65536"}
 
 
 def floor_rings(ns: argparse.Namespace, tmp: Path, log: Callable[[str], None]) -> list[dict[str, Any]]:
-    """The agents in the floor's run: the 8-ring without the burst, with it (package defaults: profile
-    and allocator settings), and with it under glibc's malloc defaults; finals against the first."""
-    clean = burst_run(ns, PROFILES[0], False, tmp, log, label="no burst")
-    runs = [clean, burst_run(ns, PROFILES[0], True, tmp, log, label="burst, package defaults"),
-            burst_run(ns, PROFILES[0], True, tmp, log, GLIBC_DEFAULTS, label="burst, glibc's malloc defaults")]
-    _compare_finals(clean, runs[1:])
+    """The agents in the floor's run: the 8-ring without the burst and with it, under the package's
+    defaults (profile and the executables' malloc settings) and under glibc's malloc defaults, the
+    attacked runs ``--floor-repeats`` times, interleaved; finals against the first run without it."""
+    runs = [burst_run(ns, PROFILES[0], False, tmp, log, label="no burst, package defaults"),
+            burst_run(ns, PROFILES[0], False, tmp, log, GLIBC_DEFAULTS, label="no burst, glibc's malloc defaults")]
+    for _ in range(ns.floor_repeats):
+        runs.append(burst_run(ns, PROFILES[0], True, tmp, log, label="burst, package defaults"))
+        runs.append(burst_run(ns, PROFILES[0], True, tmp, log, GLIBC_DEFAULTS,
+                              label="burst, glibc's malloc defaults"))
+    _compare_finals(runs[0], runs[1:])
     return runs
 
 
