@@ -391,8 +391,11 @@ def floor_run(ns: argparse.Namespace, label: str, tmp: Path, log: Callable[[str]
         time.sleep(5.0)  # genuine traffic before the burst
         inj.stdin.write("go\n")
         inj.stdin.flush()
-        out = bare.stdout.readline() or "{}"
-        bare.wait(timeout=60)
+        out = bare.stdout.readline()
+        try:
+            bare.wait(timeout=60)
+        except subprocess.TimeoutExpired:  # the result is out; a teardown that hangs is not measured
+            bare.kill()
     finally:
         if inj.stdin is not None:
             inj.stdin.close()
@@ -401,7 +404,10 @@ def floor_run(ns: argparse.Namespace, label: str, tmp: Path, log: Callable[[str]
                 p.wait(timeout=20)
             except subprocess.TimeoutExpired:
                 p.kill()
-    res: dict[str, Any] = {"variant": label, "profile": profile, **json.loads(out)}
+    res: dict[str, Any] = {"variant": label, "profile": profile,
+                           **json.loads(out or '{"sizes": [], "takes": [], "rss_peak_mb": -1}')}
+    res.setdefault("genuine_during", {"messages": 0, "lost": 0, "largest_delay_s": None,
+                                      "largest_publish_lateness_s": None})
     if timev.exists():
         keys = ("Maximum resident set size (kbytes)", "Minor (reclaiming a frame) page faults",
                 "Major (requiring I/O) page faults", "Voluntary context switches", "Involuntary context switches",
