@@ -386,12 +386,12 @@ def floor_run(ns: argparse.Namespace, label: str, tmp: Path, log: Callable[[str]
                            stderr=subprocess.DEVNULL, text=True)
     try:
         assert bare.stdout is not None and inj.stdout is not None and inj.stdin is not None
-        bare.stdout.readline()
+        _line_starting(bare.stdout, "ready")
         inj.stdout.readline()
         time.sleep(5.0)  # genuine traffic before the burst
         inj.stdin.write("go\n")
         inj.stdin.flush()
-        out = bare.stdout.readline()
+        out = _line_starting(bare.stdout, "{")
         try:
             bare.wait(timeout=60)
         except subprocess.TimeoutExpired:  # the result is out; a teardown that hangs is not measured
@@ -418,6 +418,15 @@ def floor_run(ns: argparse.Namespace, label: str, tmp: Path, log: Callable[[str]
     log(f"floor {label}: {len(res['sizes'])} of {ns.burst} taken, take wall s {[round(w, 3) for w in walls]}, "
         f"genuine largest delay {res['genuine_during']['largest_delay_s']}")
     return res
+
+
+def _line_starting(stream, prefix: str) -> str:
+    """The first line of ``stream`` that starts with ``prefix`` ("" at its end): Fast DDS logs its
+    errors on stdout too."""
+    for line in stream:
+        if line.startswith(prefix):
+            return line
+    return ""
 
 
 def floors(ns: argparse.Namespace, tmp: Path, log: Callable[[str], None]) -> list[dict[str, Any]]:
