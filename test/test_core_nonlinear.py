@@ -502,10 +502,33 @@ def test_a_reflection_the_data_cannot_decide_is_a_rival_that_the_spread_covers()
     init = initialization.multilateration(sc, z)
     assert init.rivals == 1 and init.steps == min(initialization.MAX_STEPS, len(z))
     assert init.spread[3] >= 6.0 - 0.5 and init.spread[4] < 2.0
+    assert init.rival[3] > 5.0 and np.count_nonzero(init.rival) == 1
+    assert "1 agent(s) (3) between two positions" in init.warning()
     assert initialization.multilateration(sc, z[:12]).steps == 12  # never more steps than there are
     decided = _triangle_site([[0, 3], [1, 3], [3, 4], [0, 4], [1, 4], [2, 4]])
     init = initialization.multilateration(decided, meas.generate(decided, 0, 100))
-    assert init.rivals == 0 and init.steps == initialization.STEPS
+    assert init.rivals == 0 and init.steps == initialization.STEPS and init.warning() is None
+
+
+def test_a_run_keeps_the_start_it_began_from_and_the_batch_names_its_undecided_agents(tmp_path, capsys):
+    """simulate returns the measurement-derived start it resolved (None for a given prior mean); the batch
+    prints one warning line naming the agents the start left between two positions."""
+    from dataclasses import replace
+
+    from dmsmd_ros import batch
+
+    sc = _triangle_site([[0, 3], [1, 3], [0, 4], [1, 4], [2, 4]])
+    res = simulate(sc, "centralized", 20, 0)
+    assert res.start is not None and res.start.rivals == 1
+    np.testing.assert_array_equal(res.scenario.prior.points, res.start.positions)
+    given = sc.with_options(prior=replace(sc.prior, mean="centroid"))
+    assert simulate(given, "centralized", 5, 0).start is None
+    path = tmp_path / "site.yaml"
+    path.write_text(dump_scenario(sc))
+    out = tmp_path / "r.npz"
+    assert batch.main(["--scenario", str(path), "--steps", "20", "--algorithm", "marginal", "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "warning: the start left 1 agent(s) (3) between two positions" in err
 
 
 def test_the_uwb_network_starts_unfolded(monkeypatch):

@@ -88,6 +88,18 @@ class Initialization:
     rounds: int  # refinement rounds
     steps: int  # the steps whose measurements it used
     rivals: int  # agents left with a rival reflection (their spread covers it)
+    #: (n,): how far each agent's rival lies (0: none), a position the start's data did not rule out
+    rival: np.ndarray | None = None
+
+    def warning(self) -> str | None:
+        """One line naming the agents left between two positions, or None."""
+        if self.rival is None or not self.rival.any():
+            return None
+        who = np.flatnonzero(self.rival)
+        shown = ", ".join(map(str, who[:12].tolist())) + (", ..." if len(who) > 12 else "")
+        return (f"the start left {len(who)} agent(s) ({shown}) between two positions up to "
+                f"{float(self.rival.max()):.2g} m apart that the measurements of its {self.steps} steps did not tell "
+                "apart: the run may settle in either; the fit tests of its end say whether it fits")
 
 
 def has_ranges(scenario: Scenario) -> bool:
@@ -371,7 +383,8 @@ def multilateration(scenario: Scenario, z: np.ndarray | StartMeans, steps: int =
     _, rms = refine(scenario, z_bar, x, 0)
     spread = np.maximum(np.maximum(SPREAD_FACTOR * rms * sig, floor), rival)
     spread[list(scenario.anchors)] = 0.0
-    return Initialization(x, spread, dv_rounds, total, steps, int(np.count_nonzero(rival)))
+    rival = np.where(np.isin(np.arange(scenario.n), list(scenario.anchors)), 0.0, rival)
+    return Initialization(x, spread, dv_rounds, total, steps, int(np.count_nonzero(rival)), rival)
 
 
 def _chained(scenario: Scenario, z: StartMeans, steps: int, max_steps: int, dist: np.ndarray, hops: np.ndarray,

@@ -71,9 +71,16 @@ def simulate(
     problem = meas.stream_problem(scenario, z) if measurements is not None else None
     if problem is not None:
         raise ValueError(f"measurements: {problem}")
-    from .initialization import resolve
+    from .initialization import resolve_start
 
-    scenario = resolve(scenario, z)  # a measurement-derived prior mean (multilateration), else unchanged
+    scenario, start = resolve_start(scenario, z)  # a measurement-derived prior mean, else unchanged
+    result = _run(scenario, algorithm, steps, seed, z, options, record, path)
+    result.start = start
+    return result
+
+
+def _run(scenario: Scenario, algorithm: str, steps: int, seed: int, z: np.ndarray, options: dict[str, Any],
+         record: str, path: str) -> SimulationResult:
     if algorithm == "centralized":
         return _simulate_centralized(scenario, steps, seed, z, options, record)
     check_supported(get(algorithm), scenario)

@@ -52,6 +52,8 @@ class SimulationResult:
     final: list[InfoGaussian] = field(default_factory=list)  # last belief of every estimator
     #: (T, n) bytes each agent sent at each step (:mod:`.wire_size`); zeros for the centralized oracle
     bytes_sent: np.ndarray | None = None
+    #: the measurement-derived start the run began from (:class:`.initialization.Initialization`), or None
+    start: Any = None
 
     @property
     def n_estimators(self) -> int:
