@@ -105,6 +105,9 @@ def _main(argv: list[str] | None) -> int:
         exact = mean(exact_posterior(scenario, result.measurements))
     summary = summarize(result, central, exact).as_dict()
     warnings = rigidity.check(scenario).warnings(scenario) if not scenario.linear else []
+    if result.start is not None and result.start.warning():  # undecided between two positions (the start's rivals)
+        warnings.append(result.start.warning())
+        summary["start_rival_agents"] = np.flatnonzero(result.start.rival).tolist()
     if not scenario.linear:
         from .core.map_estimate import batch_map
 
@@ -118,8 +121,9 @@ def _main(argv: list[str] | None) -> int:
             mu, cov = own_estimates(res)
             test = fold_test.own_estimate_test(res.scenario, res.measurements, mu[-1], cov[-1])
             summary[f"{key}flagged_agents"] = list(test.flagged)
-            if test.warning(who):
-                warnings.append(test.warning(who))
+            fit = fold_test.network_fit(res.scenario, res.measurements, mu[-1])
+            summary[f"{key}network_fit_p"] = fit.p_value
+            warnings += [w for w in (test.warning(who), fit.warning(who)) if w]
     save_results(result, out, summary)
     options = f", {scenario.pooling.label()}" if args.algorithm in ("full", "marginal") else ""
     print(f"{scenario.name}: {scenario.n} agents, {len(scenario.edges)} edges, {args.steps} steps, seed {args.seed}"
