@@ -12,6 +12,11 @@
    agent 3's steps, thread CPU and resident memory, every agent's timeouts, the finals against the
    run without the burst (the floor, measured in the same run).
 3. The profiles' cost: steps/s of the single-process driver on the 8-ring under each.
+4. With ``--floor`` (only this part, ``robustness_floor.{md,json}``): the burst's floor, a bare rclpy
+   process (:mod:`.burst_floor_process`) under the same burst — each big sample's take (wall, CPU,
+   page faults), the genuine messages' delay — with executor, malloc and reader-history variants;
+   then the attacked 8-ring under the executables' malloc settings
+   (:mod:`dmsmd_ros.ros.conventions.allocator`) and under glibc's defaults, in the same run.
 """
 
 from __future__ import annotations
