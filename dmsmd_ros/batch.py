@@ -105,8 +105,9 @@ def _main(argv: list[str] | None) -> int:
         exact = mean(exact_posterior(scenario, result.measurements))
     summary = summarize(result, central, exact).as_dict()
     warnings = rigidity.check(scenario).warnings(scenario) if not scenario.linear else []
-    if result.start is not None and result.start.warning():  # undecided between two positions (the start's rivals)
-        warnings.append(result.start.warning())
+    undecided = result.start.warning() if result.start is not None else None  # the start's rivals
+    if undecided:
+        warnings.append(undecided)
         summary["start_rival_agents"] = np.flatnonzero(result.start.rival).tolist()
     if not scenario.linear:
         from .core.map_estimate import batch_map

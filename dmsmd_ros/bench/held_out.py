@@ -224,7 +224,7 @@ def goals(cell_list: list[dict[str, Any]]) -> list[dict[str, Any]]:
         med = [c["runs"][label]["ratio_to_map_median"] for c in fam]
         mx = [c["runs"][label]["ratio_to_map_max"] for c in fam]
         folds = sum(c["runs"][label]["folded"] for c in fam)
-        clear = [c["runs"][label].get("ratio_to_map_max_unambiguous", float("nan")) for c in fam]
+        clear = [c["runs"][label]["ratio_to_map_max_unambiguous"] for c in fam]
         worst_med = max(zip(med, [c["family"] for c in fam], strict=True), default=(float("nan"), "-"))
         worst_max = max(zip(mx, [c["family"] for c in fam], strict=True), default=(float("nan"), "-"))
         out += [
@@ -318,7 +318,7 @@ def _body(data: dict[str, Any]) -> str:
         for label, r in c["runs"].items():
             body.append([c["family"], label, f"{c['well_posed']}/{c['seeds']}", r["ratio_to_map_median"],
                          r["ratio_to_map_max"], r["folded"], r["ambiguous_ends"], r["flagged"],
-                         r.get("network_flagged", "-"), r.get("folded_caught", r.get("folded_flagged")),
+                         r["network_flagged"], r["folded_caught"],
                          c["start_error_median"], c["start_seconds_median"], r["seconds_median"]])
     parts += [table(header, body), "", "## Goals", ""]
     parts.append(table(["goal", "measured", "met"],
@@ -328,7 +328,7 @@ def _body(data: dict[str, Any]) -> str:
     for r in data["rows"]:
         runs = "; ".join(f"{lab} {num(g['ratio_to_map'])}x{' FOLD' if g['folded'] else ''}"
                          f"{' flagged ' + str(g['flagged']) if g['flagged'] else ''}"
-                         f"{' network-flagged' if g.get('network_flagged') else ''}" for lab, g in r["runs"].items())
+                         f"{' network-flagged' if g['network_flagged'] else ''}" for lab, g in r["runs"].items())
         posed = "no" if not r["well_posed"] else (f"yes, ambiguous (rival +{r['map_rival']:.1f})" if r["ambiguous"]
                                                   else "yes")
         seed_rows.append([r["family"], str(r["seed"]), posed, r["map_error"],

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import chi2
 
+from .network_cost import mean_measurements, total_cost
 from .scenario import Scenario
 
 #: the chance, per agent, that an estimate which fits is flagged
@@ -88,21 +89,14 @@ class NetworkFit:
 
 def network_fit(scenario: Scenario, z: np.ndarray, means: np.ndarray, window: int = WINDOW) -> NetworkFit:
     """The network's goodness of fit (module docstring) of the estimates ``means`` ``(n, d)`` on the last
-    ``window`` steps of ``z`` ``(T, E, M)``."""
-    d = scenario.d
+    ``window`` steps of ``z`` ``(T, E, M)``: ``G`` is the window times the network's cost of ``means`` on
+    the window's mean measurements (:func:`.network_cost.total_cost`)."""
     z = np.asarray(z, dtype=float)[-window:]
-    e = scenario.directed_edges
-    stat, dof = 0.0, 0
-    information = scenario.noise_information if len(z) else None
-    for model, group in scenario.model_groups:
-        m = model.z_dim(d)
-        dof += m * len(group)
-        if not len(z):
-            continue
-        r = model.residual(z[:, group, :m], model.predict(means[e[group, 0]], means[e[group, 1]])[None]).mean(axis=0)
-        stat += len(z) * float(np.einsum("ka,kab,kb->", r, information[group, :m, :m], r))
-    p = float(chi2.sf(stat, dof)) if dof > 0 and len(z) else 1.0
-    return NetworkFit(stat, dof, p, len(z))
+    dof = sum(model.z_dim(scenario.d) * len(group) for model, group in scenario.model_groups)
+    if not len(z) or dof == 0:
+        return NetworkFit(0.0, dof, 1.0, len(z))
+    stat = len(z) * total_cost(scenario, mean_measurements(scenario, z), means)
+    return NetworkFit(stat, dof, float(chi2.sf(stat, dof)), len(z))
 
 
 def edge_statistics(scenario: Scenario, z: np.ndarray, pair_means: np.ndarray,

@@ -87,13 +87,17 @@ class Initialization:
     dv_rounds: int  # DV-distance rounds until nothing changed
     rounds: int  # refinement rounds
     steps: int  # the steps whose measurements it used
-    rivals: int  # agents left with a rival reflection (their spread covers it)
     #: (n,): how far each agent's rival lies (0: none), a position the start's data did not rule out
-    rival: np.ndarray | None = None
+    rival: np.ndarray
+
+    @property
+    def rivals(self) -> int:
+        """Agents left with a rival reflection (their spread covers it)."""
+        return int(np.count_nonzero(self.rival))
 
     def warning(self) -> str | None:
         """One line naming the agents left between two positions, or None."""
-        if self.rival is None or not self.rival.any():
+        if not self.rival.any():
             return None
         who = np.flatnonzero(self.rival)
         shown = ", ".join(map(str, who[:12].tolist())) + (", ..." if len(who) > 12 else "")
@@ -383,8 +387,9 @@ def multilateration(scenario: Scenario, z: np.ndarray | StartMeans, steps: int =
     _, rms = refine(scenario, z_bar, x, 0)
     spread = np.maximum(np.maximum(SPREAD_FACTOR * rms * sig, floor), rival)
     spread[list(scenario.anchors)] = 0.0
-    rival = np.where(np.isin(np.arange(scenario.n), list(scenario.anchors)), 0.0, rival)
-    return Initialization(x, spread, dv_rounds, total, steps, int(np.count_nonzero(rival)), rival)
+    rival = rival.copy()
+    rival[list(scenario.anchors)] = 0.0
+    return Initialization(x, spread, dv_rounds, total, steps, rival)
 
 
 def _chained(scenario: Scenario, z: StartMeans, steps: int, max_steps: int, dist: np.ndarray, hops: np.ndarray,
@@ -460,7 +465,7 @@ def _triangulation(scenario: Scenario, z: StartMeans, steps: int, rounds: int, j
     sig = float(np.sqrt(np.median(np.asarray(scenario.noise_cov)[:, 0, 0])))
     spread = np.full(scenario.n, max(SPREAD_FACTOR * sig * length, SPREAD_FLOOR * length))
     spread[list(scenario.anchors)] = 0.0
-    return Initialization(x, spread, 0, rounds + (JOINT_MESSAGES if joint else 0), steps, 0)
+    return Initialization(x, spread, 0, rounds + (JOINT_MESSAGES if joint else 0), steps, np.zeros(scenario.n))
 
 
 def resolve(scenario: Scenario, z: np.ndarray | StartMeans, spread: bool = True, reflections: bool = True,

@@ -115,6 +115,5 @@ class StartPhase:
             v["start_missing"] = self.missing(held)
         if self.resolved:
             v["start_seconds"] = round(self.seconds, 3)
-            rival = self.init.rival if self.init is not None else None
-            v["start_rival_m"] = round(float(rival[self.agent]), 3) if rival is not None else 0.0
+            v["start_rival_m"] = round(float(self.init.rival[self.agent]), 3) if self.init is not None else 0.0
         return v
